@@ -1,0 +1,31 @@
+//! Command definitions (clap) and dispatch; one module per command family.
+
+mod images;
+mod info;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "cssc", version, about = "Point cloud scene completion with joint color and semantic estimation from a single RGB-D image")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// The adapter in use (name, driver, backend), its features and limits.
+    Info(info::InfoArgs),
+    /// Splat a point cloud into a camera: rgb.png depth.png label.png hole.png.
+    Splat(images::SplatArgs),
+    /// Back-project an RGB-D (+ label) image into a colored, labeled point cloud.
+    Backproject(images::BackprojectArgs),
+}
+
+pub fn run() -> anyhow::Result<()> {
+    match Cli::parse().command {
+        Command::Info(a) => info::run(a),
+        Command::Splat(a) => images::splat(a),
+        Command::Backproject(a) => images::backproject(a),
+    }
+}

@@ -1,0 +1,105 @@
+//! The colored, labeled point cloud exchanged by every stage, and its GPU packing.
+
+use glam::Vec3;
+
+/// Points with an sRGB color and a label id (0..=11) each.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PointCloud {
+    pub positions: Vec<[f32; 3]>,
+    pub colors: Vec<[u8; 3]>,
+    pub labels: Vec<u8>,
+    /// False when the source had no label property (labels are then all 0).
+    pub has_labels: bool,
+}
+
+impl PointCloud {
+    pub fn with_capacity(n: usize) -> Self {
+        Self {
+            positions: Vec::with_capacity(n),
+            colors: Vec::with_capacity(n),
+            labels: Vec::with_capacity(n),
+            has_labels: true,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.positions.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.positions.is_empty()
+    }
+
+    pub fn push(&mut self, p: [f32; 3], c: [u8; 3], l: u8) {
+        self.positions.push(p);
+        self.colors.push(c);
+        self.labels.push(l);
+    }
+
+    pub fn position(&self, i: usize) -> Vec3 {
+        Vec3::from(self.positions[i])
+    }
+
+    /// Append all points of `other`.
+    pub fn extend(&mut self, other: &PointCloud) {
+        self.positions.extend_from_slice(&other.positions);
+        self.colors.extend_from_slice(&other.colors);
+        self.labels.extend_from_slice(&other.labels);
+        self.has_labels &= other.has_labels;
+    }
+
+    /// GPU layout: one `vec4<u32>` per point, xyz as f32 bits and [`pack_attr`] in w.
+    pub fn packed(&self) -> Vec<[u32; 4]> {
+        (0..self.len())
+            .map(|i| {
+                let p = self.positions[i];
+                [
+                    p[0].to_bits(),
+                    p[1].to_bits(),
+                    p[2].to_bits(),
+                    pack_attr(self.colors[i], self.labels[i]),
+                ]
+            })
+            .collect()
+    }
+
+    /// Inverse of [`PointCloud::packed`].
+    pub fn from_packed(packed: &[[u32; 4]]) -> Self {
+        let mut c = Self::with_capacity(packed.len());
+        for q in packed {
+            let (rgb, l) = unpack_attr(q[3]);
+            c.push(
+                [f32::from_bits(q[0]), f32::from_bits(q[1]), f32::from_bits(q[2])],
+                rgb,
+                l,
+            );
+        }
+        c
+    }
+
+    /// Index of the first point with a non-finite coordinate.
+    pub fn first_non_finite(&self) -> Option<usize> {
+        self.positions
+            .iter()
+            .position(|p| !p.iter().all(|v| v.is_finite()))
+    }
+
+    /// Axis-aligned bounds (min, max); `None` when empty.
+    pub fn bounds(&self) -> Option<(Vec3, Vec3)> {
+        let first = Vec3::from(*self.positions.first()?);
+        Some(self.positions.iter().fold((first, first), |(lo, hi), p| {
+            let p = Vec3::from(*p);
+            (lo.min(p), hi.max(p))
+        }))
+    }
+}
+
+/// Pack color and label into one word: r | g << 8 | b << 16 | label << 24.
+pub fn pack_attr(c: [u8; 3], label: u8) -> u32 {
+    c[0] as u32 | (c[1] as u32) << 8 | (c[2] as u32) << 16 | (label as u32) << 24
+}
+
+/// Inverse of [`pack_attr`].
+pub fn unpack_attr(a: u32) -> ([u8; 3], u8) {
+    ([a as u8, (a >> 8) as u8, (a >> 16) as u8], (a >> 24) as u8)
+}

@@ -1,0 +1,88 @@
+//! Embedded WGSL kernels and the per-context pipeline cache.
+//!
+//! Each file in `shaders/` is one kernel family; [`SHADERS`] embeds them all so the binary needs
+//! no files at run time, and a test validates every one with naga. Pipelines use the layout naga
+//! derives from the entry point, are built on first use and then reused for the context's life.
+
+use super::GpuContext;
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+
+/// Every kernel family: (name, WGSL source).
+pub const SHADERS: &[(&str, &str)] = &[
+    ("splat", include_str!("../../shaders/splat.wgsl")),
+    ("backproject", include_str!("../../shaders/backproject.wgsl")),
+];
+
+/// Source of a kernel family by name.
+pub fn source(name: &str) -> &'static str {
+    SHADERS
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, s)| *s)
+        .unwrap_or_else(|| panic!("unknown kernel family {name}"))
+}
+
+#[derive(Default)]
+pub(crate) struct KernelCache {
+    modules: Mutex<HashMap<&'static str, Arc<wgpu::ShaderModule>>>,
+    pipelines: Mutex<HashMap<(&'static str, &'static str), Arc<wgpu::ComputePipeline>>>,
+}
+
+impl GpuContext {
+    /// The compute pipeline for `entry` in kernel family `shader`, built once.
+    pub fn pipeline(
+        &self,
+        shader: &'static str,
+        entry: &'static str,
+    ) -> Arc<wgpu::ComputePipeline> {
+        if let Some(p) = self.kernels.pipelines.lock().unwrap().get(&(shader, entry)) {
+            return p.clone();
+        }
+        let module = {
+            let mut modules = self.kernels.modules.lock().unwrap();
+            modules
+                .entry(shader)
+                .or_insert_with(|| {
+                    Arc::new(
+                        self.device
+                            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                                label: Some(shader),
+                                source: wgpu::ShaderSource::Wgsl(source(shader).into()),
+                            }),
+                    )
+                })
+                .clone()
+        };
+        let pipeline = Arc::new(self.device.create_compute_pipeline(
+            &wgpu::ComputePipelineDescriptor {
+                label: Some(entry),
+                layout: None,
+                module: &module,
+                entry_point: Some(entry),
+                compilation_options: Default::default(),
+                cache: None,
+            },
+        ));
+        self.kernels
+            .pipelines
+            .lock()
+            .unwrap()
+            .insert((shader, entry), pipeline.clone());
+        pipeline
+    }
+}
+
+/// naga capabilities the kernels are written against.
+pub fn naga_capabilities() -> naga::valid::Capabilities {
+    naga::valid::Capabilities::SHADER_INT64 | naga::valid::Capabilities::SHADER_INT64_ATOMIC_MIN_MAX
+}
+
+/// Parse and validate one WGSL source with naga; `Err` carries naga's report.
+pub fn validate(name: &str, src: &str) -> Result<(), String> {
+    let module = naga::front::wgsl::parse_str(src).map_err(|e| e.emit_to_string(src))?;
+    naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga_capabilities())
+        .validate(&module)
+        .map_err(|e| format!("{name}: {}", e.emit_to_string(src)))?;
+    Ok(())
+}

@@ -1,0 +1,19 @@
+//! cssc: point cloud scene completion with joint color and semantic estimation from a single
+//! RGB-D image, by progressive view inpainting (Zhang, Han et al.), as WGSL compute on wgpu.
+//!
+//! Module map (follows the method's pipeline):
+//! - [`gpu`]: headless device, embedded WGSL kernels, buffer helpers.
+//! - [`formats`]: camera JSON, PNG images, PLY clouds, `.npy` arrays, atomic file writes.
+//! - [`cloud`]: the colored, labeled point cloud every stage exchanges.
+//! - [`camera`]: pinhole cameras (OpenCV axes) and the 20-view action space.
+//! - [`render`]: back-projection (image -> points) and z-buffered point splatting (points -> images).
+//! - [`labels`]: the 11 semantic classes of SPEC.md.
+//! - [`scene`]: scenes with known ground truth (analytic box rooms and their ray caster).
+
+pub mod camera;
+pub mod cloud;
+pub mod formats;
+pub mod gpu;
+pub mod labels;
+pub mod render;
+pub mod scene;

@@ -1,0 +1,12 @@
+//! The `cssc` command line (SPEC.md). Each command exits 0 on success and non-zero with a
+//! one-line cause on bad input.
+
+mod cli;
+
+fn main() {
+    if let Err(e) = cli::run() {
+        let msg = format!("{e:#}").replace('\n', " ");
+        eprintln!("error: {msg}");
+        std::process::exit(1);
+    }
+}

@@ -1,0 +1,152 @@
+//! Back-projection (`shaders/backproject.wgsl`): every pixel with a valid depth becomes a point at
+//! its pixel centre `(i + 0.5, j + 0.5)`, `x = (u - cx) z / fx`, `y = (v - cy) z / fy`, moved to
+//! the world by `world_from_camera`, with the pixel's color and label. Points come out in
+//! row-major pixel order on both the GPU and the CPU reference [`backproject_cpu`].
+//! An optional mask selects pixels (the method back-projects only inpainted hole pixels).
+
+use crate::camera::Camera;
+use crate::cloud::{pack_attr, PointCloud};
+use crate::formats::png::{DepthImage, LabelImage, RgbImage};
+use crate::gpu::{buffers::groups, GpuContext};
+use anyhow::{bail, Result};
+
+/// The images one back-projection reads.
+pub struct RgbdInput<'a> {
+    pub depth: &'a DepthImage,
+    pub rgb: Option<&'a RgbImage>,
+    pub label: Option<&'a LabelImage>,
+    /// Pixels to emit (non-zero = yes); `None` = all.
+    pub mask: Option<&'a [u8]>,
+}
+
+impl RgbdInput<'_> {
+    /// Check every image matches the camera's size.
+    pub fn validate(&self, cam: &Camera) -> Result<()> {
+        cam.validate("camera")?;
+        let want = (cam.width, cam.height);
+        let check = |what: &str, w: u32, h: u32| {
+            if (w, h) != want {
+                bail!("{what} is {w}x{h} but the camera is {}x{}", want.0, want.1);
+            }
+            Ok(())
+        };
+        check("depth image", self.depth.width, self.depth.height)?;
+        if let Some(r) = self.rgb {
+            check("RGB image", r.width, r.height)?;
+        }
+        if let Some(l) = self.label {
+            check("label image", l.width, l.height)?;
+        }
+        if let Some(m) = self.mask {
+            if m.len() != cam.pixels() {
+                bail!("mask has {} pixels but the camera has {}", m.len(), cam.pixels());
+            }
+        }
+        Ok(())
+    }
+
+    fn attr(&self, p: usize) -> u32 {
+        let c = self.rgb.map_or([128, 128, 128], |r| r.data[p]);
+        let l = self.label.map_or(0, |l| l.data[p]);
+        pack_attr(c, l)
+    }
+}
+
+fn selected(inp: &RgbdInput, p: usize) -> bool {
+    let d = inp.depth.data[p];
+    d.is_finite() && d > 0.0 && inp.mask.is_none_or(|m| m[p] != 0)
+}
+
+/// CPU reference of the kernel: same arithmetic, same order.
+pub fn backproject_cpu(inp: &RgbdInput, cam: &Camera) -> Result<PointCloud> {
+    inp.validate(cam)?;
+    let m = cam.world_from_camera;
+    let rows: Vec<[f32; 4]> = (0..3).map(|i| m.row(i).to_array()).collect();
+    let dot = |r: [f32; 4], c: [f32; 3]| r[0] * c[0] + r[1] * c[1] + r[2] * c[2] + r[3];
+    let mut cloud = PointCloud::with_capacity(cam.pixels());
+    cloud.has_labels = inp.label.is_some();
+    let w = cam.width as usize;
+    for p in 0..cam.pixels() {
+        if !selected(inp, p) {
+            continue;
+        }
+        let (i, j) = ((p % w) as f32, (p / w) as f32);
+        let z = inp.depth.data[p];
+        let x = ((i + 0.5 - cam.cx) * z) / cam.fx;
+        let y = ((j + 0.5 - cam.cy) * z) / cam.fy;
+        let c = [x, y, z];
+        let (rgb, l) = crate::cloud::unpack_attr(inp.attr(p));
+        cloud.push([dot(rows[0], c), dot(rows[1], c), dot(rows[2], c)], rgb, l);
+    }
+    Ok(cloud)
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    m: [[f32; 4]; 3],
+    fx: f32,
+    fy: f32,
+    cx: f32,
+    cy: f32,
+    width: u32,
+    height: u32,
+    use_mask: u32,
+    _pad: u32,
+}
+
+/// Back-project on the GPU and read the points back.
+pub fn backproject(ctx: &GpuContext, inp: &RgbdInput, cam: &Camera) -> Result<PointCloud> {
+    inp.validate(cam)?;
+    let n = cam.pixels();
+    if (n as u64) * 16 > ctx.max_binding() {
+        bail!("a {}x{} image exceeds the device's storage binding limit", cam.width, cam.height);
+    }
+    let m = cam.world_from_camera;
+    let params = Params {
+        m: [m.row(0).to_array(), m.row(1).to_array(), m.row(2).to_array()],
+        fx: cam.fx,
+        fy: cam.fy,
+        cx: cam.cx,
+        cy: cam.cy,
+        width: cam.width,
+        height: cam.height,
+        use_mask: inp.mask.is_some() as u32,
+        _pad: 0,
+    };
+    let attr: Vec<u32> = (0..n).map(|p| inp.attr(p)).collect();
+    let mask: Vec<u32> = inp.mask.map_or(vec![0; 4], |m| m.iter().map(|&v| v as u32).collect());
+    let u = ctx.uniform("backproject params", &params);
+    let depth = ctx.upload("depth", &inp.depth.data);
+    let attr = ctx.upload("attr", &attr);
+    let mask = ctx.upload("mask", &mask);
+    let counts = ctx.zeroed("row counts", (cam.height as u64 + 1) * 4);
+    let out = ctx.zeroed("points", n as u64 * 16);
+    let mut enc = ctx.device.create_command_encoder(&Default::default());
+    for (entry, wgs) in [
+        ("count_rows", groups(cam.height)),
+        ("scan_rows", 1),
+        ("emit_rows", groups(cam.height)),
+    ] {
+        let pipe = ctx.pipeline("backproject", entry);
+        let bg = match entry {
+            "count_rows" => ctx.bind(&pipe, &[(0, &u), (1, &depth), (3, &mask), (4, &counts)]),
+            "scan_rows" => ctx.bind(&pipe, &[(0, &u), (4, &counts)]),
+            _ => ctx.bind(
+                &pipe,
+                &[(0, &u), (1, &depth), (2, &attr), (3, &mask), (4, &counts), (5, &out)],
+            ),
+        };
+        let mut pass = enc.begin_compute_pass(&Default::default());
+        pass.set_pipeline(&pipe);
+        pass.set_bind_group(0, &bg, &[]);
+        pass.dispatch_workgroups(wgs, 1, 1);
+    }
+    ctx.queue.submit([enc.finish()]);
+    let counts: Vec<u32> = ctx.read(&counts, cam.height as usize + 1)?;
+    let total = counts[cam.height as usize] as usize;
+    let packed: Vec<[u32; 4]> = ctx.read(&out, total)?;
+    let mut cloud = PointCloud::from_packed(&packed);
+    cloud.has_labels = inp.label.is_some();
+    Ok(cloud)
+}

@@ -1,0 +1,435 @@
+//! Z-buffered point splatting on the GPU (`shaders/splat.wgsl`): N points into K cameras at once.
+//!
+//! How it works: the cloud is uploaded once as [`GpuCloud`] (chunks that fit one storage binding).
+//! Cameras are cut into bands of rows so no z-buffer exceeds a binding, and bands are packed into
+//! groups, each with its own 64-bit z-buffer, depth, attribute and hole-count buffers. Per group,
+//! every chunk is splatted with an atomic min on (depth bits, point index) (exact: the nearest
+//! point wins, a tie goes to the lower index), then resolved into depth, color+label and holes.
+//! Everything stays on the GPU in a [`SplatResult`] until the caller reads it back; the hole area
+//! `Area(P)` alone is a few bytes.
+//!
+//! Footprints: [`Footprint::Square`] covers a fixed `s`x`s` block around `(floor(u), floor(v))`
+//! (`s = 1` is SPEC.md's exact mode). [`Footprint::Adaptive`] (the default) gives each point a
+//! world-space radius from the local density, `r = k * h / sqrt(n)` with `n` the number of points
+//! in its `h`-sized world cell (a hashed count), so a surface sampled at any density closes up in
+//! any view without pin-holes, while places with no points behind occluders stay holes.
+
+use super::ViewMaps;
+use crate::camera::Camera;
+use crate::cloud::{unpack_attr, PointCloud};
+use crate::gpu::{buffers::groups, GpuContext};
+use anyhow::{bail, Result};
+
+/// How much of the image one point covers.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Footprint {
+    /// A fixed `s`x`s` pixel block; `Square(1)` is exactly pixel `(floor(u), floor(v))`.
+    Square(u32),
+    /// Density-adaptive world-space squares (see the module docs).
+    Adaptive(Adaptive),
+}
+
+/// Parameters of the density-adaptive footprint.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Adaptive {
+    /// World cell edge `h` for the density estimate, meters.
+    pub cell: f32,
+    /// Radius factor `k`: `r = k * h / sqrt(n)`.
+    pub radius_scale: f32,
+    /// Largest half-size of a footprint in pixels.
+    pub max_half_px: f32,
+}
+
+impl Default for Adaptive {
+    fn default() -> Self {
+        Adaptive {
+            cell: 0.05,
+            radius_scale: 1.0,
+            max_half_px: 6.0,
+        }
+    }
+}
+
+impl Default for Footprint {
+    fn default() -> Self {
+        Footprint::Adaptive(Adaptive::default())
+    }
+}
+
+impl Footprint {
+    pub fn is_adaptive(&self) -> bool {
+        matches!(self, Footprint::Adaptive { .. })
+    }
+}
+
+/// Size of the density hash table for `n` points (power of two).
+pub fn hash_table_size(n: usize) -> usize {
+    (2 * n).clamp(1024, 1 << 24).next_power_of_two()
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+pub(crate) struct Params {
+    pub num_points: u32,
+    pub base_index: u32,
+    pub num_cameras: u32,
+    pub mode: u32,
+    pub size: u32,
+    pub hash_mask: u32,
+    pub inv_cell: f32,
+    pub cell: f32,
+    pub radius_scale: f32,
+    pub max_half_px: f32,
+    pub first_chunk: u32,
+    pub _pad: u32,
+}
+
+impl Params {
+    pub(crate) fn new(fp: &Footprint, n_total: usize) -> Self {
+        let hash_mask = hash_table_size(n_total) as u32 - 1;
+        let mut p = Params {
+            num_points: 0,
+            base_index: 0,
+            num_cameras: 0,
+            mode: 0,
+            size: 1,
+            hash_mask,
+            inv_cell: 1.0,
+            cell: 1.0,
+            radius_scale: 0.0,
+            max_half_px: 0.0,
+            first_chunk: 0,
+            _pad: 0,
+        };
+        match *fp {
+            Footprint::Square(s) => p.size = s.max(1),
+            Footprint::Adaptive(Adaptive {
+                cell,
+                radius_scale,
+                max_half_px,
+            }) => {
+                p.mode = 1;
+                p.cell = cell;
+                p.inv_cell = 1.0 / cell;
+                p.radius_scale = radius_scale;
+                p.max_half_px = max_half_px;
+            }
+        }
+        p
+    }
+}
+
+/// One band of camera rows as the shader sees it.
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+pub(crate) struct CamBand {
+    pub m: [[f32; 4]; 3],
+    pub fx: f32,
+    pub fy: f32,
+    pub cx: f32,
+    pub cy: f32,
+    pub width: u32,
+    pub rows: u32,
+    pub row0: u32,
+    pub offset: u32,
+}
+
+impl CamBand {
+    pub(crate) fn new(cam: &Camera, row0: u32, rows: u32, offset: u32) -> Self {
+        let m = cam.camera_from_world();
+        let r = |i: usize| m.row(i).to_array();
+        CamBand {
+            m: [r(0), r(1), r(2)],
+            fx: cam.fx,
+            fy: cam.fy,
+            cx: cam.cx,
+            cy: cam.cy,
+            width: cam.width,
+            rows,
+            row0,
+            offset,
+        }
+    }
+}
+
+/// A point cloud resident on the GPU, in chunks that each fit one storage binding.
+pub struct GpuCloud {
+    chunks: Vec<(wgpu::Buffer, u32, u32)>,
+    len: usize,
+}
+
+impl GpuCloud {
+    /// Largest number of points in one chunk on `ctx`.
+    pub fn chunk_capacity(ctx: &GpuContext) -> usize {
+        let by_binding = (ctx.max_binding() / 16) as usize;
+        let by_dispatch = ctx.limits.max_compute_workgroups_per_dimension as usize * 64;
+        by_binding.min(by_dispatch) / 64 * 64
+    }
+
+    pub fn upload(ctx: &GpuContext, cloud: &PointCloud) -> Result<Self> {
+        Self::upload_packed(ctx, &cloud.packed(), Self::chunk_capacity(ctx))
+    }
+
+    /// Upload packed points (see [`PointCloud::packed`]) in chunks of at most `chunk` points.
+    pub fn upload_packed(ctx: &GpuContext, packed: &[[u32; 4]], chunk: usize) -> Result<Self> {
+        if packed.len() > u32::MAX as usize {
+            bail!("{} points exceed the 2^32 point limit of one splat", packed.len());
+        }
+        let chunk = chunk.max(1);
+        let chunks = packed
+            .chunks(chunk)
+            .enumerate()
+            .map(|(k, c)| (ctx.upload("points", c), c.len() as u32, (k * chunk) as u32))
+            .collect();
+        Ok(Self {
+            chunks,
+            len: packed.len(),
+        })
+    }
+
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    pub fn num_chunks(&self) -> usize {
+        self.chunks.len()
+    }
+}
+
+struct Band {
+    camera: usize,
+    row0: u32,
+    rows: u32,
+    offset: u32,
+}
+
+struct Group {
+    bands: Vec<Band>,
+    pixels: u32,
+    depth: wgpu::Buffer,
+    attr: wgpu::Buffer,
+    holes: wgpu::Buffer,
+}
+
+/// Splatted maps of every camera, still on the GPU.
+pub struct SplatResult {
+    cameras: Vec<Camera>,
+    groups: Vec<Group>,
+}
+
+/// Cut cameras into row bands of at most `max_pixels`, packed into groups of at most `max_pixels`.
+fn plan_groups(cameras: &[Camera], max_pixels: u32) -> Result<Vec<Vec<Band>>> {
+    let mut out: Vec<Vec<Band>> = vec![Vec::new()];
+    let mut used = 0u32;
+    for (ci, cam) in cameras.iter().enumerate() {
+        let rows_per_band = (max_pixels / cam.width).min(cam.height);
+        if rows_per_band == 0 {
+            bail!("camera {ci}: one row of {} pixels exceeds the device's buffer limit", cam.width);
+        }
+        let mut row0 = 0;
+        while row0 < cam.height {
+            let rows = rows_per_band.min(cam.height - row0);
+            let px = rows * cam.width;
+            if used + px > max_pixels || out.last().unwrap().len() >= 65535 {
+                out.push(Vec::new());
+                used = 0;
+            }
+            out.last_mut().unwrap().push(Band {
+                camera: ci,
+                row0,
+                rows,
+                offset: used,
+            });
+            used += px;
+            row0 += rows;
+        }
+    }
+    Ok(out)
+}
+
+/// Splat `cloud` into every camera with footprint `fp`.
+pub fn splat(
+    ctx: &GpuContext,
+    cloud: &GpuCloud,
+    cameras: &[Camera],
+    fp: &Footprint,
+) -> Result<SplatResult> {
+    let max_px_binding = (ctx.max_binding() / 8).min(u32::MAX as u64) as u32;
+    let max_px_dispatch = ctx.limits.max_compute_workgroups_per_dimension * 64;
+    splat_with_limit(ctx, cloud, cameras, fp, max_px_binding.min(max_px_dispatch))
+}
+
+/// [`splat`] with an explicit pixel limit per z-buffer (tests use small ones to force splitting).
+pub fn splat_with_limit(
+    ctx: &GpuContext,
+    cloud: &GpuCloud,
+    cameras: &[Camera],
+    fp: &Footprint,
+    max_pixels: u32,
+) -> Result<SplatResult> {
+    for (i, c) in cameras.iter().enumerate() {
+        c.validate(&format!("camera {i}"))?;
+    }
+    if let Footprint::Adaptive(Adaptive { cell, radius_scale, max_half_px }) = *fp {
+        if !(cell > 0.0 && cell.is_finite() && radius_scale >= 0.0 && max_half_px >= 0.0) {
+            bail!("adaptive footprint needs a positive cell size and non-negative scales");
+        }
+    }
+    let plans = if cameras.is_empty() { Vec::new() } else { plan_groups(cameras, max_pixels)? };
+    let base = Params::new(fp, cloud.len);
+    let dev = &ctx.device;
+    let mut enc = dev.create_command_encoder(&Default::default());
+
+    let counts = ctx.zeroed("cell counts", if fp.is_adaptive() { 4 * (base.hash_mask as u64 + 1) } else { 16 });
+    let chunk_params: Vec<Params> = cloud
+        .chunks
+        .iter()
+        .enumerate()
+        .map(|(k, (_, n, b))| Params {
+            num_points: *n,
+            base_index: *b,
+            first_chunk: (k == 0) as u32,
+            ..base
+        })
+        .collect();
+    if fp.is_adaptive() {
+        let pipe = ctx.pipeline("splat", "count");
+        for ((buf, n, _), p) in cloud.chunks.iter().zip(&chunk_params) {
+            let u = ctx.uniform("params", p);
+            let bg = ctx.bind(&pipe, &[(0, &u), (2, buf), (4, &counts)]);
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            pass.set_pipeline(&pipe);
+            pass.set_bind_group(0, &bg, &[]);
+            pass.dispatch_workgroups(groups(*n), 1, 1);
+        }
+    }
+
+    let splat_pipe = ctx.pipeline("splat", "splat");
+    let resolve_pipe = ctx.pipeline("splat", "resolve");
+    let mut out_groups = Vec::new();
+    for bands in plans {
+        let pixels: u32 = bands.iter().map(|b| b.rows * cameras[b.camera].width).sum();
+        let max_band = bands.iter().map(|b| b.rows * cameras[b.camera].width).max().unwrap_or(1);
+        let cam_data: Vec<CamBand> = bands
+            .iter()
+            .map(|b| CamBand::new(&cameras[b.camera], b.row0, b.rows, b.offset))
+            .collect();
+        let cams = ctx.upload("cameras", &cam_data);
+        let zbuf = ctx.zeroed("zbuf", pixels as u64 * 8);
+        let depth = ctx.zeroed("depth", pixels as u64 * 4);
+        let attr = ctx.zeroed("attr", pixels as u64 * 4);
+        let holes = ctx.zeroed("holes", bands.len() as u64 * 4);
+        let params: Vec<wgpu::Buffer> = chunk_params
+            .iter()
+            .map(|p| {
+                ctx.uniform(
+                    "params",
+                    &Params {
+                        num_cameras: bands.len() as u32,
+                        ..*p
+                    },
+                )
+            })
+            .collect();
+        for ((buf, n, _), u) in cloud.chunks.iter().zip(&params) {
+            let bg = ctx.bind(&splat_pipe, &[(0, u), (1, &cams), (2, buf), (3, &zbuf), (4, &counts)]);
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            pass.set_pipeline(&splat_pipe);
+            pass.set_bind_group(0, &bg, &[]);
+            pass.dispatch_workgroups(groups(*n), 1, 1);
+        }
+        // An empty cloud still resolves once, so every pixel reads as a hole.
+        let empty = ctx.zeroed("no points", 16);
+        let empty_params = ctx.uniform(
+            "params",
+            &Params {
+                num_cameras: bands.len() as u32,
+                first_chunk: 1,
+                ..base
+            },
+        );
+        let resolves: Vec<(&wgpu::Buffer, &wgpu::Buffer)> = if cloud.chunks.is_empty() {
+            vec![(&empty, &empty_params)]
+        } else {
+            cloud.chunks.iter().map(|(b, _, _)| b).zip(params.iter()).collect()
+        };
+        for (buf, u) in resolves {
+            let bg = ctx.bind(
+                &resolve_pipe,
+                &[(0, u), (1, &cams), (2, buf), (5, &zbuf), (6, &depth), (7, &attr), (8, &holes)],
+            );
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            pass.set_pipeline(&resolve_pipe);
+            pass.set_bind_group(0, &bg, &[]);
+            pass.dispatch_workgroups(groups(max_band), bands.len() as u32, 1);
+        }
+        out_groups.push(Group {
+            bands,
+            pixels,
+            depth,
+            attr,
+            holes,
+        });
+    }
+    ctx.queue.submit([enc.finish()]);
+    Ok(SplatResult {
+        cameras: cameras.to_vec(),
+        groups: out_groups,
+    })
+}
+
+impl SplatResult {
+    /// Hole pixels per camera.
+    pub fn hole_counts(&self, ctx: &GpuContext) -> Result<Vec<u64>> {
+        let mut out = vec![0u64; self.cameras.len()];
+        for g in &self.groups {
+            let h: Vec<u32> = ctx.read(&g.holes, g.bands.len())?;
+            for (b, n) in g.bands.iter().zip(h) {
+                out[b.camera] += n as u64;
+            }
+        }
+        Ok(out)
+    }
+
+    /// `Area(P)`: hole pixels summed over all cameras.
+    pub fn hole_area(&self, ctx: &GpuContext) -> Result<u64> {
+        Ok(self.hole_counts(ctx)?.iter().sum())
+    }
+
+    /// Read every camera's maps back to the host.
+    pub fn read_maps(&self, ctx: &GpuContext) -> Result<Vec<ViewMaps>> {
+        let mut maps: Vec<ViewMaps> = self.cameras.iter().map(|c| ViewMaps::empty(c.width, c.height)).collect();
+        for g in &self.groups {
+            let depth: Vec<f32> = ctx.read(&g.depth, g.pixels as usize)?;
+            let attr: Vec<u32> = ctx.read(&g.attr, g.pixels as usize)?;
+            for b in &g.bands {
+                let w = self.cameras[b.camera].width as usize;
+                let m = &mut maps[b.camera];
+                let dst0 = b.row0 as usize * w;
+                for k in 0..(b.rows as usize * w) {
+                    let src = b.offset as usize + k;
+                    m.depth[dst0 + k] = depth[src];
+                    let (rgb, l) = unpack_attr(attr[src]);
+                    m.rgb[dst0 + k] = rgb;
+                    m.label[dst0 + k] = l;
+                }
+            }
+        }
+        Ok(maps)
+    }
+}
+
+/// Upload, splat and read back in one call.
+pub fn splat_cloud(
+    ctx: &GpuContext,
+    cloud: &PointCloud,
+    cameras: &[Camera],
+    fp: &Footprint,
+) -> Result<Vec<ViewMaps>> {
+    let g = GpuCloud::upload(ctx, cloud)?;
+    splat(ctx, &g, cameras, fp)?.read_maps(ctx)
+}

@@ -1,0 +1,68 @@
+//! Shared test helpers: a seeded generator and random clouds.
+#![allow(dead_code)]
+
+use cssc::camera::{Camera, Intrinsics};
+use cssc::cloud::PointCloud;
+use glam::{Mat4, Vec3};
+
+/// xorshift64* — deterministic, no dependency.
+pub struct Rng(pub u64);
+
+impl Rng {
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545F4914F6CDD1D)
+    }
+    pub fn f32(&mut self) -> f32 {
+        (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32
+    }
+    pub fn range(&mut self, lo: f32, hi: f32) -> f32 {
+        lo + (hi - lo) * self.f32()
+    }
+    pub fn below(&mut self, n: u64) -> u64 {
+        self.next_u64() % n
+    }
+}
+
+/// `n` points spread in front of (and some behind) a camera at the origin looking down +z.
+pub fn random_cloud(rng: &mut Rng, n: usize) -> PointCloud {
+    let mut c = PointCloud::with_capacity(n);
+    for _ in 0..n {
+        let z = rng.range(-0.5, 6.0);
+        let p = [rng.range(-3.0, 3.0), rng.range(-2.5, 2.5), z];
+        let col = [rng.below(256) as u8, rng.below(256) as u8, rng.below(256) as u8];
+        c.push(p, col, rng.below(12) as u8);
+    }
+    c
+}
+
+/// The default 640x480 camera at the origin (OpenCV axes = world axes).
+pub fn origin_camera() -> Camera {
+    Camera::default_at(Mat4::IDENTITY)
+}
+
+/// A small camera looking at the origin from `eye`.
+pub fn small_camera(eye: Vec3, w: u32, h: u32) -> Camera {
+    let intr = Intrinsics { width: w, height: h, fx: w as f32 * 0.8, fy: w as f32 * 0.8, cx: w as f32 / 2.0, cy: h as f32 / 2.0 };
+    Camera::look_at(eye, Vec3::new(0.0, 0.0, 2.5), Vec3::Y, intr).unwrap()
+}
+
+/// Fraction of pixels covered in either map where both agree exactly (depth bits, color,
+/// label); 1.0 when both are empty.
+pub fn agreement(a: &cssc::render::ViewMaps, b: &cssc::render::ViewMaps) -> f64 {
+    assert_eq!((a.width, a.height), (b.width, b.height));
+    let covered: Vec<usize> = (0..a.depth.len()).filter(|&i| !a.is_hole(i) || !b.is_hole(i)).collect();
+    if covered.is_empty() {
+        return 1.0;
+    }
+    let same = covered
+        .iter()
+        .filter(|&&i| a.depth[i].to_bits() == b.depth[i].to_bits() && a.rgb[i] == b.rgb[i] && a.label[i] == b.label[i])
+        .count();
+    if std::env::var("CSSC_TEST_VERBOSE").is_ok() {
+        eprintln!("agreement {same}/{}", covered.len());
+    }
+    same as f64 / covered.len() as f64
+}

@@ -1,0 +1,25 @@
+//! Every embedded WGSL kernel family parses and validates with naga.
+
+#[test]
+fn every_shader_validates_with_naga() {
+    assert!(!cssc::gpu::kernels::SHADERS.is_empty());
+    for (name, src) in cssc::gpu::kernels::SHADERS {
+        if let Err(e) = cssc::gpu::kernels::validate(name, src) {
+            panic!("shader {name} fails naga validation:\n{e}");
+        }
+    }
+}
+
+#[test]
+fn every_shader_file_is_embedded() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        let stem = path.file_stem().unwrap().to_string_lossy().to_string();
+        assert!(
+            cssc::gpu::kernels::SHADERS.iter().any(|(n, _)| *n == stem),
+            "{} is not embedded in gpu::kernels::SHADERS",
+            path.display()
+        );
+    }
+}

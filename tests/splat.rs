@@ -1,0 +1,143 @@
+//! GPU splatting against its CPU reference on random and adversarial clouds, chunking and
+//! banding invariance, and the batched 20-view hole area.
+
+mod common;
+use common::*;
+use cssc::camera::{action_intrinsics, SceneFrame};
+use cssc::cloud::PointCloud;
+use cssc::gpu::GpuContext;
+use cssc::render::splat::{self, Footprint, GpuCloud};
+use cssc::render::splat_cpu;
+use glam::Vec3;
+
+fn ctx() -> &'static GpuContext {
+    GpuContext::shared().expect("a Vulkan adapter (install mesa-vulkan-drivers)")
+}
+
+fn footprints() -> Vec<Footprint> {
+    vec![Footprint::Square(1), Footprint::Square(3), Footprint::Square(4), Footprint::default()]
+}
+
+#[test]
+fn gpu_matches_cpu_on_random_clouds() {
+    let mut rng = Rng(7);
+    let cloud = random_cloud(&mut rng, 50_000);
+    let cams = vec![
+        origin_camera(),
+        small_camera(Vec3::new(1.0, 0.5, -1.0), 160, 120),
+        small_camera(Vec3::new(-2.0, -0.3, 0.0), 97, 61),
+    ];
+    for fp in footprints() {
+        let gpu = splat::splat_cloud(ctx(), &cloud, &cams, &fp).unwrap();
+        let cpu = splat_cpu::splat(&cloud, &cams, &fp);
+        for (k, (g, c)) in gpu.iter().zip(&cpu).enumerate() {
+            let a = agreement(g, c);
+            // Exact up to float rounding of the projection at pixel borders.
+            assert!(a >= 0.999, "{fp:?} camera {k}: agreement {a}");
+            assert!(g.hole_count() < g.depth.len() as u64, "camera {k} got no points");
+        }
+    }
+}
+
+#[test]
+fn adversarial_points() {
+    let cam = origin_camera();
+    let mut c = PointCloud::with_capacity(64);
+    let (f, cx, cy) = (cam.fx, cam.cx, cam.cy);
+    // Exactly on pixel borders u = 100, v = 50 (x = (u - cx) z / f with z = 2 a power of two).
+    for (u, v) in [(100.0f32, 50.0f32), (101.0, 50.0), (320.0, 240.0), (0.0, 0.0), (639.0, 479.0)] {
+        let z = 2.0;
+        c.push([(u - cx) * z / f, (v - cy) * z / f, z], [1, 2, 3], 1);
+    }
+    // Equal depths on one pixel: the lower index must win.
+    c.push([0.0, 0.0, 3.0], [10, 10, 10], 2);
+    c.push([0.0, 0.0, 3.0], [20, 20, 20], 3);
+    // Behind and on the camera plane.
+    c.push([0.0, 0.0, -1.0], [30, 30, 30], 4);
+    c.push([0.0, 0.0, 0.0], [30, 30, 30], 4);
+    // Non-finite coordinates.
+    for p in [[f32::NAN, 0.0, 1.0], [0.0, f32::INFINITY, 1.0], [0.0, 0.0, f32::NEG_INFINITY], [0.0, 0.0, f32::NAN]] {
+        c.push(p, [40, 40, 40], 5);
+    }
+    // Far outside the image and huge.
+    c.push([1e30, 1e30, 1.0], [50, 50, 50], 6);
+    c.push([-1e6, 0.0, 1e-30], [50, 50, 50], 6);
+    for fp in footprints() {
+        let gpu = splat::splat_cloud(ctx(), &c, &[cam], &fp).unwrap().remove(0);
+        let cpu = splat_cpu::splat(&c, &[cam], &fp).remove(0);
+        // Border points may round to either neighbour; everything else is exact.
+        let a = agreement(&gpu, &cpu);
+        assert!(a > 0.9999, "{fp:?}: agreement {a}");
+        let centre = 240 * 640 + 320;
+        let (gc, cc) = (gpu.rgb[centre], cpu.rgb[centre]);
+        assert_eq!(gc, cc);
+        if fp == Footprint::Square(1) {
+            // (320,240) holds the z=2 border point, which is nearer than the z=3 tie pair.
+            assert_eq!(gpu.depth[centre], 2.0);
+            assert_eq!(gpu.hole_count(), 640 * 480 - 5, "only the five border points land");
+        }
+    }
+    // The tie pair alone: lower index wins.
+    let mut t = PointCloud::with_capacity(2);
+    t.push([0.0, 0.0, 3.0], [10, 10, 10], 2);
+    t.push([0.0, 0.0, 3.0], [20, 20, 20], 3);
+    let g = splat::splat_cloud(ctx(), &t, &[cam], &Footprint::Square(1)).unwrap().remove(0);
+    assert_eq!(g.label[240 * 640 + 320], 2);
+    t.positions.swap(0, 1);
+    t.colors.swap(0, 1);
+    t.labels.swap(0, 1);
+    let g = splat::splat_cloud(ctx(), &t, &[cam], &Footprint::Square(1)).unwrap().remove(0);
+    assert_eq!(g.label[240 * 640 + 320], 3);
+}
+
+#[test]
+fn empty_cloud_is_all_holes() {
+    let cams = vec![origin_camera(), small_camera(Vec3::new(0.0, 0.0, -1.0), 31, 17)];
+    for fp in footprints() {
+        let g = GpuCloud::upload(ctx(), &PointCloud::default()).unwrap();
+        let r = splat::splat(ctx(), &g, &cams, &fp).unwrap();
+        assert_eq!(r.hole_counts(ctx()).unwrap(), vec![640 * 480, 31 * 17]);
+        let maps = r.read_maps(ctx()).unwrap();
+        assert!(maps.iter().all(|m| m.hole_count() == m.depth.len() as u64));
+    }
+}
+
+#[test]
+fn chunked_and_banded_splats_are_identical() {
+    let mut rng = Rng(99);
+    let cloud = random_cloud(&mut rng, 20_000);
+    let cams = vec![origin_camera(), small_camera(Vec3::new(1.0, 0.5, -1.0), 160, 120)];
+    for fp in [Footprint::Square(1), Footprint::default()] {
+        let whole = GpuCloud::upload(ctx(), &cloud).unwrap();
+        let reference = splat::splat(ctx(), &whole, &cams, &fp).unwrap();
+        let ref_maps = reference.read_maps(ctx()).unwrap();
+        // 7 chunks of points, z-buffers of at most 50,000 pixels (640x480 needs 7 bands).
+        let chunked = GpuCloud::upload_packed(ctx(), &cloud.packed(), 3008).unwrap();
+        assert_eq!(chunked.num_chunks(), 7);
+        let r = splat::splat_with_limit(ctx(), &chunked, &cams, &fp, 50_000).unwrap();
+        assert_eq!(r.read_maps(ctx()).unwrap(), ref_maps, "{fp:?}");
+        assert_eq!(r.hole_counts(ctx()).unwrap(), reference.hole_counts(ctx()).unwrap());
+    }
+}
+
+#[test]
+fn batched_action_views_report_hole_area() {
+    let mut rng = Rng(5);
+    let mut cloud = random_cloud(&mut rng, 30_000);
+    for p in &mut cloud.positions {
+        p[2] -= 2.5; // centre the cloud on the origin
+    }
+    let frame = SceneFrame::new(Vec3::ZERO, Vec3::new(0.0, 0.3, 2.5));
+    let cams = frame.action_cameras(action_intrinsics(224));
+    let g = GpuCloud::upload(ctx(), &cloud).unwrap();
+    let r = splat::splat(ctx(), &g, &cams, &Footprint::default()).unwrap();
+    let counts = r.hole_counts(ctx()).unwrap();
+    let maps = r.read_maps(ctx()).unwrap();
+    let cpu = splat_cpu::splat(&cloud, &cams, &Footprint::default());
+    assert_eq!(counts.len(), 20);
+    for k in 0..20 {
+        assert_eq!(counts[k], maps[k].hole_count(), "view {k}");
+        assert!(agreement(&maps[k], &cpu[k]) > 0.999, "view {k}");
+    }
+    assert_eq!(r.hole_area(ctx()).unwrap(), counts.iter().sum::<u64>());
+}
