@@ -94,6 +94,38 @@ impl PointCloud {
     }
 }
 
+impl PointCloud {
+    /// Approximate minimal bounding sphere (Ritter's algorithm, deterministic): (centre, radius).
+    /// Non-finite points are ignored; `None` when no point is finite.
+    pub fn bounding_sphere(&self) -> Option<(Vec3, f32)> {
+        let pts: Vec<Vec3> = self
+            .positions
+            .iter()
+            .filter(|p| p.iter().all(|v| v.is_finite()))
+            .map(|p| Vec3::from(*p))
+            .collect();
+        let first = *pts.first()?;
+        let far = |from: Vec3| {
+            *pts.iter()
+                .max_by(|a, b| a.distance_squared(from).total_cmp(&b.distance_squared(from)))
+                .unwrap()
+        };
+        let a = far(first);
+        let b = far(a);
+        let mut c = (a + b) * 0.5;
+        let mut r = a.distance(b) * 0.5;
+        for &p in &pts {
+            let d = p.distance(c);
+            if d > r {
+                let nr = (r + d) * 0.5;
+                c += (p - c) * ((nr - r) / d);
+                r = nr;
+            }
+        }
+        Some((c, r))
+    }
+}
+
 /// Pack color and label into one word: r | g << 8 | b << 16 | label << 24.
 pub fn pack_attr(c: [u8; 3], label: u8) -> u32 {
     c[0] as u32 | (c[1] as u32) << 8 | (c[2] as u32) << 16 | (label as u32) << 24
