@@ -8,11 +8,18 @@
 //             point wins and a depth tie goes to the lower index. Zeroed buffer = empty.
 //   resolve - per pixel: depth and hole from the winning key; color/label when the winner lies
 //             in the current chunk; per-camera hole count (first chunk only).
+//
+// llvmpipe pays about a microsecond per workgroup, so each invocation handles several points
+// (PPI, lane-contiguous: point = block + r * 64 + lane) and resolve workgroups cover 1024
+// pixels of one band (bands start at multiples of 1024 in the group's buffers).
+
+const PPI: u32 = 8u;
+const RESOLVE_PPI: u32 = 16u;
 
 struct Params {
     num_points: u32,
     base_index: u32,
-    num_cameras: u32,
+    num_cameras: u32,    // bands in this group
     mode: u32,          // 0 = fixed square of `size` pixels, 1 = adaptive (density) footprint
     size: u32,
     hash_mask: u32,
@@ -40,7 +47,7 @@ struct Cam {
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
-@group(0) @binding(1) var<storage, read> cams: array<Cam>;
+@group(0) @binding(1) var<uniform> cams: array<Cam, 512>;
 @group(0) @binding(2) var<storage, read> points: array<vec4<u32>>;
 @group(0) @binding(3) var<storage, read_write> zbuf: array<atomic<u64>>;
 @group(0) @binding(4) var<storage, read_write> counts: array<atomic<u32>>;
@@ -64,24 +71,31 @@ fn point_pos(i: u32) -> vec3<f32> {
 }
 
 @compute @workgroup_size(64)
-fn count(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = gid.x;
-    if (i >= params.num_points) {
-        return;
+fn count(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    for (var r = 0u; r < PPI; r++) {
+        let i = wid.x * 64u * PPI + r * 64u + lid;
+        if (i >= params.num_points) {
+            return;
+        }
+        let p = point_pos(i);
+        if (is_finite(p.x) && is_finite(p.y) && is_finite(p.z)) {
+            atomicAdd(&counts[cell_hash(p)], 1u);
+        }
     }
-    let p = point_pos(i);
-    if (!(is_finite(p.x) && is_finite(p.y) && is_finite(p.z))) {
-        return;
-    }
-    atomicAdd(&counts[cell_hash(p)], 1u);
 }
 
 @compute @workgroup_size(64)
-fn splat(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = gid.x;
-    if (i >= params.num_points) {
-        return;
+fn splat(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    for (var r = 0u; r < PPI; r++) {
+        let i = wid.x * 64u * PPI + r * 64u + lid;
+        if (i >= params.num_points) {
+            return;
+        }
+        splat_point(i);
     }
+}
+
+fn splat_point(i: u32) {
     let p = point_pos(i);
     if (!(is_finite(p.x) && is_finite(p.y) && is_finite(p.z))) {
         return;
@@ -152,42 +166,57 @@ fn splat(@builtin(global_invocation_id) gid: vec3<u32>) {
 
 var<workgroup> wg_holes: atomic<u32>;
 
-@compute @workgroup_size(64)
-fn resolve(
-    @builtin(global_invocation_id) gid: vec3<u32>,
-    @builtin(workgroup_id) wid: vec3<u32>,
-    @builtin(local_invocation_index) lid: u32,
-) {
-    let c = cams[wid.y];
-    let local = gid.x;
-    var hole = 0u;
-    if (local < c.width * c.rows) {
-        let p = c.offset + local;
-        let k = zread[p];
-        if (k.x == 0u && k.y == 0u) {
-            hole = 1u;
-            if (params.first_chunk == 1u) {
-                out_depth[p] = 0.0;
-                out_attr[p] = 0u;
-            }
+// The band whose pixels start at or before `px` (bands are sorted by offset).
+fn band_of(px: u32) -> u32 {
+    var lo = 0u;
+    var hi = params.num_cameras - 1u;
+    while (lo < hi) {
+        let mid = (lo + hi + 1u) / 2u;
+        if (cams[mid].offset <= px) {
+            lo = mid;
         } else {
-            let index = ~k.x;
-            if (params.first_chunk == 1u) {
-                out_depth[p] = bitcast<f32>(~k.y);
-            }
-            if (index >= params.base_index && index - params.base_index < params.num_points) {
-                out_attr[p] = points[index - params.base_index].w;
+            hi = mid - 1u;
+        }
+    }
+    return lo;
+}
+
+@compute @workgroup_size(64)
+fn resolve(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let start = wid.x * 64u * RESOLVE_PPI;
+    let b = band_of(start);
+    let c = cams[b];
+    var holes_here = 0u;
+    for (var r = 0u; r < RESOLVE_PPI; r++) {
+        let local = start - c.offset + r * 64u + lid;
+        if (local < c.width * c.rows) {
+            let p = c.offset + local;
+            let k = zread[p];
+            if (k.x == 0u && k.y == 0u) {
+                holes_here++;
+                if (params.first_chunk == 1u) {
+                    out_depth[p] = 0.0;
+                    out_attr[p] = 0u;
+                }
+            } else {
+                let index = ~k.x;
+                if (params.first_chunk == 1u) {
+                    out_depth[p] = bitcast<f32>(~k.y);
+                }
+                if (index >= params.base_index && index - params.base_index < params.num_points) {
+                    out_attr[p] = points[index - params.base_index].w;
+                }
             }
         }
     }
-    if (params.first_chunk == 1u && hole == 1u) {
-        atomicAdd(&wg_holes, 1u);
+    if (params.first_chunk == 1u && holes_here > 0u) {
+        atomicAdd(&wg_holes, holes_here);
     }
     workgroupBarrier();
     if (lid == 0u && params.first_chunk == 1u) {
         let n = atomicLoad(&wg_holes);
         if (n > 0u) {
-            atomicAdd(&holes[wid.y], n);
+            atomicAdd(&holes[b], n);
         }
     }
 }

@@ -92,7 +92,11 @@ impl Camera {
             bail!("{what}: image size {}x{} is empty", self.width, self.height);
         }
         if self.width > 16384 || self.height > 16384 {
-            bail!("{what}: image size {}x{} exceeds 16384", self.width, self.height);
+            bail!(
+                "{what}: image size {}x{} exceeds 16384",
+                self.width,
+                self.height
+            );
         }
         for (n, v) in [("fx", self.fx), ("fy", self.fy)] {
             if !(v.is_finite() && v > 0.0) {
@@ -110,7 +114,11 @@ impl Camera {
         }
         let dm: DMat4 = self.world_from_camera.as_dmat4();
         let bottom = dm.row(3);
-        if (bottom - glam::DVec4::new(0.0, 0.0, 0.0, 1.0)).abs().max_element() > 1e-6 {
+        if (bottom - glam::DVec4::new(0.0, 0.0, 0.0, 1.0))
+            .abs()
+            .max_element()
+            > 1e-6
+        {
             bail!("{what}: world_from_camera's last row must be 0 0 0 1");
         }
         let det = dm.determinant();
@@ -239,11 +247,22 @@ impl SceneFrame {
     pub fn new(centre: Vec3, v0_position: Vec3) -> Self {
         let mut z = v0_position - centre;
         z.y = 0.0;
-        let z = if z.length() < 1e-6 { Vec3::Z } else { z.normalize() };
+        let z = if z.length() < 1e-6 {
+            Vec3::Z
+        } else {
+            z.normalize()
+        };
         let y = Vec3::Y;
         let x = y.cross(z);
-        let m = Mat4::from_cols(x.extend(0.0), y.extend(0.0), z.extend(0.0), centre.extend(1.0));
-        Self { world_from_scene: m }
+        let m = Mat4::from_cols(
+            x.extend(0.0),
+            y.extend(0.0),
+            z.extend(0.0),
+            centre.extend(1.0),
+        );
+        Self {
+            world_from_scene: m,
+        }
     }
 
     /// Camera centre of action `k` (0-based: c1 = 0) in world coordinates.

@@ -69,7 +69,11 @@ impl PointCloud {
         for q in packed {
             let (rgb, l) = unpack_attr(q[3]);
             c.push(
-                [f32::from_bits(q[0]), f32::from_bits(q[1]), f32::from_bits(q[2])],
+                [
+                    f32::from_bits(q[0]),
+                    f32::from_bits(q[1]),
+                    f32::from_bits(q[2]),
+                ],
                 rgb,
                 l,
             );
@@ -107,7 +111,10 @@ impl PointCloud {
         let first = *pts.first()?;
         let far = |from: Vec3| {
             *pts.iter()
-                .max_by(|a, b| a.distance_squared(from).total_cmp(&b.distance_squared(from)))
+                .max_by(|a, b| {
+                    a.distance_squared(from)
+                        .total_cmp(&b.distance_squared(from))
+                })
                 .unwrap()
         };
         let a = far(first);

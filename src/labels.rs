@@ -5,8 +5,18 @@ pub const NUM_CLASSES: usize = 11;
 
 /// Class names indexed by label id (0 = empty / unknown).
 pub const NAMES: [&str; NUM_CLASSES + 1] = [
-    "empty", "ceiling", "floor", "wall", "window", "chair", "bed", "sofa", "table", "tvs",
-    "furniture", "objects",
+    "empty",
+    "ceiling",
+    "floor",
+    "wall",
+    "window",
+    "chair",
+    "bed",
+    "sofa",
+    "table",
+    "tvs",
+    "furniture",
+    "objects",
 ];
 
 /// Preview colors (sRGB) per label id, for colorized label images that are never read back.

@@ -10,6 +10,9 @@
 //! - [`labels`]: the 11 semantic classes of SPEC.md.
 //! - [`scene`]: scenes with known ground truth (analytic box rooms and their ray caster).
 
+// `!(a > b)` is used on purpose: it is true for NaN, which must be refused.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod camera;
 pub mod cloud;
 pub mod formats;

@@ -26,47 +26,87 @@ fn gpu_matches_cpu_and_round_trips() {
     }
     let rgb = gt.rgb_image();
     let label = gt.label_image();
-    let inp = RgbdInput { depth: &depth, rgb: Some(&rgb), label: Some(&label), mask: None };
+    let inp = RgbdInput {
+        depth: &depth,
+        rgb: Some(&rgb),
+        label: Some(&label),
+        mask: None,
+    };
     let g = backproject(ctx(), &inp, &cam).unwrap();
     let c = backproject_cpu(&inp, &cam).unwrap();
     assert_eq!(g.len(), c.len());
-    let valid = depth.data.iter().filter(|d| d.is_finite() && **d > 0.0).count();
+    let valid = depth
+        .data
+        .iter()
+        .filter(|d| d.is_finite() && **d > 0.0)
+        .count();
     assert_eq!(g.len(), valid);
     assert_eq!(g.colors, c.colors);
     assert_eq!(g.labels, c.labels);
     for (a, b) in g.positions.iter().zip(&c.positions) {
         for k in 0..3 {
-            assert!((a[k] - b[k]).abs() <= 1e-5 * (1.0 + b[k].abs()), "{a:?} vs {b:?}");
+            assert!(
+                (a[k] - b[k]).abs() <= 1e-5 * (1.0 + b[k].abs()),
+                "{a:?} vs {b:?}"
+            );
         }
     }
     // Round trip: every valid pixel comes back with its depth, color and label.
-    let maps = splat_cloud(ctx(), &g, &[cam], &Footprint::Square(1)).unwrap().remove(0);
+    let maps = splat_cloud(ctx(), &g, &[cam], &Footprint::Square(1))
+        .unwrap()
+        .remove(0);
     let mut same = 0;
     for i in 0..depth.data.len() {
         let d = depth.data[i];
         if d.is_finite() && d > 0.0 {
-            if (maps.depth[i] - d).abs() < 1e-3 && maps.rgb[i] == rgb.data[i] && maps.label[i] == label.data[i] {
+            if (maps.depth[i] - d).abs() < 1e-3
+                && maps.rgb[i] == rgb.data[i]
+                && maps.label[i] == label.data[i]
+            {
                 same += 1;
             }
         } else {
             assert!(maps.is_hole(i), "pixel {i} had no depth but got a point");
         }
     }
-    assert!(same as f64 >= 0.999 * valid as f64, "{same} of {valid} pixels round-trip");
+    assert!(
+        same as f64 >= 0.999 * valid as f64,
+        "{same} of {valid} pixels round-trip"
+    );
 }
 
 #[test]
 fn mask_selects_pixels_in_order() {
     let cam = small_camera(glam::Vec3::new(0.0, 0.0, -1.0), 40, 30);
     let n = cam.pixels();
-    let depth = DepthImage { width: 40, height: 30, data: (0..n).map(|i| 1.0 + i as f32 * 1e-3).collect() };
-    let rgb = RgbImage { width: 40, height: 30, data: (0..n).map(|i| [i as u8, 0, 0]).collect() };
-    let label = LabelImage { width: 40, height: 30, data: (0..n).map(|i| (i % 12) as u8).collect() };
+    let depth = DepthImage {
+        width: 40,
+        height: 30,
+        data: (0..n).map(|i| 1.0 + i as f32 * 1e-3).collect(),
+    };
+    let rgb = RgbImage {
+        width: 40,
+        height: 30,
+        data: (0..n).map(|i| [i as u8, 0, 0]).collect(),
+    };
+    let label = LabelImage {
+        width: 40,
+        height: 30,
+        data: (0..n).map(|i| (i % 12) as u8).collect(),
+    };
     let mask: Vec<u8> = (0..n).map(|i| (i % 7 == 0) as u8).collect();
-    let inp = RgbdInput { depth: &depth, rgb: Some(&rgb), label: Some(&label), mask: Some(&mask) };
+    let inp = RgbdInput {
+        depth: &depth,
+        rgb: Some(&rgb),
+        label: Some(&label),
+        mask: Some(&mask),
+    };
     let g = backproject(ctx(), &inp, &cam).unwrap();
     assert_eq!(g.len(), n.div_ceil(7));
-    let want: Vec<u8> = (0..n).filter(|i| i % 7 == 0).map(|i| (i % 12) as u8).collect();
+    let want: Vec<u8> = (0..n)
+        .filter(|i| i % 7 == 0)
+        .map(|i| (i % 12) as u8)
+        .collect();
     assert_eq!(g.labels, want);
     assert_eq!(backproject_cpu(&inp, &cam).unwrap().labels, want);
 }
@@ -74,9 +114,22 @@ fn mask_selects_pixels_in_order() {
 #[test]
 fn mismatched_sizes_are_refused() {
     let cam = demo_input_camera();
-    let depth = DepthImage { width: 640, height: 480, data: vec![1.0; 640 * 480] };
-    let rgb = RgbImage { width: 320, height: 240, data: vec![[0; 3]; 320 * 240] };
-    let inp = RgbdInput { depth: &depth, rgb: Some(&rgb), label: None, mask: None };
+    let depth = DepthImage {
+        width: 640,
+        height: 480,
+        data: vec![1.0; 640 * 480],
+    };
+    let rgb = RgbImage {
+        width: 320,
+        height: 240,
+        data: vec![[0; 3]; 320 * 240],
+    };
+    let inp = RgbdInput {
+        depth: &depth,
+        rgb: Some(&rgb),
+        label: None,
+        mask: None,
+    };
     let e = format!("{:#}", backproject(ctx(), &inp, &cam).unwrap_err());
     assert!(e.contains("RGB image is 320x240"), "{e}");
 }

@@ -11,7 +11,10 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn cssc(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_cssc")).args(args).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_cssc"))
+        .args(args)
+        .output()
+        .unwrap();
     (
         out.status.success(),
         String::from_utf8_lossy(&out.stdout).into_owned(),
@@ -49,7 +52,12 @@ fn reference_zbuffer(cloud: &PointCloud, cam: &Camera) -> Vec<Option<(f64, [u8; 
 fn scene_input(dir: &Path) -> (PathBuf, PathBuf, PathBuf, PathBuf) {
     let cam = demo_input_camera();
     let m = BoxScene::demo_room().render(&cam, 6.0);
-    let paths = (dir.join("rgb.png"), dir.join("depth.png"), dir.join("label.png"), dir.join("cam.json"));
+    let paths = (
+        dir.join("rgb.png"),
+        dir.join("depth.png"),
+        dir.join("label.png"),
+        dir.join("cam.json"),
+    );
     png::write_rgb(&paths.0, &m.rgb_image()).unwrap();
     png::write_depth(&paths.1, &m.depth_image()).unwrap();
     png::write_label(&paths.2, &m.label_image()).unwrap();
@@ -65,40 +73,73 @@ fn splat_point_size_1_matches_independent_zbuffer() {
     // Add a dense surface so many pixels hold competing points.
     for k in 0..200_000 {
         let (x, y) = ((k % 500) as f32 * 0.01 - 2.5, (k / 500) as f32 * 0.01 - 2.0);
-        cloud.push([x, y, 3.0 + 0.3 * (x * 2.0).sin()], [(k % 256) as u8, 7, 9], (k % 12) as u8);
+        cloud.push(
+            [x, y, 3.0 + 0.3 * (x * 2.0).sin()],
+            [(k % 256) as u8, 7, 9],
+            (k % 12) as u8,
+        );
     }
     let cam = small_camera(glam::Vec3::new(0.4, -0.3, -0.5), 320, 240);
-    let (bin, asc, camf) = (dir.path().join("c.ply"), dir.path().join("a.ply"), dir.path().join("cam.json"));
+    let (bin, asc, camf) = (
+        dir.path().join("c.ply"),
+        dir.path().join("a.ply"),
+        dir.path().join("cam.json"),
+    );
     ply::write(&bin, &cloud).unwrap();
     ply::write_ascii(&asc, &cloud).unwrap();
     cam.save(&camf).unwrap();
     let (ob, oa) = (dir.path().join("ob"), dir.path().join("oa"));
     for (p, o) in [(&bin, &ob), (&asc, &oa)] {
-        let (ok, _, err) = cssc(&["splat", s(p), "--camera", s(&camf), "-o", s(o), "--point-size", "1"]);
+        let (ok, _, err) = cssc(&[
+            "splat",
+            s(p),
+            "--camera",
+            s(&camf),
+            "-o",
+            s(o),
+            "--point-size",
+            "1",
+        ]);
         assert!(ok, "{err}");
     }
     for f in ["rgb.png", "depth.png", "label.png", "hole.png"] {
-        assert_eq!(std::fs::read(ob.join(f)).unwrap(), std::fs::read(oa.join(f)).unwrap(), "{f} differs");
+        assert_eq!(
+            std::fs::read(ob.join(f)).unwrap(),
+            std::fs::read(oa.join(f)).unwrap(),
+            "{f} differs"
+        );
     }
     let rgb = png::read_rgb(&ob.join("rgb.png")).unwrap();
     let depth = png::read_depth(&ob.join("depth.png"), 1000.0).unwrap();
     let label = png::read_label(&ob.join("label.png")).unwrap();
-    let hole = image::open(ob.join("hole.png")).unwrap().to_luma8().into_raw();
+    let hole = image::open(ob.join("hole.png"))
+        .unwrap()
+        .to_luma8()
+        .into_raw();
     let reference = reference_zbuffer(&cloud, &cam);
     let mut agree = 0;
     for (k, r) in reference.iter().enumerate() {
         let ok = match r {
             None => depth.data[k] == 0.0 && hole[k] == 255,
             Some((z, c, l)) => {
-                (depth.data[k] as f64 - z).abs() <= 0.001 + 1e-9 && rgb.data[k] == *c && label.data[k] == *l && hole[k] == 0
+                (depth.data[k] as f64 - z).abs() <= 0.001 + 1e-9
+                    && rgb.data[k] == *c
+                    && label.data[k] == *l
+                    && hole[k] == 0
             }
         };
         agree += ok as usize;
     }
     let frac = agree as f64 / reference.len() as f64;
     let filled = reference.iter().filter(|r| r.is_some()).count();
-    assert!(filled > reference.len() / 2, "the test must exercise the z-buffer");
-    eprintln!("independent z-buffer agreement: {:.4}% ({filled} covered)", frac * 100.0);
+    assert!(
+        filled > reference.len() / 2,
+        "the test must exercise the z-buffer"
+    );
+    eprintln!(
+        "independent z-buffer agreement: {:.4}% ({filled} covered)",
+        frac * 100.0
+    );
     assert!(frac >= 0.995, "only {:.3}% of pixels agree", frac * 100.0);
 }
 
@@ -108,18 +149,46 @@ fn backproject_then_splat_reproduces_depth() {
     let (rgb, depth, label, camf) = scene_input(dir.path());
     let ply_path = dir.path().join("p0.ply");
     let (ok, _, err) = cssc(&[
-        "backproject", "--rgb", s(&rgb), "--depth", s(&depth), "--label", s(&label), "--camera", s(&camf), "-o", s(&ply_path),
+        "backproject",
+        "--rgb",
+        s(&rgb),
+        "--depth",
+        s(&depth),
+        "--label",
+        s(&label),
+        "--camera",
+        s(&camf),
+        "-o",
+        s(&ply_path),
     ]);
     assert!(ok, "{err}");
     let cloud = ply::read(&ply_path).unwrap();
     let d0 = png::read_depth(&depth, 1000.0).unwrap();
     assert_eq!(cloud.len(), d0.data.iter().filter(|&&d| d > 0.0).count());
     let out = dir.path().join("splat");
-    let (ok, _, err) = cssc(&["splat", s(&ply_path), "--camera", s(&camf), "-o", s(&out), "--point-size", "1"]);
+    let (ok, _, err) = cssc(&[
+        "splat",
+        s(&ply_path),
+        "--camera",
+        s(&camf),
+        "-o",
+        s(&out),
+        "--point-size",
+        "1",
+    ]);
     assert!(ok, "{err}");
     let d1 = png::read_depth(&out.join("depth.png"), 1000.0).unwrap();
-    let same = d0.data.iter().zip(&d1.data).filter(|(a, b)| (*a - *b).abs() <= 0.0011).count();
-    assert!(same as f64 >= 0.999 * d0.data.len() as f64, "{same} of {} depths reproduced", d0.data.len());
+    let same = d0
+        .data
+        .iter()
+        .zip(&d1.data)
+        .filter(|(a, b)| (*a - *b).abs() <= 0.0011)
+        .count();
+    assert!(
+        same as f64 >= 0.999 * d0.data.len() as f64,
+        "{same} of {} depths reproduced",
+        d0.data.len()
+    );
     let l0 = png::read_label(&label).unwrap();
     let l1 = png::read_label(&out.join("label.png")).unwrap();
     let same = l0.data.iter().zip(&l1.data).filter(|(a, b)| a == b).count();
@@ -137,7 +206,10 @@ fn refuses(args: &[&str], needle: &str, out: &Path) {
     assert!(!ok, "{args:?} should fail");
     let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
     assert_eq!(lines.len(), 1, "one-line error expected, got: {err}");
-    assert!(lines[0].starts_with("error: ") && lines[0].contains(needle), "{args:?}: {err}");
+    assert!(
+        lines[0].starts_with("error: ") && lines[0].contains(needle),
+        "{args:?}: {err}"
+    );
     assert!(!err.contains("panicked"), "{err}");
     assert!(!out.exists(), "{} was written", out.display());
 }
@@ -162,19 +234,50 @@ fn bad_input_is_refused_cleanly() {
     let badjson = d.join("bad.json");
     std::fs::write(&badjson, "{\"width\": 640,").unwrap();
     let zero_f = d.join("zero_f.json");
-    std::fs::write(&zero_f, std::fs::read_to_string(&camf).unwrap().replace("\"fx\": 518.8579", "\"fx\": 0.0")).unwrap();
+    std::fs::write(
+        &zero_f,
+        std::fs::read_to_string(&camf)
+            .unwrap()
+            .replace("\"fx\": 518.8579", "\"fx\": 0.0"),
+    )
+    .unwrap();
     let neg_f = d.join("neg_f.json");
-    std::fs::write(&neg_f, std::fs::read_to_string(&camf).unwrap().replace("\"fy\": 518.8579", "\"fy\": -5.0")).unwrap();
+    std::fs::write(
+        &neg_f,
+        std::fs::read_to_string(&camf)
+            .unwrap()
+            .replace("\"fy\": 518.8579", "\"fy\": -5.0"),
+    )
+    .unwrap();
     let small_rgb = d.join("small.png");
-    png::write_rgb(&small_rgb, &png::RgbImage { width: 4, height: 4, data: vec![[0; 3]; 16] }).unwrap();
+    png::write_rgb(
+        &small_rgb,
+        &png::RgbImage {
+            width: 4,
+            height: 4,
+            data: vec![[0; 3]; 16],
+        },
+    )
+    .unwrap();
     let trunc_png = d.join("trunc.png");
     let b = std::fs::read(&depth).unwrap();
     std::fs::write(&trunc_png, &b[..b.len() / 3]).unwrap();
     let out = d.join("out");
     let outply = d.join("out.ply");
 
-    let sp = |p: &Path, c: &Path| vec!["splat".to_string(), s(p).into(), "--camera".into(), s(c).into(), "-o".into(), s(&out).into()];
-    let run = |v: Vec<String>, needle: &str, o: &Path| refuses(&v.iter().map(|x| x.as_str()).collect::<Vec<_>>(), needle, o);
+    let sp = |p: &Path, c: &Path| {
+        vec![
+            "splat".to_string(),
+            s(p).into(),
+            "--camera".into(),
+            s(c).into(),
+            "-o".into(),
+            s(&out).into(),
+        ]
+    };
+    let run = |v: Vec<String>, needle: &str, o: &Path| {
+        refuses(&v.iter().map(|x| x.as_str()).collect::<Vec<_>>(), needle, o)
+    };
     run(sp(&trunc, &camf), "trunc.ply", &out);
     run(sp(&nan, &camf), "non-finite", &out);
     run(sp(&garbage, &camf), "garbage.ply", &out);
@@ -183,13 +286,30 @@ fn bad_input_is_refused_cleanly() {
     run(sp(&good, &zero_f), "focal length fx", &out);
     run(sp(&good, &neg_f), "focal length fy", &out);
     let bp = |rgb: &Path, depth: &Path| {
-        vec!["backproject".to_string(), "--rgb".into(), s(rgb).into(), "--depth".into(), s(depth).into(), "--label".into(), s(&label).into(), "--camera".into(), s(&camf).into(), "-o".into(), s(&outply).into()]
+        vec![
+            "backproject".to_string(),
+            "--rgb".into(),
+            s(rgb).into(),
+            "--depth".into(),
+            s(depth).into(),
+            "--label".into(),
+            s(&label).into(),
+            "--camera".into(),
+            s(&camf).into(),
+            "-o".into(),
+            s(&outply).into(),
+        ]
     };
     run(bp(&small_rgb, &depth), "RGB image is 4x4", &outply);
     run(bp(&rgb, &trunc_png), "trunc.png", &outply);
     run(bp(&rgb, &label), "16-bit", &outply);
     // A good run afterwards still works and writes its output.
-    let (ok, _, err) = cssc(&bp(&rgb, &depth).iter().map(|x| x.as_str()).collect::<Vec<_>>());
+    let (ok, _, err) = cssc(
+        &bp(&rgb, &depth)
+            .iter()
+            .map(|x| x.as_str())
+            .collect::<Vec<_>>(),
+    );
     assert!(ok, "{err}");
     assert!(outply.exists());
 }
@@ -198,7 +318,12 @@ fn bad_input_is_refused_cleanly() {
 fn info_reports_the_adapter() {
     let (ok, out, err) = cssc(&["info"]);
     assert!(ok, "{err}");
-    assert!(out.contains("adapter:") && out.contains("backend: Vulkan") && out.contains("max_storage_buffer_binding_size"), "{out}");
+    assert!(
+        out.contains("adapter:")
+            && out.contains("backend: Vulkan")
+            && out.contains("max_storage_buffer_binding_size"),
+        "{out}"
+    );
     let (ok, out, _) = cssc(&["info", "--json"]);
     assert!(ok);
     let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();

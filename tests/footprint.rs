@@ -25,14 +25,24 @@ fn measure(intr: Intrinsics, fp: Footprint) -> Stats {
     let depth = input.depth_image();
     let rgb = input.rgb_image();
     let label = input.label_image();
-    let inp = RgbdInput { depth: &depth, rgb: Some(&rgb), label: Some(&label), mask: None };
+    let inp = RgbdInput {
+        depth: &depth,
+        rgb: Some(&rgb),
+        label: Some(&label),
+        mask: None,
+    };
     let p0 = backproject(ctx, &inp, &v0).unwrap();
     let (centre, _) = p0.bounding_sphere().unwrap();
     let frame = SceneFrame::new(centre, v0.position());
     let cams = frame.action_cameras(intr);
     let maps = splat_cloud(ctx, &p0, &cams, &fp).unwrap();
     let v0_from_world = v0.camera_from_world();
-    let mut s = Stats { captured: 0, captured_holes: 0, occluded: 0, occluded_holes: 0 };
+    let mut s = Stats {
+        captured: 0,
+        captured_holes: 0,
+        occluded: 0,
+        occluded_holes: 0,
+    };
     for (cam, m) in cams.iter().zip(&maps) {
         let gt = scene.render(cam, 20.0);
         let rot = glam::Mat3::from_mat4(cam.world_from_camera);
@@ -42,13 +52,21 @@ fn measure(intr: Intrinsics, fp: Footprint) -> Stats {
                 if gt.depth[k] == 0.0 {
                     continue;
                 }
-                let d = Vec3::new((i as f32 + 0.5 - cam.cx) / cam.fx, (j as f32 + 0.5 - cam.cy) / cam.fy, 1.0);
+                let d = Vec3::new(
+                    (i as f32 + 0.5 - cam.cx) / cam.fx,
+                    (j as f32 + 0.5 - cam.cy) / cam.fy,
+                    1.0,
+                );
                 let q = cam.position() + rot * d * gt.depth[k];
                 // Where q falls in the input view, with a 2-pixel margin and within its range.
                 let qc = v0_from_world.transform_point3(q);
                 let u = v0.fx * qc.x / qc.z + v0.cx;
                 let v = v0.fy * qc.y / qc.z + v0.cy;
-                let inside = qc.z > 0.1 && u > 2.0 && v > 2.0 && u < v0.width as f32 - 2.0 && v < v0.height as f32 - 2.0;
+                let inside = qc.z > 0.1
+                    && u > 2.0
+                    && v > 2.0
+                    && u < v0.width as f32 - 2.0
+                    && v < v0.height as f32 - 2.0;
                 if !inside || qc.z > 5.8 {
                     continue;
                 }
@@ -82,11 +100,26 @@ fn default_footprint_closes_surfaces_and_keeps_occlusion_holes() {
     let full = Intrinsics::default_input();
     for intr in [action_intrinsics(224), full] {
         let s = measure(intr, Footprint::default());
-        assert!(s.captured > 100_000 && s.occluded > 5_000, "the scene must test both cases");
+        assert!(
+            s.captured > 100_000 && s.occluded > 5_000,
+            "the scene must test both cases"
+        );
         let pin = s.captured_holes as f64 / s.captured as f64;
         let kept = s.occluded_holes as f64 / s.occluded as f64;
-        assert!(pin < 0.005, "{}x{}: {:.3}% of captured surface pixels are holes", intr.width, intr.height, pin * 100.0);
-        assert!(kept > 0.9, "{}x{}: only {:.1}% of occluded pixels stay holes", intr.width, intr.height, kept * 100.0);
+        assert!(
+            pin < 0.005,
+            "{}x{}: {:.3}% of captured surface pixels are holes",
+            intr.width,
+            intr.height,
+            pin * 100.0
+        );
+        assert!(
+            kept > 0.9,
+            "{}x{}: only {:.1}% of occluded pixels stay holes",
+            intr.width,
+            intr.height,
+            kept * 100.0
+        );
     }
     // One pixel per point leaves pin-holes at 640x480: the footprint is what closes them.
     let one = measure(full, Footprint::Square(1));

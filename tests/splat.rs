@@ -15,7 +15,12 @@ fn ctx() -> &'static GpuContext {
 }
 
 fn footprints() -> Vec<Footprint> {
-    vec![Footprint::Square(1), Footprint::Square(3), Footprint::Square(4), Footprint::default()]
+    vec![
+        Footprint::Square(1),
+        Footprint::Square(3),
+        Footprint::Square(4),
+        Footprint::default(),
+    ]
 }
 
 #[test]
@@ -34,7 +39,10 @@ fn gpu_matches_cpu_on_random_clouds() {
             let a = agreement(g, c);
             // Exact up to float rounding of the projection at pixel borders.
             assert!(a >= 0.999, "{fp:?} camera {k}: agreement {a}");
-            assert!(g.hole_count() < g.depth.len() as u64, "camera {k} got no points");
+            assert!(
+                g.hole_count() < g.depth.len() as u64,
+                "camera {k} got no points"
+            );
         }
     }
 }
@@ -45,7 +53,13 @@ fn adversarial_points() {
     let mut c = PointCloud::with_capacity(64);
     let (f, cx, cy) = (cam.fx, cam.cx, cam.cy);
     // Exactly on pixel borders u = 100, v = 50 (x = (u - cx) z / f with z = 2 a power of two).
-    for (u, v) in [(100.0f32, 50.0f32), (101.0, 50.0), (320.0, 240.0), (0.0, 0.0), (639.0, 479.0)] {
+    for (u, v) in [
+        (100.0f32, 50.0f32),
+        (101.0, 50.0),
+        (320.0, 240.0),
+        (0.0, 0.0),
+        (639.0, 479.0),
+    ] {
         let z = 2.0;
         c.push([(u - cx) * z / f, (v - cy) * z / f, z], [1, 2, 3], 1);
     }
@@ -56,14 +70,21 @@ fn adversarial_points() {
     c.push([0.0, 0.0, -1.0], [30, 30, 30], 4);
     c.push([0.0, 0.0, 0.0], [30, 30, 30], 4);
     // Non-finite coordinates.
-    for p in [[f32::NAN, 0.0, 1.0], [0.0, f32::INFINITY, 1.0], [0.0, 0.0, f32::NEG_INFINITY], [0.0, 0.0, f32::NAN]] {
+    for p in [
+        [f32::NAN, 0.0, 1.0],
+        [0.0, f32::INFINITY, 1.0],
+        [0.0, 0.0, f32::NEG_INFINITY],
+        [0.0, 0.0, f32::NAN],
+    ] {
         c.push(p, [40, 40, 40], 5);
     }
     // Far outside the image and huge.
     c.push([1e30, 1e30, 1.0], [50, 50, 50], 6);
     c.push([-1e6, 0.0, 1e-30], [50, 50, 50], 6);
     for fp in footprints() {
-        let gpu = splat::splat_cloud(ctx(), &c, &[cam], &fp).unwrap().remove(0);
+        let gpu = splat::splat_cloud(ctx(), &c, &[cam], &fp)
+            .unwrap()
+            .remove(0);
         let cpu = splat_cpu::splat(&c, &[cam], &fp).remove(0);
         // Border points may round to either neighbour; everything else is exact.
         let a = agreement(&gpu, &cpu);
@@ -74,25 +95,36 @@ fn adversarial_points() {
         if fp == Footprint::Square(1) {
             // (320,240) holds the z=2 border point, which is nearer than the z=3 tie pair.
             assert_eq!(gpu.depth[centre], 2.0);
-            assert_eq!(gpu.hole_count(), 640 * 480 - 5, "only the five border points land");
+            assert_eq!(
+                gpu.hole_count(),
+                640 * 480 - 5,
+                "only the five border points land"
+            );
         }
     }
     // The tie pair alone: lower index wins.
     let mut t = PointCloud::with_capacity(2);
     t.push([0.0, 0.0, 3.0], [10, 10, 10], 2);
     t.push([0.0, 0.0, 3.0], [20, 20, 20], 3);
-    let g = splat::splat_cloud(ctx(), &t, &[cam], &Footprint::Square(1)).unwrap().remove(0);
+    let g = splat::splat_cloud(ctx(), &t, &[cam], &Footprint::Square(1))
+        .unwrap()
+        .remove(0);
     assert_eq!(g.label[240 * 640 + 320], 2);
     t.positions.swap(0, 1);
     t.colors.swap(0, 1);
     t.labels.swap(0, 1);
-    let g = splat::splat_cloud(ctx(), &t, &[cam], &Footprint::Square(1)).unwrap().remove(0);
+    let g = splat::splat_cloud(ctx(), &t, &[cam], &Footprint::Square(1))
+        .unwrap()
+        .remove(0);
     assert_eq!(g.label[240 * 640 + 320], 3);
 }
 
 #[test]
 fn empty_cloud_is_all_holes() {
-    let cams = vec![origin_camera(), small_camera(Vec3::new(0.0, 0.0, -1.0), 31, 17)];
+    let cams = vec![
+        origin_camera(),
+        small_camera(Vec3::new(0.0, 0.0, -1.0), 31, 17),
+    ];
     for fp in footprints() {
         let g = GpuCloud::upload(ctx(), &PointCloud::default()).unwrap();
         let r = splat::splat(ctx(), &g, &cams, &fp).unwrap();
@@ -106,7 +138,10 @@ fn empty_cloud_is_all_holes() {
 fn chunked_and_banded_splats_are_identical() {
     let mut rng = Rng(99);
     let cloud = random_cloud(&mut rng, 20_000);
-    let cams = vec![origin_camera(), small_camera(Vec3::new(1.0, 0.5, -1.0), 160, 120)];
+    let cams = vec![
+        origin_camera(),
+        small_camera(Vec3::new(1.0, 0.5, -1.0), 160, 120),
+    ];
     for fp in [Footprint::Square(1), Footprint::default()] {
         let whole = GpuCloud::upload(ctx(), &cloud).unwrap();
         let reference = splat::splat(ctx(), &whole, &cams, &fp).unwrap();
@@ -116,7 +151,10 @@ fn chunked_and_banded_splats_are_identical() {
         assert_eq!(chunked.num_chunks(), 7);
         let r = splat::splat_with_limit(ctx(), &chunked, &cams, &fp, 50_000).unwrap();
         assert_eq!(r.read_maps(ctx()).unwrap(), ref_maps, "{fp:?}");
-        assert_eq!(r.hole_counts(ctx()).unwrap(), reference.hole_counts(ctx()).unwrap());
+        assert_eq!(
+            r.hole_counts(ctx()).unwrap(),
+            reference.hole_counts(ctx()).unwrap()
+        );
     }
 }
 

@@ -41,7 +41,10 @@ pub fn splat(a: SplatArgs) -> Result<()> {
             if !(a.cell.is_finite() && a.cell > 0.0) {
                 bail!("--cell must be a positive length in meters");
             }
-            splat::Footprint::Adaptive(splat::Adaptive { cell: a.cell, ..Default::default() })
+            splat::Footprint::Adaptive(splat::Adaptive {
+                cell: a.cell,
+                ..Default::default()
+            })
         }
     };
     let t = Instant::now();
@@ -119,9 +122,16 @@ pub fn backproject(a: BackprojectArgs) -> Result<()> {
     };
     let ms = t.elapsed().as_secs_f64() * 1e3;
     if cloud.is_empty() {
-        bail!("{}: no pixel has a valid depth; nothing to write", a.depth.display());
+        bail!(
+            "{}: no pixel has a valid depth; nothing to write",
+            a.depth.display()
+        );
     }
     ply::write(&a.out, &cloud)?;
-    println!("back-projected {} points to {} in {ms:.1} ms", cloud.len(), a.out.display());
+    println!(
+        "back-projected {} points to {} in {ms:.1} ms",
+        cloud.len(),
+        a.out.display()
+    );
     Ok(())
 }

@@ -6,7 +6,11 @@ mod info;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "cssc", version, about = "Point cloud scene completion with joint color and semantic estimation from a single RGB-D image")]
+#[command(
+    name = "cssc",
+    version,
+    about = "Point cloud scene completion with joint color and semantic estimation from a single RGB-D image"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

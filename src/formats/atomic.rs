@@ -34,5 +34,6 @@ pub fn write(path: &Path, bytes: &[u8]) -> Result<()> {
 
 /// Create the output directory `dir` (and parents), with a one-line error.
 pub fn ensure_dir(dir: &Path) -> Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create directory", dir.display()))
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("{}: cannot create directory", dir.display()))
 }

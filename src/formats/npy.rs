@@ -12,7 +12,11 @@ pub struct Array {
 
 impl Array {
     pub fn new(shape: Vec<usize>, data: Vec<f32>) -> Self {
-        assert_eq!(shape.iter().product::<usize>(), data.len(), "shape does not match data");
+        assert_eq!(
+            shape.iter().product::<usize>(),
+            data.len(),
+            "shape does not match data"
+        );
         Self { shape, data }
     }
 }
@@ -21,7 +25,11 @@ impl Array {
 pub fn write(path: &Path, shape: &[usize], data: &[f32]) -> Result<()> {
     let n: usize = shape.iter().product();
     if n != data.len() {
-        bail!("{}: shape {shape:?} does not match {} values", path.display(), data.len());
+        bail!(
+            "{}: shape {shape:?} does not match {} values",
+            path.display(),
+            data.len()
+        );
     }
     let shape64: Vec<u64> = shape.iter().map(|&s| s as u64).collect();
     super::atomic::write_with(path, |w| {
@@ -41,20 +49,29 @@ pub fn write(path: &Path, shape: &[usize], data: &[f32]) -> Result<()> {
 pub fn read(path: &Path) -> Result<Array> {
     let what = path.display();
     let bytes = std::fs::read(path).with_context(|| format!("{what}: cannot read"))?;
-    let npy = npyz::NpyFile::new(&bytes[..]).with_context(|| format!("{what}: not a valid .npy file"))?;
+    let npy =
+        npyz::NpyFile::new(&bytes[..]).with_context(|| format!("{what}: not a valid .npy file"))?;
     if npy.order() != npyz::Order::C {
         bail!("{what}: Fortran-order arrays are not supported; save in C order");
     }
     let dtype = npy.dtype();
     let ok = matches!(&dtype, npyz::DType::Plain(t) if t.to_string() == "<f4");
     if !ok {
-        bail!("{what}: expected little-endian float32 (<f4), found {}", dtype.descr());
+        bail!(
+            "{what}: expected little-endian float32 (<f4), found {}",
+            dtype.descr()
+        );
     }
     let shape: Vec<usize> = npy.shape().iter().map(|&s| s as usize).collect();
     let n: usize = shape.iter().product();
-    let data: Vec<f32> = npy.into_vec().with_context(|| format!("{what}: truncated or corrupt data"))?;
+    let data: Vec<f32> = npy
+        .into_vec()
+        .with_context(|| format!("{what}: truncated or corrupt data"))?;
     if data.len() != n {
-        bail!("{what}: holds {} values, shape {shape:?} needs {n}", data.len());
+        bail!(
+            "{what}: holds {} values, shape {shape:?} needs {n}",
+            data.len()
+        );
     }
     Ok(Array { shape, data })
 }

@@ -53,7 +53,11 @@ impl Scalar {
         macro_rules! num {
             ($t:ty, $n:expr) => {{
                 let a: [u8; $n] = b[..$n].try_into().unwrap();
-                (if big { <$t>::from_be_bytes(a) } else { <$t>::from_le_bytes(a) }) as f64
+                (if big {
+                    <$t>::from_be_bytes(a)
+                } else {
+                    <$t>::from_le_bytes(a)
+                }) as f64
             }};
         }
         match self {
@@ -170,7 +174,11 @@ fn find(hay: &[u8], needle: &[u8]) -> Option<usize> {
 /// A cursor over the body that yields values in file order.
 enum Body<'a> {
     Ascii(std::str::SplitAsciiWhitespace<'a>),
-    Binary { bytes: &'a [u8], pos: usize, big: bool },
+    Binary {
+        bytes: &'a [u8],
+        pos: usize,
+        big: bool,
+    },
 }
 
 impl Body<'_> {
@@ -209,8 +217,16 @@ pub fn parse(bytes: &[u8]) -> Result<PointCloud> {
                 .map_err(|_| anyhow!("ascii body is not text"))?
                 .split_ascii_whitespace(),
         ),
-        Encoding::BinaryLe => Body::Binary { bytes: body, pos: 0, big: false },
-        Encoding::BinaryBe => Body::Binary { bytes: body, pos: 0, big: true },
+        Encoding::BinaryLe => Body::Binary {
+            bytes: body,
+            pos: 0,
+            big: false,
+        },
+        Encoding::BinaryBe => Body::Binary {
+            bytes: body,
+            pos: 0,
+            big: true,
+        },
     };
     let mut cloud = None;
     for el in &h.elements {
@@ -269,14 +285,17 @@ fn read_vertices(el: &Element, cur: &mut Body) -> Result<PointCloud> {
             let v = match p {
                 Property::Scalar(_, t) => cur.next(*t),
                 Property::List(c, t) => match cur.next(*c) {
-                    Some(n) if n >= 0.0 => {
-                        (0..n as usize).try_for_each(|_| cur.next(*t).map(|_| ())).map(|_| 0.0)
-                    }
+                    Some(n) if n >= 0.0 => (0..n as usize)
+                        .try_for_each(|_| cur.next(*t).map(|_| ()))
+                        .map(|_| 0.0),
                     _ => None,
                 },
             };
             vals[k] = v.ok_or_else(|| {
-                anyhow!("truncated: vertex {i} of {} is incomplete or malformed", el.count)
+                anyhow!(
+                    "truncated: vertex {i} of {} is incomplete or malformed",
+                    el.count
+                )
             })?;
         }
         let p = [vals[ix] as f32, vals[iy] as f32, vals[iz] as f32];
@@ -288,7 +307,11 @@ fn read_vertices(el: &Element, cur: &mut Body) -> Result<PointCloud> {
             for (ch, k) in rgb.iter().enumerate() {
                 let k = k.unwrap();
                 let v = vals[k];
-                let v = if types[k].is_some_and(|t| t.is_float()) { v * 255.0 } else { v };
+                let v = if types[k].is_some_and(|t| t.is_float()) {
+                    v * 255.0
+                } else {
+                    v
+                };
                 c[ch] = v.round().clamp(0.0, 255.0) as u8;
             }
             c
@@ -420,8 +443,10 @@ mod tests {
         let msg = |b: &[u8]| format!("{:#}", parse(b).unwrap_err());
         assert!(msg(&good[..good.len() - 3]).contains("truncated"));
         assert!(msg(b"hello").contains("magic"));
-        assert!(msg(b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n")
-            .contains("x, y, z"));
+        assert!(
+            msg(b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n")
+                .contains("x, y, z")
+        );
         assert!(msg(b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 nan 2\n")
             .contains("non-finite"));
         assert!(msg(b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nproperty uchar label\nend_header\n1 2 3 12\n")

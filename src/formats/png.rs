@@ -39,7 +39,9 @@ fn open(path: &Path) -> Result<DynamicImage> {
     if reader.format() != Some(image::ImageFormat::Png) {
         bail!("{what}: not a PNG file");
     }
-    reader.decode().with_context(|| format!("{what}: corrupt or truncated PNG"))
+    reader
+        .decode()
+        .with_context(|| format!("{what}: corrupt or truncated PNG"))
 }
 
 fn color_name(img: &DynamicImage) -> String {
@@ -51,7 +53,11 @@ pub fn read_rgb(path: &Path) -> Result<RgbImage> {
     let img = open(path)?;
     match &img {
         DynamicImage::ImageRgb8(_) | DynamicImage::ImageRgba8(_) => {}
-        _ => bail!("{}: expected an 8-bit RGB PNG, found {}", path.display(), color_name(&img)),
+        _ => bail!(
+            "{}: expected an 8-bit RGB PNG, found {}",
+            path.display(),
+            color_name(&img)
+        ),
     }
     let rgb = img.to_rgb8();
     Ok(RgbImage {
@@ -77,7 +83,10 @@ pub fn read_depth(path: &Path, units_per_meter: f32) -> Result<DepthImage> {
     Ok(DepthImage {
         width: g.width(),
         height: g.height(),
-        data: g.pixels().map(|p| p.0[0] as f32 / units_per_meter).collect(),
+        data: g
+            .pixels()
+            .map(|p| p.0[0] as f32 / units_per_meter)
+            .collect(),
     })
 }
 
@@ -91,7 +100,11 @@ pub fn read_label(path: &Path) -> Result<LabelImage> {
             color_name(&img)
         );
     };
-    if let Some((i, p)) = g.pixels().enumerate().find(|(_, p)| !labels::is_valid(p.0[0])) {
+    if let Some((i, p)) = g
+        .pixels()
+        .enumerate()
+        .find(|(_, p)| !labels::is_valid(p.0[0]))
+    {
         bail!(
             "{}: label {} at pixel ({}, {}) is not a class id 0..=11",
             path.display(),

@@ -52,6 +52,16 @@ impl GpuContext {
             })
     }
 
+    /// A uniform buffer holding a slice of `T`.
+    pub fn uniform_slice<T: bytemuck::Pod>(&self, label: &str, values: &[T]) -> wgpu::Buffer {
+        self.device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents: bytemuck::cast_slice(values),
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            })
+    }
+
     /// Bind group 0 of `pipeline` with `(binding, buffer)` entries (whole buffers).
     pub fn bind(
         &self,

@@ -11,7 +11,10 @@ use std::sync::{Arc, Mutex};
 /// Every kernel family: (name, WGSL source).
 pub const SHADERS: &[(&str, &str)] = &[
     ("splat", include_str!("../../shaders/splat.wgsl")),
-    ("backproject", include_str!("../../shaders/backproject.wgsl")),
+    (
+        "backproject",
+        include_str!("../../shaders/backproject.wgsl"),
+    ),
 ];
 
 /// Source of a kernel family by name.

@@ -69,7 +69,11 @@ impl GpuContext {
             if let Some(w) = wanted {
                 bail!(
                     "no GPU adapter matches WGPU_ADAPTER_NAME={w:?} (found: {})",
-                    if names.is_empty() { "none".to_string() } else { names.join(", ") }
+                    if names.is_empty() {
+                        "none".to_string()
+                    } else {
+                        names.join(", ")
+                    }
                 );
             }
             bail!(
@@ -112,7 +116,9 @@ impl GpuContext {
 
     /// Largest storage buffer binding in bytes (work above it is split).
     pub fn max_binding(&self) -> u64 {
-        (self.limits.max_storage_buffer_binding_size as u64).min(self.limits.max_buffer_size)
+        self.limits
+            .max_storage_buffer_binding_size
+            .min(self.limits.max_buffer_size)
     }
 
     /// Whether the adapter is a CPU implementation (lavapipe / llvmpipe).

@@ -39,7 +39,11 @@ impl RgbdInput<'_> {
         }
         if let Some(m) = self.mask {
             if m.len() != cam.pixels() {
-                bail!("mask has {} pixels but the camera has {}", m.len(), cam.pixels());
+                bail!(
+                    "mask has {} pixels but the camera has {}",
+                    m.len(),
+                    cam.pixels()
+                );
             }
         }
         Ok(())
@@ -100,11 +104,19 @@ pub fn backproject(ctx: &GpuContext, inp: &RgbdInput, cam: &Camera) -> Result<Po
     inp.validate(cam)?;
     let n = cam.pixels();
     if (n as u64) * 16 > ctx.max_binding() {
-        bail!("a {}x{} image exceeds the device's storage binding limit", cam.width, cam.height);
+        bail!(
+            "a {}x{} image exceeds the device's storage binding limit",
+            cam.width,
+            cam.height
+        );
     }
     let m = cam.world_from_camera;
     let params = Params {
-        m: [m.row(0).to_array(), m.row(1).to_array(), m.row(2).to_array()],
+        m: [
+            m.row(0).to_array(),
+            m.row(1).to_array(),
+            m.row(2).to_array(),
+        ],
         fx: cam.fx,
         fy: cam.fy,
         cx: cam.cx,
@@ -115,7 +127,9 @@ pub fn backproject(ctx: &GpuContext, inp: &RgbdInput, cam: &Camera) -> Result<Po
         _pad: 0,
     };
     let attr: Vec<u32> = (0..n).map(|p| inp.attr(p)).collect();
-    let mask: Vec<u32> = inp.mask.map_or(vec![0; 4], |m| m.iter().map(|&v| v as u32).collect());
+    let mask: Vec<u32> = inp
+        .mask
+        .map_or(vec![0; 4], |m| m.iter().map(|&v| v as u32).collect());
     let u = ctx.uniform("backproject params", &params);
     let depth = ctx.upload("depth", &inp.depth.data);
     let attr = ctx.upload("attr", &attr);
@@ -134,7 +148,14 @@ pub fn backproject(ctx: &GpuContext, inp: &RgbdInput, cam: &Camera) -> Result<Po
             "scan_rows" => ctx.bind(&pipe, &[(0, &u), (4, &counts)]),
             _ => ctx.bind(
                 &pipe,
-                &[(0, &u), (1, &depth), (2, &attr), (3, &mask), (4, &counts), (5, &out)],
+                &[
+                    (0, &u),
+                    (1, &depth),
+                    (2, &attr),
+                    (3, &mask),
+                    (4, &counts),
+                    (5, &out),
+                ],
             ),
         };
         let mut pass = enc.begin_compute_pass(&Default::default());

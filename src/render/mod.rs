@@ -65,6 +65,9 @@ impl ViewMaps {
 
     /// Hole mask: 255 where no point landed.
     pub fn hole_mask(&self) -> Vec<u8> {
-        self.depth.iter().map(|&d| if d == 0.0 { 255 } else { 0 }).collect()
+        self.depth
+            .iter()
+            .map(|&d| if d == 0.0 { 255 } else { 0 })
+            .collect()
     }
 }

@@ -17,8 +17,9 @@
 use super::ViewMaps;
 use crate::camera::Camera;
 use crate::cloud::{unpack_attr, PointCloud};
-use crate::gpu::{buffers::groups, GpuContext};
+use crate::gpu::GpuContext;
 use anyhow::{bail, Result};
+use bytemuck::Zeroable;
 
 /// How much of the image one point covers.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -119,6 +120,13 @@ impl Params {
     }
 }
 
+/// Bands per group: the shader's uniform camera array length.
+const MAX_BANDS: usize = 512;
+/// Points per splat/count workgroup (64 invocations x `PPI` in the shader).
+const POINT_BLOCK: u32 = 64 * 8;
+/// Pixels per resolve workgroup (64 x `RESOLVE_PPI`); bands start at multiples of it.
+const RESOLVE_BLOCK: u32 = 64 * 16;
+
 /// One band of camera rows as the shader sees it.
 #[repr(C)]
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
@@ -162,7 +170,8 @@ impl GpuCloud {
     /// Largest number of points in one chunk on `ctx`.
     pub fn chunk_capacity(ctx: &GpuContext) -> usize {
         let by_binding = (ctx.max_binding() / 16) as usize;
-        let by_dispatch = ctx.limits.max_compute_workgroups_per_dimension as usize * 64;
+        let by_dispatch =
+            ctx.limits.max_compute_workgroups_per_dimension as usize * POINT_BLOCK as usize;
         by_binding.min(by_dispatch) / 64 * 64
     }
 
@@ -173,7 +182,10 @@ impl GpuCloud {
     /// Upload packed points (see [`PointCloud::packed`]) in chunks of at most `chunk` points.
     pub fn upload_packed(ctx: &GpuContext, packed: &[[u32; 4]], chunk: usize) -> Result<Self> {
         if packed.len() > u32::MAX as usize {
-            bail!("{} points exceed the 2^32 point limit of one splat", packed.len());
+            bail!(
+                "{} points exceed the 2^32 point limit of one splat",
+                packed.len()
+            );
         }
         let chunk = chunk.max(1);
         let chunks = packed
@@ -221,20 +233,28 @@ pub struct SplatResult {
     groups: Vec<Group>,
 }
 
-/// Cut cameras into row bands of at most `max_pixels`, packed into groups of at most `max_pixels`.
+/// Cut cameras into row bands packed into groups of at most `max_pixels` (bands padded to
+/// [`RESOLVE_BLOCK`] pixels).
 fn plan_groups(cameras: &[Camera], max_pixels: u32) -> Result<Vec<Vec<Band>>> {
+    let max_pixels = max_pixels / RESOLVE_BLOCK * RESOLVE_BLOCK;
+    if max_pixels < 2 * RESOLVE_BLOCK {
+        bail!("z-buffer limit of {max_pixels} pixels is too small to splat into");
+    }
     let mut out: Vec<Vec<Band>> = vec![Vec::new()];
     let mut used = 0u32;
     for (ci, cam) in cameras.iter().enumerate() {
-        let rows_per_band = (max_pixels / cam.width).min(cam.height);
+        let rows_per_band = ((max_pixels - RESOLVE_BLOCK) / cam.width).min(cam.height);
         if rows_per_band == 0 {
-            bail!("camera {ci}: one row of {} pixels exceeds the device's buffer limit", cam.width);
+            bail!(
+                "camera {ci}: one row of {} pixels exceeds the device's buffer limit",
+                cam.width
+            );
         }
         let mut row0 = 0;
         while row0 < cam.height {
             let rows = rows_per_band.min(cam.height - row0);
-            let px = rows * cam.width;
-            if used + px > max_pixels || out.last().unwrap().len() >= 65535 {
+            let px = (rows * cam.width).next_multiple_of(RESOLVE_BLOCK);
+            if used + px > max_pixels || out.last().unwrap().len() >= MAX_BANDS {
                 out.push(Vec::new());
                 used = 0;
             }
@@ -274,17 +294,33 @@ pub fn splat_with_limit(
     for (i, c) in cameras.iter().enumerate() {
         c.validate(&format!("camera {i}"))?;
     }
-    if let Footprint::Adaptive(Adaptive { cell, radius_scale, max_half_px }) = *fp {
+    if let Footprint::Adaptive(Adaptive {
+        cell,
+        radius_scale,
+        max_half_px,
+    }) = *fp
+    {
         if !(cell > 0.0 && cell.is_finite() && radius_scale >= 0.0 && max_half_px >= 0.0) {
             bail!("adaptive footprint needs a positive cell size and non-negative scales");
         }
     }
-    let plans = if cameras.is_empty() { Vec::new() } else { plan_groups(cameras, max_pixels)? };
+    let plans = if cameras.is_empty() {
+        Vec::new()
+    } else {
+        plan_groups(cameras, max_pixels)?
+    };
     let base = Params::new(fp, cloud.len);
     let dev = &ctx.device;
     let mut enc = dev.create_command_encoder(&Default::default());
 
-    let counts = ctx.zeroed("cell counts", if fp.is_adaptive() { 4 * (base.hash_mask as u64 + 1) } else { 16 });
+    let counts = ctx.zeroed(
+        "cell counts",
+        if fp.is_adaptive() {
+            4 * (base.hash_mask as u64 + 1)
+        } else {
+            16
+        },
+    );
     let chunk_params: Vec<Params> = cloud
         .chunks
         .iter()
@@ -304,7 +340,7 @@ pub fn splat_with_limit(
             let mut pass = enc.begin_compute_pass(&Default::default());
             pass.set_pipeline(&pipe);
             pass.set_bind_group(0, &bg, &[]);
-            pass.dispatch_workgroups(groups(*n), 1, 1);
+            pass.dispatch_workgroups(n.div_ceil(POINT_BLOCK), 1, 1);
         }
     }
 
@@ -312,13 +348,16 @@ pub fn splat_with_limit(
     let resolve_pipe = ctx.pipeline("splat", "resolve");
     let mut out_groups = Vec::new();
     for bands in plans {
-        let pixels: u32 = bands.iter().map(|b| b.rows * cameras[b.camera].width).sum();
-        let max_band = bands.iter().map(|b| b.rows * cameras[b.camera].width).max().unwrap_or(1);
+        let last = bands.last().expect("groups are never empty");
+        let pixels =
+            last.offset + (last.rows * cameras[last.camera].width).next_multiple_of(RESOLVE_BLOCK);
         let cam_data: Vec<CamBand> = bands
             .iter()
             .map(|b| CamBand::new(&cameras[b.camera], b.row0, b.rows, b.offset))
             .collect();
-        let cams = ctx.upload("cameras", &cam_data);
+        let mut cam_block = vec![CamBand::zeroed(); MAX_BANDS];
+        cam_block[..cam_data.len()].copy_from_slice(&cam_data);
+        let cams = ctx.uniform_slice("cameras", &cam_block);
         let zbuf = ctx.zeroed("zbuf", pixels as u64 * 8);
         let depth = ctx.zeroed("depth", pixels as u64 * 4);
         let attr = ctx.zeroed("attr", pixels as u64 * 4);
@@ -336,11 +375,14 @@ pub fn splat_with_limit(
             })
             .collect();
         for ((buf, n, _), u) in cloud.chunks.iter().zip(&params) {
-            let bg = ctx.bind(&splat_pipe, &[(0, u), (1, &cams), (2, buf), (3, &zbuf), (4, &counts)]);
+            let bg = ctx.bind(
+                &splat_pipe,
+                &[(0, u), (1, &cams), (2, buf), (3, &zbuf), (4, &counts)],
+            );
             let mut pass = enc.begin_compute_pass(&Default::default());
             pass.set_pipeline(&splat_pipe);
             pass.set_bind_group(0, &bg, &[]);
-            pass.dispatch_workgroups(groups(*n), 1, 1);
+            pass.dispatch_workgroups(n.div_ceil(POINT_BLOCK), 1, 1);
         }
         // An empty cloud still resolves once, so every pixel reads as a hole.
         let empty = ctx.zeroed("no points", 16);
@@ -355,17 +397,30 @@ pub fn splat_with_limit(
         let resolves: Vec<(&wgpu::Buffer, &wgpu::Buffer)> = if cloud.chunks.is_empty() {
             vec![(&empty, &empty_params)]
         } else {
-            cloud.chunks.iter().map(|(b, _, _)| b).zip(params.iter()).collect()
+            cloud
+                .chunks
+                .iter()
+                .map(|(b, _, _)| b)
+                .zip(params.iter())
+                .collect()
         };
         for (buf, u) in resolves {
             let bg = ctx.bind(
                 &resolve_pipe,
-                &[(0, u), (1, &cams), (2, buf), (5, &zbuf), (6, &depth), (7, &attr), (8, &holes)],
+                &[
+                    (0, u),
+                    (1, &cams),
+                    (2, buf),
+                    (5, &zbuf),
+                    (6, &depth),
+                    (7, &attr),
+                    (8, &holes),
+                ],
             );
             let mut pass = enc.begin_compute_pass(&Default::default());
             pass.set_pipeline(&resolve_pipe);
             pass.set_bind_group(0, &bg, &[]);
-            pass.dispatch_workgroups(groups(max_band), bands.len() as u32, 1);
+            pass.dispatch_workgroups(pixels / RESOLVE_BLOCK, 1, 1);
         }
         out_groups.push(Group {
             bands,
@@ -402,7 +457,11 @@ impl SplatResult {
 
     /// Read every camera's maps back to the host.
     pub fn read_maps(&self, ctx: &GpuContext) -> Result<Vec<ViewMaps>> {
-        let mut maps: Vec<ViewMaps> = self.cameras.iter().map(|c| ViewMaps::empty(c.width, c.height)).collect();
+        let mut maps: Vec<ViewMaps> = self
+            .cameras
+            .iter()
+            .map(|c| ViewMaps::empty(c.width, c.height))
+            .collect();
         for g in &self.groups {
             let depth: Vec<f32> = ctx.read(&g.depth, g.pixels as usize)?;
             let attr: Vec<u32> = ctx.read(&g.attr, g.pixels as usize)?;

@@ -49,13 +49,33 @@ impl BoxScene {
             boxes: vec![
                 b([-3.0, 0.0, -3.0], [3.0, 2.8, 3.5], "wall", [200, 190, 170]),
                 b([-3.0, -0.1, -3.0], [3.0, 0.0, 3.5], "floor", [150, 110, 70]),
-                b([-3.0, 2.8, -3.0], [3.0, 2.9, 3.5], "ceiling", [235, 235, 235]),
-                b([-1.2, 0.9, -3.02], [0.2, 2.0, -2.99], "window", [120, 180, 230]),
+                b(
+                    [-3.0, 2.8, -3.0],
+                    [3.0, 2.9, 3.5],
+                    "ceiling",
+                    [235, 235, 235],
+                ),
+                b(
+                    [-1.2, 0.9, -3.02],
+                    [0.2, 2.0, -2.99],
+                    "window",
+                    [120, 180, 230],
+                ),
                 b([-0.9, 0.0, -0.6], [0.4, 0.75, 0.3], "table", [90, 140, 60]),
-                b([1.2, 0.0, -3.0], [2.6, 1.9, -2.4], "furniture", [60, 90, 110]),
+                b(
+                    [1.2, 0.0, -3.0],
+                    [2.6, 1.9, -2.4],
+                    "furniture",
+                    [60, 90, 110],
+                ),
                 b([-2.9, 0.0, -1.9], [-1.9, 0.8, 0.2], "sofa", [150, 60, 150]),
                 b([0.6, 0.0, 0.6], [1.1, 0.9, 1.1], "chair", [200, 50, 40]),
-                b([-0.3, 0.75, -0.3], [-0.1, 0.95, -0.1], "objects", [230, 200, 20]),
+                b(
+                    [-0.3, 0.75, -0.3],
+                    [-0.1, 0.95, -0.1],
+                    "objects",
+                    [230, 200, 20],
+                ),
             ],
         }
     }
@@ -87,7 +107,10 @@ impl BoxScene {
             // The face is the axis whose slab bound equals t.
             let axis = (0..3)
                 .min_by(|&a, &c| {
-                    (axis_t[a] - t).abs().partial_cmp(&(axis_t[c] - t).abs()).unwrap()
+                    (axis_t[a] - t)
+                        .abs()
+                        .partial_cmp(&(axis_t[c] - t).abs())
+                        .unwrap()
                 })
                 .unwrap();
             let mut n = Vec3::ZERO;
@@ -108,7 +131,11 @@ impl BoxScene {
         let light = Vec3::new(0.3, 0.8, 0.5).normalize();
         let lambert = 0.55 + 0.45 * h.normal.dot(light).abs();
         let c = (h.point * 4.0).floor();
-        let checker = if (c.x + c.y + c.z).rem_euclid(2.0) < 1.0 { 1.0 } else { 0.85 };
+        let checker = if (c.x + c.y + c.z).rem_euclid(2.0) < 1.0 {
+            1.0
+        } else {
+            0.85
+        };
         self.boxes[h.index]
             .color
             .map(|v| (v as f32 * lambert * checker).round().clamp(0.0, 255.0) as u8)

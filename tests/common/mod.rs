@@ -32,7 +32,11 @@ pub fn random_cloud(rng: &mut Rng, n: usize) -> PointCloud {
     for _ in 0..n {
         let z = rng.range(-0.5, 6.0);
         let p = [rng.range(-3.0, 3.0), rng.range(-2.5, 2.5), z];
-        let col = [rng.below(256) as u8, rng.below(256) as u8, rng.below(256) as u8];
+        let col = [
+            rng.below(256) as u8,
+            rng.below(256) as u8,
+            rng.below(256) as u8,
+        ];
         c.push(p, col, rng.below(12) as u8);
     }
     c
@@ -45,7 +49,14 @@ pub fn origin_camera() -> Camera {
 
 /// A small camera looking at the origin from `eye`.
 pub fn small_camera(eye: Vec3, w: u32, h: u32) -> Camera {
-    let intr = Intrinsics { width: w, height: h, fx: w as f32 * 0.8, fy: w as f32 * 0.8, cx: w as f32 / 2.0, cy: h as f32 / 2.0 };
+    let intr = Intrinsics {
+        width: w,
+        height: h,
+        fx: w as f32 * 0.8,
+        fy: w as f32 * 0.8,
+        cx: w as f32 / 2.0,
+        cy: h as f32 / 2.0,
+    };
     Camera::look_at(eye, Vec3::new(0.0, 0.0, 2.5), Vec3::Y, intr).unwrap()
 }
 
@@ -53,13 +64,19 @@ pub fn small_camera(eye: Vec3, w: u32, h: u32) -> Camera {
 /// label); 1.0 when both are empty.
 pub fn agreement(a: &cssc::render::ViewMaps, b: &cssc::render::ViewMaps) -> f64 {
     assert_eq!((a.width, a.height), (b.width, b.height));
-    let covered: Vec<usize> = (0..a.depth.len()).filter(|&i| !a.is_hole(i) || !b.is_hole(i)).collect();
+    let covered: Vec<usize> = (0..a.depth.len())
+        .filter(|&i| !a.is_hole(i) || !b.is_hole(i))
+        .collect();
     if covered.is_empty() {
         return 1.0;
     }
     let same = covered
         .iter()
-        .filter(|&&i| a.depth[i].to_bits() == b.depth[i].to_bits() && a.rgb[i] == b.rgb[i] && a.label[i] == b.label[i])
+        .filter(|&&i| {
+            a.depth[i].to_bits() == b.depth[i].to_bits()
+                && a.rgb[i] == b.rgb[i]
+                && a.label[i] == b.label[i]
+        })
         .count();
     if std::env::var("CSSC_TEST_VERBOSE").is_ok() {
         eprintln!("agreement {same}/{}", covered.len());
