@@ -104,7 +104,7 @@ fn bench(c: &mut Criterion) {
             },
             9,
         );
-        let cpu = median(|| (splat_cpu::splat(&cloud, &cams, &fp)), 5);
+        let cpu = median(|| splat_cpu::splat(&cloud, &cams, &fp), 5);
         let mpts = |t: f64| cloud.len() as f64 / t / 1e6;
         println!(
             "splat {name}: GPU {:.2} ms ({:.1} Mpts/s), GPU+maps {:.2} ms, CPU reference {:.2} ms ({:.1} Mpts/s); GPU/CPU speed ratio {:.2}x (with maps {:.2}x)",
