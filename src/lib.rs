@@ -6,6 +6,7 @@
 //! - [`formats`]: camera JSON, PNG images, PLY clouds, `.npy` arrays, atomic file writes.
 //! - [`cloud`]: the colored, labeled point cloud every stage exchanges.
 //! - [`camera`]: pinhole cameras (OpenCV axes) and the 20-view action space.
+//! - [`eval`]: the seed's metrics (chamfer, completeness/accuracy, voxel IoU) and nearest neighbours.
 //! - [`render`]: back-projection (image -> points) and z-buffered point splatting (points -> images).
 //! - [`labels`]: the 11 semantic classes of SPEC.md.
 //! - [`scene`]: scenes with known ground truth (analytic box rooms and their ray caster).
@@ -15,6 +16,7 @@
 
 pub mod camera;
 pub mod cloud;
+pub mod eval;
 pub mod formats;
 pub mod gpu;
 pub mod labels;

@@ -1,5 +1,6 @@
 //! Command definitions (clap) and dispatch; one module per command family.
 
+mod eval;
 mod images;
 mod info;
 
@@ -24,6 +25,8 @@ enum Command {
     Splat(images::SplatArgs),
     /// Back-project an RGB-D (+ label) image into a colored, labeled point cloud.
     Backproject(images::BackprojectArgs),
+    /// Chamfer distance, completeness/accuracy and voxel IoU of a prediction against ground truth.
+    Eval(eval::EvalArgs),
 }
 
 pub fn run() -> anyhow::Result<()> {
@@ -31,5 +34,6 @@ pub fn run() -> anyhow::Result<()> {
         Command::Info(a) => info::run(a),
         Command::Splat(a) => images::splat(a),
         Command::Backproject(a) => images::backproject(a),
+        Command::Eval(a) => eval::run(a),
     }
 }

@@ -15,6 +15,7 @@ pub const SHADERS: &[(&str, &str)] = &[
         "backproject",
         include_str!("../../shaders/backproject.wgsl"),
     ),
+    ("nn", include_str!("../../shaders/nn.wgsl")),
 ];
 
 /// Source of a kernel family by name.

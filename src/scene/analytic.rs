@@ -188,6 +188,60 @@ impl BoxScene {
     }
 }
 
+impl BoxScene {
+    /// `n` points sampled uniformly by area over every box face (seeded, deterministic), with
+    /// the face's shaded color and the box's label.
+    pub fn sample_surface(&self, n: usize, seed: u64) -> crate::cloud::PointCloud {
+        // Faces: (box, axis, side); area of the face = product of the other two extents.
+        let mut faces = Vec::new();
+        for (k, b) in self.boxes.iter().enumerate() {
+            let ext = b.max - b.min;
+            for axis in 0..3 {
+                let area = ext[(axis + 1) % 3] * ext[(axis + 2) % 3];
+                for side in 0..2 {
+                    faces.push((k, axis, side, area as f64));
+                }
+            }
+        }
+        let total: f64 = faces.iter().map(|f| f.3).sum();
+        let mut state = seed.wrapping_mul(0x9E3779B97F4A7C15) | 1;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut cloud = crate::cloud::PointCloud::with_capacity(n);
+        let mut acc = Vec::with_capacity(faces.len());
+        let mut run = 0.0;
+        for f in &faces {
+            run += f.3 / total;
+            acc.push(run);
+        }
+        for _ in 0..n {
+            let r = next();
+            let fi = acc.partition_point(|&a| a < r).min(faces.len() - 1);
+            let (k, axis, side, _) = faces[fi];
+            let b = &self.boxes[k];
+            let mut p = Vec3::ZERO;
+            for a in 0..3 {
+                p[a] = b.min[a] + (b.max[a] - b.min[a]) * next() as f32;
+            }
+            p[axis] = if side == 0 { b.min[axis] } else { b.max[axis] };
+            let mut normal = Vec3::ZERO;
+            normal[axis] = if side == 0 { -1.0 } else { 1.0 };
+            let hit = Hit {
+                t: 0.0,
+                point: p,
+                normal,
+                index: k,
+            };
+            cloud.push(p.to_array(), self.shade(&hit), b.label);
+        }
+        cloud
+    }
+}
+
 /// The default input camera of [`BoxScene::demo_room`]: 640x480 NYU intrinsics near the front
 /// wall, looking down into the room.
 pub fn demo_input_camera() -> Camera {
