@@ -9,6 +9,7 @@
 //! - [`eval`]: the seed's metrics (chamfer, completeness/accuracy, voxel IoU) and nearest neighbours.
 //! - [`render`]: back-projection (image -> points) and z-buffered point splatting (points -> images).
 //! - [`labels`]: the 11 semantic classes of SPEC.md.
+//! - [`volume`]: voxel grids, voxelization, SSCNet's TSDF encoding, the differentiable projection layer.
 //! - [`scene`]: scenes with known ground truth (analytic box rooms and their ray caster).
 
 // `!(a > b)` is used on purpose: it is true for NaN, which must be refused.
@@ -22,3 +23,4 @@ pub mod gpu;
 pub mod labels;
 pub mod render;
 pub mod scene;
+pub mod volume;

@@ -16,6 +16,9 @@ pub const SHADERS: &[(&str, &str)] = &[
         include_str!("../../shaders/backproject.wgsl"),
     ),
     ("nn", include_str!("../../shaders/nn.wgsl")),
+    ("project", include_str!("../../shaders/project.wgsl")),
+    ("voxelize", include_str!("../../shaders/voxelize.wgsl")),
+    ("tsdf", include_str!("../../shaders/tsdf.wgsl")),
 ];
 
 /// Source of a kernel family by name.

@@ -1,0 +1,264 @@
+//! The differentiable projection layer on the GPU (`shaders/project.wgsl`), forward and
+//! backward, batched over cameras.
+//!
+//! How it works: the volume's softmax is taken once per call; then one invocation per pixel
+//! (four pixels each) walks its ray through the grid (Amanatides-Woo) and composites depth and
+//! class probabilities. The backward pass walks the ray again, keeps voxel, entry depth and
+//! transmittance, and runs the reverse recursion of SPEC.md's closed forms in O(N) per ray,
+//! adding into dL/dV and dL/ds with compare-exchange float atomics (race-free; the order of
+//! additions, hence the last bits, may vary between runs). Cameras are grouped so that no output
+//! exceeds a storage binding.
+
+use super::Grid;
+use crate::camera::Camera;
+use crate::gpu::GpuContext;
+use anyhow::{bail, Result};
+use bytemuck::Zeroable;
+
+/// Longest ray the kernel can walk (voxels), and most classes.
+pub const MAX_STEPS: u32 = 256;
+pub const MAX_C: usize = 16;
+const CAMS_PER_GROUP: usize = 256;
+const PIXEL_BLOCK: u32 = 64 * 4;
+
+/// A volume for the layer: empty probabilities `v` (X,Y,Z) and logits `s` (X,Y,Z,C).
+#[derive(Clone, Copy)]
+pub struct Volume<'a> {
+    pub grid: &'a Grid,
+    pub v: &'a [f32],
+    pub s: &'a [f32],
+    pub channels: usize,
+}
+
+impl Volume<'_> {
+    /// Shapes, value ranges and the kernel's limits; errors say what is wrong.
+    pub fn validate(&self) -> Result<()> {
+        self.grid.validate("grid")?;
+        let n = self.grid.voxels();
+        if self.v.len() != n {
+            bail!("V holds {} values but the grid {:?} has {n} voxels", self.v.len(), self.grid.dims);
+        }
+        if self.channels == 0 || self.channels > MAX_C {
+            bail!("the layer takes 1..={MAX_C} classes, got {}", self.channels);
+        }
+        if self.s.len() != n * self.channels {
+            bail!("S holds {} values, expected {n} voxels x {} classes", self.s.len(), self.channels);
+        }
+        if let Some(i) = self.v.iter().position(|x| !(0.0..=1.0).contains(x)) {
+            bail!("V[{i}] = {} is not a probability in [0, 1]", self.v[i]);
+        }
+        if let Some(i) = self.s.iter().position(|x| !x.is_finite()) {
+            bail!("S[{i}] = {} is not finite", self.s[i]);
+        }
+        let steps: u32 = self.grid.dims.iter().sum();
+        if steps > MAX_STEPS {
+            bail!("grid {:?} is too large for the layer (X+Y+Z must be at most {MAX_STEPS})", self.grid.dims);
+        }
+        Ok(())
+    }
+}
+
+/// Depth (H,W) and class probabilities (H,W,C) of one camera.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ProjMaps {
+    pub width: u32,
+    pub height: u32,
+    pub depth: Vec<f32>,
+    pub seg: Vec<f32>,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    origin: [f32; 3],
+    voxel: f32,
+    dims: [u32; 3],
+    channels: u32,
+    far: f32,
+    num_cameras: u32,
+    total_pixels: u32,
+    has_seg_grad: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Cam {
+    r: [[f32; 4]; 3],
+    fx: f32,
+    fy: f32,
+    cx: f32,
+    cy: f32,
+    width: u32,
+    height: u32,
+    offset: u32,
+    _pad: u32,
+}
+
+/// Cameras packed into dispatch groups: (first camera, count, pixels).
+fn groups(ctx: &GpuContext, cameras: &[Camera], channels: usize) -> Result<Vec<(usize, usize, u32)>> {
+    let max_px = (ctx.max_binding() / (4 * channels as u64)) as u64;
+    let mut out: Vec<(usize, usize, u32)> = Vec::new();
+    for (i, c) in cameras.iter().enumerate() {
+        c.validate(&format!("camera {i}"))?;
+        let px = c.pixels() as u64;
+        if px > max_px {
+            bail!("camera {i}: {}x{} x {channels} classes exceeds the device's buffer limit", c.width, c.height);
+        }
+        match out.last_mut() {
+            Some(g) if g.1 < CAMS_PER_GROUP && g.2 as u64 + px <= max_px => {
+                g.1 += 1;
+                g.2 += px as u32;
+            }
+            _ => out.push((i, 1, px as u32)),
+        }
+    }
+    Ok(out)
+}
+
+struct Prepared {
+    params: Params,
+    cams: wgpu::Buffer,
+    pixels: u32,
+}
+
+fn prepare(ctx: &GpuContext, vol: &Volume, cameras: &[Camera], far: f32) -> Prepared {
+    let mut block = vec![Cam::zeroed(); CAMS_PER_GROUP];
+    let mut offset = 0u32;
+    for (k, c) in cameras.iter().enumerate() {
+        let m = c.world_from_camera;
+        block[k] = Cam {
+            r: [m.row(0).to_array(), m.row(1).to_array(), m.row(2).to_array()],
+            fx: c.fx,
+            fy: c.fy,
+            cx: c.cx,
+            cy: c.cy,
+            width: c.width,
+            height: c.height,
+            offset,
+            _pad: 0,
+        };
+        offset += c.pixels() as u32;
+    }
+    Prepared {
+        params: Params {
+            origin: vol.grid.origin,
+            voxel: vol.grid.voxel_size,
+            dims: vol.grid.dims,
+            channels: vol.channels as u32,
+            far,
+            num_cameras: cameras.len() as u32,
+            total_pixels: offset,
+            has_seg_grad: 0,
+        },
+        cams: ctx.uniform_slice("project cameras", &block),
+        pixels: offset,
+    }
+}
+
+fn dispatch(enc: &mut wgpu::CommandEncoder, pipe: &wgpu::ComputePipeline, bg: &wgpu::BindGroup, groups: u32) {
+    let mut pass = enc.begin_compute_pass(&Default::default());
+    pass.set_pipeline(pipe);
+    pass.set_bind_group(0, bg, &[]);
+    pass.dispatch_workgroups(groups.min(65535), groups.div_ceil(65535), 1);
+}
+
+/// Softmax of the logits per voxel, on the GPU.
+fn softmax(ctx: &GpuContext, enc: &mut wgpu::CommandEncoder, vol: &Volume, u: &wgpu::Buffer, s: &wgpu::Buffer) -> wgpu::Buffer {
+    let sigma = ctx.zeroed("sigma", (vol.s.len() * 4) as u64);
+    let pipe = ctx.pipeline("project", "softmax_volume");
+    let bg = ctx.bind(&pipe, &[(0, u), (3, s), (4, &sigma)]);
+    dispatch(enc, &pipe, &bg, (vol.grid.voxels() as u32).div_ceil(64));
+    sigma
+}
+
+/// Forward pass: depth and class probabilities for every camera; rays escape at `far`.
+pub fn forward(ctx: &GpuContext, vol: &Volume, cameras: &[Camera], far: f32) -> Result<Vec<ProjMaps>> {
+    vol.validate()?;
+    let c = vol.channels;
+    let vbuf = ctx.upload("V", vol.v);
+    let sbuf = ctx.upload("S", vol.s);
+    let mut out = Vec::with_capacity(cameras.len());
+    for (first, count, _) in groups(ctx, cameras, c)? {
+        let cams = &cameras[first..first + count];
+        let prep = prepare(ctx, vol, cams, far);
+        let u = ctx.uniform("project params", &prep.params);
+        let mut enc = ctx.device.create_command_encoder(&Default::default());
+        let sigma = softmax(ctx, &mut enc, vol, &u, &sbuf);
+        let depth = ctx.zeroed("proj depth", prep.pixels as u64 * 4);
+        let seg = ctx.zeroed("proj seg", prep.pixels as u64 * 4 * c as u64);
+        let pipe = ctx.pipeline("project", "forward");
+        let bg = ctx.bind(&pipe, &[(0, &u), (1, &prep.cams), (2, &vbuf), (5, &depth), (6, &seg), (11, &sigma)]);
+        dispatch(&mut enc, &pipe, &bg, prep.pixels.div_ceil(PIXEL_BLOCK));
+        ctx.queue.submit([enc.finish()]);
+        let d: Vec<f32> = ctx.read(&depth, prep.pixels as usize)?;
+        let s: Vec<f32> = ctx.read(&seg, prep.pixels as usize * c)?;
+        let mut off = 0;
+        for cam in cams {
+            let n = cam.pixels();
+            out.push(ProjMaps {
+                width: cam.width,
+                height: cam.height,
+                depth: d[off..off + n].to_vec(),
+                seg: s[off * c..(off + n) * c].to_vec(),
+            });
+            off += n;
+        }
+    }
+    Ok(out)
+}
+
+/// Backward pass: dL/dV (X,Y,Z) and dL/ds (X,Y,Z,C) for `L = sum G depth + sum GS seg`, with
+/// `grad_depth[k]` (H,W) and optional `grad_seg[k]` (H,W,C) per camera.
+pub fn backward(
+    ctx: &GpuContext,
+    vol: &Volume,
+    cameras: &[Camera],
+    far: f32,
+    grad_depth: &[Vec<f32>],
+    grad_seg: Option<&[Vec<f32>]>,
+) -> Result<(Vec<f32>, Vec<f32>)> {
+    vol.validate()?;
+    let c = vol.channels;
+    if grad_depth.len() != cameras.len() || grad_seg.is_some_and(|g| g.len() != cameras.len()) {
+        bail!("one gradient map per camera is needed");
+    }
+    for (k, cam) in cameras.iter().enumerate() {
+        if grad_depth[k].len() != cam.pixels() {
+            bail!("depth gradient {k} holds {} values, camera is {}x{}", grad_depth[k].len(), cam.width, cam.height);
+        }
+        if let Some(g) = grad_seg {
+            if g[k].len() != cam.pixels() * c {
+                bail!("seg gradient {k} holds {} values, expected {}x{}x{c}", g[k].len(), cam.height, cam.width);
+            }
+        }
+    }
+    let vbuf = ctx.upload("V", vol.v);
+    let sbuf = ctx.upload("S", vol.s);
+    let gv = ctx.zeroed("grad V", vol.v.len() as u64 * 4);
+    let gs = ctx.zeroed("grad S", vol.s.len() as u64 * 4);
+    let mut enc = ctx.device.create_command_encoder(&Default::default());
+    let mut keep = Vec::new();
+    for (first, count, _) in groups(ctx, cameras, c)? {
+        let cams = &cameras[first..first + count];
+        let mut prep = prepare(ctx, vol, cams, far);
+        prep.params.has_seg_grad = grad_seg.is_some() as u32;
+        let u = ctx.uniform("project params", &prep.params);
+        let sigma = softmax(ctx, &mut enc, vol, &u, &sbuf);
+        let gd: Vec<f32> = grad_depth[first..first + count].concat();
+        let gsd: Vec<f32> = grad_seg.map_or(vec![0.0; 4], |g| g[first..first + count].concat());
+        let gdb = ctx.upload("grad depth", &gd);
+        let gsb = ctx.upload("grad seg", &gsd);
+        let pipe = ctx.pipeline("project", "backward");
+        let bg = ctx.bind(
+            &pipe,
+            &[(0, &u), (1, &prep.cams), (2, &vbuf), (7, &gdb), (8, &gsb), (9, &gv), (10, &gs), (11, &sigma)],
+        );
+        dispatch(&mut enc, &pipe, &bg, prep.pixels.div_ceil(PIXEL_BLOCK));
+        keep.push((u, sigma, gdb, gsb, prep.cams));
+    }
+    ctx.queue.submit([enc.finish()]);
+    let grad_v = ctx.read(&gv, vol.v.len())?;
+    let grad_s = ctx.read(&gs, vol.s.len())?;
+    drop(keep);
+    Ok((grad_v, grad_s))
+}

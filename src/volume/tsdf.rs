@@ -1,0 +1,195 @@
+//! SSCNet's input encoding (`shaders/tsdf.wgsl`): the flipped TSDF of a depth image on a grid,
+//! and the SSCNet grid placement in front of the camera.
+//!
+//! Per voxel centre: project into the depth image (pixel `floor(u), floor(v)`); behind the
+//! camera or outside the image the value is 1, missing depth gives -1; otherwise the sign is
+//! + in observed free space (in front of the measured surface) and - behind it, and where the
+//! surface is within `2 * margin` along the ray the magnitude is the distance to the nearest
+//! surface voxel (a voxel holding a back-projected depth pixel) in voxels / `margin`, capped at
+//! 1. The result is flipped: `sign * max(0.001, 1 - |v|)`. SSCNet searches a cube of
+//! +-`margin` voxels; the GPU gets the same minimum with three separable passes. The CPU
+//! reference [`encode_cpu`] is the direct cube search.
+
+use super::Grid;
+use crate::camera::Camera;
+use crate::cloud::PointCloud;
+use crate::formats::png::DepthImage;
+use crate::gpu::GpuContext;
+use anyhow::{bail, Result};
+use glam::Vec3;
+
+/// SSCNet's search margin in voxels (0.24 m at 0.02 m).
+pub const MARGIN: u32 = 12;
+
+/// SSCNet's grid (240x144x240 at 0.02 m, or `dims`/`voxel` given) in front of `cam`: centred
+/// half its depth ahead of the camera along the camera's horizontal view direction (snapped to
+/// the nearest world axis, the grid being axis-aligned), its bottom at `floor_y`.
+pub fn sscnet_grid(cam: &Camera, floor_y: f32, dims: [u32; 3], voxel: f32) -> Grid {
+    let mut f = cam.world_from_camera.z_axis.truncate();
+    f.y = 0.0;
+    let f = if f.x.abs() > f.z.abs() { Vec3::new(f.x.signum(), 0.0, 0.0) } else { Vec3::new(0.0, 0.0, f.z.signum()) };
+    let size = Vec3::new(dims[0] as f32, dims[1] as f32, dims[2] as f32) * voxel;
+    let ahead = if f.x != 0.0 { size.x } else { size.z } / 2.0;
+    let centre = cam.position() + f * ahead;
+    Grid {
+        origin: [centre.x - size.x / 2.0, floor_y - voxel / 2.0, centre.z - size.z / 2.0],
+        voxel_size: voxel,
+        dims,
+    }
+}
+
+/// Floor height of a back-projected input: the 1st percentile of the floor-labeled points'
+/// heights when there are at least 100 of them, else of all points.
+pub fn floor_height(cloud: &PointCloud) -> Option<f32> {
+    let floor: Vec<f32> = (0..cloud.len()).filter(|&i| cloud.labels[i] == 2).map(|i| cloud.positions[i][1]).collect();
+    let mut ys = if floor.len() >= 100 { floor } else { cloud.positions.iter().map(|p| p[1]).collect() };
+    if ys.is_empty() {
+        return None;
+    }
+    ys.sort_by(f32::total_cmp);
+    Some(ys[ys.len() / 100])
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    origin: [f32; 3],
+    voxel: f32,
+    dims: [u32; 3],
+    margin: u32,
+    r: [[f32; 4]; 3],
+    c: [[f32; 4]; 3],
+    fx: f32,
+    fy: f32,
+    cx: f32,
+    cy: f32,
+    width: u32,
+    height: u32,
+    axis: u32,
+    _pad: u32,
+}
+
+fn check(depth: &DepthImage, cam: &Camera, grid: &Grid) -> Result<()> {
+    cam.validate("camera")?;
+    grid.validate("grid")?;
+    if (depth.width, depth.height) != (cam.width, cam.height) {
+        bail!("depth image is {}x{} but the camera is {}x{}", depth.width, depth.height, cam.width, cam.height);
+    }
+    Ok(())
+}
+
+/// The flipped TSDF `[X][Y][Z]` of `depth` (meters, 0 = missing) seen by `cam`, on the GPU.
+pub fn encode(ctx: &GpuContext, depth: &DepthImage, cam: &Camera, grid: &Grid, margin: u32) -> Result<Vec<f32>> {
+    check(depth, cam, grid)?;
+    let n = grid.voxels() as u64;
+    if n * 4 > ctx.max_binding() {
+        bail!("grid {:?} exceeds the device's storage binding limit for the TSDF", grid.dims);
+    }
+    let (w, c) = (cam.world_from_camera, cam.camera_from_world());
+    let base = Params {
+        origin: grid.origin,
+        voxel: grid.voxel_size,
+        dims: grid.dims,
+        margin,
+        r: [w.row(0).to_array(), w.row(1).to_array(), w.row(2).to_array()],
+        c: [c.row(0).to_array(), c.row(1).to_array(), c.row(2).to_array()],
+        fx: cam.fx,
+        fy: cam.fy,
+        cx: cam.cx,
+        cy: cam.cy,
+        width: cam.width,
+        height: cam.height,
+        axis: 0,
+        _pad: 0,
+    };
+    let dbuf = ctx.upload("tsdf depth", &depth.data);
+    let surface = ctx.zeroed("tsdf surface", n * 4);
+    let (a, b) = (ctx.zeroed("tsdf a", n * 4), ctx.zeroed("tsdf b", n * 4));
+    let mut enc = ctx.device.create_command_encoder(&Default::default());
+    let run = |enc: &mut wgpu::CommandEncoder, entry: &'static str, p: &Params, binds: &[(u32, &wgpu::Buffer)], count: u64| {
+        let pipe = ctx.pipeline("tsdf", entry);
+        let u = ctx.uniform("tsdf params", p);
+        let mut all = vec![(0u32, &u)];
+        all.extend_from_slice(binds);
+        let bg = ctx.bind(&pipe, &all);
+        let groups = (count as u32).div_ceil(64);
+        let mut pass = enc.begin_compute_pass(&Default::default());
+        pass.set_pipeline(&pipe);
+        pass.set_bind_group(0, &bg, &[]);
+        pass.dispatch_workgroups(groups.min(65535), groups.div_ceil(65535), 1);
+    };
+    run(&mut enc, "mark_surface", &base, &[(1, &dbuf), (2, &surface)], cam.pixels() as u64);
+    // The x pass reads the marks (its `src` is unused), the others the previous pass.
+    run(&mut enc, "edt", &Params { axis: 0, ..base }, &[(5, &surface), (3, &b), (4, &a)], n);
+    run(&mut enc, "edt", &Params { axis: 1, ..base }, &[(5, &surface), (3, &a), (4, &b)], n);
+    run(&mut enc, "edt", &Params { axis: 2, ..base }, &[(5, &surface), (3, &b), (4, &a)], n);
+    run(&mut enc, "encode", &base, &[(1, &dbuf), (3, &a), (4, &b)], n);
+    ctx.queue.submit([enc.finish()]);
+    ctx.read(&b, n as usize)
+}
+
+/// CPU reference: SSCNet's direct cube search, same conventions.
+pub fn encode_cpu(depth: &DepthImage, cam: &Camera, grid: &Grid, margin: u32) -> Result<Vec<f32>> {
+    check(depth, cam, grid)?;
+    let dims = grid.dims.map(|d| d as i64);
+    let mut surface = vec![false; grid.voxels()];
+    let m = cam.world_from_camera;
+    for p in 0..cam.pixels() {
+        let z = depth.data[p];
+        if !(z > 0.0) || z > 1e6 {
+            continue;
+        }
+        let (i, j) = ((p % cam.width as usize) as f32 + 0.5, (p / cam.width as usize) as f32 + 0.5);
+        let c = Vec3::new((i - cam.cx) * z / cam.fx, (j - cam.cy) * z / cam.fy, z);
+        let w = m.transform_point3(c);
+        let g = ((w - Vec3::from(grid.origin)) / grid.voxel_size).floor();
+        if (0..3).all(|k| g[k] >= 0.0 && (g[k] as i64) < dims[k]) {
+            surface[grid.index(g.x as u32, g.y as u32, g.z as u32)] = true;
+        }
+    }
+    let cw = cam.camera_from_world();
+    let mg = margin as i64;
+    let mut out = vec![0f32; grid.voxels()];
+    for x in 0..dims[0] {
+        for y in 0..dims[1] {
+            for z in 0..dims[2] {
+                let w = Vec3::from(grid.origin) + (Vec3::new(x as f32, y as f32, z as f32) + 0.5) * grid.voxel_size;
+                let c = cw.transform_point3(w);
+                let mut t = 1.0f32;
+                if c.z > 0.0 {
+                    let u = cam.fx * c.x / c.z + cam.cx;
+                    let v = cam.fy * c.y / c.z + cam.cy;
+                    if u >= 0.0 && v >= 0.0 && u < cam.width as f32 && v < cam.height as f32 {
+                        let d = depth.data[v.floor() as usize * cam.width as usize + u.floor() as usize];
+                        if d == 0.0 {
+                            t = -1.0;
+                        } else if d > 0.0 && d <= 10.0 {
+                            let ray = (1.0 + (c.x / c.z).powi(2) + (c.y / c.z).powi(2)).sqrt();
+                            let dist = (d - c.z) * ray;
+                            let sign = if dist >= 0.0 { 1.0 } else { -1.0 };
+                            t = sign;
+                            if dist.abs() < 2.0 * margin as f32 * grid.voxel_size {
+                                for ix in (x - mg).max(0)..(x + mg + 1).min(dims[0]) {
+                                    for iy in (y - mg).max(0)..(y + mg + 1).min(dims[1]) {
+                                        for iz in (z - mg).max(0)..(z + mg + 1).min(dims[2]) {
+                                            if surface[grid.index(ix as u32, iy as u32, iz as u32)] {
+                                                let d2 = ((x - ix).pow(2) + (y - iy).pow(2) + (z - iz).pow(2)) as f32;
+                                                let val = d2.sqrt() / margin as f32;
+                                                if val < t.abs() {
+                                                    t = val * sign;
+                                                }
+                                            }
+                                        }
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+                let s = if t >= 0.0 { 1.0 } else { -1.0 };
+                out[grid.index(x as u32, y as u32, z as u32)] = s * (1.0 - t.abs()).max(0.001);
+            }
+        }
+    }
+    Ok(out)
+}

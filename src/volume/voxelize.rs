@@ -1,0 +1,163 @@
+//! Voxelization (`shaders/voxelize.wgsl`): occupancy and majority label per voxel of a grid,
+//! and SSCNet's ground-truth downsampling (a block is empty when more than 95% of its voxels
+//! are empty, else its most frequent non-empty label). Grids whose label histogram exceeds a
+//! storage binding are processed in slabs of x. CPU references beside each.
+
+use super::Grid;
+use crate::cloud::PointCloud;
+use crate::gpu::GpuContext;
+use crate::labels::NUM_CLASSES;
+use anyhow::{bail, Result};
+
+const L: usize = NUM_CLASSES + 1;
+
+/// Occupancy (0/1) and label id per voxel, `[X][Y][Z]`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Voxels {
+    pub occupancy: Vec<f32>,
+    pub labels: Vec<f32>,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    origin: [f32; 3],
+    inv_voxel: f32,
+    dims: [u32; 3],
+    num_points: u32,
+    slab_x0: u32,
+    slab_nx: u32,
+    factor: u32,
+    _pad: u32,
+}
+
+fn params(grid: &Grid) -> Params {
+    Params {
+        origin: grid.origin,
+        inv_voxel: 1.0 / grid.voxel_size,
+        dims: grid.dims,
+        num_points: 0,
+        slab_x0: 0,
+        slab_nx: grid.dims[0],
+        factor: 1,
+        _pad: 0,
+    }
+}
+
+fn dispatch(enc: &mut wgpu::CommandEncoder, pipe: &wgpu::ComputePipeline, bg: &wgpu::BindGroup, groups: u32) {
+    let mut pass = enc.begin_compute_pass(&Default::default());
+    pass.set_pipeline(pipe);
+    pass.set_bind_group(0, bg, &[]);
+    pass.dispatch_workgroups(groups.min(65535), groups.div_ceil(65535), 1);
+}
+
+/// Voxelize `cloud` into `grid` on the GPU (points outside the grid are ignored).
+pub fn voxelize(ctx: &GpuContext, cloud: &PointCloud, grid: &Grid) -> Result<Voxels> {
+    let plane = grid.dims[1] as u64 * grid.dims[2] as u64;
+    voxelize_in_slabs(ctx, cloud, grid, (ctx.max_binding() / (plane.max(1) * L as u64 * 4)) as u32)
+}
+
+/// [`voxelize`] with at most `slab` x-slices per pass (tests force several passes).
+pub fn voxelize_in_slabs(ctx: &GpuContext, cloud: &PointCloud, grid: &Grid, slab: u32) -> Result<Voxels> {
+    grid.validate("grid")?;
+    let plane = grid.dims[1] as u64 * grid.dims[2] as u64;
+    let slab = slab.min(grid.dims[0]);
+    if slab == 0 {
+        bail!("one x-slice of grid {:?} exceeds the device's buffer limit", grid.dims);
+    }
+    let chunk = ((ctx.max_binding() / 16) as usize).min(65535 * 64 * 8);
+    let packed = cloud.packed();
+    let chunks: Vec<(wgpu::Buffer, u32)> = packed.chunks(chunk).map(|c| (ctx.upload("vox points", c), c.len() as u32)).collect();
+    let mut out = Voxels { occupancy: Vec::with_capacity(grid.voxels()), labels: Vec::with_capacity(grid.voxels()) };
+    let (hist_pipe, res_pipe) = (ctx.pipeline("voxelize", "histogram"), ctx.pipeline("voxelize", "resolve"));
+    let mut x0 = 0;
+    while x0 < grid.dims[0] {
+        let nx = slab.min(grid.dims[0] - x0);
+        let nv = nx as u64 * plane;
+        let hist = ctx.zeroed("vox hist", nv * L as u64 * 4);
+        let occ = ctx.zeroed("vox occ", nv * 4);
+        let lab = ctx.zeroed("vox labels", nv * 4);
+        let mut enc = ctx.device.create_command_encoder(&Default::default());
+        for (buf, n) in &chunks {
+            let u = ctx.uniform("vox params", &Params { num_points: *n, slab_x0: x0, slab_nx: nx, ..params(grid) });
+            let bg = ctx.bind(&hist_pipe, &[(0, &u), (1, buf), (2, &hist)]);
+            dispatch(&mut enc, &hist_pipe, &bg, n.div_ceil(64 * 8));
+        }
+        let u = ctx.uniform("vox params", &Params { slab_x0: x0, slab_nx: nx, ..params(grid) });
+        let bg = ctx.bind(&res_pipe, &[(0, &u), (2, &hist), (3, &occ), (4, &lab)]);
+        dispatch(&mut enc, &res_pipe, &bg, (nv as u32).div_ceil(64));
+        ctx.queue.submit([enc.finish()]);
+        out.occupancy.extend(ctx.read::<f32>(&occ, nv as usize)?);
+        out.labels.extend(ctx.read::<f32>(&lab, nv as usize)?);
+        x0 += nx;
+    }
+    Ok(out)
+}
+
+/// CPU reference of [`voxelize`].
+pub fn voxelize_cpu(cloud: &PointCloud, grid: &Grid) -> Voxels {
+    let mut hist = vec![[0u32; L]; grid.voxels()];
+    let inv = 1.0 / grid.voxel_size;
+    for (p, &l) in cloud.positions.iter().zip(&cloud.labels) {
+        let c: [f32; 3] = std::array::from_fn(|k| ((p[k] - grid.origin[k]) * inv).floor());
+        if (0..3).all(|k| c[k] >= 0.0 && c[k] < grid.dims[k] as f32) {
+            hist[grid.index(c[0] as u32, c[1] as u32, c[2] as u32)][(l as usize).min(L - 1)] += 1;
+        }
+    }
+    let mut out = Voxels { occupancy: Vec::with_capacity(hist.len()), labels: Vec::with_capacity(hist.len()) };
+    for h in &hist {
+        let total: u32 = h.iter().sum();
+        let mut best = (0usize, 0u32);
+        for (l, &n) in h.iter().enumerate().skip(1) {
+            if n > best.1 {
+                best = (l, n);
+            }
+        }
+        out.occupancy.push(if total > 0 { 1.0 } else { 0.0 });
+        out.labels.push(best.0 as f32);
+    }
+    out
+}
+
+/// SSCNet's ground-truth rule on the GPU: labels `[X][Y][Z]` of `grid` to blocks of `f`^3.
+pub fn downsample_labels(ctx: &GpuContext, labels: &[f32], grid: &Grid, f: u32) -> Result<Vec<f32>> {
+    let coarse = grid.downsampled(f)?;
+    if labels.len() != grid.voxels() {
+        bail!("label volume holds {} values, grid {:?} needs {}", labels.len(), grid.dims, grid.voxels());
+    }
+    let fine = ctx.upload("fine labels", labels);
+    let out = ctx.zeroed("coarse labels", coarse.voxels() as u64 * 4);
+    let pipe = ctx.pipeline("voxelize", "downsample");
+    let u = ctx.uniform("vox params", &Params { factor: f, ..params(grid) });
+    let bg = ctx.bind(&pipe, &[(0, &u), (5, &fine), (6, &out)]);
+    let mut enc = ctx.device.create_command_encoder(&Default::default());
+    dispatch(&mut enc, &pipe, &bg, (coarse.voxels() as u32).div_ceil(64));
+    ctx.queue.submit([enc.finish()]);
+    ctx.read(&out, coarse.voxels())
+}
+
+/// CPU reference of [`downsample_labels`].
+pub fn downsample_labels_cpu(labels: &[f32], grid: &Grid, f: u32) -> Result<Vec<f32>> {
+    let c = grid.downsampled(f)?;
+    let mut out = Vec::with_capacity(c.voxels());
+    for bx in 0..c.dims[0] {
+        for by in 0..c.dims[1] {
+            for bz in 0..c.dims[2] {
+                let mut counts = [0u32; L];
+                for d in 0..f * f * f {
+                    let (x, y, z) = (bx * f + d / (f * f), by * f + (d / f) % f, bz * f + d % f);
+                    counts[(labels[grid.index(x, y, z)] as usize).min(L - 1)] += 1;
+                }
+                let mut best = (0usize, 0u32);
+                for (l, &n) in counts.iter().enumerate().skip(1) {
+                    if n > best.1 {
+                        best = (l, n);
+                    }
+                }
+                let empty = counts[0] as f32 > 0.95 * (f * f * f) as f32;
+                out.push(if empty { 0.0 } else { best.0 as f32 });
+            }
+        }
+    }
+    Ok(out)
+}
