@@ -3,6 +3,7 @@
 mod eval;
 mod images;
 mod info;
+mod volume;
 
 use clap::{Parser, Subcommand};
 
@@ -25,6 +26,10 @@ enum Command {
     Splat(images::SplatArgs),
     /// Back-project an RGB-D (+ label) image into a colored, labeled point cloud.
     Backproject(images::BackprojectArgs),
+    /// Voxelize a labeled cloud into a grid, or encode a depth image as SSCNet's flipped TSDF.
+    Voxelize(volume::VoxelizeArgs),
+    /// The projection layer: depth and class maps of a volume at a camera (and its gradients).
+    Project(volume::ProjectArgs),
     /// Chamfer distance, completeness/accuracy and voxel IoU of a prediction against ground truth.
     Eval(eval::EvalArgs),
 }
@@ -35,5 +40,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Splat(a) => images::splat(a),
         Command::Backproject(a) => images::backproject(a),
         Command::Eval(a) => eval::run(a),
+        Command::Voxelize(a) => volume::voxelize(a),
+        Command::Project(a) => volume::project(a),
     }
 }
