@@ -14,6 +14,9 @@
 const MAX_STEPS: u32 = 256u;
 const MAX_C: u32 = 16u;
 const RPI: u32 = 4u; // rays per invocation
+// A ray stops once its transmittance falls below this (what lies behind changes D and S by
+// less than T_STOP * far).
+const T_STOP: f32 = 1e-7;
 
 struct Params {
     origin: vec3<f32>,
@@ -200,7 +203,7 @@ fn forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
                     seg[k] += pk * sigma_in[v * c + k];
                 }
                 trans *= empty;
-                if (!walk_next(&w)) {
+                if (trans < T_STOP || !walk_next(&w)) {
                     break;
                 }
             }
@@ -262,7 +265,7 @@ fn backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_ind
             ts[n] = trans;
             trans *= vol_v[v];
             n++;
-            if (n >= MAX_STEPS || !walk_next(&w)) {
+            if (n >= MAX_STEPS || trans < T_STOP || !walk_next(&w)) {
                 break;
             }
         }

@@ -17,17 +17,42 @@ fn ctx() -> &'static GpuContext {
 const C: usize = 12;
 
 fn grid() -> Grid {
-    Grid { origin: [-2.0, 0.0, -2.0], voxel_size: 0.2, dims: [20, 12, 20] }
+    Grid {
+        origin: [-2.0, 0.0, -2.0],
+        voxel_size: 0.2,
+        dims: [20, 12, 20],
+    }
 }
 
 fn camera(w: u32, h: u32) -> Camera {
-    let intr = Intrinsics { width: w, height: h, fx: w as f32 * 0.9, fy: w as f32 * 0.9, cx: w as f32 / 2.0, cy: h as f32 / 2.0 };
-    Camera::look_at(Vec3::new(0.7, 1.9, 4.3), Vec3::new(0.0, 1.0, 0.0), Vec3::Y, intr).unwrap()
+    let intr = Intrinsics {
+        width: w,
+        height: h,
+        fx: w as f32 * 0.9,
+        fy: w as f32 * 0.9,
+        cx: w as f32 / 2.0,
+        cy: h as f32 / 2.0,
+    };
+    Camera::look_at(
+        Vec3::new(0.7, 1.9, 4.3),
+        Vec3::new(0.0, 1.0, 0.0),
+        Vec3::Y,
+        intr,
+    )
+    .unwrap()
 }
 
 fn random_volume(rng: &mut Rng, g: &Grid) -> (Vec<f32>, Vec<f32>) {
     let n = g.voxels();
-    let v = (0..n).map(|_| if rng.f32() < 0.05 { rng.range(0.0, 0.3) } else { rng.range(0.85, 1.0) }).collect();
+    let v = (0..n)
+        .map(|_| {
+            if rng.f32() < 0.05 {
+                rng.range(0.0, 0.3)
+            } else {
+                rng.range(0.85, 1.0)
+            }
+        })
+        .collect();
     let s = (0..n * C).map(|_| rng.range(-3.0, 3.0)).collect();
     (v, s)
 }
@@ -65,7 +90,9 @@ fn independent(g: &Grid, v: &[f32], s: &[f32], cam: &Camera, far: f64) -> (Vec<f
                     continue;
                 }
                 let m = o + d * (0.5 * (w[0] + w[1]));
-                let c: Vec<i64> = (0..3).map(|a| (((m[a] - lo[a]) / vs).floor() as i64).clamp(0, dims[a] - 1)).collect();
+                let c: Vec<i64> = (0..3)
+                    .map(|a| (((m[a] - lo[a]) / vs).floor() as i64).clamp(0, dims[a] - 1))
+                    .collect();
                 let k = ((c[0] * dims[1] + c[1]) * dims[2] + c[2]) as usize;
                 let e = v[k] as f64;
                 let pk = (1.0 - e) * trans;
@@ -94,7 +121,12 @@ fn analytic_cases() {
     let s = vec![0.0; n * C];
     // Empty volume: far plane everywhere, no class mass.
     let v = vec![1.0; n];
-    let vol = Volume { grid: &g, v: &v, s: &s, channels: C };
+    let vol = Volume {
+        grid: &g,
+        v: &v,
+        s: &s,
+        channels: C,
+    };
     let m = forward(ctx(), &vol, &[cam], 6.0).unwrap().remove(0);
     assert!(m.depth.iter().all(|&d| (d - 6.0).abs() < 1e-6));
     assert!(m.seg.iter().all(|&x| x.abs() < 1e-7));
@@ -102,7 +134,12 @@ fn analytic_cases() {
     let mut v = vec![1.0; n];
     let k = g.index(10, 5, 12);
     v[k] = 0.0;
-    let vol = Volume { grid: &g, v: &v, s: &s, channels: C };
+    let vol = Volume {
+        grid: &g,
+        v: &v,
+        s: &s,
+        channels: C,
+    };
     let m = forward(ctx(), &vol, &[cam], 6.0).unwrap().remove(0);
     let bmin = DVec3::new(-2.0 + 10.0 * 0.2, 5.0 * 0.2, -2.0 + 12.0 * 0.2);
     let bmax = bmin + DVec3::splat(0.2);
@@ -114,10 +151,14 @@ fn analytic_cases() {
         let want = if t0 < t1 { t0 } else { 6.0 };
         if t0 < t1 && t1 - t0 > 1e-3 {
             hits += 1;
-            assert!((m.depth[p] as f64 - want).abs() < 1e-4, "pixel {p}: {} vs {want}", m.depth[p]);
+            assert!(
+                (m.depth[p] as f64 - want).abs() < 1e-4,
+                "pixel {p}: {} vs {want}",
+                m.depth[p]
+            );
             let mass: f32 = m.seg[p * C..(p + 1) * C].iter().sum();
             assert!((mass - 1.0).abs() < 1e-5);
-        } else if !(t0 < t1) {
+        } else if t0 >= t1 {
             assert!((m.depth[p] - 6.0).abs() < 1e-5);
         }
     }
@@ -129,18 +170,30 @@ fn gpu_forward_matches_independent_f64() {
     let g = grid();
     let mut rng = Rng(31);
     let (v, s) = random_volume(&mut rng, &g);
-    let vol = Volume { grid: &g, v: &v, s: &s, channels: C };
+    let vol = Volume {
+        grid: &g,
+        v: &v,
+        s: &s,
+        channels: C,
+    };
     let cam = camera(64, 48);
     let gpu = forward(ctx(), &vol, &[cam], 6.0).unwrap().remove(0);
     let (dw, sw) = independent(&g, &v, &s, &cam, 6.0);
     let good = (0..cam.pixels())
         .filter(|&p| {
-            (gpu.depth[p] as f64 - dw[p]).abs() < 1e-3 && (0..C).all(|q| (gpu.seg[p * C + q] as f64 - sw[p * C + q]).abs() < 1e-3)
+            (gpu.depth[p] as f64 - dw[p]).abs() < 1e-3
+                && (0..C).all(|q| (gpu.seg[p * C + q] as f64 - sw[p * C + q]).abs() < 1e-3)
         })
         .count();
-    assert!(good as f64 >= 0.99 * cam.pixels() as f64, "{good} of {} pixels agree", cam.pixels());
+    assert!(
+        good as f64 >= 0.99 * cam.pixels() as f64,
+        "{good} of {} pixels agree",
+        cam.pixels()
+    );
     let cpu = project_cpu::forward(&vol, &[cam], 6.0).remove(0);
-    let close = (0..cam.pixels()).filter(|&p| (gpu.depth[p] - cpu.depth[p]).abs() < 1e-4).count();
+    let close = (0..cam.pixels())
+        .filter(|&p| (gpu.depth[p] - cpu.depth[p]).abs() < 1e-4)
+        .count();
     assert!(close as f64 >= 0.999 * cam.pixels() as f64);
     // Some rays must really composite (not only far plane).
     assert!(gpu.depth.iter().filter(|&&d| d < 5.0).count() > cam.pixels() / 2);
@@ -154,22 +207,65 @@ fn rel_l2(a: &[f32], b: &[f64]) -> f64 {
 
 #[test]
 fn backward_matches_finite_differences_and_gpu() {
-    let g = Grid { origin: [-1.0, 0.0, -1.0], voxel_size: 0.25, dims: [8, 6, 8] };
+    let g = Grid {
+        origin: [-1.0, 0.0, -1.0],
+        voxel_size: 0.25,
+        dims: [8, 6, 8],
+    };
     let mut rng = Rng(77);
     let n = g.voxels();
     let v: Vec<f32> = (0..n).map(|_| rng.range(0.2, 0.95)).collect();
     let s: Vec<f32> = (0..n * C).map(|_| rng.range(-2.0, 2.0)).collect();
-    let cam = Camera::look_at(Vec3::new(0.4, 1.2, 3.0), Vec3::new(0.0, 0.7, 0.0), Vec3::Y, Intrinsics { width: 24, height: 18, fx: 22.0, fy: 22.0, cx: 12.0, cy: 9.0 }).unwrap();
+    let cam = Camera::look_at(
+        Vec3::new(0.4, 1.2, 3.0),
+        Vec3::new(0.0, 0.7, 0.0),
+        Vec3::Y,
+        Intrinsics {
+            width: 24,
+            height: 18,
+            fx: 22.0,
+            fy: 22.0,
+            cx: 12.0,
+            cy: 9.0,
+        },
+    )
+    .unwrap();
     let gd: Vec<f32> = (0..cam.pixels()).map(|_| rng.range(-1.0, 1.0)).collect();
-    let gs: Vec<f32> = (0..cam.pixels() * C).map(|_| rng.range(-1.0, 1.0)).collect();
-    let vol = Volume { grid: &g, v: &v, s: &s, channels: C };
-    let (av, asg) = project_cpu::backward(&vol, &[cam], 6.0, &[gd.clone()], Some(&[gs.clone()]));
+    let gs: Vec<f32> = (0..cam.pixels() * C)
+        .map(|_| rng.range(-1.0, 1.0))
+        .collect();
+    let vol = Volume {
+        grid: &g,
+        v: &v,
+        s: &s,
+        channels: C,
+    };
+    let (av, asg) = project_cpu::backward(
+        &vol,
+        &[cam],
+        6.0,
+        std::slice::from_ref(&gd),
+        Some(std::slice::from_ref(&gs)),
+    );
     let loss = |v: &[f32], s: &[f32]| -> f64 {
-        let vol = Volume { grid: &g, v, s, channels: C };
+        let vol = Volume {
+            grid: &g,
+            v,
+            s,
+            channels: C,
+        };
         let m = project_cpu::forward(&vol, &[cam], 6.0).remove(0);
         // Recompute in f64 from the f32 maps' inputs: use the reference's own f64 sums.
-        m.depth.iter().zip(&gd).map(|(a, b)| *a as f64 * *b as f64).sum::<f64>()
-            + m.seg.iter().zip(&gs).map(|(a, b)| *a as f64 * *b as f64).sum::<f64>()
+        m.depth
+            .iter()
+            .zip(&gd)
+            .map(|(a, b)| *a as f64 * *b as f64)
+            .sum::<f64>()
+            + m.seg
+                .iter()
+                .zip(&gs)
+                .map(|(a, b)| *a as f64 * *b as f64)
+                .sum::<f64>()
     };
     let h = 1e-2f32;
     let mut checked = 0;
@@ -182,19 +278,39 @@ fn backward_matches_finite_differences_and_gpu() {
         vp[k] += h;
         vm[k] -= h;
         let fd = (loss(&vp, &s) - loss(&vm, &s)) / (2.0 * h as f64);
-        assert!((fd - av[k]).abs() <= 2e-2 * av[k].abs().max(0.05), "dL/dV[{k}]: fd {fd} analytic {}", av[k]);
+        assert!(
+            (fd - av[k]).abs() <= 2e-2 * av[k].abs().max(0.05),
+            "dL/dV[{k}]: fd {fd} analytic {}",
+            av[k]
+        );
         let q = rng.below((n * C) as u64) as usize;
         let (mut sp, mut sm) = (s.clone(), s.clone());
         sp[q] += h;
         sm[q] -= h;
         let fd = (loss(&v, &sp) - loss(&v, &sm)) / (2.0 * h as f64);
-        assert!((fd - asg[q]).abs() <= 2e-2 * asg[q].abs().max(0.05), "dL/ds[{q}]: fd {fd} analytic {}", asg[q]);
+        assert!(
+            (fd - asg[q]).abs() <= 2e-2 * asg[q].abs().max(0.05),
+            "dL/ds[{q}]: fd {fd} analytic {}",
+            asg[q]
+        );
         checked += 1;
     }
     assert!(checked >= 6);
-    let (gv, gsg) = backward(ctx(), &vol, &[cam], 6.0, &[gd.clone()], Some(&[gs.clone()])).unwrap();
+    let (gv, gsg) = backward(
+        ctx(),
+        &vol,
+        &[cam],
+        6.0,
+        std::slice::from_ref(&gd),
+        Some(std::slice::from_ref(&gs)),
+    )
+    .unwrap();
     assert!(rel_l2(&gv, &av) < 5e-3, "dL/dV rel L2 {}", rel_l2(&gv, &av));
-    assert!(rel_l2(&gsg, &asg) < 5e-3, "dL/ds rel L2 {}", rel_l2(&gsg, &asg));
+    assert!(
+        rel_l2(&gsg, &asg) < 5e-3,
+        "dL/ds rel L2 {}",
+        rel_l2(&gsg, &asg)
+    );
     // Depth gradient alone leaves dL/ds at zero.
     let (_, gs0) = backward(ctx(), &vol, &[cam], 6.0, &[gd], None).unwrap();
     assert!(gs0.iter().all(|&x| x == 0.0));
@@ -205,14 +321,24 @@ fn batched_action_views_match_reference() {
     let g = grid();
     let mut rng = Rng(12);
     let (v, s) = random_volume(&mut rng, &g);
-    let vol = Volume { grid: &g, v: &v, s: &s, channels: C };
+    let vol = Volume {
+        grid: &g,
+        v: &v,
+        s: &s,
+        channels: C,
+    };
     let frame = SceneFrame::new(Vec3::new(0.0, 1.2, 0.0), Vec3::new(0.0, 1.5, 3.0));
     let cams = frame.action_cameras(action_intrinsics(32));
     let gpu = forward(ctx(), &vol, &cams, 6.0).unwrap();
     let cpu = project_cpu::forward(&vol, &cams, 6.0);
     assert_eq!(gpu.len(), 20);
     for (k, (a, b)) in gpu.iter().zip(&cpu).enumerate() {
-        let ok = a.depth.iter().zip(&b.depth).filter(|(x, y)| (*x - *y).abs() < 1e-3).count();
+        let ok = a
+            .depth
+            .iter()
+            .zip(&b.depth)
+            .filter(|(x, y)| (*x - *y).abs() < 1e-3)
+            .count();
         assert!(ok as f64 >= 0.99 * a.depth.len() as f64, "view {k}");
     }
     let gd: Vec<Vec<f32>> = cams.iter().map(|c| vec![1.0; c.pixels()]).collect();
@@ -228,15 +354,66 @@ fn bad_volumes_are_refused() {
     let cam = camera(8, 6);
     let s = vec![0.0; n * C];
     let bad_v = vec![1.5; n];
-    let e = forward(ctx(), &Volume { grid: &g, v: &bad_v, s: &s, channels: C }, &[cam], 6.0).unwrap_err();
+    let e = forward(
+        ctx(),
+        &Volume {
+            grid: &g,
+            v: &bad_v,
+            s: &s,
+            channels: C,
+        },
+        &[cam],
+        6.0,
+    )
+    .unwrap_err();
     assert!(format!("{e}").contains("probability"));
     let v = vec![1.0; n];
     let mut bad_s = s.clone();
     bad_s[5] = f32::NAN;
-    assert!(forward(ctx(), &Volume { grid: &g, v: &v, s: &bad_s, channels: C }, &[cam], 6.0).is_err());
-    assert!(forward(ctx(), &Volume { grid: &g, v: &v[..10], s: &s, channels: C }, &[cam], 6.0).is_err());
+    assert!(forward(
+        ctx(),
+        &Volume {
+            grid: &g,
+            v: &v,
+            s: &bad_s,
+            channels: C
+        },
+        &[cam],
+        6.0
+    )
+    .is_err());
+    assert!(forward(
+        ctx(),
+        &Volume {
+            grid: &g,
+            v: &v[..10],
+            s: &s,
+            channels: C
+        },
+        &[cam],
+        6.0
+    )
+    .is_err());
     // A camera looking away sees only the far plane (handled, not refused).
-    let away = Camera::look_at(Vec3::new(0.0, 1.0, 5.0), Vec3::new(0.0, 1.0, 10.0), Vec3::Y, cam.intrinsics()).unwrap();
-    let m = forward(ctx(), &Volume { grid: &g, v: &v, s: &s, channels: C }, &[away], 6.0).unwrap().remove(0);
+    let away = Camera::look_at(
+        Vec3::new(0.0, 1.0, 5.0),
+        Vec3::new(0.0, 1.0, 10.0),
+        Vec3::Y,
+        cam.intrinsics(),
+    )
+    .unwrap();
+    let m = forward(
+        ctx(),
+        &Volume {
+            grid: &g,
+            v: &v,
+            s: &s,
+            channels: C,
+        },
+        &[away],
+        6.0,
+    )
+    .unwrap()
+    .remove(0);
     assert!(m.depth.iter().all(|&d| d == 6.0));
 }

@@ -19,10 +19,18 @@ fn voxelize_matches_cpu_in_one_pass_and_in_slabs() {
     let mut rng = Rng(5);
     let mut cloud = PointCloud::with_capacity(60_000);
     for _ in 0..60_000 {
-        let p = [rng.range(-0.2, 2.2), rng.range(-0.2, 1.2), rng.range(-0.2, 2.2)];
+        let p = [
+            rng.range(-0.2, 2.2),
+            rng.range(-0.2, 1.2),
+            rng.range(-0.2, 2.2),
+        ];
         cloud.push(p, [0; 3], rng.below(12) as u8);
     }
-    let grid = Grid { origin: [0.0, 0.0, 0.0], voxel_size: 0.05, dims: [40, 20, 40] };
+    let grid = Grid {
+        origin: [0.0, 0.0, 0.0],
+        voxel_size: 0.05,
+        dims: [40, 20, 40],
+    };
     let cpu = voxelize::voxelize_cpu(&cloud, &grid);
     let one = voxelize::voxelize(ctx(), &cloud, &grid).unwrap();
     let slabs = voxelize::voxelize_in_slabs(ctx(), &cloud, &grid, 7).unwrap();
@@ -44,28 +52,55 @@ fn voxelize_matches_cpu_in_one_pass_and_in_slabs() {
 
 #[test]
 fn downsample_follows_sscnet_rule() {
-    let grid = Grid { origin: [0.0; 3], voxel_size: 0.02, dims: [8, 4, 4] };
+    let grid = Grid {
+        origin: [0.0; 3],
+        voxel_size: 0.02,
+        dims: [8, 4, 4],
+    };
     let mut labels = vec![0.0f32; grid.voxels()];
     // Block 0 (x 0..4): 2 chair voxels of 64 -> 96.9% empty -> empty.
     labels[grid.index(0, 0, 0)] = 5.0;
     labels[grid.index(1, 2, 3)] = 5.0;
     // Block 1 (x 4..8): 3 chair + 1 sofa -> 93.75% empty -> chair.
-    for (x, y, z, l) in [(4, 0, 0, 5.0), (5, 1, 1, 5.0), (6, 2, 2, 5.0), (7, 3, 3, 7.0)] {
+    for (x, y, z, l) in [
+        (4, 0, 0, 5.0),
+        (5, 1, 1, 5.0),
+        (6, 2, 2, 5.0),
+        (7, 3, 3, 7.0),
+    ] {
         labels[grid.index(x, y, z)] = l;
     }
     let gpu = voxelize::downsample_labels(ctx(), &labels, &grid, 4).unwrap();
     assert_eq!(gpu, vec![0.0, 5.0]);
-    assert_eq!(voxelize::downsample_labels_cpu(&labels, &grid, 4).unwrap(), gpu);
+    assert_eq!(
+        voxelize::downsample_labels_cpu(&labels, &grid, 4).unwrap(),
+        gpu
+    );
     assert!(voxelize::downsample_labels(ctx(), &labels, &grid, 3).is_err());
 }
 
 fn wall_case() -> (DepthImage, Camera, Grid) {
     // Camera at the origin looking down +z (identity pose), an 8x8 image, a wall at z = 0.45.
-    let intr = Intrinsics { width: 8, height: 8, fx: 8.0, fy: 8.0, cx: 4.0, cy: 4.0 };
+    let intr = Intrinsics {
+        width: 8,
+        height: 8,
+        fx: 8.0,
+        fy: 8.0,
+        cx: 4.0,
+        cy: 4.0,
+    };
     let cam = intr.with_pose(Mat4::IDENTITY);
-    let mut depth = DepthImage { width: 8, height: 8, data: vec![0.45; 64] };
+    let mut depth = DepthImage {
+        width: 8,
+        height: 8,
+        data: vec![0.45; 64],
+    };
     depth.data[8 + 6] = 0.0; // missing depth at pixel (6, 1)
-    let grid = Grid { origin: [-0.3, -0.2, 0.1], voxel_size: 0.1, dims: [6, 4, 6] };
+    let grid = Grid {
+        origin: [-0.3, -0.2, 0.1],
+        voxel_size: 0.1,
+        dims: [6, 4, 6],
+    };
     (depth, cam, grid)
 }
 
@@ -88,7 +123,11 @@ fn tsdf_hand_computed_wall() {
     assert!((gpu[grid.index(0, 0, 0)] - 0.001).abs() < 1e-6);
     // Voxel (4, 0, 4), centre (0.15, -0.15, 0.55), projects to u = 6.18, v = 1.82: the
     // missing pixel (6, 1): SSCNet's -1 -> flipped -0.001.
-    assert!((gpu[grid.index(4, 0, 4)] + 0.001).abs() < 1e-6, "{}", gpu[grid.index(4, 0, 4)]);
+    assert!(
+        (gpu[grid.index(4, 0, 4)] + 0.001).abs() < 1e-6,
+        "{}",
+        gpu[grid.index(4, 0, 4)]
+    );
 }
 
 #[test]
@@ -100,7 +139,13 @@ fn tsdf_missing_depth_and_grid_placement() {
     assert!(gpu.iter().all(|&v| (v.abs() - 0.001).abs() < 1e-7));
     assert!(gpu.iter().any(|&v| v < 0.0) && gpu.iter().any(|&v| v > 0.0));
     // SSCNet placement: 240x144x240 at 2 cm centred 2.4 m ahead, floor at the bottom.
-    let eye = Camera::look_at(glam::Vec3::new(1.0, 1.5, 3.0), glam::Vec3::new(1.0, 1.0, 0.0), glam::Vec3::Y, Intrinsics::default_input()).unwrap();
+    let eye = Camera::look_at(
+        glam::Vec3::new(1.0, 1.5, 3.0),
+        glam::Vec3::new(1.0, 1.0, 0.0),
+        glam::Vec3::Y,
+        Intrinsics::default_input(),
+    )
+    .unwrap();
     let g = tsdf::sscnet_grid(&eye, 0.0, [240, 144, 240], 0.02);
     assert!((g.origin[0] - (1.0 - 2.4)).abs() < 1e-5);
     assert!((g.origin[2] - (3.0 - 4.8)).abs() < 1e-5);

@@ -60,26 +60,42 @@ pub fn voxelize(a: VoxelizeArgs) -> Result<()> {
         let grid = match &a.grid {
             Some(g) => Grid::load(g)?,
             None => {
-                let inp = RgbdInput { depth: &depth, rgb: None, label: None, mask: None };
-                let pts = backproject(ctx, &inp, &cam).with_context(|| dpath.display().to_string())?;
-                let floor = tsdf::floor_height(&pts)
-                    .ok_or_else(|| anyhow::anyhow!("{}: no pixel has a valid depth", dpath.display()))?;
+                let inp = RgbdInput {
+                    depth: &depth,
+                    rgb: None,
+                    label: None,
+                    mask: None,
+                };
+                let pts =
+                    backproject(ctx, &inp, &cam).with_context(|| dpath.display().to_string())?;
+                let floor = tsdf::floor_height(&pts).ok_or_else(|| {
+                    anyhow::anyhow!("{}: no pixel has a valid depth", dpath.display())
+                })?;
                 let g = tsdf::sscnet_grid(&cam, floor, [240, 144, 240], 0.02);
                 g.save(&a.grid_out)?;
-                eprintln!("placed SSCNet's grid (floor at y = {floor:.3} m) in {}", a.grid_out.display());
+                eprintln!(
+                    "placed SSCNet's grid (floor at y = {floor:.3} m) in {}",
+                    a.grid_out.display()
+                );
                 g
             }
         };
         let t = tsdf::encode(ctx, &depth, &cam, &grid, tsdf::MARGIN)?;
         return write_volume(&a.out, &grid, &t);
     }
-    let Some(points) = &a.points else { bail!("give POINTS.ply (or --tsdf with --depth and --camera)") };
-    let Some(gpath) = &a.grid else { bail!("--grid GRID.json is required") };
+    let Some(points) = &a.points else {
+        bail!("give POINTS.ply (or --tsdf with --depth and --camera)")
+    };
+    let Some(gpath) = &a.grid else {
+        bail!("--grid GRID.json is required")
+    };
     let grid = Grid::load(gpath)?;
     let cloud = ply::read(points)?;
     let v = voxelize::voxelize(ctx, &cloud, &grid)?;
     let gt = match &a.gt {
-        Some(_) => Some(voxelize::downsample_labels(ctx, &v.labels, &grid, a.factor)?),
+        Some(_) => Some(voxelize::downsample_labels(
+            ctx, &v.labels, &grid, a.factor,
+        )?),
         None => None,
     };
     write_volume(&a.out, &grid, &v.occupancy)?;
@@ -87,7 +103,11 @@ pub fn voxelize(a: VoxelizeArgs) -> Result<()> {
         write_volume(p, &grid, &v.labels)?;
     }
     if let Some(p) = &a.empty {
-        write_volume(p, &grid, &v.occupancy.iter().map(|o| 1.0 - o).collect::<Vec<_>>())?;
+        write_volume(
+            p,
+            &grid,
+            &v.occupancy.iter().map(|o| 1.0 - o).collect::<Vec<_>>(),
+        )?;
     }
     if let Some(p) = &a.logits {
         let c = 12;
@@ -102,7 +122,12 @@ pub fn voxelize(a: VoxelizeArgs) -> Result<()> {
         write_volume(p, &grid.downsampled(a.factor)?, &g)?;
     }
     let occ = v.occupancy.iter().filter(|&&o| o > 0.0).count();
-    println!("{} points -> {occ} occupied voxels of {} ({:?})", cloud.len(), grid.voxels(), grid.dims);
+    println!(
+        "{} points -> {occ} occupied voxels of {} ({:?})",
+        cloud.len(),
+        grid.voxels(),
+        grid.dims
+    );
     Ok(())
 }
 
@@ -137,7 +162,11 @@ pub struct ProjectArgs {
 
 fn expect_shape(path: &Path, a: &npy::Array, want: &[usize]) -> Result<()> {
     if a.shape != want {
-        bail!("{}: shape {:?} does not match the expected {want:?}", path.display(), a.shape);
+        bail!(
+            "{}: shape {:?} does not match the expected {want:?}",
+            path.display(),
+            a.shape
+        );
     }
     Ok(())
 }
@@ -153,11 +182,24 @@ pub fn project(a: ProjectArgs) -> Result<()> {
     let d = grid.dims.map(|x| x as usize);
     expect_shape(&a.v, &v, &d)?;
     if s.shape.len() != 4 || s.shape[..3] != d {
-        bail!("{}: shape {:?} is not [{}, {}, {}, C]", a.s.display(), s.shape, d[0], d[1], d[2]);
+        bail!(
+            "{}: shape {:?} is not [{}, {}, {}, C]",
+            a.s.display(),
+            s.shape,
+            d[0],
+            d[1],
+            d[2]
+        );
     }
     let c = s.shape[3];
-    let vol = project::Volume { grid: &grid, v: &v.data, s: &s.data, channels: c };
-    vol.validate().with_context(|| format!("{} / {}", a.v.display(), a.s.display()))?;
+    let vol = project::Volume {
+        grid: &grid,
+        v: &v.data,
+        s: &s.data,
+        channels: c,
+    };
+    vol.validate()
+        .with_context(|| format!("{} / {}", a.v.display(), a.s.display()))?;
     let ctx = GpuContext::shared()?;
     let (h, w) = (cam.height as usize, cam.width as usize);
     let grads = match &a.grad_depth {
@@ -172,7 +214,14 @@ pub fn project(a: ProjectArgs) -> Result<()> {
                 }
                 None => None,
             };
-            Some(project::backward(ctx, &vol, &[cam], a.far, &[g.data], gs.as_deref())?)
+            Some(project::backward(
+                ctx,
+                &vol,
+                &[cam],
+                a.far,
+                &[g.data],
+                gs.as_deref(),
+            )?)
         }
         None => None,
     };
@@ -181,22 +230,49 @@ pub fn project(a: ProjectArgs) -> Result<()> {
     atomic::ensure_dir(&a.out)?;
     npy::write(&a.out.join("depth.npy"), &[h, w], &m.depth)?;
     npy::write(&a.out.join("seg.npy"), &[h, w, c], &m.seg)?;
-    png::write_depth(&a.out.join("depth.png"), &png::DepthImage { width: cam.width, height: cam.height, data: m.depth.clone() })?;
+    png::write_depth(
+        &a.out.join("depth.png"),
+        &png::DepthImage {
+            width: cam.width,
+            height: cam.height,
+            data: m.depth.clone(),
+        },
+    )?;
     let preview = (0..h * w)
         .map(|p| {
             let probs = &m.seg[p * c..(p + 1) * c];
-            let (best, mass) = probs.iter().enumerate().fold((0, 0f32), |b, (k, &x)| if x > b.1 { (k, x) } else { b });
-            if mass < 0.5 { [0, 0, 0] } else { PALETTE[best.min(PALETTE.len() - 1)] }
+            let (best, mass) =
+                probs
+                    .iter()
+                    .enumerate()
+                    .fold((0, 0f32), |b, (k, &x)| if x > b.1 { (k, x) } else { b });
+            if mass < 0.5 {
+                [0, 0, 0]
+            } else {
+                PALETTE[best.min(PALETTE.len() - 1)]
+            }
         })
         .collect();
-    png::write_rgb(&a.out.join("seg_preview.png"), &png::RgbImage { width: cam.width, height: cam.height, data: preview })?;
+    png::write_rgb(
+        &a.out.join("seg_preview.png"),
+        &png::RgbImage {
+            width: cam.width,
+            height: cam.height,
+            data: preview,
+        },
+    )?;
     if let Some((gv, gs)) = grads {
         write_volume(&a.out.join("grad_v.npy"), &grid, &gv)?;
         npy::write(&a.out.join("grad_s.npy"), &[d[0], d[1], d[2], c], &gs)?;
     }
     if hits == 0 {
-        eprintln!("warning: no ray of the camera meets the volume; depth is the far plane everywhere");
+        eprintln!(
+            "warning: no ray of the camera meets the volume; depth is the far plane everywhere"
+        );
     }
-    println!("projected {:?} x {c} classes into {}x{}: {hits} pixels in front of the far plane", grid.dims, w, h);
+    println!(
+        "projected {:?} x {c} classes into {}x{}: {hits} pixels in front of the far plane",
+        grid.dims, w, h
+    );
     Ok(())
 }

@@ -31,7 +31,12 @@ impl Grid {
     }
 
     pub fn max_corner(&self) -> Vec3 {
-        Vec3::from(self.origin) + Vec3::new(self.dims[0] as f32, self.dims[1] as f32, self.dims[2] as f32) * self.voxel_size
+        Vec3::from(self.origin)
+            + Vec3::new(
+                self.dims[0] as f32,
+                self.dims[1] as f32,
+                self.dims[2] as f32,
+            ) * self.voxel_size
     }
 
     /// Whether `p` lies inside the grid's box.
@@ -45,7 +50,11 @@ impl Grid {
         if f == 0 || self.dims.iter().any(|d| d % f != 0) {
             bail!("grid dims {:?} are not divisible by {f}", self.dims);
         }
-        Ok(Grid { origin: self.origin, voxel_size: self.voxel_size * f as f32, dims: self.dims.map(|d| d / f) })
+        Ok(Grid {
+            origin: self.origin,
+            voxel_size: self.voxel_size * f as f32,
+            dims: self.dims.map(|d| d / f),
+        })
     }
 
     pub fn validate(&self, what: &str) -> Result<()> {
@@ -67,7 +76,8 @@ impl Grid {
     pub fn load(path: &Path) -> Result<Grid> {
         let what = path.display().to_string();
         let text = std::fs::read_to_string(path).with_context(|| format!("{what}: cannot read"))?;
-        let g: Grid = serde_json::from_str(&text).with_context(|| format!("{what}: invalid grid JSON"))?;
+        let g: Grid =
+            serde_json::from_str(&text).with_context(|| format!("{what}: invalid grid JSON"))?;
         g.validate(&what)?;
         Ok(g)
     }

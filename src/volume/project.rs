@@ -36,13 +36,21 @@ impl Volume<'_> {
         self.grid.validate("grid")?;
         let n = self.grid.voxels();
         if self.v.len() != n {
-            bail!("V holds {} values but the grid {:?} has {n} voxels", self.v.len(), self.grid.dims);
+            bail!(
+                "V holds {} values but the grid {:?} has {n} voxels",
+                self.v.len(),
+                self.grid.dims
+            );
         }
         if self.channels == 0 || self.channels > MAX_C {
             bail!("the layer takes 1..={MAX_C} classes, got {}", self.channels);
         }
         if self.s.len() != n * self.channels {
-            bail!("S holds {} values, expected {n} voxels x {} classes", self.s.len(), self.channels);
+            bail!(
+                "S holds {} values, expected {n} voxels x {} classes",
+                self.s.len(),
+                self.channels
+            );
         }
         if let Some(i) = self.v.iter().position(|x| !(0.0..=1.0).contains(x)) {
             bail!("V[{i}] = {} is not a probability in [0, 1]", self.v[i]);
@@ -52,7 +60,10 @@ impl Volume<'_> {
         }
         let steps: u32 = self.grid.dims.iter().sum();
         if steps > MAX_STEPS {
-            bail!("grid {:?} is too large for the layer (X+Y+Z must be at most {MAX_STEPS})", self.grid.dims);
+            bail!(
+                "grid {:?} is too large for the layer (X+Y+Z must be at most {MAX_STEPS})",
+                self.grid.dims
+            );
         }
         Ok(())
     }
@@ -95,14 +106,22 @@ struct Cam {
 }
 
 /// Cameras packed into dispatch groups: (first camera, count, pixels).
-fn groups(ctx: &GpuContext, cameras: &[Camera], channels: usize) -> Result<Vec<(usize, usize, u32)>> {
-    let max_px = (ctx.max_binding() / (4 * channels as u64)) as u64;
+fn groups(
+    ctx: &GpuContext,
+    cameras: &[Camera],
+    channels: usize,
+) -> Result<Vec<(usize, usize, u32)>> {
+    let max_px = ctx.max_binding() / (4 * channels as u64);
     let mut out: Vec<(usize, usize, u32)> = Vec::new();
     for (i, c) in cameras.iter().enumerate() {
         c.validate(&format!("camera {i}"))?;
         let px = c.pixels() as u64;
         if px > max_px {
-            bail!("camera {i}: {}x{} x {channels} classes exceeds the device's buffer limit", c.width, c.height);
+            bail!(
+                "camera {i}: {}x{} x {channels} classes exceeds the device's buffer limit",
+                c.width,
+                c.height
+            );
         }
         match out.last_mut() {
             Some(g) if g.1 < CAMS_PER_GROUP && g.2 as u64 + px <= max_px => {
@@ -127,7 +146,11 @@ fn prepare(ctx: &GpuContext, vol: &Volume, cameras: &[Camera], far: f32) -> Prep
     for (k, c) in cameras.iter().enumerate() {
         let m = c.world_from_camera;
         block[k] = Cam {
-            r: [m.row(0).to_array(), m.row(1).to_array(), m.row(2).to_array()],
+            r: [
+                m.row(0).to_array(),
+                m.row(1).to_array(),
+                m.row(2).to_array(),
+            ],
             fx: c.fx,
             fy: c.fy,
             cx: c.cx,
@@ -155,7 +178,12 @@ fn prepare(ctx: &GpuContext, vol: &Volume, cameras: &[Camera], far: f32) -> Prep
     }
 }
 
-fn dispatch(enc: &mut wgpu::CommandEncoder, pipe: &wgpu::ComputePipeline, bg: &wgpu::BindGroup, groups: u32) {
+fn dispatch(
+    enc: &mut wgpu::CommandEncoder,
+    pipe: &wgpu::ComputePipeline,
+    bg: &wgpu::BindGroup,
+    groups: u32,
+) {
     let mut pass = enc.begin_compute_pass(&Default::default());
     pass.set_pipeline(pipe);
     pass.set_bind_group(0, bg, &[]);
@@ -163,7 +191,13 @@ fn dispatch(enc: &mut wgpu::CommandEncoder, pipe: &wgpu::ComputePipeline, bg: &w
 }
 
 /// Softmax of the logits per voxel, on the GPU.
-fn softmax(ctx: &GpuContext, enc: &mut wgpu::CommandEncoder, vol: &Volume, u: &wgpu::Buffer, s: &wgpu::Buffer) -> wgpu::Buffer {
+fn softmax(
+    ctx: &GpuContext,
+    enc: &mut wgpu::CommandEncoder,
+    vol: &Volume,
+    u: &wgpu::Buffer,
+    s: &wgpu::Buffer,
+) -> wgpu::Buffer {
     let sigma = ctx.zeroed("sigma", (vol.s.len() * 4) as u64);
     let pipe = ctx.pipeline("project", "softmax_volume");
     let bg = ctx.bind(&pipe, &[(0, u), (3, s), (4, &sigma)]);
@@ -172,7 +206,12 @@ fn softmax(ctx: &GpuContext, enc: &mut wgpu::CommandEncoder, vol: &Volume, u: &w
 }
 
 /// Forward pass: depth and class probabilities for every camera; rays escape at `far`.
-pub fn forward(ctx: &GpuContext, vol: &Volume, cameras: &[Camera], far: f32) -> Result<Vec<ProjMaps>> {
+pub fn forward(
+    ctx: &GpuContext,
+    vol: &Volume,
+    cameras: &[Camera],
+    far: f32,
+) -> Result<Vec<ProjMaps>> {
     vol.validate()?;
     let c = vol.channels;
     let vbuf = ctx.upload("V", vol.v);
@@ -187,7 +226,17 @@ pub fn forward(ctx: &GpuContext, vol: &Volume, cameras: &[Camera], far: f32) -> 
         let depth = ctx.zeroed("proj depth", prep.pixels as u64 * 4);
         let seg = ctx.zeroed("proj seg", prep.pixels as u64 * 4 * c as u64);
         let pipe = ctx.pipeline("project", "forward");
-        let bg = ctx.bind(&pipe, &[(0, &u), (1, &prep.cams), (2, &vbuf), (5, &depth), (6, &seg), (11, &sigma)]);
+        let bg = ctx.bind(
+            &pipe,
+            &[
+                (0, &u),
+                (1, &prep.cams),
+                (2, &vbuf),
+                (5, &depth),
+                (6, &seg),
+                (11, &sigma),
+            ],
+        );
         dispatch(&mut enc, &pipe, &bg, prep.pixels.div_ceil(PIXEL_BLOCK));
         ctx.queue.submit([enc.finish()]);
         let d: Vec<f32> = ctx.read(&depth, prep.pixels as usize)?;
@@ -224,11 +273,21 @@ pub fn backward(
     }
     for (k, cam) in cameras.iter().enumerate() {
         if grad_depth[k].len() != cam.pixels() {
-            bail!("depth gradient {k} holds {} values, camera is {}x{}", grad_depth[k].len(), cam.width, cam.height);
+            bail!(
+                "depth gradient {k} holds {} values, camera is {}x{}",
+                grad_depth[k].len(),
+                cam.width,
+                cam.height
+            );
         }
         if let Some(g) = grad_seg {
             if g[k].len() != cam.pixels() * c {
-                bail!("seg gradient {k} holds {} values, expected {}x{}x{c}", g[k].len(), cam.height, cam.width);
+                bail!(
+                    "seg gradient {k} holds {} values, expected {}x{}x{c}",
+                    g[k].len(),
+                    cam.height,
+                    cam.width
+                );
             }
         }
     }
@@ -251,7 +310,16 @@ pub fn backward(
         let pipe = ctx.pipeline("project", "backward");
         let bg = ctx.bind(
             &pipe,
-            &[(0, &u), (1, &prep.cams), (2, &vbuf), (7, &gdb), (8, &gsb), (9, &gv), (10, &gs), (11, &sigma)],
+            &[
+                (0, &u),
+                (1, &prep.cams),
+                (2, &vbuf),
+                (7, &gdb),
+                (8, &gsb),
+                (9, &gv),
+                (10, &gs),
+                (11, &sigma),
+            ],
         );
         dispatch(&mut enc, &pipe, &bg, prep.pixels.div_ceil(PIXEL_BLOCK));
         keep.push((u, sigma, gdb, gsb, prep.cams));

@@ -6,6 +6,9 @@ use crate::camera::Camera;
 use glam::DVec3;
 use rayon::prelude::*;
 
+/// Transmittance below which a ray stops (as in the kernel).
+pub const T_STOP: f64 = 1e-7;
+
 /// One voxel on a ray: linear index and the camera z where the ray enters it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Step {
@@ -83,7 +86,10 @@ fn softmax(s: &[f32]) -> Vec<f64> {
 }
 
 fn sigma_volume(vol: &Volume) -> Vec<f64> {
-    vol.s.par_chunks(vol.channels).flat_map_iter(softmax).collect()
+    vol.s
+        .par_chunks(vol.channels)
+        .flat_map_iter(softmax)
+        .collect()
 }
 
 /// Forward pass in f64 (results rounded to f32 maps).
@@ -106,6 +112,9 @@ pub fn forward(vol: &Volume, cameras: &[Camera], far: f32) -> Vec<ProjMaps> {
                             seg[k] += pk * sigma[st.voxel * c + k];
                         }
                         trans *= v;
+                        if trans < T_STOP {
+                            break;
+                        }
                     }
                     (depth + trans * far as f64, seg)
                 })
@@ -114,7 +123,10 @@ pub fn forward(vol: &Volume, cameras: &[Camera], far: f32) -> Vec<ProjMaps> {
                 width: cam.width,
                 height: cam.height,
                 depth: px.iter().map(|p| p.0 as f32).collect(),
-                seg: px.iter().flat_map(|p| p.1.iter().map(|&v| v as f32)).collect(),
+                seg: px
+                    .iter()
+                    .flat_map(|p| p.1.iter().map(|&v| v as f32))
+                    .collect(),
             }
         })
         .collect()
@@ -142,16 +154,23 @@ pub fn backward(
             |(mut gv, mut gs), &(k, p)| {
                 let cam = &cameras[k];
                 let (o, d) = pixel_ray(cam, p as u32 % cam.width, p as u32 / cam.width);
-                let steps = walk(vol, o, d);
+                let mut steps = walk(vol, o, d);
                 let mut ts = Vec::with_capacity(steps.len());
                 let mut trans = 1.0;
                 for st in &steps {
                     ts.push(trans);
                     trans *= vol.v[st.voxel] as f64;
+                    if trans < T_STOP {
+                        break;
+                    }
                 }
+                steps.truncate(ts.len());
                 let g = grad_depth[k][p] as f64;
                 let gsp: Vec<f64> = match grad_seg {
-                    Some(gsm) => gsm[k][p * c..(p + 1) * c].iter().map(|&x| x as f64).collect(),
+                    Some(gsm) => gsm[k][p * c..(p + 1) * c]
+                        .iter()
+                        .map(|&x| x as f64)
+                        .collect(),
                     None => vec![0.0; c],
                 };
                 let (mut a, mut e) = (far as f64, vec![0.0; c]);

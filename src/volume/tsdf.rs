@@ -3,12 +3,12 @@
 //!
 //! Per voxel centre: project into the depth image (pixel `floor(u), floor(v)`); behind the
 //! camera or outside the image the value is 1, missing depth gives -1; otherwise the sign is
-//! + in observed free space (in front of the measured surface) and - behind it, and where the
-//! surface is within `2 * margin` along the ray the magnitude is the distance to the nearest
-//! surface voxel (a voxel holding a back-projected depth pixel) in voxels / `margin`, capped at
-//! 1. The result is flipped: `sign * max(0.001, 1 - |v|)`. SSCNet searches a cube of
-//! +-`margin` voxels; the GPU gets the same minimum with three separable passes. The CPU
-//! reference [`encode_cpu`] is the direct cube search.
+//! positive in observed free space (in front of the measured surface) and negative behind it,
+//! and where the surface is within `2 * margin` along the ray the magnitude is the distance to
+//! the nearest surface voxel (a voxel holding a back-projected depth pixel) in voxels divided
+//! by `margin`, capped at 1. The result is flipped: `sign * max(0.001, 1 - |v|)`. SSCNet
+//! searches a cube of `margin` voxels around each voxel; the GPU gets the same minimum with
+//! three separable passes. The CPU reference [`encode_cpu`] is the direct cube search.
 
 use super::Grid;
 use crate::camera::Camera;
@@ -27,12 +27,20 @@ pub const MARGIN: u32 = 12;
 pub fn sscnet_grid(cam: &Camera, floor_y: f32, dims: [u32; 3], voxel: f32) -> Grid {
     let mut f = cam.world_from_camera.z_axis.truncate();
     f.y = 0.0;
-    let f = if f.x.abs() > f.z.abs() { Vec3::new(f.x.signum(), 0.0, 0.0) } else { Vec3::new(0.0, 0.0, f.z.signum()) };
+    let f = if f.x.abs() > f.z.abs() {
+        Vec3::new(f.x.signum(), 0.0, 0.0)
+    } else {
+        Vec3::new(0.0, 0.0, f.z.signum())
+    };
     let size = Vec3::new(dims[0] as f32, dims[1] as f32, dims[2] as f32) * voxel;
     let ahead = if f.x != 0.0 { size.x } else { size.z } / 2.0;
     let centre = cam.position() + f * ahead;
     Grid {
-        origin: [centre.x - size.x / 2.0, floor_y - voxel / 2.0, centre.z - size.z / 2.0],
+        origin: [
+            centre.x - size.x / 2.0,
+            floor_y - voxel / 2.0,
+            centre.z - size.z / 2.0,
+        ],
         voxel_size: voxel,
         dims,
     }
@@ -41,8 +49,15 @@ pub fn sscnet_grid(cam: &Camera, floor_y: f32, dims: [u32; 3], voxel: f32) -> Gr
 /// Floor height of a back-projected input: the 1st percentile of the floor-labeled points'
 /// heights when there are at least 100 of them, else of all points.
 pub fn floor_height(cloud: &PointCloud) -> Option<f32> {
-    let floor: Vec<f32> = (0..cloud.len()).filter(|&i| cloud.labels[i] == 2).map(|i| cloud.positions[i][1]).collect();
-    let mut ys = if floor.len() >= 100 { floor } else { cloud.positions.iter().map(|p| p[1]).collect() };
+    let floor: Vec<f32> = (0..cloud.len())
+        .filter(|&i| cloud.labels[i] == 2)
+        .map(|i| cloud.positions[i][1])
+        .collect();
+    let mut ys = if floor.len() >= 100 {
+        floor
+    } else {
+        cloud.positions.iter().map(|p| p[1]).collect()
+    };
     if ys.is_empty() {
         return None;
     }
@@ -73,17 +88,32 @@ fn check(depth: &DepthImage, cam: &Camera, grid: &Grid) -> Result<()> {
     cam.validate("camera")?;
     grid.validate("grid")?;
     if (depth.width, depth.height) != (cam.width, cam.height) {
-        bail!("depth image is {}x{} but the camera is {}x{}", depth.width, depth.height, cam.width, cam.height);
+        bail!(
+            "depth image is {}x{} but the camera is {}x{}",
+            depth.width,
+            depth.height,
+            cam.width,
+            cam.height
+        );
     }
     Ok(())
 }
 
 /// The flipped TSDF `[X][Y][Z]` of `depth` (meters, 0 = missing) seen by `cam`, on the GPU.
-pub fn encode(ctx: &GpuContext, depth: &DepthImage, cam: &Camera, grid: &Grid, margin: u32) -> Result<Vec<f32>> {
+pub fn encode(
+    ctx: &GpuContext,
+    depth: &DepthImage,
+    cam: &Camera,
+    grid: &Grid,
+    margin: u32,
+) -> Result<Vec<f32>> {
     check(depth, cam, grid)?;
     let n = grid.voxels() as u64;
     if n * 4 > ctx.max_binding() {
-        bail!("grid {:?} exceeds the device's storage binding limit for the TSDF", grid.dims);
+        bail!(
+            "grid {:?} exceeds the device's storage binding limit for the TSDF",
+            grid.dims
+        );
     }
     let (w, c) = (cam.world_from_camera, cam.camera_from_world());
     let base = Params {
@@ -91,8 +121,16 @@ pub fn encode(ctx: &GpuContext, depth: &DepthImage, cam: &Camera, grid: &Grid, m
         voxel: grid.voxel_size,
         dims: grid.dims,
         margin,
-        r: [w.row(0).to_array(), w.row(1).to_array(), w.row(2).to_array()],
-        c: [c.row(0).to_array(), c.row(1).to_array(), c.row(2).to_array()],
+        r: [
+            w.row(0).to_array(),
+            w.row(1).to_array(),
+            w.row(2).to_array(),
+        ],
+        c: [
+            c.row(0).to_array(),
+            c.row(1).to_array(),
+            c.row(2).to_array(),
+        ],
         fx: cam.fx,
         fy: cam.fy,
         cx: cam.cx,
@@ -106,7 +144,11 @@ pub fn encode(ctx: &GpuContext, depth: &DepthImage, cam: &Camera, grid: &Grid, m
     let surface = ctx.zeroed("tsdf surface", n * 4);
     let (a, b) = (ctx.zeroed("tsdf a", n * 4), ctx.zeroed("tsdf b", n * 4));
     let mut enc = ctx.device.create_command_encoder(&Default::default());
-    let run = |enc: &mut wgpu::CommandEncoder, entry: &'static str, p: &Params, binds: &[(u32, &wgpu::Buffer)], count: u64| {
+    let run = |enc: &mut wgpu::CommandEncoder,
+               entry: &'static str,
+               p: &Params,
+               binds: &[(u32, &wgpu::Buffer)],
+               count: u64| {
         let pipe = ctx.pipeline("tsdf", entry);
         let u = ctx.uniform("tsdf params", p);
         let mut all = vec![(0u32, &u)];
@@ -118,12 +160,42 @@ pub fn encode(ctx: &GpuContext, depth: &DepthImage, cam: &Camera, grid: &Grid, m
         pass.set_bind_group(0, &bg, &[]);
         pass.dispatch_workgroups(groups.min(65535), groups.div_ceil(65535), 1);
     };
-    run(&mut enc, "mark_surface", &base, &[(1, &dbuf), (2, &surface)], cam.pixels() as u64);
+    run(
+        &mut enc,
+        "mark_surface",
+        &base,
+        &[(1, &dbuf), (2, &surface)],
+        cam.pixels() as u64,
+    );
     // The x pass reads the marks (its `src` is unused), the others the previous pass.
-    run(&mut enc, "edt", &Params { axis: 0, ..base }, &[(5, &surface), (3, &b), (4, &a)], n);
-    run(&mut enc, "edt", &Params { axis: 1, ..base }, &[(5, &surface), (3, &a), (4, &b)], n);
-    run(&mut enc, "edt", &Params { axis: 2, ..base }, &[(5, &surface), (3, &b), (4, &a)], n);
-    run(&mut enc, "encode", &base, &[(1, &dbuf), (3, &a), (4, &b)], n);
+    run(
+        &mut enc,
+        "edt",
+        &Params { axis: 0, ..base },
+        &[(5, &surface), (3, &b), (4, &a)],
+        n,
+    );
+    run(
+        &mut enc,
+        "edt",
+        &Params { axis: 1, ..base },
+        &[(5, &surface), (3, &a), (4, &b)],
+        n,
+    );
+    run(
+        &mut enc,
+        "edt",
+        &Params { axis: 2, ..base },
+        &[(5, &surface), (3, &b), (4, &a)],
+        n,
+    );
+    run(
+        &mut enc,
+        "encode",
+        &base,
+        &[(1, &dbuf), (3, &a), (4, &b)],
+        n,
+    );
     ctx.queue.submit([enc.finish()]);
     ctx.read(&b, n as usize)
 }
@@ -139,7 +211,10 @@ pub fn encode_cpu(depth: &DepthImage, cam: &Camera, grid: &Grid, margin: u32) ->
         if !(z > 0.0) || z > 1e6 {
             continue;
         }
-        let (i, j) = ((p % cam.width as usize) as f32 + 0.5, (p / cam.width as usize) as f32 + 0.5);
+        let (i, j) = (
+            (p % cam.width as usize) as f32 + 0.5,
+            (p / cam.width as usize) as f32 + 0.5,
+        );
         let c = Vec3::new((i - cam.cx) * z / cam.fx, (j - cam.cy) * z / cam.fy, z);
         let w = m.transform_point3(c);
         let g = ((w - Vec3::from(grid.origin)) / grid.voxel_size).floor();
@@ -153,14 +228,16 @@ pub fn encode_cpu(depth: &DepthImage, cam: &Camera, grid: &Grid, margin: u32) ->
     for x in 0..dims[0] {
         for y in 0..dims[1] {
             for z in 0..dims[2] {
-                let w = Vec3::from(grid.origin) + (Vec3::new(x as f32, y as f32, z as f32) + 0.5) * grid.voxel_size;
+                let w = Vec3::from(grid.origin)
+                    + (Vec3::new(x as f32, y as f32, z as f32) + 0.5) * grid.voxel_size;
                 let c = cw.transform_point3(w);
                 let mut t = 1.0f32;
                 if c.z > 0.0 {
                     let u = cam.fx * c.x / c.z + cam.cx;
                     let v = cam.fy * c.y / c.z + cam.cy;
                     if u >= 0.0 && v >= 0.0 && u < cam.width as f32 && v < cam.height as f32 {
-                        let d = depth.data[v.floor() as usize * cam.width as usize + u.floor() as usize];
+                        let d = depth.data
+                            [v.floor() as usize * cam.width as usize + u.floor() as usize];
                         if d == 0.0 {
                             t = -1.0;
                         } else if d > 0.0 && d <= 10.0 {
@@ -172,8 +249,12 @@ pub fn encode_cpu(depth: &DepthImage, cam: &Camera, grid: &Grid, margin: u32) ->
                                 for ix in (x - mg).max(0)..(x + mg + 1).min(dims[0]) {
                                     for iy in (y - mg).max(0)..(y + mg + 1).min(dims[1]) {
                                         for iz in (z - mg).max(0)..(z + mg + 1).min(dims[2]) {
-                                            if surface[grid.index(ix as u32, iy as u32, iz as u32)] {
-                                                let d2 = ((x - ix).pow(2) + (y - iy).pow(2) + (z - iz).pow(2)) as f32;
+                                            if surface[grid.index(ix as u32, iy as u32, iz as u32)]
+                                            {
+                                                let d2 = ((x - ix).pow(2)
+                                                    + (y - iy).pow(2)
+                                                    + (z - iz).pow(2))
+                                                    as f32;
                                                 let val = d2.sqrt() / margin as f32;
                                                 if val < t.abs() {
                                                     t = val * sign;

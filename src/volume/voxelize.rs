@@ -44,7 +44,12 @@ fn params(grid: &Grid) -> Params {
     }
 }
 
-fn dispatch(enc: &mut wgpu::CommandEncoder, pipe: &wgpu::ComputePipeline, bg: &wgpu::BindGroup, groups: u32) {
+fn dispatch(
+    enc: &mut wgpu::CommandEncoder,
+    pipe: &wgpu::ComputePipeline,
+    bg: &wgpu::BindGroup,
+    groups: u32,
+) {
     let mut pass = enc.begin_compute_pass(&Default::default());
     pass.set_pipeline(pipe);
     pass.set_bind_group(0, bg, &[]);
@@ -54,22 +59,44 @@ fn dispatch(enc: &mut wgpu::CommandEncoder, pipe: &wgpu::ComputePipeline, bg: &w
 /// Voxelize `cloud` into `grid` on the GPU (points outside the grid are ignored).
 pub fn voxelize(ctx: &GpuContext, cloud: &PointCloud, grid: &Grid) -> Result<Voxels> {
     let plane = grid.dims[1] as u64 * grid.dims[2] as u64;
-    voxelize_in_slabs(ctx, cloud, grid, (ctx.max_binding() / (plane.max(1) * L as u64 * 4)) as u32)
+    voxelize_in_slabs(
+        ctx,
+        cloud,
+        grid,
+        (ctx.max_binding() / (plane.max(1) * L as u64 * 4)) as u32,
+    )
 }
 
 /// [`voxelize`] with at most `slab` x-slices per pass (tests force several passes).
-pub fn voxelize_in_slabs(ctx: &GpuContext, cloud: &PointCloud, grid: &Grid, slab: u32) -> Result<Voxels> {
+pub fn voxelize_in_slabs(
+    ctx: &GpuContext,
+    cloud: &PointCloud,
+    grid: &Grid,
+    slab: u32,
+) -> Result<Voxels> {
     grid.validate("grid")?;
     let plane = grid.dims[1] as u64 * grid.dims[2] as u64;
     let slab = slab.min(grid.dims[0]);
     if slab == 0 {
-        bail!("one x-slice of grid {:?} exceeds the device's buffer limit", grid.dims);
+        bail!(
+            "one x-slice of grid {:?} exceeds the device's buffer limit",
+            grid.dims
+        );
     }
     let chunk = ((ctx.max_binding() / 16) as usize).min(65535 * 64 * 8);
     let packed = cloud.packed();
-    let chunks: Vec<(wgpu::Buffer, u32)> = packed.chunks(chunk).map(|c| (ctx.upload("vox points", c), c.len() as u32)).collect();
-    let mut out = Voxels { occupancy: Vec::with_capacity(grid.voxels()), labels: Vec::with_capacity(grid.voxels()) };
-    let (hist_pipe, res_pipe) = (ctx.pipeline("voxelize", "histogram"), ctx.pipeline("voxelize", "resolve"));
+    let chunks: Vec<(wgpu::Buffer, u32)> = packed
+        .chunks(chunk)
+        .map(|c| (ctx.upload("vox points", c), c.len() as u32))
+        .collect();
+    let mut out = Voxels {
+        occupancy: Vec::with_capacity(grid.voxels()),
+        labels: Vec::with_capacity(grid.voxels()),
+    };
+    let (hist_pipe, res_pipe) = (
+        ctx.pipeline("voxelize", "histogram"),
+        ctx.pipeline("voxelize", "resolve"),
+    );
     let mut x0 = 0;
     while x0 < grid.dims[0] {
         let nx = slab.min(grid.dims[0] - x0);
@@ -79,11 +106,26 @@ pub fn voxelize_in_slabs(ctx: &GpuContext, cloud: &PointCloud, grid: &Grid, slab
         let lab = ctx.zeroed("vox labels", nv * 4);
         let mut enc = ctx.device.create_command_encoder(&Default::default());
         for (buf, n) in &chunks {
-            let u = ctx.uniform("vox params", &Params { num_points: *n, slab_x0: x0, slab_nx: nx, ..params(grid) });
+            let u = ctx.uniform(
+                "vox params",
+                &Params {
+                    num_points: *n,
+                    slab_x0: x0,
+                    slab_nx: nx,
+                    ..params(grid)
+                },
+            );
             let bg = ctx.bind(&hist_pipe, &[(0, &u), (1, buf), (2, &hist)]);
             dispatch(&mut enc, &hist_pipe, &bg, n.div_ceil(64 * 8));
         }
-        let u = ctx.uniform("vox params", &Params { slab_x0: x0, slab_nx: nx, ..params(grid) });
+        let u = ctx.uniform(
+            "vox params",
+            &Params {
+                slab_x0: x0,
+                slab_nx: nx,
+                ..params(grid)
+            },
+        );
         let bg = ctx.bind(&res_pipe, &[(0, &u), (2, &hist), (3, &occ), (4, &lab)]);
         dispatch(&mut enc, &res_pipe, &bg, (nv as u32).div_ceil(64));
         ctx.queue.submit([enc.finish()]);
@@ -104,7 +146,10 @@ pub fn voxelize_cpu(cloud: &PointCloud, grid: &Grid) -> Voxels {
             hist[grid.index(c[0] as u32, c[1] as u32, c[2] as u32)][(l as usize).min(L - 1)] += 1;
         }
     }
-    let mut out = Voxels { occupancy: Vec::with_capacity(hist.len()), labels: Vec::with_capacity(hist.len()) };
+    let mut out = Voxels {
+        occupancy: Vec::with_capacity(hist.len()),
+        labels: Vec::with_capacity(hist.len()),
+    };
     for h in &hist {
         let total: u32 = h.iter().sum();
         let mut best = (0usize, 0u32);
@@ -120,15 +165,31 @@ pub fn voxelize_cpu(cloud: &PointCloud, grid: &Grid) -> Voxels {
 }
 
 /// SSCNet's ground-truth rule on the GPU: labels `[X][Y][Z]` of `grid` to blocks of `f`^3.
-pub fn downsample_labels(ctx: &GpuContext, labels: &[f32], grid: &Grid, f: u32) -> Result<Vec<f32>> {
+pub fn downsample_labels(
+    ctx: &GpuContext,
+    labels: &[f32],
+    grid: &Grid,
+    f: u32,
+) -> Result<Vec<f32>> {
     let coarse = grid.downsampled(f)?;
     if labels.len() != grid.voxels() {
-        bail!("label volume holds {} values, grid {:?} needs {}", labels.len(), grid.dims, grid.voxels());
+        bail!(
+            "label volume holds {} values, grid {:?} needs {}",
+            labels.len(),
+            grid.dims,
+            grid.voxels()
+        );
     }
     let fine = ctx.upload("fine labels", labels);
     let out = ctx.zeroed("coarse labels", coarse.voxels() as u64 * 4);
     let pipe = ctx.pipeline("voxelize", "downsample");
-    let u = ctx.uniform("vox params", &Params { factor: f, ..params(grid) });
+    let u = ctx.uniform(
+        "vox params",
+        &Params {
+            factor: f,
+            ..params(grid)
+        },
+    );
     let bg = ctx.bind(&pipe, &[(0, &u), (5, &fine), (6, &out)]);
     let mut enc = ctx.device.create_command_encoder(&Default::default());
     dispatch(&mut enc, &pipe, &bg, (coarse.voxels() as u32).div_ceil(64));
