@@ -177,6 +177,12 @@ fn walk_next(w: ptr<function, Walk>) -> bool {
     return c >= 0 && c < i32(params.dims[a]);
 }
 
+// Whether the current voxel has a non-zero length along the ray (a ray grazing an edge or
+// starting on a face touches voxels it does not cross; those do not count).
+fn walk_crosses(w: Walk) -> bool {
+    return min(w.t_max.x, min(w.t_max.y, w.t_max.z)) > w.t;
+}
+
 fn pixel_index(wid: vec3<u32>, lid: u32, r: u32) -> u32 {
     return (wid.x + wid.y * 65535u) * 64u * RPI + r * 64u + lid;
 }
@@ -195,14 +201,16 @@ fn forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
         var w = walk_start(pixel_ray(p));
         if (w.alive) {
             loop {
-                let v = cell_index(w.cell);
-                let empty = vol_v[v];
-                let pk = (1.0 - empty) * trans;
-                depth += pk * w.t;
-                for (var k = 0u; k < c; k++) {
-                    seg[k] += pk * sigma_in[v * c + k];
+                if (walk_crosses(w)) {
+                    let v = cell_index(w.cell);
+                    let empty = vol_v[v];
+                    let pk = (1.0 - empty) * trans;
+                    depth += pk * w.t;
+                    for (var k = 0u; k < c; k++) {
+                        seg[k] += pk * sigma_in[v * c + k];
+                    }
+                    trans *= empty;
                 }
-                trans *= empty;
                 if (trans < T_STOP || !walk_next(&w)) {
                     break;
                 }
@@ -259,12 +267,14 @@ fn backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_ind
         var n = 0u;
         var trans = 1.0;
         loop {
-            let v = cell_index(w.cell);
-            cells[n] = v;
-            ds[n] = w.t;
-            ts[n] = trans;
-            trans *= vol_v[v];
-            n++;
+            if (walk_crosses(w)) {
+                let v = cell_index(w.cell);
+                cells[n] = v;
+                ds[n] = w.t;
+                ts[n] = trans;
+                trans *= vol_v[v];
+                n++;
+            }
             if (n >= MAX_STEPS || trans < T_STOP || !walk_next(&w)) {
                 break;
             }

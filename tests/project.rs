@@ -416,4 +416,28 @@ fn bad_volumes_are_refused() {
     .unwrap()
     .remove(0);
     assert!(m.depth.iter().all(|&d| d == 6.0));
+    // A camera inside the grid: rays start at the camera (first entry depth 0), as the reference.
+    let mut rng = Rng(3);
+    let (v, s) = random_volume(&mut rng, &g);
+    let vol = Volume {
+        grid: &g,
+        v: &v,
+        s: &s,
+        channels: C,
+    };
+    let inside = Camera::look_at(
+        Vec3::new(0.1, 1.1, 0.2),
+        Vec3::new(0.0, 1.0, -1.0),
+        Vec3::Y,
+        cam.intrinsics(),
+    )
+    .unwrap();
+    let a = forward(ctx(), &vol, &[inside], 6.0).unwrap().remove(0);
+    let b = project_cpu::forward(&vol, &[inside], 6.0).remove(0);
+    for (x, y) in a.depth.iter().zip(&b.depth) {
+        assert!(
+            x.is_finite() && *x <= 6.0 && (x - y).abs() < 1e-3,
+            "{x} vs {y}"
+        );
+    }
 }

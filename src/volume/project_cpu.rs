@@ -27,7 +27,7 @@ pub fn pixel_ray(cam: &Camera, i: u32, j: u32) -> (DVec3, DVec3) {
     (m.w_axis.truncate(), m.transform_vector3(d))
 }
 
-/// Amanatides-Woo walk of a ray through the grid.
+/// Amanatides-Woo walk of a ray through the grid: the voxels it crosses with non-zero length.
 pub fn walk(vol: &Volume, origin: DVec3, dir: DVec3) -> Vec<Step> {
     let g = vol.grid;
     let s = g.voxel_size as f64;
@@ -61,7 +61,10 @@ pub fn walk(vol: &Volume, origin: DVec3, dir: DVec3) -> Vec<Step> {
     let mut t = t_enter;
     loop {
         let voxel = ((cell[0] * dims[1] + cell[1]) * dims[2] + cell[2]) as usize;
-        out.push(Step { voxel, depth: t });
+        // Voxels the ray only touches (zero length: an edge, or a start on a face) do not count.
+        if t_max.iter().copied().fold(f64::MAX, f64::min) > t {
+            out.push(Step { voxel, depth: t });
+        }
         let mut a = 0;
         if t_max[1] < t_max[a] {
             a = 1;
