@@ -1,8 +1,7 @@
 // The differentiable projection layer (host side: src/volume/project.rs, f64 reference:
 // src/volume/project_cpu.rs). One ray per pixel centre through a volume of empty
-// probabilities V (X,Y,Z) and class logits s (X,Y,Z,C), Amanatides-Woo traversal over the voxels
-// crossed with non-zero length; d_k is the
-// camera z where the ray enters voxel k.
+// probabilities V (X,Y,Z) and class logits s (X,Y,Z,C), Amanatides-Woo traversal over the
+// voxels crossed with non-zero length; d_k is the camera z where the ray enters voxel k.
 //   P_k = (1 - V_k) prod_{j<k} V_j,  D = sum_k P_k d_k + prod_k V_k * far,  S = sum_k P_k softmax(s_k)
 //
 //   softmax_volume - per voxel: sigma = softmax(s) (shared by every ray).
