@@ -8,6 +8,7 @@
 //! - [`camera`]: pinhole cameras (OpenCV axes) and the 20-view action space.
 //! - [`eval`]: the seed's metrics (chamfer, completeness/accuracy, voxel IoU) and nearest neighbours.
 //! - [`render`]: back-projection (image -> points) and z-buffered point splatting (points -> images).
+//! - [`bench`]: `cssc bench`, shader-level microbenchmarks against the CPU references.
 //! - [`labels`]: the 11 semantic classes of SPEC.md.
 //! - [`volume`]: voxel grids, voxelization, SSCNet's TSDF encoding, the differentiable projection layer.
 //! - [`scene`]: scenes with known ground truth (analytic box rooms and their ray caster).
@@ -15,6 +16,7 @@
 // `!(a > b)` is used on purpose: it is true for NaN, which must be refused.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod bench;
 pub mod camera;
 pub mod cloud;
 pub mod eval;

@@ -329,3 +329,22 @@ fn info_reports_the_adapter() {
     let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
     assert!(v["name"].is_string());
 }
+
+#[test]
+fn bench_prints_spec_rows() {
+    let (ok, out, err) = cssc(&["bench", "--json", "--filter", "voxelize", "--runs", "1"]);
+    assert!(ok, "{err}");
+    let rows: Vec<serde_json::Value> = out
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(rows.len(), 1);
+    let r = &rows[0];
+    assert_eq!(r["kernel"], "voxelize_60x36x60");
+    assert_eq!(r["pass"], "forward");
+    assert!(r["ms"].as_f64().unwrap() > 0.0);
+    assert!(r["rel_err"].as_f64().unwrap() < 1e-6);
+    assert!(r.get("gflops").is_some());
+    let (ok, _, err) = cssc(&["bench", "--filter", "no-such-kernel"]);
+    assert!(!ok && err.contains("no benchmark matches"), "{err}");
+}

@@ -1,5 +1,6 @@
 //! Command definitions (clap) and dispatch; one module per command family.
 
+mod bench;
 mod eval;
 mod images;
 mod info;
@@ -26,6 +27,8 @@ enum Command {
     Splat(images::SplatArgs),
     /// Back-project an RGB-D (+ label) image into a colored, labeled point cloud.
     Backproject(images::BackprojectArgs),
+    /// Shader-level microbenchmarks against the CPU references.
+    Bench(bench::BenchArgs),
     /// Voxelize a labeled cloud into a grid, or encode a depth image as SSCNet's flipped TSDF.
     Voxelize(volume::VoxelizeArgs),
     /// The projection layer: depth and class maps of a volume at a camera (and its gradients).
@@ -41,6 +44,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Backproject(a) => images::backproject(a),
         Command::Eval(a) => eval::run(a),
         Command::Voxelize(a) => volume::voxelize(a),
+        Command::Bench(a) => bench::run(a),
         Command::Project(a) => volume::project(a),
     }
 }

@@ -1,0 +1,295 @@
+//! `cssc bench`: shader-level microbenchmarks. Every row times one kernel pass on the GPU
+//! (median of several runs, after a warm-up that also compiles the pipeline) and gives the
+//! relative L2 error of its output against the CPU reference on the same inputs.
+//! Inputs come from the analytic room, so rows are reproducible.
+
+use crate::camera::{action_intrinsics, Camera, Intrinsics, SceneFrame};
+use crate::cloud::PointCloud;
+use crate::eval::nn;
+use crate::gpu::GpuContext;
+use crate::render::backproject::{backproject, backproject_cpu, RgbdInput};
+use crate::render::splat::{self, Footprint, GpuCloud};
+use crate::render::{splat_cpu, ViewMaps};
+use crate::scene::analytic::{demo_input_camera, BoxScene};
+use crate::volume::{project, project_cpu, voxelize, Grid};
+use anyhow::Result;
+use serde_json::json;
+use std::time::Instant;
+
+/// One benchmark row (SPEC.md's `cssc bench --json` object).
+#[derive(Clone, Debug)]
+pub struct Row {
+    pub kernel: String,
+    pub pass: String,
+    pub ms: f64,
+    /// Floating-point rate where the kernel is arithmetic (none of these yet).
+    pub gflops: Option<f64>,
+    pub rel_err: f64,
+    /// What one run processes, for people (e.g. "300000 points").
+    pub work: String,
+}
+
+impl Row {
+    pub fn to_json(&self) -> serde_json::Value {
+        json!({"kernel": self.kernel, "pass": self.pass, "ms": self.ms, "gflops": self.gflops, "rel_err": self.rel_err, "work": self.work})
+    }
+}
+
+/// Relative L2 error of `a` against the reference `b`.
+pub fn rel_l2(a: impl Iterator<Item = f64>, b: impl Iterator<Item = f64>) -> f64 {
+    let (mut num, mut den) = (0.0, 0.0);
+    for (x, y) in a.zip(b) {
+        num += (x - y) * (x - y);
+        den += y * y;
+    }
+    if den == 0.0 {
+        num.sqrt()
+    } else {
+        (num / den).sqrt()
+    }
+}
+
+fn median_ms<T>(runs: usize, mut f: impl FnMut() -> Result<T>) -> Result<f64> {
+    f()?; // warm-up (pipeline compilation)
+    let mut t = Vec::with_capacity(runs);
+    for _ in 0..runs {
+        let s = Instant::now();
+        std::hint::black_box(f()?);
+        t.push(s.elapsed().as_secs_f64() * 1e3);
+    }
+    t.sort_by(f64::total_cmp);
+    Ok(t[runs / 2])
+}
+
+fn maps_err(g: &[ViewMaps], c: &[ViewMaps]) -> f64 {
+    rel_l2(
+        g.iter().flat_map(|m| m.depth.iter().map(|&d| d as f64)),
+        c.iter().flat_map(|m| m.depth.iter().map(|&d| d as f64)),
+    )
+}
+
+struct Inputs {
+    input: Camera,
+    cloud: PointCloud,
+    views: Vec<Camera>,
+    big: Camera,
+}
+
+fn inputs() -> Result<Inputs> {
+    let input = demo_input_camera();
+    let m = BoxScene::demo_room().render(&input, 10.0);
+    let (d, c, l) = (m.depth_image(), m.rgb_image(), m.label_image());
+    let cloud = backproject_cpu(
+        &RgbdInput {
+            depth: &d,
+            rgb: Some(&c),
+            label: Some(&l),
+            mask: None,
+        },
+        &input,
+    )?;
+    let (centre, _) = cloud.bounding_sphere().expect("the room is seen");
+    let views = SceneFrame::new(centre, input.position()).action_cameras(action_intrinsics(224));
+    let big = Intrinsics::default_input().with_pose(views[4].world_from_camera);
+    Ok(Inputs {
+        input,
+        cloud,
+        views,
+        big,
+    })
+}
+
+/// Run every row whose kernel name contains `filter`, calling `emit` as each finishes.
+pub fn run(
+    ctx: &GpuContext,
+    filter: &str,
+    runs: usize,
+    mut emit: impl FnMut(&Row),
+) -> Result<Vec<Row>> {
+    let want = |k: &str| k.contains(filter);
+    let inp = inputs()?;
+    let mut rows = Vec::new();
+    let mut push = |r: Row, rows: &mut Vec<Row>| {
+        emit(&r);
+        rows.push(r);
+    };
+    let n = inp.cloud.len();
+    let g = GpuCloud::upload(ctx, &inp.cloud)?;
+    for (kernel, cams, fp) in [
+        (
+            "splat_20x224_adaptive",
+            inp.views.clone(),
+            Footprint::default(),
+        ),
+        (
+            "splat_20x224_point1",
+            inp.views.clone(),
+            Footprint::Square(1),
+        ),
+        (
+            "splat_640x480_adaptive",
+            vec![inp.big],
+            Footprint::default(),
+        ),
+    ] {
+        if !want(kernel) {
+            continue;
+        }
+        let ms = median_ms(runs, || splat::splat(ctx, &g, &cams, &fp)?.hole_area(ctx))?;
+        let err = maps_err(
+            &splat::splat(ctx, &g, &cams, &fp)?.read_maps(ctx)?,
+            &splat_cpu::splat(&inp.cloud, &cams, &fp),
+        );
+        push(
+            Row {
+                kernel: kernel.into(),
+                pass: "forward".into(),
+                ms,
+                gflops: None,
+                rel_err: err,
+                work: format!("{n} points x {} views", cams.len()),
+            },
+            &mut rows,
+        );
+    }
+    if want("backproject_640x480") {
+        let m = BoxScene::demo_room().render(&inp.input, 10.0);
+        let (d, c, l) = (m.depth_image(), m.rgb_image(), m.label_image());
+        let rgbd = RgbdInput {
+            depth: &d,
+            rgb: Some(&c),
+            label: Some(&l),
+            mask: None,
+        };
+        let ms = median_ms(runs, || backproject(ctx, &rgbd, &inp.input))?;
+        let gp = backproject(ctx, &rgbd, &inp.input)?;
+        let err = rel_l2(
+            gp.positions.iter().flatten().map(|&v| v as f64),
+            inp.cloud.positions.iter().flatten().map(|&v| v as f64),
+        );
+        push(
+            Row {
+                kernel: "backproject_640x480".into(),
+                pass: "forward".into(),
+                ms,
+                gflops: None,
+                rel_err: err,
+                work: "307200 pixels".into(),
+            },
+            &mut rows,
+        );
+    }
+    if want("nn_grid_200k") {
+        let room = BoxScene::demo_room();
+        let t = room.sample_surface(200_000, 1).positions;
+        let q = room.sample_surface(200_000, 2).positions;
+        let ms = median_ms(runs, || nn::nearest_gpu(ctx, &t, &q))?;
+        let gd = nn::nearest_gpu(ctx, &t, &q)?;
+        let cd = nn::nearest_cpu(&t, &q)?;
+        let err = rel_l2(
+            gd.d2.iter().map(|&v| v as f64),
+            cd.d2.iter().map(|&v| v as f64),
+        );
+        push(
+            Row {
+                kernel: "nn_grid_200k".into(),
+                pass: "forward".into(),
+                ms,
+                gflops: None,
+                rel_err: err,
+                work: "200000 x 200000 points".into(),
+            },
+            &mut rows,
+        );
+    }
+    let grid = Grid {
+        origin: [-2.6, -0.04, -2.9],
+        voxel_size: 0.08,
+        dims: [60, 36, 60],
+    };
+    if want("voxelize_60x36x60") {
+        let ms = median_ms(runs, || voxelize::voxelize(ctx, &inp.cloud, &grid))?;
+        let a = voxelize::voxelize(ctx, &inp.cloud, &grid)?;
+        let b = voxelize::voxelize_cpu(&inp.cloud, &grid);
+        let err = rel_l2(
+            a.labels.iter().map(|&v| v as f64),
+            b.labels.iter().map(|&v| v as f64),
+        );
+        push(
+            Row {
+                kernel: "voxelize_60x36x60".into(),
+                pass: "forward".into(),
+                ms,
+                gflops: None,
+                rel_err: err,
+                work: format!("{n} points"),
+            },
+            &mut rows,
+        );
+    }
+    let vox = voxelize::voxelize_cpu(&inp.cloud, &grid);
+    let v: Vec<f32> = vox
+        .occupancy
+        .iter()
+        .map(|o| if *o > 0.0 { 0.05 } else { 0.97 })
+        .collect();
+    let s: Vec<f32> = (0..grid.voxels() * 12)
+        .map(|i| ((i * 2654435761) % 1000) as f32 / 250.0 - 2.0)
+        .collect();
+    let vol = project::Volume {
+        grid: &grid,
+        v: &v,
+        s: &s,
+        channels: 12,
+    };
+    for (kernel, cams) in [
+        ("project_60x36x60x12_640x480", vec![inp.big]),
+        ("project_60x36x60x12_20x224", inp.views.clone()),
+    ] {
+        if !want(kernel) {
+            continue;
+        }
+        let rays: usize = cams.iter().map(|c| c.pixels()).sum();
+        let ms = median_ms(runs, || project::forward(ctx, &vol, &cams, 6.0))?;
+        let g = project::forward(ctx, &vol, &cams, 6.0)?;
+        let c = project_cpu::forward(&vol, &cams, 6.0);
+        let err = rel_l2(
+            g.iter().flat_map(|m| m.seg.iter().map(|&x| x as f64)),
+            c.iter().flat_map(|m| m.seg.iter().map(|&x| x as f64)),
+        );
+        push(
+            Row {
+                kernel: kernel.into(),
+                pass: "forward".into(),
+                ms,
+                gflops: None,
+                rel_err: err,
+                work: format!("{rays} rays"),
+            },
+            &mut rows,
+        );
+        let gd: Vec<Vec<f32>> = cams.iter().map(|c| vec![1.0; c.pixels()]).collect();
+        let gs: Vec<Vec<f32>> = cams.iter().map(|c| vec![0.1; c.pixels() * 12]).collect();
+        let ms = median_ms(runs, || {
+            project::backward(ctx, &vol, &cams, 6.0, &gd, Some(&gs))
+        })?;
+        let (gv, gsg) = project::backward(ctx, &vol, &cams, 6.0, &gd, Some(&gs))?;
+        let (cv, csg) = project_cpu::backward(&vol, &cams, 6.0, &gd, Some(&gs));
+        let err = rel_l2(
+            gv.iter().chain(&gsg).map(|&x| x as f64),
+            cv.iter().chain(&csg).copied(),
+        );
+        push(
+            Row {
+                kernel: kernel.into(),
+                pass: "backward".into(),
+                ms,
+                gflops: None,
+                rel_err: err,
+                work: format!("{rays} rays"),
+            },
+            &mut rows,
+        );
+    }
+    Ok(rows)
+}

@@ -1,0 +1,44 @@
+//! `cssc bench`: shader-level microbenchmarks (see `cssc::bench`).
+
+use anyhow::{bail, Result};
+use cssc::gpu::GpuContext;
+
+#[derive(clap::Args)]
+pub struct BenchArgs {
+    /// One JSON object per line instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Only kernels whose name contains this text.
+    #[arg(long, default_value = "")]
+    filter: String,
+    /// Timed runs per row (the median is reported).
+    #[arg(long, default_value_t = 5)]
+    runs: usize,
+}
+
+pub fn run(a: BenchArgs) -> Result<()> {
+    if a.runs == 0 {
+        bail!("--runs must be at least 1");
+    }
+    let ctx = GpuContext::shared()?;
+    if !a.json {
+        println!("adapter: {} ({:?})", ctx.info.name, ctx.info.backend);
+        println!("| kernel | pass | ms | GFLOP/s | rel_err | work |");
+        println!("|---|---|---|---|---|---|");
+    }
+    let rows = cssc::bench::run(ctx, &a.filter, a.runs, |r| {
+        if a.json {
+            println!("{}", r.to_json());
+        } else {
+            let gf = r.gflops.map_or("-".to_string(), |g| format!("{g:.2}"));
+            println!(
+                "| {} | {} | {:.2} | {gf} | {:.2e} | {} |",
+                r.kernel, r.pass, r.ms, r.rel_err, r.work
+            );
+        }
+    })?;
+    if rows.is_empty() {
+        bail!("no benchmark matches --filter {:?}", a.filter);
+    }
+    Ok(())
+}
