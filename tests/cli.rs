@@ -348,3 +348,12 @@ fn bench_prints_spec_rows() {
     let (ok, _, err) = cssc(&["bench", "--filter", "no-such-kernel"]);
     assert!(!ok && err.contains("no benchmark matches"), "{err}");
 }
+
+#[test]
+fn missing_adapter_is_one_clear_line() {
+    let out = Command::new(env!("CARGO_BIN_EXE_cssc")).arg("info").env("WGPU_ADAPTER_NAME", "no-such-gpu-xyz").output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("WGPU_ADAPTER_NAME") && err.contains("no-such-gpu-xyz"), "{err}");
+}
