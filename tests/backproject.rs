@@ -133,3 +133,62 @@ fn mismatched_sizes_are_refused() {
     let e = format!("{:#}", backproject(ctx(), &inp, &cam).unwrap_err());
     assert!(e.contains("RGB image is 320x240"), "{e}");
 }
+
+#[test]
+fn splat_maps_chain_into_backprojection_on_the_gpu() {
+    use cssc::render::backproject::backproject_buffers;
+    use cssc::render::splat::{splat, GpuCloud};
+    let cam = demo_input_camera();
+    let gt = BoxScene::demo_room().render(&cam, 10.0);
+    let (d, c, l) = (gt.depth_image(), gt.rgb_image(), gt.label_image());
+    let p0 = backproject_cpu(
+        &RgbdInput {
+            depth: &d,
+            rgb: Some(&c),
+            label: Some(&l),
+            mask: None,
+        },
+        &cam,
+    )
+    .unwrap();
+    let other = small_camera(glam::Vec3::new(0.5, 1.4, 2.5), 160, 120);
+    let other = cssc::camera::Camera::look_at(
+        other.position(),
+        glam::Vec3::new(0.0, 0.8, -1.0),
+        glam::Vec3::Y,
+        other.intrinsics(),
+    )
+    .unwrap();
+    let g = GpuCloud::upload(ctx(), &p0).unwrap();
+    let r = splat(ctx(), &g, &[cam, other], &Footprint::default()).unwrap();
+    let maps = r.read_maps(ctx()).unwrap();
+    let (depth, attr, offset) = r.buffers(1).unwrap();
+    assert_eq!(offset % 1024, 0);
+    // Copy camera 1's slice into its own buffers, as the scheduler will, and back-project it.
+    let n = other.pixels() as u64;
+    let (db, ab) = (ctx().zeroed("d", n * 4), ctx().zeroed("a", n * 4));
+    let mut enc = ctx().device.create_command_encoder(&Default::default());
+    enc.copy_buffer_to_buffer(depth, offset * 4, &db, 0, n * 4);
+    enc.copy_buffer_to_buffer(attr, offset * 4, &ab, 0, n * 4);
+    ctx().queue.submit([enc.finish()]);
+    let (pts, count) = backproject_buffers(ctx(), &db, &ab, None, &other).unwrap();
+    let via_gpu =
+        cssc::cloud::PointCloud::from_packed(&ctx().read::<[u32; 4]>(&pts, count).unwrap());
+    let m = &maps[1];
+    let want = backproject_cpu(
+        &RgbdInput {
+            depth: &m.depth_image(),
+            rgb: Some(&m.rgb_image()),
+            label: Some(&m.label_image()),
+            mask: None,
+        },
+        &other,
+    )
+    .unwrap();
+    assert!(count > 1000);
+    assert_eq!(via_gpu.len(), want.len());
+    assert_eq!(via_gpu.labels, want.labels);
+    // Growing a resident cloud: the new points as a GpuCloud of their own buffer.
+    let grown = GpuCloud::from_buffer(ctx(), pts, count).unwrap();
+    assert_eq!(grown.len(), count);
+}

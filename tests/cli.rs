@@ -351,9 +351,16 @@ fn bench_prints_spec_rows() {
 
 #[test]
 fn missing_adapter_is_one_clear_line() {
-    let out = Command::new(env!("CARGO_BIN_EXE_cssc")).arg("info").env("WGPU_ADAPTER_NAME", "no-such-gpu-xyz").output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_cssc"))
+        .arg("info")
+        .env("WGPU_ADAPTER_NAME", "no-such-gpu-xyz")
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(err.trim().lines().count(), 1, "{err}");
-    assert!(err.contains("WGPU_ADAPTER_NAME") && err.contains("no-such-gpu-xyz"), "{err}");
+    assert!(
+        err.contains("WGPU_ADAPTER_NAME") && err.contains("no-such-gpu-xyz"),
+        "{err}"
+    );
 }

@@ -341,6 +341,14 @@ fn batched_action_views_match_reference() {
             .count();
         assert!(ok as f64 >= 0.99 * a.depth.len() as f64, "view {k}");
     }
+    // A resident volume projects repeatedly without re-uploading, with the same maps.
+    let resident = cssc::volume::project::GpuVolume::upload(ctx(), &vol).unwrap();
+    for _ in 0..2 {
+        let again = cssc::volume::project::project(ctx(), &resident, &cams, 6.0).unwrap();
+        assert_eq!(again.read(ctx()).unwrap(), gpu);
+        let (_, _, offset) = again.buffers(3);
+        assert_eq!(offset, 3 * 32 * 32);
+    }
     let gd: Vec<Vec<f32>> = cams.iter().map(|c| vec![1.0; c.pixels()]).collect();
     let (gv, _) = backward(ctx(), &vol, &cams, 6.0, &gd, None).unwrap();
     let (av, _) = project_cpu::backward(&vol, &cams, 6.0, &gd, None);

@@ -103,6 +103,32 @@ struct Params {
 pub fn backproject(ctx: &GpuContext, inp: &RgbdInput, cam: &Camera) -> Result<PointCloud> {
     inp.validate(cam)?;
     let n = cam.pixels();
+    let attr: Vec<u32> = (0..n).map(|p| inp.attr(p)).collect();
+    let depth = ctx.upload("depth", &inp.depth.data);
+    let attr = ctx.upload("attr", &attr);
+    let mask = inp
+        .mask
+        .map(|m| ctx.upload("mask", &m.iter().map(|&v| v as u32).collect::<Vec<u32>>()));
+    let (out, total) = backproject_buffers(ctx, &depth, &attr, mask.as_ref(), cam)?;
+    let packed: Vec<[u32; 4]> = ctx.read(&out, total)?;
+    let mut cloud = PointCloud::from_packed(&packed);
+    cloud.has_labels = inp.label.is_some();
+    Ok(cloud)
+}
+
+/// Back-project images already on the GPU: `depth` (f32 per pixel, meters), `attr` (packed
+/// color and label per pixel, [`pack_attr`]) and an optional `mask` (u32 per pixel, non-zero =
+/// emit). Returns the packed points (in row-major pixel order) and their count; only the count
+/// is read back.
+pub fn backproject_buffers(
+    ctx: &GpuContext,
+    depth: &wgpu::Buffer,
+    attr: &wgpu::Buffer,
+    mask: Option<&wgpu::Buffer>,
+    cam: &Camera,
+) -> Result<(wgpu::Buffer, usize)> {
+    cam.validate("camera")?;
+    let n = cam.pixels();
     if (n as u64) * 16 > ctx.max_binding() {
         bail!(
             "a {}x{} image exceeds the device's storage binding limit",
@@ -123,17 +149,12 @@ pub fn backproject(ctx: &GpuContext, inp: &RgbdInput, cam: &Camera) -> Result<Po
         cy: cam.cy,
         width: cam.width,
         height: cam.height,
-        use_mask: inp.mask.is_some() as u32,
+        use_mask: mask.is_some() as u32,
         _pad: 0,
     };
-    let attr: Vec<u32> = (0..n).map(|p| inp.attr(p)).collect();
-    let mask: Vec<u32> = inp
-        .mask
-        .map_or(vec![0; 4], |m| m.iter().map(|&v| v as u32).collect());
     let u = ctx.uniform("backproject params", &params);
-    let depth = ctx.upload("depth", &inp.depth.data);
-    let attr = ctx.upload("attr", &attr);
-    let mask = ctx.upload("mask", &mask);
+    let no_mask = ctx.zeroed("no mask", 16);
+    let mask = mask.unwrap_or(&no_mask);
     let counts = ctx.zeroed("row counts", (cam.height as u64 + 1) * 4);
     let out = ctx.zeroed("points", n as u64 * 16);
     let mut enc = ctx.device.create_command_encoder(&Default::default());
@@ -144,15 +165,15 @@ pub fn backproject(ctx: &GpuContext, inp: &RgbdInput, cam: &Camera) -> Result<Po
     ] {
         let pipe = ctx.pipeline("backproject", entry);
         let bg = match entry {
-            "count_rows" => ctx.bind(&pipe, &[(0, &u), (1, &depth), (3, &mask), (4, &counts)]),
+            "count_rows" => ctx.bind(&pipe, &[(0, &u), (1, depth), (3, mask), (4, &counts)]),
             "scan_rows" => ctx.bind(&pipe, &[(0, &u), (4, &counts)]),
             _ => ctx.bind(
                 &pipe,
                 &[
                     (0, &u),
-                    (1, &depth),
-                    (2, &attr),
-                    (3, &mask),
+                    (1, depth),
+                    (2, attr),
+                    (3, mask),
                     (4, &counts),
                     (5, &out),
                 ],
@@ -163,11 +184,10 @@ pub fn backproject(ctx: &GpuContext, inp: &RgbdInput, cam: &Camera) -> Result<Po
         pass.set_bind_group(0, &bg, &[]);
         pass.dispatch_workgroups(wgs, 1, 1);
     }
+    // Only the total (the last row offset) comes back.
+    let total_buf = ctx.zeroed("point count", 16);
+    enc.copy_buffer_to_buffer(&counts, cam.height as u64 * 4, &total_buf, 0, 4);
     ctx.queue.submit([enc.finish()]);
-    let counts: Vec<u32> = ctx.read(&counts, cam.height as usize + 1)?;
-    let total = counts[cam.height as usize] as usize;
-    let packed: Vec<[u32; 4]> = ctx.read(&out, total)?;
-    let mut cloud = PointCloud::from_packed(&packed);
-    cloud.has_labels = inp.label.is_some();
-    Ok(cloud)
+    let total = ctx.read::<u32>(&total_buf, 1)?[0] as usize;
+    Ok((out, total))
 }

@@ -199,6 +199,22 @@ impl GpuCloud {
         })
     }
 
+    /// A cloud already on the GPU: `len` packed points in one buffer (at most one chunk).
+    pub fn from_buffer(ctx: &GpuContext, buffer: wgpu::Buffer, len: usize) -> Result<Self> {
+        if len > Self::chunk_capacity(ctx) {
+            bail!(
+                "{len} points exceed one chunk of {}",
+                Self::chunk_capacity(ctx)
+            );
+        }
+        let chunks = if len == 0 {
+            Vec::new()
+        } else {
+            vec![(buffer, len as u32, 0)]
+        };
+        Ok(Self { chunks, len })
+    }
+
     pub fn len(&self) -> usize {
         self.len
     }
@@ -448,6 +464,22 @@ impl SplatResult {
             }
         }
         Ok(out)
+    }
+
+    /// Depth (f32 meters, 0 = hole) and packed color/label buffers of camera `k` with the pixel
+    /// offset of its first row, when the camera was splatted as one band (any camera whose
+    /// z-buffer fits one binding: 640x480 always does).
+    pub fn buffers(&self, k: usize) -> Option<(&wgpu::Buffer, &wgpu::Buffer, u64)> {
+        let mut found = None;
+        for g in &self.groups {
+            for b in g.bands.iter().filter(|b| b.camera == k) {
+                if found.is_some() || b.rows != self.cameras[k].height {
+                    return None;
+                }
+                found = Some((&g.depth, &g.attr, b.offset as u64));
+            }
+        }
+        found
     }
 
     /// `Area(P)`: hole pixels summed over all cameras.

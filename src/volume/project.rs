@@ -140,7 +140,13 @@ struct Prepared {
     pixels: u32,
 }
 
-fn prepare(ctx: &GpuContext, vol: &Volume, cameras: &[Camera], far: f32) -> Prepared {
+fn prepare(
+    ctx: &GpuContext,
+    grid: &Grid,
+    channels: usize,
+    cameras: &[Camera],
+    far: f32,
+) -> Prepared {
     let mut block = vec![Cam::zeroed(); CAMS_PER_GROUP];
     let mut offset = 0u32;
     for (k, c) in cameras.iter().enumerate() {
@@ -164,10 +170,10 @@ fn prepare(ctx: &GpuContext, vol: &Volume, cameras: &[Camera], far: f32) -> Prep
     }
     Prepared {
         params: Params {
-            origin: vol.grid.origin,
-            voxel: vol.grid.voxel_size,
-            dims: vol.grid.dims,
-            channels: vol.channels as u32,
+            origin: grid.origin,
+            voxel: grid.voxel_size,
+            dims: grid.dims,
+            channels: channels as u32,
             far,
             num_cameras: cameras.len() as u32,
             total_pixels: offset,
@@ -205,24 +211,93 @@ fn softmax(
     sigma
 }
 
-/// Forward pass: depth and class probabilities for every camera; rays escape at `far`.
-pub fn forward(
-    ctx: &GpuContext,
-    vol: &Volume,
-    cameras: &[Camera],
-    far: f32,
-) -> Result<Vec<ProjMaps>> {
-    vol.validate()?;
-    let c = vol.channels;
-    let vbuf = ctx.upload("V", vol.v);
-    let sbuf = ctx.upload("S", vol.s);
-    let mut out = Vec::with_capacity(cameras.len());
-    for (first, count, _) in groups(ctx, cameras, c)? {
-        let cams = &cameras[first..first + count];
-        let prep = prepare(ctx, vol, cams, far);
+/// A volume resident on the GPU: empty probabilities and the per-voxel softmax of the logits.
+pub struct GpuVolume {
+    pub grid: Grid,
+    pub channels: usize,
+    v: wgpu::Buffer,
+    sigma: wgpu::Buffer,
+}
+
+impl GpuVolume {
+    /// Validate, upload and take the softmax once.
+    pub fn upload(ctx: &GpuContext, vol: &Volume) -> Result<Self> {
+        vol.validate()?;
+        let v = ctx.upload("V", vol.v);
+        let s = ctx.upload("S", vol.s);
+        let prep = prepare(ctx, vol.grid, vol.channels, &[], 6.0);
         let u = ctx.uniform("project params", &prep.params);
         let mut enc = ctx.device.create_command_encoder(&Default::default());
-        let sigma = softmax(ctx, &mut enc, vol, &u, &sbuf);
+        let sigma = softmax(ctx, &mut enc, vol, &u, &s);
+        ctx.queue.submit([enc.finish()]);
+        Ok(GpuVolume {
+            grid: *vol.grid,
+            channels: vol.channels,
+            v,
+            sigma,
+        })
+    }
+}
+
+/// Projected maps still on the GPU: per camera group, depth (pixels) and seg (pixels x C).
+pub struct GpuProjection {
+    pub cameras: Vec<Camera>,
+    pub channels: usize,
+    groups: Vec<(usize, usize, u32, wgpu::Buffer, wgpu::Buffer)>,
+}
+
+impl GpuProjection {
+    /// Depth and seg buffers of camera `k` with its pixel offset inside them.
+    pub fn buffers(&self, k: usize) -> (&wgpu::Buffer, &wgpu::Buffer, usize) {
+        let g = self
+            .groups
+            .iter()
+            .find(|g| k >= g.0 && k < g.0 + g.1)
+            .expect("camera index in range");
+        let offset = self.cameras[g.0..k].iter().map(|c| c.pixels()).sum();
+        (&g.3, &g.4, offset)
+    }
+
+    /// Read every camera's maps back.
+    pub fn read(&self, ctx: &GpuContext) -> Result<Vec<ProjMaps>> {
+        let c = self.channels;
+        let mut out = Vec::with_capacity(self.cameras.len());
+        for (first, count, pixels, depth, seg) in &self.groups {
+            let d: Vec<f32> = ctx.read(depth, *pixels as usize)?;
+            let s: Vec<f32> = ctx.read(seg, *pixels as usize * c)?;
+            let mut off = 0;
+            for cam in &self.cameras[*first..first + count] {
+                let n = cam.pixels();
+                out.push(ProjMaps {
+                    width: cam.width,
+                    height: cam.height,
+                    depth: d[off..off + n].to_vec(),
+                    seg: s[off * c..(off + n) * c].to_vec(),
+                });
+                off += n;
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// Project a resident volume into every camera; the maps stay on the GPU.
+pub fn project(
+    ctx: &GpuContext,
+    vol: &GpuVolume,
+    cameras: &[Camera],
+    far: f32,
+) -> Result<GpuProjection> {
+    if !(far.is_finite() && far > 0.0) {
+        bail!("far plane {far} must be positive");
+    }
+    let c = vol.channels;
+    let mut groups_out = Vec::new();
+    let mut enc = ctx.device.create_command_encoder(&Default::default());
+    for (first, count, _) in groups(ctx, cameras, c)? {
+        let cams = &cameras[first..first + count];
+        let prep = prepare(ctx, &vol.grid, c, cams, far);
+        let u = ctx.uniform("project params", &prep.params);
         let depth = ctx.zeroed("proj depth", prep.pixels as u64 * 4);
         let seg = ctx.zeroed("proj seg", prep.pixels as u64 * 4 * c as u64);
         let pipe = ctx.pipeline("project", "forward");
@@ -231,29 +306,32 @@ pub fn forward(
             &[
                 (0, &u),
                 (1, &prep.cams),
-                (2, &vbuf),
+                (2, &vol.v),
                 (5, &depth),
                 (6, &seg),
-                (11, &sigma),
+                (11, &vol.sigma),
             ],
         );
         dispatch(&mut enc, &pipe, &bg, prep.pixels.div_ceil(PIXEL_BLOCK));
-        ctx.queue.submit([enc.finish()]);
-        let d: Vec<f32> = ctx.read(&depth, prep.pixels as usize)?;
-        let s: Vec<f32> = ctx.read(&seg, prep.pixels as usize * c)?;
-        let mut off = 0;
-        for cam in cams {
-            let n = cam.pixels();
-            out.push(ProjMaps {
-                width: cam.width,
-                height: cam.height,
-                depth: d[off..off + n].to_vec(),
-                seg: s[off * c..(off + n) * c].to_vec(),
-            });
-            off += n;
-        }
+        groups_out.push((first, count, prep.pixels, depth, seg));
     }
-    Ok(out)
+    ctx.queue.submit([enc.finish()]);
+    Ok(GpuProjection {
+        cameras: cameras.to_vec(),
+        channels: c,
+        groups: groups_out,
+    })
+}
+
+/// Forward pass: depth and class probabilities for every camera; rays escape at `far`.
+pub fn forward(
+    ctx: &GpuContext,
+    vol: &Volume,
+    cameras: &[Camera],
+    far: f32,
+) -> Result<Vec<ProjMaps>> {
+    let g = GpuVolume::upload(ctx, vol)?;
+    project(ctx, &g, cameras, far)?.read(ctx)
 }
 
 /// Backward pass: dL/dV (X,Y,Z) and dL/ds (X,Y,Z,C) for `L = sum G depth + sum GS seg`, with
@@ -291,18 +369,15 @@ pub fn backward(
             }
         }
     }
-    let vbuf = ctx.upload("V", vol.v);
-    let sbuf = ctx.upload("S", vol.s);
+    let gvol = GpuVolume::upload(ctx, vol)?;
     let gv = ctx.zeroed("grad V", vol.v.len() as u64 * 4);
     let gs = ctx.zeroed("grad S", vol.s.len() as u64 * 4);
     let mut enc = ctx.device.create_command_encoder(&Default::default());
-    let mut keep = Vec::new();
     for (first, count, _) in groups(ctx, cameras, c)? {
         let cams = &cameras[first..first + count];
-        let mut prep = prepare(ctx, vol, cams, far);
+        let mut prep = prepare(ctx, vol.grid, c, cams, far);
         prep.params.has_seg_grad = grad_seg.is_some() as u32;
         let u = ctx.uniform("project params", &prep.params);
-        let sigma = softmax(ctx, &mut enc, vol, &u, &sbuf);
         let gd: Vec<f32> = grad_depth[first..first + count].concat();
         let gsd: Vec<f32> = grad_seg.map_or(vec![0.0; 4], |g| g[first..first + count].concat());
         let gdb = ctx.upload("grad depth", &gd);
@@ -313,20 +388,18 @@ pub fn backward(
             &[
                 (0, &u),
                 (1, &prep.cams),
-                (2, &vbuf),
+                (2, &gvol.v),
                 (7, &gdb),
                 (8, &gsb),
                 (9, &gv),
                 (10, &gs),
-                (11, &sigma),
+                (11, &gvol.sigma),
             ],
         );
         dispatch(&mut enc, &pipe, &bg, prep.pixels.div_ceil(PIXEL_BLOCK));
-        keep.push((u, sigma, gdb, gsb, prep.cams));
     }
     ctx.queue.submit([enc.finish()]);
     let grad_v = ctx.read(&gv, vol.v.len())?;
     let grad_s = ctx.read(&gs, vol.s.len())?;
-    drop(keep);
     Ok((grad_v, grad_s))
 }
