@@ -6,6 +6,7 @@
 //! - [`formats`]: camera JSON, PNG images, PLY clouds, `.npy` arrays, atomic file writes.
 //! - [`cloud`]: the colored, labeled point cloud every stage exchanges.
 //! - [`camera`]: pinhole cameras (OpenCV axes) and the 20-view action space.
+//! - [`complete`]: the method's scheduler (plan, splat, project, inpaint, back-project, merge), stages, planners, rewards.
 //! - [`eval`]: the seed's metrics (chamfer, completeness/accuracy, voxel IoU) and nearest neighbours.
 //! - [`render`]: back-projection (image -> points) and z-buffered point splatting (points -> images).
 //! - [`bench`]: `cssc bench`, shader-level microbenchmarks against the CPU references.
@@ -19,6 +20,7 @@
 pub mod bench;
 pub mod camera;
 pub mod cloud;
+pub mod complete;
 pub mod eval;
 pub mod formats;
 pub mod gpu;

@@ -1,6 +1,7 @@
 //! Command definitions (clap) and dispatch; one module per command family.
 
 mod bench;
+mod complete;
 mod eval;
 mod images;
 mod info;
@@ -27,6 +28,10 @@ enum Command {
     Splat(images::SplatArgs),
     /// Back-project an RGB-D (+ label) image into a colored, labeled point cloud.
     Backproject(images::BackprojectArgs),
+    /// The embedded default scene end to end: render input, complete, evaluate, write results.
+    Demo(complete::DemoArgs),
+    /// Complete a scene from one RGB-D image (+ labels): completed.ply, report.json, images.
+    Complete(complete::CompleteArgs),
     /// Shader-level microbenchmarks against the CPU references.
     Bench(bench::BenchArgs),
     /// Voxelize a labeled cloud into a grid, or encode a depth image as SSCNet's flipped TSDF.
@@ -45,6 +50,8 @@ pub fn run() -> anyhow::Result<()> {
         Command::Eval(a) => eval::run(a),
         Command::Voxelize(a) => volume::voxelize(a),
         Command::Bench(a) => bench::run(a),
+        Command::Demo(a) => complete::demo(a),
+        Command::Complete(a) => complete::run(a),
         Command::Project(a) => volume::project(a),
     }
 }

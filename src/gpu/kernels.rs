@@ -19,6 +19,11 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("project", include_str!("../../shaders/project.wgsl")),
     ("voxelize", include_str!("../../shaders/voxelize.wgsl")),
     ("tsdf", include_str!("../../shaders/tsdf.wgsl")),
+    ("inpaint", include_str!("../../shaders/inpaint.wgsl")),
+    (
+        "complete_volume",
+        include_str!("../../shaders/complete_volume.wgsl"),
+    ),
 ];
 
 /// Source of a kernel family by name.

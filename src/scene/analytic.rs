@@ -36,48 +36,45 @@ pub struct BoxScene {
 }
 
 impl BoxScene {
-    /// A 6 x 2.8 x 6.5 m room (x in [-3, 3], y in [0, 2.8], z in [-3, 3.5]) with furniture
-    /// that occludes parts of the floor and walls from the default input view.
+    /// The embedded default scene (`scenes/demo_room.json`).
     pub fn demo_room() -> Self {
-        let b = |min: [f32; 3], max: [f32; 3], label: &str, color: [u8; 3]| AaBox {
-            min: Vec3::from(min),
-            max: Vec3::from(max),
-            label: labels::parse(label).unwrap(),
-            color,
-        };
-        BoxScene {
-            boxes: vec![
-                b([-3.0, 0.0, -3.0], [3.0, 2.8, 3.5], "wall", [200, 190, 170]),
-                b([-3.0, -0.1, -3.0], [3.0, 0.0, 3.5], "floor", [150, 110, 70]),
-                b(
-                    [-3.0, 2.8, -3.0],
-                    [3.0, 2.9, 3.5],
-                    "ceiling",
-                    [235, 235, 235],
-                ),
-                b(
-                    [-1.2, 0.9, -3.02],
-                    [0.2, 2.0, -2.99],
-                    "window",
-                    [120, 180, 230],
-                ),
-                b([-0.9, 0.0, -0.6], [0.4, 0.75, 0.3], "table", [90, 140, 60]),
-                b(
-                    [1.2, 0.0, -3.0],
-                    [2.6, 1.9, -2.4],
-                    "furniture",
-                    [60, 90, 110],
-                ),
-                b([-2.9, 0.0, -1.9], [-1.9, 0.8, 0.2], "sofa", [150, 60, 150]),
-                b([0.6, 0.0, 0.6], [1.1, 0.9, 1.1], "chair", [200, 50, 40]),
-                b(
-                    [-0.3, 0.75, -0.3],
-                    [-0.1, 0.95, -0.1],
-                    "objects",
-                    [230, 200, 20],
-                ),
-            ],
+        Self::from_json(DEMO_ROOM, "scenes/demo_room.json")
+            .expect("the embedded scene parses")
+            .0
+    }
+
+    /// Parse a box-scene JSON (`{"boxes":[{"min","max","label","color"}], "camera":{"eye",
+    /// "target"}}`): the scene and its input camera (640x480 default intrinsics, Y up).
+    pub fn from_json(text: &str, what: &str) -> anyhow::Result<(Self, Camera)> {
+        use anyhow::Context;
+        let f: SceneFile =
+            serde_json::from_str(text).with_context(|| format!("{what}: invalid scene JSON"))?;
+        let mut boxes = Vec::with_capacity(f.boxes.len());
+        for (i, b) in f.boxes.iter().enumerate() {
+            let label = labels::parse(&b.label)
+                .ok_or_else(|| anyhow::anyhow!("{what}: box {i}: unknown class {:?}", b.label))?;
+            let (min, max) = (Vec3::from(b.min), Vec3::from(b.max));
+            if !(min.is_finite() && max.is_finite() && min.cmplt(max).all()) {
+                anyhow::bail!("{what}: box {i}: min must be below max and finite");
+            }
+            boxes.push(AaBox {
+                min,
+                max,
+                label,
+                color: b.color,
+            });
         }
+        if boxes.is_empty() {
+            anyhow::bail!("{what}: the scene has no boxes");
+        }
+        let cam = Camera::look_at(
+            Vec3::from(f.camera.eye),
+            Vec3::from(f.camera.target),
+            Vec3::Y,
+            crate::camera::Intrinsics::default_input(),
+        )
+        .with_context(|| format!("{what}: camera"))?;
+        Ok((BoxScene { boxes }, cam))
     }
 
     /// Nearest hit along `origin + t * dir` with `t > t_min`.
@@ -242,14 +239,59 @@ impl BoxScene {
     }
 }
 
-/// The default input camera of [`BoxScene::demo_room`]: 640x480 NYU intrinsics near the front
-/// wall, looking down into the room.
+/// The embedded default scene file.
+pub const DEMO_ROOM: &str = include_str!("../../scenes/demo_room.json");
+/// A second layout, kept for checking the method (never for tuning it).
+pub const HELDOUT_ROOM: &str = include_str!("../../scenes/heldout_room.json");
+
+#[derive(serde::Deserialize)]
+struct SceneFile {
+    boxes: Vec<BoxFile>,
+    camera: CameraFile,
+}
+
+#[derive(serde::Deserialize)]
+struct BoxFile {
+    min: [f32; 3],
+    max: [f32; 3],
+    label: String,
+    color: [u8; 3],
+}
+
+#[derive(serde::Deserialize)]
+struct CameraFile {
+    eye: [f32; 3],
+    target: [f32; 3],
+}
+
+/// The input camera of [`BoxScene::demo_room`]: 640x480 NYU intrinsics near the front wall,
+/// looking down into the room.
 pub fn demo_input_camera() -> Camera {
-    Camera::look_at(
-        Vec3::new(0.3, 1.6, 3.1),
-        Vec3::new(-0.2, 0.7, -1.0),
-        Vec3::Y,
-        crate::camera::Intrinsics::default_input(),
-    )
-    .expect("valid look-at")
+    BoxScene::from_json(DEMO_ROOM, "scenes/demo_room.json")
+        .expect("the embedded scene parses")
+        .1
+}
+
+/// The ground-truth cloud of `scene` for input camera `cam` (the seed's recipe): `n` surface
+/// samples cut to the camera's frustum between 0.1 m and 6 m.
+pub fn ground_truth(
+    scene: &BoxScene,
+    cam: &Camera,
+    n: usize,
+    seed: u64,
+) -> crate::cloud::PointCloud {
+    let all = scene.sample_surface(n, seed);
+    let m = cam.camera_from_world();
+    let mut out = crate::cloud::PointCloud::with_capacity(n);
+    for i in 0..all.len() {
+        let q = m.transform_point3(Vec3::from(all.positions[i]));
+        if q.z < 0.1 || q.z > 6.0 {
+            continue;
+        }
+        let (u, v) = (cam.fx * q.x / q.z + cam.cx, cam.fy * q.y / q.z + cam.cy);
+        if u >= 0.0 && v >= 0.0 && u < cam.width as f32 && v < cam.height as f32 {
+            out.push(all.positions[i], all.colors[i], all.labels[i]);
+        }
+    }
+    out
 }

@@ -58,10 +58,15 @@ impl Volume<'_> {
         if let Some(i) = self.s.iter().position(|x| !x.is_finite()) {
             bail!("S[{i}] = {} is not finite", self.s[i]);
         }
+        Ok(())
+    }
+
+    /// The backward pass keeps each ray's voxels: X+Y+Z must stay within [`MAX_STEPS`].
+    fn validate_backward(&self) -> Result<()> {
         let steps: u32 = self.grid.dims.iter().sum();
         if steps > MAX_STEPS {
             bail!(
-                "grid {:?} is too large for the layer (X+Y+Z must be at most {MAX_STEPS})",
+                "grid {:?} is too large for the layer's backward pass (X+Y+Z must be at most {MAX_STEPS})",
                 self.grid.dims
             );
         }
@@ -345,6 +350,7 @@ pub fn backward(
     grad_seg: Option<&[Vec<f32>]>,
 ) -> Result<(Vec<f32>, Vec<f32>)> {
     vol.validate()?;
+    vol.validate_backward()?;
     let c = vol.channels;
     if grad_depth.len() != cameras.len() || grad_seg.is_some_and(|g| g.len() != cameras.len()) {
         bail!("one gradient map per camera is needed");

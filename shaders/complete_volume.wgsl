@@ -1,0 +1,66 @@
+// Non-learned volume completion from the partial cloud (host side: src/complete/stages.rs).
+// One invocation per grid column (x, z), walking y from the top down:
+//   observed occupied voxel      -> V = occupied_v, logits one-hot of its label
+//   observed free space (tsdf>0) -> V = free_v, logits one-hot of class 0 (empty)
+//   unobserved (tsdf<0):
+//     lowest layer (the floor)   -> occupied, floor
+//     below an observed wall     -> occupied, wall (walls continue down behind furniture)
+//     otherwise                  -> V = unknown_v, logits of class 0 (no surface evidence)
+
+struct Params {
+    dims: vec3<u32>,
+    channels: u32,
+    occupied_v: f32,
+    free_v: f32,
+    unknown_v: f32,
+    logit: f32,
+}
+
+@group(0) @binding(0) var<uniform> params: Params;
+@group(0) @binding(1) var<storage, read> occupancy: array<f32>;
+@group(0) @binding(2) var<storage, read> labels: array<f32>;
+@group(0) @binding(3) var<storage, read> tsdf: array<f32>;
+@group(0) @binding(4) var<storage, read_write> out_v: array<f32>;
+@group(0) @binding(5) var<storage, read_write> out_s: array<f32>;
+
+const FLOOR: u32 = 2u;
+const WALL: u32 = 3u;
+
+fn assign(v: u32, empty: f32, label: u32) {
+    out_v[v] = empty;
+    for (var k = 0u; k < params.channels; k++) {
+        out_s[v * params.channels + k] = select(0.0, params.logit, k == label);
+    }
+}
+
+@compute @workgroup_size(64)
+fn complete_columns(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let col = gid.x;
+    let d = params.dims;
+    if (col >= d.x * d.z) {
+        return;
+    }
+    let x = col / d.z;
+    let z = col % d.z;
+    var wall_above = false;
+    for (var yy = 0u; yy < d.y; yy++) {
+        let y = d.y - 1u - yy;
+        let v = (x * d.y + y) * d.z + z;
+        if (occupancy[v] > 0.0) {
+            let l = u32(labels[v]);
+            assign(v, params.occupied_v, l);
+            if (l == WALL) {
+                wall_above = true;
+            }
+        } else if (tsdf[v] > 0.0) {
+            assign(v, params.free_v, 0u);
+        } else if (y == 0u) {
+            assign(v, params.occupied_v, FLOOR);
+        } else if (wall_above) {
+            assign(v, params.occupied_v, WALL);
+        } else {
+            assign(v, params.unknown_v, 0u);
+        }
+    }
+}
+

@@ -1,0 +1,298 @@
+//! `cssc complete` (the method on an RGB-D input) and `cssc demo` (the embedded scene end to
+//! end: render the input, complete, evaluate against ground truth).
+
+use anyhow::{bail, Context, Result};
+use cssc::camera::Camera;
+use cssc::complete::{
+    self, config::Config, planner, report, stages::Stages, GroundTruth, Input, StepRecord,
+};
+use cssc::eval::{self, Backend};
+use cssc::formats::{ply, png};
+use cssc::gpu::GpuContext;
+use cssc::render::backproject::{backproject, RgbdInput};
+use cssc::render::ViewMaps;
+use cssc::scene::analytic::{self, BoxScene};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(clap::Args)]
+pub struct CompleteArgs {
+    /// 8-bit sRGB PNG.
+    #[arg(long)]
+    rgb: PathBuf,
+    /// 16-bit depth PNG (millimeters by default).
+    #[arg(long)]
+    depth: PathBuf,
+    /// 8-bit label PNG (segmentation); needed until a segmentation network is trained.
+    #[arg(long)]
+    label: Option<PathBuf>,
+    #[arg(long)]
+    camera: PathBuf,
+    /// Output folder (must not exist or be empty).
+    #[arg(short, long)]
+    out: PathBuf,
+    #[command(flatten)]
+    run: RunArgs,
+    /// Ground truth for the rewards: DIR/gt.ply and DIR/views/cNN_{rgb,depth,label}.png for the
+    /// 20 action views at the step resolution.
+    #[arg(long)]
+    gt_dir: Option<PathBuf>,
+    #[arg(long, default_value_t = 1000.0)]
+    depth_scale: f32,
+}
+
+#[derive(clap::Args)]
+pub struct RunArgs {
+    /// tiny or paper (default: tiny on a CPU adapter, else paper).
+    #[arg(long)]
+    config: Option<String>,
+    /// u5, u10, u20, greedy or random.
+    #[arg(long, default_value = "greedy")]
+    planner: String,
+    /// View budget (default: the config's).
+    #[arg(long)]
+    max_views: Option<usize>,
+    /// Seed of the random planner.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+impl RunArgs {
+    fn config(&self, ctx: &GpuContext) -> Result<Config> {
+        match &self.config {
+            Some(n) => Config::by_name(n),
+            None if ctx.is_cpu() => Ok(Config::tiny()),
+            None => Ok(Config::paper()),
+        }
+    }
+}
+
+fn print_step(r: &StepRecord) {
+    let rw = r
+        .rewards
+        .map_or(String::new(), |w| format!(", R_total {:.3}", w.total));
+    eprintln!(
+        "step {:>2}: view c{:02}, {} hole pixels, +{} points, Area {:.1}% of Area(P0){rw} ({:.0} ms)",
+        r.step,
+        r.view + 1,
+        r.holes_in_view,
+        r.points_added,
+        100.0 * r.area_ratio,
+        r.ms.splat + r.ms.project + r.ms.inpaint + r.ms.backproject + r.ms.merge + r.ms.area
+    );
+}
+
+fn load_gt(dir: &Path, cfg: &Config) -> Result<GroundTruth> {
+    let cloud = ply::read(&dir.join("gt.ply"))?;
+    let mut views = Vec::new();
+    for k in 1..=20 {
+        let p = |s: &str| dir.join("views").join(format!("c{k:02}_{s}.png"));
+        let rgb = png::read_rgb(&p("rgb"))?;
+        let depth = png::read_depth(&p("depth"), 1000.0)?;
+        let label = png::read_label(&p("label"))?;
+        if (depth.width, depth.height) != (cfg.step.width, cfg.step.height) {
+            bail!(
+                "{}: is {}x{}, the step views are {}x{}",
+                p("depth").display(),
+                depth.width,
+                depth.height,
+                cfg.step.width,
+                cfg.step.height
+            );
+        }
+        views.push(ViewMaps {
+            width: depth.width,
+            height: depth.height,
+            depth: depth.data,
+            rgb: rgb.data,
+            label: label.data,
+        });
+    }
+    Ok(GroundTruth { cloud, views })
+}
+
+fn print_times(c: &complete::Completion) {
+    eprintln!("time per stage (ms):");
+    for (k, v) in &c.setup_ms {
+        eprintln!("  {k:<18} {v:>9.1}");
+    }
+    let t = &c.totals;
+    for (k, v) in [
+        ("splat", t.splat),
+        ("project", t.project),
+        ("inpaint", t.inpaint),
+        ("backproject", t.backproject),
+        ("merge", t.merge),
+        ("area (20 views)", t.area),
+    ] {
+        eprintln!("  {k:<18} {v:>9.1}");
+    }
+}
+
+pub fn run(a: CompleteArgs) -> Result<()> {
+    let ctx = GpuContext::shared()?;
+    let cfg = a.run.config(ctx)?;
+    let camera = Camera::load(&a.camera)?;
+    let rgb = png::read_rgb(&a.rgb)?;
+    let depth = png::read_depth(&a.depth, a.depth_scale)?;
+    let label = a.label.as_deref().map(png::read_label).transpose()?;
+    if (rgb.width, rgb.height) != (depth.width, depth.height)
+        || (depth.width, depth.height) != (camera.width, camera.height)
+    {
+        bail!(
+            "image sizes differ: RGB {}x{}, depth {}x{}, camera {}x{}",
+            rgb.width,
+            rgb.height,
+            depth.width,
+            depth.height,
+            camera.width,
+            camera.height
+        );
+    }
+    let max_views = a.run.max_views.unwrap_or(cfg.max_views);
+    if max_views == 0 {
+        bail!("--max-views must be at least 1");
+    }
+    let gt = a.gt_dir.as_deref().map(|d| load_gt(d, &cfg)).transpose()?;
+    let staging = report::Staging::new(&a.out)?;
+    let mut plan = planner::by_name(&a.run.planner, a.run.seed)?;
+    let stages = Stages::classical(label);
+    let input = Input {
+        rgb,
+        depth,
+        label: None,
+        camera,
+    };
+    let c = complete::complete(
+        ctx,
+        &input,
+        &cfg,
+        &stages,
+        plan.as_mut(),
+        max_views,
+        gt.as_ref(),
+        true,
+        print_step,
+    )?;
+    report::write(&staging.dir, &c)?;
+    let out = staging.finish()?;
+    eprintln!("stopped: {}", c.stop_reason);
+    print_times(&c);
+    println!(
+        "{} input points -> {} points in {}",
+        c.input_points,
+        c.cloud.len(),
+        out.join("completed.ply").display()
+    );
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct DemoArgs {
+    /// Output folder.
+    #[arg(short, long, default_value = "demo_out")]
+    out: PathBuf,
+    #[command(flatten)]
+    run: RunArgs,
+    /// Ground-truth surface samples before the frustum cut.
+    #[arg(long, default_value_t = 400_000)]
+    gt_points: usize,
+}
+
+pub fn demo(a: DemoArgs) -> Result<()> {
+    let t0 = Instant::now();
+    let ctx = GpuContext::shared()?;
+    let cfg = a.run.config(ctx)?;
+    let (scene, camera) = BoxScene::from_json(analytic::DEMO_ROOM, "scenes/demo_room.json")?;
+    eprintln!(
+        "adapter: {} | config {} | planner {} | scene scenes/demo_room.json",
+        ctx.info.name, cfg.name, a.run.planner
+    );
+    let staging = report::Staging::new(&a.out)?;
+    let m = scene.render(&camera, 6.0);
+    let input = Input {
+        rgb: m.rgb_image(),
+        depth: m.depth_image(),
+        label: None,
+        camera,
+    };
+    let gt_cloud = analytic::ground_truth(&scene, &camera, a.gt_points, 7);
+    // Ground-truth maps of the action views (the same scene frame the method derives from P0).
+    let p0 = backproject(
+        ctx,
+        &RgbdInput {
+            depth: &input.depth,
+            rgb: Some(&input.rgb),
+            label: Some(&m.label_image()),
+            mask: None,
+        },
+        &camera,
+    )?;
+    let (step_cams, _) = complete::views(&cfg, &p0, &camera)?;
+    let views = step_cams.iter().map(|c| scene.render(c, 10.0)).collect();
+    let gt = GroundTruth {
+        cloud: gt_cloud,
+        views,
+    };
+    let d = &staging.dir;
+    png::write_rgb(&d.join("input_rgb.png"), &input.rgb)?;
+    png::write_depth(&d.join("input_depth.png"), &input.depth)?;
+    png::write_label_preview(&d.join("input_label_preview.png"), &m.label_image())?;
+    camera.save(&d.join("camera.json"))?;
+    ply::write(&d.join("gt.ply"), &gt.cloud)?;
+    ply::write(&d.join("input.ply"), &p0)?;
+    let mut plan = planner::by_name(&a.run.planner, a.run.seed)?;
+    let stages = Stages::classical(Some(m.label_image()));
+    let max_views = a.run.max_views.unwrap_or(cfg.max_views);
+    let c = complete::complete(
+        ctx,
+        &input,
+        &cfg,
+        &stages,
+        plan.as_mut(),
+        max_views,
+        Some(&gt),
+        true,
+        print_step,
+    )?;
+    report::write(d, &c)?;
+    let before =
+        eval::evaluate(&p0, &gt.cloud, None, Backend::Gpu(ctx)).context("evaluating the input")?;
+    let after = eval::evaluate(&c.cloud, &gt.cloud, None, Backend::Gpu(ctx))
+        .context("evaluating the completion")?;
+    let table = format!(
+        "input (back-projected, {} points):\n{}\ncompleted ({} points, {} views, {}):\n{}",
+        before.pred_points,
+        before.to_table(),
+        after.pred_points,
+        c.steps.len(),
+        c.stop_reason,
+        after.to_table()
+    );
+    cssc::formats::atomic::write(&d.join("eval.md"), table.as_bytes())?;
+    cssc::formats::atomic::write(
+        &d.join("eval.json"),
+        serde_json::to_string_pretty(
+            &serde_json::json!({"input": before.to_json(), "completed": after.to_json()}),
+        )?
+        .as_bytes(),
+    )?;
+    let out = staging.finish()?;
+    print_times(&c);
+    println!("{table}");
+    println!(
+        "completeness C_0.04 {:.2} -> {:.2}, accuracy A_0.04 {:.2} -> {:.2}, cd_l1 {:.4} -> {:.4}",
+        before.completeness[1],
+        after.completeness[1],
+        before.accuracy[1],
+        after.accuracy[1],
+        before.cd_l1,
+        after.cd_l1
+    );
+    println!(
+        "results in {} ({:.1} s)",
+        out.display(),
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(())
+}

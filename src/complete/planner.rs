@@ -1,0 +1,133 @@
+//! View planners: which action view to inpaint next. Uniform `U5`/`U10`/`U20` (every 4th, 2nd,
+//! every view of c1..c20), greedy (the unused view with the most hole pixels in the current
+//! splat of all 20 views) and seeded random; the learned A3C agent implements the same trait.
+
+use anyhow::{bail, Result};
+
+/// What a planner sees before each step.
+pub struct PlanState<'a> {
+    /// Hole pixels of every action view in the splat of the current cloud.
+    pub holes: &'a [u64],
+    /// Views already used.
+    pub used: &'a [usize],
+    pub step: usize,
+}
+
+pub trait Planner {
+    fn name(&self) -> String;
+    /// The next view (0-based, c1 = 0), or `None` when the planner has nothing left.
+    fn next(&mut self, s: &PlanState) -> Option<usize>;
+}
+
+/// Views `0, stride, 2 stride, ...` in order.
+pub struct Uniform {
+    pub stride: usize,
+}
+
+impl Planner for Uniform {
+    fn name(&self) -> String {
+        format!("U{}", 20 / self.stride)
+    }
+    fn next(&mut self, s: &PlanState) -> Option<usize> {
+        (0..20).step_by(self.stride).find(|v| !s.used.contains(v))
+    }
+}
+
+/// The unused view with the largest hole area (lower index on ties).
+pub struct Greedy;
+
+impl Planner for Greedy {
+    fn name(&self) -> String {
+        "greedy".into()
+    }
+    fn next(&mut self, s: &PlanState) -> Option<usize> {
+        (0..s.holes.len())
+            .filter(|v| !s.used.contains(v))
+            .max_by(|&a, &b| s.holes[a].cmp(&s.holes[b]).then(b.cmp(&a)))
+    }
+}
+
+/// A uniformly random unused view (xorshift, seeded).
+pub struct Random {
+    pub state: u64,
+}
+
+impl Planner for Random {
+    fn name(&self) -> String {
+        "random".into()
+    }
+    fn next(&mut self, s: &PlanState) -> Option<usize> {
+        let free: Vec<usize> = (0..s.holes.len()).filter(|v| !s.used.contains(v)).collect();
+        if free.is_empty() {
+            return None;
+        }
+        self.state ^= self.state << 13;
+        self.state ^= self.state >> 7;
+        self.state ^= self.state << 17;
+        Some(free[(self.state % free.len() as u64) as usize])
+    }
+}
+
+/// A planner by name: `u5`, `u10`, `u20`, `greedy`, `random`.
+pub fn by_name(name: &str, seed: u64) -> Result<Box<dyn Planner>> {
+    Ok(match name.to_ascii_lowercase().as_str() {
+        "u5" => Box::new(Uniform { stride: 4 }),
+        "u10" => Box::new(Uniform { stride: 2 }),
+        "u20" => Box::new(Uniform { stride: 1 }),
+        "greedy" => Box::new(Greedy),
+        "random" => Box::new(Random {
+            state: seed.wrapping_mul(0x9E3779B97F4A7C15) | 1,
+        }),
+        _ => bail!("unknown planner {name:?}: use u5, u10, u20, greedy or random"),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn planners_pick_as_the_seed_says() {
+        let holes: Vec<u64> = (0..20).map(|i| (i * 7 % 20) as u64).collect();
+        let mut used = vec![];
+        let mut u5 = by_name("u5", 0).unwrap();
+        for _ in 0..5 {
+            let v = u5
+                .next(&PlanState {
+                    holes: &holes,
+                    used: &used,
+                    step: used.len(),
+                })
+                .unwrap();
+            used.push(v);
+        }
+        assert_eq!(used, vec![0, 4, 8, 12, 16]);
+        assert!(u5
+            .next(&PlanState {
+                holes: &holes,
+                used: &used,
+                step: 5
+            })
+            .is_none());
+        let g = Greedy
+            .next(&PlanState {
+                holes: &holes,
+                used: &[],
+                step: 0,
+            })
+            .unwrap();
+        assert_eq!(holes[g], 19);
+        let mut r = by_name("random", 3).unwrap();
+        let mut seen = vec![];
+        while let Some(v) = r.next(&PlanState {
+            holes: &holes,
+            used: &seen,
+            step: 0,
+        }) {
+            seen.push(v);
+        }
+        seen.sort();
+        assert_eq!(seen, (0..20).collect::<Vec<_>>());
+        assert!(by_name("dqn", 0).is_err());
+    }
+}

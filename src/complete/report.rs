@@ -1,0 +1,203 @@
+//! Results of a completion run on disk: `completed.ply`, `report.json`, per-step images
+//! (`step_NN_{splat,holes,guide_depth,guide_seg,rgb,depth,label}.png`) and `montage.png` (one row
+//! per step: splat, holes, projected depth, projected classes, inpainted color and labels).
+//! Everything is written into a fresh sibling folder that is renamed into place at the end, so
+//! the output folder holds complete results or nothing.
+
+use super::Completion;
+use crate::formats::{atomic, ply, png};
+use crate::labels::PALETTE;
+use crate::render::ViewMaps;
+use crate::volume::project::ProjMaps;
+use anyhow::{bail, Context, Result};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+
+/// A fresh working folder beside `out`; `finish` renames it to `out`.
+pub struct Staging {
+    pub dir: PathBuf,
+    out: PathBuf,
+}
+
+impl Staging {
+    pub fn new(out: &Path) -> Result<Self> {
+        if out.exists()
+            && std::fs::read_dir(out)
+                .map(|mut d| d.next().is_some())
+                .unwrap_or(true)
+        {
+            bail!(
+                "{}: exists and is not empty; remove it or choose another -o",
+                out.display()
+            );
+        }
+        let parent = match out.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        atomic::ensure_dir(&parent)?;
+        let name = out
+            .file_name()
+            .map(|n| n.to_string_lossy().to_string())
+            .unwrap_or_else(|| "out".into());
+        let dir = parent.join(format!(".{name}.partial-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        atomic::ensure_dir(&dir)?;
+        Ok(Staging {
+            dir,
+            out: out.to_path_buf(),
+        })
+    }
+
+    pub fn finish(self) -> Result<PathBuf> {
+        if self.out.exists() {
+            std::fs::remove_dir(&self.out)
+                .with_context(|| format!("{}: cannot replace", self.out.display()))?;
+        }
+        std::fs::rename(&self.dir, &self.out)
+            .with_context(|| format!("{}: cannot move results into place", self.out.display()))?;
+        Ok(self.out.clone())
+    }
+}
+
+impl Drop for Staging {
+    fn drop(&mut self) {
+        if self.dir.exists() {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
+    }
+}
+
+fn depth_gray(d: &[f32], far: f32) -> Vec<[u8; 3]> {
+    d.iter()
+        .map(|&z| {
+            if z <= 0.0 || z >= far {
+                [0, 0, 0]
+            } else {
+                let g = (255.0 * (1.0 - z / far)).clamp(30.0, 255.0) as u8;
+                [g, g, g]
+            }
+        })
+        .collect()
+}
+
+fn seg_colors(p: &ProjMaps) -> Vec<[u8; 3]> {
+    let c = p.seg.len() / p.depth.len().max(1);
+    (0..p.depth.len())
+        .map(|i| {
+            let s = &p.seg[i * c..(i + 1) * c];
+            let (best, mass) =
+                s.iter()
+                    .enumerate()
+                    .skip(1)
+                    .fold((0, 0f32), |b, (k, &x)| if x > b.1 { (k, x) } else { b });
+            if mass < 0.3 {
+                [0, 0, 0]
+            } else {
+                PALETTE[best.min(PALETTE.len() - 1)]
+            }
+        })
+        .collect()
+}
+
+fn labels_rgb(m: &ViewMaps) -> Vec<[u8; 3]> {
+    m.label
+        .iter()
+        .zip(&m.depth)
+        .map(|(&l, &d)| {
+            if d > 0.0 {
+                PALETTE[l as usize % PALETTE.len()]
+            } else {
+                [0, 0, 0]
+            }
+        })
+        .collect()
+}
+
+fn tiles(c: &Completion, k: usize) -> Vec<Vec<[u8; 3]>> {
+    let im = &c.images[k];
+    let far = c.config.far;
+    vec![
+        im.splat.rgb.clone(),
+        im.splat
+            .hole_mask()
+            .iter()
+            .map(|&h| [h, h / 2, 0])
+            .collect(),
+        depth_gray(&im.guidance.depth, far),
+        seg_colors(&im.guidance),
+        im.inpainted.rgb.clone(),
+        labels_rgb(&im.inpainted),
+    ]
+}
+
+/// Write every result of `c` into `dir` (see the module docs).
+pub fn write(dir: &Path, c: &Completion) -> Result<()> {
+    ply::write(&dir.join("completed.ply"), &c.cloud)?;
+    let (w, h) = (c.config.step.width, c.config.step.height);
+    for (k, im) in c.images.iter().enumerate() {
+        let n = k + 1;
+        let names = ["splat", "holes", "guide_depth", "guide_seg", "rgb", "label"];
+        for (name, data) in names.iter().zip(tiles(c, k)) {
+            png::write_rgb(
+                &dir.join(format!("step_{n:02}_{name}.png")),
+                &png::RgbImage {
+                    width: w,
+                    height: h,
+                    data,
+                },
+            )?;
+        }
+        png::write_depth(
+            &dir.join(format!("step_{n:02}_depth.png")),
+            &im.inpainted.depth_image(),
+        )?;
+    }
+    if !c.images.is_empty() {
+        write_montage(&dir.join("montage.png"), c)?;
+    }
+    let report = json!({
+        "config": c.config.name,
+        "planner": c.planner,
+        "stages": c.stage_names.iter().map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
+        "input_points": c.input_points,
+        "output_points": c.cloud.len(),
+        "area0": c.area0,
+        "chosen_views": c.steps.iter().map(|s| s.view + 1).collect::<Vec<_>>(),
+        "steps": c.steps,
+        "stop_reason": c.stop_reason,
+        "setup_ms": c.setup_ms.iter().map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
+        "stage_ms": c.totals,
+    });
+    atomic::write(
+        &dir.join("report.json"),
+        serde_json::to_string_pretty(&report)?.as_bytes(),
+    )
+}
+
+/// One row per step, six tiles per row, each tile at half the step resolution.
+fn write_montage(path: &Path, c: &Completion) -> Result<()> {
+    let (w, h) = (c.config.step.width as usize, c.config.step.height as usize);
+    let (tw, th) = (w / 2, h / 2);
+    let cols = 6;
+    let rows = c.images.len();
+    let mut img = image::RgbImage::new((tw * cols) as u32, (th * rows) as u32);
+    for r in 0..rows {
+        for (col, data) in tiles(c, r).iter().enumerate() {
+            for y in 0..th {
+                for x in 0..tw {
+                    let p = data[(y * 2) * w + x * 2];
+                    img.put_pixel((col * tw + x) as u32, (r * th + y) as u32, image::Rgb(p));
+                }
+            }
+        }
+    }
+    png::write_rgb(
+        path,
+        &png::RgbImage {
+            width: img.width(),
+            height: img.height(),
+            data: img.pixels().map(|p| p.0).collect(),
+        },
+    )
+}

@@ -1,0 +1,264 @@
+//! End-to-end progressive completion: on the held-out room (rendered by the independent ray
+//! caster, never used for tuning) the method must raise completeness C_0.04 by at least 5
+//! points over the back-projected input, keep accuracy A_0.04 at 75% or more, and lower the
+//! chamfer distance; `cssc complete` writes complete results or none and refuses bad input.
+
+use cssc::complete::{self, config::Config, planner, stages::Stages, GroundTruth, Input};
+use cssc::eval::{evaluate, Backend};
+use cssc::formats::{ply, png};
+use cssc::gpu::GpuContext;
+use cssc::render::backproject::{backproject, RgbdInput};
+use cssc::scene::analytic::{self, BoxScene};
+use std::path::Path;
+use std::process::Command;
+
+fn ctx() -> &'static GpuContext {
+    GpuContext::shared().expect("a Vulkan adapter (install mesa-vulkan-drivers)")
+}
+
+#[test]
+fn heldout_room_gains_completeness_and_keeps_accuracy() {
+    let (scene, camera) = BoxScene::from_json(analytic::HELDOUT_ROOM, "heldout").unwrap();
+    let m = scene.render(&camera, 6.0);
+    let cfg = Config::tiny();
+    let input = Input {
+        rgb: m.rgb_image(),
+        depth: m.depth_image(),
+        label: None,
+        camera,
+    };
+    let gt_cloud = analytic::ground_truth(&scene, &camera, 300_000, 11);
+    let p0 = backproject(
+        ctx(),
+        &RgbdInput {
+            depth: &input.depth,
+            rgb: Some(&input.rgb),
+            label: Some(&m.label_image()),
+            mask: None,
+        },
+        &camera,
+    )
+    .unwrap();
+    let (cams, _) = complete::views(&cfg, &p0, &camera).unwrap();
+    let gt = GroundTruth {
+        cloud: gt_cloud,
+        views: cams.iter().map(|c| scene.render(c, 10.0)).collect(),
+    };
+    let mut plan = planner::by_name("greedy", 0).unwrap();
+    let stages = Stages::classical(Some(m.label_image()));
+    let mut seen = vec![];
+    let c = complete::complete(
+        ctx(),
+        &input,
+        &cfg,
+        &stages,
+        plan.as_mut(),
+        cfg.max_views,
+        Some(&gt),
+        true,
+        |r| seen.push(r.step),
+    )
+    .unwrap();
+    assert_eq!(seen.len(), c.steps.len());
+    assert!(!c.steps.is_empty() && c.cloud.len() > p0.len());
+    // Views are distinct, area is non-increasing, rewards are finite.
+    let mut views: Vec<usize> = c.steps.iter().map(|s| s.view).collect();
+    views.sort();
+    views.dedup();
+    assert_eq!(views.len(), c.steps.len());
+    let mut prev = c.area0;
+    for s in &c.steps {
+        assert!(s.area <= prev, "Area grew at step {}", s.step);
+        prev = s.area;
+        let r = s.rewards.unwrap();
+        assert!(r.acc.is_finite() && r.pcacc >= 0.0 && r.pcacc <= 1.0 && r.total.is_finite());
+    }
+    let before = evaluate(&p0, &gt.cloud, None, Backend::Gpu(ctx())).unwrap();
+    let after = evaluate(&c.cloud, &gt.cloud, None, Backend::Gpu(ctx())).unwrap();
+    eprintln!(
+        "held-out: C_0.04 {:.2} -> {:.2}, A_0.04 {:.2} -> {:.2}, cd_l1 {:.4} -> {:.4}",
+        before.completeness[1],
+        after.completeness[1],
+        before.accuracy[1],
+        after.accuracy[1],
+        before.cd_l1,
+        after.cd_l1
+    );
+    assert!(
+        after.completeness[1] >= before.completeness[1] + 5.0,
+        "completeness {} -> {}",
+        before.completeness[1],
+        after.completeness[1]
+    );
+    assert!(after.accuracy[1] >= 75.0, "accuracy {}", after.accuracy[1]);
+    assert!(after.cd_l1 < before.cd_l1 && after.cd_l2sq < before.cd_l2sq);
+}
+
+fn cssc(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_cssc"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn complete_cli_writes_results_or_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (scene, camera) = BoxScene::from_json(analytic::DEMO_ROOM, "demo").unwrap();
+    let m = scene.render(&camera, 6.0);
+    let (rgb, depth, label, cam) = (
+        d.join("rgb.png"),
+        d.join("depth.png"),
+        d.join("label.png"),
+        d.join("cam.json"),
+    );
+    png::write_rgb(&rgb, &m.rgb_image()).unwrap();
+    png::write_depth(&depth, &m.depth_image()).unwrap();
+    png::write_label(&label, &m.label_image()).unwrap();
+    camera.save(&cam).unwrap();
+    let out = d.join("result");
+    let (ok, stdout, err) = cssc(&[
+        "complete",
+        "--rgb",
+        s(&rgb),
+        "--depth",
+        s(&depth),
+        "--label",
+        s(&label),
+        "--camera",
+        s(&cam),
+        "-o",
+        s(&out),
+        "--config",
+        "tiny",
+        "--planner",
+        "u5",
+        "--max-views",
+        "3",
+    ]);
+    assert!(ok, "{err}");
+    assert!(
+        stdout.contains("completed.ply") && err.contains("step  1: view c01"),
+        "{stdout}\n{err}"
+    );
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["chosen_views"], serde_json::json!([1, 5, 9]));
+    assert_eq!(report["steps"].as_array().unwrap().len(), 3);
+    assert!(report["stage_ms"]["splat"].as_f64().unwrap() > 0.0);
+    let cloud = ply::read(&out.join("completed.ply")).unwrap();
+    assert!(cloud.len() > report["input_points"].as_u64().unwrap() as usize);
+    for f in [
+        "montage.png",
+        "step_01_splat.png",
+        "step_03_guide_seg.png",
+        "step_02_rgb.png",
+        "step_02_depth.png",
+    ] {
+        assert!(out.join(f).exists(), "{f} missing");
+    }
+    // The output folder is taken: refused, nothing changed.
+    let (ok, _, err) = cssc(&[
+        "complete",
+        "--rgb",
+        s(&rgb),
+        "--depth",
+        s(&depth),
+        "--label",
+        s(&label),
+        "--camera",
+        s(&cam),
+        "-o",
+        s(&out),
+    ]);
+    assert!(!ok && err.contains("not empty"), "{err}");
+    // Bad input: one line, non-zero, no output folder.
+    let zero = d.join("zero.png");
+    let mut z = m.depth_image();
+    z.data.iter_mut().for_each(|v| *v = 0.0);
+    png::write_depth(&zero, &z).unwrap();
+    let small = d.join("small_label.png");
+    png::write_label(
+        &small,
+        &cssc::formats::png::LabelImage {
+            width: 4,
+            height: 4,
+            data: vec![0; 16],
+        },
+    )
+    .unwrap();
+    let o2 = d.join("o2");
+    for (args, needle) in [
+        (
+            vec!["--depth", s(&zero), "--label", s(&label)],
+            "no valid pixel",
+        ),
+        (
+            vec!["--depth", s(&depth), "--label", s(&small)],
+            "label image is 4x4",
+        ),
+        (vec!["--depth", s(&depth)], "--label"),
+        (
+            vec![
+                "--depth",
+                s(&depth),
+                "--label",
+                s(&label),
+                "--max-views",
+                "0",
+            ],
+            "max-views",
+        ),
+        (
+            vec![
+                "--depth",
+                s(&depth),
+                "--label",
+                s(&label),
+                "--planner",
+                "dqn",
+            ],
+            "unknown planner",
+        ),
+    ] {
+        let mut a = vec![
+            "complete",
+            "--rgb",
+            s(&rgb),
+            "--camera",
+            s(&cam),
+            "-o",
+            s(&o2),
+            "--config",
+            "tiny",
+        ];
+        a.extend(args);
+        let (ok, _, err) = cssc(&a);
+        assert!(!ok, "{a:?} should fail");
+        assert_eq!(
+            err.trim()
+                .lines()
+                .filter(|l| l.starts_with("error"))
+                .count(),
+            1,
+            "{err}"
+        );
+        assert!(err.contains(needle), "{a:?}: {err}");
+        assert!(!o2.exists(), "{a:?} left an output folder");
+    }
+    assert!(std::fs::read_dir(d).unwrap().all(|e| !e
+        .unwrap()
+        .file_name()
+        .to_string_lossy()
+        .contains("partial")));
+}
