@@ -3,7 +3,9 @@
 //! points over the back-projected input, keep accuracy A_0.04 at 75% or more, and lower the
 //! chamfer distance; `cssc complete` writes complete results or none and refuses bad input.
 
-use cssc::complete::{self, config::Config, planner, stages::Stages, GroundTruth, Input};
+use cssc::complete::{
+    self, config::Config, planner, stages::Stages, GroundTruth, Input, RunOptions,
+};
 use cssc::eval::{evaluate, Backend};
 use cssc::formats::{ply, png};
 use cssc::gpu::GpuContext;
@@ -50,12 +52,14 @@ fn heldout_room_gains_completeness_and_keeps_accuracy() {
     let c = complete::complete(
         ctx(),
         &input,
-        &cfg,
         &stages,
         plan.as_mut(),
-        cfg.max_views,
-        Some(&gt),
-        true,
+        &RunOptions {
+            config: &cfg,
+            max_views: cfg.max_views,
+            ground_truth: Some(&gt),
+            keep_images: true,
+        },
         |r| seen.push(r.step),
     )
     .unwrap();

@@ -4,7 +4,8 @@
 use anyhow::{bail, Context, Result};
 use cssc::camera::Camera;
 use cssc::complete::{
-    self, config::Config, planner, report, stages::Stages, GroundTruth, Input, StepRecord,
+    self, config::Config, planner, report, stages::Stages, GroundTruth, Input, RunOptions,
+    StepRecord,
 };
 use cssc::eval::{self, Backend};
 use cssc::formats::{ply, png};
@@ -166,12 +167,14 @@ pub fn run(a: CompleteArgs) -> Result<()> {
     let c = complete::complete(
         ctx,
         &input,
-        &cfg,
         &stages,
         plan.as_mut(),
-        max_views,
-        gt.as_ref(),
-        true,
+        &RunOptions {
+            config: &cfg,
+            max_views,
+            ground_truth: gt.as_ref(),
+            keep_images: true,
+        },
         print_step,
     )?;
     report::write(&staging.dir, &c)?;
@@ -247,12 +250,14 @@ pub fn demo(a: DemoArgs) -> Result<()> {
     let c = complete::complete(
         ctx,
         &input,
-        &cfg,
         &stages,
         plan.as_mut(),
-        max_views,
-        Some(&gt),
-        true,
+        &RunOptions {
+            config: &cfg,
+            max_views,
+            ground_truth: Some(&gt),
+            keep_images: true,
+        },
         print_step,
     )?;
     report::write(d, &c)?;
