@@ -207,11 +207,11 @@ pub fn demo(a: DemoArgs) -> Result<()> {
     let ctx = GpuContext::shared()?;
     let cfg = a.run.config(ctx)?;
     let (scene, camera) = BoxScene::from_json(analytic::DEMO_ROOM, "scenes/demo_room.json")?;
+    let staging = report::Staging::replacing_previous(&a.out)?;
     eprintln!(
         "adapter: {} | config {} | planner {} | scene scenes/demo_room.json",
         ctx.info.name, cfg.name, a.run.planner
     );
-    let staging = report::Staging::new(&a.out)?;
     let m = scene.render(&camera, 6.0);
     let input = Input {
         rgb: m.rgb_image(),

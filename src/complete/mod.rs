@@ -7,7 +7,8 @@
 //! that adds nothing).
 //!
 //! Within a step every map stays on the GPU; the host reads back only counts (points added,
-//! hole pixels per view), and the step's images when a report wants them.
+//! hole pixels per view), and the step's images when a report wants them. The host waits for
+//! the GPU after each stage so that the reported time per stage is that stage's.
 
 pub mod config;
 pub mod planner;
@@ -275,10 +276,12 @@ pub fn complete(
             .buffers(0)
             .ok_or_else(|| anyhow::anyhow!("step view too large for one z-buffer"))?;
         let holes_in_view = sp.hole_counts(ctx)?[0];
+        ctx.wait()?;
         times.splat = ms(t);
         let t = Instant::now();
         let guide = project::project(ctx, &vc, std::slice::from_ref(vcam), cfg.far)?;
         let (dc, sc, _) = guide.buffers(0);
+        ctx.wait()?;
         times.project = ms(t);
         let t = Instant::now();
         let sv = StepView {
@@ -294,6 +297,7 @@ pub fn complete(
         let f = stages.inpainter.label(ctx, &sv)?;
         let f = stages.inpainter.depth(ctx, &sv, f)?;
         let f = stages.inpainter.color(ctx, &sv, f)?;
+        ctx.wait()?;
         times.inpaint = ms(t);
         let t = Instant::now();
         let (new_pts, added) = backproject_buffers(ctx, &f.depth, &f.attr, Some(&f.mask), vcam)?;
@@ -306,6 +310,7 @@ pub fn complete(
             PointCloud::default()
         };
         cloud = merge(ctx, (&cloud.0, cloud.1), (&new_pts, added))?;
+        ctx.wait()?;
         times.merge = ms(t);
         let t = Instant::now();
         let prev_area = area;

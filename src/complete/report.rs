@@ -17,15 +17,27 @@ use std::path::{Path, PathBuf};
 pub struct Staging {
     pub dir: PathBuf,
     out: PathBuf,
+    replace: bool,
 }
 
 impl Staging {
+    /// Stage results for `out`, which must not exist or be empty.
     pub fn new(out: &Path) -> Result<Self> {
-        if out.exists()
+        Self::create(out, false)
+    }
+
+    /// Like [`Staging::new`], but a previous run's results in `out` (a folder holding
+    /// `report.json`) are replaced once the new ones are complete.
+    pub fn replacing_previous(out: &Path) -> Result<Self> {
+        Self::create(out, out.join("report.json").is_file())
+    }
+
+    fn create(out: &Path, replace: bool) -> Result<Self> {
+        let non_empty = out.exists()
             && std::fs::read_dir(out)
                 .map(|mut d| d.next().is_some())
-                .unwrap_or(true)
-        {
+                .unwrap_or(true);
+        if non_empty && !replace {
             bail!(
                 "{}: exists and is not empty; remove it or choose another -o",
                 out.display()
@@ -46,13 +58,18 @@ impl Staging {
         Ok(Staging {
             dir,
             out: out.to_path_buf(),
+            replace,
         })
     }
 
     pub fn finish(self) -> Result<PathBuf> {
         if self.out.exists() {
-            std::fs::remove_dir(&self.out)
-                .with_context(|| format!("{}: cannot replace", self.out.display()))?;
+            let gone = if self.replace {
+                std::fs::remove_dir_all(&self.out)
+            } else {
+                std::fs::remove_dir(&self.out)
+            };
+            gone.with_context(|| format!("{}: cannot replace", self.out.display()))?;
         }
         std::fs::rename(&self.dir, &self.out)
             .with_context(|| format!("{}: cannot move results into place", self.out.display()))?;
