@@ -271,18 +271,46 @@ fn complete_cli_writes_results_or_nothing() {
 fn demo_runs_end_to_end() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("demo");
-    let (ok, stdout, err) = cssc(&["demo", "-o", s(&out), "--config", "tiny", "--max-views", "4"]);
+    let (ok, stdout, err) = cssc(&[
+        "demo",
+        "-o",
+        s(&out),
+        "--config",
+        "tiny",
+        "--max-views",
+        "4",
+    ]);
     assert!(ok, "{err}");
-    assert!(stdout.contains("| CD (l2sq) |") && err.contains("time per stage"), "{stdout}\n{err}");
-    let ev: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("eval.json")).unwrap()).unwrap();
+    assert!(
+        stdout.contains("| CD (l2sq) |") && err.contains("time per stage"),
+        "{stdout}\n{err}"
+    );
+    let ev: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("eval.json")).unwrap()).unwrap();
     let c = |k: &str| ev[k]["completeness"]["0.04"].as_f64().unwrap();
     assert!(c("completed") > c("input"), "{ev}");
-    for f in ["completed.ply", "report.json", "montage.png", "input_rgb.png", "gt.ply", "eval.md"] {
+    for f in [
+        "completed.ply",
+        "report.json",
+        "montage.png",
+        "input_rgb.png",
+        "gt.ply",
+        "eval.md",
+    ] {
         assert!(out.join(f).exists(), "{f}");
     }
     // A second run replaces the previous results.
-    let (ok, _, err) = cssc(&["demo", "-o", s(&out), "--config", "tiny", "--max-views", "1"]);
+    let (ok, _, err) = cssc(&[
+        "demo",
+        "-o",
+        s(&out),
+        "--config",
+        "tiny",
+        "--max-views",
+        "1",
+    ]);
     assert!(ok, "{err}");
-    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
     assert_eq!(report["steps"].as_array().unwrap().len(), 1);
 }
