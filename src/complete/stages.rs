@@ -14,7 +14,10 @@ use super::config::Config;
 use crate::camera::Camera;
 use crate::cloud::PointCloud;
 use crate::formats::png::{DepthImage, LabelImage, RgbImage};
-use crate::gpu::{buffers::groups, GpuContext};
+use crate::gpu::{
+    buffers::{dispatch, groups},
+    GpuContext,
+};
 use crate::labels::NUM_CLASSES;
 use crate::volume::{tsdf, voxelize, Grid};
 use anyhow::{bail, Result};
@@ -131,10 +134,7 @@ impl VolumeCompleter for ObservedVolume {
             &[(0, &u), (1, &occ), (2, &lab), (3, &t), (4, &v), (5, &s)],
         );
         {
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            pass.set_pipeline(&pipe);
-            pass.set_bind_group(0, &bg, &[]);
-            pass.dispatch_workgroups(groups(grid.dims[0] * grid.dims[2]), 1, 1);
+            dispatch(&mut enc, &pipe, &bg, groups(grid.dims[0] * grid.dims[2]));
         }
         ctx.queue.submit([enc.finish()]);
         Ok((ctx.read(&v, n)?, ctx.read(&s, n * CHANNELS)?))
@@ -235,10 +235,7 @@ impl GuidedInpaint {
         let bg = ctx.bind(&pipe, &all);
         let mut enc = ctx.device.create_command_encoder(&Default::default());
         {
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            pass.set_pipeline(&pipe);
-            pass.set_bind_group(0, &bg, &[]);
-            pass.dispatch_workgroups(groups(v.cam.pixels() as u32), 1, 1);
+            dispatch(&mut enc, &pipe, &bg, groups(v.cam.pixels() as u32));
         }
         ctx.queue.submit([enc.finish()]);
     }

@@ -8,7 +8,7 @@
 //! [`MAX_RINGS`] shells (far outliers) are answered by a kd-tree of that chunk. Results of the
 //! chunks combine by the smaller (distance, index).
 
-use crate::gpu::GpuContext;
+use crate::gpu::{buffers::dispatch, GpuContext};
 use anyhow::{bail, Result};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rayon::prelude::*;
@@ -205,10 +205,7 @@ pub fn nearest_gpu_chunked(
             );
             let mut enc = ctx.device.create_command_encoder(&Default::default());
             {
-                let mut pass = enc.begin_compute_pass(&Default::default());
-                pass.set_pipeline(&pipe);
-                pass.set_bind_group(0, &bg, &[]);
-                pass.dispatch_workgroups(qs.len().div_ceil(QUERY_BLOCK) as u32, 1, 1);
+                dispatch(&mut enc, &pipe, &bg, qs.len().div_ceil(QUERY_BLOCK) as u32);
             }
             ctx.queue.submit([enc.finish()]);
             let r: Vec<[u32; 2]> = ctx.read(&rbuf, qs.len())?;

@@ -120,6 +120,21 @@ impl GpuContext {
     }
 }
 
+/// Record one compute pass of `groups` workgroups with bind group 0. Counts past the
+/// 65535-per-dimension limit spill into y; kernels that can get that many linearise their
+/// index as `x + y * 65535 * 64`.
+pub fn dispatch(
+    enc: &mut wgpu::CommandEncoder,
+    pipe: &wgpu::ComputePipeline,
+    bg: &wgpu::BindGroup,
+    groups: u32,
+) {
+    let mut pass = enc.begin_compute_pass(&Default::default());
+    pass.set_pipeline(pipe);
+    pass.set_bind_group(0, bg, &[]);
+    pass.dispatch_workgroups(groups.min(65535), groups.div_ceil(65535), 1);
+}
+
 /// Workgroup count for `n` invocations of `WG` each.
 pub fn groups(n: u32) -> u32 {
     n.div_ceil(WG).max(1)

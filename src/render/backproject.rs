@@ -7,7 +7,10 @@
 use crate::camera::Camera;
 use crate::cloud::{pack_attr, PointCloud};
 use crate::formats::png::{DepthImage, LabelImage, RgbImage};
-use crate::gpu::{buffers::groups, GpuContext};
+use crate::gpu::{
+    buffers::{dispatch, groups},
+    GpuContext,
+};
 use anyhow::{bail, Result};
 
 /// The images one back-projection reads.
@@ -179,10 +182,7 @@ pub fn backproject_buffers(
                 ],
             ),
         };
-        let mut pass = enc.begin_compute_pass(&Default::default());
-        pass.set_pipeline(&pipe);
-        pass.set_bind_group(0, &bg, &[]);
-        pass.dispatch_workgroups(wgs, 1, 1);
+        dispatch(&mut enc, &pipe, &bg, wgs);
     }
     // Only the total (the last row offset) comes back.
     let total_buf = ctx.zeroed("point count", 16);

@@ -17,7 +17,7 @@
 use super::ViewMaps;
 use crate::camera::Camera;
 use crate::cloud::{unpack_attr, PointCloud};
-use crate::gpu::GpuContext;
+use crate::gpu::{buffers::dispatch, GpuContext};
 use anyhow::{bail, Result};
 use bytemuck::Zeroable;
 
@@ -353,10 +353,7 @@ pub fn splat_with_limit(
         for ((buf, n, _), p) in cloud.chunks.iter().zip(&chunk_params) {
             let u = ctx.uniform("params", p);
             let bg = ctx.bind(&pipe, &[(0, &u), (2, buf), (4, &counts)]);
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            pass.set_pipeline(&pipe);
-            pass.set_bind_group(0, &bg, &[]);
-            pass.dispatch_workgroups(n.div_ceil(POINT_BLOCK), 1, 1);
+            dispatch(&mut enc, &pipe, &bg, n.div_ceil(POINT_BLOCK));
         }
     }
 
@@ -395,10 +392,7 @@ pub fn splat_with_limit(
                 &splat_pipe,
                 &[(0, u), (1, &cams), (2, buf), (3, &zbuf), (4, &counts)],
             );
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            pass.set_pipeline(&splat_pipe);
-            pass.set_bind_group(0, &bg, &[]);
-            pass.dispatch_workgroups(n.div_ceil(POINT_BLOCK), 1, 1);
+            dispatch(&mut enc, &splat_pipe, &bg, n.div_ceil(POINT_BLOCK));
         }
         // An empty cloud still resolves once, so every pixel reads as a hole.
         let empty = ctx.zeroed("no points", 16);
@@ -433,10 +427,7 @@ pub fn splat_with_limit(
                     (8, &holes),
                 ],
             );
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            pass.set_pipeline(&resolve_pipe);
-            pass.set_bind_group(0, &bg, &[]);
-            pass.dispatch_workgroups(pixels / RESOLVE_BLOCK, 1, 1);
+            dispatch(&mut enc, &resolve_pipe, &bg, pixels / RESOLVE_BLOCK);
         }
         out_groups.push(Group {
             bands,

@@ -11,7 +11,7 @@
 
 use super::Grid;
 use crate::camera::Camera;
-use crate::gpu::GpuContext;
+use crate::gpu::{buffers::dispatch, GpuContext};
 use anyhow::{bail, Result};
 use bytemuck::Zeroable;
 
@@ -187,18 +187,6 @@ fn prepare(
         cams: ctx.uniform_slice("project cameras", &block),
         pixels: offset,
     }
-}
-
-fn dispatch(
-    enc: &mut wgpu::CommandEncoder,
-    pipe: &wgpu::ComputePipeline,
-    bg: &wgpu::BindGroup,
-    groups: u32,
-) {
-    let mut pass = enc.begin_compute_pass(&Default::default());
-    pass.set_pipeline(pipe);
-    pass.set_bind_group(0, bg, &[]);
-    pass.dispatch_workgroups(groups.min(65535), groups.div_ceil(65535), 1);
 }
 
 /// Softmax of the logits per voxel, on the GPU.

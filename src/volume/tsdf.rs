@@ -14,7 +14,7 @@ use super::Grid;
 use crate::camera::Camera;
 use crate::cloud::PointCloud;
 use crate::formats::png::DepthImage;
-use crate::gpu::GpuContext;
+use crate::gpu::{buffers::dispatch, GpuContext};
 use anyhow::{bail, Result};
 use glam::Vec3;
 
@@ -154,11 +154,7 @@ pub fn encode(
         let mut all = vec![(0u32, &u)];
         all.extend_from_slice(binds);
         let bg = ctx.bind(&pipe, &all);
-        let groups = (count as u32).div_ceil(64);
-        let mut pass = enc.begin_compute_pass(&Default::default());
-        pass.set_pipeline(&pipe);
-        pass.set_bind_group(0, &bg, &[]);
-        pass.dispatch_workgroups(groups.min(65535), groups.div_ceil(65535), 1);
+        dispatch(enc, &pipe, &bg, (count as u32).div_ceil(64));
     };
     run(
         &mut enc,

@@ -5,7 +5,7 @@
 
 use super::Grid;
 use crate::cloud::PointCloud;
-use crate::gpu::GpuContext;
+use crate::gpu::{buffers::dispatch, GpuContext};
 use crate::labels::NUM_CLASSES;
 use anyhow::{bail, Result};
 
@@ -42,18 +42,6 @@ fn params(grid: &Grid) -> Params {
         factor: 1,
         _pad: 0,
     }
-}
-
-fn dispatch(
-    enc: &mut wgpu::CommandEncoder,
-    pipe: &wgpu::ComputePipeline,
-    bg: &wgpu::BindGroup,
-    groups: u32,
-) {
-    let mut pass = enc.begin_compute_pass(&Default::default());
-    pass.set_pipeline(pipe);
-    pass.set_bind_group(0, bg, &[]);
-    pass.dispatch_workgroups(groups.min(65535), groups.div_ceil(65535), 1);
 }
 
 /// Voxelize `cloud` into `grid` on the GPU (points outside the grid are ignored).
