@@ -6,7 +6,7 @@ use cssc::camera::{action_intrinsics, Intrinsics, SceneFrame};
 use cssc::gpu::GpuContext;
 use cssc::render::backproject::{backproject_cpu, RgbdInput};
 use cssc::scene::analytic::{demo_input_camera, BoxScene};
-use cssc::volume::{project, project_cpu, voxelize, Grid};
+use cssc::volume::{project, project_cpu};
 use std::time::Instant;
 
 fn median(n: usize, mut f: impl FnMut()) -> f64 {
@@ -36,20 +36,7 @@ fn main() {
         &v0,
     )
     .unwrap();
-    let grid = Grid {
-        origin: [-2.6, -0.04, -2.9],
-        voxel_size: 0.08,
-        dims: [60, 36, 60],
-    };
-    let vox = voxelize::voxelize_cpu(&cloud, &grid);
-    let v: Vec<f32> = vox
-        .occupancy
-        .iter()
-        .map(|o| if *o > 0.0 { 0.05 } else { 0.97 })
-        .collect();
-    let s: Vec<f32> = (0..grid.voxels() * 12)
-        .map(|i| ((i * 2654435761) % 1000) as f32 / 250.0 - 2.0)
-        .collect();
+    let (grid, v, s) = cssc::bench::room_volume(&cloud);
     let vol = project::Volume {
         grid: &grid,
         v: &v,

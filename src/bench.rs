@@ -99,6 +99,26 @@ fn inputs() -> Result<Inputs> {
     })
 }
 
+/// The benchmark volume: `cloud` voxelized into a 60x36x60 grid of 8 cm (occupied voxels 0.05
+/// empty, others 0.97) with deterministic pseudo-random logits over 12 classes.
+pub fn room_volume(cloud: &PointCloud) -> (Grid, Vec<f32>, Vec<f32>) {
+    let grid = Grid {
+        origin: [-2.6, -0.04, -2.9],
+        voxel_size: 0.08,
+        dims: [60, 36, 60],
+    };
+    let vox = voxelize::voxelize_cpu(cloud, &grid);
+    let v = vox
+        .occupancy
+        .iter()
+        .map(|o| if *o > 0.0 { 0.05 } else { 0.97 })
+        .collect();
+    let s = (0..grid.voxels() * 12)
+        .map(|i| ((i * 2654435761) % 1000) as f32 / 250.0 - 2.0)
+        .collect();
+    (grid, v, s)
+}
+
 /// Run every row whose kernel name contains `filter`, calling `emit` as each finishes.
 pub fn run(
     ctx: &GpuContext,
@@ -202,11 +222,7 @@ pub fn run(
             &mut rows,
         );
     }
-    let grid = Grid {
-        origin: [-2.6, -0.04, -2.9],
-        voxel_size: 0.08,
-        dims: [60, 36, 60],
-    };
+    let (grid, v, s) = room_volume(&inp.cloud);
     if want("voxelize_60x36x60") {
         let ms = median_ms(runs, || voxelize::voxelize(ctx, &inp.cloud, &grid))?;
         let a = voxelize::voxelize(ctx, &inp.cloud, &grid)?;
@@ -227,15 +243,6 @@ pub fn run(
             &mut rows,
         );
     }
-    let vox = voxelize::voxelize_cpu(&inp.cloud, &grid);
-    let v: Vec<f32> = vox
-        .occupancy
-        .iter()
-        .map(|o| if *o > 0.0 { 0.05 } else { 0.97 })
-        .collect();
-    let s: Vec<f32> = (0..grid.voxels() * 12)
-        .map(|i| ((i * 2654435761) % 1000) as f32 / 250.0 - 2.0)
-        .collect();
     let vol = project::Volume {
         grid: &grid,
         v: &v,
