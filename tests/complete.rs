@@ -191,6 +191,9 @@ fn complete_cli_writes_results_or_nothing() {
     let mut z = m.depth_image();
     z.data.iter_mut().for_each(|v| *v = 0.0);
     png::write_depth(&zero, &z).unwrap();
+    let far = d.join("far.png");
+    z.data.iter_mut().for_each(|v| *v = 30.0);
+    png::write_depth(&far, &z).unwrap();
     let small = d.join("small_label.png");
     png::write_label(
         &small,

@@ -93,6 +93,8 @@ pub struct StepRecord {
 pub struct Completion {
     pub cloud: PointCloud,
     pub input_points: usize,
+    /// Input pixels whose depth lay beyond the far plane (ignored).
+    pub ignored_far_pixels: usize,
     pub area0: u64,
     pub steps: Vec<StepRecord>,
     pub images: Vec<StepImages>,
@@ -206,8 +208,16 @@ pub fn complete(
     let labels = stages.segmenter.segment(&input.rgb, &input.depth)?;
     setup.push(("segment".to_string(), ms(t)));
     let t = Instant::now();
+    // Depths beyond the far plane (the seed's 6 m frustum) are treated as missing.
+    let mut depth = input.depth.clone();
+    let beyond = depth
+        .data
+        .iter_mut()
+        .filter(|d| **d > cfg.far)
+        .map(|d| *d = 0.0)
+        .count();
     let rgbd = RgbdInput {
-        depth: &input.depth,
+        depth: &depth,
         rgb: Some(&input.rgb),
         label: Some(&labels),
         mask: None,
@@ -215,12 +225,18 @@ pub fn complete(
     let p0 = backproject(ctx, &rgbd, cam)?;
     setup.push(("backproject input".to_string(), ms(t)));
     if p0.is_empty() {
+        if beyond > 0 {
+            bail!(
+                "every depth lies beyond the {} m far plane: nothing to complete",
+                cfg.far
+            );
+        }
         bail!("the depth image has no valid pixel: nothing to complete");
     }
     let (step_cams, area_cams) = views(cfg, &p0, cam)?;
     let t = Instant::now();
     let grid = stages::volume_grid(cfg, &p0, cam)?;
-    let (v, s) = stages.volume.complete(ctx, &p0, &input.depth, cam, &grid)?;
+    let (v, s) = stages.volume.complete(ctx, &p0, &depth, cam, &grid)?;
     let vc = GpuVolume::upload(
         ctx,
         &Volume {
@@ -381,6 +397,7 @@ pub fn complete(
     Ok(Completion {
         cloud: out,
         input_points: p0.len(),
+        ignored_far_pixels: beyond,
         area0,
         steps,
         images,

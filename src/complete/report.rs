@@ -178,6 +178,7 @@ pub fn write(dir: &Path, c: &Completion) -> Result<()> {
         "planner": c.planner,
         "stages": c.stage_names.iter().map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
         "input_points": c.input_points,
+        "ignored_far_pixels": c.ignored_far_pixels,
         "output_points": c.cloud.len(),
         "area0": c.area0,
         "chosen_views": c.steps.iter().map(|s| s.view + 1).collect::<Vec<_>>(),

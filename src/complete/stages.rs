@@ -356,15 +356,22 @@ pub fn volume_grid(cfg: &Config, p0: &PointCloud, cam: &Camera) -> Result<Grid> 
         ));
     }
     let (lo, hi) = p0.bounds().expect("non-empty");
-    let s = cfg.volume_voxel;
-    // Surfaces at the cloud's bounds (walls) sit at voxel centres, like the floor.
-    let pad = 2.5 * s;
-    let origin = [lo.x - pad, floor - s / 2.0, lo.z - pad];
-    let dims = [
-        (((hi.x - lo.x + 2.0 * pad) / s).ceil() as u32).clamp(1, 512),
-        (((hi.y - floor + pad) / s).ceil() as u32).clamp(1, 512),
-        (((hi.z - lo.z + 2.0 * pad) / s).ceil() as u32).clamp(1, 512),
-    ];
+    // The voxel grows where the bounds would need more than 2^25 voxels or 512 per axis.
+    let mut s = cfg.volume_voxel;
+    let (origin, dims) = loop {
+        // Surfaces at the cloud's bounds (walls) sit at voxel centres, like the floor.
+        let pad = 2.5 * s;
+        let origin = [lo.x - pad, floor - s / 2.0, lo.z - pad];
+        let dims = [
+            ((hi.x - lo.x + 2.0 * pad) / s).ceil().max(1.0),
+            ((hi.y - floor + pad) / s).ceil().max(1.0),
+            ((hi.z - lo.z + 2.0 * pad) / s).ceil().max(1.0),
+        ];
+        if dims.iter().all(|&d| d <= 512.0) && dims.iter().product::<f32>() <= (1u32 << 25) as f32 {
+            break (origin, dims.map(|d| d as u32));
+        }
+        s *= 1.25;
+    };
     Ok(Grid {
         origin,
         voxel_size: s,
