@@ -55,7 +55,7 @@ pub fn splat(a: SplatArgs) -> Result<()> {
         splat::splat_cloud(ctx, &cloud, &[cam], &fp)?.remove(0)
     };
     let ms = t.elapsed().as_secs_f64() * 1e3;
-    write_maps(&a.out, &maps)?;
+    write_maps(&a.out, &maps, true)?;
     println!(
         "splatted {} points into {}x{}: {} hole pixels ({:.1}%), {ms:.1} ms",
         cloud.len(),
@@ -67,14 +67,16 @@ pub fn splat(a: SplatArgs) -> Result<()> {
     Ok(())
 }
 
-/// Write rgb.png, depth.png, label.png (+ label_preview.png) and hole.png into `dir`.
-pub fn write_maps(dir: &std::path::Path, m: &ViewMaps) -> Result<()> {
+/// Write rgb.png, depth.png, label.png (+ label_preview.png) and, with `holes`, hole.png.
+pub fn write_maps(dir: &std::path::Path, m: &ViewMaps, holes: bool) -> Result<()> {
     atomic::ensure_dir(dir)?;
     png::write_rgb(&dir.join("rgb.png"), &m.rgb_image())?;
     png::write_depth(&dir.join("depth.png"), &m.depth_image())?;
     png::write_label(&dir.join("label.png"), &m.label_image())?;
     png::write_label_preview(&dir.join("label_preview.png"), &m.label_image())?;
-    png::write_gray(&dir.join("hole.png"), m.width, m.height, m.hole_mask())?;
+    if holes {
+        png::write_gray(&dir.join("hole.png"), m.width, m.height, m.hole_mask())?;
+    }
     Ok(())
 }
 

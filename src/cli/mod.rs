@@ -5,6 +5,7 @@ mod complete;
 mod eval;
 mod images;
 mod info;
+mod render;
 mod volume;
 
 use clap::{Parser, Subcommand};
@@ -24,6 +25,8 @@ struct Cli {
 enum Command {
     /// The adapter in use (name, driver, backend), its features and limits.
     Info(info::InfoArgs),
+    /// Ground-truth rgb.png depth.png label.png of a scene file or one mesh (+ points.ply).
+    Render(render::RenderArgs),
     /// Splat a point cloud into a camera: rgb.png depth.png label.png hole.png.
     Splat(images::SplatArgs),
     /// Back-project an RGB-D (+ label) image into a colored, labeled point cloud.
@@ -46,6 +49,7 @@ pub fn run() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Info(a) => info::run(a),
         Command::Splat(a) => images::splat(a),
+        Command::Render(a) => render::run(a),
         Command::Backproject(a) => images::backproject(a),
         Command::Eval(a) => eval::run(a),
         Command::Voxelize(a) => volume::voxelize(a),

@@ -24,6 +24,7 @@ pub const SHADERS: &[(&str, &str)] = &[
         "complete_volume",
         include_str!("../../shaders/complete_volume.wgsl"),
     ),
+    ("raster", include_str!("../../shaders/raster.wgsl")),
 ];
 
 /// Source of a kernel family by name.

@@ -3,6 +3,7 @@
 //! ([`backproject::backproject_cpu`], [`splat_cpu`]).
 
 pub mod backproject;
+pub mod raster;
 pub mod splat;
 pub mod splat_cpu;
 

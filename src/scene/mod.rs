@@ -2,3 +2,4 @@
 //! ray caster, the independent reference for renderers and the test data of the foundation.
 
 pub mod analytic;
+pub mod mesh;

@@ -1,0 +1,94 @@
+//! `cssc render`: ground-truth RGB, depth and labels of a scene at a camera (+ surface samples).
+
+use anyhow::{bail, Context, Result};
+use cssc::camera::Camera;
+use cssc::formats::ply;
+use cssc::gpu::GpuContext;
+use cssc::labels;
+use cssc::render::raster::GpuMesh;
+use cssc::scene::{analytic::BoxScene, mesh::Mesh};
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct RenderArgs {
+    /// A box-scene file (`scenes/*.json`) or one mesh (`.obj` with its `.mtl` and textures).
+    scene: PathBuf,
+    #[arg(long)]
+    camera: PathBuf,
+    #[arg(short, long)]
+    out: PathBuf,
+    /// Class of a single mesh: an id 0..=11 or a name (chair, table, ...).
+    #[arg(long)]
+    label: Option<String>,
+    /// Also write points.ply: N area-weighted surface samples cut to the camera's frustum
+    /// between 0.1 m and 6 m.
+    #[arg(long)]
+    points: Option<usize>,
+    /// Nothing beyond this depth (m).
+    #[arg(long, default_value_t = 20.0)]
+    far: f32,
+}
+
+pub fn run(a: RenderArgs) -> Result<()> {
+    let cam = Camera::load(&a.camera)?;
+    let what = a.scene.display().to_string();
+    let ext = a
+        .scene
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    let mesh = match ext.as_str() {
+        "json" => {
+            let text = std::fs::read_to_string(&a.scene)
+                .with_context(|| format!("{what}: cannot read"))?;
+            Mesh::from_boxes(&BoxScene::from_json(&text, &what)?.0)
+        }
+        "obj" => {
+            let Some(l) = &a.label else {
+                bail!("{what}: a single mesh needs --label ID|NAME")
+            };
+            let id = labels::parse(l).ok_or_else(|| {
+                anyhow::anyhow!("--label {l:?} is not a class (0..=11 or a name)")
+            })?;
+            Mesh::load_obj(&a.scene, id)?
+        }
+        _ => bail!("{what}: expected a scene file (.json) or a mesh (.obj)"),
+    };
+    let ctx = GpuContext::shared()?;
+    let maps = GpuMesh::upload(ctx, &mesh)?.render(ctx, &cam, a.far)?;
+    let samples = a.points.map(|n| {
+        let all = mesh.sample_surface(n, 1);
+        let m = cam.camera_from_world();
+        let mut cut = cssc::cloud::PointCloud::with_capacity(n);
+        for i in 0..all.len() {
+            let q = m.transform_point3(glam::Vec3::from(all.positions[i]));
+            let (u, v) = (cam.fx * q.x / q.z + cam.cx, cam.fy * q.y / q.z + cam.cy);
+            if q.z >= 0.1
+                && q.z <= 6.0
+                && u >= 0.0
+                && v >= 0.0
+                && u < cam.width as f32
+                && v < cam.height as f32
+            {
+                cut.push(all.positions[i], all.colors[i], all.labels[i]);
+            }
+        }
+        cut
+    });
+    super::images::write_maps(&a.out, &maps, false)?;
+    if let Some(pts) = &samples {
+        ply::write(&a.out.join("points.ply"), pts)?;
+    }
+    println!(
+        "rendered {} triangles at {}x{}: {} pixels hit{}",
+        mesh.triangles.len(),
+        cam.width,
+        cam.height,
+        maps.depth.len() as u64 - maps.hole_count(),
+        samples.map_or(String::new(), |p| format!(
+            ", {} surface samples in the frustum",
+            p.len()
+        ))
+    );
+    Ok(())
+}

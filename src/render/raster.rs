@@ -1,0 +1,274 @@
+//! Ground-truth rendering of triangle meshes on the GPU (`shaders/raster.wgsl`): depth (camera
+//! z), color and label per pixel centre, no back-face culling. Each triangle tests the pixel
+//! centres of its screen box by exact ray-triangle intersection and the nearest hit wins through
+//! a 64-bit atomic (like splatting); a resolve pass shades the winners. The CPU reference
+//! [`render_cpu`] casts the same rays against every triangle.
+
+use super::ViewMaps;
+use crate::camera::Camera;
+use crate::cloud::unpack_attr;
+use crate::gpu::{buffers::dispatch, GpuContext};
+use crate::scene::mesh::Mesh;
+use anyhow::{bail, Result};
+use glam::Vec3;
+use rayon::prelude::*;
+
+/// Hits nearer than this (m) are ignored, as in the kernel.
+pub const NEAR: f32 = 0.01;
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    r: [[f32; 4]; 3],
+    fx: f32,
+    fy: f32,
+    cx: f32,
+    cy: f32,
+    width: u32,
+    height: u32,
+    num_tris: u32,
+    far: f32,
+}
+
+fn pack(c: [u8; 3]) -> u32 {
+    c[0] as u32 | (c[1] as u32) << 8 | (c[2] as u32) << 16
+}
+
+/// A mesh uploaded once and rendered at many cameras.
+pub struct GpuMesh {
+    positions: wgpu::Buffer,
+    tris: wgpu::Buffer,
+    colors: wgpu::Buffer,
+    uvs: wgpu::Buffer,
+    materials: wgpu::Buffer,
+    texels: wgpu::Buffer,
+    num_tris: u32,
+}
+
+impl GpuMesh {
+    pub fn upload(ctx: &GpuContext, mesh: &Mesh) -> Result<Self> {
+        mesh.validate("mesh")?;
+        if mesh.triangles.len() as u64 * 16 > ctx.max_binding()
+            || mesh.triangles.len() > 65535 * 256
+        {
+            bail!(
+                "{} triangles exceed one storage binding; render the mesh in parts",
+                mesh.triangles.len()
+            );
+        }
+        let pos: Vec<[f32; 4]> = mesh
+            .positions
+            .iter()
+            .map(|p| [p[0], p[1], p[2], 1.0])
+            .collect();
+        let tris: Vec<[u32; 4]> = (0..mesh.triangles.len())
+            .map(|t| {
+                let [a, b, c] = mesh.triangles[t];
+                [
+                    a,
+                    b,
+                    c,
+                    mesh.tri_material[t] | (mesh.tri_label[t] as u32) << 24,
+                ]
+            })
+            .collect();
+        let mut texels = Vec::new();
+        let mats: Vec<[u32; 4]> = mesh
+            .materials
+            .iter()
+            .map(|m| match &m.texture {
+                Some(t) => {
+                    let off = texels.len() as u32;
+                    texels.extend_from_slice(&t.texels);
+                    [pack(m.color), off, t.width, t.height]
+                }
+                None => [pack(m.color), 0, 0, 0],
+            })
+            .collect();
+        if texels.len() as u64 * 4 > ctx.max_binding() {
+            bail!("the mesh's textures exceed one storage binding");
+        }
+        Ok(GpuMesh {
+            positions: ctx.upload("mesh positions", &pos),
+            tris: ctx.upload("mesh triangles", &tris),
+            colors: ctx.upload(
+                "mesh colors",
+                &mesh.colors.iter().map(|&c| pack(c)).collect::<Vec<_>>(),
+            ),
+            uvs: ctx.upload("mesh uvs", &mesh.uvs),
+            materials: ctx.upload("mesh materials", &mats),
+            texels: ctx.upload("mesh texels", &texels),
+            num_tris: mesh.triangles.len() as u32,
+        })
+    }
+
+    /// Render at `cam`; nothing beyond `far` meters.
+    pub fn render(&self, ctx: &GpuContext, cam: &Camera, far: f32) -> Result<ViewMaps> {
+        cam.validate("camera")?;
+        let n = cam.pixels() as u64;
+        if n * 8 > ctx.max_binding() {
+            bail!(
+                "a {}x{} image exceeds the device's storage binding limit",
+                cam.width,
+                cam.height
+            );
+        }
+        let m = cam.camera_from_world();
+        let u = ctx.uniform(
+            "raster params",
+            &Params {
+                r: [
+                    m.row(0).to_array(),
+                    m.row(1).to_array(),
+                    m.row(2).to_array(),
+                ],
+                fx: cam.fx,
+                fy: cam.fy,
+                cx: cam.cx,
+                cy: cam.cy,
+                width: cam.width,
+                height: cam.height,
+                num_tris: self.num_tris,
+                far,
+            },
+        );
+        let zbuf = ctx.zeroed("raster zbuf", n * 8);
+        let depth = ctx.zeroed("raster depth", n * 4);
+        let attr = ctx.zeroed("raster attr", n * 4);
+        let mut enc = ctx.device.create_command_encoder(&Default::default());
+        let raster = ctx.pipeline("raster", "raster");
+        let bg = ctx.bind(
+            &raster,
+            &[(0, &u), (1, &self.positions), (2, &self.tris), (3, &zbuf)],
+        );
+        {
+            // x: blocks of 256 triangles, y: bands of 16 image rows.
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            pass.set_pipeline(&raster);
+            pass.set_bind_group(0, &bg, &[]);
+            pass.dispatch_workgroups(self.num_tris.div_ceil(256), cam.height.div_ceil(16), 1);
+        }
+        let resolve = ctx.pipeline("raster", "resolve");
+        let bg = ctx.bind(
+            &resolve,
+            &[
+                (0, &u),
+                (1, &self.positions),
+                (2, &self.tris),
+                (4, &zbuf),
+                (5, &self.colors),
+                (6, &self.uvs),
+                (7, &self.materials),
+                (8, &self.texels),
+                (9, &depth),
+                (10, &attr),
+            ],
+        );
+        dispatch(&mut enc, &resolve, &bg, (n as u32).div_ceil(64));
+        ctx.queue.submit([enc.finish()]);
+        let d: Vec<f32> = ctx.read(&depth, n as usize)?;
+        let a: Vec<u32> = ctx.read(&attr, n as usize)?;
+        let mut out = ViewMaps::empty(cam.width, cam.height);
+        for i in 0..n as usize {
+            out.depth[i] = d[i];
+            let (c, l) = unpack_attr(a[i]);
+            out.rgb[i] = c;
+            out.label[i] = l;
+        }
+        Ok(out)
+    }
+}
+
+/// Moller-Trumbore from the origin along `d`: (t, b1, b2).
+fn intersect(d: Vec3, a: Vec3, b: Vec3, c: Vec3) -> Option<(f32, f32, f32)> {
+    let (e1, e2) = (b - a, c - a);
+    let p = d.cross(e2);
+    let det = e1.dot(p);
+    if det.abs() < 1e-12 {
+        return None;
+    }
+    let inv = 1.0 / det;
+    let s = -a;
+    let u = s.dot(p) * inv;
+    if !(0.0..=1.0).contains(&u) {
+        return None;
+    }
+    let q = s.cross(e1);
+    let v = d.dot(q) * inv;
+    if v < 0.0 || u + v > 1.0 {
+        return None;
+    }
+    Some((e2.dot(q) * inv, u, v))
+}
+
+/// CPU reference: every pixel's ray against every triangle (for small meshes).
+pub fn render_cpu(mesh: &Mesh, cam: &Camera, far: f32) -> Result<ViewMaps> {
+    mesh.validate("mesh")?;
+    let m = cam.camera_from_world();
+    let v: Vec<Vec3> = mesh
+        .positions
+        .iter()
+        .map(|p| m.transform_point3(Vec3::from(*p)))
+        .collect();
+    let w = cam.width as usize;
+    let px: Vec<(f32, [u8; 3], u8)> = (0..cam.pixels())
+        .into_par_iter()
+        .map(|p| {
+            let d = Vec3::new(
+                ((p % w) as f32 + 0.5 - cam.cx) / cam.fx,
+                ((p / w) as f32 + 0.5 - cam.cy) / cam.fy,
+                1.0,
+            );
+            let mut best: Option<(f32, usize, f32, f32)> = None;
+            for (t, tri) in mesh.triangles.iter().enumerate() {
+                if let Some((z, b1, b2)) = intersect(
+                    d,
+                    v[tri[0] as usize],
+                    v[tri[1] as usize],
+                    v[tri[2] as usize],
+                ) {
+                    if z >= NEAR && z <= far && best.is_none_or(|b| z < b.0) {
+                        best = Some((z, t, b1, b2));
+                    }
+                }
+            }
+            match best {
+                None => (0.0, [0; 3], 0),
+                Some((z, t, b1, b2)) => {
+                    let tri = mesh.triangles[t];
+                    let wts = [1.0 - b1 - b2, b1, b2];
+                    let mat = &mesh.materials[mesh.tri_material[t] as usize];
+                    let rgb = match &mat.texture {
+                        Some(tex) => {
+                            let uv = (0..3).fold([0.0f32; 2], |acc, k| {
+                                let q = mesh.uvs[tri[k] as usize];
+                                [acc[0] + q[0] * wts[k], acc[1] + q[1] * wts[k]]
+                            });
+                            let x = ((uv[0].fract().rem_euclid(1.0) * tex.width as f32) as u32)
+                                .min(tex.width - 1);
+                            let y = (((1.0 - uv[1].rem_euclid(1.0)) * tex.height as f32) as u32)
+                                .min(tex.height - 1);
+                            let c = tex.texels[(y * tex.width + x) as usize];
+                            [c as u8, (c >> 8) as u8, (c >> 16) as u8]
+                        }
+                        None => [0, 1, 2].map(|ch| {
+                            (0..3)
+                                .map(|k| mesh.colors[tri[k] as usize][ch] as f32 * wts[k])
+                                .sum::<f32>()
+                                .round()
+                                .clamp(0.0, 255.0) as u8
+                        }),
+                    };
+                    (z, rgb, mesh.tri_label[t])
+                }
+            }
+        })
+        .collect();
+    let mut out = ViewMaps::empty(cam.width, cam.height);
+    for (i, (d, c, l)) in px.into_iter().enumerate() {
+        out.depth[i] = d;
+        out.rgb[i] = c;
+        out.label[i] = l;
+    }
+    Ok(out)
+}

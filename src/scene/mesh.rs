@@ -1,0 +1,276 @@
+//! Triangle meshes with a label per triangle, per-vertex colors and optional textures: built
+//! from box scenes or loaded from OBJ + MTL (diffuse color `Kd`, diffuse texture `map_Kd`).
+
+use super::analytic::BoxScene;
+use anyhow::{bail, Context, Result};
+use std::path::Path;
+
+/// A diffuse material: a color, or a texture (row-major RGBA8 texels packed r | g << 8 | ...).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Material {
+    pub color: [u8; 3],
+    pub texture: Option<Texture>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Texture {
+    pub width: u32,
+    pub height: u32,
+    pub texels: Vec<u32>,
+}
+
+/// A labeled triangle mesh in world coordinates (meters).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Mesh {
+    pub positions: Vec<[f32; 3]>,
+    pub colors: Vec<[u8; 3]>,
+    pub uvs: Vec<[f32; 2]>,
+    pub triangles: Vec<[u32; 3]>,
+    pub tri_material: Vec<u32>,
+    pub tri_label: Vec<u8>,
+    pub materials: Vec<Material>,
+}
+
+impl Mesh {
+    /// Check indices, coordinates and sizes; `what` names the source in errors.
+    pub fn validate(&self, what: &str) -> Result<()> {
+        if self.triangles.is_empty() {
+            bail!("{what}: the mesh has no triangles");
+        }
+        let n = self.positions.len();
+        if self.colors.len() != n || self.uvs.len() != n {
+            bail!("{what}: per-vertex colors / uvs do not match the {n} vertices");
+        }
+        if let Some(i) = self
+            .positions
+            .iter()
+            .position(|p| !p.iter().all(|v| v.is_finite()))
+        {
+            bail!("{what}: vertex {i} has a non-finite coordinate");
+        }
+        if let Some((t, tri)) = self
+            .triangles
+            .iter()
+            .enumerate()
+            .find(|(_, t)| t.iter().any(|&i| i as usize >= n))
+        {
+            bail!(
+                "{what}: triangle {t} uses vertex {:?} but there are {n} vertices",
+                tri
+            );
+        }
+        if self
+            .tri_material
+            .iter()
+            .any(|&m| m as usize >= self.materials.len())
+        {
+            bail!("{what}: a triangle uses a material that does not exist");
+        }
+        Ok(())
+    }
+
+    /// Append `other`, renumbering its vertices and materials.
+    pub fn extend(&mut self, other: &Mesh) {
+        let (v0, m0) = (self.positions.len() as u32, self.materials.len() as u32);
+        self.positions.extend_from_slice(&other.positions);
+        self.colors.extend_from_slice(&other.colors);
+        self.uvs.extend_from_slice(&other.uvs);
+        self.triangles
+            .extend(other.triangles.iter().map(|t| t.map(|i| i + v0)));
+        self.tri_material
+            .extend(other.tri_material.iter().map(|m| m + m0));
+        self.tri_label.extend_from_slice(&other.tri_label);
+        self.materials.extend_from_slice(&other.materials);
+    }
+
+    /// The faces of every box of a box scene, two triangles each, in the box's color.
+    pub fn from_boxes(scene: &BoxScene) -> Mesh {
+        let mut m = Mesh::default();
+        for b in &scene.boxes {
+            let mat = m.materials.len() as u32;
+            m.materials.push(Material {
+                color: b.color,
+                texture: None,
+            });
+            let c = |x: usize, y: usize, z: usize| {
+                [
+                    [b.min.x, b.max.x][x],
+                    [b.min.y, b.max.y][y],
+                    [b.min.z, b.max.z][z],
+                ]
+            };
+            let faces = [
+                [c(0, 0, 0), c(0, 1, 0), c(0, 1, 1), c(0, 0, 1)],
+                [c(1, 0, 0), c(1, 1, 0), c(1, 1, 1), c(1, 0, 1)],
+                [c(0, 0, 0), c(1, 0, 0), c(1, 0, 1), c(0, 0, 1)],
+                [c(0, 1, 0), c(1, 1, 0), c(1, 1, 1), c(0, 1, 1)],
+                [c(0, 0, 0), c(1, 0, 0), c(1, 1, 0), c(0, 1, 0)],
+                [c(0, 0, 1), c(1, 0, 1), c(1, 1, 1), c(0, 1, 1)],
+            ];
+            for f in faces {
+                let v0 = m.positions.len() as u32;
+                for p in f {
+                    m.positions.push(p);
+                    m.colors.push(b.color);
+                    m.uvs.push([0.0, 0.0]);
+                }
+                for t in [[v0, v0 + 1, v0 + 2], [v0, v0 + 2, v0 + 3]] {
+                    m.triangles.push(t);
+                    m.tri_material.push(mat);
+                    m.tri_label.push(b.label);
+                }
+            }
+        }
+        m
+    }
+
+    /// Load an OBJ (+ MTL and its diffuse textures) with every triangle labeled `label`.
+    pub fn load_obj(path: &Path, label: u8) -> Result<Mesh> {
+        let what = path.display().to_string();
+        let opts = tobj::LoadOptions {
+            triangulate: true,
+            single_index: true,
+            ..Default::default()
+        };
+        let (models, mats) =
+            tobj::load_obj(path, &opts).map_err(|e| anyhow::anyhow!("{what}: {e}"))?;
+        let mats = mats.unwrap_or_default();
+        let dir = path.parent().unwrap_or(Path::new("."));
+        let mut m = Mesh::default();
+        let mut mat_index = Vec::with_capacity(mats.len());
+        for mt in &mats {
+            let kd = mt.diffuse.unwrap_or([0.8, 0.8, 0.8]);
+            let color = kd.map(|v| (v * 255.0).round().clamp(0.0, 255.0) as u8);
+            let texture = match &mt.diffuse_texture {
+                Some(t) if !t.is_empty() => Some(
+                    load_texture(&dir.join(t))
+                        .with_context(|| format!("{what}: material {}", mt.name))?,
+                ),
+                _ => None,
+            };
+            mat_index.push(m.materials.len() as u32);
+            m.materials.push(Material { color, texture });
+        }
+        let default_mat = m.materials.len() as u32;
+        m.materials.push(Material {
+            color: [200, 200, 200],
+            texture: None,
+        });
+        for model in &models {
+            let mesh = &model.mesh;
+            let v0 = m.positions.len() as u32;
+            let mat = mesh.material_id.map_or(default_mat, |i| {
+                mat_index.get(i).copied().unwrap_or(default_mat)
+            });
+            let color = m.materials[mat as usize].color;
+            let nv = mesh.positions.len() / 3;
+            for i in 0..nv {
+                m.positions.push([
+                    mesh.positions[3 * i],
+                    mesh.positions[3 * i + 1],
+                    mesh.positions[3 * i + 2],
+                ]);
+                let c = if mesh.vertex_color.len() == mesh.positions.len() {
+                    [0, 1, 2].map(|k| {
+                        (mesh.vertex_color[3 * i + k] * 255.0)
+                            .round()
+                            .clamp(0.0, 255.0) as u8
+                    })
+                } else {
+                    color
+                };
+                m.colors.push(c);
+                m.uvs.push(if mesh.texcoords.len() >= 2 * nv {
+                    [mesh.texcoords[2 * i], mesh.texcoords[2 * i + 1]]
+                } else {
+                    [0.0, 0.0]
+                });
+            }
+            for t in mesh.indices.chunks(3) {
+                if t.len() == 3 {
+                    m.triangles.push([v0 + t[0], v0 + t[1], v0 + t[2]]);
+                    m.tri_material.push(mat);
+                    m.tri_label.push(label);
+                }
+            }
+        }
+        m.validate(&what)?;
+        Ok(m)
+    }
+}
+
+impl Mesh {
+    /// `n` points uniformly by area over the triangles (seeded), with the color rendering would
+    /// give (texture or interpolated vertex colors) and the triangle's label.
+    pub fn sample_surface(&self, n: usize, seed: u64) -> crate::cloud::PointCloud {
+        use glam::Vec3;
+        let p = |i: u32| Vec3::from(self.positions[i as usize]);
+        let mut acc = Vec::with_capacity(self.triangles.len());
+        let mut total = 0.0f64;
+        for t in &self.triangles {
+            total += 0.5 * (p(t[1]) - p(t[0])).cross(p(t[2]) - p(t[0])).length() as f64;
+            acc.push(total);
+        }
+        let mut state = seed.wrapping_mul(0x9E3779B97F4A7C15) | 1;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut out = crate::cloud::PointCloud::with_capacity(n);
+        if total <= 0.0 {
+            return out;
+        }
+        for _ in 0..n {
+            let r = next() * total;
+            let t = acc
+                .partition_point(|&a| a < r)
+                .min(self.triangles.len() - 1);
+            let (mut a, mut b) = (next() as f32, next() as f32);
+            if a + b > 1.0 {
+                (a, b) = (1.0 - a, 1.0 - b);
+            }
+            let tri = self.triangles[t];
+            let w = [1.0 - a - b, a, b];
+            let pos = p(tri[0]) * w[0] + p(tri[1]) * w[1] + p(tri[2]) * w[2];
+            let mat = &self.materials[self.tri_material[t] as usize];
+            let color = match &mat.texture {
+                Some(tex) => {
+                    let uv = (0..3).fold([0.0f32; 2], |s, k| {
+                        let q = self.uvs[tri[k] as usize];
+                        [s[0] + q[0] * w[k], s[1] + q[1] * w[k]]
+                    });
+                    let x = ((uv[0].rem_euclid(1.0) * tex.width as f32) as u32).min(tex.width - 1);
+                    let y = (((1.0 - uv[1].rem_euclid(1.0)) * tex.height as f32) as u32)
+                        .min(tex.height - 1);
+                    let c = tex.texels[(y * tex.width + x) as usize];
+                    [c as u8, (c >> 8) as u8, (c >> 16) as u8]
+                }
+                None => [0, 1, 2].map(|ch| {
+                    (0..3)
+                        .map(|k| self.colors[tri[k] as usize][ch] as f32 * w[k])
+                        .sum::<f32>()
+                        .round() as u8
+                }),
+            };
+            out.push(pos.to_array(), color, self.tri_label[t]);
+        }
+        out
+    }
+}
+
+fn load_texture(path: &Path) -> Result<Texture> {
+    let img = image::open(path)
+        .with_context(|| format!("{}: cannot read texture", path.display()))?
+        .to_rgb8();
+    let texels = img
+        .pixels()
+        .map(|p| p.0[0] as u32 | (p.0[1] as u32) << 8 | (p.0[2] as u32) << 16)
+        .collect();
+    Ok(Texture {
+        width: img.width(),
+        height: img.height(),
+        texels,
+    })
+}

@@ -1,0 +1,303 @@
+//! Mesh rendering: the GPU rasteriser against the independent analytic ray caster (box rooms)
+//! and its own CPU reference (random textured triangles); OBJ + MTL + texture loading; broken
+//! meshes refused.
+
+mod common;
+use common::*;
+use cssc::camera::{Camera, Intrinsics};
+use cssc::gpu::GpuContext;
+use cssc::render::raster::{render_cpu, GpuMesh};
+use cssc::scene::analytic::{self, BoxScene};
+use cssc::scene::mesh::{Material, Mesh, Texture};
+use glam::Vec3;
+
+fn ctx() -> &'static GpuContext {
+    GpuContext::shared().expect("a Vulkan adapter (install mesa-vulkan-drivers)")
+}
+
+#[test]
+fn box_room_matches_the_analytic_ray_caster() {
+    for json in [analytic::DEMO_ROOM, analytic::HELDOUT_ROOM] {
+        let (scene, cam) = BoxScene::from_json(json, "scene").unwrap();
+        let mesh = Mesh::from_boxes(&scene);
+        let g = GpuMesh::upload(ctx(), &mesh).unwrap();
+        let side = Camera::look_at(
+            Vec3::new(-1.5, 2.2, 1.5),
+            Vec3::new(0.5, 0.5, -1.5),
+            Vec3::Y,
+            Intrinsics::default_input(),
+        )
+        .unwrap();
+        for c in [cam, side] {
+            let gpu = g.render(ctx(), &c, 20.0).unwrap();
+            let truth = scene.render(&c, 20.0);
+            let n = c.pixels();
+            let depth_ok = (0..n)
+                .filter(|&i| (gpu.depth[i] - truth.depth[i]).abs() <= 0.002)
+                .count();
+            let label_ok = (0..n).filter(|&i| gpu.label[i] == truth.label[i]).count();
+            assert!(
+                depth_ok as f64 >= 0.99 * n as f64,
+                "depth agrees on {depth_ok} of {n}"
+            );
+            assert!(
+                label_ok as f64 >= 0.99 * n as f64,
+                "labels agree on {label_ok} of {n}"
+            );
+        }
+    }
+}
+
+#[test]
+fn gpu_matches_cpu_reference_with_textures() {
+    let mut rng = Rng(17);
+    let tex = Texture {
+        width: 4,
+        height: 2,
+        texels: (0..8).map(|i| 0x10203 * (i + 1)).collect(),
+    };
+    let mut m = Mesh {
+        materials: vec![
+            Material {
+                color: [10, 200, 30],
+                texture: None,
+            },
+            Material {
+                color: [0; 3],
+                texture: Some(tex),
+            },
+        ],
+        ..Default::default()
+    };
+    for t in 0..300 {
+        let c = Vec3::new(
+            rng.range(-2.0, 2.0),
+            rng.range(-1.5, 1.5),
+            rng.range(1.0, 5.0),
+        );
+        let v0 = m.positions.len() as u32;
+        for _ in 0..3 {
+            let p = c + Vec3::new(
+                rng.range(-0.4, 0.4),
+                rng.range(-0.4, 0.4),
+                rng.range(-0.4, 0.4),
+            );
+            m.positions.push(p.to_array());
+            m.colors.push([
+                rng.below(256) as u8,
+                rng.below(256) as u8,
+                rng.below(256) as u8,
+            ]);
+            m.uvs.push([rng.range(-1.0, 2.0), rng.range(-1.0, 2.0)]);
+        }
+        m.triangles.push([v0, v0 + 1, v0 + 2]);
+        m.tri_material.push((t % 2) as u32);
+        m.tri_label.push((t % 12) as u8);
+    }
+    // A triangle crossing the camera plane (clipped for its screen box).
+    let v0 = m.positions.len() as u32;
+    for p in [[-3.0, 1.0, -1.0], [3.0, 1.0, -1.0], [0.0, 1.0, 6.0]] {
+        m.positions.push(p);
+        m.colors.push([255, 255, 255]);
+        m.uvs.push([0.0, 0.0]);
+    }
+    m.triangles.push([v0, v0 + 1, v0 + 2]);
+    m.tri_material.push(0);
+    m.tri_label.push(3);
+    let cam = Intrinsics {
+        width: 96,
+        height: 72,
+        fx: 80.0,
+        fy: 80.0,
+        cx: 48.0,
+        cy: 36.0,
+    }
+    .with_pose(glam::Mat4::IDENTITY);
+    let gpu = GpuMesh::upload(ctx(), &m)
+        .unwrap()
+        .render(ctx(), &cam, 10.0)
+        .unwrap();
+    let cpu = render_cpu(&m, &cam, 10.0).unwrap();
+    let a = agreement(&gpu, &cpu);
+    assert!(a >= 0.995, "agreement {a}");
+    assert!(gpu.hole_count() < (cam.pixels() / 2) as u64);
+    assert!(
+        gpu.label.contains(&3),
+        "the clipped floor triangle shows"
+    );
+}
+
+#[test]
+fn obj_with_mtl_and_texture_loads_and_renders() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // A 2x2 texture: red, green / blue, white (PNG rows top to bottom).
+    let img = image::RgbImage::from_raw(2, 2, vec![255, 0, 0, 0, 255, 0, 0, 0, 255, 255, 255, 255])
+        .unwrap();
+    img.save(d.join("tex.png")).unwrap();
+    std::fs::write(
+        d.join("quad.mtl"),
+        "newmtl skin\nKd 0.5 0.5 0.5\nmap_Kd tex.png\n",
+    )
+    .unwrap();
+    std::fs::write(
+        d.join("quad.obj"),
+        "mtllib quad.mtl\nv -1 -1 3\nv 1 -1 3\nv 1 1 3\nv -1 1 3\nvt 0 1\nvt 1 1\nvt 1 0\nvt 0 0\nusemtl skin\nf 1/1 2/2 3/3 4/4\n",
+    )
+    .unwrap();
+    let m = Mesh::load_obj(&d.join("quad.obj"), 5).unwrap();
+    assert_eq!(m.triangles.len(), 2);
+    let cam = Intrinsics {
+        width: 40,
+        height: 40,
+        fx: 30.0,
+        fy: 30.0,
+        cx: 20.0,
+        cy: 20.0,
+    }
+    .with_pose(glam::Mat4::IDENTITY);
+    let r = GpuMesh::upload(ctx(), &m)
+        .unwrap()
+        .render(ctx(), &cam, 10.0)
+        .unwrap();
+    // Camera y points down: image top = world y -1 = texture v 1 = texture row 0 (red, green).
+    let at = |x: usize, y: usize| r.rgb[y * 40 + x];
+    assert_eq!(at(14, 14), [255, 0, 0]);
+    assert_eq!(at(26, 14), [0, 255, 0]);
+    assert_eq!(at(14, 26), [0, 0, 255]);
+    assert_eq!(at(26, 26), [255, 255, 255]);
+    assert_eq!(r.label[20 * 40 + 20], 5);
+    assert!((r.depth[20 * 40 + 20] - 3.0).abs() < 1e-5);
+    // Broken meshes are refused with the file named.
+    std::fs::write(d.join("bad.obj"), "v 0 0 0\nv 1 0 0\nf 1 2 7\n").unwrap();
+    let e = format!("{:#}", Mesh::load_obj(&d.join("bad.obj"), 1).unwrap_err());
+    assert!(e.contains("bad.obj"), "{e}");
+    std::fs::write(d.join("nan.obj"), "v 0 0 nan\nv 1 0 0\nv 0 1 0\nf 1 2 3\n").unwrap();
+    assert!(Mesh::load_obj(&d.join("nan.obj"), 1).is_err());
+    std::fs::write(d.join("empty.obj"), "# nothing\n").unwrap();
+    assert!(
+        format!("{:#}", Mesh::load_obj(&d.join("empty.obj"), 1).unwrap_err())
+            .contains("no triangles")
+    );
+    assert!(Mesh::load_obj(&d.join("missing.obj"), 1).is_err());
+    std::fs::write(d.join("notex.mtl"), "newmtl m\nmap_Kd gone.png\n").unwrap();
+    std::fs::write(
+        d.join("notex.obj"),
+        "mtllib notex.mtl\nv 0 0 1\nv 1 0 1\nv 0 1 1\nusemtl m\nf 1 2 3\n",
+    )
+    .unwrap();
+    assert!(
+        format!("{:#}", Mesh::load_obj(&d.join("notex.obj"), 1).unwrap_err()).contains("gone.png")
+    );
+}
+
+#[test]
+fn render_cli_scene_and_mesh() {
+    use std::process::Command;
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (scene, cam) = BoxScene::from_json(analytic::DEMO_ROOM, "demo").unwrap();
+    let camf = d.join("cam.json");
+    cam.save(&camf).unwrap();
+    let scenef = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/demo_room.json");
+    let run = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_cssc"))
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let out = d.join("r");
+    let o = run(&[
+        "render",
+        scenef.to_str().unwrap(),
+        "--camera",
+        camf.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--points",
+        "50000",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let depth = cssc::formats::png::read_depth(&out.join("depth.png"), 1000.0).unwrap();
+    let truth = scene.render(&cam, 20.0);
+    let ok = depth
+        .data
+        .iter()
+        .zip(&truth.depth)
+        .filter(|(a, b)| (**a - **b).abs() <= 0.0011)
+        .count();
+    assert!(ok as f64 >= 0.99 * depth.data.len() as f64);
+    let pts = cssc::formats::ply::read(&out.join("points.ply")).unwrap();
+    assert!(pts.len() > 5000);
+    // Samples lie on the surfaces: every one is within 1 mm of a box face.
+    for p in pts.positions.iter().take(2000) {
+        let q = Vec3::from(*p);
+        let on = scene.boxes.iter().any(|b| {
+            let inside = q.cmpge(b.min - 1e-4).all() && q.cmple(b.max + 1e-4).all();
+            inside
+                && (0..3).any(|k| (q[k] - b.min[k]).abs() < 1e-3 || (q[k] - b.max[k]).abs() < 1e-3)
+        });
+        assert!(on, "{q:?} is on no face");
+    }
+    assert!(!out.join("hole.png").exists());
+    // A single mesh needs a class; unknown classes and missing files fail in one line.
+    std::fs::write(d.join("t.obj"), "v 0 0 2\nv 1 0 2\nv 0 1 2\nf 1 2 3\n").unwrap();
+    let obj = d.join("t.obj");
+    for (args, needle) in [
+        (
+            vec![
+                "render",
+                obj.to_str().unwrap(),
+                "--camera",
+                camf.to_str().unwrap(),
+                "-o",
+                d.join("x").to_str().unwrap(),
+            ],
+            "--label",
+        ),
+        (
+            vec![
+                "render",
+                obj.to_str().unwrap(),
+                "--label",
+                "spaceship",
+                "--camera",
+                camf.to_str().unwrap(),
+                "-o",
+                d.join("x").to_str().unwrap(),
+            ],
+            "spaceship",
+        ),
+        (
+            vec![
+                "render",
+                d.join("gone.obj").to_str().unwrap(),
+                "--label",
+                "chair",
+                "--camera",
+                camf.to_str().unwrap(),
+                "-o",
+                d.join("x").to_str().unwrap(),
+            ],
+            "gone.obj",
+        ),
+    ] {
+        let o = run(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success() && err.trim().lines().count() == 1 && err.contains(needle),
+            "{args:?}: {err}"
+        );
+    }
+    let o = run(&[
+        "render",
+        obj.to_str().unwrap(),
+        "--label",
+        "chair",
+        "--camera",
+        camf.to_str().unwrap(),
+        "-o",
+        d.join("m").to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
