@@ -121,10 +121,7 @@ fn gpu_matches_cpu_reference_with_textures() {
     let a = agreement(&gpu, &cpu);
     assert!(a >= 0.995, "agreement {a}");
     assert!(gpu.hole_count() < (cam.pixels() / 2) as u64);
-    assert!(
-        gpu.label.contains(&3),
-        "the clipped floor triangle shows"
-    );
+    assert!(gpu.label.contains(&3), "the clipped floor triangle shows");
 }
 
 #[test]
@@ -300,4 +297,124 @@ fn render_cli_scene_and_mesh() {
         d.join("m").to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+fn b64(data: &[u8]) -> String {
+    const T: &[u8] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let mut s = String::new();
+    for c in data.chunks(3) {
+        let n = (c[0] as u32) << 16
+            | (*c.get(1).unwrap_or(&0) as u32) << 8
+            | *c.get(2).unwrap_or(&0) as u32;
+        for k in 0..4 {
+            s.push(if k <= c.len() {
+                T[(n >> (18 - 6 * k) & 63) as usize] as char
+            } else {
+                '='
+            });
+        }
+    }
+    s
+}
+
+/// A quad at z = 0 (two triangles, indices) moved to z = 3 by a node translation, with a base
+/// color factor; as `.gltf` with a data-URI buffer and as `.glb`.
+fn gltf_quad(dir: &std::path::Path) -> (std::path::PathBuf, std::path::PathBuf) {
+    let mut bin = Vec::new();
+    for v in [
+        [-1.0f32, -1.0, 0.0],
+        [1.0, -1.0, 0.0],
+        [1.0, 1.0, 0.0],
+        [-1.0, 1.0, 0.0],
+    ] {
+        for x in v {
+            bin.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    for i in [0u16, 1, 2, 0, 2, 3] {
+        bin.extend_from_slice(&i.to_le_bytes());
+    }
+    let json = |uri: Option<String>| {
+        let buffer = match uri {
+            Some(u) => format!(r#"{{"byteLength":{},"uri":"{u}"}}"#, bin.len()),
+            None => format!(r#"{{"byteLength":{}}}"#, bin.len()),
+        };
+        format!(
+            r#"{{"asset":{{"version":"2.0"}},"scene":0,"scenes":[{{"nodes":[0]}}],"nodes":[{{"mesh":0,"translation":[0,0,3]}}],
+"meshes":[{{"primitives":[{{"attributes":{{"POSITION":0}},"indices":1,"material":0}}]}}],
+"materials":[{{"pbrMetallicRoughness":{{"baseColorFactor":[1.0,0.2140,0.0,1.0]}}}}],
+"buffers":[{buffer}],
+"bufferViews":[{{"buffer":0,"byteOffset":0,"byteLength":48}},{{"buffer":0,"byteOffset":48,"byteLength":12}}],
+"accessors":[{{"bufferView":0,"componentType":5126,"count":4,"type":"VEC3","min":[-1,-1,0],"max":[1,1,0]}},
+{{"bufferView":1,"componentType":5123,"count":6,"type":"SCALAR"}}]}}"#
+        )
+    };
+    let gltf = dir.join("quad.gltf");
+    std::fs::write(
+        &gltf,
+        json(Some(format!(
+            "data:application/octet-stream;base64,{}",
+            b64(&bin)
+        ))),
+    )
+    .unwrap();
+    let mut j = json(None).into_bytes();
+    while j.len() % 4 != 0 {
+        j.push(b' ');
+    }
+    let mut b = bin.clone();
+    while b.len() % 4 != 0 {
+        b.push(0);
+    }
+    let mut glb = Vec::new();
+    glb.extend_from_slice(b"glTF");
+    glb.extend_from_slice(&2u32.to_le_bytes());
+    glb.extend_from_slice(&((12 + 8 + j.len() + 8 + b.len()) as u32).to_le_bytes());
+    glb.extend_from_slice(&(j.len() as u32).to_le_bytes());
+    glb.extend_from_slice(b"JSON");
+    glb.extend_from_slice(&j);
+    glb.extend_from_slice(&(b.len() as u32).to_le_bytes());
+    glb.extend_from_slice(b"BIN\0");
+    glb.extend_from_slice(&b);
+    let glbp = dir.join("quad.glb");
+    std::fs::write(&glbp, glb).unwrap();
+    (gltf, glbp)
+}
+
+#[test]
+fn gltf_and_glb_load_with_transforms_and_colors() {
+    let dir = tempfile::tempdir().unwrap();
+    let (gltf, glb) = gltf_quad(dir.path());
+    let cam = Intrinsics {
+        width: 40,
+        height: 40,
+        fx: 30.0,
+        fy: 30.0,
+        cx: 20.0,
+        cy: 20.0,
+    }
+    .with_pose(glam::Mat4::IDENTITY);
+    for p in [gltf, glb] {
+        let m = Mesh::load_gltf(&p, 8).unwrap();
+        assert_eq!(m.triangles.len(), 2);
+        let r = GpuMesh::upload(ctx(), &m)
+            .unwrap()
+            .render(ctx(), &cam, 10.0)
+            .unwrap();
+        let c = 20 * 40 + 20;
+        assert!((r.depth[c] - 3.0).abs() < 1e-5, "{}", r.depth[c]);
+        assert_eq!(r.label[c], 8);
+        // Linear 0.214 is sRGB ~128.
+        let rgb = r.rgb[c];
+        assert!(
+            rgb[0] == 255 && (rgb[1] as i32 - 127).abs() <= 2 && rgb[2] == 0,
+            "{rgb:?}"
+        );
+    }
+    std::fs::write(dir.path().join("broken.gltf"), "{\"asset\":").unwrap();
+    assert!(format!(
+        "{:#}",
+        Mesh::load_gltf(&dir.path().join("broken.gltf"), 1).unwrap_err()
+    )
+    .contains("broken.gltf"));
 }

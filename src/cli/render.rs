@@ -11,7 +11,8 @@ use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct RenderArgs {
-    /// A box-scene file (`scenes/*.json`) or one mesh (`.obj` with its `.mtl` and textures).
+    /// A box-scene file (`scenes/*.json`) or one mesh (`.obj` with its `.mtl` and textures,
+    /// `.gltf`, `.glb`).
     scene: PathBuf,
     #[arg(long)]
     camera: PathBuf,

@@ -1,5 +1,6 @@
 //! Triangle meshes with a label per triangle, per-vertex colors and optional textures: built
-//! from box scenes or loaded from OBJ + MTL (diffuse color `Kd`, diffuse texture `map_Kd`).
+//! from box scenes, loaded from OBJ + MTL (diffuse color `Kd`, diffuse texture `map_Kd`), or
+//! from glTF 2.0 (`.gltf`/`.glb`, node transforms, base color factor and texture).
 
 use super::analytic::BoxScene;
 use anyhow::{bail, Context, Result};
@@ -258,6 +259,132 @@ impl Mesh {
         }
         out
     }
+}
+
+impl Mesh {
+    /// Load a glTF 2.0 file (`.gltf` with embedded or external buffers, or `.glb`): every
+    /// triangle primitive of the default scene with its node transforms, base color factor or
+    /// base-color texture, labeled `label`.
+    pub fn load_gltf(path: &Path, label: u8) -> Result<Mesh> {
+        let what = path.display().to_string();
+        let (doc, buffers, images) =
+            gltf::import(path).map_err(|e| anyhow::anyhow!("{what}: {e}"))?;
+        let mut m = Mesh::default();
+        let mut mat_of: std::collections::HashMap<Option<usize>, u32> = Default::default();
+        let scene = doc
+            .default_scene()
+            .or_else(|| doc.scenes().next())
+            .ok_or_else(|| anyhow::anyhow!("{what}: no scene"))?;
+        let mut stack: Vec<(gltf::Node, glam::Mat4)> =
+            scene.nodes().map(|n| (n, glam::Mat4::IDENTITY)).collect();
+        while let Some((node, parent)) = stack.pop() {
+            let world = parent * glam::Mat4::from_cols_array_2d(&node.transform().matrix());
+            for child in node.children() {
+                stack.push((child, world));
+            }
+            let Some(mesh) = node.mesh() else { continue };
+            for prim in mesh.primitives() {
+                if prim.mode() != gltf::mesh::Mode::Triangles {
+                    continue;
+                }
+                let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
+                let Some(pos) = reader.read_positions() else {
+                    continue;
+                };
+                let gm = prim.material();
+                let key = gm.index();
+                let mat = match mat_of.get(&key) {
+                    Some(&i) => i,
+                    None => {
+                        let pbr = gm.pbr_metallic_roughness();
+                        let f = pbr.base_color_factor();
+                        let color = [0, 1, 2].map(|k| {
+                            (f[k].max(0.0).powf(1.0 / 2.2) * 255.0)
+                                .round()
+                                .clamp(0.0, 255.0) as u8
+                        });
+                        let texture = match pbr.base_color_texture() {
+                            Some(info) => {
+                                let img = images
+                                    .get(info.texture().source().index())
+                                    .ok_or_else(|| anyhow::anyhow!("{what}: missing image"))?;
+                                Some(gltf_texture(img).with_context(|| what.clone())?)
+                            }
+                            None => None,
+                        };
+                        let i = m.materials.len() as u32;
+                        m.materials.push(Material { color, texture });
+                        mat_of.insert(key, i);
+                        i
+                    }
+                };
+                let color = m.materials[mat as usize].color;
+                let v0 = m.positions.len() as u32;
+                let positions: Vec<[f32; 3]> = pos
+                    .map(|p| world.transform_point3(glam::Vec3::from(p)).to_array())
+                    .collect();
+                let n = positions.len();
+                let uvs: Vec<[f32; 2]> = match reader.read_tex_coords(0) {
+                    // glTF's v runs down the image, OBJ's (ours) up.
+                    Some(t) => t.into_f32().map(|[u, v]| [u, 1.0 - v]).collect(),
+                    None => vec![[0.0, 0.0]; n],
+                };
+                let colors: Vec<[u8; 3]> = match reader.read_colors(0) {
+                    Some(c) => c.into_rgb_u8().collect(),
+                    None => vec![color; n],
+                };
+                if uvs.len() != n || colors.len() != n {
+                    bail!("{what}: attribute counts differ in mesh {:?}", mesh.name());
+                }
+                m.positions.extend(positions);
+                m.uvs.extend(uvs);
+                m.colors.extend(colors);
+                let idx: Vec<u32> = match reader.read_indices() {
+                    Some(i) => i.into_u32().collect(),
+                    None => (0..n as u32).collect(),
+                };
+                for t in idx.chunks(3).filter(|t| t.len() == 3) {
+                    m.triangles.push([v0 + t[0], v0 + t[1], v0 + t[2]]);
+                    m.tri_material.push(mat);
+                    m.tri_label.push(label);
+                }
+            }
+        }
+        if m.materials.is_empty() {
+            m.materials.push(Material {
+                color: [200, 200, 200],
+                texture: None,
+            });
+        }
+        m.validate(&what)?;
+        Ok(m)
+    }
+}
+
+fn gltf_texture(img: &gltf::image::Data) -> Result<Texture> {
+    use gltf::image::Format;
+    let step = match img.format {
+        Format::R8G8B8 => 3,
+        Format::R8G8B8A8 => 4,
+        Format::R8 => 1,
+        f => bail!("base-color texture format {f:?} is not supported"),
+    };
+    let texels = img
+        .pixels
+        .chunks(step)
+        .map(|c| {
+            if step == 1 {
+                c[0] as u32 * 0x10101
+            } else {
+                c[0] as u32 | (c[1] as u32) << 8 | (c[2] as u32) << 16
+            }
+        })
+        .collect();
+    Ok(Texture {
+        width: img.width,
+        height: img.height,
+        texels,
+    })
 }
 
 fn load_texture(path: &Path) -> Result<Texture> {
