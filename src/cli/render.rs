@@ -6,13 +6,13 @@ use cssc::formats::ply;
 use cssc::gpu::GpuContext;
 use cssc::labels;
 use cssc::render::raster::GpuMesh;
-use cssc::scene::{analytic::BoxScene, mesh::Mesh};
+use cssc::scene::{analytic::BoxScene, mesh::Mesh, sh3f};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct RenderArgs {
-    /// A box-scene file (`scenes/*.json`) or one mesh (`.obj` with its `.mtl` and textures,
-    /// `.gltf`, `.glb`).
+    /// A box-scene file (`scenes/*.json`), one mesh (`.obj` with its `.mtl` and textures,
+    /// `.gltf`, `.glb`), or a Sweet Home 3D library (`.sh3f`) with `--entry`.
     scene: PathBuf,
     #[arg(long)]
     camera: PathBuf,
@@ -25,6 +25,9 @@ pub struct RenderArgs {
     /// between 0.1 m and 6 m.
     #[arg(long)]
     points: Option<usize>,
+    /// Entry of a Sweet Home 3D library (`.sh3f`), 1-based as in its catalog.
+    #[arg(long)]
+    entry: Option<usize>,
     /// Nothing beyond this depth (m).
     #[arg(long, default_value_t = 20.0)]
     far: f32,
@@ -44,16 +47,44 @@ pub fn run(a: RenderArgs) -> Result<()> {
                 .with_context(|| format!("{what}: cannot read"))?;
             Mesh::from_boxes(&BoxScene::from_json(&text, &what)?.0)
         }
-        "obj" => {
+        "obj" | "gltf" | "glb" => {
             let Some(l) = &a.label else {
                 bail!("{what}: a single mesh needs --label ID|NAME")
             };
             let id = labels::parse(l).ok_or_else(|| {
                 anyhow::anyhow!("--label {l:?} is not a class (0..=11 or a name)")
             })?;
-            Mesh::load_obj(&a.scene, id)?
+            if ext == "obj" {
+                Mesh::load_obj(&a.scene, id)?
+            } else {
+                Mesh::load_gltf(&a.scene, id)?
+            }
         }
-        _ => bail!("{what}: expected a scene file (.json) or a mesh (.obj)"),
+        "sh3f" => {
+            let Some(n) = a.entry else {
+                bail!("{what}: a Sweet Home 3D library needs --entry N (1-based)")
+            };
+            let entries = sh3f::catalog(&a.scene)?;
+            let e = entries
+                .iter()
+                .find(|e| e.index == n)
+                .ok_or_else(|| anyhow::anyhow!("{what}: no entry {n} (1..={})", entries.len()))?;
+            eprintln!(
+                "{} ({}), class {}, {:.2}x{:.2}x{:.2} m, by {}, license: {}",
+                e.name,
+                e.category,
+                labels::NAMES[e.label as usize],
+                e.size[0],
+                e.size[1],
+                e.size[2],
+                e.creator,
+                e.license
+            );
+            sh3f::load(e)?
+        }
+        _ => bail!(
+            "{what}: expected a scene file (.json), a mesh (.obj, .gltf, .glb) or a library (.sh3f)"
+        ),
     };
     let ctx = GpuContext::shared()?;
     let maps = GpuMesh::upload(ctx, &mesh)?.render(ctx, &cam, a.far)?;

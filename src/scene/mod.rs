@@ -3,3 +3,4 @@
 
 pub mod analytic;
 pub mod mesh;
+pub mod sh3f;
