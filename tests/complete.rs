@@ -26,7 +26,7 @@ fn heldout_room_gains_completeness_and_keeps_accuracy() {
     let input = Input {
         rgb: m.rgb_image(),
         depth: m.depth_image(),
-        label: None,
+
         camera,
     };
     let gt_cloud = analytic::ground_truth(&scene, &camera, 300_000, 11);

@@ -158,12 +158,7 @@ pub fn run(a: CompleteArgs) -> Result<()> {
     let staging = report::Staging::new(&a.out)?;
     let mut plan = planner::by_name(&a.run.planner, a.run.seed)?;
     let stages = Stages::classical(label);
-    let input = Input {
-        rgb,
-        depth,
-        label: None,
-        camera,
-    };
+    let input = Input { rgb, depth, camera };
     let c = complete::complete(
         ctx,
         &input,
@@ -216,7 +211,7 @@ pub fn demo(a: DemoArgs) -> Result<()> {
     let input = Input {
         rgb: m.rgb_image(),
         depth: m.depth_image(),
-        label: None,
+
         camera,
     };
     let gt_cloud = analytic::ground_truth(&scene, &camera, a.gt_points, 7);

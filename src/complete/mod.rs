@@ -18,7 +18,7 @@ pub mod stages;
 
 use crate::camera::{action_intrinsics, Camera, SceneFrame, NUM_ACTIONS};
 use crate::cloud::{unpack_attr, PointCloud};
-use crate::formats::png::{DepthImage, LabelImage, RgbImage};
+use crate::formats::png::{DepthImage, RgbImage};
 use crate::gpu::GpuContext;
 use crate::render::backproject::{backproject, backproject_buffers, RgbdInput};
 use crate::render::splat::{self, Footprint, GpuCloud};
@@ -32,11 +32,10 @@ use serde::Serialize;
 use stages::{Stages, StepView, CHANNELS};
 use std::time::Instant;
 
-/// The RGB-D input (and optional label image) with its camera.
+/// The RGB-D input with its camera (labels come from the segmentation stage).
 pub struct Input {
     pub rgb: RgbImage,
     pub depth: DepthImage,
-    pub label: Option<LabelImage>,
     pub camera: Camera,
 }
 
@@ -262,7 +261,6 @@ pub fn complete(
     let mut steps = Vec::new();
     let mut images = Vec::new();
     let mut totals = StageTimes::default();
-    let mut added_all = PointCloud::with_capacity(0);
     let mut area = area0;
     let budget = max_views.min(NUM_ACTIONS);
     let stop_reason = loop {
@@ -335,14 +333,18 @@ pub fn complete(
         times.area = ms(t);
         let ratio = area as f64 / area0 as f64;
         let terminal = ratio < cfg.stop_ratio;
-        let inpainted = if keep_images || gt.is_some() {
-            Some(read_splat(ctx, &f.depth, &f.attr, 0, vcam)?)
+        // Host copies of this step's maps, only for the rewards and the report.
+        let (splat_maps, inpainted) = if keep_images || gt.is_some() {
+            (
+                Some(read_splat(ctx, sd, sa, soff, vcam)?),
+                Some(read_splat(ctx, &f.depth, &f.attr, 0, vcam)?),
+            )
         } else {
-            None
+            (None, None)
         };
         let rewards = match gt {
             Some(gt) => {
-                let splat_maps = read_splat(ctx, sd, sa, soff, vcam)?;
+                let splat_maps = splat_maps.as_ref().unwrap();
                 let hole_mask: Vec<bool> =
                     (0..vcam.pixels()).map(|i| splat_maps.is_hole(i)).collect();
                 let mut filled = inpainted.clone().unwrap();
@@ -366,10 +368,9 @@ pub fn complete(
             }
             None => None,
         };
-        added_all.extend(&new_cloud);
         if keep_images {
             images.push(StepImages {
-                splat: read_splat(ctx, sd, sa, soff, vcam)?,
+                splat: splat_maps.unwrap(),
                 guidance: guide.read(ctx)?.remove(0),
                 inpainted: inpainted.unwrap(),
             });
