@@ -3,4 +3,5 @@
 
 pub mod analytic;
 pub mod mesh;
+pub mod room;
 pub mod sh3f;

@@ -1,0 +1,392 @@
+//! Procedural furniture made of boxes (chairs, tables, beds, sofas, cabinets, TVs, small
+//! objects, each with per-part colors) and a seeded random room generator in the spirit of
+//! 3D-FUTURE: a room with walls, floor, ceiling and windows, furniture standing on the floor,
+//! large pieces against walls, nothing intersecting; pieces come from the procedural set and,
+//! when libraries are given, from real Sweet Home 3D models.
+
+use super::analytic::{AaBox, BoxScene};
+use super::mesh::Mesh;
+use super::sh3f;
+use crate::labels;
+use anyhow::Result;
+use glam::Vec3;
+
+/// xorshift64*, seeded.
+pub struct Rng(u64);
+
+impl Rng {
+    pub fn new(seed: u64) -> Self {
+        Rng(seed.wrapping_mul(0x9E3779B97F4A7C15) | 1)
+    }
+    pub fn next_f32(&mut self) -> f32 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        (self.0.wrapping_mul(0x2545F4914F6CDD1D) >> 40) as f32 / (1u64 << 24) as f32
+    }
+    pub fn range(&mut self, lo: f32, hi: f32) -> f32 {
+        lo + (hi - lo) * self.next_f32()
+    }
+    pub fn pick<'a, T>(&mut self, v: &'a [T]) -> &'a T {
+        &v[((self.next_f32() * v.len() as f32) as usize).min(v.len() - 1)]
+    }
+}
+
+fn part(min: [f32; 3], max: [f32; 3], label: &str, color: [u8; 3]) -> AaBox {
+    AaBox {
+        min: Vec3::from(min),
+        max: Vec3::from(max),
+        label: labels::parse(label).unwrap(),
+        color,
+    }
+}
+
+fn shade(c: [u8; 3], f: f32) -> [u8; 3] {
+    c.map(|v| (v as f32 * f).round().clamp(0.0, 255.0) as u8)
+}
+
+/// Procedural pieces, built around the origin on the floor (y = 0), footprint centred.
+pub const KINDS: [&str; 7] = [
+    "chair",
+    "table",
+    "bed",
+    "sofa",
+    "furniture",
+    "tvs",
+    "objects",
+];
+
+/// One procedural piece of class `kind` with random proportions and colors.
+pub fn piece(kind: &str, rng: &mut Rng) -> Vec<AaBox> {
+    let c = [
+        rng.range(40.0, 230.0) as u8,
+        rng.range(40.0, 230.0) as u8,
+        rng.range(40.0, 230.0) as u8,
+    ];
+    let leg = |x: f32, z: f32, t: f32, h: f32, l: &str| {
+        part([x - t, 0.0, z - t], [x + t, h, z + t], l, shade(c, 0.6))
+    };
+    match kind {
+        "chair" => {
+            let (w, d, h) = (
+                rng.range(0.4, 0.55),
+                rng.range(0.4, 0.55),
+                rng.range(0.42, 0.5),
+            );
+            let mut v: Vec<AaBox> = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
+                .iter()
+                .map(|(sx, sz)| {
+                    leg(
+                        sx * (w / 2.0 - 0.03),
+                        sz * (d / 2.0 - 0.03),
+                        0.02,
+                        h,
+                        "chair",
+                    )
+                })
+                .collect();
+            v.push(part(
+                [-w / 2.0, h, -d / 2.0],
+                [w / 2.0, h + 0.05, d / 2.0],
+                "chair",
+                c,
+            ));
+            v.push(part(
+                [-w / 2.0, h + 0.05, -d / 2.0],
+                [w / 2.0, h + rng.range(0.35, 0.5), -d / 2.0 + 0.05],
+                "chair",
+                shade(c, 0.85),
+            ));
+            v
+        }
+        "table" => {
+            let (w, d, h) = (
+                rng.range(0.8, 1.6),
+                rng.range(0.6, 1.0),
+                rng.range(0.7, 0.78),
+            );
+            let mut v: Vec<AaBox> = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
+                .iter()
+                .map(|(sx, sz)| {
+                    leg(
+                        sx * (w / 2.0 - 0.05),
+                        sz * (d / 2.0 - 0.05),
+                        0.03,
+                        h - 0.04,
+                        "table",
+                    )
+                })
+                .collect();
+            v.push(part(
+                [-w / 2.0, h - 0.04, -d / 2.0],
+                [w / 2.0, h, d / 2.0],
+                "table",
+                c,
+            ));
+            v
+        }
+        "bed" => {
+            let (w, d) = (rng.range(0.9, 1.8), rng.range(1.9, 2.1));
+            vec![
+                part(
+                    [-w / 2.0, 0.0, -d / 2.0],
+                    [w / 2.0, 0.3, d / 2.0],
+                    "bed",
+                    shade(c, 0.7),
+                ),
+                part(
+                    [-w / 2.0 + 0.03, 0.3, -d / 2.0 + 0.03],
+                    [w / 2.0 - 0.03, 0.5, d / 2.0 - 0.03],
+                    "bed",
+                    [235, 235, 225],
+                ),
+                part(
+                    [-w / 2.0, 0.0, -d / 2.0],
+                    [w / 2.0, 0.9, -d / 2.0 + 0.06],
+                    "bed",
+                    c,
+                ),
+            ]
+        }
+        "sofa" => {
+            let (w, d) = (rng.range(1.4, 2.2), rng.range(0.8, 0.95));
+            vec![
+                part(
+                    [-w / 2.0, 0.0, -d / 2.0],
+                    [w / 2.0, 0.42, d / 2.0],
+                    "sofa",
+                    c,
+                ),
+                part(
+                    [-w / 2.0, 0.42, -d / 2.0],
+                    [w / 2.0, 0.85, -d / 2.0 + 0.2],
+                    "sofa",
+                    shade(c, 0.8),
+                ),
+                part(
+                    [-w / 2.0, 0.42, -d / 2.0 + 0.2],
+                    [-w / 2.0 + 0.18, 0.62, d / 2.0],
+                    "sofa",
+                    shade(c, 0.9),
+                ),
+                part(
+                    [w / 2.0 - 0.18, 0.42, -d / 2.0 + 0.2],
+                    [w / 2.0, 0.62, d / 2.0],
+                    "sofa",
+                    shade(c, 0.9),
+                ),
+            ]
+        }
+        "furniture" => {
+            let (w, d, h) = (
+                rng.range(0.6, 1.6),
+                rng.range(0.35, 0.6),
+                rng.range(0.8, 2.1),
+            );
+            vec![
+                part(
+                    [-w / 2.0, 0.0, -d / 2.0],
+                    [w / 2.0, h, d / 2.0],
+                    "furniture",
+                    c,
+                ),
+                part(
+                    [-0.02, h * 0.4, d / 2.0],
+                    [0.02, h * 0.6, d / 2.0 + 0.02],
+                    "furniture",
+                    shade(c, 0.5),
+                ),
+            ]
+        }
+        "tvs" => {
+            let (w, h) = (rng.range(0.8, 1.3), rng.range(0.5, 0.8));
+            vec![
+                part(
+                    [-w / 2.0 - 0.1, 0.0, -0.22],
+                    [w / 2.0 + 0.1, 0.5, 0.22],
+                    "furniture",
+                    shade(c, 0.8),
+                ),
+                part(
+                    [-w / 2.0, 0.5, -0.04],
+                    [w / 2.0, 0.5 + h, 0.04],
+                    "tvs",
+                    [20, 20, 25],
+                ),
+            ]
+        }
+        _ => {
+            let s = rng.range(0.1, 0.35);
+            vec![part(
+                [-s / 2.0, 0.0, -s / 2.0],
+                [s / 2.0, s * rng.range(0.8, 2.0), s / 2.0],
+                "objects",
+                c,
+            )]
+        }
+    }
+}
+
+/// A generated room: its mesh and what was placed (class, source, license).
+pub struct Room {
+    pub mesh: Mesh,
+    /// Floor-plan extent: x in [0, size.x], z in [0, size.z], height size.y.
+    pub size: Vec3,
+    pub objects: Vec<Placed>,
+}
+
+#[derive(Clone, Debug)]
+pub struct Placed {
+    pub label: u8,
+    pub source: String,
+    pub license: String,
+    /// World-space bounds.
+    pub min: Vec3,
+    pub max: Vec3,
+}
+
+fn overlaps(a: (Vec3, Vec3), b: (Vec3, Vec3)) -> bool {
+    a.0.x < b.1.x && b.0.x < a.1.x && a.0.z < b.1.z && b.0.z < a.1.z
+}
+
+/// Generate room `seed`; `library` entries (real models), when given, are drawn for about a
+/// third of the pieces.
+pub fn generate(seed: u64, library: &[sh3f::Entry]) -> Result<Room> {
+    let mut rng = Rng::new(seed);
+    let size = Vec3::new(
+        rng.range(3.5, 6.0),
+        rng.range(2.5, 3.0),
+        rng.range(3.5, 6.5),
+    );
+    let wall_c = [
+        rng.range(170.0, 240.0) as u8,
+        rng.range(170.0, 240.0) as u8,
+        rng.range(160.0, 230.0) as u8,
+    ];
+    let mut shell = vec![
+        part([0.0, 0.0, 0.0], size.to_array(), "wall", wall_c),
+        part(
+            [0.0, -0.005, 0.0],
+            [size.x, 0.001, size.z],
+            "floor",
+            [
+                rng.range(90.0, 180.0) as u8,
+                rng.range(60.0, 130.0) as u8,
+                50,
+            ],
+        ),
+        part(
+            [0.0, size.y - 0.001, 0.0],
+            [size.x, size.y + 0.005, size.z],
+            "ceiling",
+            [240, 240, 240],
+        ),
+    ];
+    // One to three windows, inset on the walls z = 0 and x = 0.
+    for _ in 0..(1 + (rng.next_f32() * 2.99) as usize) {
+        let (w, h, y) = (
+            rng.range(0.8, 1.6),
+            rng.range(0.9, 1.4),
+            rng.range(0.8, 1.1),
+        );
+        if rng.next_f32() < 0.5 {
+            let x = rng.range(0.3, size.x - w - 0.3);
+            shell.push(part(
+                [x, y, 0.0],
+                [x + w, y + h, 0.01],
+                "window",
+                [140, 190, 240],
+            ));
+        } else {
+            let z = rng.range(0.3, size.z - w - 0.3);
+            shell.push(part(
+                [0.0, y, z],
+                [0.01, y + h, z + w],
+                "window",
+                [140, 190, 240],
+            ));
+        }
+    }
+    let mut mesh = Mesh::from_boxes(&BoxScene { boxes: shell });
+    let mut objects: Vec<Placed> = Vec::new();
+    let count = 4 + (rng.next_f32() * 6.0) as usize;
+    for k in 0..count * 8 {
+        if objects.len() >= count {
+            break;
+        }
+        let (mut piece_mesh, label, source, license) = if !library.is_empty() && k % 3 == 0 {
+            let e = rng.pick(library);
+            match sh3f::load(e) {
+                Ok(m) => (
+                    m,
+                    e.label,
+                    format!("{}#{} {}", e.library.display(), e.index, e.name),
+                    e.license.clone(),
+                ),
+                Err(_) => continue,
+            }
+        } else {
+            let kind = *rng.pick(&KINDS);
+            let boxes = piece(kind, &mut rng);
+            let label = labels::parse(kind).unwrap();
+            (
+                Mesh::from_boxes(&BoxScene { boxes }),
+                label,
+                format!("procedural {kind}"),
+                "project's own".to_string(),
+            )
+        };
+        // Footprint, random quarter turn, then a spot: big pieces against a wall.
+        let turn = (rng.next_f32() * 4.0) as u32;
+        for p in &mut piece_mesh.positions {
+            for _ in 0..turn {
+                *p = [p[2], p[1], -p[0]];
+            }
+        }
+        let (mut lo, mut hi) = (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN));
+        for p in &piece_mesh.positions {
+            lo = lo.min(Vec3::from(*p));
+            hi = hi.max(Vec3::from(*p));
+        }
+        let ext = hi - lo;
+        if ext.x > size.x - 0.2 || ext.z > size.z - 0.2 || ext.y > size.y - 0.1 {
+            continue;
+        }
+        let against_wall = ext.x.max(ext.z) > 0.7 && rng.next_f32() < 0.8;
+        let (mut x, mut z) = (
+            rng.range(0.05, size.x - ext.x - 0.05),
+            rng.range(0.05, size.z - ext.z - 0.05),
+        );
+        if against_wall {
+            match (rng.next_f32() * 4.0) as u32 {
+                0 => x = 0.02,
+                1 => x = size.x - ext.x - 0.02,
+                2 => z = 0.02,
+                _ => z = size.z - ext.z - 0.02,
+            }
+        }
+        let offset = Vec3::new(x, 0.0, z) - Vec3::new(lo.x, lo.y, lo.z);
+        let bounds = (lo + offset, hi + offset);
+        // Keep a 5 cm gap to everything placed so far.
+        let grown = (bounds.0 - Vec3::splat(0.05), bounds.1 + Vec3::splat(0.05));
+        if objects.iter().any(|o| overlaps(grown, (o.min, o.max))) {
+            continue;
+        }
+        for p in &mut piece_mesh.positions {
+            *p = (Vec3::from(*p) + offset).to_array();
+        }
+        mesh.extend(&piece_mesh);
+        objects.push(Placed {
+            label,
+            source,
+            license,
+            min: bounds.0,
+            max: bounds.1,
+        });
+    }
+    Ok(Room {
+        mesh,
+        size,
+        objects,
+    })
+}
