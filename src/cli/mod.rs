@@ -2,6 +2,7 @@
 
 mod bench;
 mod complete;
+mod dataset;
 mod eval;
 mod images;
 mod info;
@@ -35,6 +36,8 @@ enum Command {
     Demo(complete::DemoArgs),
     /// Complete a scene from one RGB-D image (+ labels): completed.ply, report.json, images.
     Complete(complete::CompleteArgs),
+    /// Generated rooms: input views, ground-truth clouds and view maps (deterministic, resumable).
+    Dataset(dataset::DatasetArgs),
     /// Shader-level microbenchmarks against the CPU references.
     Bench(bench::BenchArgs),
     /// Voxelize a labeled cloud into a grid, or encode a depth image as SSCNet's flipped TSDF.
@@ -55,6 +58,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Voxelize(a) => volume::voxelize(a),
         Command::Bench(a) => bench::run(a),
         Command::Demo(a) => complete::demo(a),
+        Command::Dataset(a) => dataset::run(a),
         Command::Complete(a) => complete::run(a),
         Command::Project(a) => volume::project(a),
     }

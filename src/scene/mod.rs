@@ -2,6 +2,7 @@
 //! ray caster, the independent reference for renderers and the test data of the foundation.
 
 pub mod analytic;
+pub mod dataset;
 pub mod mesh;
 pub mod room;
 pub mod sh3f;

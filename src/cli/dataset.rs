@@ -1,0 +1,77 @@
+//! `cssc dataset`: generated rooms with input views, ground-truth clouds and view maps.
+
+use anyhow::{bail, Result};
+use cssc::camera::action_intrinsics;
+use cssc::gpu::GpuContext;
+use cssc::scene::dataset::{self, Options};
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(clap::Args)]
+pub struct DatasetArgs {
+    /// Number of scenes.
+    #[arg(long, default_value_t = 50)]
+    scenes: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output folder (an interrupted build resumes).
+    #[arg(short, long)]
+    out: PathBuf,
+    /// Surface samples per scene before the frustum cut (the seed: about 800,000).
+    #[arg(long, default_value_t = 800_000)]
+    gt_points: usize,
+    /// Edge of the square view maps (action views and views around v0).
+    #[arg(long, default_value_t = 224)]
+    view_size: u32,
+    /// Gaussian depth noise of the input (m).
+    #[arg(long, default_value_t = 0.0)]
+    depth_noise: f32,
+    /// Share of input depth pixels dropped.
+    #[arg(long, default_value_t = 0.0)]
+    dropout: f32,
+    /// Only procedural furniture (no Sweet Home 3D models).
+    #[arg(long)]
+    procedural_only: bool,
+    /// Also write a picture of the first four scenes here (input color, depth, labels, and the
+    /// ground-truth cloud seen from action view c05).
+    #[arg(long)]
+    montage: Option<PathBuf>,
+}
+
+pub fn run(a: DatasetArgs) -> Result<()> {
+    if !((0.0..1.0).contains(&a.depth_noise) && (0.0..1.0).contains(&a.dropout)) {
+        bail!("--depth-noise must be in [0, 1) m and --dropout in [0, 1)");
+    }
+    if a.view_size == 0 || a.view_size > 4096 {
+        bail!("--view-size must be in 1..=4096");
+    }
+    let ctx = GpuContext::shared()?;
+    let opts = Options {
+        scenes: a.scenes,
+        seed: a.seed,
+        gt_points: a.gt_points,
+        views: action_intrinsics(a.view_size),
+        depth_noise: a.depth_noise,
+        dropout: a.dropout,
+        real_furniture: !a.procedural_only,
+    };
+    let t0 = Instant::now();
+    let built = dataset::build(ctx, &a.out, &opts, |k, n, name, built| {
+        let what = if built { "built" } else { "kept" };
+        eprintln!(
+            "[{k}/{n}] {name} {what} ({:.1} s)",
+            t0.elapsed().as_secs_f64()
+        );
+    })?;
+    if let Some(m) = &a.montage {
+        dataset::montage(ctx, &a.out, 4, m)?;
+        eprintln!("montage in {}", m.display());
+    }
+    println!(
+        "{built} scenes built, {} kept, in {} ({:.1} s)",
+        a.scenes - built,
+        a.out.display(),
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(())
+}

@@ -1,0 +1,293 @@
+//! `cssc dataset`: generated rooms with everything the method learns and is judged on. Per
+//! scene folder `scene_NNNN/`: `scene.json` (room size, placed objects with source and license,
+//! input camera), the input view (`input_rgb.png`, `input_depth.png` with optional Gaussian
+//! noise and dropout, `input_label.png`, `camera.json`), `gt.ply` (area-weighted surface samples
+//! cut to the input frustum between 0.1 m and 6 m, voxel down-sampled at 1 cm), and the
+//! ground-truth maps of the 20 action views (`views/cNN_*.png`, scene frame of the back-projected
+//! input) and of 20 views sampled around `v0` (`around/aNN_*.png` + `aNN_camera.json`).
+//! Deterministic for a seed; a scene is written into a temporary folder and renamed when
+//! complete, so an interrupted run resumes where it stopped.
+
+use super::mesh::Mesh;
+use super::room::{self, Rng};
+use super::sh3f;
+use crate::camera::{Camera, Intrinsics, SceneFrame};
+use crate::cloud::PointCloud;
+use crate::formats::{atomic, ply, png};
+use crate::gpu::GpuContext;
+use crate::render::backproject::{backproject, RgbdInput};
+use crate::render::raster::GpuMesh;
+use crate::render::ViewMaps;
+use anyhow::{Context, Result};
+use glam::Vec3;
+use serde_json::json;
+use std::path::Path;
+
+/// Options of one dataset build.
+pub struct Options {
+    pub scenes: usize,
+    pub seed: u64,
+    /// Surface samples per scene before the frustum cut.
+    pub gt_points: usize,
+    /// Size of the view maps (action and sampled views).
+    pub views: Intrinsics,
+    /// Gaussian depth noise (m, standard deviation) and the share of dropped depth pixels.
+    pub depth_noise: f32,
+    pub dropout: f32,
+    /// Use the Debian furniture libraries when installed.
+    pub real_furniture: bool,
+}
+
+fn write_maps(dir: &Path, stem: &str, m: &ViewMaps) -> Result<()> {
+    png::write_rgb(&dir.join(format!("{stem}_rgb.png")), &m.rgb_image())?;
+    png::write_depth(&dir.join(format!("{stem}_depth.png")), &m.depth_image())?;
+    png::write_label(&dir.join(format!("{stem}_label.png")), &m.label_image())
+}
+
+/// Keep one point per `cell`-sized voxel (the first in order).
+pub fn voxel_downsample(c: &PointCloud, cell: f32) -> PointCloud {
+    let mut seen = std::collections::HashSet::new();
+    let mut out = PointCloud::with_capacity(c.len());
+    for i in 0..c.len() {
+        let k = c.positions[i].map(|v| (v / cell).floor() as i64);
+        if seen.insert(k) {
+            out.push(c.positions[i], c.colors[i], c.labels[i]);
+        }
+    }
+    out
+}
+
+fn gaussian(rng: &mut Rng) -> f32 {
+    let (u1, u2) = (rng.next_f32().max(1e-7), rng.next_f32());
+    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f32::consts::PI * u2).cos()
+}
+
+fn build_scene(
+    ctx: &GpuContext,
+    dir: &Path,
+    index: usize,
+    opts: &Options,
+    library: &[sh3f::Entry],
+) -> Result<()> {
+    let seed = opts.seed.wrapping_mul(1_000_003).wrapping_add(index as u64);
+    let r = room::generate(seed, library)?;
+    let mut rng = Rng::new(seed ^ 0xD1CE);
+    let eye = Vec3::new(
+        rng.range(0.3, 0.7) * r.size.x,
+        rng.range(1.3, 1.7),
+        r.size.z - rng.range(0.2, 0.5),
+    );
+    let target = Vec3::new(
+        rng.range(0.3, 0.7) * r.size.x,
+        rng.range(0.5, 1.0),
+        r.size.z * rng.range(0.1, 0.4),
+    );
+    let cam = Camera::look_at(eye, target, Vec3::Y, Intrinsics::default_input())?;
+    let g = GpuMesh::upload(ctx, &r.mesh)?;
+    let input = g.render(ctx, &cam, 6.0)?;
+    let mut noisy = input.depth_image();
+    for d in &mut noisy.data {
+        if *d > 0.0 {
+            if rng.next_f32() < opts.dropout {
+                *d = 0.0;
+            } else if opts.depth_noise > 0.0 {
+                *d = (*d + opts.depth_noise * gaussian(&mut rng)).max(0.0);
+            }
+        }
+    }
+    png::write_rgb(&dir.join("input_rgb.png"), &input.rgb_image())?;
+    png::write_depth(&dir.join("input_depth.png"), &noisy)?;
+    png::write_label(&dir.join("input_label.png"), &input.label_image())?;
+    png::write_label_preview(&dir.join("input_label_preview.png"), &input.label_image())?;
+    cam.save(&dir.join("camera.json"))?;
+    let gt = frustum_samples(&r.mesh, &cam, opts.gt_points, seed);
+    ply::write(&dir.join("gt.ply"), &voxel_downsample(&gt, 0.01))?;
+    // Action views in the scene frame the method derives from the (clean) back-projected input.
+    let p0 = backproject(
+        ctx,
+        &RgbdInput {
+            depth: &input.depth_image(),
+            rgb: Some(&input.rgb_image()),
+            label: Some(&input.label_image()),
+            mask: None,
+        },
+        &cam,
+    )?;
+    let (centre, _) = p0
+        .bounding_sphere()
+        .context("the input view sees nothing")?;
+    let frame = SceneFrame::new(centre, cam.position());
+    let views = dir.join("views");
+    atomic::ensure_dir(&views)?;
+    for (k, c) in frame.action_cameras(opts.views).iter().enumerate() {
+        write_maps(&views, &format!("c{:02}", k + 1), &g.render(ctx, c, 10.0)?)?;
+    }
+    // 20 views around v0 (moved up to 0.5 m, looking at the same target).
+    let around = dir.join("around");
+    atomic::ensure_dir(&around)?;
+    for k in 0..20 {
+        let e = eye
+            + Vec3::new(
+                rng.range(-0.5, 0.5),
+                rng.range(-0.3, 0.3),
+                rng.range(-0.5, 0.3),
+            );
+        let c = Camera::look_at(e, target, Vec3::Y, opts.views)?;
+        write_maps(
+            &around,
+            &format!("a{:02}", k + 1),
+            &g.render(ctx, &c, 10.0)?,
+        )?;
+        c.save(&around.join(format!("a{:02}_camera.json", k + 1)))?;
+    }
+    let meta = json!({
+        "index": index,
+        "seed": seed,
+        "room_size": r.size.to_array(),
+        "camera": {"eye": eye.to_array(), "target": target.to_array()},
+        "depth_noise": opts.depth_noise,
+        "dropout": opts.dropout,
+        "gt_points": gt.len(),
+        "objects": r.objects.iter().map(|o| json!({
+            "label": o.label, "class": crate::labels::NAMES[o.label as usize], "source": o.source,
+            "license": o.license, "min": o.min.to_array(), "max": o.max.to_array()})).collect::<Vec<_>>(),
+    });
+    atomic::write(
+        &dir.join("scene.json"),
+        serde_json::to_string_pretty(&meta)?.as_bytes(),
+    )
+}
+
+/// Surface samples of `mesh` inside `cam`'s frustum between 0.1 and 6 m.
+pub fn frustum_samples(mesh: &Mesh, cam: &Camera, n: usize, seed: u64) -> PointCloud {
+    let all = mesh.sample_surface(n, seed);
+    let m = cam.camera_from_world();
+    let mut out = PointCloud::with_capacity(n);
+    for i in 0..all.len() {
+        let q = m.transform_point3(Vec3::from(all.positions[i]));
+        let (u, v) = (cam.fx * q.x / q.z + cam.cx, cam.fy * q.y / q.z + cam.cy);
+        if q.z >= 0.1
+            && q.z <= 6.0
+            && u >= 0.0
+            && v >= 0.0
+            && u < cam.width as f32
+            && v < cam.height as f32
+        {
+            out.push(all.positions[i], all.colors[i], all.labels[i]);
+        }
+    }
+    out
+}
+
+/// Build (or resume) a dataset in `out`; `progress(k, n, name, built)` after each scene.
+pub fn build(
+    ctx: &GpuContext,
+    out: &Path,
+    opts: &Options,
+    mut progress: impl FnMut(usize, usize, &str, bool),
+) -> Result<usize> {
+    atomic::ensure_dir(out)?;
+    let mut library = Vec::new();
+    if opts.real_furniture {
+        for lib in sh3f::debian_libraries() {
+            library.extend(sh3f::catalog(&lib)?);
+        }
+    }
+    let mut built = 0;
+    for k in 0..opts.scenes {
+        let name = format!("scene_{k:04}");
+        let done = out.join(&name);
+        if done.join("scene.json").is_file() {
+            progress(k + 1, opts.scenes, &name, false);
+            continue;
+        }
+        let tmp = out.join(format!(".{name}.partial"));
+        let _ = std::fs::remove_dir_all(&tmp);
+        atomic::ensure_dir(&tmp)?;
+        build_scene(ctx, &tmp, k, opts, &library).with_context(|| name.clone())?;
+        let _ = std::fs::remove_dir_all(&done);
+        std::fs::rename(&tmp, &done)
+            .with_context(|| format!("{}: cannot move into place", done.display()))?;
+        built += 1;
+        progress(k + 1, opts.scenes, &name, true);
+    }
+    Ok(built)
+}
+
+/// A picture of the first `n` scenes of a built dataset: per row the input color, depth, labels,
+/// and the ground-truth cloud splatted at the action view c05 (tiles of 320x240).
+pub fn montage(ctx: &GpuContext, out: &Path, n: usize, path: &Path) -> Result<()> {
+    use crate::render::splat::{splat_cloud, Footprint};
+    let (tw, th) = (320usize, 240usize);
+    let mut rows: Vec<Vec<Vec<[u8; 3]>>> = Vec::new();
+    for k in 0..n {
+        let d = out.join(format!("scene_{k:04}"));
+        if !d.join("scene.json").is_file() {
+            break;
+        }
+        let rgb = png::read_rgb(&d.join("input_rgb.png"))?;
+        let depth = png::read_depth(&d.join("input_depth.png"), 1000.0)?;
+        let label = png::read_label(&d.join("input_label.png"))?;
+        let cam = Camera::load(&d.join("camera.json"))?;
+        let gt = ply::read(&d.join("gt.ply"))?;
+        let p0 = backproject(
+            ctx,
+            &RgbdInput {
+                depth: &depth,
+                rgb: Some(&rgb),
+                label: Some(&label),
+                mask: None,
+            },
+            &cam,
+        )?;
+        let (centre, _) = p0.bounding_sphere().context("empty input")?;
+        let view = SceneFrame::new(centre, cam.position()).action_cameras(Intrinsics {
+            width: 640,
+            height: 480,
+            fx: crate::camera::DEFAULT_F,
+            fy: crate::camera::DEFAULT_F,
+            cx: 320.0,
+            cy: 240.0,
+        })[4];
+        let gt_view = splat_cloud(ctx, &gt, &[view], &Footprint::default())?.remove(0);
+        let half = |w: usize, f: &dyn Fn(usize) -> [u8; 3]| -> Vec<[u8; 3]> {
+            (0..tw * th)
+                .map(|i| f((i / tw) * 2 * w + (i % tw) * 2))
+                .collect()
+        };
+        rows.push(vec![
+            half(640, &|i| rgb.data[i]),
+            half(640, &|i| {
+                let z = depth.data[i];
+                let g = if z > 0.0 {
+                    (255.0 * (1.0 - z / 6.0)).clamp(20.0, 255.0) as u8
+                } else {
+                    0
+                };
+                [g, g, g]
+            }),
+            half(640, &|i| crate::labels::PALETTE[label.data[i] as usize]),
+            half(640, &|i| gt_view.rgb[i]),
+        ]);
+    }
+    let mut img = image::RgbImage::new((tw * 4) as u32, (th * rows.len().max(1)) as u32);
+    for (r, row) in rows.iter().enumerate() {
+        for (c, tile) in row.iter().enumerate() {
+            for (i, p) in tile.iter().enumerate() {
+                img.put_pixel(
+                    (c * tw + i % tw) as u32,
+                    (r * th + i / tw) as u32,
+                    image::Rgb(*p),
+                );
+            }
+        }
+    }
+    png::write_rgb(
+        path,
+        &png::RgbImage {
+            width: img.width(),
+            height: img.height(),
+            data: img.pixels().map(|p| p.0).collect(),
+        },
+    )
+}
