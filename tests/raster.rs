@@ -418,3 +418,99 @@ fn gltf_and_glb_load_with_transforms_and_colors() {
     )
     .contains("broken.gltf"));
 }
+
+/// The box room written as an OBJ (+ MTL colors) and as a glTF (data-URI buffer), loaded back
+/// through the loaders and rendered, agrees with the analytic ray caster.
+#[test]
+fn obj_and_gltf_rooms_match_the_ray_caster() {
+    let dir = tempfile::tempdir().unwrap();
+    let (scene, cam) = BoxScene::from_json(analytic::HELDOUT_ROOM, "heldout").unwrap();
+    let mesh = Mesh::from_boxes(&scene);
+    // OBJ: one object per box so each keeps its label through --label-free loading below.
+    let mut obj = String::from("mtllib room.mtl\n");
+    let mut mtl = String::new();
+    for (k, m) in mesh.materials.iter().enumerate() {
+        mtl += &format!(
+            "newmtl m{k}\nKd {} {} {}\n",
+            m.color[0] as f32 / 255.0,
+            m.color[1] as f32 / 255.0,
+            m.color[2] as f32 / 255.0
+        );
+    }
+    for p in &mesh.positions {
+        obj += &format!("v {:?} {:?} {:?}\n", p[0], p[1], p[2]);
+    }
+    for (t, tri) in mesh.triangles.iter().enumerate() {
+        obj += &format!(
+            "usemtl m{}\nf {} {} {}\n",
+            mesh.tri_material[t],
+            tri[0] + 1,
+            tri[1] + 1,
+            tri[2] + 1
+        );
+    }
+    std::fs::write(dir.path().join("room.obj"), obj).unwrap();
+    std::fs::write(dir.path().join("room.mtl"), mtl).unwrap();
+    // glTF: one primitive, float positions and u32 indices in a data URI.
+    let mut bin = Vec::new();
+    for p in &mesh.positions {
+        for v in p {
+            bin.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    let off = bin.len();
+    for tri in &mesh.triangles {
+        for i in tri {
+            bin.extend_from_slice(&i.to_le_bytes());
+        }
+    }
+    let (lo, hi) = mesh
+        .positions
+        .iter()
+        .fold(([f32::MAX; 3], [f32::MIN; 3]), |(l, h), p| {
+            (
+                std::array::from_fn(|k| l[k].min(p[k])),
+                std::array::from_fn(|k| h[k].max(p[k])),
+            )
+        });
+    let gltf = format!(
+        r#"{{"asset":{{"version":"2.0"}},"scenes":[{{"nodes":[0]}}],"nodes":[{{"mesh":0}}],"meshes":[{{"primitives":[{{"attributes":{{"POSITION":0}},"indices":1}}]}}],
+"buffers":[{{"byteLength":{},"uri":"data:application/octet-stream;base64,{}"}}],
+"bufferViews":[{{"buffer":0,"byteOffset":0,"byteLength":{off}}},{{"buffer":0,"byteOffset":{off},"byteLength":{}}}],
+"accessors":[{{"bufferView":0,"componentType":5126,"count":{},"type":"VEC3","min":{:?},"max":{:?}}},{{"bufferView":1,"componentType":5125,"count":{},"type":"SCALAR"}}]}}"#,
+        bin.len(),
+        b64(&bin),
+        bin.len() - off,
+        mesh.positions.len(),
+        lo,
+        hi,
+        mesh.triangles.len() * 3
+    );
+    std::fs::write(dir.path().join("room.gltf"), gltf).unwrap();
+    let side = Camera::look_at(
+        Vec3::new(1.5, 2.0, 2.0),
+        Vec3::new(-0.5, 0.6, -1.5),
+        Vec3::Y,
+        Intrinsics::default_input(),
+    )
+    .unwrap();
+    for loaded in [
+        Mesh::load_obj(&dir.path().join("room.obj"), 3).unwrap(),
+        Mesh::load_gltf(&dir.path().join("room.gltf"), 3).unwrap(),
+    ] {
+        assert_eq!(loaded.triangles.len(), mesh.triangles.len());
+        let g = GpuMesh::upload(ctx(), &loaded).unwrap();
+        for c in [cam, side] {
+            let r = g.render(ctx(), &c, 20.0).unwrap();
+            let truth = scene.render(&c, 20.0);
+            let ok = (0..c.pixels())
+                .filter(|&i| (r.depth[i] - truth.depth[i]).abs() <= 0.002)
+                .count();
+            assert!(
+                ok as f64 >= 0.99 * c.pixels() as f64,
+                "{ok} of {} depths agree",
+                c.pixels()
+            );
+        }
+    }
+}
