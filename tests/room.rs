@@ -20,6 +20,13 @@ fn rooms_are_deterministic_valid_and_render() {
         let r = room::generate(seed, &library).unwrap();
         let again = room::generate(seed, &library).unwrap();
         assert_eq!(r.mesh, again.mesh, "seed {seed} is not deterministic");
+        // The room as a scene file rebuilds the same mesh.
+        let text = serde_json::to_string(&r.to_scene_json(None)).unwrap();
+        let rebuilt = room::scene_mesh(&text, std::path::Path::new("."), "generated").unwrap();
+        assert_eq!(
+            rebuilt, r.mesh,
+            "seed {seed}: the scene file does not rebuild the room"
+        );
         assert!(
             r.objects.len() >= 3,
             "seed {seed}: {} objects",
@@ -72,4 +79,44 @@ fn rooms_are_deterministic_valid_and_render() {
         assert!(classes.len() >= 4, "seed {seed}: classes {classes:?}");
     }
     assert!(real > 0, "no real model was placed");
+}
+
+#[test]
+fn scene_files_place_objects_and_refuse_bad_ones() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("tri.obj"),
+        "v 0 0 0\nv 0.5 0 0\nv 0 0.5 0\nf 1 2 3\n",
+    )
+    .unwrap();
+    let good = r#"{"boxes":[{"min":[0,0,0],"max":[4,3,4],"label":"wall","color":[200,200,200]}],
+      "objects":[{"procedural":"table","seed":3,"turns":1,"translation":[2,0,2]},
+                 {"mesh":"tri.obj","label":"objects","translation":[1,1,1]}]}"#;
+    let m = room::scene_mesh(good, dir.path(), "good.json").unwrap();
+    assert!(m.tri_label.contains(&8) && m.tri_label.contains(&11));
+    for (bad, needle) in [
+        (
+            r#"{"objects":[{"procedural":"spaceship","translation":[0,0,0]}]}"#,
+            "spaceship",
+        ),
+        (
+            r#"{"objects":[{"mesh":"tri.obj","translation":[0,0,0]}]}"#,
+            "label",
+        ),
+        (
+            r#"{"objects":[{"mesh":"gone.obj","label":"chair","translation":[0,0,0]}]}"#,
+            "gone.obj",
+        ),
+        (r#"{"objects":[{"translation":[0,0,0]}]}"#, "procedural"),
+        (
+            r#"{"boxes":[{"min":[1,1,1],"max":[0,0,0],"label":"wall","color":[1,2,3]}]}"#,
+            "min must be below max",
+        ),
+    ] {
+        let e = format!(
+            "{:#}",
+            room::scene_mesh(bad, dir.path(), "bad.json").unwrap_err()
+        );
+        assert!(e.contains("bad.json") && e.contains(needle), "{e}");
+    }
 }

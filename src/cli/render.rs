@@ -6,7 +6,7 @@ use cssc::formats::ply;
 use cssc::gpu::GpuContext;
 use cssc::labels;
 use cssc::render::raster::GpuMesh;
-use cssc::scene::{analytic::BoxScene, mesh::Mesh, sh3f};
+use cssc::scene::{mesh::Mesh, sh3f};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -45,7 +45,8 @@ pub fn run(a: RenderArgs) -> Result<()> {
         "json" => {
             let text = std::fs::read_to_string(&a.scene)
                 .with_context(|| format!("{what}: cannot read"))?;
-            Mesh::from_boxes(&BoxScene::from_json(&text, &what)?.0)
+            let base = a.scene.parent().unwrap_or(std::path::Path::new("."));
+            cssc::scene::room::scene_mesh(&text, base, &what)?
         }
         "obj" | "gltf" | "glb" => {
             let Some(l) = &a.label else {

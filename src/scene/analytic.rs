@@ -43,27 +43,35 @@ impl BoxScene {
             .0
     }
 
+    /// The boxes of a scene file (objects and camera are optional and ignored here).
+    pub fn boxes_from_json(text: &str, what: &str) -> anyhow::Result<Vec<AaBox>> {
+        use anyhow::Context;
+        #[derive(serde::Deserialize)]
+        struct Boxes {
+            #[serde(default)]
+            boxes: Vec<BoxFile>,
+        }
+        let f: Boxes =
+            serde_json::from_str(text).with_context(|| format!("{what}: invalid scene JSON"))?;
+        f.boxes
+            .iter()
+            .enumerate()
+            .map(|(i, b)| b.to_box(what, i))
+            .collect()
+    }
+
     /// Parse a box-scene JSON (`{"boxes":[{"min","max","label","color"}], "camera":{"eye",
     /// "target"}}`): the scene and its input camera (640x480 default intrinsics, Y up).
     pub fn from_json(text: &str, what: &str) -> anyhow::Result<(Self, Camera)> {
         use anyhow::Context;
         let f: SceneFile =
             serde_json::from_str(text).with_context(|| format!("{what}: invalid scene JSON"))?;
-        let mut boxes = Vec::with_capacity(f.boxes.len());
-        for (i, b) in f.boxes.iter().enumerate() {
-            let label = labels::parse(&b.label)
-                .ok_or_else(|| anyhow::anyhow!("{what}: box {i}: unknown class {:?}", b.label))?;
-            let (min, max) = (Vec3::from(b.min), Vec3::from(b.max));
-            if !(min.is_finite() && max.is_finite() && min.cmplt(max).all()) {
-                anyhow::bail!("{what}: box {i}: min must be below max and finite");
-            }
-            boxes.push(AaBox {
-                min,
-                max,
-                label,
-                color: b.color,
-            });
-        }
+        let boxes = f
+            .boxes
+            .iter()
+            .enumerate()
+            .map(|(i, b)| b.to_box(what, i))
+            .collect::<anyhow::Result<Vec<_>>>()?;
         if boxes.is_empty() {
             anyhow::bail!("{what}: the scene has no boxes");
         }
@@ -256,6 +264,23 @@ struct BoxFile {
     max: [f32; 3],
     label: String,
     color: [u8; 3],
+}
+
+impl BoxFile {
+    fn to_box(&self, what: &str, i: usize) -> anyhow::Result<AaBox> {
+        let label = labels::parse(&self.label)
+            .ok_or_else(|| anyhow::anyhow!("{what}: box {i}: unknown class {:?}", self.label))?;
+        let (min, max) = (Vec3::from(self.min), Vec3::from(self.max));
+        if !(min.is_finite() && max.is_finite() && min.cmplt(max).all()) {
+            anyhow::bail!("{what}: box {i}: min must be below max and finite");
+        }
+        Ok(AaBox {
+            min,
+            max,
+            label,
+            color: self.color,
+        })
+    }
 }
 
 #[derive(serde::Deserialize)]

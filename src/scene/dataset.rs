@@ -1,6 +1,7 @@
 //! `cssc dataset`: generated rooms with everything the method learns and is judged on. Per
 //! scene folder `scene_NNNN/`: `scene.json` (room size, placed objects with source and license,
-//! input camera), the input view (`input_rgb.png`, `input_depth.png` with optional Gaussian
+//! input camera), `scene_file.json` (the room as a scene file `cssc render` reads), the input
+//! view (`input_rgb.png`, `input_depth.png` with optional Gaussian
 //! noise and dropout, `input_label.png`, `camera.json`), `gt.ply` (area-weighted surface samples
 //! cut to the input frustum between 0.1 m and 6 m, voxel down-sampled at 1 cm), and the
 //! ground-truth maps of the 20 action views (`views/cNN_*.png`, scene frame of the back-projected
@@ -152,6 +153,12 @@ fn build_scene(
             "label": o.label, "class": crate::labels::NAMES[o.label as usize], "source": o.source,
             "license": o.license, "min": o.min.to_array(), "max": o.max.to_array()})).collect::<Vec<_>>(),
     });
+    let file = r.to_scene_json(Some((eye, target)));
+    atomic::write(
+        &dir.join("scene_file.json"),
+        serde_json::to_string_pretty(&file)?.as_bytes(),
+    )?;
+    // scene.json last: its presence marks the scene complete.
     atomic::write(
         &dir.join("scene.json"),
         serde_json::to_string_pretty(&meta)?.as_bytes(),

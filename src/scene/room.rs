@@ -227,8 +227,111 @@ pub fn piece(kind: &str, rng: &mut Rng) -> Vec<AaBox> {
     }
 }
 
+/// One placed object of a scene file: a procedural piece (`procedural` + `seed`), a Sweet Home 3D
+/// entry (`library` + `entry`) or a mesh file (`mesh` + `label`), turned by `turns` quarter turns
+/// about +Y, then moved by `translation`.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ObjectSpec {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub procedural: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub library: Option<std::path::PathBuf>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub entry: Option<usize>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mesh: Option<std::path::PathBuf>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub label: Option<String>,
+    #[serde(default)]
+    pub turns: u32,
+    pub translation: [f32; 3],
+}
+
+/// The untransformed mesh of `spec` (paths relative to `base`), its class, source and license.
+pub fn object_mesh(
+    spec: &ObjectSpec,
+    base: &std::path::Path,
+) -> Result<(Mesh, u8, String, String)> {
+    if let Some(kind) = &spec.procedural {
+        if !KINDS.contains(&kind.as_str()) {
+            anyhow::bail!("unknown procedural piece {kind:?} (one of {KINDS:?})");
+        }
+        let boxes = piece(kind, &mut Rng::new(spec.seed.unwrap_or(0)));
+        return Ok((
+            Mesh::from_boxes(&BoxScene { boxes }),
+            labels::parse(kind).unwrap(),
+            format!("procedural {kind}"),
+            "project's own".into(),
+        ));
+    }
+    if let Some(lib) = &spec.library {
+        let lib = base.join(lib);
+        let n = spec
+            .entry
+            .ok_or_else(|| anyhow::anyhow!("{}: an object needs \"entry\"", lib.display()))?;
+        let entries = sh3f::catalog(&lib)?;
+        let e = entries
+            .iter()
+            .find(|e| e.index == n)
+            .ok_or_else(|| anyhow::anyhow!("{}: no entry {n}", lib.display()))?;
+        return Ok((
+            sh3f::load(e)?,
+            e.label,
+            format!("{}#{} {}", lib.display(), e.index, e.name),
+            e.license.clone(),
+        ));
+    }
+    if let Some(m) = &spec.mesh {
+        let path = base.join(m);
+        let l = spec
+            .label
+            .as_deref()
+            .ok_or_else(|| anyhow::anyhow!("{}: a mesh object needs \"label\"", path.display()))?;
+        let id = labels::parse(l)
+            .ok_or_else(|| anyhow::anyhow!("{}: unknown class {l:?}", path.display()))?;
+        let ext = path
+            .extension()
+            .map(|e| e.to_string_lossy().to_ascii_lowercase())
+            .unwrap_or_default();
+        let mesh = if ext == "obj" {
+            Mesh::load_obj(&path, id)?
+        } else {
+            Mesh::load_gltf(&path, id)?
+        };
+        return Ok((
+            mesh,
+            id,
+            path.display().to_string(),
+            "as given with the mesh".into(),
+        ));
+    }
+    anyhow::bail!("an object needs \"procedural\", \"library\" or \"mesh\"")
+}
+
+/// Turn `m` by `turns` quarter turns about +Y.
+pub fn turn(m: &mut Mesh, turns: u32) {
+    for p in &mut m.positions {
+        for _ in 0..turns % 4 {
+            *p = [p[2], p[1], -p[0]];
+        }
+    }
+}
+
+/// Move `m` by `t`.
+pub fn translate(m: &mut Mesh, t: Vec3) {
+    for p in &mut m.positions {
+        *p = (Vec3::from(*p) + t).to_array();
+    }
+}
+
 /// A generated room: its mesh and what was placed (class, source, license).
 pub struct Room {
+    /// The walls, floor, ceiling and windows.
+    pub shell: Vec<AaBox>,
+    /// Everything placed, as a scene file would list it.
+    pub specs: Vec<ObjectSpec>,
     pub mesh: Mesh,
     /// Floor-plan extent: x in [0, size.x], z in [0, size.z], height size.y.
     pub size: Vec3,
@@ -247,6 +350,46 @@ pub struct Placed {
 
 fn overlaps(a: (Vec3, Vec3), b: (Vec3, Vec3)) -> bool {
     a.0.x < b.1.x && b.0.x < a.1.x && a.0.z < b.1.z && b.0.z < a.1.z
+}
+
+impl Room {
+    /// The room as a scene file (boxes for the shell, objects for the rest) with `camera`.
+    pub fn to_scene_json(&self, camera: Option<(Vec3, Vec3)>) -> serde_json::Value {
+        let boxes: Vec<serde_json::Value> = self
+            .shell
+            .iter()
+            .map(|b| serde_json::json!({"min": b.min.to_array(), "max": b.max.to_array(), "label": labels::NAMES[b.label as usize], "color": b.color}))
+            .collect();
+        let mut v =
+            serde_json::json!({"name": "generated room", "boxes": boxes, "objects": self.specs});
+        if let Some((eye, target)) = camera {
+            v["camera"] = serde_json::json!({"eye": eye.to_array(), "target": target.to_array()});
+        }
+        v
+    }
+}
+
+/// The mesh of a scene file: its boxes, then every object built, turned and moved (paths relative
+/// to `base`). Errors name `what`.
+pub fn scene_mesh(text: &str, base: &std::path::Path, what: &str) -> Result<Mesh> {
+    use anyhow::Context;
+    #[derive(serde::Deserialize)]
+    struct File {
+        #[serde(default)]
+        objects: Vec<ObjectSpec>,
+    }
+    let boxes = BoxScene::boxes_from_json(text, what)?;
+    let f: File =
+        serde_json::from_str(text).with_context(|| format!("{what}: invalid scene JSON"))?;
+    let mut mesh = Mesh::from_boxes(&BoxScene { boxes });
+    for (i, spec) in f.objects.iter().enumerate() {
+        let (mut m, ..) = object_mesh(spec, base).with_context(|| format!("{what}: object {i}"))?;
+        turn(&mut m, spec.turns);
+        translate(&mut m, Vec3::from(spec.translation));
+        mesh.extend(&m);
+    }
+    mesh.validate(what)?;
+    Ok(mesh)
 }
 
 /// Generate room `seed`; `library` entries (real models), when given, are drawn for about a
@@ -307,42 +450,50 @@ pub fn generate(seed: u64, library: &[sh3f::Entry]) -> Result<Room> {
             ));
         }
     }
-    let mut mesh = Mesh::from_boxes(&BoxScene { boxes: shell });
+    let mut mesh = Mesh::from_boxes(&BoxScene {
+        boxes: shell.clone(),
+    });
+    let mut specs: Vec<ObjectSpec> = Vec::new();
     let mut objects: Vec<Placed> = Vec::new();
     let count = 4 + (rng.next_f32() * 6.0) as usize;
     for k in 0..count * 8 {
         if objects.len() >= count {
             break;
         }
-        let (mut piece_mesh, label, source, license) = if !library.is_empty() && k % 3 == 0 {
+        let mut spec = if !library.is_empty() && k % 3 == 0 {
             let e = rng.pick(library);
-            match sh3f::load(e) {
-                Ok(m) => (
-                    m,
-                    e.label,
-                    format!("{}#{} {}", e.library.display(), e.index, e.name),
-                    e.license.clone(),
-                ),
-                Err(_) => continue,
+            ObjectSpec {
+                procedural: None,
+                seed: None,
+                library: Some(e.library.clone()),
+                entry: Some(e.index),
+                mesh: None,
+                label: None,
+                turns: 0,
+                translation: [0.0; 3],
             }
         } else {
             let kind = *rng.pick(&KINDS);
-            let boxes = piece(kind, &mut rng);
-            let label = labels::parse(kind).unwrap();
-            (
-                Mesh::from_boxes(&BoxScene { boxes }),
-                label,
-                format!("procedural {kind}"),
-                "project's own".to_string(),
-            )
+            let seed = (rng.next_f32() * 16_777_216.0) as u64 ^ (k as u64) << 24;
+            ObjectSpec {
+                procedural: Some(kind.to_string()),
+                seed: Some(seed),
+                library: None,
+                entry: None,
+                mesh: None,
+                label: None,
+                turns: 0,
+                translation: [0.0; 3],
+            }
+        };
+        let Ok((mut piece_mesh, label, source, license)) =
+            object_mesh(&spec, std::path::Path::new(""))
+        else {
+            continue;
         };
         // Footprint, random quarter turn, then a spot: big pieces against a wall.
-        let turn = (rng.next_f32() * 4.0) as u32;
-        for p in &mut piece_mesh.positions {
-            for _ in 0..turn {
-                *p = [p[2], p[1], -p[0]];
-            }
-        }
+        spec.turns = (rng.next_f32() * 4.0) as u32;
+        turn(&mut piece_mesh, spec.turns);
         let (mut lo, mut hi) = (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN));
         for p in &piece_mesh.positions {
             lo = lo.min(Vec3::from(*p));
@@ -372,9 +523,9 @@ pub fn generate(seed: u64, library: &[sh3f::Entry]) -> Result<Room> {
         if objects.iter().any(|o| overlaps(grown, (o.min, o.max))) {
             continue;
         }
-        for p in &mut piece_mesh.positions {
-            *p = (Vec3::from(*p) + offset).to_array();
-        }
+        translate(&mut piece_mesh, offset);
+        spec.translation = offset.to_array();
+        specs.push(spec);
         mesh.extend(&piece_mesh);
         objects.push(Placed {
             label,
@@ -385,6 +536,8 @@ pub fn generate(seed: u64, library: &[sh3f::Entry]) -> Result<Room> {
         });
     }
     Ok(Room {
+        shell,
+        specs,
         mesh,
         size,
         objects,
