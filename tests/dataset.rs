@@ -45,6 +45,7 @@ fn dataset_is_deterministic_complete_and_resumable() {
         "scene_0001/views/c20_label.png",
         "scene_0000/around/a20_camera.json",
         "scene_0001/scene.json",
+        "scene_0001/scene_file.json",
     ] {
         assert_eq!(
             std::fs::read(a.join(f)).unwrap(),
