@@ -120,3 +120,27 @@ fn scene_files_place_objects_and_refuse_bad_ones() {
         assert!(e.contains("bad.json") && e.contains(needle), "{e}");
     }
 }
+
+#[test]
+fn poisson_samples_keep_their_distance() {
+    let (scene, _) =
+        cssc::scene::analytic::BoxScene::from_json(cssc::scene::analytic::DEMO_ROOM, "demo")
+            .unwrap();
+    let mesh = cssc::scene::mesh::Mesh::from_boxes(&scene);
+    let (pts, r) = mesh.sample_poisson(20_000, 5);
+    assert!(
+        pts.len() > 8_000 && pts.len() <= 40_000,
+        "{} samples",
+        pts.len()
+    );
+    let p: Vec<Vec3> = pts.positions.iter().map(|q| Vec3::from(*q)).collect();
+    for i in (0..p.len()).step_by(97) {
+        let nearest = p
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| *j != i)
+            .map(|(_, q)| q.distance(p[i]))
+            .fold(f32::MAX, f32::min);
+        assert!(nearest >= r * 0.999, "samples {nearest} apart, radius {r}");
+    }
+}

@@ -2,8 +2,8 @@
 //! scene folder `scene_NNNN/`: `scene.json` (room size, placed objects with source and license,
 //! input camera), `scene_file.json` (the room as a scene file `cssc render` reads), the input
 //! view (`input_rgb.png`, `input_depth.png` with optional Gaussian
-//! noise and dropout, `input_label.png`, `camera.json`), `gt.ply` (area-weighted surface samples
-//! cut to the input frustum between 0.1 m and 6 m, voxel down-sampled at 1 cm), and the
+//! noise and dropout, `input_label.png`, `camera.json`), `gt.ply` (Poisson-disk surface samples
+//! cut to the input frustum between 0.1 m and 6 m) and `gt_2cm.ply` (voxel down-sampled), and the
 //! ground-truth maps of the 20 action views (`views/cNN_*.png`, scene frame of the back-projected
 //! input) and of 20 views sampled around `v0` (`around/aNN_*.png` + `aNN_camera.json`).
 //! Deterministic for a seed; a scene is written into a temporary folder and renamed when
@@ -102,7 +102,8 @@ fn build_scene(
     png::write_label_preview(&dir.join("input_label_preview.png"), &input.label_image())?;
     cam.save(&dir.join("camera.json"))?;
     let gt = frustum_samples(&r.mesh, &cam, opts.gt_points, seed);
-    ply::write(&dir.join("gt.ply"), &voxel_downsample(&gt, 0.01))?;
+    ply::write(&dir.join("gt.ply"), &gt)?;
+    ply::write(&dir.join("gt_2cm.ply"), &voxel_downsample(&gt, 0.02))?;
     // Action views in the scene frame the method derives from the (clean) back-projected input.
     let p0 = backproject(
         ctx,
@@ -165,9 +166,10 @@ fn build_scene(
     )
 }
 
-/// Surface samples of `mesh` inside `cam`'s frustum between 0.1 and 6 m.
+/// Poisson-disk surface samples of `mesh` (about `n` over the whole mesh) inside `cam`'s
+/// frustum between 0.1 and 6 m.
 pub fn frustum_samples(mesh: &Mesh, cam: &Camera, n: usize, seed: u64) -> PointCloud {
-    let all = mesh.sample_surface(n, seed);
+    let (all, _) = mesh.sample_poisson(n, seed);
     let m = cam.camera_from_world();
     let mut out = PointCloud::with_capacity(n);
     for i in 0..all.len() {

@@ -361,6 +361,56 @@ impl Mesh {
     }
 }
 
+impl Mesh {
+    /// About `n` blue-noise surface samples (the seed's Poisson-disk recipe): `2n` area-weighted
+    /// candidates, accepted in order when no accepted sample lies within `r = 0.75 sqrt(A / n)`
+    /// (A the total area; a hash grid of cell `r` finds neighbours). Returns the samples and `r`.
+    pub fn sample_poisson(&self, n: usize, seed: u64) -> (crate::cloud::PointCloud, f32) {
+        use glam::Vec3;
+        let area: f64 = self
+            .triangles
+            .iter()
+            .map(|t| {
+                let p = |i: u32| Vec3::from(self.positions[i as usize]);
+                0.5 * (p(t[1]) - p(t[0])).cross(p(t[2]) - p(t[0])).length() as f64
+            })
+            .sum();
+        let r = (0.75 * (area / n.max(1) as f64).sqrt()) as f32;
+        let cand = self.sample_surface(2 * n, seed);
+        let mut out = crate::cloud::PointCloud::with_capacity(n);
+        if r <= 0.0 {
+            return (cand, 0.0);
+        }
+        let cell = |p: Vec3| (p / r).floor().as_ivec3();
+        let mut grid: std::collections::HashMap<glam::IVec3, Vec<u32>> = Default::default();
+        let r2 = r * r;
+        for i in 0..cand.len() {
+            let p = Vec3::from(cand.positions[i]);
+            let c = cell(p);
+            let mut free = true;
+            'search: for dx in -1..=1 {
+                for dy in -1..=1 {
+                    for dz in -1..=1 {
+                        if let Some(v) = grid.get(&(c + glam::IVec3::new(dx, dy, dz))) {
+                            if v.iter().any(|&j| {
+                                Vec3::from(out.positions[j as usize]).distance_squared(p) < r2
+                            }) {
+                                free = false;
+                                break 'search;
+                            }
+                        }
+                    }
+                }
+            }
+            if free {
+                grid.entry(c).or_default().push(out.len() as u32);
+                out.push(cand.positions[i], cand.colors[i], cand.labels[i]);
+            }
+        }
+        (out, r)
+    }
+}
+
 fn gltf_texture(img: &gltf::image::Data) -> Result<Texture> {
     use gltf::image::Format;
     let step = match img.format {
