@@ -6,6 +6,8 @@
 //             z); the nearest hit wins through a 64-bit atomic max of ~(depth bits << 32 | tri).
 //   resolve - per pixel: the winning triangle's barycentrics again, then the material's texture
 //             (nearest texel, repeat) or the interpolated vertex colors, the triangle's label.
+// Meshes larger than one binding come in chunks of triangles (each with its own vertices): all
+// chunks raster into one z-buffer, then each chunk shades the pixels its triangles won.
 
 const TPI: u32 = 4u;
 // Rows of the image per band: each invocation covers one triangle's box within one band, so
@@ -23,8 +25,12 @@ struct Params {
     cy: f32,
     width: u32,
     height: u32,
-    num_tris: u32,
+    num_tris: u32,     // triangles in this chunk
     far: f32,
+    base: u32,         // global index of the chunk's first triangle
+    first_chunk: u32,  // resolve: 1 = also write depth and clear holes
+    _pad0: u32,
+    _pad1: u32,
 }
 
 struct Material {
@@ -128,7 +134,7 @@ fn raster_tri(t: u32, band: u32) {
         for (var i = i0; i <= i1; i++) {
             let hit = intersect(pixel_dir(i, j), a, b, c);
             if (hit.x >= NEAR && hit.x <= params.far) {
-                let key = ~((u64(bitcast<u32>(hit.x)) << 32u) | u64(t));
+                let key = ~((u64(bitcast<u32>(hit.x)) << 32u) | u64(params.base + t));
                 atomicMax(&zbuf[j * params.width + i], key);
             }
         }
@@ -158,11 +164,20 @@ fn resolve(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let k = zread[p];
     if (k.x == 0u && k.y == 0u) {
-        out_depth[p] = 0.0;
-        out_attr[p] = 0u;
+        if (params.first_chunk == 1u) {
+            out_depth[p] = 0.0;
+            out_attr[p] = 0u;
+        }
         return;
     }
-    let t = ~k.x;
+    if (params.first_chunk == 1u) {
+        out_depth[p] = bitcast<f32>(~k.y);
+    }
+    // Only the chunk holding the winner shades it.
+    if (~k.x < params.base || ~k.x - params.base >= params.num_tris) {
+        return;
+    }
+    let t = ~k.x - params.base;
     let tri = tris[t];
     let a = to_camera(positions[tri.x].xyz);
     let b = to_camera(positions[tri.y].xyz);
@@ -182,6 +197,5 @@ fn resolve(@builtin(global_invocation_id) gid: vec3<u32>) {
         rgb = unpack(colors[tri.x]) * w.x + unpack(colors[tri.y]) * w.y + unpack(colors[tri.z]) * w.z;
     }
     let q = vec3<u32>(clamp(round(rgb), vec3<f32>(0.0), vec3<f32>(255.0)));
-    out_depth[p] = bitcast<f32>(~k.y);
     out_attr[p] = q.x | (q.y << 8u) | (q.z << 16u) | ((tri.w >> 24u) << 24u);
 }

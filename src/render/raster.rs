@@ -28,50 +28,41 @@ struct Params {
     height: u32,
     num_tris: u32,
     far: f32,
+    base: u32,
+    first_chunk: u32,
+    _pad: [u32; 2],
 }
 
 fn pack(c: [u8; 3]) -> u32 {
     c[0] as u32 | (c[1] as u32) << 8 | (c[2] as u32) << 16
 }
 
-/// A mesh uploaded once and rendered at many cameras.
-pub struct GpuMesh {
+/// One chunk of triangles with its own (re-indexed) vertices.
+struct Chunk {
     positions: wgpu::Buffer,
     tris: wgpu::Buffer,
     colors: wgpu::Buffer,
     uvs: wgpu::Buffer,
+    num_tris: u32,
+    base: u32,
+}
+
+/// A mesh uploaded once and rendered at many cameras, in chunks that fit one binding.
+pub struct GpuMesh {
+    chunks: Vec<Chunk>,
     materials: wgpu::Buffer,
     texels: wgpu::Buffer,
-    num_tris: u32,
 }
 
 impl GpuMesh {
     pub fn upload(ctx: &GpuContext, mesh: &Mesh) -> Result<Self> {
+        let by_binding = (ctx.max_binding() / 16) as usize;
+        Self::upload_chunked(ctx, mesh, by_binding.min(65535 * 256))
+    }
+
+    /// [`GpuMesh::upload`] with at most `chunk` triangles per chunk (tests force several).
+    pub fn upload_chunked(ctx: &GpuContext, mesh: &Mesh, chunk: usize) -> Result<Self> {
         mesh.validate("mesh")?;
-        if mesh.triangles.len() as u64 * 16 > ctx.max_binding()
-            || mesh.triangles.len() > 65535 * 256
-        {
-            bail!(
-                "{} triangles exceed one storage binding; render the mesh in parts",
-                mesh.triangles.len()
-            );
-        }
-        let pos: Vec<[f32; 4]> = mesh
-            .positions
-            .iter()
-            .map(|p| [p[0], p[1], p[2], 1.0])
-            .collect();
-        let tris: Vec<[u32; 4]> = (0..mesh.triangles.len())
-            .map(|t| {
-                let [a, b, c] = mesh.triangles[t];
-                [
-                    a,
-                    b,
-                    c,
-                    mesh.tri_material[t] | (mesh.tri_label[t] as u32) << 24,
-                ]
-            })
-            .collect();
         let mut texels = Vec::new();
         let mats: Vec<[u32; 4]> = mesh
             .materials
@@ -88,18 +79,52 @@ impl GpuMesh {
         if texels.len() as u64 * 4 > ctx.max_binding() {
             bail!("the mesh's textures exceed one storage binding");
         }
+        let mut chunks = Vec::new();
+        for (k, tris) in mesh.triangles.chunks(chunk.max(1)).enumerate() {
+            let base = k * chunk.max(1);
+            // Re-index the chunk's vertices.
+            let mut map = std::collections::HashMap::new();
+            let (mut pos, mut col, mut uv) = (Vec::new(), Vec::new(), Vec::new());
+            let mut local = Vec::with_capacity(tris.len());
+            for (i, t) in tris.iter().enumerate() {
+                let idx = t.map(|v| {
+                    *map.entry(v).or_insert_with(|| {
+                        let p = mesh.positions[v as usize];
+                        pos.push([p[0], p[1], p[2], 1.0f32]);
+                        col.push(pack(mesh.colors[v as usize]));
+                        uv.push(mesh.uvs[v as usize]);
+                        pos.len() as u32 - 1
+                    })
+                });
+                let g = base + i;
+                local.push([
+                    idx[0],
+                    idx[1],
+                    idx[2],
+                    mesh.tri_material[g] | (mesh.tri_label[g] as u32) << 24,
+                ]);
+            }
+            if pos.len() as u64 * 16 > ctx.max_binding() {
+                bail!("a chunk's vertices exceed one storage binding");
+            }
+            chunks.push(Chunk {
+                positions: ctx.upload("mesh positions", &pos),
+                tris: ctx.upload("mesh triangles", &local),
+                colors: ctx.upload("mesh colors", &col),
+                uvs: ctx.upload("mesh uvs", &uv),
+                num_tris: tris.len() as u32,
+                base: base as u32,
+            });
+        }
         Ok(GpuMesh {
-            positions: ctx.upload("mesh positions", &pos),
-            tris: ctx.upload("mesh triangles", &tris),
-            colors: ctx.upload(
-                "mesh colors",
-                &mesh.colors.iter().map(|&c| pack(c)).collect::<Vec<_>>(),
-            ),
-            uvs: ctx.upload("mesh uvs", &mesh.uvs),
+            chunks,
             materials: ctx.upload("mesh materials", &mats),
             texels: ctx.upload("mesh texels", &texels),
-            num_tris: mesh.triangles.len() as u32,
         })
+    }
+
+    pub fn num_chunks(&self) -> usize {
+        self.chunks.len()
     }
 
     /// Render at `cam`; nothing beyond `far` meters.
@@ -114,57 +139,65 @@ impl GpuMesh {
             );
         }
         let m = cam.camera_from_world();
-        let u = ctx.uniform(
-            "raster params",
-            &Params {
-                r: [
-                    m.row(0).to_array(),
-                    m.row(1).to_array(),
-                    m.row(2).to_array(),
-                ],
-                fx: cam.fx,
-                fy: cam.fy,
-                cx: cam.cx,
-                cy: cam.cy,
-                width: cam.width,
-                height: cam.height,
-                num_tris: self.num_tris,
-                far,
-            },
-        );
+        let params = |c: &Chunk, first: bool| Params {
+            r: [
+                m.row(0).to_array(),
+                m.row(1).to_array(),
+                m.row(2).to_array(),
+            ],
+            fx: cam.fx,
+            fy: cam.fy,
+            cx: cam.cx,
+            cy: cam.cy,
+            width: cam.width,
+            height: cam.height,
+            num_tris: c.num_tris,
+            far,
+            base: c.base,
+            first_chunk: first as u32,
+            _pad: [0; 2],
+        };
         let zbuf = ctx.zeroed("raster zbuf", n * 8);
         let depth = ctx.zeroed("raster depth", n * 4);
         let attr = ctx.zeroed("raster attr", n * 4);
         let mut enc = ctx.device.create_command_encoder(&Default::default());
         let raster = ctx.pipeline("raster", "raster");
-        let bg = ctx.bind(
-            &raster,
-            &[(0, &u), (1, &self.positions), (2, &self.tris), (3, &zbuf)],
-        );
-        {
+        let resolve = ctx.pipeline("raster", "resolve");
+        let uniforms: Vec<wgpu::Buffer> = self
+            .chunks
+            .iter()
+            .enumerate()
+            .map(|(k, c)| ctx.uniform("raster params", &params(c, k == 0)))
+            .collect();
+        for (c, u) in self.chunks.iter().zip(&uniforms) {
+            let bg = ctx.bind(
+                &raster,
+                &[(0, u), (1, &c.positions), (2, &c.tris), (3, &zbuf)],
+            );
             // x: blocks of 256 triangles, y: bands of 16 image rows.
             let mut pass = enc.begin_compute_pass(&Default::default());
             pass.set_pipeline(&raster);
             pass.set_bind_group(0, &bg, &[]);
-            pass.dispatch_workgroups(self.num_tris.div_ceil(256), cam.height.div_ceil(16), 1);
+            pass.dispatch_workgroups(c.num_tris.div_ceil(256), cam.height.div_ceil(16), 1);
         }
-        let resolve = ctx.pipeline("raster", "resolve");
-        let bg = ctx.bind(
-            &resolve,
-            &[
-                (0, &u),
-                (1, &self.positions),
-                (2, &self.tris),
-                (4, &zbuf),
-                (5, &self.colors),
-                (6, &self.uvs),
-                (7, &self.materials),
-                (8, &self.texels),
-                (9, &depth),
-                (10, &attr),
-            ],
-        );
-        dispatch(&mut enc, &resolve, &bg, (n as u32).div_ceil(64));
+        for (c, u) in self.chunks.iter().zip(&uniforms) {
+            let bg = ctx.bind(
+                &resolve,
+                &[
+                    (0, u),
+                    (1, &c.positions),
+                    (2, &c.tris),
+                    (4, &zbuf),
+                    (5, &c.colors),
+                    (6, &c.uvs),
+                    (7, &self.materials),
+                    (8, &self.texels),
+                    (9, &depth),
+                    (10, &attr),
+                ],
+            );
+            dispatch(&mut enc, &resolve, &bg, (n as u32).div_ceil(64));
+        }
         ctx.queue.submit([enc.finish()]);
         let d: Vec<f32> = ctx.read(&depth, n as usize)?;
         let a: Vec<u32> = ctx.read(&attr, n as usize)?;

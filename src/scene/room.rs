@@ -1,6 +1,6 @@
 //! Procedural furniture made of boxes (chairs, tables, beds, sofas, cabinets, TVs, small
 //! objects, each with per-part colors) and a seeded random room generator in the spirit of
-//! 3D-FUTURE: a room with walls, floor, ceiling and windows, furniture standing on the floor,
+//! 3D-FUTURE: a room with walls, floor, ceiling, a door and windows, furniture standing on the floor,
 //! large pieces against walls, nothing intersecting; pieces come from the procedural set and,
 //! when libraries are given, from real Sweet Home 3D models.
 
@@ -425,6 +425,14 @@ pub fn generate(seed: u64, library: &[sh3f::Entry]) -> Result<Room> {
             [240, 240, 240],
         ),
     ];
+    // A door (class wall, like Sweet Home 3D doors) inset on the wall x = size.x.
+    let dz = rng.range(0.3, size.z - 1.2);
+    shell.push(part(
+        [size.x - 0.01, 0.0, dz],
+        [size.x, 2.05, dz + 0.9],
+        "wall",
+        [120, 80, 50],
+    ));
     // One to three windows, inset on the walls z = 0 and x = 0.
     for _ in 0..(1 + (rng.next_f32() * 2.99) as usize) {
         let (w, h, y) = (
