@@ -144,3 +144,50 @@ fn poisson_samples_keep_their_distance() {
         assert!(nearest >= r * 0.999, "samples {nearest} apart, radius {r}");
     }
 }
+
+#[test]
+fn procedural_cylinders_are_closed_and_render() {
+    let m = cssc::scene::mesh::Mesh::cylinder(0.1, 0.3, 16, 11, [200, 10, 10]);
+    m.validate("cylinder").unwrap();
+    assert_eq!(m.triangles.len(), 64);
+    let ctx = GpuContext::shared().unwrap();
+    let cam = Camera::look_at(
+        Vec3::new(0.0, 0.6, 0.8),
+        Vec3::new(0.0, 0.15, 0.0),
+        Vec3::Y,
+        Intrinsics {
+            width: 64,
+            height: 64,
+            fx: 60.0,
+            fy: 60.0,
+            cx: 32.0,
+            cy: 32.0,
+        },
+    )
+    .unwrap();
+    let r = GpuMesh::upload(ctx, &m)
+        .unwrap()
+        .render(ctx, &cam, 5.0)
+        .unwrap();
+    let hit = r.depth.len() as u64 - r.hole_count();
+    assert!(
+        hit > 200
+            && r.label
+                .iter()
+                .zip(&r.depth)
+                .all(|(&l, &d)| d == 0.0 || l == 11)
+    );
+    // Seen from straight above, a cylinder covers a disc: its top cap is closed.
+    let top = Camera::look_at(
+        Vec3::new(0.0, 1.0, 0.001),
+        Vec3::ZERO,
+        Vec3::Y,
+        cam.intrinsics(),
+    )
+    .unwrap();
+    let r = GpuMesh::upload(ctx, &m)
+        .unwrap()
+        .render(ctx, &top, 5.0)
+        .unwrap();
+    assert!(!r.is_hole(32 * 64 + 32));
+}

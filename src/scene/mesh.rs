@@ -125,6 +125,47 @@ impl Mesh {
         m
     }
 
+    /// A closed cylinder of `radius` and `height` standing on y = 0 around the y axis, `segments`
+    /// sides, one color and label.
+    pub fn cylinder(radius: f32, height: f32, segments: u32, label: u8, color: [u8; 3]) -> Mesh {
+        let mut m = Mesh {
+            materials: vec![Material {
+                color,
+                texture: None,
+            }],
+            ..Default::default()
+        };
+        let seg = segments.max(3);
+        let ring = |y: f32, m: &mut Mesh| -> u32 {
+            let start = m.positions.len() as u32;
+            for k in 0..seg {
+                let a = k as f32 / seg as f32 * std::f32::consts::TAU;
+                m.positions.push([radius * a.cos(), y, radius * a.sin()]);
+            }
+            start
+        };
+        let (b, t) = (ring(0.0, &mut m), ring(height, &mut m));
+        m.positions.push([0.0, 0.0, 0.0]);
+        m.positions.push([0.0, height, 0.0]);
+        let (cb, ct) = (m.positions.len() as u32 - 2, m.positions.len() as u32 - 1);
+        for k in 0..seg {
+            let n = (k + 1) % seg;
+            for tri in [
+                [b + k, b + n, t + n],
+                [b + k, t + n, t + k],
+                [cb, b + n, b + k],
+                [ct, t + k, t + n],
+            ] {
+                m.triangles.push(tri);
+                m.tri_material.push(0);
+                m.tri_label.push(label);
+            }
+        }
+        m.colors = vec![color; m.positions.len()];
+        m.uvs = vec![[0.0, 0.0]; m.positions.len()];
+        m
+    }
+
     /// Load an OBJ (+ MTL and its diffuse textures) with every triangle labeled `label`.
     pub fn load_obj(path: &Path, label: u8) -> Result<Mesh> {
         let what = path.display().to_string();

@@ -1,5 +1,5 @@
-//! Procedural furniture made of boxes (chairs, tables, beds, sofas, cabinets, TVs, small
-//! objects, each with per-part colors) and a seeded random room generator in the spirit of
+//! Procedural furniture made of boxes and cylinders (chairs, tables, beds, sofas, cabinets, TVs,
+//! small objects, each with per-part colors) and a seeded random room generator in the spirit of
 //! 3D-FUTURE: a room with walls, floor, ceiling, a door and windows, furniture standing on the floor,
 //! large pieces against walls, nothing intersecting; pieces come from the procedural set and,
 //! when libraries are given, from real Sweet Home 3D models.
@@ -55,6 +55,23 @@ pub const KINDS: [&str; 7] = [
     "tvs",
     "objects",
 ];
+
+/// One procedural piece as a mesh: the boxes of [`piece`], except that half the small objects
+/// are cylinders (cups, vases, bins).
+pub fn piece_mesh(kind: &str, rng: &mut Rng) -> Mesh {
+    if kind == "objects" && rng.next_f32() < 0.5 {
+        let (r, h) = (rng.range(0.04, 0.15), rng.range(0.08, 0.5));
+        let c = [
+            rng.range(40.0, 230.0) as u8,
+            rng.range(40.0, 230.0) as u8,
+            rng.range(40.0, 230.0) as u8,
+        ];
+        return Mesh::cylinder(r, h, 24, labels::parse("objects").unwrap(), c);
+    }
+    Mesh::from_boxes(&BoxScene {
+        boxes: piece(kind, rng),
+    })
+}
 
 /// One procedural piece of class `kind` with random proportions and colors.
 pub fn piece(kind: &str, rng: &mut Rng) -> Vec<AaBox> {
@@ -258,9 +275,9 @@ pub fn object_mesh(
         if !KINDS.contains(&kind.as_str()) {
             anyhow::bail!("unknown procedural piece {kind:?} (one of {KINDS:?})");
         }
-        let boxes = piece(kind, &mut Rng::new(spec.seed.unwrap_or(0)));
+        let mesh = piece_mesh(kind, &mut Rng::new(spec.seed.unwrap_or(0)));
         return Ok((
-            Mesh::from_boxes(&BoxScene { boxes }),
+            mesh,
             labels::parse(kind).unwrap(),
             format!("procedural {kind}"),
             "project's own".into(),
