@@ -166,44 +166,41 @@ impl Mesh {
         m
     }
 
-    /// Load an OBJ (+ MTL and its diffuse textures) with every triangle labeled `label`.
-    pub fn load_obj(path: &Path, label: u8) -> Result<Mesh> {
-        let what = path.display().to_string();
-        let opts = tobj::LoadOptions {
-            triangulate: true,
-            single_index: true,
-            ..Default::default()
-        };
-        let (models, mats) =
-            tobj::load_obj(path, &opts).map_err(|e| anyhow::anyhow!("{what}: {e}"))?;
-        let mats = mats.unwrap_or_default();
-        let dir = path.parent().unwrap_or(Path::new("."));
+    /// A mesh from `tobj` models and materials (`Kd` colors, `map_Kd` textures through
+    /// `texture`, vertex colors when the OBJ has them), every triangle labeled `label`.
+    pub fn from_tobj(
+        models: &[tobj::Model],
+        mats: &[tobj::Material],
+        label: u8,
+        mut texture: impl FnMut(&str) -> Result<Texture>,
+    ) -> Result<Mesh> {
         let mut m = Mesh::default();
-        let mut mat_index = Vec::with_capacity(mats.len());
-        for mt in &mats {
+        for mt in mats {
             let kd = mt.diffuse.unwrap_or([0.8, 0.8, 0.8]);
             let color = kd.map(|v| (v * 255.0).round().clamp(0.0, 255.0) as u8);
-            let texture = match &mt.diffuse_texture {
-                Some(t) if !t.is_empty() => Some(
-                    load_texture(&dir.join(t))
-                        .with_context(|| format!("{what}: material {}", mt.name))?,
-                ),
+            let tex = match &mt.diffuse_texture {
+                Some(t) if !t.is_empty() => {
+                    Some(texture(t).with_context(|| format!("material {}", mt.name))?)
+                }
                 _ => None,
             };
-            mat_index.push(m.materials.len() as u32);
-            m.materials.push(Material { color, texture });
+            m.materials.push(Material {
+                color,
+                texture: tex,
+            });
         }
         let default_mat = m.materials.len() as u32;
         m.materials.push(Material {
             color: [200, 200, 200],
             texture: None,
         });
-        for model in &models {
+        for model in models {
             let mesh = &model.mesh;
             let v0 = m.positions.len() as u32;
-            let mat = mesh.material_id.map_or(default_mat, |i| {
-                mat_index.get(i).copied().unwrap_or(default_mat)
-            });
+            let mat = mesh
+                .material_id
+                .filter(|&i| i < mats.len())
+                .map_or(default_mat, |i| i as u32);
             let color = m.materials[mat as usize].color;
             let nv = mesh.positions.len() / 3;
             for i in 0..nv {
@@ -228,14 +225,30 @@ impl Mesh {
                     [0.0, 0.0]
                 });
             }
-            for t in mesh.indices.chunks(3) {
-                if t.len() == 3 {
-                    m.triangles.push([v0 + t[0], v0 + t[1], v0 + t[2]]);
-                    m.tri_material.push(mat);
-                    m.tri_label.push(label);
-                }
+            for t in mesh.indices.chunks(3).filter(|t| t.len() == 3) {
+                m.triangles.push([v0 + t[0], v0 + t[1], v0 + t[2]]);
+                m.tri_material.push(mat);
+                m.tri_label.push(label);
             }
         }
+        Ok(m)
+    }
+
+    /// Load an OBJ (+ MTL and its diffuse textures) with every triangle labeled `label`.
+    pub fn load_obj(path: &Path, label: u8) -> Result<Mesh> {
+        let what = path.display().to_string();
+        let opts = tobj::LoadOptions {
+            triangulate: true,
+            single_index: true,
+            ..Default::default()
+        };
+        let (models, mats) =
+            tobj::load_obj(path, &opts).map_err(|e| anyhow::anyhow!("{what}: {e}"))?;
+        let dir = path.parent().unwrap_or(Path::new("."));
+        let m = Self::from_tobj(&models, &mats.unwrap_or_default(), label, |t| {
+            load_texture(&dir.join(t))
+        })
+        .with_context(|| what.clone())?;
         m.validate(&what)?;
         Ok(m)
     }
@@ -479,16 +492,23 @@ fn gltf_texture(img: &gltf::image::Data) -> Result<Texture> {
 }
 
 fn load_texture(path: &Path) -> Result<Texture> {
-    let img = image::open(path)
-        .with_context(|| format!("{}: cannot read texture", path.display()))?
-        .to_rgb8();
-    let texels = img
-        .pixels()
-        .map(|p| p.0[0] as u32 | (p.0[1] as u32) << 8 | (p.0[2] as u32) << 16)
-        .collect();
-    Ok(Texture {
-        width: img.width(),
-        height: img.height(),
-        texels,
-    })
+    let img =
+        image::open(path).with_context(|| format!("{}: cannot read texture", path.display()))?;
+    Ok(Texture::from_image(&img))
+}
+
+impl Texture {
+    /// Texels of a decoded image (alpha dropped).
+    pub fn from_image(img: &image::DynamicImage) -> Texture {
+        let img = img.to_rgb8();
+        let texels = img
+            .pixels()
+            .map(|p| p.0[0] as u32 | (p.0[1] as u32) << 8 | (p.0[2] as u32) << 16)
+            .collect();
+        Texture {
+            width: img.width(),
+            height: img.height(),
+            texels,
+        }
+    }
 }

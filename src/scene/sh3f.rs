@@ -5,7 +5,7 @@
 //! arbitrary units, Y up. Entries are scaled to their catalog size (width along x, height along
 //! y, depth along z), stood on y = 0 and centred, and mapped to the 11 classes by [`CLASS_TABLE`].
 
-use super::mesh::{Material, Mesh, Texture};
+use super::mesh::{Mesh, Texture};
 use crate::labels;
 use anyhow::{anyhow, bail, Context, Result};
 use std::collections::HashMap;
@@ -243,64 +243,12 @@ pub fn load(entry: &Entry) -> Result<Mesh> {
         tobj::load_mtl_buf(&mut std::io::Cursor::new(data))
     })
     .map_err(|e| anyhow!("{what}: {e}"))?;
-    let mats = mats.unwrap_or_default();
-    let mut m = Mesh::default();
-    let mut mat_index = Vec::new();
-    for mt in &mats {
-        let kd = mt.diffuse.unwrap_or([0.8, 0.8, 0.8]);
-        let color = kd.map(|v| (v * 255.0).round().clamp(0.0, 255.0) as u8);
-        let texture = match &mt.diffuse_texture {
-            Some(t) if !t.is_empty() => {
-                let bytes = read_entry(&mut z, &format!("{dir}{t}"), lib)?;
-                let img = image::load_from_memory(&bytes)
-                    .with_context(|| format!("{what}: texture {t}"))?
-                    .to_rgb8();
-                Some(Texture {
-                    width: img.width(),
-                    height: img.height(),
-                    texels: img
-                        .pixels()
-                        .map(|p| p.0[0] as u32 | (p.0[1] as u32) << 8 | (p.0[2] as u32) << 16)
-                        .collect(),
-                })
-            }
-            _ => None,
-        };
-        mat_index.push(m.materials.len() as u32);
-        m.materials.push(Material { color, texture });
-    }
-    let default_mat = m.materials.len() as u32;
-    m.materials.push(Material {
-        color: [200, 200, 200],
-        texture: None,
-    });
-    for model in &models {
-        let mesh = &model.mesh;
-        let v0 = m.positions.len() as u32;
-        let mat = mesh
-            .material_id
-            .and_then(|i| mat_index.get(i).copied())
-            .unwrap_or(default_mat);
-        let nv = mesh.positions.len() / 3;
-        for i in 0..nv {
-            m.positions.push([
-                mesh.positions[3 * i],
-                mesh.positions[3 * i + 1],
-                mesh.positions[3 * i + 2],
-            ]);
-            m.colors.push(m.materials[mat as usize].color);
-            m.uvs.push(if mesh.texcoords.len() >= 2 * nv {
-                [mesh.texcoords[2 * i], mesh.texcoords[2 * i + 1]]
-            } else {
-                [0.0, 0.0]
-            });
-        }
-        for t in mesh.indices.chunks(3).filter(|t| t.len() == 3) {
-            m.triangles.push([v0 + t[0], v0 + t[1], v0 + t[2]]);
-            m.tri_material.push(mat);
-            m.tri_label.push(entry.label);
-        }
-    }
+    let mut m = Mesh::from_tobj(&models, &mats.unwrap_or_default(), entry.label, |t| {
+        let bytes = read_entry(&mut z, &format!("{dir}{t}"), lib)?;
+        let img = image::load_from_memory(&bytes).with_context(|| format!("texture {t}"))?;
+        Ok(Texture::from_image(&img))
+    })
+    .with_context(|| what.clone())?;
     m.validate(&what)?;
     // Scale to the catalog size and stand on the floor.
     let (mut lo, mut hi) = ([f32::MAX; 3], [f32::MIN; 3]);
