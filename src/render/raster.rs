@@ -268,30 +268,7 @@ pub fn render_cpu(mesh: &Mesh, cam: &Camera, far: f32) -> Result<ViewMaps> {
             match best {
                 None => (0.0, [0; 3], 0),
                 Some((z, t, b1, b2)) => {
-                    let tri = mesh.triangles[t];
-                    let wts = [1.0 - b1 - b2, b1, b2];
-                    let mat = &mesh.materials[mesh.tri_material[t] as usize];
-                    let rgb = match &mat.texture {
-                        Some(tex) => {
-                            let uv = (0..3).fold([0.0f32; 2], |acc, k| {
-                                let q = mesh.uvs[tri[k] as usize];
-                                [acc[0] + q[0] * wts[k], acc[1] + q[1] * wts[k]]
-                            });
-                            let x = ((uv[0].fract().rem_euclid(1.0) * tex.width as f32) as u32)
-                                .min(tex.width - 1);
-                            let y = (((1.0 - uv[1].rem_euclid(1.0)) * tex.height as f32) as u32)
-                                .min(tex.height - 1);
-                            let c = tex.texels[(y * tex.width + x) as usize];
-                            [c as u8, (c >> 8) as u8, (c >> 16) as u8]
-                        }
-                        None => [0, 1, 2].map(|ch| {
-                            (0..3)
-                                .map(|k| mesh.colors[tri[k] as usize][ch] as f32 * wts[k])
-                                .sum::<f32>()
-                                .round()
-                                .clamp(0.0, 255.0) as u8
-                        }),
-                    };
+                    let rgb = mesh.shade(t, [1.0 - b1 - b2, b1, b2]);
                     (z, rgb, mesh.tri_label[t])
                 }
             }

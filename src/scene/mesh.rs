@@ -255,6 +255,32 @@ impl Mesh {
 }
 
 impl Mesh {
+    /// The color of triangle `t` at barycentric weights `w`: its material's texture (nearest
+    /// texel, repeat, OBJ's upward v) or the interpolated vertex colors, like `shaders/raster.wgsl`.
+    pub fn shade(&self, t: usize, w: [f32; 3]) -> [u8; 3] {
+        let tri = self.triangles[t];
+        match &self.materials[self.tri_material[t] as usize].texture {
+            Some(tex) => {
+                let uv = (0..3).fold([0.0f32; 2], |s, k| {
+                    let q = self.uvs[tri[k] as usize];
+                    [s[0] + q[0] * w[k], s[1] + q[1] * w[k]]
+                });
+                let x = ((uv[0].rem_euclid(1.0) * tex.width as f32) as u32).min(tex.width - 1);
+                let y = (((1.0 - uv[1].rem_euclid(1.0)) * tex.height as f32) as u32)
+                    .min(tex.height - 1);
+                let c = tex.texels[(y * tex.width + x) as usize];
+                [c as u8, (c >> 8) as u8, (c >> 16) as u8]
+            }
+            None => [0, 1, 2].map(|ch| {
+                (0..3)
+                    .map(|k| self.colors[tri[k] as usize][ch] as f32 * w[k])
+                    .sum::<f32>()
+                    .round()
+                    .clamp(0.0, 255.0) as u8
+            }),
+        }
+    }
+
     /// `n` points uniformly by area over the triangles (seeded), with the color rendering would
     /// give (texture or interpolated vertex colors) and the triangle's label.
     pub fn sample_surface(&self, n: usize, seed: u64) -> crate::cloud::PointCloud {
@@ -289,26 +315,7 @@ impl Mesh {
             let tri = self.triangles[t];
             let w = [1.0 - a - b, a, b];
             let pos = p(tri[0]) * w[0] + p(tri[1]) * w[1] + p(tri[2]) * w[2];
-            let mat = &self.materials[self.tri_material[t] as usize];
-            let color = match &mat.texture {
-                Some(tex) => {
-                    let uv = (0..3).fold([0.0f32; 2], |s, k| {
-                        let q = self.uvs[tri[k] as usize];
-                        [s[0] + q[0] * w[k], s[1] + q[1] * w[k]]
-                    });
-                    let x = ((uv[0].rem_euclid(1.0) * tex.width as f32) as u32).min(tex.width - 1);
-                    let y = (((1.0 - uv[1].rem_euclid(1.0)) * tex.height as f32) as u32)
-                        .min(tex.height - 1);
-                    let c = tex.texels[(y * tex.width + x) as usize];
-                    [c as u8, (c >> 8) as u8, (c >> 16) as u8]
-                }
-                None => [0, 1, 2].map(|ch| {
-                    (0..3)
-                        .map(|k| self.colors[tri[k] as usize][ch] as f32 * w[k])
-                        .sum::<f32>()
-                        .round() as u8
-                }),
-            };
+            let color = self.shade(t, w);
             out.push(pos.to_array(), color, self.tri_label[t]);
         }
         out
