@@ -133,6 +133,30 @@ impl PointCloud {
     }
 }
 
+impl PointCloud {
+    /// The points inside `cam`'s view frustum with camera depth in `[near, far]` (the seed cuts
+    /// ground truth at 0.1 m and 6 m).
+    pub fn frustum_cut(&self, cam: &crate::camera::Camera, near: f32, far: f32) -> PointCloud {
+        let m = cam.camera_from_world();
+        let mut out = PointCloud::with_capacity(self.len());
+        out.has_labels = self.has_labels;
+        for i in 0..self.len() {
+            let q = m.transform_point3(Vec3::from(self.positions[i]));
+            let (u, v) = (cam.fx * q.x / q.z + cam.cx, cam.fy * q.y / q.z + cam.cy);
+            if q.z >= near
+                && q.z <= far
+                && u >= 0.0
+                && v >= 0.0
+                && u < cam.width as f32
+                && v < cam.height as f32
+            {
+                out.push(self.positions[i], self.colors[i], self.labels[i]);
+            }
+        }
+        out
+    }
+}
+
 /// Pack color and label into one word: r | g << 8 | b << 16 | label << 24.
 pub fn pack_attr(c: [u8; 3], label: u8) -> u32 {
     c[0] as u32 | (c[1] as u32) << 8 | (c[2] as u32) << 16 | (label as u32) << 24

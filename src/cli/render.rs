@@ -89,25 +89,9 @@ pub fn run(a: RenderArgs) -> Result<()> {
     };
     let ctx = GpuContext::shared()?;
     let maps = GpuMesh::upload(ctx, &mesh)?.render(ctx, &cam, a.far)?;
-    let samples = a.points.map(|n| {
-        let all = mesh.sample_surface(n, 1);
-        let m = cam.camera_from_world();
-        let mut cut = cssc::cloud::PointCloud::with_capacity(n);
-        for i in 0..all.len() {
-            let q = m.transform_point3(glam::Vec3::from(all.positions[i]));
-            let (u, v) = (cam.fx * q.x / q.z + cam.cx, cam.fy * q.y / q.z + cam.cy);
-            if q.z >= 0.1
-                && q.z <= 6.0
-                && u >= 0.0
-                && v >= 0.0
-                && u < cam.width as f32
-                && v < cam.height as f32
-            {
-                cut.push(all.positions[i], all.colors[i], all.labels[i]);
-            }
-        }
-        cut
-    });
+    let samples = a
+        .points
+        .map(|n| mesh.sample_surface(n, 1).frustum_cut(&cam, 0.1, 6.0));
     super::images::write_maps(&a.out, &maps, false)?;
     if let Some(pts) = &samples {
         ply::write(&a.out.join("points.ply"), pts)?;

@@ -305,18 +305,5 @@ pub fn ground_truth(
     n: usize,
     seed: u64,
 ) -> crate::cloud::PointCloud {
-    let all = scene.sample_surface(n, seed);
-    let m = cam.camera_from_world();
-    let mut out = crate::cloud::PointCloud::with_capacity(n);
-    for i in 0..all.len() {
-        let q = m.transform_point3(Vec3::from(all.positions[i]));
-        if q.z < 0.1 || q.z > 6.0 {
-            continue;
-        }
-        let (u, v) = (cam.fx * q.x / q.z + cam.cx, cam.fy * q.y / q.z + cam.cy);
-        if u >= 0.0 && v >= 0.0 && u < cam.width as f32 && v < cam.height as f32 {
-            out.push(all.positions[i], all.colors[i], all.labels[i]);
-        }
-    }
-    out
+    scene.sample_surface(n, seed).frustum_cut(cam, 0.1, 6.0)
 }

@@ -169,23 +169,7 @@ fn build_scene(
 /// Poisson-disk surface samples of `mesh` (about `n` over the whole mesh) inside `cam`'s
 /// frustum between 0.1 and 6 m.
 pub fn frustum_samples(mesh: &Mesh, cam: &Camera, n: usize, seed: u64) -> PointCloud {
-    let (all, _) = mesh.sample_poisson(n, seed);
-    let m = cam.camera_from_world();
-    let mut out = PointCloud::with_capacity(n);
-    for i in 0..all.len() {
-        let q = m.transform_point3(Vec3::from(all.positions[i]));
-        let (u, v) = (cam.fx * q.x / q.z + cam.cx, cam.fy * q.y / q.z + cam.cy);
-        if q.z >= 0.1
-            && q.z <= 6.0
-            && u >= 0.0
-            && v >= 0.0
-            && u < cam.width as f32
-            && v < cam.height as f32
-        {
-            out.push(all.positions[i], all.colors[i], all.labels[i]);
-        }
-    }
-    out
+    mesh.sample_poisson(n, seed).0.frustum_cut(cam, 0.1, 6.0)
 }
 
 /// Build (or resume) a dataset in `out`; `progress(k, n, name, built)` after each scene.
