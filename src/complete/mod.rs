@@ -17,7 +17,7 @@ pub mod reward;
 pub mod stages;
 
 use crate::camera::{action_intrinsics, Camera, SceneFrame, NUM_ACTIONS};
-use crate::cloud::{unpack_attr, PointCloud};
+use crate::cloud::PointCloud;
 use crate::formats::png::{DepthImage, RgbImage};
 use crate::gpu::GpuContext;
 use crate::render::backproject::{backproject, backproject_buffers, RgbdInput};
@@ -143,14 +143,7 @@ fn read_splat(
     enc.copy_buffer_to_buffer(attr, offset * 4, &a, 0, n as u64 * 4);
     ctx.queue.submit([enc.finish()]);
     let (dv, av): (Vec<f32>, Vec<u32>) = (ctx.read(&d, n)?, ctx.read(&a, n)?);
-    let mut m = ViewMaps::empty(cam.width, cam.height);
-    for i in 0..n {
-        m.depth[i] = dv[i];
-        let (c, l) = unpack_attr(av[i]);
-        m.rgb[i] = c;
-        m.label[i] = l;
-    }
-    Ok(m)
+    Ok(ViewMaps::from_packed(cam.width, cam.height, dv, &av))
 }
 
 /// Append `count` packed points of `new` to the resident cloud (GPU copies only).

@@ -32,6 +32,18 @@ impl ViewMaps {
         }
     }
 
+    /// Maps from a GPU depth buffer and packed color+label words ([`crate::cloud::pack_attr`]).
+    pub fn from_packed(width: u32, height: u32, depth: Vec<f32>, attr: &[u32]) -> Self {
+        let (rgb, label) = attr.iter().map(|&a| crate::cloud::unpack_attr(a)).unzip();
+        Self {
+            width,
+            height,
+            depth,
+            rgb,
+            label,
+        }
+    }
+
     pub fn is_hole(&self, i: usize) -> bool {
         self.depth[i] == 0.0
     }

@@ -6,7 +6,6 @@
 
 use super::ViewMaps;
 use crate::camera::Camera;
-use crate::cloud::unpack_attr;
 use crate::gpu::{buffers::dispatch, GpuContext};
 use crate::scene::mesh::Mesh;
 use anyhow::{bail, Result};
@@ -201,14 +200,7 @@ impl GpuMesh {
         ctx.queue.submit([enc.finish()]);
         let d: Vec<f32> = ctx.read(&depth, n as usize)?;
         let a: Vec<u32> = ctx.read(&attr, n as usize)?;
-        let mut out = ViewMaps::empty(cam.width, cam.height);
-        for i in 0..n as usize {
-            out.depth[i] = d[i];
-            let (c, l) = unpack_attr(a[i]);
-            out.rgb[i] = c;
-            out.label[i] = l;
-        }
-        Ok(out)
+        Ok(ViewMaps::from_packed(cam.width, cam.height, d, &a))
     }
 }
 
