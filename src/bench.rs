@@ -49,7 +49,7 @@ pub fn rel_l2(a: impl Iterator<Item = f64>, b: impl Iterator<Item = f64>) -> f64
     }
 }
 
-fn median_ms<T>(runs: usize, mut f: impl FnMut() -> Result<T>) -> Result<f64> {
+pub fn median_ms<T>(runs: usize, mut f: impl FnMut() -> Result<T>) -> Result<f64> {
     f()?; // warm-up (pipeline compilation)
     let mut t = Vec::with_capacity(runs);
     for _ in 0..runs {
@@ -298,5 +298,6 @@ pub fn run(
             &mut rows,
         );
     }
+    crate::nn::bench::conv_rows(ctx, filter, runs, &mut |r| push(r, &mut rows))?;
     Ok(rows)
 }

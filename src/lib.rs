@@ -25,6 +25,7 @@ pub mod eval;
 pub mod formats;
 pub mod gpu;
 pub mod labels;
+pub mod nn;
 pub mod render;
 pub mod scene;
 pub mod volume;

@@ -25,7 +25,12 @@ pub const SHADERS: &[(&str, &str)] = &[
         include_str!("../../shaders/complete_volume.wgsl"),
     ),
     ("raster", include_str!("../../shaders/raster.wgsl")),
+    ("conv", include_str!("../../shaders/conv.wgsl")),
 ];
+
+/// Families compiled without wgpu's injected bounds checks and loop bounding: the NN kernels,
+/// whose inner loops are a few loads and multiply-adds each, so the checks cost a large share.
+const UNCHECKED: &[&str] = &["conv"];
 
 /// Source of a kernel family by name.
 pub fn source(name: &str) -> &'static str {
@@ -57,13 +62,23 @@ impl GpuContext {
             modules
                 .entry(shader)
                 .or_insert_with(|| {
-                    Arc::new(
-                        self.device
-                            .create_shader_module(wgpu::ShaderModuleDescriptor {
-                                label: Some(shader),
-                                source: wgpu::ShaderSource::Wgsl(source(shader).into()),
-                            }),
-                    )
+                    let desc = wgpu::ShaderModuleDescriptor {
+                        label: Some(shader),
+                        source: wgpu::ShaderSource::Wgsl(source(shader).into()),
+                    };
+                    Arc::new(if UNCHECKED.contains(&shader) {
+                        // SAFETY: these kernels clamp every index they compute to the tensor
+                        // they address (tests compare them with the CPU references on edge
+                        // shapes) and every loop has a bound from the uniform block.
+                        unsafe {
+                            self.device.create_shader_module_trusted(
+                                desc,
+                                wgpu::ShaderRuntimeChecks::unchecked(),
+                            )
+                        }
+                    } else {
+                        self.device.create_shader_module(desc)
+                    })
                 })
                 .clone()
         };

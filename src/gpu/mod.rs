@@ -10,6 +10,7 @@
 
 pub mod buffers;
 pub mod kernels;
+pub mod pool;
 
 use anyhow::{anyhow, bail, Result};
 use std::sync::OnceLock;
@@ -29,6 +30,8 @@ pub struct GpuContext {
     pub features: wgpu::Features,
     pub limits: wgpu::Limits,
     pub(crate) kernels: kernels::KernelCache,
+    /// Reused storage buffers for tensors (see [`pool`]).
+    pub pool: std::sync::Arc<pool::BufferPool>,
 }
 
 static SHARED: OnceLock<std::result::Result<GpuContext, String>> = OnceLock::new();
@@ -111,6 +114,7 @@ impl GpuContext {
             features,
             limits,
             kernels: kernels::KernelCache::default(),
+            pool: Default::default(),
         })
     }
 

@@ -1,0 +1,390 @@
+// Convolution 3-D (2-D is D = 1) as implicit GEMM (host side: src/nn/conv.rs, f64 reference:
+// src/nn/conv_cpu.rs). Tensors are NCDHW, weights (OC, IC, KD, KH, KW), groups = 1.
+//
+// Register blocking for SIMD-lane hardware (llvmpipe runs 8 invocations side by side): each
+// invocation owns PB output positions x OCB output channels. The position side is per lane
+// (adjacent invocations read adjacent addresses). The operand shared by all lanes (weights, or
+// dy for backward_weight) is first packed by `pack` into 64 KiB segments of rows of OCB values,
+// and one segment is bound as a uniform buffer: every lane reads the same address, which
+// llvmpipe turns into one broadcast load instead of a per-lane gather (storage loads are
+// gathered; measured 4x on the forward pass). No workgroup memory and no barriers.
+//
+//   forward          y[n,o,p]  = b[o] + sum_{c,t} w[o,c,t] x[n,c,p*s + t*d - pad]
+//   backward_data    dx[n,c,q] = sum_{o,t} w[o,c,t] dy[n,o,(q + pad - t*d)/s]  (where divisible);
+//                    positions are walked per stride phase so a tap is valid for all lanes or none.
+//   backward_weight  partial sums over chunks of output rows of dy[n,o,p] x[n,c,p*s+t*d-pad]
+//                    (lane = (c,t), plus one lane with x = 1 for the bias); reduce_chunks adds
+//                    the chunks into dw / db (accumulating onto what is there).
+
+const OCB: u32 = 16u; // channel block
+const OCV: u32 = OCB / 4u; // vec4s per channel block
+const PB: u32 = 4u; // positions per invocation
+const WB: u32 = 4u; // backward_weight: (channel, tap) lanes per invocation
+
+struct Params {
+    n: u32,
+    ic: u32,
+    oc: u32,
+    taps: u32,
+    id: u32,
+    ih: u32,
+    iw: u32,
+    has_bias: u32,
+    od: u32,
+    oh: u32,
+    ow: u32,
+    rows_per_chunk: u32,
+    kd: u32,
+    kh: u32,
+    kw: u32,
+    chunks: u32,
+    sd: u32,
+    sh: u32,
+    sw: u32,
+    accumulate: u32,
+    pd: u32,
+    ph: u32,
+    pw: u32,
+    phase: u32, // backward_data: the stride phase of this dispatch (rz, ry, rx) packed
+    dd: u32,
+    dh: u32,
+    dw: u32,
+    half: u32, // positions per PB slot
+    j0: u32,   // first channel of this dispatch's block
+    r_lo: u32, // summed channels [r_lo, r_hi) of this part (forward, backward_data)
+    r_hi: u32,
+    add: u32,  // add onto dst instead of overwriting
+}
+
+// pack: dst[seg][r][j] = src[blk*OCB*sj + j*sj + (L / r0)*s1 + (L % r0)*s0], L = part*rp + r,
+// seg = blk*parts + part; zero where r >= rp, L >= rows or blk*OCB + j >= jn.
+struct Pack {
+    rows: u32,
+    rp: u32,
+    r0: u32,
+    s1: u32,
+    s0: u32,
+    sj: u32,
+    jn: u32,
+    parts: u32,
+}
+
+const SEG_ROWS: u32 = 16384u / OCB; // 64 KiB of OCB floats
+
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> src: array<f32>;    // x (forward, weight) or dy (data)
+@group(0) @binding(2) var<uniform> blk: array<vec4<f32>, 4096>; // packed w, or dy (weight)
+@group(0) @binding(3) var<storage, read> bias: array<f32>;
+@group(0) @binding(4) var<storage, read_write> dst: array<f32>;
+@group(0) @binding(0) var<uniform> pk: Pack; // pack only
+
+fn block_load(row: u32) -> array<vec4<f32>, OCV> {
+    var r: array<vec4<f32>, OCV>;
+    for (var q = 0u; q < OCV; q++) {
+        r[q] = blk[OCV * row + q];
+    }
+    return r;
+}
+
+@compute @workgroup_size(64)
+fn pack(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x + gid.y * 65535u * 64u;
+    let j = i % OCB;
+    let r = (i / OCB) % SEG_ROWS;
+    let seg = i / (OCB * SEG_ROWS);
+    let part = seg % pk.parts;
+    let b = seg / pk.parts;
+    let l = part * pk.rp + r;
+    let ch = b * OCB + j;
+    var v = 0.0;
+    if r < pk.rp && l < pk.rows && ch < pk.jn {
+        v = src[ch * pk.sj + (l / pk.r0) * pk.s1 + (l % pk.r0) * pk.s0];
+    }
+    dst[i] = v;
+}
+
+@compute @workgroup_size(64)
+fn forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
+    let plane_o = p.od * p.oh * p.ow;
+    let plane_i = p.id * p.ih * p.iw;
+    let oc0 = p.j0;
+    let n = wg.z;
+    var acc: array<array<vec4<f32>, OCV>, PB>;
+    var pos: array<u32, PB>;
+    var iz0: array<i32, PB>;
+    var iy0: array<i32, PB>;
+    var ix0: array<i32, PB>;
+    for (var k = 0u; k < PB; k++) {
+        let o = gid.x + k * p.half;
+        pos[k] = o;
+        let ox = o % p.ow;
+        let oy = (o / p.ow) % p.oh;
+        let oz = o / (p.ow * p.oh);
+        iz0[k] = i32(oz * p.sd) - i32(p.pd);
+        iy0[k] = i32(oy * p.sh) - i32(p.ph);
+        ix0[k] = i32(ox * p.sw) - i32(p.pw);
+    }
+    let xbase = n * p.ic * plane_i;
+    for (var kz = 0u; kz < p.kd; kz++) {
+        for (var ky = 0u; ky < p.kh; ky++) {
+            for (var kx = 0u; kx < p.kw; kx++) {
+                let t = (kz * p.kh + ky) * p.kw + kx;
+                var idx: array<u32, PB>;
+                var okf: array<f32, PB>;
+                for (var k = 0u; k < PB; k++) {
+                    let iz = iz0[k] + i32(kz * p.dd);
+                    let iy = iy0[k] + i32(ky * p.dh);
+                    let ix = ix0[k] + i32(kx * p.dw);
+                    let ok = pos[k] < plane_o && iz >= 0 && iz < i32(p.id) && iy >= 0
+                        && iy < i32(p.ih) && ix >= 0 && ix < i32(p.iw);
+                    idx[k] = xbase + select(0u, (u32(iz) * p.ih + u32(iy)) * p.iw + u32(ix), ok);
+                    okf[k] = select(0.0, 1.0, ok);
+                }
+                for (var k = 0u; k < PB; k++) {
+                    idx[k] += p.r_lo * plane_i;
+                }
+                var row = t;
+                for (var c = p.r_lo; c < p.r_hi; c++) {
+                    let wb = block_load(row);
+                    for (var k = 0u; k < PB; k++) {
+                        let xv = src[idx[k]] * okf[k];
+                        for (var q = 0u; q < OCV; q++) {
+                            acc[k][q] += xv * wb[q];
+                        }
+                        idx[k] += plane_i;
+                    }
+                    row += p.taps;
+                }
+            }
+        }
+    }
+    for (var k = 0u; k < PB; k++) {
+        if pos[k] >= plane_o {
+            continue;
+        }
+        for (var j = 0u; j < OCB; j++) {
+            let o = oc0 + j;
+            if o < p.oc {
+                let at = (n * p.oc + o) * plane_o + pos[k];
+                var v = acc[k][j / 4u][j % 4u];
+                if p.has_bias != 0u {
+                    v += bias[o];
+                }
+                if p.add != 0u {
+                    v += dst[at];
+                }
+                dst[at] = v;
+            }
+        }
+    }
+}
+
+// blk holds w packed per block of input channels c (rows o*T + t): sum over o and t.
+@compute @workgroup_size(64)
+fn backward_data(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
+    let plane_o = p.od * p.oh * p.ow;
+    let plane_i = p.id * p.ih * p.iw;
+    let c0 = p.j0;
+    let n = wg.z;
+    let rz = p.phase >> 16u;
+    let ry = (p.phase >> 8u) & 255u;
+    let rx = p.phase & 255u;
+    // positions of this phase: q = r + s*m, m in (mz, my, mx)
+    let mz = (p.id - rz + p.sd - 1u) / p.sd;
+    let my = (p.ih - ry + p.sh - 1u) / p.sh;
+    let mx = (p.iw - rx + p.sw - 1u) / p.sw;
+    let count = mz * my * mx;
+    var acc: array<array<vec4<f32>, OCV>, PB>;
+    var qpos: array<u32, PB>;
+    var live: array<bool, PB>;
+    var qz: array<i32, PB>;
+    var qy: array<i32, PB>;
+    var qx: array<i32, PB>;
+    for (var k = 0u; k < PB; k++) {
+        let m = gid.x + k * p.half;
+        live[k] = m < count;
+        let z = rz + p.sd * (m / (mx * my));
+        let y = ry + p.sh * ((m / mx) % my);
+        let x = rx + p.sw * (m % mx);
+        qz[k] = i32(z);
+        qy[k] = i32(y);
+        qx[k] = i32(x);
+        qpos[k] = (z * p.ih + y) * p.iw + x;
+    }
+    let ybase = n * p.oc * plane_o + p.r_lo * plane_o;
+    for (var kz = 0u; kz < p.kd; kz++) {
+        let nz = i32(rz + p.pd) - i32(kz * p.dd);
+        if nz % i32(p.sd) != 0 {
+            continue;
+        }
+        for (var ky = 0u; ky < p.kh; ky++) {
+            let ny = i32(ry + p.ph) - i32(ky * p.dh);
+            if ny % i32(p.sh) != 0 {
+                continue;
+            }
+            for (var kx = 0u; kx < p.kw; kx++) {
+                let nx = i32(rx + p.pw) - i32(kx * p.dw);
+                if nx % i32(p.sw) != 0 {
+                    continue;
+                }
+                let t = (kz * p.kh + ky) * p.kw + kx;
+                var idx: array<u32, PB>;
+                var okf: array<f32, PB>;
+                for (var k = 0u; k < PB; k++) {
+                    // o = (q + pad - t*d) / s, exact for this phase
+                    let oz = (qz[k] + i32(p.pd) - i32(kz * p.dd)) / i32(p.sd);
+                    let oy = (qy[k] + i32(p.ph) - i32(ky * p.dh)) / i32(p.sh);
+                    let ox = (qx[k] + i32(p.pw) - i32(kx * p.dw)) / i32(p.sw);
+                    let ok = live[k] && qz[k] + i32(p.pd) >= i32(kz * p.dd) && oz < i32(p.od)
+                        && qy[k] + i32(p.ph) >= i32(ky * p.dh) && oy < i32(p.oh)
+                        && qx[k] + i32(p.pw) >= i32(kx * p.dw) && ox < i32(p.ow);
+                    idx[k] = ybase + select(0u, (u32(oz) * p.oh + u32(oy)) * p.ow + u32(ox), ok);
+                    okf[k] = select(0.0, 1.0, ok);
+                }
+                var row = t;
+                for (var o = p.r_lo; o < p.r_hi; o++) {
+                    let wb = block_load(row);
+                    for (var k = 0u; k < PB; k++) {
+                        let gv = src[idx[k]] * okf[k];
+                        for (var q = 0u; q < OCV; q++) {
+                            acc[k][q] += gv * wb[q];
+                        }
+                        idx[k] += plane_o;
+                    }
+                    row += p.taps;
+                }
+            }
+        }
+    }
+    for (var k = 0u; k < PB; k++) {
+        if !live[k] {
+            continue;
+        }
+        for (var j = 0u; j < OCB; j++) {
+            let c = c0 + j;
+            if c < p.ic {
+                let at = (n * p.ic + c) * plane_i + qpos[k];
+                var v = acc[k][j / 4u][j % 4u];
+                if p.add != 0u {
+                    v += dst[at];
+                }
+                dst[at] = v;
+            }
+        }
+    }
+}
+
+// src = x, blk = dy of one chunk of output rows for one block of OCB channels (rows = positions).
+// Lane j = c*T + t (j = IC*T is the bias lane); dst = partials
+// (chunks, OC, IC*T + 1).
+@compute @workgroup_size(64)
+fn backward_weight(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let plane_o = p.od * p.oh * p.ow;
+    let plane_i = p.id * p.ih * p.iw;
+    let ict = p.ic * p.taps;
+    let lanes = ict + 1u;
+    var jl: array<u32, WB>;
+    var live: array<bool, WB>;
+    var bias_lane: array<f32, WB>;
+    var xoff: array<u32, WB>;
+    var kz: array<u32, WB>;
+    var ky: array<u32, WB>;
+    var kx: array<u32, WB>;
+    for (var k = 0u; k < WB; k++) {
+        let j = gid.x + k * p.half;
+        jl[k] = j;
+        live[k] = j < ict;
+        bias_lane[k] = select(0.0, 1.0, j == ict);
+        let jj = min(j, ict - 1u);
+        let t = jj % p.taps;
+        xoff[k] = (jj / p.taps) * plane_i;
+        kx[k] = t % p.kw;
+        ky[k] = (t / p.kw) % p.kh;
+        kz[k] = t / (p.kw * p.kh);
+    }
+    let chunk = p.r_lo;
+    var acc: array<array<vec4<f32>, OCV>, WB>;
+    let rows = p.n * p.od * p.oh;
+    let r0 = chunk * p.rows_per_chunk;
+    let r1 = min(rows, r0 + p.rows_per_chunk);
+    for (var r = r0; r < r1; r++) {
+        let oy = r % p.oh;
+        let oz = (r / p.oh) % p.od;
+        let n = r / (p.oh * p.od);
+        var xrow: array<u32, WB>;
+        var row_ok: array<bool, WB>;
+        var ix0: array<i32, WB>;
+        for (var k = 0u; k < WB; k++) {
+            let iz = i32(oz * p.sd + kz[k] * p.dd) - i32(p.pd);
+            let iy = i32(oy * p.sh + ky[k] * p.dh) - i32(p.ph);
+            row_ok[k] = live[k] && iz >= 0 && iz < i32(p.id) && iy >= 0 && iy < i32(p.ih);
+            xrow[k] = n * p.ic * plane_i + xoff[k]
+                + select(0u, (u32(iz) * p.ih + u32(iy)) * p.iw, row_ok[k]);
+            ix0[k] = i32(kx[k] * p.dw) - i32(p.pw);
+        }
+        var gi = (r - r0) * p.ow;
+        for (var ox = 0u; ox < p.ow; ox++) {
+            let gb = block_load(gi);
+            for (var k = 0u; k < WB; k++) {
+                let ix = ix0[k] + i32(ox * p.sw);
+                let ok = row_ok[k] && ix >= 0 && ix < i32(p.iw);
+                let xv = src[xrow[k] + select(0u, u32(ix), ok)] * select(0.0, 1.0, ok) + bias_lane[k];
+                for (var q = 0u; q < OCV; q++) {
+                    acc[k][q] += xv * gb[q];
+                }
+            }
+            gi += 1u;
+        }
+    }
+    for (var k = 0u; k < WB; k++) {
+        if jl[k] >= lanes {
+            continue;
+        }
+        for (var q = 0u; q < OCB; q++) {
+            let o = p.j0 + q;
+            if o < p.oc {
+                dst[(chunk * p.oc + o) * lanes + jl[k]] = acc[k][q / 4u][q % 4u];
+            }
+        }
+    }
+}
+
+// src = partials (chunks, OC, IC*T + 1), dst = dw (OC, IC*T), summed over chunks.
+@compute @workgroup_size(64)
+fn reduce_weight(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let ict = p.ic * p.taps;
+    let lanes = ict + 1u;
+    let i = gid.x + gid.y * 65535u * 64u;
+    if i >= p.oc * ict {
+        return;
+    }
+    let o = i / ict;
+    let j = i % ict;
+    var s = 0.0;
+    for (var k = 0u; k < p.chunks; k++) {
+        s += src[(k * p.oc + o) * lanes + j];
+    }
+    if p.accumulate != 0u {
+        s += dst[i];
+    }
+    dst[i] = s;
+}
+
+// src = partials, dst = db (OC): the bias lane summed over chunks.
+@compute @workgroup_size(64)
+fn reduce_bias(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let ict = p.ic * p.taps;
+    let lanes = ict + 1u;
+    let o = gid.x;
+    if o >= p.oc {
+        return;
+    }
+    var s = 0.0;
+    for (var k = 0u; k < p.chunks; k++) {
+        s += src[(k * p.oc + o) * lanes + ict];
+    }
+    if p.accumulate != 0u {
+        s += dst[o];
+    }
+    dst[o] = s;
+}

@@ -1,0 +1,452 @@
+//! Convolution 2-D / 3-D (groups = 1): forward, backward-data and backward-weight as
+//! register-blocked implicit GEMM in `shaders/conv.wgsl`; [`conv_cpu`](super::conv_cpu) is the
+//! float64 reference.
+//!
+//! How it works: a 2-D convolution is the 3-D one with D = 1, so one kernel family serves both.
+//! Each invocation computes `PB` output positions x `OCB` channels, reading the weights of its
+//! channel block at addresses that are the same across SIMD lanes. Backward-data walks input
+//! positions one stride phase at a time so that every lane agrees on which taps contribute.
+//! Backward-weight sums over chunks of output rows into partials (one extra lane sums the bias
+//! gradient), then `reduce_weight` / `reduce_bias` add the chunks onto `dw` / `db`.
+
+use super::launch::{groups_1d, Batch, Binding};
+use super::tensor::Tensor;
+use crate::gpu::GpuContext;
+use anyhow::{bail, Result};
+
+/// Output channels per invocation (`OCB` in the shader) and positions per invocation (`PB`).
+const OCB: usize = 16;
+const PB: usize = 4;
+const WB: usize = 4;
+/// Rows of `OCB` floats in one packed uniform segment (64 KiB, the smallest uniform binding
+/// limit WebGPU allows, aligned for any offset rule).
+const SEG_ROWS: usize = 16384 / OCB;
+const SEG_BYTES: u64 = (SEG_ROWS * OCB * 4) as u64;
+
+/// Shape of a convolution layer. 2-D layers have `kernel[0] = stride[0] = dilation[0] = 1`,
+/// `pad[0] = 0` and take NCHW tensors; 3-D layers take NCDHW.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ConvSpec {
+    pub in_ch: usize,
+    pub out_ch: usize,
+    pub kernel: [usize; 3],
+    pub stride: [usize; 3],
+    pub pad: [usize; 3],
+    pub dilation: [usize; 3],
+    pub dims: usize,
+}
+
+impl ConvSpec {
+    /// A 2-D convolution with a square kernel.
+    pub fn conv2d(in_ch: usize, out_ch: usize, k: usize, stride: usize, pad: usize, dilation: usize) -> Self {
+        ConvSpec {
+            in_ch,
+            out_ch,
+            kernel: [1, k, k],
+            stride: [1, stride, stride],
+            pad: [0, pad, pad],
+            dilation: [1, dilation, dilation],
+            dims: 2,
+        }
+    }
+
+    /// A 3-D convolution with a cubic kernel.
+    pub fn conv3d(in_ch: usize, out_ch: usize, k: usize, stride: usize, pad: usize, dilation: usize) -> Self {
+        ConvSpec {
+            in_ch,
+            out_ch,
+            kernel: [k; 3],
+            stride: [stride; 3],
+            pad: [pad; 3],
+            dilation: [dilation; 3],
+            dims: 3,
+        }
+    }
+
+    pub fn taps(&self) -> usize {
+        self.kernel.iter().product()
+    }
+
+    /// Weight shape: (OC, IC, KH, KW) or (OC, IC, KD, KH, KW).
+    pub fn weight_shape(&self) -> Vec<usize> {
+        let mut s = vec![self.out_ch, self.in_ch];
+        s.extend_from_slice(&self.kernel[3 - self.dims..]);
+        s
+    }
+
+    /// Output spatial extent (D, H, W) for an input extent, or an error where the kernel does
+    /// not fit.
+    pub fn out_dims(&self, input: [usize; 3]) -> Result<[usize; 3]> {
+        let mut o = [0; 3];
+        for a in 0..3 {
+            let span = self.dilation[a] * (self.kernel[a] - 1) + 1;
+            let padded = input[a] + 2 * self.pad[a];
+            if self.kernel[a] == 0 || self.stride[a] == 0 || self.dilation[a] == 0 || padded < span {
+                bail!("convolution {self:?} does not fit an input of extent {input:?}");
+            }
+            o[a] = (padded - span) / self.stride[a] + 1;
+        }
+        Ok(o)
+    }
+
+    /// Tensor shape of the output for batch `n` and output extent `o`.
+    pub fn shape(&self, n: usize, ch: usize, e: [usize; 3]) -> Vec<usize> {
+        let mut s = vec![n, ch];
+        s.extend_from_slice(&e[3 - self.dims..]);
+        s
+    }
+
+    /// Multiply-adds x 2 of one forward pass (the same count for each backward pass).
+    pub fn flops(&self, n: usize, out: [usize; 3]) -> f64 {
+        2.0 * (n * self.out_ch * self.in_ch * self.taps()) as f64 * out.iter().product::<usize>() as f64
+    }
+
+    fn check_input(&self, x: &Tensor) -> Result<(usize, [usize; 3])> {
+        let (n, c, e) = x.ncdhw()?;
+        if x.shape.len() != self.dims + 2 {
+            bail!("a {}-D convolution takes {}-D tensors, got shape {:?}", self.dims, self.dims + 2, x.shape);
+        }
+        if c != self.in_ch {
+            bail!("convolution expects {} input channels, got shape {:?}", self.in_ch, x.shape);
+        }
+        Ok((n, e))
+    }
+
+    fn check_weight(&self, w: &Tensor) -> Result<()> {
+        if w.shape != self.weight_shape() {
+            bail!("convolution weight should have shape {:?}, got {:?}", self.weight_shape(), w.shape);
+        }
+        Ok(())
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    n: u32,
+    ic: u32,
+    oc: u32,
+    taps: u32,
+    id: u32,
+    ih: u32,
+    iw: u32,
+    has_bias: u32,
+    od: u32,
+    oh: u32,
+    ow: u32,
+    rows_per_chunk: u32,
+    kd: u32,
+    kh: u32,
+    kw: u32,
+    chunks: u32,
+    sd: u32,
+    sh: u32,
+    sw: u32,
+    accumulate: u32,
+    pd: u32,
+    ph: u32,
+    pw: u32,
+    phase: u32,
+    dd: u32,
+    dh: u32,
+    dw: u32,
+    half: u32,
+    j0: u32,
+    r_lo: u32,
+    r_hi: u32,
+    add: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
+struct Pack {
+    rows: u32,
+    rp: u32,
+    r0: u32,
+    s1: u32,
+    s0: u32,
+    sj: u32,
+    jn: u32,
+    parts: u32,
+}
+
+fn params(s: &ConvSpec, n: usize, i: [usize; 3], o: [usize; 3]) -> Params {
+    let u = |v: usize| v as u32;
+    Params {
+        n: u(n),
+        ic: u(s.in_ch),
+        oc: u(s.out_ch),
+        taps: u(s.taps()),
+        id: u(i[0]),
+        ih: u(i[1]),
+        iw: u(i[2]),
+        od: u(o[0]),
+        oh: u(o[1]),
+        ow: u(o[2]),
+        kd: u(s.kernel[0]),
+        kh: u(s.kernel[1]),
+        kw: u(s.kernel[2]),
+        sd: u(s.stride[0]),
+        sh: u(s.stride[1]),
+        sw: u(s.stride[2]),
+        pd: u(s.pad[0]),
+        ph: u(s.pad[1]),
+        pw: u(s.pad[2]),
+        dd: u(s.dilation[0]),
+        dh: u(s.dilation[1]),
+        dw: u(s.dilation[2]),
+        ..Default::default()
+    }
+}
+
+/// Workgroups along x for `positions` split in `PB` slots of `half` each.
+fn position_groups(positions: usize) -> Result<(u32, u32)> {
+    let half = positions.div_ceil(PB);
+    let groups = half.div_ceil(64);
+    if groups > 65535 {
+        bail!(
+            "{positions} positions per channel exceed one dispatch (at most {})",
+            65535 * 64 * PB
+        );
+    }
+    Ok((half as u32, groups.max(1) as u32))
+}
+
+/// An operand packed into uniform segments: segment `blk * parts + part` holds rows
+/// `part * rp ..` of block `blk` (`OCB` channels), one row of `OCB` floats per summed index.
+struct Packed {
+    buf: wgpu::Buffer,
+    parts: usize,
+}
+
+impl Packed {
+    fn segment(&self, blk: usize, part: usize) -> Binding<'_> {
+        Binding::Uniform(2, &self.buf, (blk * self.parts + part) as u64 * SEG_BYTES, SEG_BYTES)
+    }
+}
+
+/// Pack `src` (see `pack` in the shader) into `blocks x parts` segments.
+fn pack(ctx: &GpuContext, batch: &mut Batch, src: &Tensor, pk: Pack, blocks: usize) -> Result<Packed> {
+    let parts = pk.parts as usize;
+    let bytes = (blocks * parts) as u64 * SEG_BYTES;
+    if bytes > ctx.max_binding() {
+        bail!("packed convolution operand of {bytes} bytes exceeds one storage binding");
+    }
+    let buf = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("conv packed"),
+        size: bytes,
+        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::UNIFORM,
+        mapped_at_creation: false,
+    });
+    let n = bytes as usize / 4;
+    batch.dispatch("conv", "pack", &pk, &[Binding::Read(1, src), Binding::Buffer(4, &buf)], groups_1d(n)?)?;
+    Ok(Packed { buf, parts })
+}
+
+/// Split `count` summed channels of `taps` rows each into parts that fit a segment.
+fn channel_parts(count: usize, taps: usize) -> Result<(usize, usize)> {
+    let per = SEG_ROWS / taps;
+    if per == 0 {
+        bail!("kernels of more than {SEG_ROWS} taps are not supported");
+    }
+    Ok((per, count.div_ceil(per)))
+}
+
+/// `y = conv(x, w) + b`.
+pub fn forward(ctx: &GpuContext, s: &ConvSpec, x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
+    let (n, i) = s.check_input(x)?;
+    s.check_weight(w)?;
+    let o = s.out_dims(i)?;
+    let y = Tensor::empty(ctx, &s.shape(n, s.out_ch, o))?;
+    let t = s.taps();
+    let (per, parts) = channel_parts(s.in_ch, t)?;
+    let blocks = s.out_ch.div_ceil(OCB);
+    let mut batch = Batch::new(ctx);
+    let pk = Pack {
+        rows: (s.in_ch * t) as u32,
+        rp: (per * t) as u32,
+        r0: t as u32,
+        s1: t as u32,
+        s0: 1,
+        sj: (s.in_ch * t) as u32,
+        jn: s.out_ch as u32,
+        parts: parts as u32,
+    };
+    let packed = pack(ctx, &mut batch, w, pk, blocks)?;
+    let (half, gx) = position_groups(o.iter().product())?;
+    for blk in 0..blocks {
+        for part in 0..parts {
+            let mut p = params(s, n, i, o);
+            p.half = half;
+            p.j0 = (blk * OCB) as u32;
+            p.r_lo = (part * per) as u32;
+            p.r_hi = ((part + 1) * per).min(s.in_ch) as u32;
+            p.has_bias = (b.is_some() && part == 0) as u32;
+            p.add = (part > 0) as u32;
+            batch.dispatch(
+                "conv",
+                "forward",
+                &p,
+                &[
+                    Binding::Read(1, x),
+                    packed.segment(blk, part),
+                    Binding::Read(3, b.unwrap_or(w)),
+                    Binding::Write(4, &y),
+                ],
+                [gx, 1, n as u32],
+            )?;
+        }
+    }
+    batch.submit();
+    Ok(y)
+}
+
+/// `dx` (+)= the gradient of `sum(dy * conv(x, w))` with respect to `x`; `dx`'s shape gives
+/// the input extent (strided layers map several extents to one output).
+pub fn backward_data(
+    ctx: &GpuContext,
+    s: &ConvSpec,
+    dy: &Tensor,
+    w: &Tensor,
+    dx: &Tensor,
+    accumulate: bool,
+) -> Result<()> {
+    let (n, i) = s.check_input(dx)?;
+    s.check_weight(w)?;
+    let o = s.out_dims(i)?;
+    if dy.shape != s.shape(n, s.out_ch, o) {
+        bail!("output gradient has shape {:?}, expected {:?}", dy.shape, s.shape(n, s.out_ch, o));
+    }
+    if s.stride.iter().any(|&v| v > 255) {
+        bail!("strides above 255 are not supported");
+    }
+    let t = s.taps();
+    let (per, parts) = channel_parts(s.out_ch, t)?;
+    let blocks = s.in_ch.div_ceil(OCB);
+    let mut batch = Batch::new(ctx);
+    let pk = Pack {
+        rows: (s.out_ch * t) as u32,
+        rp: (per * t) as u32,
+        r0: t as u32,
+        s1: (s.in_ch * t) as u32,
+        s0: 1,
+        sj: t as u32,
+        jn: s.in_ch as u32,
+        parts: parts as u32,
+    };
+    let packed = pack(ctx, &mut batch, w, pk, blocks)?;
+    for rz in 0..s.stride[0] {
+        for ry in 0..s.stride[1] {
+            for rx in 0..s.stride[2] {
+                let r = [rz, ry, rx];
+                let count: usize = (0..3).map(|a| (i[a].saturating_sub(r[a])).div_ceil(s.stride[a])).product();
+                if count == 0 {
+                    continue;
+                }
+                let (half, gx) = position_groups(count)?;
+                for blk in 0..blocks {
+                    for part in 0..parts {
+                        let mut p = params(s, n, i, o);
+                        p.half = half;
+                        p.phase = ((rz << 16) | (ry << 8) | rx) as u32;
+                        p.j0 = (blk * OCB) as u32;
+                        p.r_lo = (part * per) as u32;
+                        p.r_hi = ((part + 1) * per).min(s.out_ch) as u32;
+                        p.add = (accumulate || part > 0) as u32;
+                        batch.dispatch(
+                            "conv",
+                            "backward_data",
+                            &p,
+                            &[Binding::Read(1, dy), packed.segment(blk, part), Binding::Write(4, dx)],
+                            [gx, 1, n as u32],
+                        )?;
+                    }
+                }
+            }
+        }
+    }
+    batch.submit();
+    Ok(())
+}
+
+/// `dw` (+)= dL/dw and `db` (+)= dL/db for `L = sum(dy * (conv(x, w) + b))`.
+pub fn backward_weight(
+    ctx: &GpuContext,
+    s: &ConvSpec,
+    x: &Tensor,
+    dy: &Tensor,
+    dw: &Tensor,
+    db: Option<&Tensor>,
+    accumulate: bool,
+) -> Result<()> {
+    let (n, i) = s.check_input(x)?;
+    s.check_weight(dw)?;
+    let o = s.out_dims(i)?;
+    if dy.shape != s.shape(n, s.out_ch, o) {
+        bail!("output gradient has shape {:?}, expected {:?}", dy.shape, s.shape(n, s.out_ch, o));
+    }
+    if let Some(db) = db {
+        if db.shape != [s.out_ch] {
+            bail!("bias gradient should have shape [{}], got {:?}", s.out_ch, db.shape);
+        }
+    }
+    if o[2] > SEG_ROWS {
+        bail!("output rows longer than {SEG_ROWS} are not supported by backward_weight");
+    }
+    let lanes = s.in_ch * s.taps() + 1;
+    let rows = n * o[0] * o[1];
+    let per = SEG_ROWS / o[2];
+    let chunks = rows.div_ceil(per);
+    let blocks = s.out_ch.div_ceil(OCB);
+    let po: usize = o.iter().product();
+    let mut batch = Batch::new(ctx);
+    let pk = Pack {
+        rows: (rows * o[2]) as u32,
+        rp: (per * o[2]) as u32,
+        r0: po as u32,
+        s1: (s.out_ch * po) as u32,
+        s0: 1,
+        sj: po as u32,
+        jn: s.out_ch as u32,
+        parts: chunks as u32,
+    };
+    let packed = pack(ctx, &mut batch, dy, pk, blocks)?;
+    let partial = Tensor::empty(ctx, &[chunks, s.out_ch, lanes])?;
+    let mut p = params(s, n, i, o);
+    p.rows_per_chunk = per as u32;
+    p.chunks = chunks as u32;
+    p.accumulate = accumulate as u32;
+    p.half = lanes.div_ceil(WB) as u32;
+    for blk in 0..blocks {
+        for chunk in 0..chunks {
+            let mut q = p;
+            q.j0 = (blk * OCB) as u32;
+            q.r_lo = chunk as u32;
+            batch.dispatch(
+                "conv",
+                "backward_weight",
+                &q,
+                &[Binding::Read(1, x), packed.segment(blk, chunk), Binding::Write(4, &partial)],
+                [lanes.div_ceil(WB).div_ceil(64) as u32, 1, 1],
+            )?;
+        }
+    }
+    batch.dispatch(
+        "conv",
+        "reduce_weight",
+        &p,
+        &[Binding::Read(1, &partial), Binding::Write(4, dw)],
+        groups_1d(s.out_ch * (lanes - 1))?,
+    )?;
+    if let Some(db) = db {
+        batch.dispatch(
+            "conv",
+            "reduce_bias",
+            &p,
+            &[Binding::Read(1, &partial), Binding::Write(4, db)],
+            [s.out_ch.div_ceil(64) as u32, 1, 1],
+        )?;
+    }
+    batch.submit();
+    Ok(())
+}
