@@ -115,7 +115,8 @@ fn forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id)
     var iy0: array<i32, PB>;
     var ix0: array<i32, PB>;
     for (var k = 0u; k < PB; k++) {
-        let o = gid.x + k * p.half;
+        // invocations past `half` would repeat the next slot's positions
+        let o = select(plane_o, gid.x + k * p.half, gid.x < p.half);
         pos[k] = o;
         let ox = o % p.ow;
         let oy = (o / p.ow) % p.oh;
@@ -202,7 +203,7 @@ fn backward_data(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgro
     var qx: array<i32, PB>;
     for (var k = 0u; k < PB; k++) {
         let m = gid.x + k * p.half;
-        live[k] = m < count;
+        live[k] = m < count && gid.x < p.half;
         let z = rz + p.sd * (m / (mx * my));
         let y = ry + p.sh * ((m / mx) % my);
         let x = rx + p.sw * (m % mx);
@@ -291,7 +292,7 @@ fn backward_weight(@builtin(global_invocation_id) gid: vec3<u32>) {
     var ky: array<u32, WB>;
     var kx: array<u32, WB>;
     for (var k = 0u; k < WB; k++) {
-        let j = gid.x + k * p.half;
+        let j = select(lanes, gid.x + k * p.half, gid.x < p.half);
         jl[k] = j;
         live[k] = j < ict;
         bias_lane[k] = select(0.0, 1.0, j == ict);

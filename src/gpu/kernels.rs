@@ -26,6 +26,11 @@ pub const SHADERS: &[(&str, &str)] = &[
     ),
     ("raster", include_str!("../../shaders/raster.wgsl")),
     ("conv", include_str!("../../shaders/conv.wgsl")),
+    (
+        "elementwise",
+        include_str!("../../shaders/elementwise.wgsl"),
+    ),
+    ("reduce", include_str!("../../shaders/reduce.wgsl")),
 ];
 
 /// Families compiled without wgpu's injected bounds checks and loop bounding: the NN kernels,

@@ -7,8 +7,10 @@
 pub mod conv;
 pub mod bench;
 pub mod conv_cpu;
+pub mod elementwise;
 pub mod init;
 pub mod launch;
+pub mod reduce;
 pub mod tensor;
 
 pub use tensor::Tensor;

@@ -1,0 +1,137 @@
+//! Element-wise layers (ReLU, LeakyReLU, sigmoid, tanh) forward and backward, masks, and the
+//! tensor arithmetic the layers and the optimiser need (`shaders/elementwise.wgsl`).
+
+use super::launch::{groups_1d, launch, Binding};
+use super::tensor::Tensor;
+use crate::gpu::GpuContext;
+use anyhow::{bail, Result};
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Activation {
+    Relu,
+    LeakyRelu(f32),
+    Sigmoid,
+    Tanh,
+}
+
+impl Activation {
+    fn code(self) -> (u32, f32) {
+        match self {
+            Activation::Relu => (0, 0.0),
+            Activation::LeakyRelu(a) => (1, a),
+            Activation::Sigmoid => (2, 0.0),
+            Activation::Tanh => (3, 0.0),
+        }
+    }
+
+    /// Whether the backward pass reads the output (else the input).
+    pub fn backward_from_output(self) -> bool {
+        matches!(self, Activation::Sigmoid | Activation::Tanh)
+    }
+
+    /// f(x) in float64 (the reference).
+    pub fn f64(self, x: f64) -> f64 {
+        match self {
+            Activation::Relu => x.max(0.0),
+            Activation::LeakyRelu(a) => {
+                if x > 0.0 {
+                    x
+                } else {
+                    a as f64 * x
+                }
+            }
+            Activation::Sigmoid => 1.0 / (1.0 + (-x).exp()),
+            Activation::Tanh => x.tanh(),
+        }
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    count: u32,
+    op: u32,
+    alpha: f32,
+    plane: u32,
+    channels: u32,
+    mask_channels: u32,
+    _p: [u32; 2],
+}
+
+fn run(ctx: &GpuContext, entry: &'static str, p: Params, a: &Tensor, b: &Tensor, y: &Tensor) -> Result<()> {
+    launch(
+        ctx,
+        "elementwise",
+        entry,
+        &p,
+        &[Binding::Read(1, a), Binding::Read(2, b), Binding::Write(3, y)],
+        groups_1d(p.count as usize)?,
+    )
+}
+
+fn same(a: &Tensor, b: &Tensor, what: &str) -> Result<()> {
+    if a.shape != b.shape {
+        bail!("{what}: shapes {:?} and {:?} differ", a.shape, b.shape);
+    }
+    Ok(())
+}
+
+/// `f(x)`.
+pub fn act_forward(ctx: &GpuContext, f: Activation, x: &Tensor) -> Result<Tensor> {
+    let y = Tensor::empty(ctx, &x.shape)?;
+    let (op, alpha) = f.code();
+    let p = Params { count: x.numel() as u32, op, alpha, ..Default::default() };
+    run(ctx, "act_forward", p, x, x, &y)?;
+    Ok(y)
+}
+
+/// `dy * f'(x)`, given the layer's input `x` and output `y`.
+pub fn act_backward(ctx: &GpuContext, f: Activation, x: &Tensor, y: &Tensor, dy: &Tensor) -> Result<Tensor> {
+    same(x, dy, "activation backward")?;
+    let dx = Tensor::empty(ctx, &x.shape)?;
+    let (op, alpha) = f.code();
+    let p = Params { count: x.numel() as u32, op, alpha, ..Default::default() };
+    let s = if f.backward_from_output() { y } else { x };
+    run(ctx, "act_backward", p, s, dy, &dx)?;
+    Ok(dx)
+}
+
+/// `x * m`, with a mask of 1 or C channels broadcast over the channels of `x`.
+pub fn mul_mask(ctx: &GpuContext, x: &Tensor, m: &Tensor) -> Result<Tensor> {
+    let (n, c, e) = x.ncdhw()?;
+    let (mn, mc, me) = m.ncdhw()?;
+    if mn != n || me != e || (mc != 1 && mc != c) {
+        bail!("mask of shape {:?} does not fit a tensor of shape {:?}", m.shape, x.shape);
+    }
+    let y = Tensor::empty(ctx, &x.shape)?;
+    let p = Params {
+        count: x.numel() as u32,
+        plane: e.iter().product::<usize>() as u32,
+        channels: c as u32,
+        mask_channels: mc as u32,
+        ..Default::default()
+    };
+    run(ctx, "mul_mask", p, x, m, &y)?;
+    Ok(y)
+}
+
+/// `y += alpha * x`.
+pub fn axpy(ctx: &GpuContext, alpha: f32, x: &Tensor, y: &Tensor) -> Result<()> {
+    if x.numel() != y.numel() {
+        bail!("axpy: {:?} and {:?} differ in size", x.shape, y.shape);
+    }
+    let p = Params { count: x.numel() as u32, alpha, ..Default::default() };
+    run(ctx, "axpy", p, x, x, y)
+}
+
+/// `y *= alpha`.
+pub fn scale(ctx: &GpuContext, y: &Tensor, alpha: f32) -> Result<()> {
+    let p = Params { count: y.numel() as u32, alpha, ..Default::default() };
+    launch(ctx, "elementwise", "scale", &p, &[Binding::Write(3, y)], groups_1d(y.numel())?)
+}
+
+/// `y = value` everywhere.
+pub fn fill(ctx: &GpuContext, y: &Tensor, value: f32) -> Result<()> {
+    let p = Params { count: y.numel() as u32, alpha: value, ..Default::default() };
+    launch(ctx, "elementwise", "fill", &p, &[Binding::Write(3, y)], groups_1d(y.numel())?)
+}

@@ -1,0 +1,97 @@
+//! Sums on the GPU (`shaders/reduce.wgsl`): per channel of an NC... tensor (bias gradients,
+//! batch statistics) and over everything (losses, gradient norms), in two stages of short loops.
+
+use super::launch::{groups_1d, Batch, Binding};
+use super::tensor::Tensor;
+use crate::gpu::GpuContext;
+use anyhow::{bail, Result};
+
+const CHUNK: usize = 2048;
+
+#[repr(C)]
+#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    n: u32,
+    channels: u32,
+    plane: u32,
+    chunk: u32,
+    chunks: u32,
+    with_b: u32,
+    alpha: f32,
+    add: u32,
+}
+
+/// `out[c] (+)= alpha * sum_{n,q} a[n,c,q] (* b[n,c,q])` for an (N, C, ...) tensor.
+pub fn channel_sum(ctx: &GpuContext, a: &Tensor, b: Option<&Tensor>, out: &Tensor, alpha: f32, add: bool) -> Result<()> {
+    if a.shape.len() < 2 {
+        bail!("channel sums need an (N, C, ...) tensor, got {:?}", a.shape);
+    }
+    let (n, c) = (a.shape[0], a.shape[1]);
+    let plane: usize = a.shape[2..].iter().product();
+    if out.numel() != c || b.is_some_and(|b| b.shape != a.shape) {
+        bail!("channel sum of {:?} into {:?} does not fit", a.shape, out.shape);
+    }
+    let chunks = (n * plane).div_ceil(CHUNK).max(1);
+    if c > 65535 {
+        bail!("{c} channels exceed one dispatch");
+    }
+    let part = Tensor::empty(ctx, &[c, chunks])?;
+    let p = Params {
+        n: n as u32,
+        channels: c as u32,
+        plane: plane as u32,
+        chunk: CHUNK as u32,
+        chunks: chunks as u32,
+        with_b: b.is_some() as u32,
+        alpha,
+        add: add as u32,
+    };
+    let mut batch = Batch::new(ctx);
+    batch.dispatch(
+        "reduce",
+        "channel_partial",
+        &p,
+        &[Binding::Read(1, a), Binding::Read(2, b.unwrap_or(a)), Binding::Write(3, &part)],
+        [chunks.div_ceil(64) as u32, c as u32, 1],
+    )?;
+    batch.dispatch("reduce", "finish", &p, &[Binding::Read(1, &part), Binding::Write(3, out)], [c.div_ceil(64) as u32, 1, 1])?;
+    batch.submit();
+    Ok(())
+}
+
+/// `out[0] (+)= alpha * sum_i a[i] (* b[i])`.
+pub fn sum(ctx: &GpuContext, a: &Tensor, b: Option<&Tensor>, out: &Tensor, alpha: f32, add: bool) -> Result<()> {
+    if b.is_some_and(|b| b.numel() != a.numel()) {
+        bail!("sum of products: sizes of {:?} and {:?} differ", a.shape, b.unwrap().shape);
+    }
+    let chunks = a.numel().div_ceil(CHUNK).max(1);
+    let part = Tensor::empty(ctx, &[chunks])?;
+    let p = Params {
+        n: a.numel() as u32,
+        channels: 1,
+        chunk: CHUNK as u32,
+        chunks: chunks as u32,
+        with_b: b.is_some() as u32,
+        alpha,
+        add: add as u32,
+        ..Default::default()
+    };
+    let mut batch = Batch::new(ctx);
+    batch.dispatch(
+        "reduce",
+        "sum_partial",
+        &p,
+        &[Binding::Read(1, a), Binding::Read(2, b.unwrap_or(a)), Binding::Write(3, &part)],
+        groups_1d(chunks)?,
+    )?;
+    batch.dispatch("reduce", "finish", &p, &[Binding::Read(1, &part), Binding::Write(3, out)], [1, 1, 1])?;
+    batch.submit();
+    Ok(())
+}
+
+/// The sum of all elements, read back.
+pub fn total(ctx: &GpuContext, a: &Tensor) -> Result<f32> {
+    let out = Tensor::empty(ctx, &[1])?;
+    sum(ctx, a, None, &out, 1.0, false)?;
+    Ok(out.read(ctx)?[0])
+}
