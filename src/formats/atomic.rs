@@ -21,6 +21,10 @@ pub fn write_with(path: &Path, fill: impl FnOnce(&mut dyn Write) -> Result<()>) 
         fill(&mut w).with_context(|| format!("{what}: write failed"))?;
         w.flush().with_context(|| format!("{what}: write failed"))?;
     }
+    // on disk before the rename, so a crash leaves either the old file or the whole new one
+    tmp.as_file()
+        .sync_all()
+        .with_context(|| format!("{what}: write failed"))?;
     tmp.persist(path)
         .map_err(|e| e.error)
         .with_context(|| format!("{what}: cannot move into place"))?;

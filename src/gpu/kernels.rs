@@ -31,6 +31,13 @@ pub const SHADERS: &[(&str, &str)] = &[
         include_str!("../../shaders/elementwise.wgsl"),
     ),
     ("reduce", include_str!("../../shaders/reduce.wgsl")),
+    ("pool", include_str!("../../shaders/pool.wgsl")),
+    ("batchnorm", include_str!("../../shaders/batchnorm.wgsl")),
+    ("linear", include_str!("../../shaders/linear.wgsl")),
+    ("loss", include_str!("../../shaders/loss.wgsl")),
+    ("grid_sample", include_str!("../../shaders/grid_sample.wgsl")),
+    ("pconv", include_str!("../../shaders/pconv.wgsl")),
+    ("optim", include_str!("../../shaders/optim.wgsl")),
 ];
 
 /// Families compiled without wgpu's injected bounds checks and loop bounding: the NN kernels,
@@ -50,6 +57,7 @@ pub fn source(name: &str) -> &'static str {
 pub(crate) struct KernelCache {
     modules: Mutex<HashMap<&'static str, Arc<wgpu::ShaderModule>>>,
     pipelines: Mutex<HashMap<(&'static str, &'static str), Arc<wgpu::ComputePipeline>>>,
+    bindings: Mutex<HashMap<(&'static str, &'static str), Arc<Vec<u32>>>>,
 }
 
 impl GpuContext {
@@ -104,6 +112,48 @@ impl GpuContext {
             .insert((shader, entry), pipeline.clone());
         pipeline
     }
+}
+
+impl GpuContext {
+    /// The group-0 bindings that `entry` of `shader` uses (its pipeline's layout holds exactly
+    /// these), from naga's analysis of the source.
+    pub fn bindings_used(&self, shader: &'static str, entry: &'static str) -> Arc<Vec<u32>> {
+        if let Some(b) = self.kernels.bindings.lock().unwrap().get(&(shader, entry)) {
+            return b.clone();
+        }
+        let used = Arc::new(entry_bindings(source(shader), entry));
+        self.kernels
+            .bindings
+            .lock()
+            .unwrap()
+            .insert((shader, entry), used.clone());
+        used
+    }
+}
+
+/// Bindings of group 0 used by entry point `entry` of a WGSL source (empty if it is unknown).
+pub fn entry_bindings(src: &str, entry: &str) -> Vec<u32> {
+    let Ok(module) = naga::front::wgsl::parse_str(src) else {
+        return Vec::new();
+    };
+    let Ok(info) = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga_capabilities())
+        .validate(&module)
+    else {
+        return Vec::new();
+    };
+    let Some(index) = module.entry_points.iter().position(|e| e.name == entry) else {
+        return Vec::new();
+    };
+    let fi = info.get_entry_point(index);
+    let mut out: Vec<u32> = module
+        .global_variables
+        .iter()
+        .filter(|(h, _)| !fi[*h].is_empty())
+        .filter_map(|(_, g)| g.binding.as_ref().filter(|b| b.group == 0).map(|b| b.binding))
+        .collect();
+    out.sort_unstable();
+    out.dedup();
+    out
 }
 
 /// naga capabilities the kernels are written against.

@@ -55,6 +55,8 @@ impl<'c> Batch<'c> {
                 contents: bytemuck::bytes_of(params),
                 usage: wgpu::BufferUsages::UNIFORM,
             });
+        // bind what the entry point uses: callers pass the full set of their kernel family
+        let used = ctx.bindings_used(shader, entry);
         let mut entries = vec![wgpu::BindGroupEntry {
             binding: 0,
             resource: ub.as_entire_binding(),
@@ -72,7 +74,12 @@ impl<'c> Batch<'c> {
                     }),
                 ),
             };
-            entries.push(wgpu::BindGroupEntry { binding, resource });
+            if used.contains(&binding) {
+                entries.push(wgpu::BindGroupEntry { binding, resource });
+            }
+        }
+        if !used.contains(&0) {
+            entries.remove(0);
         }
         let bg = ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some(entry),

@@ -1,16 +1,42 @@
 //! The neural-network engine the method's networks run and train on: GPU tensors, layers with
-//! explicit forward and backward passes as WGSL compute, each with a float64 CPU reference.
+//! explicit forward and backward passes as WGSL compute, each with a float64 CPU reference,
+//! Adam/AdamW, and safetensors checkpoints.
 //!
-//! - [`tensor`]: f32 NCHW / NCDHW tensors in pooled storage buffers.
-//! - [`conv`]: convolution 2-D / 3-D (implicit GEMM), [`conv_cpu`] its reference.
+//! - [`tensor`]: f32 NCHW / NCDHW tensors in pooled storage buffers; [`param`]: trainable ones.
+//! - [`conv`]: convolution 2-D / 3-D (register-blocked implicit GEMM), [`conv_cpu`] its reference;
+//!   [`pconv`]: partial convolution.
+//! - [`pool`]: max / average pooling, nearest up-sampling, view max-pooling.
+//! - [`batchnorm`], [`linear`], [`elementwise`] (activations), [`concat`], [`grid_sample`].
+//! - [`loss`]: weighted cross-entropy with an ignore label, masked L1; [`reduce`]: sums.
+//! - [`optim`]: Adam / AdamW with gradient clipping; [`checkpoint`]: safetensors files.
+//! - [`layers`]: the layers as objects that keep what their backward pass needs;
+//!   [`unet`]: a small U-Net built from them.
+//! - [`cpu`]: float64 references of every layer but convolution.
+//!
+//! Every op submits its own work to the queue and returns at once; the queue runs it in
+//! order, so a chain of layers needs no waits until something is read back.
 
-pub mod conv;
+pub mod batchnorm;
 pub mod bench;
+pub mod checkpoint;
+pub mod concat;
+pub mod conv;
 pub mod conv_cpu;
+pub mod cpu;
 pub mod elementwise;
+pub mod grid_sample;
 pub mod init;
 pub mod launch;
+pub mod layers;
+pub mod linear;
+pub mod loss;
+pub mod optim;
+pub mod param;
+pub mod pconv;
+pub mod pool;
 pub mod reduce;
 pub mod tensor;
+pub mod unet;
 
+pub use param::Param;
 pub use tensor::Tensor;

@@ -1,0 +1,127 @@
+// Losses (host side: src/nn/loss.rs, f64 reference: src/nn/cpu.rs). Per-position terms here,
+// totals through reduce.wgsl, gradients scaled by the totals read from a small tensor so
+// nothing returns to the host.
+//
+//   ce_terms     logits z (N, C, P), labels t (N, P) as f32, class weights w (C):
+//                loss[n,p] = w[t] (logsumexp(z) - z[t]), weight[n,p] = w[t]; 0 for the ignore label
+//   ce_backward  dz = (softmax(z) - onehot(t)) w[t] / W   (W = sum of weights, totals[1])
+//   l1_terms     |a - b| m with m (N, 1 or C, P) broadcast over channels; mask term m
+//   l1_backward  da = sign(a - b) m / M   (M = sum of mask terms, totals[1])
+
+struct Params {
+    count: u32,
+    c: u32,
+    plane: u32,
+    ignore: u32,
+    mask_channels: u32,
+    _p0: u32,
+    _p1: u32,
+    _p2: u32,
+}
+
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> z: array<f32>;
+@group(0) @binding(2) var<storage, read> t: array<f32>;
+@group(0) @binding(3) var<storage, read> w: array<f32>;
+@group(0) @binding(4) var<storage, read_write> out: array<f32>;  // terms (2 x count) or gradient
+@group(0) @binding(5) var<storage, read> totals: array<f32>;      // (loss sum, weight sum)
+
+fn index(gid: vec3<u32>) -> u32 {
+    return gid.x + gid.y * 65535u * 64u;
+}
+
+// count = N * P positions
+@compute @workgroup_size(64)
+fn ce_terms(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = index(gid);
+    if i >= p.count {
+        return;
+    }
+    let n = i / p.plane;
+    let q = i % p.plane;
+    let label = u32(t[i]);
+    if label == p.ignore || label >= p.c {
+        out[i] = 0.0;
+        out[p.count + i] = 0.0;
+        return;
+    }
+    let base = n * p.c * p.plane + q;
+    var mx = -3.4e38;
+    for (var c = 0u; c < p.c; c++) {
+        mx = max(mx, z[base + c * p.plane]);
+    }
+    var s = 0.0;
+    for (var c = 0u; c < p.c; c++) {
+        s += exp(z[base + c * p.plane] - mx);
+    }
+    let lse = log(s) + mx;
+    out[i] = w[label] * (lse - z[base + label * p.plane]);
+    out[p.count + i] = w[label];
+}
+
+// count = N * P positions; out = dz (N, C, P)
+@compute @workgroup_size(64)
+fn ce_backward(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = index(gid);
+    if i >= p.count {
+        return;
+    }
+    let n = i / p.plane;
+    let q = i % p.plane;
+    let label = u32(t[i]);
+    let base = n * p.c * p.plane + q;
+    if label == p.ignore || label >= p.c || totals[1] <= 0.0 {
+        for (var c = 0u; c < p.c; c++) {
+            out[base + c * p.plane] = 0.0;
+        }
+        return;
+    }
+    var mx = -3.4e38;
+    for (var c = 0u; c < p.c; c++) {
+        mx = max(mx, z[base + c * p.plane]);
+    }
+    var s = 0.0;
+    for (var c = 0u; c < p.c; c++) {
+        s += exp(z[base + c * p.plane] - mx);
+    }
+    let k = w[label] / totals[1];
+    for (var c = 0u; c < p.c; c++) {
+        let sm = exp(z[base + c * p.plane] - mx) / s;
+        out[base + c * p.plane] = k * (sm - select(0.0, 1.0, c == label));
+    }
+}
+
+fn mask_at(i: u32) -> f32 {
+    let q = i % p.plane;
+    let c = (i / p.plane) % p.c;
+    let n = i / (p.plane * p.c);
+    return w[(n * p.mask_channels + c % p.mask_channels) * p.plane + q];
+}
+
+// z = a, t = b, w = mask; count = elements
+@compute @workgroup_size(64)
+fn l1_terms(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = index(gid);
+    if i >= p.count {
+        return;
+    }
+    let m = mask_at(i);
+    out[i] = abs(z[i] - t[i]) * m;
+    out[p.count + i] = m;
+}
+
+@compute @workgroup_size(64)
+fn l1_backward(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = index(gid);
+    if i >= p.count {
+        return;
+    }
+    let d = z[i] - t[i];
+    var s = 0.0;
+    if d > 0.0 {
+        s = 1.0;
+    } else if d < 0.0 {
+        s = -1.0;
+    }
+    out[i] = select(0.0, s * mask_at(i) / totals[1], totals[1] > 0.0);
+}

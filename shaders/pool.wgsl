@@ -1,0 +1,238 @@
+// Pooling and resampling of NCDHW tensors (2-D is D = 1) (host side: src/nn/pool.rs, f64
+// reference: src/nn/cpu.rs). One invocation per output element (forward) or input element
+// (backward: gather over the windows holding it, no atomics).
+//
+//   max_forward / max_backward  window max (padding never wins); arg stores the flat input
+//                               position of the max as f32 (exact below 2^24)
+//   avg_forward / avg_backward  window mean, padding counted (PyTorch's count_include_pad)
+//   up_forward / up_backward    nearest up-sampling by integer factors (backward sums blocks)
+//   view_max_forward / _backward  MVCNN view pooling: max over V views of rows (n*V + v);
+//                               the gradient goes to the arg-max view
+
+struct Params {
+    count: u32,
+    c: u32,
+    views: u32,
+    plane: u32, // view pooling: elements per view row
+    id: u32,
+    ih: u32,
+    iw: u32,
+    n: u32,
+    od: u32,
+    oh: u32,
+    ow: u32,
+    _p0: u32,
+    kd: u32,
+    kh: u32,
+    kw: u32,
+    _p1: u32,
+    sd: u32,
+    sh: u32,
+    sw: u32,
+    _p2: u32,
+    pd: u32,
+    ph: u32,
+    pw: u32,
+    _p3: u32,
+}
+
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> a: array<f32>;
+@group(0) @binding(2) var<storage, read> b: array<f32>;
+@group(0) @binding(3) var<storage, read_write> y: array<f32>;
+@group(0) @binding(4) var<storage, read_write> arg: array<f32>;
+
+fn index(gid: vec3<u32>) -> u32 {
+    return gid.x + gid.y * 65535u * 64u;
+}
+
+fn window_reduce(i: u32, is_max: bool) {
+    let po = p.od * p.oh * p.ow;
+    let pi = p.id * p.ih * p.iw;
+    let o = i % po;
+    let nc = i / po;
+    let ox = o % p.ow;
+    let oy = (o / p.ow) % p.oh;
+    let oz = o / (p.ow * p.oh);
+    var best = -3.4e38;
+    var at = 0u;
+    var s = 0.0;
+    for (var kz = 0u; kz < p.kd; kz++) {
+        let iz = i32(oz * p.sd + kz) - i32(p.pd);
+        for (var ky = 0u; ky < p.kh; ky++) {
+            let iy = i32(oy * p.sh + ky) - i32(p.ph);
+            for (var kx = 0u; kx < p.kw; kx++) {
+                let ix = i32(ox * p.sw + kx) - i32(p.pw);
+                if iz < 0 || iz >= i32(p.id) || iy < 0 || iy >= i32(p.ih) || ix < 0 || ix >= i32(p.iw) {
+                    continue;
+                }
+                let q = (u32(iz) * p.ih + u32(iy)) * p.iw + u32(ix);
+                let v = a[nc * pi + q];
+                s += v;
+                if v > best {
+                    best = v;
+                    at = q;
+                }
+            }
+        }
+    }
+    if is_max {
+        y[i] = best;
+        arg[i] = f32(at);
+    } else {
+        y[i] = s / f32(p.kd * p.kh * p.kw);
+    }
+}
+
+@compute @workgroup_size(64)
+fn max_forward(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = index(gid);
+    if i < p.count {
+        window_reduce(i, true);
+    }
+}
+
+@compute @workgroup_size(64)
+fn avg_forward(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = index(gid);
+    if i < p.count {
+        window_reduce(i, false);
+    }
+}
+
+// a = dy, b = arg (max) ; y = dx. count = input elements.
+fn window_gather(i: u32, is_max: bool) {
+    let po = p.od * p.oh * p.ow;
+    let pi = p.id * p.ih * p.iw;
+    let q = i % pi;
+    let nc = i / pi;
+    let qx = i32(q % p.iw);
+    let qy = i32((q / p.iw) % p.ih);
+    let qz = i32(q / (p.iw * p.ih));
+    var s = 0.0;
+    for (var kz = 0u; kz < p.kd; kz++) {
+        let nz = qz + i32(p.pd) - i32(kz);
+        if nz < 0 || nz % i32(p.sd) != 0 || nz / i32(p.sd) >= i32(p.od) {
+            continue;
+        }
+        for (var ky = 0u; ky < p.kh; ky++) {
+            let ny = qy + i32(p.ph) - i32(ky);
+            if ny < 0 || ny % i32(p.sh) != 0 || ny / i32(p.sh) >= i32(p.oh) {
+                continue;
+            }
+            for (var kx = 0u; kx < p.kw; kx++) {
+                let nx = qx + i32(p.pw) - i32(kx);
+                if nx < 0 || nx % i32(p.sw) != 0 || nx / i32(p.sw) >= i32(p.ow) {
+                    continue;
+                }
+                let o = (u32(nz / i32(p.sd)) * p.oh + u32(ny / i32(p.sh))) * p.ow + u32(nx / i32(p.sw));
+                let j = nc * po + o;
+                if is_max {
+                    if u32(b[j]) == q {
+                        s += a[j];
+                    }
+                } else {
+                    s += a[j];
+                }
+            }
+        }
+    }
+    if is_max {
+        y[i] = s;
+    } else {
+        y[i] = s / f32(p.kd * p.kh * p.kw);
+    }
+}
+
+@compute @workgroup_size(64)
+fn max_backward(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = index(gid);
+    if i < p.count {
+        window_gather(i, true);
+    }
+}
+
+@compute @workgroup_size(64)
+fn avg_backward(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = index(gid);
+    if i < p.count {
+        window_gather(i, false);
+    }
+}
+
+// factors in (kd, kh, kw); i over outputs; input extent (id, ih, iw)
+@compute @workgroup_size(64)
+fn up_forward(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = index(gid);
+    if i >= p.count {
+        return;
+    }
+    let po = p.od * p.oh * p.ow;
+    let o = i % po;
+    let nc = i / po;
+    let x = (o % p.ow) / p.kw;
+    let yy = ((o / p.ow) % p.oh) / p.kh;
+    let z = (o / (p.ow * p.oh)) / p.kd;
+    y[i] = a[nc * p.id * p.ih * p.iw + (z * p.ih + yy) * p.iw + x];
+}
+
+// i over inputs: sum of the factor block of dy (a)
+@compute @workgroup_size(64)
+fn up_backward(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = index(gid);
+    if i >= p.count {
+        return;
+    }
+    let pi = p.id * p.ih * p.iw;
+    let q = i % pi;
+    let nc = i / pi;
+    let x = q % p.iw;
+    let yy = (q / p.iw) % p.ih;
+    let z = q / (p.iw * p.ih);
+    var s = 0.0;
+    for (var dz = 0u; dz < p.kd; dz++) {
+        for (var dy = 0u; dy < p.kh; dy++) {
+            for (var dx = 0u; dx < p.kw; dx++) {
+                let o = ((z * p.kd + dz) * p.oh + yy * p.kh + dy) * p.ow + x * p.kw + dx;
+                s += a[nc * p.od * p.oh * p.ow + o];
+            }
+        }
+    }
+    y[i] = s;
+}
+
+// i over outputs (n, e); a = x with rows n*V + v of `plane` elements
+@compute @workgroup_size(64)
+fn view_max_forward(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = index(gid);
+    if i >= p.count {
+        return;
+    }
+    let e = i % p.plane;
+    let n = i / p.plane;
+    var best = a[(n * p.views) * p.plane + e];
+    var at = 0u;
+    for (var v = 1u; v < p.views; v++) {
+        let x = a[(n * p.views + v) * p.plane + e];
+        if x > best {
+            best = x;
+            at = v;
+        }
+    }
+    y[i] = best;
+    arg[i] = f32(at);
+}
+
+// i over inputs; a = dy, b = arg
+@compute @workgroup_size(64)
+fn view_max_backward(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = index(gid);
+    if i >= p.count {
+        return;
+    }
+    let e = i % p.plane;
+    let v = (i / p.plane) % p.views;
+    let n = i / (p.plane * p.views);
+    let j = n * p.plane + e;
+    y[i] = select(0.0, a[j], u32(b[j]) == v);
+}

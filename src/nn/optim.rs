@@ -1,0 +1,93 @@
+//! Adam / AdamW with global-norm gradient clipping, as kernels (`shaders/optim.wgsl`): the
+//! squared norm is summed on the GPU and the clip factor never leaves it.
+
+use super::launch::{groups_1d, Batch, Binding};
+use super::param::Param;
+use super::reduce::sum;
+use super::tensor::Tensor;
+use crate::gpu::GpuContext;
+use anyhow::Result;
+
+#[repr(C)]
+#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    count: u32,
+    decoupled: u32,
+    lr: f32,
+    beta1: f32,
+    beta2: f32,
+    eps: f32,
+    weight_decay: f32,
+    bias1: f32,
+    bias2: f32,
+    max_norm: f32,
+    _p: [u32; 2],
+}
+
+/// Adam's settings; `decoupled` makes it AdamW. `max_norm` > 0 clips the global gradient norm.
+#[derive(Clone, Debug)]
+pub struct Adam {
+    pub lr: f32,
+    pub beta1: f32,
+    pub beta2: f32,
+    pub eps: f32,
+    pub weight_decay: f32,
+    pub decoupled: bool,
+    pub max_norm: f32,
+    /// Steps taken.
+    pub t: u32,
+}
+
+impl Default for Adam {
+    fn default() -> Self {
+        Adam { lr: 1e-3, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay: 0.0, decoupled: false, max_norm: 0.0, t: 0 }
+    }
+}
+
+impl Adam {
+    pub fn adamw(lr: f32, weight_decay: f32) -> Self {
+        Adam { lr, weight_decay, decoupled: true, ..Default::default() }
+    }
+
+    /// One step over `params` (their gradients as they are now); returns the gradient norm
+    /// tensor [sum of squares, clip factor] (left on the GPU).
+    pub fn step(&mut self, ctx: &GpuContext, params: &mut [&mut Param]) -> Result<Tensor> {
+        self.t += 1;
+        let clip = Tensor::zeros(ctx, &[2])?;
+        if self.max_norm > 0.0 {
+            let sq = Tensor::zeros(ctx, &[1])?;
+            for p in params.iter() {
+                sum(ctx, &p.grad, Some(&p.grad), &sq, 1.0, true)?;
+            }
+            super::concat::join(ctx, &[&sq, &Tensor::zeros(ctx, &[1])?], &clip)?;
+        }
+        let base = Params {
+            decoupled: self.decoupled as u32,
+            lr: self.lr,
+            beta1: self.beta1,
+            beta2: self.beta2,
+            eps: self.eps,
+            weight_decay: self.weight_decay,
+            bias1: 1.0 - self.beta1.powi(self.t as i32),
+            bias2: 1.0 - self.beta2.powi(self.t as i32),
+            max_norm: self.max_norm,
+            ..Default::default()
+        };
+        let mut b = Batch::new(ctx);
+        b.dispatch("optim", "clip_scale", &base, &[Binding::Write(5, &clip)], [1, 1, 1])?;
+        for p in params.iter_mut() {
+            p.ensure_state(ctx)?;
+            let (m, v) = p.state.as_ref().expect("state made above");
+            let q = Params { count: p.value.numel() as u32, ..base };
+            b.dispatch(
+                "optim",
+                "adam",
+                &q,
+                &[Binding::Write(1, &p.value), Binding::Read(2, &p.grad), Binding::Write(3, m), Binding::Write(4, v), Binding::Write(5, &clip)],
+                groups_1d(p.value.numel())?,
+            )?;
+        }
+        b.submit();
+        Ok(clip)
+    }
+}

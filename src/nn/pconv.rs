@@ -1,0 +1,125 @@
+//! Partial convolution 2-D (NVIDIA's formula) on top of [`conv`](super::conv): the convolution
+//! sees `X * M`, its output is rescaled by `sum(1) / sum(M)` over each window and zeroed where
+//! the window has no valid pixel; the mask (one channel, broadcast) updates to "any valid".
+//! `shaders/pconv.wgsl` holds the mask update and the rescaling.
+
+use super::conv::{self, ConvSpec};
+use super::elementwise::mul_mask;
+use super::launch::{groups_1d, launch, Binding};
+use super::reduce::channel_sum;
+use super::tensor::Tensor;
+use crate::gpu::GpuContext;
+use anyhow::{bail, Result};
+
+#[repr(C)]
+#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    n: u32,
+    c: u32,
+    ih: u32,
+    iw: u32,
+    oh: u32,
+    ow: u32,
+    kh: u32,
+    kw: u32,
+    sh: u32,
+    sw: u32,
+    ph: u32,
+    pw: u32,
+    dh: u32,
+    dw: u32,
+    has_bias: u32,
+    _p: u32,
+}
+
+/// What the backward pass needs from the forward pass.
+pub struct PconvCache {
+    pub masked: Tensor,
+    pub ratio: Tensor,
+    /// The updated mask (N, 1, Ho, Wo): the next layer's mask.
+    pub new_mask: Tensor,
+}
+
+fn params(s: &ConvSpec, x: &Tensor, m: &Tensor) -> Result<Params> {
+    if s.dims != 2 {
+        bail!("partial convolution is 2-D");
+    }
+    let (n, _, [_, ih, iw]) = x.ncdhw()?;
+    if m.shape != [n, 1, ih, iw] {
+        bail!("partial-conv mask should have shape {:?}, got {:?}", [n, 1, ih, iw], m.shape);
+    }
+    let [_, oh, ow] = s.out_dims([1, ih, iw])?;
+    let u = |v: usize| v as u32;
+    Ok(Params {
+        n: u(n),
+        c: u(s.out_ch),
+        ih: u(ih),
+        iw: u(iw),
+        oh: u(oh),
+        ow: u(ow),
+        kh: u(s.kernel[1]),
+        kw: u(s.kernel[2]),
+        sh: u(s.stride[1]),
+        sw: u(s.stride[2]),
+        ph: u(s.pad[1]),
+        pw: u(s.pad[2]),
+        dh: u(s.dilation[1]),
+        dw: u(s.dilation[2]),
+        has_bias: 0,
+        _p: 0,
+    })
+}
+
+/// (output, cache with the new mask).
+pub fn forward(ctx: &GpuContext, s: &ConvSpec, x: &Tensor, m: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<(Tensor, PconvCache)> {
+    let mut p = params(s, x, m)?;
+    let masked = mul_mask(ctx, x, m)?;
+    let raw = conv::forward(ctx, s, &masked, w, None)?;
+    let n = x.shape[0];
+    let (oh, ow) = (p.oh as usize, p.ow as usize);
+    let ratio = Tensor::empty(ctx, &[n, 1, oh, ow])?;
+    let new_mask = Tensor::empty(ctx, &[n, 1, oh, ow])?;
+    launch(ctx, "pconv", "mask_update", &p, &[Binding::Read(1, m), Binding::Write(5, &ratio), Binding::Write(6, &new_mask)], groups_1d(n * oh * ow)?)?;
+    p.has_bias = b.is_some() as u32;
+    let y = Tensor::empty(ctx, &raw.shape)?;
+    launch(
+        ctx,
+        "pconv",
+        "finish",
+        &p,
+        &[Binding::Read(1, &raw), Binding::Read(2, &ratio), Binding::Read(3, &new_mask), Binding::Read(4, b.unwrap_or(w)), Binding::Write(5, &y)],
+        groups_1d(y.numel())?,
+    )?;
+    Ok((y, PconvCache { masked, ratio, new_mask }))
+}
+
+/// dx, with dW and db accumulated. The mask gets no gradient.
+pub fn backward(
+    ctx: &GpuContext,
+    s: &ConvSpec,
+    x: &Tensor,
+    m: &Tensor,
+    cache: &PconvCache,
+    w: &Tensor,
+    dy: &Tensor,
+    dw: &Tensor,
+    db: Option<&Tensor>,
+) -> Result<Tensor> {
+    let p = params(s, x, m)?;
+    let draw = Tensor::empty(ctx, &dy.shape)?;
+    launch(
+        ctx,
+        "pconv",
+        "grad_raw",
+        &p,
+        &[Binding::Read(1, dy), Binding::Read(2, &cache.ratio), Binding::Read(3, &cache.new_mask), Binding::Write(5, &draw)],
+        groups_1d(dy.numel())?,
+    )?;
+    if let Some(db) = db {
+        channel_sum(ctx, &mul_mask(ctx, dy, &cache.new_mask)?, None, db, 1.0, true)?;
+    }
+    conv::backward_weight(ctx, s, &cache.masked, &draw, dw, None, true)?;
+    let dxm = Tensor::empty(ctx, &x.shape)?;
+    conv::backward_data(ctx, s, &draw, w, &dxm, false)?;
+    mul_mask(ctx, &dxm, m)
+}

@@ -1,0 +1,181 @@
+//! Max and average pooling, nearest up-sampling (2-D / 3-D) and MVCNN view max-pooling,
+//! forward and backward (`shaders/pool.wgsl`).
+
+use super::launch::{groups_1d, launch, Binding};
+use super::tensor::Tensor;
+use crate::gpu::GpuContext;
+use anyhow::{bail, Result};
+
+#[repr(C)]
+#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    count: u32,
+    c: u32,
+    views: u32,
+    plane: u32,
+    i: [u32; 3],
+    n: u32,
+    o: [u32; 3],
+    _p0: u32,
+    k: [u32; 3],
+    _p1: u32,
+    s: [u32; 3],
+    _p2: u32,
+    pad: [u32; 3],
+    _p3: u32,
+}
+
+/// A pooling window: kernel, stride and padding per axis (D, H, W); 2-D windows have 1, 1, 0
+/// on D.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Window {
+    pub kernel: [usize; 3],
+    pub stride: [usize; 3],
+    pub pad: [usize; 3],
+}
+
+impl Window {
+    pub fn square(k: usize, stride: usize, pad: usize) -> Self {
+        Window { kernel: [1, k, k], stride: [1, stride, stride], pad: [0, pad, pad] }
+    }
+    pub fn cube(k: usize, stride: usize, pad: usize) -> Self {
+        Window { kernel: [k; 3], stride: [stride; 3], pad: [pad; 3] }
+    }
+
+    pub fn out_dims(&self, i: [usize; 3]) -> Result<[usize; 3]> {
+        let mut o = [0; 3];
+        for a in 0..3 {
+            let (k, s, p) = (self.kernel[a], self.stride[a], self.pad[a]);
+            if k == 0 || s == 0 || 2 * p > k || i[a] + 2 * p < k {
+                bail!("pooling window {self:?} does not fit an input of extent {i:?}");
+            }
+            o[a] = (i[a] + 2 * p - k) / s + 1;
+        }
+        Ok(o)
+    }
+}
+
+fn u3(v: [usize; 3]) -> [u32; 3] {
+    v.map(|x| x as u32)
+}
+
+fn out_shape(x: &Tensor, e: [usize; 3]) -> Vec<usize> {
+    let mut s = x.shape[..2].to_vec();
+    s.extend_from_slice(&e[3 - (x.shape.len() - 2)..]);
+    s
+}
+
+fn params(x_shape: (usize, usize, [usize; 3]), o: [usize; 3], w: &Window, count: usize) -> Params {
+    let (n, c, i) = x_shape;
+    Params {
+        count: count as u32,
+        c: c as u32,
+        n: n as u32,
+        i: u3(i),
+        o: u3(o),
+        k: u3(w.kernel),
+        s: u3(w.stride),
+        pad: u3(w.pad),
+        ..Default::default()
+    }
+}
+
+/// Max pooling: (output, arg-max positions for the backward pass).
+pub fn max_forward(ctx: &GpuContext, x: &Tensor, w: &Window) -> Result<(Tensor, Tensor)> {
+    let (n, c, i) = x.ncdhw()?;
+    let o = w.out_dims(i)?;
+    let y = Tensor::empty(ctx, &out_shape(x, o))?;
+    let arg = Tensor::empty(ctx, &y.shape)?;
+    let p = params((n, c, i), o, w, y.numel());
+    launch(ctx, "pool", "max_forward", &p, &[Binding::Read(1, x), Binding::Write(3, &y), Binding::Write(4, &arg)], groups_1d(y.numel())?)?;
+    Ok((y, arg))
+}
+
+/// Gradient of max pooling for an input of shape `x_shape`.
+pub fn max_backward(ctx: &GpuContext, x_shape: &[usize], dy: &Tensor, arg: &Tensor, w: &Window) -> Result<Tensor> {
+    let dx = Tensor::empty(ctx, x_shape)?;
+    let (n, c, i) = dx.ncdhw()?;
+    let o = w.out_dims(i)?;
+    if dy.shape != out_shape(&dx, o) || arg.shape != dy.shape {
+        bail!("max-pool gradient of shape {:?} does not fit input {x_shape:?}", dy.shape);
+    }
+    let p = params((n, c, i), o, w, dx.numel());
+    launch(ctx, "pool", "max_backward", &p, &[Binding::Read(1, dy), Binding::Read(2, arg), Binding::Write(3, &dx)], groups_1d(dx.numel())?)?;
+    Ok(dx)
+}
+
+/// Average pooling (padding counted in the divisor).
+pub fn avg_forward(ctx: &GpuContext, x: &Tensor, w: &Window) -> Result<Tensor> {
+    let (n, c, i) = x.ncdhw()?;
+    let o = w.out_dims(i)?;
+    let y = Tensor::empty(ctx, &out_shape(x, o))?;
+    let p = params((n, c, i), o, w, y.numel());
+    launch(ctx, "pool", "avg_forward", &p, &[Binding::Read(1, x), Binding::Write(3, &y)], groups_1d(y.numel())?)?;
+    Ok(y)
+}
+
+pub fn avg_backward(ctx: &GpuContext, x_shape: &[usize], dy: &Tensor, w: &Window) -> Result<Tensor> {
+    let dx = Tensor::empty(ctx, x_shape)?;
+    let (n, c, i) = dx.ncdhw()?;
+    let o = w.out_dims(i)?;
+    if dy.shape != out_shape(&dx, o) {
+        bail!("avg-pool gradient of shape {:?} does not fit input {x_shape:?}", dy.shape);
+    }
+    let p = params((n, c, i), o, w, dx.numel());
+    launch(ctx, "pool", "avg_backward", &p, &[Binding::Read(1, dy), Binding::Write(3, &dx)], groups_1d(dx.numel())?)?;
+    Ok(dx)
+}
+
+/// Nearest up-sampling by integer `factor` per axis (D, H, W).
+pub fn upsample_forward(ctx: &GpuContext, x: &Tensor, factor: [usize; 3]) -> Result<Tensor> {
+    let (n, c, i) = x.ncdhw()?;
+    if factor.contains(&0) {
+        bail!("up-sampling factors must be positive");
+    }
+    let o = [i[0] * factor[0], i[1] * factor[1], i[2] * factor[2]];
+    let y = Tensor::empty(ctx, &out_shape(x, o))?;
+    let w = Window { kernel: factor, stride: [1; 3], pad: [0; 3] };
+    let p = params((n, c, i), o, &w, y.numel());
+    launch(ctx, "pool", "up_forward", &p, &[Binding::Read(1, x), Binding::Write(3, &y)], groups_1d(y.numel())?)?;
+    Ok(y)
+}
+
+pub fn upsample_backward(ctx: &GpuContext, dy: &Tensor, factor: [usize; 3]) -> Result<Tensor> {
+    let (n, c, o) = dy.ncdhw()?;
+    if (0..3).any(|a| factor[a] == 0 || o[a] % factor[a] != 0) {
+        bail!("gradient of shape {:?} is not a multiple of the factors {factor:?}", dy.shape);
+    }
+    let i = [o[0] / factor[0], o[1] / factor[1], o[2] / factor[2]];
+    let dx = Tensor::empty(ctx, &out_shape(dy, i))?;
+    let w = Window { kernel: factor, stride: [1; 3], pad: [0; 3] };
+    let p = params((n, c, i), o, &w, dx.numel());
+    launch(ctx, "pool", "up_backward", &p, &[Binding::Read(1, dy), Binding::Write(3, &dx)], groups_1d(dx.numel())?)?;
+    Ok(dx)
+}
+
+/// MVCNN view pooling: `x` holds `views` consecutive rows per item, (N*V, ...) -> (N, ...).
+/// Returns (max, arg-max view).
+pub fn view_max_forward(ctx: &GpuContext, x: &Tensor, views: usize) -> Result<(Tensor, Tensor)> {
+    if views == 0 || x.shape.is_empty() || x.shape[0] % views != 0 {
+        bail!("{views} views do not divide the leading dimension of {:?}", x.shape);
+    }
+    let mut shape = x.shape.clone();
+    shape[0] /= views;
+    let y = Tensor::empty(ctx, &shape)?;
+    let arg = Tensor::empty(ctx, &shape)?;
+    let p = Params { count: y.numel() as u32, views: views as u32, plane: (x.numel() / x.shape[0]) as u32, ..Default::default() };
+    launch(ctx, "pool", "view_max_forward", &p, &[Binding::Read(1, x), Binding::Write(3, &y), Binding::Write(4, &arg)], groups_1d(y.numel())?)?;
+    Ok((y, arg))
+}
+
+pub fn view_max_backward(ctx: &GpuContext, dy: &Tensor, arg: &Tensor, views: usize) -> Result<Tensor> {
+    if arg.shape != dy.shape || dy.shape.is_empty() {
+        bail!("view-pool gradient {:?} and arg-max {:?} differ", dy.shape, arg.shape);
+    }
+    let mut shape = dy.shape.clone();
+    shape[0] *= views;
+    let dx = Tensor::empty(ctx, &shape)?;
+    let p = Params { count: dx.numel() as u32, views: views as u32, plane: (dy.numel() / dy.shape[0]) as u32, ..Default::default() };
+    launch(ctx, "pool", "view_max_backward", &p, &[Binding::Read(1, dy), Binding::Read(2, arg), Binding::Write(3, &dx)], groups_1d(dx.numel())?)?;
+    Ok(dx)
+}
