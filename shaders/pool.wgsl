@@ -46,7 +46,13 @@ fn index(gid: vec3<u32>) -> u32 {
     return gid.x + gid.y * 65535u * 64u;
 }
 
-fn window_reduce(i: u32, is_max: bool) {
+struct Window {
+    best: f32,
+    at: u32,
+    sum: f32,
+}
+
+fn window_reduce(i: u32) -> Window {
     let po = p.od * p.oh * p.ow;
     let pi = p.id * p.ih * p.iw;
     let o = i % po;
@@ -76,19 +82,16 @@ fn window_reduce(i: u32, is_max: bool) {
             }
         }
     }
-    if is_max {
-        y[i] = best;
-        arg[i] = f32(at);
-    } else {
-        y[i] = s / f32(p.kd * p.kh * p.kw);
-    }
+    return Window(best, at, s);
 }
 
 @compute @workgroup_size(64)
 fn max_forward(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = index(gid);
     if i < p.count {
-        window_reduce(i, true);
+        let r = window_reduce(i);
+        y[i] = r.best;
+        arg[i] = f32(r.at);
     }
 }
 
@@ -96,7 +99,7 @@ fn max_forward(@builtin(global_invocation_id) gid: vec3<u32>) {
 fn avg_forward(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = index(gid);
     if i < p.count {
-        window_reduce(i, false);
+        y[i] = window_reduce(i).sum / f32(p.kd * p.kh * p.kw);
     }
 }
 

@@ -122,7 +122,8 @@ pub fn avg_backward(ctx: &GpuContext, x_shape: &[usize], dy: &Tensor, w: &Window
         bail!("avg-pool gradient of shape {:?} does not fit input {x_shape:?}", dy.shape);
     }
     let p = params((n, c, i), o, w, dx.numel());
-    launch(ctx, "pool", "avg_backward", &p, &[Binding::Read(1, dy), Binding::Write(3, &dx)], groups_1d(dx.numel())?)?;
+    // binding 2 (the arg-max of the max pool) is referenced by the shared gather but unread here
+    launch(ctx, "pool", "avg_backward", &p, &[Binding::Read(1, dy), Binding::Read(2, dy), Binding::Write(3, &dx)], groups_1d(dx.numel())?)?;
     Ok(dx)
 }
 
