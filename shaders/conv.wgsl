@@ -16,6 +16,7 @@
 //                    (lane = (c,t), plus one lane with x = 1 for the bias); reduce_chunks adds
 //                    the chunks into dw / db (accumulating onto what is there).
 
+const CWG: u32 = 64u; // invocations per workgroup of the convolution passes
 const OCB: u32 = 16u; // channel block
 const OCV: u32 = OCB / 4u; // vec4s per channel block
 const PB: u32 = 4u; // positions per invocation
@@ -103,7 +104,7 @@ fn pack(@builtin(global_invocation_id) gid: vec3<u32>) {
     dst[i] = v;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(CWG)
 fn forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
     let plane_o = p.od * p.oh * p.ow;
     let plane_i = p.id * p.ih * p.iw;
@@ -181,7 +182,7 @@ fn forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id)
 }
 
 // blk holds w packed per block of input channels c (rows o*T + t): sum over o and t.
-@compute @workgroup_size(64)
+@compute @workgroup_size(CWG)
 fn backward_data(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
     let plane_o = p.od * p.oh * p.ow;
     let plane_i = p.id * p.ih * p.iw;
@@ -278,7 +279,7 @@ fn backward_data(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgro
 // src = x, blk = dy of one chunk of output rows for one block of OCB channels (rows = positions).
 // Lane j = c*T + t (j = IC*T is the bias lane); dst = partials
 // (chunks, OC, IC*T + 1).
-@compute @workgroup_size(64)
+@compute @workgroup_size(CWG)
 fn backward_weight(@builtin(global_invocation_id) gid: vec3<u32>) {
     let plane_o = p.od * p.oh * p.ow;
     let plane_i = p.id * p.ih * p.iw;

@@ -22,7 +22,7 @@ pub struct Row {
     pub kernel: String,
     pub pass: String,
     pub ms: f64,
-    /// Floating-point rate where the kernel is arithmetic (none of these yet).
+    /// Floating-point rate where the kernel is arithmetic.
     pub gflops: Option<f64>,
     pub rel_err: f64,
     /// What one run processes, for people (e.g. "300000 points").
@@ -299,5 +299,6 @@ pub fn run(
         );
     }
     crate::nn::bench::conv_rows(ctx, filter, runs, &mut |r| push(r, &mut rows))?;
+    crate::nn::bench::other_rows(ctx, filter, runs, &mut |r| push(r, &mut rows))?;
     Ok(rows)
 }

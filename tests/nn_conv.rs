@@ -45,13 +45,19 @@ fn conv_matches_reference_forward_and_backward() {
         let dy = Tensor::from_slice(ctx, &ys, &gv).unwrap();
         let y = conv::forward(ctx, &s, &x, &w, Some(&b)).unwrap();
         assert_eq!(y.shape, ys);
-        let e = rel(&y.read(ctx).unwrap(), &conv_cpu::forward(&s, n, ie, &xv, &wv, Some(&bv)));
+        let e = rel(
+            &y.read(ctx).unwrap(),
+            &conv_cpu::forward(&s, n, ie, &xv, &wv, Some(&bv)),
+        );
         assert!(e < 1e-5, "{s:?} forward rel err {e}");
 
         // accumulate onto a known start: dx = 1 + grad
         let dx = Tensor::full(ctx, &xs, 1.0).unwrap();
         conv::backward_data(ctx, &s, &dy, &w, &dx, true).unwrap();
-        let want: Vec<f64> = conv_cpu::backward_data(&s, n, ie, &gv, &wv).iter().map(|v| v + 1.0).collect();
+        let want: Vec<f64> = conv_cpu::backward_data(&s, n, ie, &gv, &wv)
+            .iter()
+            .map(|v| v + 1.0)
+            .collect();
         let e = rel(&dx.read(ctx).unwrap(), &want);
         assert!(e < 1e-5, "{s:?} backward_data rel err {e}");
 
@@ -81,7 +87,11 @@ fn reference_backward_matches_finite_differences() {
         // L = sum(g * conv(x, w)) is linear in x and w, so differences with a large step are
         // exact up to rounding; perturb a sample of coordinates of each.
         let loss = |x: &[f32], w: &[f32]| -> f64 {
-            conv_cpu::forward(&s, n, ie, x, w, None).iter().zip(&gv).map(|(a, &g)| a * g as f64).sum()
+            conv_cpu::forward(&s, n, ie, x, w, None)
+                .iter()
+                .zip(&gv)
+                .map(|(a, &g)| a * g as f64)
+                .sum()
         };
         let dx = conv_cpu::backward_data(&s, n, ie, &gv, &wv);
         let (dw, _) = conv_cpu::backward_weight(&s, n, ie, &xv, &gv);
@@ -92,13 +102,21 @@ fn reference_backward_matches_finite_differences() {
             a[i] += h;
             b[i] -= h;
             let fd = (loss(&a, &wv) - loss(&b, &wv)) / (2.0 * h as f64);
-            assert!((fd - dx[i]).abs() < 1e-4 * (1.0 + fd.abs()), "{s:?} dx[{i}] {fd} vs {}", dx[i]);
+            assert!(
+                (fd - dx[i]).abs() < 1e-4 * (1.0 + fd.abs()),
+                "{s:?} dx[{i}] {fd} vs {}",
+                dx[i]
+            );
             let j = (k * 104729) % wv.len();
             let (mut a, mut b) = (wv.clone(), wv.clone());
             a[j] += h;
             b[j] -= h;
             let fd = (loss(&xv, &a) - loss(&xv, &b)) / (2.0 * h as f64);
-            assert!((fd - dw[j]).abs() < 1e-4 * (1.0 + fd.abs()), "{s:?} dw[{j}] {fd} vs {}", dw[j]);
+            assert!(
+                (fd - dw[j]).abs() < 1e-4 * (1.0 + fd.abs()),
+                "{s:?} dw[{j}] {fd} vs {}",
+                dw[j]
+            );
         }
     }
 }
@@ -109,11 +127,15 @@ fn conv_refuses_mismatched_shapes() {
     let s = ConvSpec::conv2d(3, 4, 3, 1, 1, 1);
     let x = Tensor::zeros(ctx, &[1, 2, 8, 8]).unwrap();
     let w = Tensor::zeros(ctx, &s.weight_shape()).unwrap();
-    let e = conv::forward(ctx, &s, &x, &w, None).unwrap_err().to_string();
+    let e = conv::forward(ctx, &s, &x, &w, None)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("3 input channels"), "{e}");
     let x = Tensor::zeros(ctx, &[1, 3, 8, 8]).unwrap();
     let bad = Tensor::zeros(ctx, &[4, 3, 5, 5]).unwrap();
-    let e = conv::forward(ctx, &s, &x, &bad, None).unwrap_err().to_string();
+    let e = conv::forward(ctx, &s, &x, &bad, None)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("weight should have shape"), "{e}");
     let big = ConvSpec::conv2d(3, 4, 11, 1, 0, 1);
     let w = Tensor::zeros(ctx, &big.weight_shape()).unwrap();

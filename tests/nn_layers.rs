@@ -42,7 +42,11 @@ fn fd(what: &str, x: &[f64], grad: &[f64], f: impl Fn(&[f64]) -> f64) {
         a[i] += h;
         b[i] -= h;
         let d = (f(&a) - f(&b)) / (2.0 * h);
-        assert!((d - grad[i]).abs() < 1e-5 * (1.0 + d.abs()), "{what}: d/dx[{i}] finite difference {d} vs {}", grad[i]);
+        assert!(
+            (d - grad[i]).abs() < 1e-5 * (1.0 + d.abs()),
+            "{what}: d/dx[{i}] finite difference {d} vs {}",
+            grad[i]
+        );
     }
 }
 
@@ -52,10 +56,16 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 
 /// Values away from 0 (the kinks of ReLU / L1) and without ties.
 fn values(rng: &mut Rng, n: usize) -> Vec<f32> {
-    (0..n).map(|_| {
-        let v = rng.range(0.05, 1.0);
-        if rng.uniform() < 0.5 { -v } else { v }
-    }).collect()
+    (0..n)
+        .map(|_| {
+            let v = rng.range(0.05, 1.0);
+            if rng.uniform() < 0.5 {
+                -v
+            } else {
+                v
+            }
+        })
+        .collect()
 }
 
 #[test]
@@ -63,14 +73,31 @@ fn activations() {
     let mut rng = Rng::new(1);
     let x = values(&mut rng, 300);
     let g = values(&mut rng, 300);
-    for f in [Activation::Relu, Activation::LeakyRelu(0.2), Activation::Sigmoid, Activation::Tanh] {
+    for f in [
+        Activation::Relu,
+        Activation::LeakyRelu(0.2),
+        Activation::Sigmoid,
+        Activation::Tanh,
+    ] {
         let xt = t(&[3, 100], &x);
         let y = elementwise::act_forward(ctx(), f, &xt).unwrap();
-        close(&format!("{f:?} forward"), &y.read(ctx()).unwrap(), &cpu::act(f, &f64s(&x)), 1e-6);
+        close(
+            &format!("{f:?} forward"),
+            &y.read(ctx()).unwrap(),
+            &cpu::act(f, &f64s(&x)),
+            1e-6,
+        );
         let dx = elementwise::act_backward(ctx(), f, &xt, &y, &t(&[3, 100], &g)).unwrap();
         let want = cpu::act_backward(f, &f64s(&x), &f64s(&g));
-        close(&format!("{f:?} backward"), &dx.read(ctx()).unwrap(), &want, 1e-5);
-        fd(&format!("{f:?}"), &f64s(&x), &want, |x| dot(&cpu::act(f, x), &f64s(&g)));
+        close(
+            &format!("{f:?} backward"),
+            &dx.read(ctx()).unwrap(),
+            &want,
+            1e-5,
+        );
+        fd(&format!("{f:?}"), &f64s(&x), &want, |x| {
+            dot(&cpu::act(f, x), &f64s(&g))
+        });
     }
 }
 
@@ -84,7 +111,11 @@ fn pooling_and_upsampling() {
         (vec![2, 1, 4, 4, 6], Window::cube(2, 2, 0)),
     ] {
         let (n, c) = (shape[0], shape[1]);
-        let e: [usize; 3] = if shape.len() == 4 { [1, shape[2], shape[3]] } else { [shape[2], shape[3], shape[4]] };
+        let e: [usize; 3] = if shape.len() == 4 {
+            [1, shape[2], shape[3]]
+        } else {
+            [shape[2], shape[3], shape[4]]
+        };
         let x = values(&mut rng, shape.iter().product());
         let xt = t(&shape, &x);
         let (y, arg) = pool::max_forward(ctx(), &xt, &w).unwrap();
@@ -94,24 +125,44 @@ fn pooling_and_upsampling() {
         let dx = pool::max_backward(ctx(), &shape, &t(&y.shape, &g), &arg, &w).unwrap();
         let want = cpu::max_pool_backward(&f64s(&g), &carg, n * c, e, &w);
         close("max pool backward", &dx.read(ctx()).unwrap(), &want, 1e-7);
-        fd("max pool", &f64s(&x), &want, |x| dot(&cpu::max_pool(x, n * c, e, &w).0, &f64s(&g)));
+        fd("max pool", &f64s(&x), &want, |x| {
+            dot(&cpu::max_pool(x, n * c, e, &w).0, &f64s(&g))
+        });
 
         let y = pool::avg_forward(ctx(), &xt, &w).unwrap();
-        close("avg pool forward", &y.read(ctx()).unwrap(), &cpu::avg_pool(&f64s(&x), n * c, e, &w), 1e-6);
+        close(
+            "avg pool forward",
+            &y.read(ctx()).unwrap(),
+            &cpu::avg_pool(&f64s(&x), n * c, e, &w),
+            1e-6,
+        );
         let dx = pool::avg_backward(ctx(), &shape, &t(&y.shape, &g), &w).unwrap();
         let want = cpu::avg_pool_backward(&f64s(&g), n * c, e, &w);
         close("avg pool backward", &dx.read(ctx()).unwrap(), &want, 1e-6);
-        fd("avg pool", &f64s(&x), &want, |x| dot(&cpu::avg_pool(x, n * c, e, &w), &f64s(&g)));
+        fd("avg pool", &f64s(&x), &want, |x| {
+            dot(&cpu::avg_pool(x, n * c, e, &w), &f64s(&g))
+        });
 
-        let f = if shape.len() == 4 { [1, 2, 3] } else { [2, 2, 2] };
+        let f = if shape.len() == 4 {
+            [1, 2, 3]
+        } else {
+            [2, 2, 2]
+        };
         let y = pool::upsample_forward(ctx(), &xt, f).unwrap();
-        close("upsample forward", &y.read(ctx()).unwrap(), &cpu::upsample(&f64s(&x), n * c, e, f), 1e-7);
+        close(
+            "upsample forward",
+            &y.read(ctx()).unwrap(),
+            &cpu::upsample(&f64s(&x), n * c, e, f),
+            1e-7,
+        );
         let g = values(&mut rng, y.numel());
         let dx = pool::upsample_backward(ctx(), &t(&y.shape, &g), f).unwrap();
         assert_eq!(dx.shape, shape);
         let want = cpu::upsample_backward(&f64s(&g), n * c, e, f);
         close("upsample backward", &dx.read(ctx()).unwrap(), &want, 1e-6);
-        fd("upsample", &f64s(&x), &want, |x| dot(&cpu::upsample(x, n * c, e, f), &f64s(&g)));
+        fd("upsample", &f64s(&x), &want, |x| {
+            dot(&cpu::upsample(x, n * c, e, f), &f64s(&g))
+        });
     }
 }
 
@@ -128,64 +179,122 @@ fn view_max_pooling_sends_the_gradient_to_the_arg_max_view() {
     let dx = pool::view_max_backward(ctx(), &t(&y.shape, &g), &arg, v).unwrap();
     let want = cpu::view_max_backward(&f64s(&g), &carg, n, v);
     close("view max backward", &dx.read(ctx()).unwrap(), &want, 1e-7);
-    fd("view max", &f64s(&x), &want, |x| dot(&cpu::view_max(x, n, v).0, &f64s(&g)));
+    fd("view max", &f64s(&x), &want, |x| {
+        dot(&cpu::view_max(x, n, v).0, &f64s(&g))
+    });
 }
 
 #[test]
 fn batch_norm_training_and_inference() {
     let mut rng = Rng::new(4);
     let (n, c, p) = (3, 4, 30);
-    let x: Vec<f32> = (0..n * c * p).map(|i| rng.range(-1.0, 1.0) * (1.0 + (i / p % c) as f32) + (i / p % c) as f32).collect();
+    let x: Vec<f32> = (0..n * c * p)
+        .map(|i| rng.range(-1.0, 1.0) * (1.0 + (i / p % c) as f32) + (i / p % c) as f32)
+        .collect();
     let gamma = rng.fill(c, 0.5, 1.5);
     let beta = rng.fill(c, -0.5, 0.5);
     let g = rng.fill(n * c * p, -1.0, 1.0);
     let shape = [n, c, 5, 6];
     let running = t(&[2 * c], &[vec![0.0; c], vec![1.0; c]].concat());
     let (gt, bt) = (t(&[c], &gamma), t(&[c], &beta));
-    let (y, stats) = batchnorm::forward(ctx(), &t(&shape, &x), &gt, &bt, &running, 1e-5, 0.1, true).unwrap();
+    let (y, stats) =
+        batchnorm::forward(ctx(), &t(&shape, &x), &gt, &bt, &running, 1e-5, 0.1, true).unwrap();
     let (cy, mean, inv) = cpu::batchnorm(&f64s(&x), n, c, p, &f64s(&gamma), &f64s(&beta), 1e-5);
     close("batch norm forward", &y.read(ctx()).unwrap(), &cy, 1e-5);
-    let (dgamma, dbeta) = (Tensor::zeros(ctx(), &[c]).unwrap(), Tensor::zeros(ctx(), &[c]).unwrap());
-    let dx = batchnorm::backward(ctx(), &t(&shape, &x), &t(&shape, &g), &gt, &stats, &dgamma, &dbeta, true).unwrap();
-    let (cdx, cdg, cdb) = cpu::batchnorm_backward(&f64s(&x), &f64s(&g), n, c, p, &f64s(&gamma), 1e-5);
+    let (dgamma, dbeta) = (
+        Tensor::zeros(ctx(), &[c]).unwrap(),
+        Tensor::zeros(ctx(), &[c]).unwrap(),
+    );
+    let dx = batchnorm::backward(
+        ctx(),
+        &t(&shape, &x),
+        &t(&shape, &g),
+        &gt,
+        &stats,
+        &dgamma,
+        &dbeta,
+        true,
+    )
+    .unwrap();
+    let (cdx, cdg, cdb) =
+        cpu::batchnorm_backward(&f64s(&x), &f64s(&g), n, c, p, &f64s(&gamma), 1e-5);
     close("batch norm dx", &dx.read(ctx()).unwrap(), &cdx, 1e-4);
-    close("batch norm dgamma", &dgamma.read(ctx()).unwrap(), &cdg, 1e-4);
+    close(
+        "batch norm dgamma",
+        &dgamma.read(ctx()).unwrap(),
+        &cdg,
+        1e-4,
+    );
     close("batch norm dbeta", &dbeta.read(ctx()).unwrap(), &cdb, 1e-5);
     let gg = f64s(&g);
-    fd("batch norm", &f64s(&x), &cdx, |x| dot(&cpu::batchnorm(x, n, c, p, &f64s(&gamma), &f64s(&beta), 1e-5).0, &gg));
+    fd("batch norm", &f64s(&x), &cdx, |x| {
+        dot(
+            &cpu::batchnorm(x, n, c, p, &f64s(&gamma), &f64s(&beta), 1e-5).0,
+            &gg,
+        )
+    });
     // running statistics moved by momentum 0.1 (unbiased variance), then used in inference
     let m = (n * p) as f64;
     let want_run: Vec<f64> = (0..c)
         .map(|k| 0.1 * mean[k])
         .chain((0..c).map(|k| 0.9 + 0.1 * (1.0 / inv[k].powi(2) - 1e-5) * m / (m - 1.0)))
         .collect();
-    close("running statistics", &running.read(ctx()).unwrap(), &want_run, 1e-4);
-    let (yi, _) = batchnorm::forward(ctx(), &t(&shape, &x), &gt, &bt, &running, 1e-5, 0.1, false).unwrap();
+    close(
+        "running statistics",
+        &running.read(ctx()).unwrap(),
+        &want_run,
+        1e-4,
+    );
+    let (yi, _) =
+        batchnorm::forward(ctx(), &t(&shape, &x), &gt, &bt, &running, 1e-5, 0.1, false).unwrap();
     let want: Vec<f64> = (0..x.len())
         .map(|i| {
             let k = (i / p) % c;
-            gamma[k] as f64 * (x[i] as f64 - want_run[k]) / (want_run[c + k] + 1e-5).sqrt() + beta[k] as f64
+            gamma[k] as f64 * (x[i] as f64 - want_run[k]) / (want_run[c + k] + 1e-5).sqrt()
+                + beta[k] as f64
         })
         .collect();
-    close("batch norm inference", &yi.read(ctx()).unwrap(), &want, 1e-4);
+    close(
+        "batch norm inference",
+        &yi.read(ctx()).unwrap(),
+        &want,
+        1e-4,
+    );
 }
 
 #[test]
 fn linear_layer() {
     let mut rng = Rng::new(5);
     let (n, i, o) = (3, 37, 11);
-    let (x, w, b, g) = (rng.fill(n * i, -1.0, 1.0), rng.fill(o * i, -1.0, 1.0), rng.fill(o, -1.0, 1.0), rng.fill(n * o, -1.0, 1.0));
+    let (x, w, b, g) = (
+        rng.fill(n * i, -1.0, 1.0),
+        rng.fill(o * i, -1.0, 1.0),
+        rng.fill(o, -1.0, 1.0),
+        rng.fill(n * o, -1.0, 1.0),
+    );
     let (xt, wt) = (t(&[n, i], &x), t(&[o, i], &w));
     let y = linear::forward(ctx(), &xt, &wt, Some(&t(&[o], &b))).unwrap();
-    close("linear forward", &y.read(ctx()).unwrap(), &cpu::linear(&f64s(&x), &f64s(&w), Some(&f64s(&b)), n, i, o), 1e-6);
-    let (dw, db) = (Tensor::zeros(ctx(), &[o, i]).unwrap(), Tensor::zeros(ctx(), &[o]).unwrap());
+    close(
+        "linear forward",
+        &y.read(ctx()).unwrap(),
+        &cpu::linear(&f64s(&x), &f64s(&w), Some(&f64s(&b)), n, i, o),
+        1e-6,
+    );
+    let (dw, db) = (
+        Tensor::zeros(ctx(), &[o, i]).unwrap(),
+        Tensor::zeros(ctx(), &[o]).unwrap(),
+    );
     let dx = linear::backward(ctx(), &xt, &wt, &t(&[n, o], &g), &dw, Some(&db)).unwrap();
     let (cdx, cdw, cdb) = cpu::linear_backward(&f64s(&x), &f64s(&w), &f64s(&g), n, i, o);
     close("linear dx", &dx.read(ctx()).unwrap(), &cdx, 1e-6);
     close("linear dw", &dw.read(ctx()).unwrap(), &cdw, 1e-6);
     close("linear db", &db.read(ctx()).unwrap(), &cdb, 1e-6);
-    fd("linear x", &f64s(&x), &cdx, |x| dot(&cpu::linear(x, &f64s(&w), None, n, i, o), &f64s(&g)));
-    fd("linear w", &f64s(&w), &cdw, |w| dot(&cpu::linear(&f64s(&x), w, None, n, i, o), &f64s(&g)));
+    fd("linear x", &f64s(&x), &cdx, |x| {
+        dot(&cpu::linear(x, &f64s(&w), None, n, i, o), &f64s(&g))
+    });
+    fd("linear w", &f64s(&w), &cdw, |w| {
+        dot(&cpu::linear(&f64s(&x), w, None, n, i, o), &f64s(&g))
+    });
 }
 
 #[test]
@@ -193,15 +302,31 @@ fn weighted_cross_entropy_with_ignore_label() {
     let mut rng = Rng::new(6);
     let (n, c, p) = (2, 12, 35);
     let z = rng.fill(n * c * p, -3.0, 3.0);
-    let labels: Vec<usize> = (0..n * p).map(|i| if i % 7 == 3 { 255 } else { (i * 5) % c }).collect();
+    let labels: Vec<usize> = (0..n * p)
+        .map(|i| if i % 7 == 3 { 255 } else { (i * 5) % c })
+        .collect();
     let wts = rng.fill(c, 0.2, 2.0);
     let lt: Vec<f32> = labels.iter().map(|&l| l as f32).collect();
-    let l = loss::cross_entropy(ctx(), &t(&[n, c, 5, 7], &z), &t(&[n, 5, 7], &lt), &t(&[c], &wts), 255).unwrap();
+    let l = loss::cross_entropy(
+        ctx(),
+        &t(&[n, c, 5, 7], &z),
+        &t(&[n, 5, 7], &lt),
+        &t(&[c], &wts),
+        255,
+    )
+    .unwrap();
     let (cl, cg) = cpu::cross_entropy(&f64s(&z), &labels, &f64s(&wts), 255, n, c, p);
     let v = l.value(ctx()).unwrap() as f64;
     assert!((v - cl).abs() < 1e-5 * cl.abs(), "loss {v} vs {cl}");
-    close("cross-entropy gradient", &l.grad.read(ctx()).unwrap(), &cg, 1e-5);
-    fd("cross-entropy", &f64s(&z), &cg, |z| cpu::cross_entropy(z, &labels, &f64s(&wts), 255, n, c, p).0);
+    close(
+        "cross-entropy gradient",
+        &l.grad.read(ctx()).unwrap(),
+        &cg,
+        1e-5,
+    );
+    fd("cross-entropy", &f64s(&z), &cg, |z| {
+        cpu::cross_entropy(z, &labels, &f64s(&wts), 255, n, c, p).0
+    });
 }
 
 #[test]
@@ -211,11 +336,19 @@ fn masked_l1() {
     let a = values(&mut rng, n * c * p);
     let b = rng.fill(n * c * p, -0.01, 0.01);
     let m: Vec<f32> = (0..n * p).map(|i| (i % 3 != 0) as u8 as f32).collect();
-    let l = loss::l1_masked(ctx(), &t(&[n, c, 4, 6], &a), &t(&[n, c, 4, 6], &b), &t(&[n, 1, 4, 6], &m)).unwrap();
+    let l = loss::l1_masked(
+        ctx(),
+        &t(&[n, c, 4, 6], &a),
+        &t(&[n, c, 4, 6], &b),
+        &t(&[n, 1, 4, 6], &m),
+    )
+    .unwrap();
     let (cl, cg) = cpu::l1_masked(&f64s(&a), &f64s(&b), &f64s(&m), c, p, 1);
     assert!((l.value(ctx()).unwrap() as f64 - cl).abs() < 1e-5 * cl);
     close("L1 gradient", &l.grad.read(ctx()).unwrap(), &cg, 1e-6);
-    fd("L1", &f64s(&a), &cg, |a| cpu::l1_masked(a, &f64s(&b), &f64s(&m), c, p, 1).0);
+    fd("L1", &f64s(&a), &cg, |a| {
+        cpu::l1_masked(a, &f64s(&b), &f64s(&m), c, p, 1).0
+    });
 }
 
 #[test]
@@ -227,57 +360,107 @@ fn bilinear_grid_sampling() {
     let g = rng.fill(n * c * ho * wo, -1.0, 1.0);
     let (xt, gt) = (t(&[n, c, h, w], &x), t(&[n, ho, wo, 2], &grid));
     let y = grid_sample::forward(ctx(), &xt, &gt).unwrap();
-    close("grid sample forward", &y.read(ctx()).unwrap(), &cpu::grid_sample(&f64s(&x), &f64s(&grid), n, c, h, w, ho, wo), 1e-5);
+    close(
+        "grid sample forward",
+        &y.read(ctx()).unwrap(),
+        &cpu::grid_sample(&f64s(&x), &f64s(&grid), n, c, h, w, ho, wo),
+        1e-5,
+    );
     let (dx, dg) = grid_sample::backward(ctx(), &xt, &gt, &t(&y.shape, &g)).unwrap();
-    let (cdx, cdg) = cpu::grid_sample_backward(&f64s(&x), &f64s(&grid), &f64s(&g), n, c, h, w, ho, wo);
+    let (cdx, cdg) =
+        cpu::grid_sample_backward(&f64s(&x), &f64s(&grid), &f64s(&g), n, c, h, w, ho, wo);
     close("grid sample dx", &dx.read(ctx()).unwrap(), &cdx, 1e-5);
     close("grid sample dgrid", &dg.read(ctx()).unwrap(), &cdg, 1e-4);
     let gg = f64s(&g);
-    fd("grid sample x", &f64s(&x), &cdx, |x| dot(&cpu::grid_sample(x, &f64s(&grid), n, c, h, w, ho, wo), &gg));
-    fd("grid sample grid", &f64s(&grid), &cdg, |gr| dot(&cpu::grid_sample(&f64s(&x), gr, n, c, h, w, ho, wo), &gg));
+    fd("grid sample x", &f64s(&x), &cdx, |x| {
+        dot(&cpu::grid_sample(x, &f64s(&grid), n, c, h, w, ho, wo), &gg)
+    });
+    fd("grid sample grid", &f64s(&grid), &cdg, |gr| {
+        dot(&cpu::grid_sample(&f64s(&x), gr, n, c, h, w, ho, wo), &gg)
+    });
 }
 
 #[test]
 fn partial_convolution_with_mask_update() {
     let mut rng = Rng::new(9);
-    for s in [ConvSpec::conv2d(3, 5, 3, 1, 1, 1), ConvSpec::conv2d(4, 6, 5, 2, 2, 1)] {
+    for s in [
+        ConvSpec::conv2d(3, 5, 3, 1, 1, 1),
+        ConvSpec::conv2d(4, 6, 5, 2, 2, 1),
+    ] {
         let (n, h, w) = (2, 11, 12);
         let ie = [1, h, w];
         let o = s.out_dims(ie).unwrap();
         let x = rng.fill(n * s.in_ch * h * w, -1.0, 1.0);
         // a hole larger than a window, so some outputs see no valid pixel
-        let m: Vec<f32> = (0..n * h * w).map(|i| { let (yy, xx) = ((i / w) % h, i % w); !(2..9).contains(&yy) || !(1..9).contains(&xx) }).map(|b| b as u8 as f32).collect();
+        let m: Vec<f32> = (0..n * h * w)
+            .map(|i| {
+                let (yy, xx) = ((i / w) % h, i % w);
+                !(2..9).contains(&yy) || !(1..9).contains(&xx)
+            })
+            .map(|b| b as u8 as f32)
+            .collect();
         let wv = rng.fill(s.weight_shape().iter().product(), -0.5, 0.5);
         let bv = rng.fill(s.out_ch, -0.5, 0.5);
-        let (xt, mt, wt, bt) = (t(&[n, s.in_ch, h, w], &x), t(&[n, 1, h, w], &m), t(&s.weight_shape(), &wv), t(&[s.out_ch], &bv));
+        let (xt, mt, wt, bt) = (
+            t(&[n, s.in_ch, h, w], &x),
+            t(&[n, 1, h, w], &m),
+            t(&s.weight_shape(), &wv),
+            t(&[s.out_ch], &bv),
+        );
         let (y, cache) = pconv::forward(ctx(), &s, &xt, &mt, &wt, Some(&bt)).unwrap();
         let (cy, cm) = cpu::pconv(&s, n, ie, &x, &m, &wv, Some(&bv));
         close("pconv forward", &y.read(ctx()).unwrap(), &cy, 1e-5);
         let nm = cache.new_mask.read(ctx()).unwrap();
         assert_eq!(nm, cm.iter().map(|&v| v as f32).collect::<Vec<_>>());
-        assert!(nm.contains(&0.0) && nm.contains(&1.0), "the test hole should leave invalid outputs");
+        assert!(
+            nm.contains(&0.0) && nm.contains(&1.0),
+            "the test hole should leave invalid outputs"
+        );
         let g = rng.fill(n * s.out_ch * o[1] * o[2], -1.0, 1.0);
-        let (dw, db) = (Tensor::zeros(ctx(), &s.weight_shape()).unwrap(), Tensor::zeros(ctx(), &[s.out_ch]).unwrap());
-        let dx = pconv::backward(ctx(), &s, &xt, &mt, &cache, &wt, &t(&y.shape, &g), &dw, Some(&db)).unwrap();
+        let (dw, db) = (
+            Tensor::zeros(ctx(), &s.weight_shape()).unwrap(),
+            Tensor::zeros(ctx(), &[s.out_ch]).unwrap(),
+        );
+        let dx = pconv::backward(
+            ctx(),
+            &s,
+            &xt,
+            &mt,
+            &cache,
+            &wt,
+            &t(&y.shape, &g),
+            &dw,
+            Some(&db),
+        )
+        .unwrap();
         let (cdx, cdw, cdb) = cpu::pconv_backward(&s, n, ie, &x, &m, &wv, &g);
         close("pconv dx", &dx.read(ctx()).unwrap(), &cdx, 1e-5);
         close("pconv dw", &dw.read(ctx()).unwrap(), &cdw, 1e-5);
         close("pconv db", &db.read(ctx()).unwrap(), &cdb, 1e-5);
         // the reference is linear in x and w: differences of its forward pass, in f32 inputs
-        let loss = |xv: &[f32], wv: &[f32]| dot(&cpu::pconv(&s, n, ie, xv, &m, wv, None).0, &f64s(&g));
+        let loss =
+            |xv: &[f32], wv: &[f32]| dot(&cpu::pconv(&s, n, ie, xv, &m, wv, None).0, &f64s(&g));
         for k in 0..10 {
             let i = (k * 7919) % x.len();
             let (mut a, mut b) = (x.clone(), x.clone());
             a[i] += 0.25;
             b[i] -= 0.25;
             let d = (loss(&a, &wv) - loss(&b, &wv)) / 0.5;
-            assert!((d - cdx[i]).abs() < 1e-4 * (1.0 + d.abs()), "pconv dx[{i}] {d} vs {}", cdx[i]);
+            assert!(
+                (d - cdx[i]).abs() < 1e-4 * (1.0 + d.abs()),
+                "pconv dx[{i}] {d} vs {}",
+                cdx[i]
+            );
             let j = (k * 104729) % wv.len();
             let (mut a, mut b) = (wv.clone(), wv.clone());
             a[j] += 0.25;
             b[j] -= 0.25;
             let d = (loss(&x, &a) - loss(&x, &b)) / 0.5;
-            assert!((d - cdw[j]).abs() < 1e-4 * (1.0 + d.abs()), "pconv dw[{j}] {d} vs {}", cdw[j]);
+            assert!(
+                (d - cdw[j]).abs() < 1e-4 * (1.0 + d.abs()),
+                "pconv dw[{j}] {d} vs {}",
+                cdw[j]
+            );
         }
     }
 }
@@ -302,7 +485,23 @@ fn concat_and_split_are_inverse() {
 #[test]
 fn adam_and_adamw_with_clipping_match_the_reference() {
     let mut rng = Rng::new(12);
-    for (mut a, clip) in [(Adam { lr: 0.01, weight_decay: 0.1, ..Default::default() }, 0.0), (Adam { max_norm: 0.5, ..Adam::adamw(0.02, 0.05) }, 0.5)] {
+    for (mut a, clip) in [
+        (
+            Adam {
+                lr: 0.01,
+                weight_decay: 0.1,
+                ..Default::default()
+            },
+            0.0,
+        ),
+        (
+            Adam {
+                max_norm: 0.5,
+                ..Adam::adamw(0.02, 0.05)
+            },
+            0.5,
+        ),
+    ] {
         let v0 = rng.fill(50, -1.0, 1.0);
         let mut p = Param::new(ctx(), "p", &[5, 10], &v0).unwrap();
         let (mut cp, mut cm, mut cv) = (f64s(&v0), vec![0.0; 50], vec![0.0; 50]);
@@ -312,7 +511,11 @@ fn adam_and_adamw_with_clipping_match_the_reference() {
             p.grad.write(ctx(), &g).unwrap();
             a.step(ctx(), &mut [&mut p]).unwrap();
             let norm = g.iter().map(|&v| (v as f64).powi(2)).sum::<f64>().sqrt();
-            let scale = if clip > 0.0 { (clip / (norm + 1e-6)).min(1.0) } else { 1.0 };
+            let scale = if clip > 0.0 {
+                (clip / (norm + 1e-6)).min(1.0)
+            } else {
+                1.0
+            };
             cpu::adam_step(&check, step, scale, &mut cp, &f64s(&g), &mut cm, &mut cv);
         }
         close("adam parameters", &p.value.read(ctx()).unwrap(), &cp, 1e-5);
@@ -326,7 +529,12 @@ fn initialisation_is_deterministic_for_a_seed() {
     let b = cssc::nn::unet::UNet::new(ctx(), 3, 2, 4, 1, 42);
     let c = cssc::nn::unet::UNet::new(ctx(), 3, 2, 4, 1, 43);
     let (mut a, mut b, mut c) = (a.unwrap(), b.unwrap(), c.unwrap());
-    let read = |n: &mut cssc::nn::unet::UNet| -> Vec<Vec<f32>> { n.params().iter().map(|p| p.value.read(ctx()).unwrap()).collect() };
+    let read = |n: &mut cssc::nn::unet::UNet| -> Vec<Vec<f32>> {
+        n.params()
+            .iter()
+            .map(|p| p.value.read(ctx()).unwrap())
+            .collect()
+    };
     let (ra, rb, rc) = (read(&mut a), read(&mut b), read(&mut c));
     assert_eq!(ra, rb);
     assert_ne!(ra, rc);

@@ -28,7 +28,11 @@ fn unet_overfits_one_batch_and_checkpoints_round_trip() {
     let t = Tensor::from_slice(ctx, &[n, 2, h, w], &tv).unwrap();
     let mask = Tensor::full(ctx, &[n, 1, h, w], 1.0).unwrap();
     let mut net = UNet::new(ctx, 3, 2, 8, 2, 1).unwrap();
-    let mut adam = Adam { lr: 1e-2, max_norm: 10.0, ..Default::default() };
+    let mut adam = Adam {
+        lr: 1e-2,
+        max_norm: 10.0,
+        ..Default::default()
+    };
     let mut losses = Vec::new();
     for _ in 0..120 {
         for p in net.params() {
@@ -42,7 +46,10 @@ fn unet_overfits_one_batch_and_checkpoints_round_trip() {
     }
     let (first, last) = (losses[0], *losses.last().unwrap());
     println!("loss {first} -> {last}");
-    assert!(last * 10.0 < first, "loss fell only from {first} to {last}: {losses:?}");
+    assert!(
+        last * 10.0 < first,
+        "loss fell only from {first} to {last}: {losses:?}"
+    );
 
     // checkpoint round trip: same outputs after loading into a freshly initialised net
     let dir = tempfile::tempdir().unwrap();
@@ -60,6 +67,11 @@ fn unet_overfits_one_batch_and_checkpoints_round_trip() {
 
     // a model of another shape is refused with the mismatches listed
     let mut wide = UNet::new(ctx, 3, 2, 16, 2, 1).unwrap();
-    let e = checkpoint::load(ctx, &path, &mut wide.params(), None).unwrap_err().to_string();
-    assert!(e.contains("enc0.conv.weight: shape [8, 3, 3, 3] in the file, the model has [16, 3, 3, 3]"), "{e}");
+    let e = checkpoint::load(ctx, &path, &mut wide.params(), None)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("enc0.conv.weight: shape [8, 3, 3, 3] in the file, the model has [16, 3, 3, 3]"),
+        "{e}"
+    );
 }

@@ -35,14 +35,18 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("batchnorm", include_str!("../../shaders/batchnorm.wgsl")),
     ("linear", include_str!("../../shaders/linear.wgsl")),
     ("loss", include_str!("../../shaders/loss.wgsl")),
-    ("grid_sample", include_str!("../../shaders/grid_sample.wgsl")),
+    (
+        "grid_sample",
+        include_str!("../../shaders/grid_sample.wgsl"),
+    ),
     ("pconv", include_str!("../../shaders/pconv.wgsl")),
     ("optim", include_str!("../../shaders/optim.wgsl")),
+    ("peak", include_str!("../../shaders/peak.wgsl")),
 ];
 
 /// Families compiled without wgpu's injected bounds checks and loop bounding: the NN kernels,
 /// whose inner loops are a few loads and multiply-adds each, so the checks cost a large share.
-const UNCHECKED: &[&str] = &["conv"];
+const UNCHECKED: &[&str] = &["conv", "peak"];
 
 /// Source of a kernel family by name.
 pub fn source(name: &str) -> &'static str {
@@ -53,11 +57,14 @@ pub fn source(name: &str) -> &'static str {
         .unwrap_or_else(|| panic!("unknown kernel family {name}"))
 }
 
+/// (kernel family, entry point)
+type Entry = (&'static str, &'static str);
+
 #[derive(Default)]
 pub(crate) struct KernelCache {
     modules: Mutex<HashMap<&'static str, Arc<wgpu::ShaderModule>>>,
     pipelines: Mutex<HashMap<(&'static str, &'static str), Arc<wgpu::ComputePipeline>>>,
-    bindings: Mutex<HashMap<(&'static str, &'static str), Arc<Vec<u32>>>>,
+    bindings: Mutex<HashMap<Entry, Arc<Vec<u32>>>>,
 }
 
 impl GpuContext {
@@ -136,8 +143,9 @@ pub fn entry_bindings(src: &str, entry: &str) -> Vec<u32> {
     let Ok(module) = naga::front::wgsl::parse_str(src) else {
         return Vec::new();
     };
-    let Ok(info) = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga_capabilities())
-        .validate(&module)
+    let Ok(info) =
+        naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga_capabilities())
+            .validate(&module)
     else {
         return Vec::new();
     };
@@ -149,7 +157,12 @@ pub fn entry_bindings(src: &str, entry: &str) -> Vec<u32> {
         .global_variables
         .iter()
         .filter(|(h, _)| !fi[*h].is_empty())
-        .filter_map(|(_, g)| g.binding.as_ref().filter(|b| b.group == 0).map(|b| b.binding))
+        .filter_map(|(_, g)| {
+            g.binding
+                .as_ref()
+                .filter(|b| b.group == 0)
+                .map(|b| b.binding)
+        })
         .collect();
     out.sort_unstable();
     out.dedup();

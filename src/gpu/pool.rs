@@ -27,7 +27,13 @@ impl BufferPool {
     /// `cap.max(bytes)` (one binding's limit).
     pub fn take(&self, device: &wgpu::Device, bytes: u64, cap: u64) -> wgpu::Buffer {
         let class = size_class(bytes).min(cap.max(bytes).next_multiple_of(4));
-        if let Some(b) = self.free.lock().unwrap().get_mut(&class).and_then(|v| v.pop()) {
+        if let Some(b) = self
+            .free
+            .lock()
+            .unwrap()
+            .get_mut(&class)
+            .and_then(|v| v.pop())
+        {
             return b;
         }
         device.create_buffer(&wgpu::BufferDescriptor {
@@ -43,12 +49,22 @@ impl BufferPool {
     /// Give a buffer from [`take`](Self::take) back.
     pub fn give(&self, buffer: wgpu::Buffer) {
         let class = buffer.size();
-        self.free.lock().unwrap().entry(class).or_default().push(buffer);
+        self.free
+            .lock()
+            .unwrap()
+            .entry(class)
+            .or_default()
+            .push(buffer);
     }
 
     /// Bytes held by free buffers.
     pub fn free_bytes(&self) -> u64 {
-        self.free.lock().unwrap().iter().map(|(k, v)| k * v.len() as u64).sum()
+        self.free
+            .lock()
+            .unwrap()
+            .iter()
+            .map(|(k, v)| k * v.len() as u64)
+            .sum()
     }
 
     /// Drop every free buffer.
@@ -62,7 +78,17 @@ mod tests {
     use super::size_class;
     #[test]
     fn classes_cover_and_waste_little() {
-        for b in [1u64, 255, 256, 257, 1000, 4096, 4097, 33_177_600, 100_000_000] {
+        for b in [
+            1u64,
+            255,
+            256,
+            257,
+            1000,
+            4096,
+            4097,
+            33_177_600,
+            100_000_000,
+        ] {
             let c = size_class(b);
             assert!(c >= b && c >= 256);
             assert!(c as f64 <= (b.max(256) as f64) * 1.125 + 1.0, "{b} -> {c}");

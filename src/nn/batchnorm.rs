@@ -1,8 +1,8 @@
 //! Batch normalisation over (N, spatial) per channel, training and inference, forward and
 //! backward (`shaders/batchnorm.wgsl`; channel sums from [`reduce`](super::reduce)).
 
-use super::launch::{groups_1d, Batch, Binding};
 use super::concat::join;
+use super::launch::{groups_1d, Batch, Binding};
 use super::reduce::channel_sum;
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
@@ -65,12 +65,28 @@ pub fn forward(
     let stats = Tensor::empty(ctx, &[2 * c])?;
     let y = Tensor::empty(ctx, &x.shape)?;
     let mut b = Batch::new(ctx);
-    b.dispatch("batchnorm", "stats", &p, &[Binding::Read(2, &sums), Binding::Write(5, &stats), Binding::Write(6, running)], [c.div_ceil(64) as u32, 1, 1])?;
+    b.dispatch(
+        "batchnorm",
+        "stats",
+        &p,
+        &[
+            Binding::Read(2, &sums),
+            Binding::Write(5, &stats),
+            Binding::Write(6, running),
+        ],
+        [c.div_ceil(64) as u32, 1, 1],
+    )?;
     b.dispatch(
         "batchnorm",
         "normalize",
         &p,
-        &[Binding::Read(1, x), Binding::Read(2, &stats), Binding::Read(3, gamma), Binding::Read(4, beta), Binding::Write(5, &y)],
+        &[
+            Binding::Read(1, x),
+            Binding::Read(2, &stats),
+            Binding::Read(3, gamma),
+            Binding::Read(4, beta),
+            Binding::Write(5, &y),
+        ],
         groups_1d(x.numel())?,
     )?;
     b.submit();
@@ -105,10 +121,28 @@ pub fn backward(
         "batchnorm",
         "backward",
         &p,
-        &[Binding::Read(1, x), Binding::Read(2, &sums), Binding::Read(3, gamma), Binding::Read(4, stats), Binding::Write(5, &dx), Binding::Read(7, dy)],
+        &[
+            Binding::Read(1, x),
+            Binding::Read(2, &sums),
+            Binding::Read(3, gamma),
+            Binding::Read(4, stats),
+            Binding::Write(5, &dx),
+            Binding::Read(7, dy),
+        ],
         groups_1d(x.numel())?,
     )?;
-    b.dispatch("batchnorm", "params", &p, &[Binding::Read(2, &sums), Binding::Read(4, stats), Binding::Write(5, dgamma), Binding::Write(6, dbeta)], [c.div_ceil(64) as u32, 1, 1])?;
+    b.dispatch(
+        "batchnorm",
+        "params",
+        &p,
+        &[
+            Binding::Read(2, &sums),
+            Binding::Read(4, stats),
+            Binding::Write(5, dgamma),
+            Binding::Write(6, dbeta),
+        ],
+        [c.div_ceil(64) as u32, 1, 1],
+    )?;
     b.submit();
     Ok(dx)
 }

@@ -12,10 +12,30 @@ use anyhow::Result;
 /// (row name, layer, batch, input extent)
 pub fn conv_shapes() -> Vec<(&'static str, ConvSpec, usize, [usize; 3])> {
     vec![
-        ("conv2d_3x3_64_160x120", ConvSpec::conv2d(64, 64, 3, 1, 1, 1), 1, [1, 120, 160]),
-        ("conv2d_7x7s2_8to64_640x480", ConvSpec::conv2d(8, 64, 7, 2, 3, 1), 1, [1, 480, 640]),
-        ("conv3d_3x3x3_32_60x36x60", ConvSpec::conv3d(32, 32, 3, 1, 1, 1), 1, [60, 36, 60]),
-        ("conv3d_3x3x3_dil2_64_60x36x60", ConvSpec::conv3d(64, 64, 3, 1, 2, 2), 1, [60, 36, 60]),
+        (
+            "conv2d_3x3_64_160x120",
+            ConvSpec::conv2d(64, 64, 3, 1, 1, 1),
+            1,
+            [1, 120, 160],
+        ),
+        (
+            "conv2d_7x7s2_8to64_640x480",
+            ConvSpec::conv2d(8, 64, 7, 2, 3, 1),
+            1,
+            [1, 480, 640],
+        ),
+        (
+            "conv3d_3x3x3_32_60x36x60",
+            ConvSpec::conv3d(32, 32, 3, 1, 1, 1),
+            1,
+            [60, 36, 60],
+        ),
+        (
+            "conv3d_3x3x3_dil2_64_60x36x60",
+            ConvSpec::conv3d(64, 64, 3, 1, 2, 2),
+            1,
+            [60, 36, 60],
+        ),
     ]
 }
 
@@ -24,7 +44,12 @@ fn rel32(a: &[f32], b: &[f64]) -> f64 {
 }
 
 /// The convolution rows whose name contains `filter`.
-pub fn conv_rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Row)) -> Result<()> {
+pub fn conv_rows(
+    ctx: &GpuContext,
+    filter: &str,
+    runs: usize,
+    emit: &mut dyn FnMut(Row),
+) -> Result<()> {
     for (name, s, n, ie) in conv_shapes() {
         if !name.contains(filter) {
             continue;
@@ -58,14 +83,25 @@ pub fn conv_rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnM
             Ok(y)
         })?;
         let y = conv::forward(ctx, &s, &x, &w, Some(&b))?.read(ctx)?;
-        emit(row("forward", ms, rel32(&y, &conv_cpu::forward(&s, n, ie, &xv, &wv, Some(&bv)))));
+        emit(row(
+            "forward",
+            ms,
+            rel32(&y, &conv_cpu::forward(&s, n, ie, &xv, &wv, Some(&bv))),
+        ));
 
         let dx = Tensor::empty(ctx, &xs)?;
         let ms = median_ms(runs, || {
             conv::backward_data(ctx, &s, &dy, &w, &dx, false)?;
             ctx.wait()
         })?;
-        emit(row("backward_data", ms, rel32(&dx.read(ctx)?, &conv_cpu::backward_data(&s, n, ie, &gv, &wv))));
+        emit(row(
+            "backward_data",
+            ms,
+            rel32(
+                &dx.read(ctx)?,
+                &conv_cpu::backward_data(&s, n, ie, &gv, &wv),
+            ),
+        ));
 
         let dw = Tensor::empty(ctx, &s.weight_shape())?;
         let db = Tensor::empty(ctx, &[s.out_ch])?;
@@ -79,4 +115,188 @@ pub fn conv_rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnM
         emit(row("backward_weight", ms, rel32(&g, &[cw, cb].concat())));
     }
     Ok(())
+}
+
+/// Partial convolution, grid sampling and the arithmetic ceiling rows whose name contains
+/// `filter`.
+pub fn other_rows(
+    ctx: &GpuContext,
+    filter: &str,
+    runs: usize,
+    emit: &mut dyn FnMut(Row),
+) -> Result<()> {
+    use super::{cpu, grid_sample, pconv};
+    let f64s = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<_>>();
+    let name = "pconv2d_7x7s2_4to64_224x224";
+    if name.contains(filter) {
+        // the first layer of a partial-conv inpainting U-Net on an RGB-D view with holes
+        let s = ConvSpec::conv2d(4, 64, 7, 2, 3, 1);
+        let (n, h, w) = (1, 224, 224);
+        let ie = [1, h, w];
+        let oe = s.out_dims(ie)?;
+        let mut rng = Rng::new(9);
+        let xv = rng.fill(n * 4 * h * w, -1.0, 1.0);
+        let mv: Vec<f32> = (0..n * h * w)
+            .map(|i| (rng.uniform() < 0.7 || (i / w) % 50 < 10) as u8 as f32)
+            .collect();
+        let wv = rng.fill(s.weight_shape().iter().product(), -0.1, 0.1);
+        let bv = rng.fill(64, -0.1, 0.1);
+        let gv = rng.fill(n * 64 * oe[1] * oe[2], -1.0, 1.0);
+        let x = Tensor::from_slice(ctx, &[n, 4, h, w], &xv)?;
+        let m = Tensor::from_slice(ctx, &[n, 1, h, w], &mv)?;
+        let wt = Tensor::from_slice(ctx, &s.weight_shape(), &wv)?;
+        let bt = Tensor::from_slice(ctx, &[64], &bv)?;
+        let dy = Tensor::from_slice(ctx, &[n, 64, oe[1], oe[2]], &gv)?;
+        let flops = s.flops(n, oe);
+        let work = format!(
+            "[{n}, 4, {h}, {w}] + mask -> [{n}, 64, {}, {}]",
+            oe[1], oe[2]
+        );
+        let ms = median_ms(runs, || {
+            let r = pconv::forward(ctx, &s, &x, &m, &wt, Some(&bt))?;
+            ctx.wait()?;
+            Ok(r)
+        })?;
+        let (y, cache) = pconv::forward(ctx, &s, &x, &m, &wt, Some(&bt))?;
+        let (cy, _) = cpu::pconv(&s, n, ie, &xv, &mv, &wv, Some(&bv));
+        emit(Row {
+            kernel: name.into(),
+            pass: "forward".into(),
+            ms,
+            gflops: Some(flops / ms / 1e6),
+            rel_err: rel32(&y.read(ctx)?, &cy),
+            work: work.clone(),
+        });
+        let (dw, db) = (
+            Tensor::zeros(ctx, &s.weight_shape())?,
+            Tensor::zeros(ctx, &[64])?,
+        );
+        let ms = median_ms(runs, || {
+            let r = pconv::backward(ctx, &s, &x, &m, &cache, &wt, &dy, &dw, Some(&db))?;
+            ctx.wait()?;
+            Ok(r)
+        })?;
+        let (dw, db) = (
+            Tensor::zeros(ctx, &s.weight_shape())?,
+            Tensor::zeros(ctx, &[64])?,
+        );
+        let dx = pconv::backward(ctx, &s, &x, &m, &cache, &wt, &dy, &dw, Some(&db))?;
+        let (cdx, cdw, cdb) = cpu::pconv_backward(&s, n, ie, &xv, &mv, &wv, &gv);
+        let got = [dx.read(ctx)?, dw.read(ctx)?, db.read(ctx)?].concat();
+        emit(Row {
+            kernel: name.into(),
+            pass: "backward".into(),
+            ms,
+            gflops: Some(2.0 * flops / ms / 1e6),
+            rel_err: rel32(&got, &[cdx, cdw, cdb].concat()),
+            work,
+        });
+    }
+    let name = "grid_sample_64ch_224x224";
+    if name.contains(filter) {
+        let (n, c, h, w) = (1, 64, 224, 224);
+        let mut rng = Rng::new(10);
+        let xv = rng.fill(n * c * h * w, -1.0, 1.0);
+        // an appearance flow: the identity grid shifted by a smooth sub-pixel displacement that
+        // keeps sample points off pixel centres (where the bilinear gradient jumps and float32
+        // and float64 could pick different sides)
+        let gv: Vec<f32> = (0..n * h * w)
+            .flat_map(|i| {
+                let (yy, xx) = ((i / w) as f32, (i % w) as f32);
+                let dx = 0.37 + 0.1 * (yy * 0.05).sin();
+                let dy = 0.61 + 0.1 * (xx * 0.07).cos();
+                [
+                    (2.0 * (xx + dx) + 1.0) / w as f32 - 1.0,
+                    (2.0 * (yy + dy) + 1.0) / h as f32 - 1.0,
+                ]
+            })
+            .collect();
+        let dv = rng.fill(n * c * h * w, -1.0, 1.0);
+        let x = Tensor::from_slice(ctx, &[n, c, h, w], &xv)?;
+        let g = Tensor::from_slice(ctx, &[n, h, w, 2], &gv)?;
+        let dy = Tensor::from_slice(ctx, &[n, c, h, w], &dv)?;
+        let work = format!("[{n}, {c}, {h}, {w}] sampled at {h}x{w}");
+        let ms = median_ms(runs, || {
+            let y = grid_sample::forward(ctx, &x, &g)?;
+            ctx.wait()?;
+            Ok(y)
+        })?;
+        let y = grid_sample::forward(ctx, &x, &g)?.read(ctx)?;
+        let cy = cpu::grid_sample(&f64s(&xv), &f64s(&gv), n, c, h, w, h, w);
+        emit(Row {
+            kernel: name.into(),
+            pass: "forward".into(),
+            ms,
+            gflops: None,
+            rel_err: rel32(&y, &cy),
+            work: work.clone(),
+        });
+        let ms = median_ms(runs, || {
+            let r = grid_sample::backward(ctx, &x, &g, &dy)?;
+            ctx.wait()?;
+            Ok(r)
+        })?;
+        let (dx, dg) = grid_sample::backward(ctx, &x, &g, &dy)?;
+        let (cdx, cdg) =
+            cpu::grid_sample_backward(&f64s(&xv), &f64s(&gv), &f64s(&dv), n, c, h, w, h, w);
+        let got = [dx.read(ctx)?, dg.read(ctx)?].concat();
+        emit(Row {
+            kernel: name.into(),
+            pass: "backward".into(),
+            ms,
+            gflops: None,
+            rel_err: rel32(&got, &[cdx, cdg].concat()),
+            work,
+        });
+    }
+    if "fma_peak".contains(filter) {
+        emit(fma_peak(ctx, runs)?);
+    }
+    Ok(())
+}
+
+/// The device's multiply-add rate with no memory traffic (`shaders/peak.wgsl`), checked
+/// against the closed form of the recurrence a <- a w + v.
+fn fma_peak(ctx: &GpuContext, runs: usize) -> Result<Row> {
+    use super::launch::{launch, Binding};
+    let (n, iters) = (65536usize, 2048u32);
+    let y = Tensor::empty(ctx, &[n])?;
+    let run = || -> Result<()> {
+        launch(
+            ctx,
+            "peak",
+            "fma_peak",
+            &[iters, 0, 0, 0],
+            &[Binding::Write(1, &y)],
+            [(n / 64) as u32, 1, 1],
+        )?;
+        ctx.wait()
+    };
+    let ms = median_ms(runs, run)?;
+    let got = y.read(ctx)?;
+    let w = [0.999f64, 0.998, 0.997, 0.996];
+    let want: Vec<f64> = (0..n)
+        .map(|i| {
+            let s = (i % 1024) as f32 as f64 * 1e-3;
+            (0..8)
+                .map(|k| {
+                    let a0 = s + 0.1 * k as f64;
+                    w.iter()
+                        .map(|&wc| {
+                            wc.powi(iters as i32) * a0
+                                + 0.001 * (1.0 - wc.powi(iters as i32)) / (1.0 - wc)
+                        })
+                        .sum::<f64>()
+                })
+                .sum()
+        })
+        .collect();
+    Ok(Row {
+        kernel: "fma_peak".into(),
+        pass: "forward".into(),
+        ms,
+        gflops: Some(n as f64 * iters as f64 * 64.0 / ms / 1e6),
+        rel_err: rel32(&got, &want),
+        work: format!("{n} invocations x {iters} x 32 multiply-adds"),
+    })
 }

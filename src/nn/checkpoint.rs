@@ -22,7 +22,11 @@ pub fn save(ctx: &GpuContext, path: &Path, params: &[&Param], adam: Option<&Adam
             bail!("two parameters are both named {:?}", p.name);
         }
         let mut push = |name: String, t: &Tensor| -> Result<()> {
-            blobs.push((name, t.shape.clone(), bytemuck::cast_slice(&t.read(ctx)?).to_vec()));
+            blobs.push((
+                name,
+                t.shape.clone(),
+                bytemuck::cast_slice(&t.read(ctx)?).to_vec(),
+            ));
             Ok(())
         };
         push(p.name.clone(), &p.value)?;
@@ -46,17 +50,32 @@ pub fn save(ctx: &GpuContext, path: &Path, params: &[&Param], adam: Option<&Adam
 
 /// Load `path` into `params` (and the optimiser state into `adam` when given and present).
 /// Every parameter must be in the file with its shape; extra tensors are refused too.
-pub fn load(ctx: &GpuContext, path: &Path, params: &mut [&mut Param], adam: Option<&mut Adam>) -> Result<()> {
+pub fn load(
+    ctx: &GpuContext,
+    path: &Path,
+    params: &mut [&mut Param],
+    adam: Option<&mut Adam>,
+) -> Result<()> {
     let what = path.display();
     let bytes = std::fs::read(path).with_context(|| format!("{what}: cannot read checkpoint"))?;
-    let st = SafeTensors::deserialize(&bytes).with_context(|| format!("{what}: not a safetensors file"))?;
+    let st = SafeTensors::deserialize(&bytes)
+        .with_context(|| format!("{what}: not a safetensors file"))?;
     let mut problems = Vec::new();
     let names: BTreeMap<String, ()> = st.names().into_iter().map(|n| (n.clone(), ())).collect();
     let mut used = std::collections::HashSet::new();
     for p in params.iter() {
         match st.tensor(&p.name) {
-            Ok(t) if t.dtype() != Dtype::F32 => problems.push(format!("{}: stored as {:?}, expected F32", p.name, t.dtype())),
-            Ok(t) if t.shape() != p.shape() => problems.push(format!("{}: shape {:?} in the file, the model has {:?}", p.name, t.shape(), p.shape())),
+            Ok(t) if t.dtype() != Dtype::F32 => problems.push(format!(
+                "{}: stored as {:?}, expected F32",
+                p.name,
+                t.dtype()
+            )),
+            Ok(t) if t.shape() != p.shape() => problems.push(format!(
+                "{}: shape {:?} in the file, the model has {:?}",
+                p.name,
+                t.shape(),
+                p.shape()
+            )),
             Ok(_) => {}
             Err(_) => problems.push(format!("{}: missing from the file", p.name)),
         }
@@ -70,21 +89,31 @@ pub fn load(ctx: &GpuContext, path: &Path, params: &mut [&mut Param], adam: Opti
         }
     }
     if !problems.is_empty() {
-        bail!("{what}: checkpoint does not match the model:\n  {}", problems.join("\n  "));
+        bail!(
+            "{what}: checkpoint does not match the model:\n  {}",
+            problems.join("\n  ")
+        );
     }
-    let f32s = |name: &str| -> Result<Vec<f32>> { Ok(bytemuck::pod_collect_to_vec(st.tensor(name)?.data())) };
+    let f32s = |name: &str| -> Result<Vec<f32>> {
+        Ok(bytemuck::pod_collect_to_vec(st.tensor(name)?.data()))
+    };
     let with_state = adam.is_some();
     for p in params.iter_mut() {
         p.value.write(ctx, &f32s(&p.name)?)?;
         let (m, v) = (format!("{}.adam_m", p.name), format!("{}.adam_v", p.name));
         if with_state && names.contains_key(&m) && names.contains_key(&v) {
-            p.state = Some((Tensor::from_slice(ctx, p.shape(), &f32s(&m)?)?, Tensor::from_slice(ctx, p.shape(), &f32s(&v)?)?));
+            p.state = Some((
+                Tensor::from_slice(ctx, p.shape(), &f32s(&m)?)?,
+                Tensor::from_slice(ctx, p.shape(), &f32s(&v)?)?,
+            ));
         }
     }
     if let Some(a) = adam {
         let meta = st_metadata(&bytes)?;
         if let Some(t) = meta.get("adam_t") {
-            a.t = t.parse().with_context(|| format!("{what}: bad adam_t {t:?}"))?;
+            a.t = t
+                .parse()
+                .with_context(|| format!("{what}: bad adam_t {t:?}"))?;
         }
     }
     Ok(())

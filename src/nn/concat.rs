@@ -7,14 +7,23 @@ use anyhow::{bail, Result};
 
 /// Concatenate along the channel axis (dimension 1).
 pub fn concat(ctx: &GpuContext, parts: &[&Tensor]) -> Result<Tensor> {
-    let Some(first) = parts.first() else { bail!("nothing to concatenate") };
+    let Some(first) = parts.first() else {
+        bail!("nothing to concatenate")
+    };
     if first.shape.len() < 2 {
-        bail!("channel concatenation needs (N, C, ...) tensors, got {:?}", first.shape);
+        bail!(
+            "channel concatenation needs (N, C, ...) tensors, got {:?}",
+            first.shape
+        );
     }
     let (n, rest) = (first.shape[0], &first.shape[2..]);
     for t in parts {
         if t.shape.len() != first.shape.len() || t.shape[0] != n || &t.shape[2..] != rest {
-            bail!("cannot concatenate {:?} with {:?} along channels", t.shape, first.shape);
+            bail!(
+                "cannot concatenate {:?} with {:?} along channels",
+                t.shape,
+                first.shape
+            );
         }
     }
     let plane: usize = rest.iter().product();
@@ -29,7 +38,13 @@ pub fn concat(ctx: &GpuContext, parts: &[&Tensor]) -> Result<Tensor> {
             let c = t.shape[1];
             let bytes = (c * plane * 4) as u64;
             if bytes > 0 {
-                enc.copy_buffer_to_buffer(t.buffer(), (b * c * plane * 4) as u64, out.buffer(), ((b * total + c0) * plane * 4) as u64, bytes);
+                enc.copy_buffer_to_buffer(
+                    t.buffer(),
+                    (b * c * plane * 4) as u64,
+                    out.buffer(),
+                    ((b * total + c0) * plane * 4) as u64,
+                    bytes,
+                );
             }
             c0 += c;
         }
@@ -41,7 +56,10 @@ pub fn concat(ctx: &GpuContext, parts: &[&Tensor]) -> Result<Tensor> {
 /// Split along the channel axis into parts of `channels` each (the backward of [`concat`]).
 pub fn split(ctx: &GpuContext, x: &Tensor, channels: &[usize]) -> Result<Vec<Tensor>> {
     if x.shape.len() < 2 || channels.iter().sum::<usize>() != x.shape[1] {
-        bail!("cannot split {:?} into channel groups {channels:?}", x.shape);
+        bail!(
+            "cannot split {:?} into channel groups {channels:?}",
+            x.shape
+        );
     }
     let (n, total) = (x.shape[0], x.shape[1]);
     let plane: usize = x.shape[2..].iter().product();
@@ -55,7 +73,13 @@ pub fn split(ctx: &GpuContext, x: &Tensor, channels: &[usize]) -> Result<Vec<Ten
         for b in 0..n {
             let bytes = (c * plane * 4) as u64;
             if bytes > 0 {
-                enc.copy_buffer_to_buffer(x.buffer(), ((b * total + c0) * plane * 4) as u64, t.buffer(), (b * c * plane * 4) as u64, bytes);
+                enc.copy_buffer_to_buffer(
+                    x.buffer(),
+                    ((b * total + c0) * plane * 4) as u64,
+                    t.buffer(),
+                    (b * c * plane * 4) as u64,
+                    bytes,
+                );
             }
         }
         c0 += c;

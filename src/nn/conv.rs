@@ -16,6 +16,8 @@ use anyhow::{bail, Result};
 
 /// Output channels per invocation (`OCB` in the shader) and positions per invocation (`PB`).
 const OCB: usize = 16;
+/// Invocations per workgroup of the convolution passes (`CWG`).
+const CWG: usize = 64;
 const PB: usize = 4;
 const WB: usize = 4;
 /// Rows of `OCB` floats in one packed uniform segment (64 KiB, the smallest uniform binding
@@ -38,7 +40,14 @@ pub struct ConvSpec {
 
 impl ConvSpec {
     /// A 2-D convolution with a square kernel.
-    pub fn conv2d(in_ch: usize, out_ch: usize, k: usize, stride: usize, pad: usize, dilation: usize) -> Self {
+    pub fn conv2d(
+        in_ch: usize,
+        out_ch: usize,
+        k: usize,
+        stride: usize,
+        pad: usize,
+        dilation: usize,
+    ) -> Self {
         ConvSpec {
             in_ch,
             out_ch,
@@ -51,7 +60,14 @@ impl ConvSpec {
     }
 
     /// A 3-D convolution with a cubic kernel.
-    pub fn conv3d(in_ch: usize, out_ch: usize, k: usize, stride: usize, pad: usize, dilation: usize) -> Self {
+    pub fn conv3d(
+        in_ch: usize,
+        out_ch: usize,
+        k: usize,
+        stride: usize,
+        pad: usize,
+        dilation: usize,
+    ) -> Self {
         ConvSpec {
             in_ch,
             out_ch,
@@ -81,7 +97,8 @@ impl ConvSpec {
         for a in 0..3 {
             let span = self.dilation[a] * (self.kernel[a] - 1) + 1;
             let padded = input[a] + 2 * self.pad[a];
-            if self.kernel[a] == 0 || self.stride[a] == 0 || self.dilation[a] == 0 || padded < span {
+            if self.kernel[a] == 0 || self.stride[a] == 0 || self.dilation[a] == 0 || padded < span
+            {
                 bail!("convolution {self:?} does not fit an input of extent {input:?}");
             }
             o[a] = (padded - span) / self.stride[a] + 1;
@@ -98,23 +115,37 @@ impl ConvSpec {
 
     /// Multiply-adds x 2 of one forward pass (the same count for each backward pass).
     pub fn flops(&self, n: usize, out: [usize; 3]) -> f64 {
-        2.0 * (n * self.out_ch * self.in_ch * self.taps()) as f64 * out.iter().product::<usize>() as f64
+        2.0 * (n * self.out_ch * self.in_ch * self.taps()) as f64
+            * out.iter().product::<usize>() as f64
     }
 
     fn check_input(&self, x: &Tensor) -> Result<(usize, [usize; 3])> {
         let (n, c, e) = x.ncdhw()?;
         if x.shape.len() != self.dims + 2 {
-            bail!("a {}-D convolution takes {}-D tensors, got shape {:?}", self.dims, self.dims + 2, x.shape);
+            bail!(
+                "a {}-D convolution takes {}-D tensors, got shape {:?}",
+                self.dims,
+                self.dims + 2,
+                x.shape
+            );
         }
         if c != self.in_ch {
-            bail!("convolution expects {} input channels, got shape {:?}", self.in_ch, x.shape);
+            bail!(
+                "convolution expects {} input channels, got shape {:?}",
+                self.in_ch,
+                x.shape
+            );
         }
         Ok((n, e))
     }
 
     fn check_weight(&self, w: &Tensor) -> Result<()> {
         if w.shape != self.weight_shape() {
-            bail!("convolution weight should have shape {:?}, got {:?}", self.weight_shape(), w.shape);
+            bail!(
+                "convolution weight should have shape {:?}, got {:?}",
+                self.weight_shape(),
+                w.shape
+            );
         }
         Ok(())
     }
@@ -202,11 +233,11 @@ fn params(s: &ConvSpec, n: usize, i: [usize; 3], o: [usize; 3]) -> Params {
 /// Workgroups along x for `positions` split in `PB` slots of `half` each.
 fn position_groups(positions: usize) -> Result<(u32, u32)> {
     let half = positions.div_ceil(PB);
-    let groups = half.div_ceil(64);
+    let groups = half.div_ceil(CWG);
     if groups > 65535 {
         bail!(
             "{positions} positions per channel exceed one dispatch (at most {})",
-            65535 * 64 * PB
+            65535 * CWG * PB
         );
     }
     Ok((half as u32, groups.max(1) as u32))
@@ -221,12 +252,23 @@ struct Packed {
 
 impl Packed {
     fn segment(&self, blk: usize, part: usize) -> Binding<'_> {
-        Binding::Uniform(2, &self.buf, (blk * self.parts + part) as u64 * SEG_BYTES, SEG_BYTES)
+        Binding::Uniform(
+            2,
+            &self.buf,
+            (blk * self.parts + part) as u64 * SEG_BYTES,
+            SEG_BYTES,
+        )
     }
 }
 
 /// Pack `src` (see `pack` in the shader) into `blocks x parts` segments.
-fn pack(ctx: &GpuContext, batch: &mut Batch, src: &Tensor, pk: Pack, blocks: usize) -> Result<Packed> {
+fn pack(
+    ctx: &GpuContext,
+    batch: &mut Batch,
+    src: &Tensor,
+    pk: Pack,
+    blocks: usize,
+) -> Result<Packed> {
     let parts = pk.parts as usize;
     let bytes = (blocks * parts) as u64 * SEG_BYTES;
     if bytes > ctx.max_binding() {
@@ -239,7 +281,13 @@ fn pack(ctx: &GpuContext, batch: &mut Batch, src: &Tensor, pk: Pack, blocks: usi
         mapped_at_creation: false,
     });
     let n = bytes as usize / 4;
-    batch.dispatch("conv", "pack", &pk, &[Binding::Read(1, src), Binding::Buffer(4, &buf)], groups_1d(n)?)?;
+    batch.dispatch(
+        "conv",
+        "pack",
+        &pk,
+        &[Binding::Read(1, src), Binding::Buffer(4, &buf)],
+        groups_1d(n)?,
+    )?;
     Ok(Packed { buf, parts })
 }
 
@@ -253,7 +301,13 @@ fn channel_parts(count: usize, taps: usize) -> Result<(usize, usize)> {
 }
 
 /// `y = conv(x, w) + b`.
-pub fn forward(ctx: &GpuContext, s: &ConvSpec, x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
+pub fn forward(
+    ctx: &GpuContext,
+    s: &ConvSpec,
+    x: &Tensor,
+    w: &Tensor,
+    b: Option<&Tensor>,
+) -> Result<Tensor> {
     let (n, i) = s.check_input(x)?;
     s.check_weight(w)?;
     let o = s.out_dims(i)?;
@@ -315,7 +369,11 @@ pub fn backward_data(
     s.check_weight(w)?;
     let o = s.out_dims(i)?;
     if dy.shape != s.shape(n, s.out_ch, o) {
-        bail!("output gradient has shape {:?}, expected {:?}", dy.shape, s.shape(n, s.out_ch, o));
+        bail!(
+            "output gradient has shape {:?}, expected {:?}",
+            dy.shape,
+            s.shape(n, s.out_ch, o)
+        );
     }
     if s.stride.iter().any(|&v| v > 255) {
         bail!("strides above 255 are not supported");
@@ -339,7 +397,9 @@ pub fn backward_data(
         for ry in 0..s.stride[1] {
             for rx in 0..s.stride[2] {
                 let r = [rz, ry, rx];
-                let count: usize = (0..3).map(|a| (i[a].saturating_sub(r[a])).div_ceil(s.stride[a])).product();
+                let count: usize = (0..3)
+                    .map(|a| (i[a].saturating_sub(r[a])).div_ceil(s.stride[a]))
+                    .product();
                 if count == 0 {
                     continue;
                 }
@@ -357,7 +417,11 @@ pub fn backward_data(
                             "conv",
                             "backward_data",
                             &p,
-                            &[Binding::Read(1, dy), packed.segment(blk, part), Binding::Write(4, dx)],
+                            &[
+                                Binding::Read(1, dy),
+                                packed.segment(blk, part),
+                                Binding::Write(4, dx),
+                            ],
                             [gx, 1, n as u32],
                         )?;
                     }
@@ -383,11 +447,19 @@ pub fn backward_weight(
     s.check_weight(dw)?;
     let o = s.out_dims(i)?;
     if dy.shape != s.shape(n, s.out_ch, o) {
-        bail!("output gradient has shape {:?}, expected {:?}", dy.shape, s.shape(n, s.out_ch, o));
+        bail!(
+            "output gradient has shape {:?}, expected {:?}",
+            dy.shape,
+            s.shape(n, s.out_ch, o)
+        );
     }
     if let Some(db) = db {
         if db.shape != [s.out_ch] {
-            bail!("bias gradient should have shape [{}], got {:?}", s.out_ch, db.shape);
+            bail!(
+                "bias gradient should have shape [{}], got {:?}",
+                s.out_ch,
+                db.shape
+            );
         }
     }
     if o[2] > SEG_ROWS {
@@ -426,8 +498,12 @@ pub fn backward_weight(
                 "conv",
                 "backward_weight",
                 &q,
-                &[Binding::Read(1, x), packed.segment(blk, chunk), Binding::Write(4, &partial)],
-                [lanes.div_ceil(WB).div_ceil(64) as u32, 1, 1],
+                &[
+                    Binding::Read(1, x),
+                    packed.segment(blk, chunk),
+                    Binding::Write(4, &partial),
+                ],
+                [lanes.div_ceil(WB).div_ceil(CWG) as u32, 1, 1],
             )?;
         }
     }

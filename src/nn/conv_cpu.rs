@@ -39,9 +39,20 @@ fn runs(s: &ConvSpec, t: usize, ie: [usize; 3], oe: [usize; 3]) -> Vec<Run> {
 }
 
 /// `y = conv(x, w) + b` for batch `n` and input extent `ie`.
-pub fn forward(s: &ConvSpec, n: usize, ie: [usize; 3], x: &[f32], w: &[f32], b: Option<&[f32]>) -> Vec<f64> {
+pub fn forward(
+    s: &ConvSpec,
+    n: usize,
+    ie: [usize; 3],
+    x: &[f32],
+    w: &[f32],
+    b: Option<&[f32]>,
+) -> Vec<f64> {
     let oe = s.out_dims(ie).expect("kernel fits");
-    let (pi, po, t_n) = (ie.iter().product::<usize>(), oe.iter().product::<usize>(), s.taps());
+    let (pi, po, t_n) = (
+        ie.iter().product::<usize>(),
+        oe.iter().product::<usize>(),
+        s.taps(),
+    );
     let all: Vec<Vec<Run>> = (0..t_n).map(|t| runs(s, t, ie, oe)).collect();
     let mut y = vec![0.0f64; n * s.out_ch * po];
     let step = s.stride[2];
@@ -66,7 +77,11 @@ pub fn forward(s: &ConvSpec, n: usize, ie: [usize; 3], x: &[f32], w: &[f32], b: 
 /// dL/dx for `L = sum(dy * conv(x, w))`.
 pub fn backward_data(s: &ConvSpec, n: usize, ie: [usize; 3], dy: &[f32], w: &[f32]) -> Vec<f64> {
     let oe = s.out_dims(ie).expect("kernel fits");
-    let (pi, po, t_n) = (ie.iter().product::<usize>(), oe.iter().product::<usize>(), s.taps());
+    let (pi, po, t_n) = (
+        ie.iter().product::<usize>(),
+        oe.iter().product::<usize>(),
+        s.taps(),
+    );
     let all: Vec<Vec<Run>> = (0..t_n).map(|t| runs(s, t, ie, oe)).collect();
     let mut dx = vec![0.0f64; n * s.in_ch * pi];
     let step = s.stride[2];
@@ -88,9 +103,19 @@ pub fn backward_data(s: &ConvSpec, n: usize, ie: [usize; 3], dy: &[f32], w: &[f3
 }
 
 /// (dL/dw, dL/db) for `L = sum(dy * conv(x, w) + b)`.
-pub fn backward_weight(s: &ConvSpec, n: usize, ie: [usize; 3], x: &[f32], dy: &[f32]) -> (Vec<f64>, Vec<f64>) {
+pub fn backward_weight(
+    s: &ConvSpec,
+    n: usize,
+    ie: [usize; 3],
+    x: &[f32],
+    dy: &[f32],
+) -> (Vec<f64>, Vec<f64>) {
     let oe = s.out_dims(ie).expect("kernel fits");
-    let (pi, po, t_n) = (ie.iter().product::<usize>(), oe.iter().product::<usize>(), s.taps());
+    let (pi, po, t_n) = (
+        ie.iter().product::<usize>(),
+        oe.iter().product::<usize>(),
+        s.taps(),
+    );
     let all: Vec<Vec<Run>> = (0..t_n).map(|t| runs(s, t, ie, oe)).collect();
     let step = s.stride[2];
     let mut dw = vec![0.0f64; s.out_ch * s.in_ch * t_n];
@@ -111,7 +136,16 @@ pub fn backward_weight(s: &ConvSpec, n: usize, ie: [usize; 3], x: &[f32], dy: &[
         }
     });
     let db = (0..s.out_ch)
-        .map(|oc| (0..n).map(|bn| dy[(bn * s.out_ch + oc) * po..][..po].iter().map(|&v| v as f64).sum::<f64>()).sum())
+        .map(|oc| {
+            (0..n)
+                .map(|bn| {
+                    dy[(bn * s.out_ch + oc) * po..][..po]
+                        .iter()
+                        .map(|&v| v as f64)
+                        .sum::<f64>()
+                })
+                .sum()
+        })
         .collect();
     (dw, db)
 }

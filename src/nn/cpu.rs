@@ -49,7 +49,13 @@ fn window(w: &Window, i: [usize; 3], o: [usize; 3], oi: usize) -> Vec<usize> {
                 let z = (oz * w.stride[0] + kz) as i64 - w.pad[0] as i64;
                 let y = (oy * w.stride[1] + ky) as i64 - w.pad[1] as i64;
                 let x = (ox * w.stride[2] + kx) as i64 - w.pad[2] as i64;
-                if z >= 0 && y >= 0 && x >= 0 && (z as usize) < i[0] && (y as usize) < i[1] && (x as usize) < i[2] {
+                if z >= 0
+                    && y >= 0
+                    && x >= 0
+                    && (z as usize) < i[0]
+                    && (y as usize) < i[1]
+                    && (x as usize) < i[2]
+                {
                     v.push((z as usize * i[1] + y as usize) * i[2] + x as usize);
                 }
             }
@@ -79,7 +85,13 @@ pub fn max_pool(x: &[f64], nc: usize, i: [usize; 3], w: &Window) -> (Vec<f64>, V
     (y, arg)
 }
 
-pub fn max_pool_backward(dy: &[f64], arg: &[usize], nc: usize, i: [usize; 3], w: &Window) -> Vec<f64> {
+pub fn max_pool_backward(
+    dy: &[f64],
+    arg: &[usize],
+    nc: usize,
+    i: [usize; 3],
+    w: &Window,
+) -> Vec<f64> {
     let o = w.out_dims(i).expect("window fits");
     let (pi, po) = (plane(i), plane(o));
     let mut dx = vec![0.0; nc * pi];
@@ -95,7 +107,15 @@ pub fn avg_pool(x: &[f64], nc: usize, i: [usize; 3], w: &Window) -> Vec<f64> {
     let o = w.out_dims(i).expect("window fits");
     let (pi, po) = (plane(i), plane(o));
     let k = plane(w.kernel) as f64;
-    (0..nc * po).map(|j| window(w, i, o, j % po).iter().map(|q| x[(j / po) * pi + q]).sum::<f64>() / k).collect()
+    (0..nc * po)
+        .map(|j| {
+            window(w, i, o, j % po)
+                .iter()
+                .map(|q| x[(j / po) * pi + q])
+                .sum::<f64>()
+                / k
+        })
+        .collect()
 }
 
 pub fn avg_pool_backward(dy: &[f64], nc: usize, i: [usize; 3], w: &Window) -> Vec<f64> {
@@ -133,7 +153,8 @@ pub fn upsample_backward(dy: &[f64], nc: usize, i: [usize; 3], f: [usize; 3]) ->
         for z in 0..o[0] {
             for yy in 0..o[1] {
                 for xx in 0..o[2] {
-                    dx[b * plane(i) + ((z / f[0]) * i[1] + yy / f[1]) * i[2] + xx / f[2]] += dy[b * plane(o) + (z * o[1] + yy) * o[2] + xx];
+                    dx[b * plane(i) + ((z / f[0]) * i[1] + yy / f[1]) * i[2] + xx / f[2]] +=
+                        dy[b * plane(o) + (z * o[1] + yy) * o[2] + xx];
                 }
             }
         }
@@ -173,13 +194,24 @@ pub fn view_max_backward(dy: &[f64], arg: &[usize], n: usize, views: usize) -> V
 }
 
 /// Batch norm in training mode: (y, mean, invstd) with the biased variance.
-pub fn batchnorm(x: &[f64], n: usize, c: usize, p: usize, gamma: &[f64], beta: &[f64], eps: f64) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+pub fn batchnorm(
+    x: &[f64],
+    n: usize,
+    c: usize,
+    p: usize,
+    gamma: &[f64],
+    beta: &[f64],
+    eps: f64,
+) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
     let m = (n * p) as f64;
     let at = |b: usize, ch: usize, q: usize| (b * c + ch) * p + q;
     let mut mean = vec![0.0; c];
     let mut inv = vec![0.0; c];
     for ch in 0..c {
-        let vals: Vec<f64> = (0..n).flat_map(|b| (0..p).map(move |q| (b, q))).map(|(b, q)| x[at(b, ch, q)]).collect();
+        let vals: Vec<f64> = (0..n)
+            .flat_map(|b| (0..p).map(move |q| (b, q)))
+            .map(|(b, q)| x[at(b, ch, q)])
+            .collect();
         let mu = vals.iter().sum::<f64>() / m;
         let var = vals.iter().map(|v| (v - mu).powi(2)).sum::<f64>() / m;
         mean[ch] = mu;
@@ -195,7 +227,15 @@ pub fn batchnorm(x: &[f64], n: usize, c: usize, p: usize, gamma: &[f64], beta: &
 }
 
 /// Batch norm backward in training mode: (dx, dgamma, dbeta).
-pub fn batchnorm_backward(x: &[f64], dy: &[f64], n: usize, c: usize, p: usize, gamma: &[f64], eps: f64) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+pub fn batchnorm_backward(
+    x: &[f64],
+    dy: &[f64],
+    n: usize,
+    c: usize,
+    p: usize,
+    gamma: &[f64],
+    eps: f64,
+) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
     let (_, mean, inv) = batchnorm(x, n, c, p, gamma, &vec![0.0; c], eps);
     let m = (n * p) as f64;
     let mut sdy = vec![0.0; c];
@@ -216,19 +256,47 @@ pub fn batchnorm_backward(x: &[f64], dy: &[f64], n: usize, c: usize, p: usize, g
 }
 
 pub fn linear(x: &[f64], w: &[f64], b: Option<&[f64]>, n: usize, i: usize, o: usize) -> Vec<f64> {
-    (0..n * o).map(|e| (0..i).map(|k| x[(e / o) * i + k] * w[(e % o) * i + k]).sum::<f64>() + b.map_or(0.0, |b| b[e % o])).collect()
+    (0..n * o)
+        .map(|e| {
+            (0..i)
+                .map(|k| x[(e / o) * i + k] * w[(e % o) * i + k])
+                .sum::<f64>()
+                + b.map_or(0.0, |b| b[e % o])
+        })
+        .collect()
 }
 
 /// (dx, dW, db).
-pub fn linear_backward(x: &[f64], w: &[f64], dy: &[f64], n: usize, i: usize, o: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
-    let dx = (0..n * i).map(|e| (0..o).map(|k| dy[(e / i) * o + k] * w[k * i + e % i]).sum()).collect();
-    let dw = (0..o * i).map(|e| (0..n).map(|b| dy[b * o + e / i] * x[b * i + e % i]).sum()).collect();
-    let db = (0..o).map(|k| (0..n).map(|b| dy[b * o + k]).sum()).collect();
+pub fn linear_backward(
+    x: &[f64],
+    w: &[f64],
+    dy: &[f64],
+    n: usize,
+    i: usize,
+    o: usize,
+) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let dx = (0..n * i)
+        .map(|e| (0..o).map(|k| dy[(e / i) * o + k] * w[k * i + e % i]).sum())
+        .collect();
+    let dw = (0..o * i)
+        .map(|e| (0..n).map(|b| dy[b * o + e / i] * x[b * i + e % i]).sum())
+        .collect();
+    let db = (0..o)
+        .map(|k| (0..n).map(|b| dy[b * o + k]).sum())
+        .collect();
     (dx, dw, db)
 }
 
 /// Weighted cross-entropy (PyTorch's mean over weights) of logits (N, C, P): (loss, dL/dz).
-pub fn cross_entropy(z: &[f64], labels: &[usize], weights: &[f64], ignore: usize, n: usize, c: usize, p: usize) -> (f64, Vec<f64>) {
+pub fn cross_entropy(
+    z: &[f64],
+    labels: &[usize],
+    weights: &[f64],
+    ignore: usize,
+    n: usize,
+    c: usize,
+    p: usize,
+) -> (f64, Vec<f64>) {
     let mut total = 0.0;
     let mut wsum = 0.0;
     let mut grad = vec![0.0; z.len()];
@@ -244,7 +312,8 @@ pub fn cross_entropy(z: &[f64], labels: &[usize], weights: &[f64], ignore: usize
             total += weights[t] * (s.ln() + mx - zs[t]);
             wsum += weights[t];
             for k in 0..c {
-                grad[(b * c + k) * p + q] = weights[t] * ((zs[k] - mx).exp() / s - (k == t) as u8 as f64);
+                grad[(b * c + k) * p + q] =
+                    weights[t] * ((zs[k] - mx).exp() / s - (k == t) as u8 as f64);
             }
         }
     }
@@ -257,14 +326,23 @@ pub fn cross_entropy(z: &[f64], labels: &[usize], weights: &[f64], ignore: usize
 }
 
 /// Masked L1 with a mask of `mc` channels broadcast over `c`: (loss, dL/da).
-pub fn l1_masked(a: &[f64], b: &[f64], m: &[f64], c: usize, p: usize, mc: usize) -> (f64, Vec<f64>) {
+pub fn l1_masked(
+    a: &[f64],
+    b: &[f64],
+    m: &[f64],
+    c: usize,
+    p: usize,
+    mc: usize,
+) -> (f64, Vec<f64>) {
     let mask = |i: usize| m[((i / (p * c)) * mc + ((i / p) % c) % mc) * p + i % p];
     let msum: f64 = (0..a.len()).map(mask).sum();
     let loss: f64 = (0..a.len()).map(|i| (a[i] - b[i]).abs() * mask(i)).sum();
     if msum <= 0.0 {
         return (0.0, vec![0.0; a.len()]);
     }
-    let grad = (0..a.len()).map(|i| (a[i] - b[i]).signum() * ((a[i] - b[i]) != 0.0) as u8 as f64 * mask(i) / msum).collect();
+    let grad = (0..a.len())
+        .map(|i| (a[i] - b[i]).signum() * ((a[i] - b[i]) != 0.0) as u8 as f64 * mask(i) / msum)
+        .collect();
     (loss / msum, grad)
 }
 
@@ -284,24 +362,44 @@ fn texel(x: &[f64], base: usize, h: usize, w: usize, xx: i64, yy: i64) -> f64 {
 }
 
 /// Bilinear grid sampling (align_corners = false, zero padding).
-pub fn grid_sample(x: &[f64], grid: &[f64], n: usize, c: usize, h: usize, w: usize, ho: usize, wo: usize) -> Vec<f64> {
+pub fn grid_sample(
+    x: &[f64],
+    grid: &[f64],
+    n: usize,
+    c: usize,
+    h: usize,
+    w: usize,
+    ho: usize,
+    wo: usize,
+) -> Vec<f64> {
     let po = ho * wo;
     (0..n * c * po)
         .map(|i| {
             let (o, nc) = (i % po, i / po);
             let (x0, y0, fx, fy) = sample_taps(grid, (nc / c) * po + o, h, w);
             let t = |dx: i64, dy: i64| texel(x, nc * h * w, h, w, x0 + dx, y0 + dy);
-            (t(0, 0) * (1.0 - fx) + t(1, 0) * fx) * (1.0 - fy) + (t(0, 1) * (1.0 - fx) + t(1, 1) * fx) * fy
+            (t(0, 0) * (1.0 - fx) + t(1, 0) * fx) * (1.0 - fy)
+                + (t(0, 1) * (1.0 - fx) + t(1, 1) * fx) * fy
         })
         .collect()
 }
 
 /// (dx, dgrid).
-pub fn grid_sample_backward(x: &[f64], grid: &[f64], dy: &[f64], n: usize, c: usize, h: usize, w: usize, ho: usize, wo: usize) -> (Vec<f64>, Vec<f64>) {
+pub fn grid_sample_backward(
+    x: &[f64],
+    grid: &[f64],
+    dy: &[f64],
+    n: usize,
+    c: usize,
+    h: usize,
+    w: usize,
+    ho: usize,
+    wo: usize,
+) -> (Vec<f64>, Vec<f64>) {
     let po = ho * wo;
     let mut dx = vec![0.0; x.len()];
     let mut dg = vec![0.0; grid.len()];
-    for i in 0..n * c * po {
+    for (i, &gi) in dy.iter().enumerate().take(n * c * po) {
         let (o, nc) = (i % po, i / po);
         let g = (nc / c) * po + o;
         let (x0, y0, fx, fy) = sample_taps(grid, g, h, w);
@@ -312,19 +410,29 @@ pub fn grid_sample_backward(x: &[f64], grid: &[f64], dy: &[f64], n: usize, c: us
                 dx[base + yy as usize * w + xx as usize] += v;
             }
         };
-        put(0, 0, dy[i] * (1.0 - fx) * (1.0 - fy));
-        put(1, 0, dy[i] * fx * (1.0 - fy));
-        put(0, 1, dy[i] * (1.0 - fx) * fy);
-        put(1, 1, dy[i] * fx * fy);
+        put(0, 0, gi * (1.0 - fx) * (1.0 - fy));
+        put(1, 0, gi * fx * (1.0 - fy));
+        put(0, 1, gi * (1.0 - fx) * fy);
+        put(1, 1, gi * fx * fy);
         let t = |dxx: i64, dyy: i64| texel(x, base, h, w, x0 + dxx, y0 + dyy);
-        dg[2 * g] += dy[i] * ((t(1, 0) - t(0, 0)) * (1.0 - fy) + (t(1, 1) - t(0, 1)) * fy) * w as f64 / 2.0;
-        dg[2 * g + 1] += dy[i] * ((t(0, 1) - t(0, 0)) * (1.0 - fx) + (t(1, 1) - t(1, 0)) * fx) * h as f64 / 2.0;
+        dg[2 * g] +=
+            gi * ((t(1, 0) - t(0, 0)) * (1.0 - fy) + (t(1, 1) - t(0, 1)) * fy) * w as f64 / 2.0;
+        dg[2 * g + 1] +=
+            gi * ((t(0, 1) - t(0, 0)) * (1.0 - fx) + (t(1, 1) - t(1, 0)) * fx) * h as f64 / 2.0;
     }
     (dx, dg)
 }
 
 /// One Adam / AdamW step on (param, m, v) in place.
-pub fn adam_step(a: &Adam, t: u32, clip: f64, p: &mut [f64], g: &[f64], m: &mut [f64], v: &mut [f64]) {
+pub fn adam_step(
+    a: &Adam,
+    t: u32,
+    clip: f64,
+    p: &mut [f64],
+    g: &[f64],
+    m: &mut [f64],
+    v: &mut [f64],
+) {
     let (b1, b2) = (a.beta1 as f64, a.beta2 as f64);
     let (lr, wd) = (a.lr as f64, a.weight_decay as f64);
     for i in 0..p.len() {
@@ -344,7 +452,15 @@ pub fn adam_step(a: &Adam, t: u32, clip: f64, p: &mut [f64], g: &[f64], m: &mut 
 
 /// Partial convolution 2-D with a one-channel mask (N, 1, H, W): (y, new mask). Built on the
 /// convolution reference; `ie = [1, H, W]`.
-pub fn pconv(s: &super::conv::ConvSpec, n: usize, ie: [usize; 3], x: &[f32], m: &[f32], w: &[f32], b: Option<&[f32]>) -> (Vec<f64>, Vec<f64>) {
+pub fn pconv(
+    s: &super::conv::ConvSpec,
+    n: usize,
+    ie: [usize; 3],
+    x: &[f32],
+    m: &[f32],
+    w: &[f32],
+    b: Option<&[f32]>,
+) -> (Vec<f64>, Vec<f64>) {
     let (ratio, valid) = pconv_mask(s, n, ie, m);
     let masked = mask_channels(x, m, n, s.in_ch, ie[1] * ie[2]);
     let raw = super::conv_cpu::forward(s, n, ie, &masked, w, None);
@@ -359,28 +475,52 @@ pub fn pconv(s: &super::conv::ConvSpec, n: usize, ie: [usize; 3], x: &[f32], m: 
 }
 
 /// Partial convolution backward: (dx, dW, db).
-pub fn pconv_backward(s: &super::conv::ConvSpec, n: usize, ie: [usize; 3], x: &[f32], m: &[f32], w: &[f32], dy: &[f32]) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+pub fn pconv_backward(
+    s: &super::conv::ConvSpec,
+    n: usize,
+    ie: [usize; 3],
+    x: &[f32],
+    m: &[f32],
+    w: &[f32],
+    dy: &[f32],
+) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
     let (ratio, valid) = pconv_mask(s, n, ie, m);
     let po = ratio.len() / n;
     let j = |i: usize| (i / (po * s.out_ch)) * po + i % po;
-    let draw: Vec<f32> = (0..dy.len()).map(|i| (dy[i] as f64 * ratio[j(i)] * valid[j(i)]) as f32).collect();
+    let draw: Vec<f32> = (0..dy.len())
+        .map(|i| (dy[i] as f64 * ratio[j(i)] * valid[j(i)]) as f32)
+        .collect();
     let masked = mask_channels(x, m, n, s.in_ch, ie[1] * ie[2]);
     let (dw, _) = super::conv_cpu::backward_weight(s, n, ie, &masked, &draw);
     let dxm = super::conv_cpu::backward_data(s, n, ie, &draw, w);
     let p = ie[1] * ie[2];
-    let dx = (0..dxm.len()).map(|i| dxm[i] * m[(i / (p * s.in_ch)) * p + i % p] as f64).collect();
+    let dx = (0..dxm.len())
+        .map(|i| dxm[i] * m[(i / (p * s.in_ch)) * p + i % p] as f64)
+        .collect();
     let db = (0..s.out_ch)
-        .map(|c| (0..dy.len()).filter(|i| (i / po) % s.out_ch == c).map(|i| dy[i] as f64 * valid[j(i)]).sum())
+        .map(|c| {
+            (0..dy.len())
+                .filter(|i| (i / po) % s.out_ch == c)
+                .map(|i| dy[i] as f64 * valid[j(i)])
+                .sum()
+        })
         .collect();
     (dx, dw, db)
 }
 
 fn mask_channels(x: &[f32], m: &[f32], n: usize, c: usize, p: usize) -> Vec<f32> {
-    (0..n * c * p).map(|i| x[i] * m[(i / (p * c)) * p + i % p]).collect()
+    (0..n * c * p)
+        .map(|i| x[i] * m[(i / (p * c)) * p + i % p])
+        .collect()
 }
 
 /// Per output position: (taps / window mask sum, 1) where the window has a valid pixel, else (0, 0).
-fn pconv_mask(s: &super::conv::ConvSpec, n: usize, ie: [usize; 3], m: &[f32]) -> (Vec<f64>, Vec<f64>) {
+fn pconv_mask(
+    s: &super::conv::ConvSpec,
+    n: usize,
+    ie: [usize; 3],
+    m: &[f32],
+) -> (Vec<f64>, Vec<f64>) {
     let o = s.out_dims(ie).expect("kernel fits");
     let (h, w) = (ie[1], ie[2]);
     let mut ratio = Vec::new();
@@ -399,7 +539,11 @@ fn pconv_mask(s: &super::conv::ConvSpec, n: usize, ie: [usize; 3], m: &[f32]) ->
                     }
                 }
                 let ok = sum > 0.0;
-                ratio.push(if ok { (s.kernel[1] * s.kernel[2]) as f64 / sum } else { 0.0 });
+                ratio.push(if ok {
+                    (s.kernel[1] * s.kernel[2]) as f64 / sum
+                } else {
+                    0.0
+                });
                 valid.push(ok as u8 as f64);
             }
         }

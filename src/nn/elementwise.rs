@@ -58,13 +58,24 @@ struct Params {
     _p: [u32; 2],
 }
 
-fn run(ctx: &GpuContext, entry: &'static str, p: Params, a: &Tensor, b: &Tensor, y: &Tensor) -> Result<()> {
+fn run(
+    ctx: &GpuContext,
+    entry: &'static str,
+    p: Params,
+    a: &Tensor,
+    b: &Tensor,
+    y: &Tensor,
+) -> Result<()> {
     launch(
         ctx,
         "elementwise",
         entry,
         &p,
-        &[Binding::Read(1, a), Binding::Read(2, b), Binding::Write(3, y)],
+        &[
+            Binding::Read(1, a),
+            Binding::Read(2, b),
+            Binding::Write(3, y),
+        ],
         groups_1d(p.count as usize)?,
     )
 }
@@ -80,17 +91,33 @@ fn same(a: &Tensor, b: &Tensor, what: &str) -> Result<()> {
 pub fn act_forward(ctx: &GpuContext, f: Activation, x: &Tensor) -> Result<Tensor> {
     let y = Tensor::empty(ctx, &x.shape)?;
     let (op, alpha) = f.code();
-    let p = Params { count: x.numel() as u32, op, alpha, ..Default::default() };
+    let p = Params {
+        count: x.numel() as u32,
+        op,
+        alpha,
+        ..Default::default()
+    };
     run(ctx, "act_forward", p, x, x, &y)?;
     Ok(y)
 }
 
 /// `dy * f'(x)`, given the layer's input `x` and output `y`.
-pub fn act_backward(ctx: &GpuContext, f: Activation, x: &Tensor, y: &Tensor, dy: &Tensor) -> Result<Tensor> {
+pub fn act_backward(
+    ctx: &GpuContext,
+    f: Activation,
+    x: &Tensor,
+    y: &Tensor,
+    dy: &Tensor,
+) -> Result<Tensor> {
     same(x, dy, "activation backward")?;
     let dx = Tensor::empty(ctx, &x.shape)?;
     let (op, alpha) = f.code();
-    let p = Params { count: x.numel() as u32, op, alpha, ..Default::default() };
+    let p = Params {
+        count: x.numel() as u32,
+        op,
+        alpha,
+        ..Default::default()
+    };
     let s = if f.backward_from_output() { y } else { x };
     run(ctx, "act_backward", p, s, dy, &dx)?;
     Ok(dx)
@@ -101,7 +128,11 @@ pub fn mul_mask(ctx: &GpuContext, x: &Tensor, m: &Tensor) -> Result<Tensor> {
     let (n, c, e) = x.ncdhw()?;
     let (mn, mc, me) = m.ncdhw()?;
     if mn != n || me != e || (mc != 1 && mc != c) {
-        bail!("mask of shape {:?} does not fit a tensor of shape {:?}", m.shape, x.shape);
+        bail!(
+            "mask of shape {:?} does not fit a tensor of shape {:?}",
+            m.shape,
+            x.shape
+        );
     }
     let y = Tensor::empty(ctx, &x.shape)?;
     let p = Params {
@@ -120,18 +151,44 @@ pub fn axpy(ctx: &GpuContext, alpha: f32, x: &Tensor, y: &Tensor) -> Result<()> 
     if x.numel() != y.numel() {
         bail!("axpy: {:?} and {:?} differ in size", x.shape, y.shape);
     }
-    let p = Params { count: x.numel() as u32, alpha, ..Default::default() };
+    let p = Params {
+        count: x.numel() as u32,
+        alpha,
+        ..Default::default()
+    };
     run(ctx, "axpy", p, x, x, y)
 }
 
 /// `y *= alpha`.
 pub fn scale(ctx: &GpuContext, y: &Tensor, alpha: f32) -> Result<()> {
-    let p = Params { count: y.numel() as u32, alpha, ..Default::default() };
-    launch(ctx, "elementwise", "scale", &p, &[Binding::Write(3, y)], groups_1d(y.numel())?)
+    let p = Params {
+        count: y.numel() as u32,
+        alpha,
+        ..Default::default()
+    };
+    launch(
+        ctx,
+        "elementwise",
+        "scale",
+        &p,
+        &[Binding::Write(3, y)],
+        groups_1d(y.numel())?,
+    )
 }
 
 /// `y = value` everywhere.
 pub fn fill(ctx: &GpuContext, y: &Tensor, value: f32) -> Result<()> {
-    let p = Params { count: y.numel() as u32, alpha: value, ..Default::default() };
-    launch(ctx, "elementwise", "fill", &p, &[Binding::Write(3, y)], groups_1d(y.numel())?)
+    let p = Params {
+        count: y.numel() as u32,
+        alpha: value,
+        ..Default::default()
+    };
+    launch(
+        ctx,
+        "elementwise",
+        "fill",
+        &p,
+        &[Binding::Write(3, y)],
+        groups_1d(y.numel())?,
+    )
 }

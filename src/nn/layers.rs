@@ -18,7 +18,8 @@ use std::sync::Arc;
 pub type T = Arc<Tensor>;
 
 fn cached<'a, X>(c: &'a Option<X>, what: &str) -> Result<&'a X> {
-    c.as_ref().ok_or_else(|| anyhow!("{what}: backward called before forward"))
+    c.as_ref()
+        .ok_or_else(|| anyhow!("{what}: backward called before forward"))
 }
 
 /// Convolution 2-D / 3-D with optional bias (`<name>.weight`, `<name>.bias`).
@@ -30,27 +31,62 @@ pub struct Conv {
 }
 
 impl Conv {
-    pub fn new(ctx: &GpuContext, name: &str, spec: ConvSpec, bias: bool, rng: &mut Rng) -> Result<Conv> {
+    pub fn new(
+        ctx: &GpuContext,
+        name: &str,
+        spec: ConvSpec,
+        bias: bool,
+        rng: &mut Rng,
+    ) -> Result<Conv> {
         let fan_in = spec.in_ch * spec.taps();
         let ws = spec.weight_shape();
-        let w = Param::new(ctx, format!("{name}.weight"), &ws, &kaiming_uniform(rng, ws.iter().product(), fan_in))?;
+        let w = Param::new(
+            ctx,
+            format!("{name}.weight"),
+            &ws,
+            &kaiming_uniform(rng, ws.iter().product(), fan_in),
+        )?;
         let b = if bias {
-            Some(Param::new(ctx, format!("{name}.bias"), &[spec.out_ch], &bias_uniform(rng, spec.out_ch, fan_in))?)
+            Some(Param::new(
+                ctx,
+                format!("{name}.bias"),
+                &[spec.out_ch],
+                &bias_uniform(rng, spec.out_ch, fan_in),
+            )?)
         } else {
             None
         };
-        Ok(Conv { spec, w, b, x: None })
+        Ok(Conv {
+            spec,
+            w,
+            b,
+            x: None,
+        })
     }
 
     pub fn forward(&mut self, ctx: &GpuContext, x: T) -> Result<T> {
-        let y = conv::forward(ctx, &self.spec, &x, &self.w.value, self.b.as_ref().map(|b| &b.value))?;
+        let y = conv::forward(
+            ctx,
+            &self.spec,
+            &x,
+            &self.w.value,
+            self.b.as_ref().map(|b| &b.value),
+        )?;
         self.x = Some(x);
         Ok(Arc::new(y))
     }
 
     pub fn backward(&mut self, ctx: &GpuContext, dy: &Tensor) -> Result<Tensor> {
         let x = cached(&self.x, "conv")?;
-        conv::backward_weight(ctx, &self.spec, x, dy, &self.w.grad, self.b.as_ref().map(|b| &b.grad), true)?;
+        conv::backward_weight(
+            ctx,
+            &self.spec,
+            x,
+            dy,
+            &self.w.grad,
+            self.b.as_ref().map(|b| &b.grad),
+            true,
+        )?;
         let dx = Tensor::empty(ctx, &x.shape)?;
         conv::backward_data(ctx, &self.spec, dy, &self.w.value, &dx, false)?;
         Ok(dx)
@@ -72,13 +108,31 @@ pub struct PartialConv {
 }
 
 impl PartialConv {
-    pub fn new(ctx: &GpuContext, name: &str, spec: ConvSpec, bias: bool, rng: &mut Rng) -> Result<PartialConv> {
+    pub fn new(
+        ctx: &GpuContext,
+        name: &str,
+        spec: ConvSpec,
+        bias: bool,
+        rng: &mut Rng,
+    ) -> Result<PartialConv> {
         let c = Conv::new(ctx, name, spec, bias, rng)?;
-        Ok(PartialConv { spec, w: c.w, b: c.b, cache: None })
+        Ok(PartialConv {
+            spec,
+            w: c.w,
+            b: c.b,
+            cache: None,
+        })
     }
 
     pub fn forward(&mut self, ctx: &GpuContext, x: T, m: T) -> Result<(T, T)> {
-        let (y, cache) = pconv::forward(ctx, &self.spec, &x, &m, &self.w.value, self.b.as_ref().map(|b| &b.value))?;
+        let (y, cache) = pconv::forward(
+            ctx,
+            &self.spec,
+            &x,
+            &m,
+            &self.w.value,
+            self.b.as_ref().map(|b| &b.value),
+        )?;
         let nm = Arc::new(cache.new_mask.duplicate(ctx)?);
         self.cache = Some((x, m, cache));
         Ok((Arc::new(y), nm))
@@ -86,7 +140,17 @@ impl PartialConv {
 
     pub fn backward(&mut self, ctx: &GpuContext, dy: &Tensor) -> Result<Tensor> {
         let (x, m, c) = cached(&self.cache, "partial conv")?;
-        pconv::backward(ctx, &self.spec, x, m, c, &self.w.value, dy, &self.w.grad, self.b.as_ref().map(|b| &b.grad))
+        pconv::backward(
+            ctx,
+            &self.spec,
+            x,
+            m,
+            c,
+            &self.w.value,
+            dy,
+            &self.w.grad,
+            self.b.as_ref().map(|b| &b.grad),
+        )
     }
 
     pub fn params(&mut self) -> Vec<&mut Param> {
@@ -113,8 +177,18 @@ impl BatchNorm {
         let mut run = vec![0.0; channels];
         run.extend(vec![1.0; channels]);
         Ok(BatchNorm {
-            gamma: Param::new(ctx, format!("{name}.weight"), &[channels], &vec![1.0; channels])?,
-            beta: Param::new(ctx, format!("{name}.bias"), &[channels], &vec![0.0; channels])?,
+            gamma: Param::new(
+                ctx,
+                format!("{name}.weight"),
+                &[channels],
+                &vec![1.0; channels],
+            )?,
+            beta: Param::new(
+                ctx,
+                format!("{name}.bias"),
+                &[channels],
+                &vec![0.0; channels],
+            )?,
             running: Tensor::from_slice(ctx, &[2 * channels], &run)?,
             eps: 1e-5,
             momentum: 0.1,
@@ -124,14 +198,32 @@ impl BatchNorm {
     }
 
     pub fn forward(&mut self, ctx: &GpuContext, x: T) -> Result<T> {
-        let (y, stats) = batchnorm::forward(ctx, &x, &self.gamma.value, &self.beta.value, &self.running, self.eps, self.momentum, self.training)?;
+        let (y, stats) = batchnorm::forward(
+            ctx,
+            &x,
+            &self.gamma.value,
+            &self.beta.value,
+            &self.running,
+            self.eps,
+            self.momentum,
+            self.training,
+        )?;
         self.cache = Some((x, stats));
         Ok(Arc::new(y))
     }
 
     pub fn backward(&mut self, ctx: &GpuContext, dy: &Tensor) -> Result<Tensor> {
         let (x, stats) = cached(&self.cache, "batch norm")?;
-        batchnorm::backward(ctx, x, dy, &self.gamma.value, stats, &self.gamma.grad, &self.beta.grad, self.training)
+        batchnorm::backward(
+            ctx,
+            x,
+            dy,
+            &self.gamma.value,
+            stats,
+            &self.gamma.grad,
+            &self.beta.grad,
+            self.training,
+        )
     }
 
     pub fn params(&mut self) -> Vec<&mut Param> {
@@ -170,7 +262,10 @@ pub struct MaxPool {
 
 impl MaxPool {
     pub fn new(window: Window) -> MaxPool {
-        MaxPool { window, cache: None }
+        MaxPool {
+            window,
+            cache: None,
+        }
     }
 
     pub fn forward(&mut self, ctx: &GpuContext, x: T) -> Result<T> {
@@ -193,9 +288,30 @@ pub struct Linear {
 }
 
 impl Linear {
-    pub fn new(ctx: &GpuContext, name: &str, inputs: usize, outputs: usize, bias: bool, rng: &mut Rng) -> Result<Linear> {
-        let w = Param::new(ctx, format!("{name}.weight"), &[outputs, inputs], &kaiming_uniform(rng, outputs * inputs, inputs))?;
-        let b = if bias { Some(Param::new(ctx, format!("{name}.bias"), &[outputs], &bias_uniform(rng, outputs, inputs))?) } else { None };
+    pub fn new(
+        ctx: &GpuContext,
+        name: &str,
+        inputs: usize,
+        outputs: usize,
+        bias: bool,
+        rng: &mut Rng,
+    ) -> Result<Linear> {
+        let w = Param::new(
+            ctx,
+            format!("{name}.weight"),
+            &[outputs, inputs],
+            &kaiming_uniform(rng, outputs * inputs, inputs),
+        )?;
+        let b = if bias {
+            Some(Param::new(
+                ctx,
+                format!("{name}.bias"),
+                &[outputs],
+                &bias_uniform(rng, outputs, inputs),
+            )?)
+        } else {
+            None
+        };
         Ok(Linear { w, b, x: None })
     }
 
@@ -207,7 +323,14 @@ impl Linear {
 
     pub fn backward(&mut self, ctx: &GpuContext, dy: &Tensor) -> Result<Tensor> {
         let x = cached(&self.x, "linear")?;
-        lin::backward(ctx, x, &self.w.value, dy, &self.w.grad, self.b.as_ref().map(|b| &b.grad))
+        lin::backward(
+            ctx,
+            x,
+            &self.w.value,
+            dy,
+            &self.w.grad,
+            self.b.as_ref().map(|b| &b.grad),
+        )
     }
 
     pub fn params(&mut self) -> Vec<&mut Param> {

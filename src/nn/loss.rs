@@ -45,7 +45,13 @@ fn totals(ctx: &GpuContext, terms: &Tensor, n: usize) -> Result<Tensor> {
 
 /// Cross-entropy of logits `z` (N, C, ...) against labels (N, ...) stored as f32, with class
 /// `weights` (C); positions labelled `ignore` (or >= C) do not count.
-pub fn cross_entropy(ctx: &GpuContext, z: &Tensor, labels: &Tensor, weights: &Tensor, ignore: u32) -> Result<Loss> {
+pub fn cross_entropy(
+    ctx: &GpuContext,
+    z: &Tensor,
+    labels: &Tensor,
+    weights: &Tensor,
+    ignore: u32,
+) -> Result<Loss> {
     if z.shape.len() < 2 {
         bail!("cross-entropy needs (N, C, ...) logits, got {:?}", z.shape);
     }
@@ -54,11 +60,34 @@ pub fn cross_entropy(ctx: &GpuContext, z: &Tensor, labels: &Tensor, weights: &Te
     let mut want = vec![n];
     want.extend_from_slice(&z.shape[2..]);
     if labels.shape != want || weights.numel() != c {
-        bail!("cross-entropy: labels {:?} / weights {:?} do not fit logits {:?}", labels.shape, weights.shape, z.shape);
+        bail!(
+            "cross-entropy: labels {:?} / weights {:?} do not fit logits {:?}",
+            labels.shape,
+            weights.shape,
+            z.shape
+        );
     }
-    let p = Params { count: (n * plane) as u32, c: c as u32, plane: plane as u32, ignore, ..Default::default() };
+    let p = Params {
+        count: (n * plane) as u32,
+        c: c as u32,
+        plane: plane as u32,
+        ignore,
+        ..Default::default()
+    };
     let terms = Tensor::empty(ctx, &[2 * n * plane])?;
-    launch(ctx, "loss", "ce_terms", &p, &[Binding::Read(1, z), Binding::Read(2, labels), Binding::Read(3, weights), Binding::Write(4, &terms)], groups_1d(n * plane)?)?;
+    launch(
+        ctx,
+        "loss",
+        "ce_terms",
+        &p,
+        &[
+            Binding::Read(1, z),
+            Binding::Read(2, labels),
+            Binding::Read(3, weights),
+            Binding::Write(4, &terms),
+        ],
+        groups_1d(n * plane)?,
+    )?;
     let totals = totals(ctx, &terms, n * plane)?;
     let grad = Tensor::empty(ctx, &z.shape)?;
     launch(
@@ -66,7 +95,13 @@ pub fn cross_entropy(ctx: &GpuContext, z: &Tensor, labels: &Tensor, weights: &Te
         "loss",
         "ce_backward",
         &p,
-        &[Binding::Read(1, z), Binding::Read(2, labels), Binding::Read(3, weights), Binding::Write(4, &grad), Binding::Read(5, &totals)],
+        &[
+            Binding::Read(1, z),
+            Binding::Read(2, labels),
+            Binding::Read(3, weights),
+            Binding::Write(4, &grad),
+            Binding::Read(5, &totals),
+        ],
         groups_1d(n * plane)?,
     )?;
     Ok(Loss { totals, grad })
@@ -77,12 +112,35 @@ pub fn l1_masked(ctx: &GpuContext, a: &Tensor, b: &Tensor, mask: &Tensor) -> Res
     let (n, c, e) = a.ncdhw()?;
     let (mn, mc, me) = mask.ncdhw()?;
     if b.shape != a.shape || mn != n || me != e || (mc != 1 && mc != c) {
-        bail!("L1 loss: {:?}, {:?} and mask {:?} do not fit", a.shape, b.shape, mask.shape);
+        bail!(
+            "L1 loss: {:?}, {:?} and mask {:?} do not fit",
+            a.shape,
+            b.shape,
+            mask.shape
+        );
     }
     let count = a.numel();
-    let p = Params { count: count as u32, c: c as u32, plane: e.iter().product::<usize>() as u32, mask_channels: mc as u32, ..Default::default() };
+    let p = Params {
+        count: count as u32,
+        c: c as u32,
+        plane: e.iter().product::<usize>() as u32,
+        mask_channels: mc as u32,
+        ..Default::default()
+    };
     let terms = Tensor::empty(ctx, &[2 * count])?;
-    launch(ctx, "loss", "l1_terms", &p, &[Binding::Read(1, a), Binding::Read(2, b), Binding::Read(3, mask), Binding::Write(4, &terms)], groups_1d(count)?)?;
+    launch(
+        ctx,
+        "loss",
+        "l1_terms",
+        &p,
+        &[
+            Binding::Read(1, a),
+            Binding::Read(2, b),
+            Binding::Read(3, mask),
+            Binding::Write(4, &terms),
+        ],
+        groups_1d(count)?,
+    )?;
     let totals = totals(ctx, &terms, count)?;
     let grad = Tensor::empty(ctx, &a.shape)?;
     launch(
@@ -90,7 +148,13 @@ pub fn l1_masked(ctx: &GpuContext, a: &Tensor, b: &Tensor, mask: &Tensor) -> Res
         "loss",
         "l1_backward",
         &p,
-        &[Binding::Read(1, a), Binding::Read(2, b), Binding::Read(3, mask), Binding::Write(4, &grad), Binding::Read(5, &totals)],
+        &[
+            Binding::Read(1, a),
+            Binding::Read(2, b),
+            Binding::Read(3, mask),
+            Binding::Write(4, &grad),
+            Binding::Read(5, &totals),
+        ],
         groups_1d(count)?,
     )?;
     Ok(Loss { totals, grad })

@@ -16,6 +16,9 @@
 //! Every op submits its own work to the queue and returns at once; the queue runs it in
 //! order, so a chain of layers needs no waits until something is read back.
 
+// Layer passes take their tensors one by one, like the kernels they launch.
+#![allow(clippy::too_many_arguments)]
+
 pub mod batchnorm;
 pub mod bench;
 pub mod checkpoint;

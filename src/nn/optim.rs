@@ -40,13 +40,27 @@ pub struct Adam {
 
 impl Default for Adam {
     fn default() -> Self {
-        Adam { lr: 1e-3, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay: 0.0, decoupled: false, max_norm: 0.0, t: 0 }
+        Adam {
+            lr: 1e-3,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            weight_decay: 0.0,
+            decoupled: false,
+            max_norm: 0.0,
+            t: 0,
+        }
     }
 }
 
 impl Adam {
     pub fn adamw(lr: f32, weight_decay: f32) -> Self {
-        Adam { lr, weight_decay, decoupled: true, ..Default::default() }
+        Adam {
+            lr,
+            weight_decay,
+            decoupled: true,
+            ..Default::default()
+        }
     }
 
     /// One step over `params` (their gradients as they are now); returns the gradient norm
@@ -74,16 +88,31 @@ impl Adam {
             ..Default::default()
         };
         let mut b = Batch::new(ctx);
-        b.dispatch("optim", "clip_scale", &base, &[Binding::Write(5, &clip)], [1, 1, 1])?;
+        b.dispatch(
+            "optim",
+            "clip_scale",
+            &base,
+            &[Binding::Write(5, &clip)],
+            [1, 1, 1],
+        )?;
         for p in params.iter_mut() {
             p.ensure_state(ctx)?;
             let (m, v) = p.state.as_ref().expect("state made above");
-            let q = Params { count: p.value.numel() as u32, ..base };
+            let q = Params {
+                count: p.value.numel() as u32,
+                ..base
+            };
             b.dispatch(
                 "optim",
                 "adam",
                 &q,
-                &[Binding::Write(1, &p.value), Binding::Read(2, &p.grad), Binding::Write(3, m), Binding::Write(4, v), Binding::Write(5, &clip)],
+                &[
+                    Binding::Write(1, &p.value),
+                    Binding::Read(2, &p.grad),
+                    Binding::Write(3, m),
+                    Binding::Write(4, v),
+                    Binding::Write(5, &clip),
+                ],
                 groups_1d(p.value.numel())?,
             )?;
         }

@@ -15,7 +15,12 @@ pub struct Param {
 }
 
 impl Param {
-    pub fn new(ctx: &GpuContext, name: impl Into<String>, shape: &[usize], data: &[f32]) -> Result<Param> {
+    pub fn new(
+        ctx: &GpuContext,
+        name: impl Into<String>,
+        shape: &[usize],
+        data: &[f32],
+    ) -> Result<Param> {
         Ok(Param {
             name: name.into(),
             value: Tensor::from_slice(ctx, shape, data)?,
@@ -30,7 +35,10 @@ impl Param {
 
     pub fn ensure_state(&mut self, ctx: &GpuContext) -> Result<()> {
         if self.state.is_none() {
-            self.state = Some((Tensor::zeros(ctx, &self.value.shape)?, Tensor::zeros(ctx, &self.value.shape)?));
+            self.state = Some((
+                Tensor::zeros(ctx, &self.value.shape)?,
+                Tensor::zeros(ctx, &self.value.shape)?,
+            ));
         }
         Ok(())
     }

@@ -46,7 +46,11 @@ fn params(s: &ConvSpec, x: &Tensor, m: &Tensor) -> Result<Params> {
     }
     let (n, _, [_, ih, iw]) = x.ncdhw()?;
     if m.shape != [n, 1, ih, iw] {
-        bail!("partial-conv mask should have shape {:?}, got {:?}", [n, 1, ih, iw], m.shape);
+        bail!(
+            "partial-conv mask should have shape {:?}, got {:?}",
+            [n, 1, ih, iw],
+            m.shape
+        );
     }
     let [_, oh, ow] = s.out_dims([1, ih, iw])?;
     let u = |v: usize| v as u32;
@@ -71,7 +75,14 @@ fn params(s: &ConvSpec, x: &Tensor, m: &Tensor) -> Result<Params> {
 }
 
 /// (output, cache with the new mask).
-pub fn forward(ctx: &GpuContext, s: &ConvSpec, x: &Tensor, m: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<(Tensor, PconvCache)> {
+pub fn forward(
+    ctx: &GpuContext,
+    s: &ConvSpec,
+    x: &Tensor,
+    m: &Tensor,
+    w: &Tensor,
+    b: Option<&Tensor>,
+) -> Result<(Tensor, PconvCache)> {
     let mut p = params(s, x, m)?;
     let masked = mul_mask(ctx, x, m)?;
     let raw = conv::forward(ctx, s, &masked, w, None)?;
@@ -79,7 +90,18 @@ pub fn forward(ctx: &GpuContext, s: &ConvSpec, x: &Tensor, m: &Tensor, w: &Tenso
     let (oh, ow) = (p.oh as usize, p.ow as usize);
     let ratio = Tensor::empty(ctx, &[n, 1, oh, ow])?;
     let new_mask = Tensor::empty(ctx, &[n, 1, oh, ow])?;
-    launch(ctx, "pconv", "mask_update", &p, &[Binding::Read(1, m), Binding::Write(5, &ratio), Binding::Write(6, &new_mask)], groups_1d(n * oh * ow)?)?;
+    launch(
+        ctx,
+        "pconv",
+        "mask_update",
+        &p,
+        &[
+            Binding::Read(1, m),
+            Binding::Write(5, &ratio),
+            Binding::Write(6, &new_mask),
+        ],
+        groups_1d(n * oh * ow)?,
+    )?;
     p.has_bias = b.is_some() as u32;
     let y = Tensor::empty(ctx, &raw.shape)?;
     launch(
@@ -87,10 +109,23 @@ pub fn forward(ctx: &GpuContext, s: &ConvSpec, x: &Tensor, m: &Tensor, w: &Tenso
         "pconv",
         "finish",
         &p,
-        &[Binding::Read(1, &raw), Binding::Read(2, &ratio), Binding::Read(3, &new_mask), Binding::Read(4, b.unwrap_or(w)), Binding::Write(5, &y)],
+        &[
+            Binding::Read(1, &raw),
+            Binding::Read(2, &ratio),
+            Binding::Read(3, &new_mask),
+            Binding::Read(4, b.unwrap_or(w)),
+            Binding::Write(5, &y),
+        ],
         groups_1d(y.numel())?,
     )?;
-    Ok((y, PconvCache { masked, ratio, new_mask }))
+    Ok((
+        y,
+        PconvCache {
+            masked,
+            ratio,
+            new_mask,
+        },
+    ))
 }
 
 /// dx, with dW and db accumulated. The mask gets no gradient.
@@ -112,11 +147,23 @@ pub fn backward(
         "pconv",
         "grad_raw",
         &p,
-        &[Binding::Read(1, dy), Binding::Read(2, &cache.ratio), Binding::Read(3, &cache.new_mask), Binding::Write(5, &draw)],
+        &[
+            Binding::Read(1, dy),
+            Binding::Read(2, &cache.ratio),
+            Binding::Read(3, &cache.new_mask),
+            Binding::Write(5, &draw),
+        ],
         groups_1d(dy.numel())?,
     )?;
     if let Some(db) = db {
-        channel_sum(ctx, &mul_mask(ctx, dy, &cache.new_mask)?, None, db, 1.0, true)?;
+        channel_sum(
+            ctx,
+            &mul_mask(ctx, dy, &cache.new_mask)?,
+            None,
+            db,
+            1.0,
+            true,
+        )?;
     }
     conv::backward_weight(ctx, s, &cache.masked, &draw, dw, None, true)?;
     let dxm = Tensor::empty(ctx, &x.shape)?;

@@ -36,10 +36,18 @@ pub struct Window {
 
 impl Window {
     pub fn square(k: usize, stride: usize, pad: usize) -> Self {
-        Window { kernel: [1, k, k], stride: [1, stride, stride], pad: [0, pad, pad] }
+        Window {
+            kernel: [1, k, k],
+            stride: [1, stride, stride],
+            pad: [0, pad, pad],
+        }
     }
     pub fn cube(k: usize, stride: usize, pad: usize) -> Self {
-        Window { kernel: [k; 3], stride: [stride; 3], pad: [pad; 3] }
+        Window {
+            kernel: [k; 3],
+            stride: [stride; 3],
+            pad: [pad; 3],
+        }
     }
 
     pub fn out_dims(&self, i: [usize; 3]) -> Result<[usize; 3]> {
@@ -87,20 +95,51 @@ pub fn max_forward(ctx: &GpuContext, x: &Tensor, w: &Window) -> Result<(Tensor, 
     let y = Tensor::empty(ctx, &out_shape(x, o))?;
     let arg = Tensor::empty(ctx, &y.shape)?;
     let p = params((n, c, i), o, w, y.numel());
-    launch(ctx, "pool", "max_forward", &p, &[Binding::Read(1, x), Binding::Write(3, &y), Binding::Write(4, &arg)], groups_1d(y.numel())?)?;
+    launch(
+        ctx,
+        "pool",
+        "max_forward",
+        &p,
+        &[
+            Binding::Read(1, x),
+            Binding::Write(3, &y),
+            Binding::Write(4, &arg),
+        ],
+        groups_1d(y.numel())?,
+    )?;
     Ok((y, arg))
 }
 
 /// Gradient of max pooling for an input of shape `x_shape`.
-pub fn max_backward(ctx: &GpuContext, x_shape: &[usize], dy: &Tensor, arg: &Tensor, w: &Window) -> Result<Tensor> {
+pub fn max_backward(
+    ctx: &GpuContext,
+    x_shape: &[usize],
+    dy: &Tensor,
+    arg: &Tensor,
+    w: &Window,
+) -> Result<Tensor> {
     let dx = Tensor::empty(ctx, x_shape)?;
     let (n, c, i) = dx.ncdhw()?;
     let o = w.out_dims(i)?;
     if dy.shape != out_shape(&dx, o) || arg.shape != dy.shape {
-        bail!("max-pool gradient of shape {:?} does not fit input {x_shape:?}", dy.shape);
+        bail!(
+            "max-pool gradient of shape {:?} does not fit input {x_shape:?}",
+            dy.shape
+        );
     }
     let p = params((n, c, i), o, w, dx.numel());
-    launch(ctx, "pool", "max_backward", &p, &[Binding::Read(1, dy), Binding::Read(2, arg), Binding::Write(3, &dx)], groups_1d(dx.numel())?)?;
+    launch(
+        ctx,
+        "pool",
+        "max_backward",
+        &p,
+        &[
+            Binding::Read(1, dy),
+            Binding::Read(2, arg),
+            Binding::Write(3, &dx),
+        ],
+        groups_1d(dx.numel())?,
+    )?;
     Ok(dx)
 }
 
@@ -110,20 +149,46 @@ pub fn avg_forward(ctx: &GpuContext, x: &Tensor, w: &Window) -> Result<Tensor> {
     let o = w.out_dims(i)?;
     let y = Tensor::empty(ctx, &out_shape(x, o))?;
     let p = params((n, c, i), o, w, y.numel());
-    launch(ctx, "pool", "avg_forward", &p, &[Binding::Read(1, x), Binding::Write(3, &y)], groups_1d(y.numel())?)?;
+    launch(
+        ctx,
+        "pool",
+        "avg_forward",
+        &p,
+        &[Binding::Read(1, x), Binding::Write(3, &y)],
+        groups_1d(y.numel())?,
+    )?;
     Ok(y)
 }
 
-pub fn avg_backward(ctx: &GpuContext, x_shape: &[usize], dy: &Tensor, w: &Window) -> Result<Tensor> {
+pub fn avg_backward(
+    ctx: &GpuContext,
+    x_shape: &[usize],
+    dy: &Tensor,
+    w: &Window,
+) -> Result<Tensor> {
     let dx = Tensor::empty(ctx, x_shape)?;
     let (n, c, i) = dx.ncdhw()?;
     let o = w.out_dims(i)?;
     if dy.shape != out_shape(&dx, o) {
-        bail!("avg-pool gradient of shape {:?} does not fit input {x_shape:?}", dy.shape);
+        bail!(
+            "avg-pool gradient of shape {:?} does not fit input {x_shape:?}",
+            dy.shape
+        );
     }
     let p = params((n, c, i), o, w, dx.numel());
     // binding 2 (the arg-max of the max pool) is referenced by the shared gather but unread here
-    launch(ctx, "pool", "avg_backward", &p, &[Binding::Read(1, dy), Binding::Read(2, dy), Binding::Write(3, &dx)], groups_1d(dx.numel())?)?;
+    launch(
+        ctx,
+        "pool",
+        "avg_backward",
+        &p,
+        &[
+            Binding::Read(1, dy),
+            Binding::Read(2, dy),
+            Binding::Write(3, &dx),
+        ],
+        groups_1d(dx.numel())?,
+    )?;
     Ok(dx)
 }
 
@@ -135,48 +200,117 @@ pub fn upsample_forward(ctx: &GpuContext, x: &Tensor, factor: [usize; 3]) -> Res
     }
     let o = [i[0] * factor[0], i[1] * factor[1], i[2] * factor[2]];
     let y = Tensor::empty(ctx, &out_shape(x, o))?;
-    let w = Window { kernel: factor, stride: [1; 3], pad: [0; 3] };
+    let w = Window {
+        kernel: factor,
+        stride: [1; 3],
+        pad: [0; 3],
+    };
     let p = params((n, c, i), o, &w, y.numel());
-    launch(ctx, "pool", "up_forward", &p, &[Binding::Read(1, x), Binding::Write(3, &y)], groups_1d(y.numel())?)?;
+    launch(
+        ctx,
+        "pool",
+        "up_forward",
+        &p,
+        &[Binding::Read(1, x), Binding::Write(3, &y)],
+        groups_1d(y.numel())?,
+    )?;
     Ok(y)
 }
 
 pub fn upsample_backward(ctx: &GpuContext, dy: &Tensor, factor: [usize; 3]) -> Result<Tensor> {
     let (n, c, o) = dy.ncdhw()?;
     if (0..3).any(|a| factor[a] == 0 || o[a] % factor[a] != 0) {
-        bail!("gradient of shape {:?} is not a multiple of the factors {factor:?}", dy.shape);
+        bail!(
+            "gradient of shape {:?} is not a multiple of the factors {factor:?}",
+            dy.shape
+        );
     }
     let i = [o[0] / factor[0], o[1] / factor[1], o[2] / factor[2]];
     let dx = Tensor::empty(ctx, &out_shape(dy, i))?;
-    let w = Window { kernel: factor, stride: [1; 3], pad: [0; 3] };
+    let w = Window {
+        kernel: factor,
+        stride: [1; 3],
+        pad: [0; 3],
+    };
     let p = params((n, c, i), o, &w, dx.numel());
-    launch(ctx, "pool", "up_backward", &p, &[Binding::Read(1, dy), Binding::Write(3, &dx)], groups_1d(dx.numel())?)?;
+    launch(
+        ctx,
+        "pool",
+        "up_backward",
+        &p,
+        &[Binding::Read(1, dy), Binding::Write(3, &dx)],
+        groups_1d(dx.numel())?,
+    )?;
     Ok(dx)
 }
 
 /// MVCNN view pooling: `x` holds `views` consecutive rows per item, (N*V, ...) -> (N, ...).
 /// Returns (max, arg-max view).
 pub fn view_max_forward(ctx: &GpuContext, x: &Tensor, views: usize) -> Result<(Tensor, Tensor)> {
-    if views == 0 || x.shape.is_empty() || x.shape[0] % views != 0 {
-        bail!("{views} views do not divide the leading dimension of {:?}", x.shape);
+    if views == 0 || x.shape.is_empty() || !x.shape[0].is_multiple_of(views) {
+        bail!(
+            "{views} views do not divide the leading dimension of {:?}",
+            x.shape
+        );
     }
     let mut shape = x.shape.clone();
     shape[0] /= views;
     let y = Tensor::empty(ctx, &shape)?;
     let arg = Tensor::empty(ctx, &shape)?;
-    let p = Params { count: y.numel() as u32, views: views as u32, plane: (x.numel() / x.shape[0]) as u32, ..Default::default() };
-    launch(ctx, "pool", "view_max_forward", &p, &[Binding::Read(1, x), Binding::Write(3, &y), Binding::Write(4, &arg)], groups_1d(y.numel())?)?;
+    let p = Params {
+        count: y.numel() as u32,
+        views: views as u32,
+        plane: (x.numel() / x.shape[0]) as u32,
+        ..Default::default()
+    };
+    launch(
+        ctx,
+        "pool",
+        "view_max_forward",
+        &p,
+        &[
+            Binding::Read(1, x),
+            Binding::Write(3, &y),
+            Binding::Write(4, &arg),
+        ],
+        groups_1d(y.numel())?,
+    )?;
     Ok((y, arg))
 }
 
-pub fn view_max_backward(ctx: &GpuContext, dy: &Tensor, arg: &Tensor, views: usize) -> Result<Tensor> {
+pub fn view_max_backward(
+    ctx: &GpuContext,
+    dy: &Tensor,
+    arg: &Tensor,
+    views: usize,
+) -> Result<Tensor> {
     if arg.shape != dy.shape || dy.shape.is_empty() {
-        bail!("view-pool gradient {:?} and arg-max {:?} differ", dy.shape, arg.shape);
+        bail!(
+            "view-pool gradient {:?} and arg-max {:?} differ",
+            dy.shape,
+            arg.shape
+        );
     }
     let mut shape = dy.shape.clone();
     shape[0] *= views;
     let dx = Tensor::empty(ctx, &shape)?;
-    let p = Params { count: dx.numel() as u32, views: views as u32, plane: (dy.numel() / dy.shape[0]) as u32, ..Default::default() };
-    launch(ctx, "pool", "view_max_backward", &p, &[Binding::Read(1, dy), Binding::Read(2, arg), Binding::Write(3, &dx)], groups_1d(dx.numel())?)?;
+    let p = Params {
+        count: dx.numel() as u32,
+        views: views as u32,
+        plane: (dy.numel() / dy.shape[0]) as u32,
+        ..Default::default()
+    };
+    launch(
+        ctx,
+        "pool",
+        "view_max_backward",
+        &p,
+        &[
+            Binding::Read(1, dy),
+            Binding::Read(2, arg),
+            Binding::Write(3, &dx),
+        ],
+        groups_1d(dx.numel())?,
+    )?;
     Ok(dx)
 }

@@ -22,14 +22,25 @@ struct Params {
 }
 
 /// `out[c] (+)= alpha * sum_{n,q} a[n,c,q] (* b[n,c,q])` for an (N, C, ...) tensor.
-pub fn channel_sum(ctx: &GpuContext, a: &Tensor, b: Option<&Tensor>, out: &Tensor, alpha: f32, add: bool) -> Result<()> {
+pub fn channel_sum(
+    ctx: &GpuContext,
+    a: &Tensor,
+    b: Option<&Tensor>,
+    out: &Tensor,
+    alpha: f32,
+    add: bool,
+) -> Result<()> {
     if a.shape.len() < 2 {
         bail!("channel sums need an (N, C, ...) tensor, got {:?}", a.shape);
     }
     let (n, c) = (a.shape[0], a.shape[1]);
     let plane: usize = a.shape[2..].iter().product();
     if out.numel() != c || b.is_some_and(|b| b.shape != a.shape) {
-        bail!("channel sum of {:?} into {:?} does not fit", a.shape, out.shape);
+        bail!(
+            "channel sum of {:?} into {:?} does not fit",
+            a.shape,
+            out.shape
+        );
     }
     let chunks = (n * plane).div_ceil(CHUNK).max(1);
     if c > 65535 {
@@ -51,18 +62,39 @@ pub fn channel_sum(ctx: &GpuContext, a: &Tensor, b: Option<&Tensor>, out: &Tenso
         "reduce",
         "channel_partial",
         &p,
-        &[Binding::Read(1, a), Binding::Read(2, b.unwrap_or(a)), Binding::Write(3, &part)],
+        &[
+            Binding::Read(1, a),
+            Binding::Read(2, b.unwrap_or(a)),
+            Binding::Write(3, &part),
+        ],
         [chunks.div_ceil(64) as u32, c as u32, 1],
     )?;
-    batch.dispatch("reduce", "finish", &p, &[Binding::Read(1, &part), Binding::Write(3, out)], [c.div_ceil(64) as u32, 1, 1])?;
+    batch.dispatch(
+        "reduce",
+        "finish",
+        &p,
+        &[Binding::Read(1, &part), Binding::Write(3, out)],
+        [c.div_ceil(64) as u32, 1, 1],
+    )?;
     batch.submit();
     Ok(())
 }
 
 /// `out[0] (+)= alpha * sum_i a[i] (* b[i])`.
-pub fn sum(ctx: &GpuContext, a: &Tensor, b: Option<&Tensor>, out: &Tensor, alpha: f32, add: bool) -> Result<()> {
+pub fn sum(
+    ctx: &GpuContext,
+    a: &Tensor,
+    b: Option<&Tensor>,
+    out: &Tensor,
+    alpha: f32,
+    add: bool,
+) -> Result<()> {
     if b.is_some_and(|b| b.numel() != a.numel()) {
-        bail!("sum of products: sizes of {:?} and {:?} differ", a.shape, b.unwrap().shape);
+        bail!(
+            "sum of products: sizes of {:?} and {:?} differ",
+            a.shape,
+            b.unwrap().shape
+        );
     }
     let chunks = a.numel().div_ceil(CHUNK).max(1);
     let part = Tensor::empty(ctx, &[chunks])?;
@@ -81,10 +113,20 @@ pub fn sum(ctx: &GpuContext, a: &Tensor, b: Option<&Tensor>, out: &Tensor, alpha
         "reduce",
         "sum_partial",
         &p,
-        &[Binding::Read(1, a), Binding::Read(2, b.unwrap_or(a)), Binding::Write(3, &part)],
+        &[
+            Binding::Read(1, a),
+            Binding::Read(2, b.unwrap_or(a)),
+            Binding::Write(3, &part),
+        ],
         groups_1d(chunks)?,
     )?;
-    batch.dispatch("reduce", "finish", &p, &[Binding::Read(1, &part), Binding::Write(3, out)], [1, 1, 1])?;
+    batch.dispatch(
+        "reduce",
+        "finish",
+        &p,
+        &[Binding::Read(1, &part), Binding::Write(3, out)],
+        [1, 1, 1],
+    )?;
     batch.submit();
     Ok(())
 }

@@ -61,11 +61,15 @@ impl Tensor {
     /// A tensor holding `data` (its length must match the shape).
     pub fn from_slice(ctx: &GpuContext, shape: &[usize], data: &[f32]) -> Result<Tensor> {
         if data.len() != numel(shape) {
-            bail!("{} values do not fill a tensor of shape {shape:?}", data.len());
+            bail!(
+                "{} values do not fill a tensor of shape {shape:?}",
+                data.len()
+            );
         }
         let t = Self::empty(ctx, shape)?;
         if !data.is_empty() {
-            ctx.queue.write_buffer(t.buffer(), 0, bytemuck::cast_slice(data));
+            ctx.queue
+                .write_buffer(t.buffer(), 0, bytemuck::cast_slice(data));
         }
         Ok(t)
     }
@@ -83,9 +87,14 @@ impl Tensor {
     /// Overwrite the contents from the host.
     pub fn write(&self, ctx: &GpuContext, data: &[f32]) -> Result<()> {
         if data.len() != self.numel() {
-            bail!("{} values do not fill a tensor of shape {:?}", data.len(), self.shape);
+            bail!(
+                "{} values do not fill a tensor of shape {:?}",
+                data.len(),
+                self.shape
+            );
         }
-        ctx.queue.write_buffer(self.buffer(), 0, bytemuck::cast_slice(data));
+        ctx.queue
+            .write_buffer(self.buffer(), 0, bytemuck::cast_slice(data));
         Ok(())
     }
 
@@ -99,7 +108,9 @@ impl Tensor {
     }
 
     pub fn buffer(&self) -> &wgpu::Buffer {
-        self.buf.as_ref().expect("tensor buffer is present until drop")
+        self.buf
+            .as_ref()
+            .expect("tensor buffer is present until drop")
     }
 
     pub fn numel(&self) -> usize {
@@ -120,7 +131,10 @@ impl Tensor {
         match self.shape[..] {
             [n, c, h, w] => Ok((n, c, [1, h, w])),
             [n, c, d, h, w] => Ok((n, c, [d, h, w])),
-            _ => bail!("expected an NCHW or NCDHW tensor, got shape {:?}", self.shape),
+            _ => bail!(
+                "expected an NCHW or NCDHW tensor, got shape {:?}",
+                self.shape
+            ),
         }
     }
 }

@@ -23,7 +23,13 @@ struct Block {
 impl Block {
     fn new(ctx: &GpuContext, name: &str, cin: usize, cout: usize, rng: &mut Rng) -> Result<Block> {
         Ok(Block {
-            conv: Conv::new(ctx, &format!("{name}.conv"), ConvSpec::conv2d(cin, cout, 3, 1, 1, 1), false, rng)?,
+            conv: Conv::new(
+                ctx,
+                &format!("{name}.conv"),
+                ConvSpec::conv2d(cin, cout, 3, 1, 1, 1),
+                false,
+                rng,
+            )?,
             bn: BatchNorm::new(ctx, &format!("{name}.bn"), cout)?,
             act: Act::new(Activation::Relu),
         })
@@ -55,22 +61,51 @@ pub struct UNet {
 
 impl UNet {
     /// `depth` poolings; level l has `base * 2^l` channels. Inputs need H, W divisible by 2^depth.
-    pub fn new(ctx: &GpuContext, in_ch: usize, out_ch: usize, base: usize, depth: usize, seed: u64) -> Result<UNet> {
+    pub fn new(
+        ctx: &GpuContext,
+        in_ch: usize,
+        out_ch: usize,
+        base: usize,
+        depth: usize,
+        seed: u64,
+    ) -> Result<UNet> {
         let mut rng = Rng::new(seed);
         let channels: Vec<usize> = (0..=depth).map(|l| base << l).collect();
         let mut enc = Vec::new();
         for l in 0..=depth {
             let cin = if l == 0 { in_ch } else { channels[l - 1] };
-            enc.push(Block::new(ctx, &format!("enc{l}"), cin, channels[l], &mut rng)?);
+            enc.push(Block::new(
+                ctx,
+                &format!("enc{l}"),
+                cin,
+                channels[l],
+                &mut rng,
+            )?);
         }
         let dec = (0..depth)
-            .map(|l| Block::new(ctx, &format!("dec{l}"), channels[l + 1] + channels[l], channels[l], &mut rng))
+            .map(|l| {
+                Block::new(
+                    ctx,
+                    &format!("dec{l}"),
+                    channels[l + 1] + channels[l],
+                    channels[l],
+                    &mut rng,
+                )
+            })
             .collect::<Result<_>>()?;
         Ok(UNet {
             enc,
-            pools: (0..depth).map(|_| MaxPool::new(Window::square(2, 2, 0))).collect(),
+            pools: (0..depth)
+                .map(|_| MaxPool::new(Window::square(2, 2, 0)))
+                .collect(),
             dec,
-            head: Conv::new(ctx, "head", ConvSpec::conv2d(channels[0], out_ch, 1, 1, 0, 1), true, &mut rng)?,
+            head: Conv::new(
+                ctx,
+                "head",
+                ConvSpec::conv2d(channels[0], out_ch, 1, 1, 0, 1),
+                true,
+                &mut rng,
+            )?,
             channels,
         })
     }
@@ -100,17 +135,17 @@ impl UNet {
     pub fn backward(&mut self, ctx: &GpuContext, dy: &Tensor) -> Result<Tensor> {
         let d = self.depth();
         let mut g = self.head.backward(ctx, dy)?;
-        let mut skip_grads: Vec<Option<Tensor>> = (0..d).map(|_| None).collect();
+        let mut skip_grads: Vec<Tensor> = Vec::with_capacity(d);
         for l in 0..d {
             let gc = self.dec[l].backward(ctx, &g)?;
             let mut parts = split(ctx, &gc, &[self.channels[l + 1], self.channels[l]])?;
-            skip_grads[l] = parts.pop();
+            skip_grads.push(parts.pop().expect("two parts"));
             g = upsample_backward(ctx, &parts[0], [1, 2, 2])?;
         }
         g = self.enc[d].backward(ctx, &g)?;
         for l in (0..d).rev() {
             g = self.pools[l].backward(ctx, &g)?;
-            axpy(ctx, 1.0, skip_grads[l].as_ref().expect("set above"), &g)?;
+            axpy(ctx, 1.0, &skip_grads[l], &g)?;
             g = self.enc[l].backward(ctx, &g)?;
         }
         Ok(g)
