@@ -24,6 +24,7 @@ fn cases() -> Vec<(ConvSpec, usize, [usize; 3])> {
         (ConvSpec::conv3d(4, 5, 3, 2, 1, 1), 1, [7, 6, 9]),
         (ConvSpec::conv3d(3, 18, 3, 1, 2, 2), 1, [6, 7, 8]),
         (ConvSpec::conv3d(45, 40, 3, 1, 1, 1), 1, [4, 5, 6]), // parts in both directions
+        (ConvSpec::conv3d(80, 6, 3, 1, 1, 1), 1, [3, 4, 5]),  // 8-channel blocks with parts
     ]
 }
 

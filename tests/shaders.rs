@@ -1,10 +1,11 @@
-//! Every embedded WGSL kernel family parses and validates with naga.
+//! Every embedded WGSL kernel family (and each specialisation of one) parses and validates
+//! with naga.
 
 #[test]
 fn every_shader_validates_with_naga() {
     assert!(!cssc::gpu::kernels::SHADERS.is_empty());
-    for (name, src) in cssc::gpu::kernels::SHADERS {
-        if let Err(e) = cssc::gpu::kernels::validate(name, src) {
+    for (name, src) in cssc::gpu::kernels::all_sources() {
+        if let Err(e) = cssc::gpu::kernels::validate(name, &src) {
             panic!("shader {name} fails naga validation:\n{e}");
         }
     }

@@ -5,6 +5,7 @@
 //! derives from the entry point, are built on first use and then reused for the context's life.
 
 use super::GpuContext;
+use std::borrow::Cow;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
@@ -46,15 +47,42 @@ pub const SHADERS: &[(&str, &str)] = &[
 
 /// Families compiled without wgpu's injected bounds checks and loop bounding: the NN kernels,
 /// whose inner loops are a few loads and multiply-adds each, so the checks cost a large share.
-const UNCHECKED: &[&str] = &["conv", "peak"];
+const UNCHECKED: &[&str] = &["conv", "conv_ocb8", "peak"];
 
-/// Source of a kernel family by name.
-pub fn source(name: &str) -> &'static str {
+/// Specialisations of a family: (name, family, constant declaration in the family, the
+/// declaration that replaces it). They are validated like the families.
+pub const VARIANTS: &[(&str, &str, &str, &str)] = &[(
+    "conv_ocb8",
+    "conv",
+    "const OCB: u32 = 16u;",
+    "const OCB: u32 = 8u;",
+)];
+
+/// Source of a kernel family or specialisation by name.
+pub fn source(name: &str) -> Cow<'static, str> {
+    if let Some((_, s)) = SHADERS.iter().find(|(n, _)| *n == name) {
+        return Cow::Borrowed(s);
+    }
+    let (_, family, from, to) = VARIANTS
+        .iter()
+        .find(|(n, ..)| *n == name)
+        .unwrap_or_else(|| panic!("unknown kernel family {name}"));
+    let base = source(family);
+    assert!(
+        base.contains(from),
+        "{name}: {family} no longer declares {from:?}"
+    );
+    Cow::Owned(base.replace(from, to))
+}
+
+/// Every family and specialisation with its source.
+pub fn all_sources() -> Vec<(&'static str, Cow<'static, str>)> {
     SHADERS
         .iter()
-        .find(|(n, _)| *n == name)
-        .map(|(_, s)| *s)
-        .unwrap_or_else(|| panic!("unknown kernel family {name}"))
+        .map(|(n, _)| *n)
+        .chain(VARIANTS.iter().map(|(n, ..)| *n))
+        .map(|n| (n, source(n)))
+        .collect()
 }
 
 /// (kernel family, entry point)
@@ -84,7 +112,7 @@ impl GpuContext {
                 .or_insert_with(|| {
                     let desc = wgpu::ShaderModuleDescriptor {
                         label: Some(shader),
-                        source: wgpu::ShaderSource::Wgsl(source(shader).into()),
+                        source: wgpu::ShaderSource::Wgsl(source(shader)),
                     };
                     Arc::new(if UNCHECKED.contains(&shader) {
                         // SAFETY: these kernels clamp every index they compute to the tensor
@@ -128,7 +156,7 @@ impl GpuContext {
         if let Some(b) = self.kernels.bindings.lock().unwrap().get(&(shader, entry)) {
             return b.clone();
         }
-        let used = Arc::new(entry_bindings(source(shader), entry));
+        let used = Arc::new(entry_bindings(&source(shader), entry));
         self.kernels
             .bindings
             .lock()

@@ -14,16 +14,44 @@ use super::tensor::Tensor;
 use crate::gpu::GpuContext;
 use anyhow::{bail, Result};
 
-/// Output channels per invocation (`OCB` in the shader) and positions per invocation (`PB`).
-const OCB: usize = 16;
+/// Positions per invocation (`PB` in the shader).
 /// Invocations per workgroup of the convolution passes (`CWG`).
 const CWG: usize = 64;
 const PB: usize = 4;
 const WB: usize = 4;
-/// Rows of `OCB` floats in one packed uniform segment (64 KiB, the smallest uniform binding
-/// limit WebGPU allows, aligned for any offset rule).
-const SEG_ROWS: usize = 16384 / OCB;
-const SEG_BYTES: u64 = (SEG_ROWS * OCB * 4) as u64;
+/// Bytes of one packed uniform segment (64 KiB, the smallest uniform binding limit WebGPU
+/// allows, aligned for any offset rule).
+const SEG_BYTES: u64 = 65536;
+
+/// The channel block of a pass (`OCB` in the shader): 16 channels per invocation, or 8 (the
+/// `conv_ocb8` specialisation of the family) where a layer has no more than 8, so small layers
+/// do not multiply-add zero weights.
+#[derive(Clone, Copy, Debug)]
+struct Blocking {
+    ocb: usize,
+    family: &'static str,
+}
+
+impl Blocking {
+    fn for_channels(c: usize) -> Blocking {
+        if c <= 8 {
+            Blocking {
+                ocb: 8,
+                family: "conv_ocb8",
+            }
+        } else {
+            Blocking {
+                ocb: 16,
+                family: "conv",
+            }
+        }
+    }
+
+    /// Rows of `ocb` floats in one segment.
+    fn seg_rows(self) -> usize {
+        SEG_BYTES as usize / (4 * self.ocb)
+    }
+}
 
 /// Shape of a convolution layer. 2-D layers have `kernel[0] = stride[0] = dilation[0] = 1`,
 /// `pad[0] = 0` and take NCHW tensors; 3-D layers take NCDHW.
@@ -244,7 +272,7 @@ fn position_groups(positions: usize) -> Result<(u32, u32)> {
 }
 
 /// An operand packed into uniform segments: segment `blk * parts + part` holds rows
-/// `part * rp ..` of block `blk` (`OCB` channels), one row of `OCB` floats per summed index.
+/// `part * rp ..` of block `blk` (`ocb` channels), one row of `ocb` floats per summed index.
 struct Packed {
     buf: wgpu::Buffer,
     parts: usize,
@@ -264,6 +292,7 @@ impl Packed {
 /// Pack `src` (see `pack` in the shader) into `blocks x parts` segments.
 fn pack(
     ctx: &GpuContext,
+    bk: Blocking,
     batch: &mut Batch,
     src: &Tensor,
     pk: Pack,
@@ -282,7 +311,7 @@ fn pack(
     });
     let n = bytes as usize / 4;
     batch.dispatch(
-        "conv",
+        bk.family,
         "pack",
         &pk,
         &[Binding::Read(1, src), Binding::Buffer(4, &buf)],
@@ -292,10 +321,13 @@ fn pack(
 }
 
 /// Split `count` summed channels of `taps` rows each into parts that fit a segment.
-fn channel_parts(count: usize, taps: usize) -> Result<(usize, usize)> {
-    let per = SEG_ROWS / taps;
+fn channel_parts(count: usize, taps: usize, bk: Blocking) -> Result<(usize, usize)> {
+    let per = bk.seg_rows() / taps;
     if per == 0 {
-        bail!("kernels of more than {SEG_ROWS} taps are not supported");
+        bail!(
+            "kernels of more than {} taps are not supported",
+            bk.seg_rows()
+        );
     }
     Ok((per, count.div_ceil(per)))
 }
@@ -313,8 +345,9 @@ pub fn forward(
     let o = s.out_dims(i)?;
     let y = Tensor::empty(ctx, &s.shape(n, s.out_ch, o))?;
     let t = s.taps();
-    let (per, parts) = channel_parts(s.in_ch, t)?;
-    let blocks = s.out_ch.div_ceil(OCB);
+    let bk = Blocking::for_channels(s.out_ch);
+    let (per, parts) = channel_parts(s.in_ch, t, bk)?;
+    let blocks = s.out_ch.div_ceil(bk.ocb);
     let mut batch = Batch::new(ctx);
     let pk = Pack {
         rows: (s.in_ch * t) as u32,
@@ -326,19 +359,19 @@ pub fn forward(
         jn: s.out_ch as u32,
         parts: parts as u32,
     };
-    let packed = pack(ctx, &mut batch, w, pk, blocks)?;
+    let packed = pack(ctx, bk, &mut batch, w, pk, blocks)?;
     let (half, gx) = position_groups(o.iter().product())?;
     for blk in 0..blocks {
         for part in 0..parts {
             let mut p = params(s, n, i, o);
             p.half = half;
-            p.j0 = (blk * OCB) as u32;
+            p.j0 = (blk * bk.ocb) as u32;
             p.r_lo = (part * per) as u32;
             p.r_hi = ((part + 1) * per).min(s.in_ch) as u32;
             p.has_bias = (b.is_some() && part == 0) as u32;
             p.add = (part > 0) as u32;
             batch.dispatch(
-                "conv",
+                bk.family,
                 "forward",
                 &p,
                 &[
@@ -379,8 +412,9 @@ pub fn backward_data(
         bail!("strides above 255 are not supported");
     }
     let t = s.taps();
-    let (per, parts) = channel_parts(s.out_ch, t)?;
-    let blocks = s.in_ch.div_ceil(OCB);
+    let bk = Blocking::for_channels(s.in_ch);
+    let (per, parts) = channel_parts(s.out_ch, t, bk)?;
+    let blocks = s.in_ch.div_ceil(bk.ocb);
     let mut batch = Batch::new(ctx);
     let pk = Pack {
         rows: (s.out_ch * t) as u32,
@@ -392,7 +426,7 @@ pub fn backward_data(
         jn: s.in_ch as u32,
         parts: parts as u32,
     };
-    let packed = pack(ctx, &mut batch, w, pk, blocks)?;
+    let packed = pack(ctx, bk, &mut batch, w, pk, blocks)?;
     for rz in 0..s.stride[0] {
         for ry in 0..s.stride[1] {
             for rx in 0..s.stride[2] {
@@ -409,12 +443,12 @@ pub fn backward_data(
                         let mut p = params(s, n, i, o);
                         p.half = half;
                         p.phase = ((rz << 16) | (ry << 8) | rx) as u32;
-                        p.j0 = (blk * OCB) as u32;
+                        p.j0 = (blk * bk.ocb) as u32;
                         p.r_lo = (part * per) as u32;
                         p.r_hi = ((part + 1) * per).min(s.out_ch) as u32;
                         p.add = (accumulate || part > 0) as u32;
                         batch.dispatch(
-                            "conv",
+                            bk.family,
                             "backward_data",
                             &p,
                             &[
@@ -462,14 +496,18 @@ pub fn backward_weight(
             );
         }
     }
-    if o[2] > SEG_ROWS {
-        bail!("output rows longer than {SEG_ROWS} are not supported by backward_weight");
+    let bk = Blocking::for_channels(s.out_ch);
+    if o[2] > bk.seg_rows() {
+        bail!(
+            "output rows longer than {} are not supported by backward_weight",
+            bk.seg_rows()
+        );
     }
     let lanes = s.in_ch * s.taps() + 1;
     let rows = n * o[0] * o[1];
-    let per = SEG_ROWS / o[2];
+    let per = bk.seg_rows() / o[2];
     let chunks = rows.div_ceil(per);
-    let blocks = s.out_ch.div_ceil(OCB);
+    let blocks = s.out_ch.div_ceil(bk.ocb);
     let po: usize = o.iter().product();
     let mut batch = Batch::new(ctx);
     let pk = Pack {
@@ -482,7 +520,7 @@ pub fn backward_weight(
         jn: s.out_ch as u32,
         parts: chunks as u32,
     };
-    let packed = pack(ctx, &mut batch, dy, pk, blocks)?;
+    let packed = pack(ctx, bk, &mut batch, dy, pk, blocks)?;
     let partial = Tensor::empty(ctx, &[chunks, s.out_ch, lanes])?;
     let mut p = params(s, n, i, o);
     p.rows_per_chunk = per as u32;
@@ -492,10 +530,10 @@ pub fn backward_weight(
     for blk in 0..blocks {
         for chunk in 0..chunks {
             let mut q = p;
-            q.j0 = (blk * OCB) as u32;
+            q.j0 = (blk * bk.ocb) as u32;
             q.r_lo = chunk as u32;
             batch.dispatch(
-                "conv",
+                bk.family,
                 "backward_weight",
                 &q,
                 &[
@@ -508,7 +546,7 @@ pub fn backward_weight(
         }
     }
     batch.dispatch(
-        "conv",
+        bk.family,
         "reduce_weight",
         &p,
         &[Binding::Read(1, &partial), Binding::Write(4, dw)],
@@ -516,7 +554,7 @@ pub fn backward_weight(
     )?;
     if let Some(db) = db {
         batch.dispatch(
-            "conv",
+            bk.family,
             "reduce_bias",
             &p,
             &[Binding::Read(1, &partial), Binding::Write(4, db)],
