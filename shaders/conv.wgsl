@@ -19,8 +19,8 @@
 const CWG: u32 = 64u; // invocations per workgroup of the convolution passes
 const OCB: u32 = 16u; // channel block
 const OCV: u32 = OCB / 4u; // vec4s per channel block
-const PB: u32 = 4u; // positions per invocation
-const WB: u32 = 4u; // backward_weight: (channel, tap) lanes per invocation
+const PB: u32 = 8u; // positions per invocation
+const WB: u32 = 8u; // backward_weight: (channel, tap) lanes per invocation
 
 struct Params {
     n: u32,

@@ -17,8 +17,8 @@ use anyhow::{bail, Result};
 /// Positions per invocation (`PB` in the shader).
 /// Invocations per workgroup of the convolution passes (`CWG`).
 const CWG: usize = 64;
-const PB: usize = 4;
-const WB: usize = 4;
+const PB: usize = 8;
+const WB: usize = 8;
 /// Bytes of one packed uniform segment (64 KiB, the smallest uniform binding limit WebGPU
 /// allows, aligned for any offset rule).
 const SEG_BYTES: u64 = 65536;
