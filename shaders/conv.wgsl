@@ -46,7 +46,7 @@ struct Params {
     pd: u32,
     ph: u32,
     pw: u32,
-    phase: u32, // backward_data: the stride phase of this dispatch (rz, ry, rx) packed
+    phase: u32, // backward_data: the stride phase (rz, ry, rx) packed; backward_weight: workgroups per chunk
     dd: u32,
     dh: u32,
     dw: u32,
@@ -277,10 +277,11 @@ fn backward_data(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgro
 }
 
 // src = x, blk = dy of one chunk of output rows for one block of OCB channels (rows = positions).
-// Lane j = c*T + t (j = IC*T is the bias lane); dst = partials
-// (chunks, OC, IC*T + 1).
+// Lane j = c*T + t (j = IC*T is the bias lane); workgroup row wg.y takes one of p.phase
+// shares of the chunk's positions (so layers with few lanes still fill the cores); dst =
+// partials (chunks x shares, OC, IC*T + 1).
 @compute @workgroup_size(CWG)
-fn backward_weight(@builtin(global_invocation_id) gid: vec3<u32>) {
+fn backward_weight(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
     let plane_o = p.od * p.oh * p.ow;
     let plane_i = p.id * p.ih * p.iw;
     let ict = p.ic * p.taps;
@@ -309,6 +310,10 @@ fn backward_weight(@builtin(global_invocation_id) gid: vec3<u32>) {
     let rows = p.n * p.od * p.oh;
     let r0 = chunk * p.rows_per_chunk;
     let r1 = min(rows, r0 + p.rows_per_chunk);
+    let subs = p.phase;
+    let positions = (r1 - r0) * p.ow;
+    let sub_lo = wg.y * positions / subs;
+    let sub_hi = (wg.y + 1u) * positions / subs;
     for (var r = r0; r < r1; r++) {
         let oy = r % p.oh;
         let oz = (r / p.oh) % p.od;
@@ -324,8 +329,12 @@ fn backward_weight(@builtin(global_invocation_id) gid: vec3<u32>) {
                 + select(0u, (u32(iz) * p.ih + u32(iy)) * p.iw, row_ok[k]);
             ix0[k] = i32(kx[k] * p.dw) - i32(p.pw);
         }
-        var gi = (r - r0) * p.ow;
-        for (var ox = 0u; ox < p.ow; ox++) {
+        // this workgroup's share (wg.y of p.phase) of the chunk's positions, clipped to the row
+        let e0 = (r - r0) * p.ow;
+        let lo = max(sub_lo, e0) - e0;
+        let hi = min(sub_hi, e0 + p.ow);
+        var gi = e0 + lo;
+        for (var ox = lo; e0 + ox < hi; ox++) {
             let gb = block_load(gi);
             for (var k = 0u; k < WB; k++) {
                 let ix = ix0[k] + i32(ox * p.sw);
@@ -345,7 +354,7 @@ fn backward_weight(@builtin(global_invocation_id) gid: vec3<u32>) {
         for (var q = 0u; q < OCB; q++) {
             let o = p.j0 + q;
             if o < p.oc {
-                dst[(chunk * p.oc + o) * lanes + jl[k]] = acc[k][q / 4u][q % 4u];
+                dst[((chunk * subs + wg.y) * p.oc + o) * lanes + jl[k]] = acc[k][q / 4u][q % 4u];
             }
         }
     }

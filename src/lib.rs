@@ -11,6 +11,7 @@
 //! - [`render`]: back-projection (image -> points) and z-buffered point splatting (points -> images).
 //! - [`bench`]: `cssc bench`, shader-level microbenchmarks against the CPU references.
 //! - [`labels`]: the 11 semantic classes of SPEC.md.
+//! - [`nn`]: the neural-network engine (tensors, layers forward/backward in WGSL, Adam, checkpoints).
 //! - [`volume`]: voxel grids, voxelization, SSCNet's TSDF encoding, the differentiable projection layer.
 //! - [`scene`]: scenes with known ground truth (analytic box rooms and their ray caster).
 

@@ -75,3 +75,75 @@ fn unet_overfits_one_batch_and_checkpoints_round_trip() {
         "{e}"
     );
 }
+
+/// Same seed, same data: the same parameters after training, bit for bit (no layer of the
+/// U-Net sums in an order that depends on scheduling).
+#[test]
+fn training_is_deterministic_for_a_seed() {
+    let ctx = GpuContext::shared().unwrap();
+    let mut rng = Rng::new(3);
+    let xv = rng.fill(3 * 8 * 8, -1.0, 1.0);
+    let tv = rng.fill(2 * 8 * 8, -1.0, 1.0);
+    let run = || -> Vec<Vec<f32>> {
+        let x = Arc::new(Tensor::from_slice(ctx, &[1, 3, 8, 8], &xv).unwrap());
+        let t = Tensor::from_slice(ctx, &[1, 2, 8, 8], &tv).unwrap();
+        let mask = Tensor::full(ctx, &[1, 1, 8, 8], 1.0).unwrap();
+        let mut net = UNet::new(ctx, 3, 2, 4, 1, 5).unwrap();
+        let mut adam = Adam::adamw(1e-2, 1e-2);
+        for _ in 0..5 {
+            for p in net.params() {
+                p.zero_grad(ctx).unwrap();
+            }
+            let y = net.forward(ctx, x.clone()).unwrap();
+            let loss = l1_masked(ctx, &y, &t, &mask).unwrap();
+            net.backward(ctx, &loss.grad).unwrap();
+            adam.step(ctx, &mut net.params()).unwrap();
+        }
+        net.params()
+            .iter()
+            .map(|p| p.value.read(ctx).unwrap())
+            .collect()
+    };
+    let (a, b) = (run(), run());
+    assert_eq!(a, b);
+}
+
+/// A failed save leaves the previous checkpoint whole; a damaged file is refused clearly.
+#[test]
+fn checkpoints_survive_failed_saves_and_refuse_damaged_files() {
+    let ctx = GpuContext::shared().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("net.safetensors");
+    let mut net = UNet::new(ctx, 3, 2, 4, 1, 8).unwrap();
+    let refs: Vec<&cssc::nn::Param> = net.params().into_iter().map(|p| &*p).collect();
+    checkpoint::save(ctx, &path, &refs, None).unwrap();
+    let good = std::fs::read(&path).unwrap();
+    // two parameters under one name: refused before anything is written
+    let p = cssc::nn::Param::new(ctx, "enc0.conv.weight", &[1], &[0.0]).unwrap();
+    let mut dup = refs.clone();
+    dup.push(&p);
+    assert!(checkpoint::save(ctx, &path, &dup, None).is_err());
+    assert_eq!(std::fs::read(&path).unwrap(), good);
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(
+        leftovers.len(),
+        1,
+        "temporary files left behind: {leftovers:?}"
+    );
+    // a truncated file (a crash of some other writer) is refused, not half-loaded
+    std::fs::write(&path, &good[..good.len() / 2]).unwrap();
+    let e = checkpoint::load(ctx, &path, &mut net.params(), None)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("not a safetensors file"), "{e}");
+    // and a missing parameter is named
+    std::fs::write(&path, &good).unwrap();
+    let mut deeper = UNet::new(ctx, 3, 2, 4, 2, 8).unwrap();
+    let e = checkpoint::load(ctx, &path, &mut deeper.params(), None)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("enc2.conv.weight: missing from the file"), "{e}");
+}

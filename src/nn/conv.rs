@@ -19,6 +19,9 @@ use anyhow::{bail, Result};
 const CWG: usize = 64;
 const PB: usize = 8;
 const WB: usize = 8;
+/// Workgroups a backward-weight dispatch should have at least (lavapipe runs one dispatch at
+/// a time, spreading its workgroups over the cores).
+const MIN_GROUPS: usize = 4;
 /// Bytes of one packed uniform segment (64 KiB, the smallest uniform binding limit WebGPU
 /// allows, aligned for any offset rule).
 const SEG_BYTES: u64 = 65536;
@@ -521,10 +524,17 @@ pub fn backward_weight(
         parts: chunks as u32,
     };
     let packed = pack(ctx, bk, &mut batch, dy, pk, blocks)?;
-    let partial = Tensor::empty(ctx, &[chunks, s.out_ch, lanes])?;
+    // each dispatch covers one chunk; split it across enough workgroups to fill the device
+    let groups_x = lanes.div_ceil(WB).div_ceil(CWG);
+    let mut shares = MIN_GROUPS.div_ceil(groups_x).min(per * o[2]).max(1);
+    while (chunks * shares * s.out_ch * lanes * 4) as u64 > ctx.max_binding() && shares > 1 {
+        shares /= 2;
+    }
+    let partial = Tensor::empty(ctx, &[chunks * shares, s.out_ch, lanes])?;
     let mut p = params(s, n, i, o);
     p.rows_per_chunk = per as u32;
-    p.chunks = chunks as u32;
+    p.chunks = (chunks * shares) as u32;
+    p.phase = shares as u32;
     p.accumulate = accumulate as u32;
     p.half = lanes.div_ceil(WB) as u32;
     for blk in 0..blocks {
@@ -541,7 +551,7 @@ pub fn backward_weight(
                     packed.segment(blk, chunk),
                     Binding::Write(4, &partial),
                 ],
-                [lanes.div_ceil(WB).div_ceil(CWG) as u32, 1, 1],
+                [groups_x as u32, shares as u32, 1],
             )?;
         }
     }
