@@ -23,8 +23,9 @@ struct Params {
 @group(0) @binding(1) var<storage, read> z: array<f32>;
 @group(0) @binding(2) var<storage, read> t: array<f32>;
 @group(0) @binding(3) var<storage, read> w: array<f32>;
-@group(0) @binding(4) var<storage, read_write> out: array<f32>;  // terms (2 x count) or gradient
+@group(0) @binding(4) var<storage, read_write> out: array<f32>;  // loss terms or gradient
 @group(0) @binding(5) var<storage, read> totals: array<f32>;      // (loss sum, weight sum)
+@group(0) @binding(6) var<storage, read_write> out2: array<f32>; // normaliser terms
 
 fn index(gid: vec3<u32>) -> u32 {
     return gid.x + gid.y * 65535u * 64u;
@@ -42,7 +43,7 @@ fn ce_terms(@builtin(global_invocation_id) gid: vec3<u32>) {
     let label = u32(t[i]);
     if label == p.ignore || label >= p.c {
         out[i] = 0.0;
-        out[p.count + i] = 0.0;
+        out2[i] = 0.0;
         return;
     }
     let base = n * p.c * p.plane + q;
@@ -56,7 +57,7 @@ fn ce_terms(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let lse = log(s) + mx;
     out[i] = w[label] * (lse - z[base + label * p.plane]);
-    out[p.count + i] = w[label];
+    out2[i] = w[label];
 }
 
 // count = N * P positions; out = dz (N, C, P)
@@ -107,7 +108,7 @@ fn l1_terms(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let m = mask_at(i);
     out[i] = abs(z[i] - t[i]) * m;
-    out[p.count + i] = m;
+    out2[i] = m;
 }
 
 @compute @workgroup_size(64)

@@ -33,12 +33,12 @@ impl Loss {
     }
 }
 
-fn totals(ctx: &GpuContext, terms: &Tensor, n: usize) -> Result<Tensor> {
-    let halves = super::concat::split(ctx, &terms.duplicate(ctx)?.reshape(&[1, 2, n])?, &[1, 1])?;
+/// (sum of loss terms, sum of normaliser terms) in one tensor.
+fn totals(ctx: &GpuContext, terms: &Tensor, norms: &Tensor) -> Result<Tensor> {
     let t = Tensor::empty(ctx, &[2])?;
     let (a, b) = (Tensor::empty(ctx, &[1])?, Tensor::empty(ctx, &[1])?);
-    sum(ctx, &halves[0], None, &a, 1.0, false)?;
-    sum(ctx, &halves[1], None, &b, 1.0, false)?;
+    sum(ctx, terms, None, &a, 1.0, false)?;
+    sum(ctx, norms, None, &b, 1.0, false)?;
     super::concat::join(ctx, &[&a, &b], &t)?;
     Ok(t)
 }
@@ -74,7 +74,8 @@ pub fn cross_entropy(
         ignore,
         ..Default::default()
     };
-    let terms = Tensor::empty(ctx, &[2 * n * plane])?;
+    let terms = Tensor::empty(ctx, &[n * plane])?;
+    let norms = Tensor::empty(ctx, &[n * plane])?;
     launch(
         ctx,
         "loss",
@@ -85,10 +86,11 @@ pub fn cross_entropy(
             Binding::Read(2, labels),
             Binding::Read(3, weights),
             Binding::Write(4, &terms),
+            Binding::Write(6, &norms),
         ],
         groups_1d(n * plane)?,
     )?;
-    let totals = totals(ctx, &terms, n * plane)?;
+    let totals = totals(ctx, &terms, &norms)?;
     let grad = Tensor::empty(ctx, &z.shape)?;
     launch(
         ctx,
@@ -127,7 +129,8 @@ pub fn l1_masked(ctx: &GpuContext, a: &Tensor, b: &Tensor, mask: &Tensor) -> Res
         mask_channels: mc as u32,
         ..Default::default()
     };
-    let terms = Tensor::empty(ctx, &[2 * count])?;
+    let terms = Tensor::empty(ctx, &[count])?;
+    let norms = Tensor::empty(ctx, &[count])?;
     launch(
         ctx,
         "loss",
@@ -138,10 +141,11 @@ pub fn l1_masked(ctx: &GpuContext, a: &Tensor, b: &Tensor, mask: &Tensor) -> Res
             Binding::Read(2, b),
             Binding::Read(3, mask),
             Binding::Write(4, &terms),
+            Binding::Write(6, &norms),
         ],
         groups_1d(count)?,
     )?;
-    let totals = totals(ctx, &terms, count)?;
+    let totals = totals(ctx, &terms, &norms)?;
     let grad = Tensor::empty(ctx, &a.shape)?;
     launch(
         ctx,
