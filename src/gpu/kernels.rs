@@ -47,16 +47,24 @@ pub const SHADERS: &[(&str, &str)] = &[
 
 /// Families compiled without wgpu's injected bounds checks and loop bounding: the NN kernels,
 /// whose inner loops are a few loads and multiply-adds each, so the checks cost a large share.
-const UNCHECKED: &[&str] = &["conv", "conv_ocb8", "peak"];
+const UNCHECKED: &[&str] = &["conv", "conv_ocb8", "conv_ocb4", "peak"];
 
 /// Specialisations of a family: (name, family, constant declaration in the family, the
 /// declaration that replaces it). They are validated like the families.
-pub const VARIANTS: &[(&str, &str, &str, &str)] = &[(
-    "conv_ocb8",
-    "conv",
-    "const OCB: u32 = 16u;",
-    "const OCB: u32 = 8u;",
-)];
+pub const VARIANTS: &[(&str, &str, &str, &str)] = &[
+    (
+        "conv_ocb8",
+        "conv",
+        "const OCB: u32 = 16u;",
+        "const OCB: u32 = 8u;",
+    ),
+    (
+        "conv_ocb4",
+        "conv",
+        "const OCB: u32 = 16u;",
+        "const OCB: u32 = 4u;",
+    ),
+];
 
 /// Source of a kernel family or specialisation by name.
 pub fn source(name: &str) -> Cow<'static, str> {

@@ -26,9 +26,9 @@ const MIN_GROUPS: usize = 4;
 /// allows, aligned for any offset rule).
 const SEG_BYTES: u64 = 65536;
 
-/// The channel block of a pass (`OCB` in the shader): 16 channels per invocation, or 8 (the
-/// `conv_ocb8` specialisation of the family) where a layer has no more than 8, so small layers
-/// do not multiply-add zero weights.
+/// The channel block of a pass (`OCB` in the shader): 16 channels per invocation, or 8 / 4 (the
+/// `conv_ocb8` / `conv_ocb4` specialisations of the family) where a layer has no more, so thin
+/// layers do not multiply-add zero weights.
 #[derive(Clone, Copy, Debug)]
 struct Blocking {
     ocb: usize,
@@ -37,7 +37,12 @@ struct Blocking {
 
 impl Blocking {
     fn for_channels(c: usize) -> Blocking {
-        if c <= 8 {
+        if c <= 4 {
+            Blocking {
+                ocb: 4,
+                family: "conv_ocb4",
+            }
+        } else if c <= 8 {
             Blocking {
                 ocb: 8,
                 family: "conv_ocb8",
