@@ -84,15 +84,7 @@ impl ConvSpec {
         pad: usize,
         dilation: usize,
     ) -> Self {
-        ConvSpec {
-            in_ch,
-            out_ch,
-            kernel: [1, k, k],
-            stride: [1, stride, stride],
-            pad: [0, pad, pad],
-            dilation: [1, dilation, dilation],
-            dims: 2,
-        }
+        Self::cubic(2, in_ch, out_ch, [k, stride, pad, dilation])
     }
 
     /// A 3-D convolution with a cubic kernel.
@@ -104,14 +96,21 @@ impl ConvSpec {
         pad: usize,
         dilation: usize,
     ) -> Self {
+        Self::cubic(3, in_ch, out_ch, [k, stride, pad, dilation])
+    }
+
+    /// The same (kernel, stride, pad, dilation) on every spatial axis; 2-D layers get the
+    /// identity on D.
+    fn cubic(dims: usize, in_ch: usize, out_ch: usize, [k, s, p, d]: [usize; 4]) -> Self {
+        let axis = |v: usize, flat: usize| if dims == 2 { [flat, v, v] } else { [v; 3] };
         ConvSpec {
             in_ch,
             out_ch,
-            kernel: [k; 3],
-            stride: [stride; 3],
-            pad: [pad; 3],
-            dilation: [dilation; 3],
-            dims: 3,
+            kernel: axis(k, 1),
+            stride: axis(s, 1),
+            pad: axis(p, 0),
+            dilation: axis(d, 1),
+            dims,
         }
     }
 
