@@ -176,13 +176,7 @@ impl GpuContext {
 
 /// Bindings of group 0 used by entry point `entry` of a WGSL source (empty if it is unknown).
 pub fn entry_bindings(src: &str, entry: &str) -> Vec<u32> {
-    let Ok(module) = naga::front::wgsl::parse_str(src) else {
-        return Vec::new();
-    };
-    let Ok(info) =
-        naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga_capabilities())
-            .validate(&module)
-    else {
+    let Ok((module, info)) = analyse(entry, src) else {
         return Vec::new();
     };
     let Some(index) = module.entry_points.iter().position(|e| e.name == entry) else {
@@ -212,9 +206,15 @@ pub fn naga_capabilities() -> naga::valid::Capabilities {
 
 /// Parse and validate one WGSL source with naga; `Err` carries naga's report.
 pub fn validate(name: &str, src: &str) -> Result<(), String> {
+    analyse(name, src).map(|_| ())
+}
+
+/// The parsed module and naga's analysis of it.
+fn analyse(name: &str, src: &str) -> Result<(naga::Module, naga::valid::ModuleInfo), String> {
     let module = naga::front::wgsl::parse_str(src).map_err(|e| e.emit_to_string(src))?;
-    naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga_capabilities())
-        .validate(&module)
-        .map_err(|e| format!("{name}: {}", e.emit_to_string(src)))?;
-    Ok(())
+    let info =
+        naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga_capabilities())
+            .validate(&module)
+            .map_err(|e| format!("{name}: {}", e.emit_to_string(src)))?;
+    Ok((module, info))
 }

@@ -174,6 +174,27 @@ impl ConvSpec {
         Ok((n, e))
     }
 
+    /// Checks of a backward pass: `x` (the input, or its gradient), the weight and the output
+    /// gradient agree; gives batch, input and output extents.
+    fn check_backward(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        dy: &Tensor,
+    ) -> Result<(usize, [usize; 3], [usize; 3])> {
+        let (n, i) = self.check_input(x)?;
+        self.check_weight(w)?;
+        let o = self.out_dims(i)?;
+        if dy.shape != self.shape(n, self.out_ch, o) {
+            bail!(
+                "output gradient has shape {:?}, expected {:?}",
+                dy.shape,
+                self.shape(n, self.out_ch, o)
+            );
+        }
+        Ok((n, i, o))
+    }
+
     fn check_weight(&self, w: &Tensor) -> Result<()> {
         if w.shape != self.weight_shape() {
             bail!(
@@ -405,16 +426,7 @@ pub fn backward_data(
     dx: &Tensor,
     accumulate: bool,
 ) -> Result<()> {
-    let (n, i) = s.check_input(dx)?;
-    s.check_weight(w)?;
-    let o = s.out_dims(i)?;
-    if dy.shape != s.shape(n, s.out_ch, o) {
-        bail!(
-            "output gradient has shape {:?}, expected {:?}",
-            dy.shape,
-            s.shape(n, s.out_ch, o)
-        );
-    }
+    let (n, i, o) = s.check_backward(dx, w, dy)?;
     if s.stride.iter().any(|&v| v > 255) {
         bail!("strides above 255 are not supported");
     }
@@ -484,16 +496,7 @@ pub fn backward_weight(
     db: Option<&Tensor>,
     accumulate: bool,
 ) -> Result<()> {
-    let (n, i) = s.check_input(x)?;
-    s.check_weight(dw)?;
-    let o = s.out_dims(i)?;
-    if dy.shape != s.shape(n, s.out_ch, o) {
-        bail!(
-            "output gradient has shape {:?}, expected {:?}",
-            dy.shape,
-            s.shape(n, s.out_ch, o)
-        );
-    }
+    let (n, i, o) = s.check_backward(x, dw, dy)?;
     if let Some(db) = db {
         if db.shape != [s.out_ch] {
             bail!(

@@ -67,13 +67,12 @@ impl Adam {
     /// tensor [sum of squares, clip factor] (left on the GPU).
     pub fn step(&mut self, ctx: &GpuContext, params: &mut [&mut Param]) -> Result<Tensor> {
         self.t += 1;
+        // [sum of squared gradients, clip factor]; the sums add onto element 0
         let clip = Tensor::zeros(ctx, &[2])?;
         if self.max_norm > 0.0 {
-            let sq = Tensor::zeros(ctx, &[1])?;
             for p in params.iter() {
-                sum(ctx, &p.grad, Some(&p.grad), &sq, 1.0, true)?;
+                sum(ctx, &p.grad, Some(&p.grad), &clip, 1.0, true)?;
             }
-            super::concat::join(ctx, &[&sq, &Tensor::zeros(ctx, &[1])?], &clip)?;
         }
         let base = Params {
             decoupled: self.decoupled as u32,
