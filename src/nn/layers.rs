@@ -133,7 +133,7 @@ impl PartialConv {
             &self.w.value,
             self.b.as_ref().map(|b| &b.value),
         )?;
-        let nm = Arc::new(cache.new_mask.duplicate(ctx)?);
+        let nm = cache.new_mask.clone();
         self.cache = Some((x, m, cache));
         Ok((Arc::new(y), nm))
     }

@@ -10,6 +10,7 @@ use super::reduce::channel_sum;
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
 use anyhow::{bail, Result};
+use std::sync::Arc;
 
 #[repr(C)]
 #[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
@@ -37,7 +38,7 @@ pub struct PconvCache {
     pub masked: Tensor,
     pub ratio: Tensor,
     /// The updated mask (N, 1, Ho, Wo): the next layer's mask.
-    pub new_mask: Tensor,
+    pub new_mask: Arc<Tensor>,
 }
 
 fn params(s: &ConvSpec, x: &Tensor, m: &Tensor) -> Result<Params> {
@@ -123,7 +124,7 @@ pub fn forward(
         PconvCache {
             masked,
             ratio,
-            new_mask,
+            new_mask: Arc::new(new_mask),
         },
     ))
 }
