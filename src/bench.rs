@@ -5,7 +5,7 @@
 
 use crate::camera::{action_intrinsics, Camera, Intrinsics, SceneFrame};
 use crate::cloud::PointCloud;
-use crate::eval::nn;
+use crate::eval::knn;
 use crate::gpu::GpuContext;
 use crate::render::backproject::{backproject, backproject_cpu, RgbdInput};
 use crate::render::splat::{self, Footprint, GpuCloud};
@@ -199,20 +199,20 @@ pub fn run(
             &mut rows,
         );
     }
-    if want("nn_grid_200k") {
+    if want("knn_grid_200k") {
         let room = BoxScene::demo_room();
         let t = room.sample_surface(200_000, 1).positions;
         let q = room.sample_surface(200_000, 2).positions;
-        let ms = median_ms(runs, || nn::nearest_gpu(ctx, &t, &q))?;
-        let gd = nn::nearest_gpu(ctx, &t, &q)?;
-        let cd = nn::nearest_cpu(&t, &q)?;
+        let ms = median_ms(runs, || knn::nearest_gpu(ctx, &t, &q))?;
+        let gd = knn::nearest_gpu(ctx, &t, &q)?;
+        let cd = knn::nearest_cpu(&t, &q)?;
         let err = rel_l2(
             gd.d2.iter().map(|&v| v as f64),
             cd.d2.iter().map(|&v| v as f64),
         );
         push(
             Row {
-                kernel: "nn_grid_200k".into(),
+                kernel: "knn_grid_200k".into(),
                 pass: "forward".into(),
                 ms,
                 gflops: None,

@@ -166,11 +166,9 @@ fn splat_maps_chain_into_backprojection_on_the_gpu() {
     assert_eq!(offset % 1024, 0);
     // Copy camera 1's slice into its own buffers, as the scheduler will, and back-project it.
     let n = other.pixels() as u64;
-    let (db, ab) = (ctx().zeroed("d", n * 4), ctx().zeroed("a", n * 4));
-    let mut enc = ctx().device.create_command_encoder(&Default::default());
-    enc.copy_buffer_to_buffer(depth, offset * 4, &db, 0, n * 4);
-    enc.copy_buffer_to_buffer(attr, offset * 4, &ab, 0, n * 4);
-    ctx().queue.submit([enc.finish()]);
+    let (db, ab) = (ctx().scratch(n * 4), ctx().scratch(n * 4));
+    ctx().copy(depth, offset * 4, &db, 0, n * 4);
+    ctx().copy(attr, offset * 4, &ab, 0, n * 4);
     let (pts, count) = backproject_buffers(ctx(), &db, &ab, None, &other).unwrap();
     let via_gpu =
         cssc::cloud::PointCloud::from_packed(&ctx().read::<[u32; 4]>(&pts, count).unwrap());
@@ -189,6 +187,6 @@ fn splat_maps_chain_into_backprojection_on_the_gpu() {
     assert_eq!(via_gpu.len(), want.len());
     assert_eq!(via_gpu.labels, want.labels);
     // Growing a resident cloud: the new points as a GpuCloud of their own buffer.
-    let grown = GpuCloud::from_buffer(ctx(), pts, count).unwrap();
+    let grown = GpuCloud::from_buffer(ctx(), std::sync::Arc::new(pts), count).unwrap();
     assert_eq!(grown.len(), count);
 }

@@ -4,7 +4,7 @@
 mod common;
 use common::*;
 use cssc::cloud::PointCloud;
-use cssc::eval::nn::{nearest_cpu, nearest_gpu, nearest_gpu_chunked};
+use cssc::eval::knn::{nearest_cpu, nearest_gpu, nearest_gpu_chunked};
 use cssc::formats::ply;
 use cssc::gpu::GpuContext;
 use std::collections::HashMap;

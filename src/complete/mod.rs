@@ -19,17 +19,18 @@ pub mod stages;
 use crate::camera::{action_intrinsics, Camera, SceneFrame, NUM_ACTIONS};
 use crate::cloud::PointCloud;
 use crate::formats::png::{DepthImage, RgbImage};
-use crate::gpu::GpuContext;
+use crate::gpu::{GpuBuffer, GpuContext};
 use crate::render::backproject::{backproject, backproject_buffers, RgbdInput};
 use crate::render::splat::{self, Footprint, GpuCloud};
 use crate::render::ViewMaps;
-use crate::volume::project::{self, GpuVolume, ProjMaps, Volume};
-use anyhow::{bail, Result};
+use crate::volume::project::{self, GpuVolume, ProjMaps};
+use anyhow::{anyhow, bail, Result};
 use config::Config;
 use planner::{PlanState, Planner};
 use reward::Rewards;
 use serde::Serialize;
-use stages::{Stages, StepView, CHANNELS};
+use stages::{Filled, GuideView, MapsView, Stages, StepView};
+use std::sync::Arc;
 use std::time::Instant;
 
 /// The RGB-D input with its camera (labels come from the segmentation stage).
@@ -116,7 +117,7 @@ fn ms(t: Instant) -> f64 {
 pub fn views(cfg: &Config, p0: &PointCloud, input: &Camera) -> Result<(Vec<Camera>, Vec<Camera>)> {
     let (centre, _) = p0
         .bounding_sphere()
-        .ok_or_else(|| anyhow::anyhow!("the input cloud is empty"))?;
+        .ok_or_else(|| anyhow!("the input cloud is empty"))?;
     let frame = SceneFrame::new(centre, input.position());
     let area = frame.action_cameras(action_intrinsics(cfg.area_size));
     let step = area
@@ -126,49 +127,44 @@ pub fn views(cfg: &Config, p0: &PointCloud, input: &Camera) -> Result<(Vec<Camer
     Ok((step, area))
 }
 
-fn read_splat(
-    ctx: &GpuContext,
-    depth: &wgpu::Buffer,
-    attr: &wgpu::Buffer,
-    offset: u64,
-    cam: &Camera,
-) -> Result<ViewMaps> {
-    let n = cam.pixels();
-    let mut enc = ctx.device.create_command_encoder(&Default::default());
-    let (d, a) = (
-        ctx.zeroed("read d", n as u64 * 4),
-        ctx.zeroed("read a", n as u64 * 4),
-    );
-    enc.copy_buffer_to_buffer(depth, offset * 4, &d, 0, n as u64 * 4);
-    enc.copy_buffer_to_buffer(attr, offset * 4, &a, 0, n as u64 * 4);
-    ctx.queue.submit([enc.finish()]);
-    let (dv, av): (Vec<f32>, Vec<u32>) = (ctx.read(&d, n)?, ctx.read(&a, n)?);
-    Ok(ViewMaps::from_packed(cam.width, cam.height, dv, &av))
+/// Host copy of one view's maps.
+fn read_maps(ctx: &GpuContext, m: MapsView, cam: &Camera) -> Result<ViewMaps> {
+    let (n, at) = (cam.pixels(), m.offset as usize);
+    let depth = ctx.read_at(m.depth, at, n)?;
+    let attr: Vec<u32> = ctx.read_at(m.attr, at, n)?;
+    Ok(ViewMaps::from_packed(cam.width, cam.height, depth, &attr))
 }
 
-/// Append `count` packed points of `new` to the resident cloud (GPU copies only).
-fn merge(
-    ctx: &GpuContext,
-    cloud: (&wgpu::Buffer, usize),
-    new: (&wgpu::Buffer, usize),
-) -> Result<(wgpu::Buffer, usize)> {
-    let total = cloud.1 + new.1;
-    if total > GpuCloud::chunk_capacity(ctx) {
-        bail!(
-            "the completed cloud would exceed {} points",
-            GpuCloud::chunk_capacity(ctx)
-        );
+/// The cloud `P_i` resident on the GPU as packed points.
+struct Resident {
+    buf: Arc<GpuBuffer>,
+    len: usize,
+}
+
+impl Resident {
+    fn splat(&self, ctx: &GpuContext, cams: &[Camera]) -> Result<splat::SplatResult> {
+        let g = GpuCloud::from_buffer(ctx, self.buf.clone(), self.len)?;
+        splat::splat(ctx, &g, cams, &Footprint::default())
     }
-    let out = ctx.zeroed("P", total as u64 * 16);
-    let mut enc = ctx.device.create_command_encoder(&Default::default());
-    if cloud.1 > 0 {
-        enc.copy_buffer_to_buffer(cloud.0, 0, &out, 0, cloud.1 as u64 * 16);
+
+    /// `P_i = P_{i-1} + P~_i`: append `count` packed points of `new` (GPU copies only).
+    fn merge(&mut self, ctx: &GpuContext, new: &GpuBuffer, count: usize) -> Result<()> {
+        let total = self.len + count;
+        if total > GpuCloud::chunk_capacity(ctx) {
+            bail!(
+                "the completed cloud would exceed {} points",
+                GpuCloud::chunk_capacity(ctx)
+            );
+        }
+        let out = ctx.scratch(total as u64 * 16);
+        ctx.copy(&self.buf, 0, &out, 0, self.len as u64 * 16);
+        ctx.copy(new, 0, &out, self.len as u64 * 16, count as u64 * 16);
+        *self = Resident {
+            buf: Arc::new(out),
+            len: total,
+        };
+        Ok(())
     }
-    if new.1 > 0 {
-        enc.copy_buffer_to_buffer(new.0, 0, &out, cloud.1 as u64 * 16, new.1 as u64 * 16);
-    }
-    ctx.queue.submit([enc.finish()]);
-    Ok((out, total))
 }
 
 /// How one run goes: sizes, view budget, ground truth for the rewards, whether to keep images.
@@ -177,6 +173,27 @@ pub struct RunOptions<'a> {
     pub max_views: usize,
     pub ground_truth: Option<&'a GroundTruth>,
     pub keep_images: bool,
+}
+
+/// The state of one run between steps.
+struct Run<'a> {
+    ctx: &'a GpuContext,
+    stages: &'a Stages,
+    opts: &'a RunOptions<'a>,
+    step_cams: Vec<Camera>,
+    area_cams: Vec<Camera>,
+    vc: GpuVolume,
+    cloud: Resident,
+    input_points: usize,
+    ignored_far_pixels: usize,
+    holes: Vec<u64>,
+    area0: u64,
+    area: u64,
+    used: Vec<usize>,
+    steps: Vec<StepRecord>,
+    images: Vec<StepImages>,
+    totals: StageTimes,
+    setup_ms: Vec<(String, f64)>,
 }
 
 /// Run the method on `input` (see the module docs).
@@ -188,223 +205,275 @@ pub fn complete(
     opts: &RunOptions,
     mut progress: impl FnMut(&StepRecord),
 ) -> Result<Completion> {
-    let (cfg, max_views, gt, keep_images) = (
-        opts.config,
-        opts.max_views,
-        opts.ground_truth,
-        opts.keep_images,
-    );
-    let cam = &input.camera;
-    let mut setup = Vec::new();
-    let t = Instant::now();
-    let labels = stages.segmenter.segment(&input.rgb, &input.depth)?;
-    setup.push(("segment".to_string(), ms(t)));
-    let t = Instant::now();
-    // Depths beyond the far plane (the seed's 6 m frustum) are treated as missing.
-    let mut depth = input.depth.clone();
-    let beyond = depth
-        .data
-        .iter_mut()
-        .filter(|d| **d > cfg.far)
-        .map(|d| *d = 0.0)
-        .count();
-    let rgbd = RgbdInput {
-        depth: &depth,
-        rgb: Some(&input.rgb),
-        label: Some(&labels),
-        mask: None,
+    let mut run = Run::setup(ctx, input, stages, opts)?;
+    let stop_reason = loop {
+        if let Some(reason) = run.stop_test() {
+            break reason;
+        }
+        let state = PlanState {
+            holes: &run.holes,
+            used: &run.used,
+            step: run.used.len(),
+        };
+        let Some(view) = planner.next(&state) else {
+            break "the planner has no view left".to_string();
+        };
+        let rec = run.step(view)?;
+        progress(&rec);
+        let done = planner.done(&rec);
+        run.steps.push(rec);
+        if let Some(reason) = done {
+            break reason;
+        }
     };
-    let p0 = backproject(ctx, &rgbd, cam)?;
-    setup.push(("backproject input".to_string(), ms(t)));
-    if p0.is_empty() {
-        if beyond > 0 {
+    run.finish(stop_reason, planner.name())
+}
+
+impl<'a> Run<'a> {
+    /// Segment, back-project `P0`, the scene frame and action views, `Vc`, `Area(P0)`.
+    fn setup(
+        ctx: &'a GpuContext,
+        input: &Input,
+        stages: &'a Stages,
+        opts: &'a RunOptions<'a>,
+    ) -> Result<Self> {
+        let (cfg, cam) = (opts.config, &input.camera);
+        let mut setup_ms = Vec::new();
+        let mut timed = |name: &str, t: Instant| setup_ms.push((name.to_string(), ms(t)));
+        let t = Instant::now();
+        let labels = stages.segmenter.segment(&input.rgb, &input.depth)?;
+        timed("segment", t);
+        let t = Instant::now();
+        // Depths beyond the far plane (the seed's 6 m frustum) are treated as missing.
+        let mut depth = input.depth.clone();
+        let beyond = depth
+            .data
+            .iter_mut()
+            .filter(|d| **d > cfg.far)
+            .map(|d| *d = 0.0)
+            .count();
+        let rgbd = RgbdInput {
+            depth: &depth,
+            rgb: Some(&input.rgb),
+            label: Some(&labels),
+            mask: None,
+        };
+        let p0 = backproject(ctx, &rgbd, cam)?;
+        timed("backproject input", t);
+        if p0.is_empty() && beyond > 0 {
             bail!(
                 "every depth lies beyond the {} m far plane: nothing to complete",
                 cfg.far
             );
         }
-        bail!("the depth image has no valid pixel: nothing to complete");
-    }
-    let (step_cams, area_cams) = views(cfg, &p0, cam)?;
-    let t = Instant::now();
-    let grid = stages::volume_grid(cfg, &p0, cam)?;
-    let (v, s) = stages.volume.complete(ctx, &p0, &depth, cam, &grid)?;
-    let vc = GpuVolume::upload(
-        ctx,
-        &Volume {
-            grid: &grid,
-            v: &v,
-            s: &s,
-            channels: CHANNELS,
-        },
-    )?;
-    setup.push(("complete volume".to_string(), ms(t)));
-    let fp = Footprint::default();
-    let packed = p0.packed();
-    let mut cloud = (ctx.upload("P0", &packed), p0.len());
-    let area_of = |c: &(wgpu::Buffer, usize)| -> Result<Vec<u64>> {
-        let g = GpuCloud::from_buffer(ctx, c.0.clone(), c.1)?;
-        splat::splat(ctx, &g, &area_cams, &fp)?.hole_counts(ctx)
-    };
-    let t = Instant::now();
-    let mut holes = area_of(&cloud)?;
-    let area0: u64 = holes.iter().sum();
-    setup.push(("area of P0".to_string(), ms(t)));
-    let mut used: Vec<usize> = Vec::new();
-    let mut steps = Vec::new();
-    let mut images = Vec::new();
-    let mut totals = StageTimes::default();
-    let mut area = area0;
-    let budget = max_views.min(NUM_ACTIONS);
-    let stop_reason = loop {
-        if area0 == 0 {
-            break "the input leaves no hole in the action views".to_string();
+        if p0.is_empty() {
+            bail!("the depth image has no valid pixel: nothing to complete");
         }
-        if (area as f64) / (area0 as f64) < cfg.stop_ratio {
-            break format!("hole area below {:.0}% of Area(P0)", cfg.stop_ratio * 100.0);
-        }
-        if used.len() >= budget {
-            break format!("view budget of {budget} reached");
-        }
-        let Some(view) = planner.next(&PlanState {
-            holes: &holes,
-            used: &used,
-            step: used.len(),
-        }) else {
-            break "the planner has no view left".to_string();
+        let (step_cams, area_cams) = views(cfg, &p0, cam)?;
+        let t = Instant::now();
+        let grid = stages::volume_grid(cfg, &p0, cam)?;
+        let vc = stages.volume.complete(ctx, &p0, &depth, cam, &grid)?;
+        ctx.wait()?;
+        timed("complete volume", t);
+        let cloud = Resident {
+            buf: Arc::new(ctx.upload(&p0.packed())),
+            len: p0.len(),
         };
-        used.push(view);
-        let vcam = &step_cams[view];
+        let t = Instant::now();
+        let holes = cloud.splat(ctx, &area_cams)?.hole_counts(ctx)?;
+        timed("area of P0", t);
+        let area0 = holes.iter().sum();
+        Ok(Run {
+            ctx,
+            stages,
+            opts,
+            step_cams,
+            area_cams,
+            vc,
+            cloud,
+            input_points: p0.len(),
+            ignored_far_pixels: beyond,
+            holes,
+            area0,
+            area: area0,
+            used: Vec::new(),
+            steps: Vec::new(),
+            images: Vec::new(),
+            totals: StageTimes::default(),
+            setup_ms,
+        })
+    }
+
+    /// Why the run stops before planning another step, if it does.
+    fn stop_test(&self) -> Option<String> {
+        let cfg = self.opts.config;
+        let budget = self.opts.max_views.min(NUM_ACTIONS);
+        if self.area0 == 0 {
+            Some("the input leaves no hole in the action views".to_string())
+        } else if (self.area as f64) / (self.area0 as f64) < cfg.stop_ratio {
+            Some(format!(
+                "hole area below {:.0}% of Area(P0)",
+                cfg.stop_ratio * 100.0
+            ))
+        } else if self.used.len() >= budget {
+            Some(format!("view budget of {budget} reached"))
+        } else {
+            None
+        }
+    }
+
+    /// One step at action view `view`: splat -> project -> inpaint -> back-project -> merge
+    /// -> `Area(P_i)` -> rewards; the host waits after each stage to time it.
+    fn step(&mut self, view: usize) -> Result<StepRecord> {
+        let (ctx, cfg) = (self.ctx, self.opts.config);
+        self.used.push(view);
+        let vcam = &self.step_cams[view];
         let mut times = StageTimes::default();
         let t = Instant::now();
-        let g = GpuCloud::from_buffer(ctx, cloud.0.clone(), cloud.1)?;
-        let sp = splat::splat(ctx, &g, std::slice::from_ref(vcam), &fp)?;
-        let (sd, sa, soff) = sp
+        let sp = self.cloud.splat(ctx, std::slice::from_ref(vcam))?;
+        let (depth, attr, offset) = sp
             .buffers(0)
-            .ok_or_else(|| anyhow::anyhow!("step view too large for one z-buffer"))?;
+            .ok_or_else(|| anyhow!("step view too large for one z-buffer"))?;
+        let splat = MapsView {
+            depth,
+            attr,
+            offset,
+        };
         let holes_in_view = sp.hole_counts(ctx)?[0];
-        ctx.wait()?;
         times.splat = ms(t);
         let t = Instant::now();
-        let guide = project::project(ctx, &vc, std::slice::from_ref(vcam), cfg.far)?;
-        let (dc, sc, _) = guide.buffers(0);
+        let guide = project::project(ctx, &self.vc, std::slice::from_ref(vcam), cfg.far)?;
+        let (gd, gs, goff) = guide.buffers(0);
         ctx.wait()?;
         times.project = ms(t);
         let t = Instant::now();
         let sv = StepView {
             cam: vcam,
-            splat_depth: sd,
-            splat_attr: sa,
-            splat_offset: soff,
-            dc,
-            sc,
+            splat,
+            guide: GuideView {
+                depth: gd,
+                seg: gs,
+                offset: goff as u64,
+            },
             far: cfg.far,
-            voxel: grid.voxel_size,
+            voxel: self.vc.grid.voxel_size,
         };
-        let f = stages.inpainter.label(ctx, &sv)?;
-        let f = stages.inpainter.depth(ctx, &sv, f)?;
-        let f = stages.inpainter.color(ctx, &sv, f)?;
+        let inp = &self.stages.inpainter;
+        let f = inp.label(ctx, &sv)?;
+        let f = inp.depth(ctx, &sv, f)?;
+        let f = inp.color(ctx, &sv, f)?;
         ctx.wait()?;
         times.inpaint = ms(t);
         let t = Instant::now();
         let (new_pts, added) = backproject_buffers(ctx, &f.depth, &f.attr, Some(&f.mask), vcam)?;
         times.backproject = ms(t);
         let t = Instant::now();
-        let need_points = gt.is_some();
-        let new_cloud = if need_points && added > 0 {
-            PointCloud::from_packed(&ctx.read::<[u32; 4]>(&new_pts, added)?)
-        } else {
-            PointCloud::default()
+        let gt = self.opts.ground_truth;
+        let new_cloud = match gt {
+            Some(_) if added > 0 => {
+                PointCloud::from_packed(&ctx.read::<[u32; 4]>(&new_pts, added)?)
+            }
+            _ => PointCloud::default(),
         };
-        cloud = merge(ctx, (&cloud.0, cloud.1), (&new_pts, added))?;
+        self.cloud.merge(ctx, &new_pts, added)?;
         ctx.wait()?;
         times.merge = ms(t);
         let t = Instant::now();
-        let prev_area = area;
-        holes = area_of(&cloud)?;
-        area = holes.iter().sum();
+        let prev_area = self.area;
+        self.holes = self.cloud.splat(ctx, &self.area_cams)?.hole_counts(ctx)?;
+        self.area = self.holes.iter().sum();
         times.area = ms(t);
-        let ratio = area as f64 / area0 as f64;
-        let terminal = ratio < cfg.stop_ratio;
+        let ratio = self.area as f64 / self.area0 as f64;
         // Host copies of this step's maps, only for the rewards and the report.
-        let (splat_maps, inpainted) = if keep_images || gt.is_some() {
-            (
-                Some(read_splat(ctx, sd, sa, soff, vcam)?),
-                Some(read_splat(ctx, &f.depth, &f.attr, 0, vcam)?),
-            )
-        } else {
-            (None, None)
-        };
-        let rewards = match gt {
-            Some(gt) => {
-                let splat_maps = splat_maps.as_ref().unwrap();
-                let hole_mask: Vec<bool> =
-                    (0..vcam.pixels()).map(|i| splat_maps.is_hole(i)).collect();
-                let mut filled = inpainted.clone().unwrap();
-                let mask: Vec<u32> = ctx.read(&f.mask, vcam.pixels())?;
-                for i in 0..vcam.pixels() {
-                    if hole_mask[i] && mask[i] == 0 {
-                        filled.depth[i] = 0.0;
-                        filled.rgb[i] = [0; 3];
-                        filled.label[i] = 0;
-                    }
+        let rewards = if self.opts.keep_images || gt.is_some() {
+            let splat_maps = read_maps(ctx, sv.splat, vcam)?;
+            let inpainted = read_maps(ctx, f.maps(), vcam)?;
+            let rewards = match gt {
+                Some(gt) => {
+                    let terminal = ratio < cfg.stop_ratio;
+                    let hole = reward::r_hole(prev_area, self.area, self.area0, terminal);
+                    Some(self.rewards(gt, view, &splat_maps, &inpainted, &f, &new_cloud, hole)?)
                 }
-                let acc = reward::r_acc(&filled, &gt.views[view], &hole_mask);
-                let hole = reward::r_hole(prev_area, area, area0, terminal);
-                let pcacc = reward::r_pcacc(ctx, &new_cloud, &gt.cloud)?;
-                Some(Rewards {
-                    acc,
-                    hole,
-                    pcacc,
-                    total: reward::total(acc, pcacc, hole),
-                })
+                None => None,
+            };
+            if self.opts.keep_images {
+                self.images.push(StepImages {
+                    splat: splat_maps,
+                    guidance: guide.read(ctx)?.remove(0),
+                    inpainted,
+                });
             }
-            None => None,
+            rewards
+        } else {
+            None
         };
-        if keep_images {
-            images.push(StepImages {
-                splat: splat_maps.unwrap(),
-                guidance: guide.read(ctx)?.remove(0),
-                inpainted: inpainted.unwrap(),
-            });
-        }
-        totals.add(&times);
-        let rec = StepRecord {
-            step: steps.len() + 1,
+        self.totals.add(&times);
+        Ok(StepRecord {
+            step: self.steps.len() + 1,
             view,
             holes_in_view,
             points_added: added,
-            area,
+            area: self.area,
             area_ratio: ratio,
             rewards,
             ms: times,
-        };
-        progress(&rec);
-        steps.push(rec);
-        if added == 0 && planner.name().starts_with("greedy") {
-            break "the greediest view could not be filled (no guidance there)".to_string();
+        })
+    }
+
+    /// The step's rewards against ground truth: an unfilled hole counts as empty.
+    #[allow(clippy::too_many_arguments)]
+    fn rewards(
+        &self,
+        gt: &GroundTruth,
+        view: usize,
+        splat: &ViewMaps,
+        inpainted: &ViewMaps,
+        f: &Filled,
+        new_cloud: &PointCloud,
+        hole: f64,
+    ) -> Result<Rewards> {
+        let n = splat.depth.len();
+        let hole_mask: Vec<bool> = (0..n).map(|i| splat.is_hole(i)).collect();
+        let mask: Vec<u32> = self.ctx.read(&f.mask, n)?;
+        let mut filled = inpainted.clone();
+        for i in (0..n).filter(|&i| hole_mask[i] && mask[i] == 0) {
+            filled.depth[i] = 0.0;
+            filled.rgb[i] = [0; 3];
+            filled.label[i] = 0;
         }
-    };
-    let packed: Vec<[u32; 4]> = ctx.read(&cloud.0, cloud.1)?;
-    let mut out = PointCloud::from_packed(&packed);
-    out.has_labels = true;
-    Ok(Completion {
-        cloud: out,
-        input_points: p0.len(),
-        ignored_far_pixels: beyond,
-        area0,
-        steps,
-        images,
-        stop_reason,
-        setup_ms: setup,
-        totals,
-        planner: planner.name(),
-        stage_names: vec![
-            ("segmenter".into(), stages.segmenter.name()),
-            ("volume".into(), stages.volume.name()),
-            ("inpainter".into(), stages.inpainter.name()),
-        ],
-        config: cfg.clone(),
-        action_cameras: step_cams,
-    })
+        let acc = reward::r_acc(&filled, &gt.views[view], &hole_mask);
+        let pcacc = reward::r_pcacc(self.ctx, new_cloud, &gt.cloud)?;
+        Ok(Rewards {
+            acc,
+            hole,
+            pcacc,
+            total: reward::total(acc, pcacc, hole),
+        })
+    }
+
+    fn finish(self, stop_reason: String, planner: String) -> Result<Completion> {
+        let packed: Vec<[u32; 4]> = self.ctx.read(&self.cloud.buf, self.cloud.len)?;
+        let mut cloud = PointCloud::from_packed(&packed);
+        cloud.has_labels = true;
+        let s = self.stages;
+        Ok(Completion {
+            cloud,
+            input_points: self.input_points,
+            ignored_far_pixels: self.ignored_far_pixels,
+            area0: self.area0,
+            steps: self.steps,
+            images: self.images,
+            stop_reason,
+            setup_ms: self.setup_ms,
+            totals: self.totals,
+            planner,
+            stage_names: vec![
+                ("segmenter".into(), s.segmenter.name()),
+                ("volume".into(), s.volume.name()),
+                ("inpainter".into(), s.inpainter.name()),
+            ],
+            config: self.opts.config.clone(),
+            action_cameras: self.step_cams,
+        })
+    }
 }

@@ -17,6 +17,10 @@ pub trait Planner {
     fn name(&self) -> String;
     /// The next view (0-based, c1 = 0), or `None` when the planner has nothing left.
     fn next(&mut self, s: &PlanState) -> Option<usize>;
+    /// After a step: why the planner stops here, if it does.
+    fn done(&mut self, _last: &super::StepRecord) -> Option<String> {
+        None
+    }
 }
 
 /// Views `0, stride, 2 stride, ...` in order.
@@ -44,6 +48,11 @@ impl Planner for Greedy {
         (0..s.holes.len())
             .filter(|v| !s.used.contains(v))
             .max_by(|&a, &b| s.holes[a].cmp(&s.holes[b]).then(b.cmp(&a)))
+    }
+    /// The greediest view adding nothing means no other view will (it has the most holes).
+    fn done(&mut self, last: &super::StepRecord) -> Option<String> {
+        (last.points_added == 0)
+            .then(|| "the greediest view could not be filled (no guidance there)".to_string())
     }
 }
 

@@ -6,7 +6,7 @@
 //! ground-truth point's, `R_total = 0.05 R_acc + (R_pcacc - 1) + 0.1 R_hole`.
 
 use crate::cloud::PointCloud;
-use crate::eval::nn;
+use crate::eval::knn;
 use crate::gpu::GpuContext;
 use crate::render::ViewMaps;
 use anyhow::Result;
@@ -62,7 +62,7 @@ pub fn r_pcacc(ctx: &GpuContext, new: &PointCloud, gt: &PointCloud) -> Result<f6
     if new.is_empty() || gt.is_empty() {
         return Ok(1.0);
     }
-    let near = nn::nearest_gpu(ctx, &gt.positions, &new.positions)?;
+    let near = knn::nearest_gpu(ctx, &gt.positions, &new.positions)?;
     let same = near
         .index
         .iter()

@@ -14,11 +14,9 @@ use super::config::Config;
 use crate::camera::Camera;
 use crate::cloud::PointCloud;
 use crate::formats::png::{DepthImage, LabelImage, RgbImage};
-use crate::gpu::{
-    buffers::{dispatch, groups},
-    GpuContext,
-};
+use crate::gpu::{at, groups, Bind, GpuBuffer, GpuContext};
 use crate::labels::NUM_CLASSES;
+use crate::volume::project::GpuVolume;
 use crate::volume::{tsdf, voxelize, Grid};
 use anyhow::{bail, Result};
 
@@ -56,7 +54,7 @@ impl Segmenter for GivenLabels {
 
 pub trait VolumeCompleter {
     fn name(&self) -> String;
-    /// Empty probabilities (X,Y,Z) and logits (X,Y,Z,[`CHANNELS`]) on `grid`.
+    /// `Vc` on `grid`: empty probabilities (X,Y,Z) and logits (X,Y,Z,[`CHANNELS`]), on the GPU.
     fn complete(
         &self,
         ctx: &GpuContext,
@@ -64,7 +62,7 @@ pub trait VolumeCompleter {
         depth: &DepthImage,
         cam: &Camera,
         grid: &Grid,
-    ) -> Result<(Vec<f32>, Vec<f32>)>;
+    ) -> Result<GpuVolume>;
 }
 
 /// The non-learned completion described in the module docs.
@@ -107,60 +105,77 @@ impl VolumeCompleter for ObservedVolume {
         depth: &DepthImage,
         cam: &Camera,
         grid: &Grid,
-    ) -> Result<(Vec<f32>, Vec<f32>)> {
+    ) -> Result<GpuVolume> {
         let vox = voxelize::voxelize(ctx, p0, grid)?;
-        let free = tsdf::encode(ctx, depth, cam, grid, 1)?;
         let n = grid.voxels();
-        let occ = ctx.upload("occupancy", &vox.occupancy);
-        let lab = ctx.upload("labels", &vox.labels);
-        let t = ctx.upload("tsdf", &free);
-        let v = ctx.zeroed("Vc V", n as u64 * 4);
-        let s = ctx.zeroed("Vc S", (n * CHANNELS) as u64 * 4);
-        let u = ctx.uniform(
-            "complete params",
-            &VolParams {
-                dims: grid.dims,
-                channels: CHANNELS as u32,
-                occupied_v: self.occupied_v,
-                free_v: self.free_v,
-                unknown_v: self.unknown_v,
-                logit: 8.0,
-            },
-        );
-        let mut enc = ctx.device.create_command_encoder(&Default::default());
-        let pipe = ctx.pipeline("complete_volume", "complete_columns");
-        let bg = ctx.bind(
-            &pipe,
-            &[(0, &u), (1, &occ), (2, &lab), (3, &t), (4, &v), (5, &s)],
-        );
-        {
-            dispatch(&mut enc, &pipe, &bg, groups(grid.dims[0] * grid.dims[2]));
-        }
-        ctx.queue.submit([enc.finish()]);
-        Ok((ctx.read(&v, n)?, ctx.read(&s, n * CHANNELS)?))
+        let occ = ctx.upload(&vox.occupancy);
+        let lab = ctx.upload(&vox.labels);
+        let t = tsdf::encode_gpu(ctx, depth, cam, grid, 1)?;
+        let v = ctx.zeroed(n as u64 * 4);
+        let s = ctx.zeroed((n * CHANNELS) as u64 * 4);
+        let p = VolParams {
+            dims: grid.dims,
+            channels: CHANNELS as u32,
+            occupied_v: self.occupied_v,
+            free_v: self.free_v,
+            unknown_v: self.unknown_v,
+            logit: 8.0,
+        };
+        ctx.dispatch(
+            "complete_volume",
+            "complete_columns",
+            &p,
+            &[at(1, &occ), at(2, &lab), at(3, &t), at(4, &v), at(5, &s)],
+            groups((grid.dims[0] * grid.dims[2]) as usize),
+        )?;
+        GpuVolume::from_buffers(ctx, grid, CHANNELS, v, s)
     }
+}
+
+/// RGB-D + label maps of one view on the GPU: depth (f32 meters, 0 = hole) and packed color
+/// and label words ([`crate::cloud::pack_attr`]), from pixel `offset` of the buffers.
+#[derive(Clone, Copy)]
+pub struct MapsView<'a> {
+    pub depth: &'a wgpu::Buffer,
+    pub attr: &'a wgpu::Buffer,
+    pub offset: u64,
+}
+
+/// The projection of `Vc` at one view on the GPU: depth `Dc` (f32 per pixel) and class
+/// probabilities `Sc` ([`CHANNELS`] f32 per pixel), from pixel `offset` of the buffers.
+#[derive(Clone, Copy)]
+pub struct GuideView<'a> {
+    pub depth: &'a wgpu::Buffer,
+    pub seg: &'a wgpu::Buffer,
+    pub offset: u64,
 }
 
 /// One step view's GPU maps: the splat of `P_{i-1}` and the projected guidance.
 pub struct StepView<'a> {
     pub cam: &'a Camera,
-    pub splat_depth: &'a wgpu::Buffer,
-    pub splat_attr: &'a wgpu::Buffer,
-    /// Pixel offset of this view in the splat buffers.
-    pub splat_offset: u64,
-    pub dc: &'a wgpu::Buffer,
-    pub sc: &'a wgpu::Buffer,
+    pub splat: MapsView<'a>,
+    pub guide: GuideView<'a>,
     pub far: f32,
     /// Voxel edge of `Vc` (m).
     pub voxel: f32,
 }
 
 /// Inpainted maps on the GPU: depth (f32), packed color+label, and the fill mask (u32, 1 =
-/// a new point to back-project).
+/// a new point to back-project), each one value per pixel of the step view.
 pub struct Filled {
-    pub depth: wgpu::Buffer,
-    pub attr: wgpu::Buffer,
-    pub mask: wgpu::Buffer,
+    pub depth: GpuBuffer,
+    pub attr: GpuBuffer,
+    pub mask: GpuBuffer,
+}
+
+impl Filled {
+    pub fn maps(&self) -> MapsView<'_> {
+        MapsView {
+            depth: &self.depth,
+            attr: &self.attr,
+            offset: 0,
+        }
+    }
 }
 
 pub trait Inpainter {
@@ -213,7 +228,7 @@ impl GuidedInpaint {
             width: v.cam.width,
             height: v.cam.height,
             channels: CHANNELS as u32,
-            offset: v.splat_offset as u32,
+            offset: v.splat.offset as u32,
             far: v.far,
             min_mass: self.min_mass,
             confident_mass: self.confident_mass,
@@ -221,30 +236,30 @@ impl GuidedInpaint {
         }
     }
 
+    /// One entry of `shaders/inpaint.wgsl` over the view's pixels; the guidance must start
+    /// at the first pixel of its buffers.
     fn run(
         &self,
         ctx: &GpuContext,
         v: &StepView,
         entry: &'static str,
-        binds: &[(u32, &wgpu::Buffer)],
-    ) {
-        let pipe = ctx.pipeline("inpaint", entry);
-        let u = ctx.uniform("inpaint params", &self.params(v));
-        let mut all = vec![(0u32, &u)];
-        all.extend_from_slice(binds);
-        let bg = ctx.bind(&pipe, &all);
-        let mut enc = ctx.device.create_command_encoder(&Default::default());
-        {
-            dispatch(&mut enc, &pipe, &bg, groups(v.cam.pixels() as u32));
+        binds: &[Bind],
+    ) -> Result<()> {
+        if v.guide.offset != 0 {
+            bail!("the inpainting kernels take guidance maps that start at pixel 0");
         }
-        ctx.queue.submit([enc.finish()]);
+        ctx.dispatch(
+            "inpaint",
+            entry,
+            &self.params(v),
+            binds,
+            groups(v.cam.pixels()),
+        )
     }
 
-    fn copy(ctx: &GpuContext, b: &wgpu::Buffer, bytes: u64) -> wgpu::Buffer {
-        let out = ctx.zeroed("inpaint copy", bytes);
-        let mut enc = ctx.device.create_command_encoder(&Default::default());
-        enc.copy_buffer_to_buffer(b, 0, &out, 0, bytes);
-        ctx.queue.submit([enc.finish()]);
+    fn copy(ctx: &GpuContext, b: &wgpu::Buffer, bytes: u64) -> GpuBuffer {
+        let out = ctx.scratch(bytes);
+        ctx.copy(b, 0, &out, 0, bytes);
         out
     }
 }
@@ -257,23 +272,23 @@ impl Inpainter for GuidedInpaint {
     fn label(&self, ctx: &GpuContext, v: &StepView) -> Result<Filled> {
         let n = v.cam.pixels() as u64;
         let f = Filled {
-            depth: ctx.zeroed("filled depth", n * 4),
-            attr: ctx.zeroed("filled attr", n * 4),
-            mask: ctx.zeroed("fill mask", n * 4),
+            depth: ctx.zeroed(n * 4),
+            attr: ctx.zeroed(n * 4),
+            mask: ctx.zeroed(n * 4),
         };
         self.run(
             ctx,
             v,
             "label",
             &[
-                (1, v.splat_depth),
-                (2, v.splat_attr),
-                (4, v.sc),
-                (5, &f.depth),
-                (6, &f.attr),
-                (7, &f.mask),
+                Bind::buf(1, v.splat.depth),
+                Bind::buf(2, v.splat.attr),
+                Bind::buf(4, v.guide.seg),
+                at(5, &f.depth),
+                at(6, &f.attr),
+                at(7, &f.mask),
             ],
-        );
+        )?;
         Ok(f)
     }
 
@@ -285,14 +300,14 @@ impl Inpainter for GuidedInpaint {
             v,
             "depth",
             &[
-                (1, v.splat_depth),
-                (3, v.dc),
-                (4, v.sc),
-                (5, &f.depth),
-                (7, &mask),
-                (10, &f.mask),
+                Bind::buf(1, v.splat.depth),
+                Bind::buf(3, v.guide.depth),
+                Bind::buf(4, v.guide.seg),
+                at(5, &f.depth),
+                at(7, &mask),
+                at(10, &f.mask),
             ],
-        );
+        )?;
         Ok(Filled {
             depth: f.depth,
             attr: f.attr,
@@ -308,13 +323,13 @@ impl Inpainter for GuidedInpaint {
             v,
             "color",
             &[
-                (1, v.splat_depth),
-                (2, v.splat_attr),
-                (6, &attr),
-                (9, &f.attr),
-                (10, &f.mask),
+                Bind::buf(1, v.splat.depth),
+                Bind::buf(2, v.splat.attr),
+                at(6, &attr),
+                at(9, &f.attr),
+                at(10, &f.mask),
             ],
-        );
+        )?;
         Ok(Filled {
             depth: f.depth,
             attr,

@@ -5,7 +5,7 @@
 
 pub mod batch;
 pub mod iou;
-pub mod nn;
+pub mod knn;
 
 use crate::cloud::PointCloud;
 use crate::gpu::GpuContext;
@@ -115,8 +115,8 @@ pub fn evaluate(
         bail!("point {i} has a non-finite coordinate");
     }
     let near = |t: &PointCloud, q: &PointCloud| match nn {
-        Backend::Gpu(ctx) => nn::nearest_gpu(ctx, &t.positions, &q.positions),
-        Backend::Cpu => nn::nearest_cpu(&t.positions, &q.positions),
+        Backend::Gpu(ctx) => knn::nearest_gpu(ctx, &t.positions, &q.positions),
+        Backend::Cpu => knn::nearest_cpu(&t.positions, &q.positions),
     };
     let p_to_gt = near(&gt, &pred)?;
     let gt_to_p = near(&pred, &gt)?;

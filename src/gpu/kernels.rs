@@ -16,7 +16,7 @@ pub const SHADERS: &[(&str, &str)] = &[
         "backproject",
         include_str!("../../shaders/backproject.wgsl"),
     ),
-    ("nn", include_str!("../../shaders/nn.wgsl")),
+    ("knn", include_str!("../../shaders/knn.wgsl")),
     ("project", include_str!("../../shaders/project.wgsl")),
     ("voxelize", include_str!("../../shaders/voxelize.wgsl")),
     ("tsdf", include_str!("../../shaders/tsdf.wgsl")),

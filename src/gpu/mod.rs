@@ -6,11 +6,16 @@
 //! the adapter's own limits (lavapipe: 128 MiB per storage binding) and the 64-bit atomic min/max
 //! the splatting z-buffer needs. Most users take the process-wide [`GpuContext::shared`].
 //! Kernels are WGSL files from `shaders/` embedded in the binary ([`kernels`]); their pipelines are
-//! built once per context and reused.
+//! built once per context and reused. Buffers come from one pool ([`pool`], [`buffers`]) and
+//! every kernel launch goes through one recorder ([`launch`]).
 
 pub mod buffers;
 pub mod kernels;
+pub mod launch;
 pub mod pool;
+
+pub use launch::{at, groups, Bind, Buffered, Groups, WG};
+pub use pool::{GpuBuffer, Usage};
 
 use anyhow::{anyhow, bail, Result};
 use std::sync::OnceLock;
@@ -18,9 +23,6 @@ use std::sync::OnceLock;
 /// Features every kernel may rely on.
 pub const REQUIRED_FEATURES: wgpu::Features =
     wgpu::Features::SHADER_INT64.union(wgpu::Features::SHADER_INT64_ATOMIC_MIN_MAX);
-
-/// Features used when present (timing), never required.
-pub const OPTIONAL_FEATURES: wgpu::Features = wgpu::Features::TIMESTAMP_QUERY;
 
 /// A device and queue plus what was learnt about the adapter.
 pub struct GpuContext {
@@ -30,8 +32,9 @@ pub struct GpuContext {
     pub features: wgpu::Features,
     pub limits: wgpu::Limits,
     pub(crate) kernels: kernels::KernelCache,
-    /// Reused storage buffers for tensors (see [`pool`]).
+    /// Reused buffers (see [`pool`]).
     pub pool: std::sync::Arc<pool::BufferPool>,
+    pub(crate) recorder: std::sync::Mutex<launch::Recorder>,
 }
 
 static SHARED: OnceLock<std::result::Result<GpuContext, String>> = OnceLock::new();
@@ -94,7 +97,7 @@ impl GpuContext {
                 REQUIRED_FEATURES - have
             );
         }
-        let features = REQUIRED_FEATURES | (have & OPTIONAL_FEATURES);
+        let features = REQUIRED_FEATURES;
         let limits = adapter.limits();
         let (device, queue) = adapter
             .request_device(&wgpu::DeviceDescriptor {
@@ -115,6 +118,7 @@ impl GpuContext {
             limits,
             kernels: kernels::KernelCache::default(),
             pool: Default::default(),
+            recorder: Default::default(),
         })
     }
 
@@ -130,8 +134,14 @@ impl GpuContext {
         self.info.device_type == wgpu::DeviceType::Cpu
     }
 
-    /// Block until all submitted work is done.
+    /// Submit what is recorded and block until all of it is done.
     pub fn wait(&self) -> Result<()> {
+        self.flush();
+        self.poll_wait()
+    }
+
+    /// Block until all submitted work is done.
+    fn poll_wait(&self) -> Result<()> {
         self.device
             .poll(wgpu::PollType::Wait {
                 submission_index: None,

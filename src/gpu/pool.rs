@@ -1,17 +1,44 @@
-//! A pool of storage buffers, reused by size class, so that layers allocating fresh activations and
-//! gradients every step do not ask the driver for memory every time.
+//! The one allocation path for GPU buffers: a pool of buffers reused by usage and size class,
+//! so that kernels allocating fresh outputs and scratch every call do not ask the driver for
+//! memory every time.
 //!
 //! Sizes round up to a class (powers of two split in 8 steps, so at most 12.5% is wasted); a
-//! returned buffer goes back to its class and the next request of that class takes it. Reuse is
-//! safe within one queue: commands run in submission order and wgpu orders passes that touch the
-//! same buffer.
+//! [`GpuBuffer`] goes back to its class when dropped and the next request of that usage and
+//! class takes it. Reuse is safe within one queue: commands run in recording order, and every
+//! host write first submits what is recorded (see [`launch`](super::launch)), so a write never
+//! overtakes a recorded command that still uses the buffer's previous contents.
 
 use std::collections::HashMap;
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
+
+/// What a buffer is for; each usage has its own free lists.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Usage {
+    /// Kernel inputs and outputs (storage, copy source and destination).
+    Storage,
+    /// Written by a kernel as storage, then bound as uniform segments (packed operands).
+    StorageUniform,
+    /// Uniform blocks written from the host (the parameter ring).
+    Uniform,
+    /// Host read-back (map for reading, copy destination).
+    Readback,
+}
+
+impl Usage {
+    pub fn flags(self) -> wgpu::BufferUsages {
+        use wgpu::BufferUsages as U;
+        match self {
+            Usage::Storage => U::STORAGE | U::COPY_SRC | U::COPY_DST,
+            Usage::StorageUniform => U::STORAGE | U::UNIFORM,
+            Usage::Uniform => U::UNIFORM | U::COPY_DST,
+            Usage::Readback => U::MAP_READ | U::COPY_DST,
+        }
+    }
+}
 
 #[derive(Default)]
 pub struct BufferPool {
-    free: Mutex<HashMap<u64, Vec<wgpu::Buffer>>>,
+    free: Mutex<HashMap<(Usage, u64), Vec<wgpu::Buffer>>>,
 }
 
 /// The size class holding `bytes` (at least 256).
@@ -22,37 +49,72 @@ pub fn size_class(bytes: u64) -> u64 {
     b.next_multiple_of(step)
 }
 
+/// A buffer from the pool; it goes back when dropped. Dereferences to the `wgpu::Buffer`.
+pub struct GpuBuffer {
+    buf: Option<wgpu::Buffer>,
+    usage: Usage,
+    pool: Arc<BufferPool>,
+}
+
+impl std::ops::Deref for GpuBuffer {
+    type Target = wgpu::Buffer;
+    fn deref(&self) -> &wgpu::Buffer {
+        self.buf.as_ref().expect("present until drop")
+    }
+}
+
+impl Drop for GpuBuffer {
+    fn drop(&mut self) {
+        if let Some(b) = self.buf.take() {
+            self.pool.give(self.usage, b);
+        }
+    }
+}
+
+impl std::fmt::Debug for GpuBuffer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "GpuBuffer({:?}, {} bytes)", self.usage, self.size())
+    }
+}
+
 impl BufferPool {
-    /// A storage buffer of at least `bytes` (contents undefined), no larger than
+    /// A buffer of at least `bytes` (contents undefined) for `usage`, no larger than
     /// `cap.max(bytes)` (one binding's limit).
-    pub fn take(&self, device: &wgpu::Device, bytes: u64, cap: u64) -> wgpu::Buffer {
+    pub fn take(
+        self: &Arc<Self>,
+        device: &wgpu::Device,
+        bytes: u64,
+        cap: u64,
+        usage: Usage,
+    ) -> GpuBuffer {
         let class = size_class(bytes).min(cap.max(bytes).next_multiple_of(4));
-        if let Some(b) = self
+        let reused = self
             .free
             .lock()
             .unwrap()
-            .get_mut(&class)
-            .and_then(|v| v.pop())
-        {
-            return b;
+            .get_mut(&(usage, class))
+            .and_then(|v| v.pop());
+        let buf = reused.unwrap_or_else(|| {
+            device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("pooled"),
+                size: class,
+                usage: usage.flags(),
+                mapped_at_creation: false,
+            })
+        });
+        GpuBuffer {
+            buf: Some(buf),
+            usage,
+            pool: self.clone(),
         }
-        device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("pooled"),
-            size: class,
-            usage: wgpu::BufferUsages::STORAGE
-                | wgpu::BufferUsages::COPY_SRC
-                | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        })
     }
 
-    /// Give a buffer from [`take`](Self::take) back.
-    pub fn give(&self, buffer: wgpu::Buffer) {
+    fn give(&self, usage: Usage, buffer: wgpu::Buffer) {
         let class = buffer.size();
         self.free
             .lock()
             .unwrap()
-            .entry(class)
+            .entry((usage, class))
             .or_default()
             .push(buffer);
     }
@@ -63,7 +125,7 @@ impl BufferPool {
             .lock()
             .unwrap()
             .iter()
-            .map(|(k, v)| k * v.len() as u64)
+            .map(|((_, k), v)| k * v.len() as u64)
             .sum()
     }
 

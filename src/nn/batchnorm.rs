@@ -2,10 +2,10 @@
 //! backward (`shaders/batchnorm.wgsl`; channel sums from [`reduce`](super::reduce)).
 
 use super::concat::join;
-use super::launch::{groups_1d, Batch, Binding};
 use super::reduce::channel_sum;
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
+use crate::gpu::{at, groups, Groups};
 use anyhow::{bail, Result};
 
 #[repr(C)]
@@ -64,32 +64,26 @@ pub fn forward(
     }
     let stats = Tensor::empty(ctx, &[2 * c])?;
     let y = Tensor::empty(ctx, &x.shape)?;
-    let mut b = Batch::new(ctx);
-    b.dispatch(
+    ctx.dispatch(
         "batchnorm",
         "stats",
         &p,
-        &[
-            Binding::Read(2, &sums),
-            Binding::Write(5, &stats),
-            Binding::Write(6, running),
-        ],
-        [c.div_ceil(64) as u32, 1, 1],
+        &[at(2, &sums), at(5, &stats), at(6, running)],
+        Groups::Grid([c.div_ceil(64) as u32, 1, 1]),
     )?;
-    b.dispatch(
+    ctx.dispatch(
         "batchnorm",
         "normalize",
         &p,
         &[
-            Binding::Read(1, x),
-            Binding::Read(2, &stats),
-            Binding::Read(3, gamma),
-            Binding::Read(4, beta),
-            Binding::Write(5, &y),
+            at(1, x),
+            at(2, &stats),
+            at(3, gamma),
+            at(4, beta),
+            at(5, &y),
         ],
-        groups_1d(x.numel())?,
+        groups(x.numel()),
     )?;
-    b.submit();
     Ok((y, stats))
 }
 
@@ -116,33 +110,26 @@ pub fn backward(
     let sums = Tensor::empty(ctx, &[2 * c])?;
     join(ctx, &[&s1, &s2], &sums)?;
     let dx = Tensor::empty(ctx, &x.shape)?;
-    let mut b = Batch::new(ctx);
-    b.dispatch(
+    ctx.dispatch(
         "batchnorm",
         "backward",
         &p,
         &[
-            Binding::Read(1, x),
-            Binding::Read(2, &sums),
-            Binding::Read(3, gamma),
-            Binding::Read(4, stats),
-            Binding::Write(5, &dx),
-            Binding::Read(7, dy),
+            at(1, x),
+            at(2, &sums),
+            at(3, gamma),
+            at(4, stats),
+            at(5, &dx),
+            at(7, dy),
         ],
-        groups_1d(x.numel())?,
+        groups(x.numel()),
     )?;
-    b.dispatch(
+    ctx.dispatch(
         "batchnorm",
         "params",
         &p,
-        &[
-            Binding::Read(2, &sums),
-            Binding::Read(4, stats),
-            Binding::Write(5, dgamma),
-            Binding::Write(6, dbeta),
-        ],
-        [c.div_ceil(64) as u32, 1, 1],
+        &[at(2, &sums), at(4, stats), at(5, dgamma), at(6, dbeta)],
+        Groups::Grid([c.div_ceil(64) as u32, 1, 1]),
     )?;
-    b.submit();
     Ok(dx)
 }

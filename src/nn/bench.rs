@@ -258,17 +258,16 @@ pub fn other_rows(
 /// The device's multiply-add rate with no memory traffic (`shaders/peak.wgsl`), checked
 /// against the closed form of the recurrence a <- a w + v.
 fn fma_peak(ctx: &GpuContext, runs: usize) -> Result<Row> {
-    use super::launch::{launch, Binding};
+    use crate::gpu::{at, Groups};
     let (n, iters) = (65536usize, 2048u32);
     let y = Tensor::empty(ctx, &[n])?;
     let run = || -> Result<()> {
-        launch(
-            ctx,
+        ctx.dispatch(
             "peak",
             "fma_peak",
             &[iters, 0, 0, 0],
-            &[Binding::Write(1, &y)],
-            [(n / 64) as u32, 1, 1],
+            &[at(1, &y)],
+            Groups::Grid([(n / 64) as u32, 1, 1]),
         )?;
         ctx.wait()
     };

@@ -31,14 +31,13 @@ pub fn concat(ctx: &GpuContext, parts: &[&Tensor]) -> Result<Tensor> {
     let mut shape = first.shape.clone();
     shape[1] = total;
     let out = Tensor::empty(ctx, &shape)?;
-    let mut enc = ctx.device.create_command_encoder(&Default::default());
     for b in 0..n {
         let mut c0 = 0;
         for t in parts {
             let c = t.shape[1];
             let bytes = (c * plane * 4) as u64;
             if bytes > 0 {
-                enc.copy_buffer_to_buffer(
+                ctx.copy(
                     t.buffer(),
                     (b * c * plane * 4) as u64,
                     out.buffer(),
@@ -49,7 +48,6 @@ pub fn concat(ctx: &GpuContext, parts: &[&Tensor]) -> Result<Tensor> {
             c0 += c;
         }
     }
-    ctx.queue.submit([enc.finish()]);
     Ok(out)
 }
 
@@ -63,7 +61,6 @@ pub fn split(ctx: &GpuContext, x: &Tensor, channels: &[usize]) -> Result<Vec<Ten
     }
     let (n, total) = (x.shape[0], x.shape[1]);
     let plane: usize = x.shape[2..].iter().product();
-    let mut enc = ctx.device.create_command_encoder(&Default::default());
     let mut out = Vec::new();
     let mut c0 = 0;
     for &c in channels {
@@ -73,7 +70,7 @@ pub fn split(ctx: &GpuContext, x: &Tensor, channels: &[usize]) -> Result<Vec<Ten
         for b in 0..n {
             let bytes = (c * plane * 4) as u64;
             if bytes > 0 {
-                enc.copy_buffer_to_buffer(
+                ctx.copy(
                     x.buffer(),
                     ((b * total + c0) * plane * 4) as u64,
                     t.buffer(),
@@ -85,7 +82,6 @@ pub fn split(ctx: &GpuContext, x: &Tensor, channels: &[usize]) -> Result<Vec<Ten
         c0 += c;
         out.push(t);
     }
-    ctx.queue.submit([enc.finish()]);
     Ok(out)
 }
 
@@ -94,15 +90,13 @@ pub fn join(ctx: &GpuContext, parts: &[&Tensor], out: &Tensor) -> Result<()> {
     if parts.iter().map(|t| t.numel()).sum::<usize>() != out.numel() {
         bail!("parts do not fill a tensor of shape {:?}", out.shape);
     }
-    let mut enc = ctx.device.create_command_encoder(&Default::default());
     let mut at = 0u64;
     for t in parts {
         let bytes = (t.numel() * 4) as u64;
         if bytes > 0 {
-            enc.copy_buffer_to_buffer(t.buffer(), 0, out.buffer(), at, bytes);
+            ctx.copy(t.buffer(), 0, out.buffer(), at, bytes);
         }
         at += bytes;
     }
-    ctx.queue.submit([enc.finish()]);
     Ok(())
 }

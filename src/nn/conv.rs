@@ -9,9 +9,9 @@
 //! Backward-weight sums over chunks of output rows into partials (one extra lane sums the bias
 //! gradient), then `reduce_weight` / `reduce_bias` add the chunks onto `dw` / `db`.
 
-use super::launch::{groups_1d, Batch, Binding};
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
+use crate::gpu::{at, groups, Bind, GpuBuffer, Groups, Usage};
 use anyhow::{bail, Result};
 
 /// Positions per invocation (`PB` in the shader).
@@ -302,13 +302,13 @@ fn position_groups(positions: usize) -> Result<(u32, u32)> {
 /// An operand packed into uniform segments: segment `blk * parts + part` holds rows
 /// `part * rp ..` of block `blk` (`ocb` channels), one row of `ocb` floats per summed index.
 struct Packed {
-    buf: wgpu::Buffer,
+    buf: GpuBuffer,
     parts: usize,
 }
 
 impl Packed {
-    fn segment(&self, blk: usize, part: usize) -> Binding<'_> {
-        Binding::Uniform(
+    fn segment(&self, blk: usize, part: usize) -> Bind<'_> {
+        Bind::range(
             2,
             &self.buf,
             (blk * self.parts + part) as u64 * SEG_BYTES,
@@ -318,32 +318,20 @@ impl Packed {
 }
 
 /// Pack `src` (see `pack` in the shader) into `blocks x parts` segments.
-fn pack(
-    ctx: &GpuContext,
-    bk: Blocking,
-    batch: &mut Batch,
-    src: &Tensor,
-    pk: Pack,
-    blocks: usize,
-) -> Result<Packed> {
+fn pack(ctx: &GpuContext, bk: Blocking, src: &Tensor, pk: Pack, blocks: usize) -> Result<Packed> {
     let parts = pk.parts as usize;
     let bytes = (blocks * parts) as u64 * SEG_BYTES;
     if bytes > ctx.max_binding() {
         bail!("packed convolution operand of {bytes} bytes exceeds one storage binding");
     }
-    let buf = ctx.device.create_buffer(&wgpu::BufferDescriptor {
-        label: Some("conv packed"),
-        size: bytes,
-        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::UNIFORM,
-        mapped_at_creation: false,
-    });
+    let buf = ctx.buffer(bytes, Usage::StorageUniform);
     let n = bytes as usize / 4;
-    batch.dispatch(
+    ctx.dispatch(
         bk.family,
         "pack",
         &pk,
-        &[Binding::Read(1, src), Binding::Buffer(4, &buf)],
-        groups_1d(n)?,
+        &[at(1, src), Bind::buf(4, &buf)],
+        groups(n),
     )?;
     Ok(Packed { buf, parts })
 }
@@ -376,7 +364,6 @@ pub fn forward(
     let bk = Blocking::for_channels(s.out_ch);
     let (per, parts) = channel_parts(s.in_ch, t, bk)?;
     let blocks = s.out_ch.div_ceil(bk.ocb);
-    let mut batch = Batch::new(ctx);
     let pk = Pack {
         rows: (s.in_ch * t) as u32,
         rp: (per * t) as u32,
@@ -387,7 +374,7 @@ pub fn forward(
         jn: s.out_ch as u32,
         parts: parts as u32,
     };
-    let packed = pack(ctx, bk, &mut batch, w, pk, blocks)?;
+    let packed = pack(ctx, bk, w, pk, blocks)?;
     let (half, gx) = position_groups(o.iter().product())?;
     for blk in 0..blocks {
         for part in 0..parts {
@@ -398,21 +385,20 @@ pub fn forward(
             p.r_hi = ((part + 1) * per).min(s.in_ch) as u32;
             p.has_bias = (b.is_some() && part == 0) as u32;
             p.add = (part > 0) as u32;
-            batch.dispatch(
+            ctx.dispatch(
                 bk.family,
                 "forward",
                 &p,
                 &[
-                    Binding::Read(1, x),
+                    at(1, x),
                     packed.segment(blk, part),
-                    Binding::Read(3, b.unwrap_or(w)),
-                    Binding::Write(4, &y),
+                    at(3, b.unwrap_or(w)),
+                    at(4, &y),
                 ],
-                [gx, 1, n as u32],
+                Groups::Grid([gx, 1, n as u32]),
             )?;
         }
     }
-    batch.submit();
     Ok(y)
 }
 
@@ -434,7 +420,6 @@ pub fn backward_data(
     let bk = Blocking::for_channels(s.in_ch);
     let (per, parts) = channel_parts(s.out_ch, t, bk)?;
     let blocks = s.in_ch.div_ceil(bk.ocb);
-    let mut batch = Batch::new(ctx);
     let pk = Pack {
         rows: (s.out_ch * t) as u32,
         rp: (per * t) as u32,
@@ -445,7 +430,7 @@ pub fn backward_data(
         jn: s.in_ch as u32,
         parts: parts as u32,
     };
-    let packed = pack(ctx, bk, &mut batch, w, pk, blocks)?;
+    let packed = pack(ctx, bk, w, pk, blocks)?;
     for rz in 0..s.stride[0] {
         for ry in 0..s.stride[1] {
             for rx in 0..s.stride[2] {
@@ -466,23 +451,18 @@ pub fn backward_data(
                         p.r_lo = (part * per) as u32;
                         p.r_hi = ((part + 1) * per).min(s.out_ch) as u32;
                         p.add = (accumulate || part > 0) as u32;
-                        batch.dispatch(
+                        ctx.dispatch(
                             bk.family,
                             "backward_data",
                             &p,
-                            &[
-                                Binding::Read(1, dy),
-                                packed.segment(blk, part),
-                                Binding::Write(4, dx),
-                            ],
-                            [gx, 1, n as u32],
+                            &[at(1, dy), packed.segment(blk, part), at(4, dx)],
+                            Groups::Grid([gx, 1, n as u32]),
                         )?;
                     }
                 }
             }
         }
     }
-    batch.submit();
     Ok(())
 }
 
@@ -519,7 +499,6 @@ pub fn backward_weight(
     let chunks = rows.div_ceil(per);
     let blocks = s.out_ch.div_ceil(bk.ocb);
     let po: usize = o.iter().product();
-    let mut batch = Batch::new(ctx);
     let pk = Pack {
         rows: (rows * o[2]) as u32,
         rp: (per * o[2]) as u32,
@@ -530,7 +509,7 @@ pub fn backward_weight(
         jn: s.out_ch as u32,
         parts: chunks as u32,
     };
-    let packed = pack(ctx, bk, &mut batch, dy, pk, blocks)?;
+    let packed = pack(ctx, bk, dy, pk, blocks)?;
     // each dispatch covers one chunk; split it across enough workgroups to fill the device
     let groups_x = lanes.div_ceil(WB).div_ceil(CWG);
     let mut shares = MIN_GROUPS.div_ceil(groups_x).min(per * o[2]).max(1);
@@ -549,35 +528,30 @@ pub fn backward_weight(
             let mut q = p;
             q.j0 = (blk * bk.ocb) as u32;
             q.r_lo = chunk as u32;
-            batch.dispatch(
+            ctx.dispatch(
                 bk.family,
                 "backward_weight",
                 &q,
-                &[
-                    Binding::Read(1, x),
-                    packed.segment(blk, chunk),
-                    Binding::Write(4, &partial),
-                ],
-                [groups_x as u32, shares as u32, 1],
+                &[at(1, x), packed.segment(blk, chunk), at(4, &partial)],
+                Groups::Grid([groups_x as u32, shares as u32, 1]),
             )?;
         }
     }
-    batch.dispatch(
+    ctx.dispatch(
         bk.family,
         "reduce_weight",
         &p,
-        &[Binding::Read(1, &partial), Binding::Write(4, dw)],
-        groups_1d(s.out_ch * (lanes - 1))?,
+        &[at(1, &partial), at(4, dw)],
+        groups(s.out_ch * (lanes - 1)),
     )?;
     if let Some(db) = db {
-        batch.dispatch(
+        ctx.dispatch(
             bk.family,
             "reduce_bias",
             &p,
-            &[Binding::Read(1, &partial), Binding::Write(4, db)],
-            [s.out_ch.div_ceil(64) as u32, 1, 1],
+            &[at(1, &partial), at(4, db)],
+            Groups::Grid([s.out_ch.div_ceil(64) as u32, 1, 1]),
         )?;
     }
-    batch.submit();
     Ok(())
 }

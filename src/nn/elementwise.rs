@@ -1,9 +1,9 @@
 //! Element-wise layers (ReLU, LeakyReLU, sigmoid, tanh) forward and backward, masks, and the
 //! tensor arithmetic the layers and the optimiser need (`shaders/elementwise.wgsl`).
 
-use super::launch::{groups_1d, launch, Binding};
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
+use crate::gpu::{at, groups};
 use anyhow::{bail, Result};
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -66,17 +66,12 @@ fn run(
     b: &Tensor,
     y: &Tensor,
 ) -> Result<()> {
-    launch(
-        ctx,
+    ctx.dispatch(
         "elementwise",
         entry,
         &p,
-        &[
-            Binding::Read(1, a),
-            Binding::Read(2, b),
-            Binding::Write(3, y),
-        ],
-        groups_1d(p.count as usize)?,
+        &[at(1, a), at(2, b), at(3, y)],
+        groups(p.count as usize),
     )
 }
 
@@ -166,14 +161,7 @@ pub fn scale(ctx: &GpuContext, y: &Tensor, alpha: f32) -> Result<()> {
         alpha,
         ..Default::default()
     };
-    launch(
-        ctx,
-        "elementwise",
-        "scale",
-        &p,
-        &[Binding::Write(3, y)],
-        groups_1d(y.numel())?,
-    )
+    ctx.dispatch("elementwise", "scale", &p, &[at(3, y)], groups(y.numel()))
 }
 
 /// `y = value` everywhere.
@@ -183,12 +171,5 @@ pub fn fill(ctx: &GpuContext, y: &Tensor, value: f32) -> Result<()> {
         alpha: value,
         ..Default::default()
     };
-    launch(
-        ctx,
-        "elementwise",
-        "fill",
-        &p,
-        &[Binding::Write(3, y)],
-        groups_1d(y.numel())?,
-    )
+    ctx.dispatch("elementwise", "fill", &p, &[at(3, y)], groups(y.numel()))
 }

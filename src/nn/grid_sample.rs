@@ -2,9 +2,9 @@
 //! grid (`shaders/grid_sample.wgsl`); PyTorch's `grid_sample` with `align_corners=False` and
 //! zero padding.
 
-use super::launch::{groups_1d, launch, Binding};
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
+use crate::gpu::{at, groups};
 use anyhow::{bail, Result};
 
 #[repr(C)]
@@ -41,17 +41,12 @@ fn params(x: &Tensor, grid: &Tensor) -> Result<Params> {
 pub fn forward(ctx: &GpuContext, x: &Tensor, grid: &Tensor) -> Result<Tensor> {
     let p = params(x, grid)?;
     let y = Tensor::empty(ctx, &[x.shape[0], x.shape[1], grid.shape[1], grid.shape[2]])?;
-    launch(
-        ctx,
+    ctx.dispatch(
         "grid_sample",
         "forward",
         &p,
-        &[
-            Binding::Read(1, x),
-            Binding::Read(2, grid),
-            Binding::Write(4, &y),
-        ],
-        groups_1d(y.numel())?,
+        &[at(1, x), at(2, grid), at(4, &y)],
+        groups(y.numel()),
     )?;
     Ok(y)
 }
@@ -69,30 +64,19 @@ pub fn backward(
     }
     let dx = Tensor::zeros(ctx, &x.shape)?;
     let dgrid = Tensor::empty(ctx, &grid.shape)?;
-    launch(
-        ctx,
+    ctx.dispatch(
         "grid_sample",
         "backward_input",
         &p,
-        &[
-            Binding::Read(2, grid),
-            Binding::Read(3, dy),
-            Binding::Write(5, &dx),
-        ],
-        groups_1d(dy.numel())?,
+        &[at(2, grid), at(3, dy), at(5, &dx)],
+        groups(dy.numel()),
     )?;
-    launch(
-        ctx,
+    ctx.dispatch(
         "grid_sample",
         "backward_grid",
         &p,
-        &[
-            Binding::Read(1, x),
-            Binding::Read(2, grid),
-            Binding::Read(3, dy),
-            Binding::Write(4, &dgrid),
-        ],
-        groups_1d(grid.numel() / 2)?,
+        &[at(1, x), at(2, grid), at(3, dy), at(4, &dgrid)],
+        groups(grid.numel() / 2),
     )?;
     Ok((dx, dgrid))
 }

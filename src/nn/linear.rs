@@ -1,10 +1,10 @@
 //! Fully connected layer `y = x W^T + b`, x (N, I), W (O, I), forward and backward
 //! (`shaders/linear.wgsl`; the bias gradient is a channel sum from [`reduce`](super::reduce)).
 
-use super::launch::{groups_1d, launch, Binding};
 use super::reduce::channel_sum;
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
+use crate::gpu::{at, groups};
 use anyhow::{bail, Result};
 
 #[repr(C)]
@@ -38,18 +38,12 @@ pub fn forward(ctx: &GpuContext, x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> 
     let mut p = dims(x, w)?;
     p.has_bias = b.is_some() as u32;
     let y = Tensor::empty(ctx, &[x.shape[0], w.shape[0]])?;
-    launch(
-        ctx,
+    ctx.dispatch(
         "linear",
         "forward",
         &p,
-        &[
-            Binding::Read(1, x),
-            Binding::Read(2, w),
-            Binding::Read(3, b.unwrap_or(w)),
-            Binding::Write(4, &y),
-        ],
-        groups_1d(y.numel())?,
+        &[at(1, x), at(2, w), at(3, b.unwrap_or(w)), at(4, &y)],
+        groups(y.numel()),
     )?;
     Ok(y)
 }
@@ -68,29 +62,19 @@ pub fn backward(
         bail!("linear backward: gradient {:?} does not fit", dy.shape);
     }
     let dx = Tensor::empty(ctx, &x.shape)?;
-    launch(
-        ctx,
+    ctx.dispatch(
         "linear",
         "backward_data",
         &p,
-        &[
-            Binding::Read(1, dy),
-            Binding::Read(2, w),
-            Binding::Write(4, &dx),
-        ],
-        groups_1d(dx.numel())?,
+        &[at(1, dy), at(2, w), at(4, &dx)],
+        groups(dx.numel()),
     )?;
-    launch(
-        ctx,
+    ctx.dispatch(
         "linear",
         "backward_weight",
         &p,
-        &[
-            Binding::Read(1, dy),
-            Binding::Read(2, x),
-            Binding::Write(4, dw),
-        ],
-        groups_1d(dw.numel())?,
+        &[at(1, dy), at(2, x), at(4, dw)],
+        groups(dw.numel()),
     )?;
     if let Some(db) = db {
         channel_sum(ctx, dy, None, db, 1.0, true)?;

@@ -1,10 +1,10 @@
 //! Losses with their gradients (`shaders/loss.wgsl`): softmax cross-entropy with class weights
 //! and an ignore label (PyTorch's weighted mean), and L1 with a mask (mean over the mask).
 
-use super::launch::{groups_1d, launch, Binding};
 use super::reduce::sum;
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
+use crate::gpu::{at, groups};
 use anyhow::{bail, Result};
 
 #[repr(C)]
@@ -76,35 +76,33 @@ pub fn cross_entropy(
     };
     let terms = Tensor::empty(ctx, &[n * plane])?;
     let norms = Tensor::empty(ctx, &[n * plane])?;
-    launch(
-        ctx,
+    ctx.dispatch(
         "loss",
         "ce_terms",
         &p,
         &[
-            Binding::Read(1, z),
-            Binding::Read(2, labels),
-            Binding::Read(3, weights),
-            Binding::Write(4, &terms),
-            Binding::Write(6, &norms),
+            at(1, z),
+            at(2, labels),
+            at(3, weights),
+            at(4, &terms),
+            at(6, &norms),
         ],
-        groups_1d(n * plane)?,
+        groups(n * plane),
     )?;
     let totals = totals(ctx, &terms, &norms)?;
     let grad = Tensor::empty(ctx, &z.shape)?;
-    launch(
-        ctx,
+    ctx.dispatch(
         "loss",
         "ce_backward",
         &p,
         &[
-            Binding::Read(1, z),
-            Binding::Read(2, labels),
-            Binding::Read(3, weights),
-            Binding::Write(4, &grad),
-            Binding::Read(5, &totals),
+            at(1, z),
+            at(2, labels),
+            at(3, weights),
+            at(4, &grad),
+            at(5, &totals),
         ],
-        groups_1d(n * plane)?,
+        groups(n * plane),
     )?;
     Ok(Loss { totals, grad })
 }
@@ -131,35 +129,33 @@ pub fn l1_masked(ctx: &GpuContext, a: &Tensor, b: &Tensor, mask: &Tensor) -> Res
     };
     let terms = Tensor::empty(ctx, &[count])?;
     let norms = Tensor::empty(ctx, &[count])?;
-    launch(
-        ctx,
+    ctx.dispatch(
         "loss",
         "l1_terms",
         &p,
         &[
-            Binding::Read(1, a),
-            Binding::Read(2, b),
-            Binding::Read(3, mask),
-            Binding::Write(4, &terms),
-            Binding::Write(6, &norms),
+            at(1, a),
+            at(2, b),
+            at(3, mask),
+            at(4, &terms),
+            at(6, &norms),
         ],
-        groups_1d(count)?,
+        groups(count),
     )?;
     let totals = totals(ctx, &terms, &norms)?;
     let grad = Tensor::empty(ctx, &a.shape)?;
-    launch(
-        ctx,
+    ctx.dispatch(
         "loss",
         "l1_backward",
         &p,
         &[
-            Binding::Read(1, a),
-            Binding::Read(2, b),
-            Binding::Read(3, mask),
-            Binding::Write(4, &grad),
-            Binding::Read(5, &totals),
+            at(1, a),
+            at(2, b),
+            at(3, mask),
+            at(4, &grad),
+            at(5, &totals),
         ],
-        groups_1d(count)?,
+        groups(count),
     )?;
     Ok(Loss { totals, grad })
 }

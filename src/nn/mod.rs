@@ -29,7 +29,7 @@ pub mod cpu;
 pub mod elementwise;
 pub mod grid_sample;
 pub mod init;
-pub mod launch;
+
 pub mod layers;
 pub mod linear;
 pub mod loss;

@@ -1,11 +1,11 @@
 //! Adam / AdamW with global-norm gradient clipping, as kernels (`shaders/optim.wgsl`): the
 //! squared norm is summed on the GPU and the clip factor never leaves it.
 
-use super::launch::{groups_1d, Batch, Binding};
 use super::param::Param;
 use super::reduce::sum;
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
+use crate::gpu::{at, groups, Groups};
 use anyhow::Result;
 
 #[repr(C)]
@@ -86,13 +86,12 @@ impl Adam {
             max_norm: self.max_norm,
             ..Default::default()
         };
-        let mut b = Batch::new(ctx);
-        b.dispatch(
+        ctx.dispatch(
             "optim",
             "clip_scale",
             &base,
-            &[Binding::Write(5, &clip)],
-            [1, 1, 1],
+            &[at(5, &clip)],
+            Groups::Grid([1, 1, 1]),
         )?;
         for p in params.iter_mut() {
             p.ensure_state(ctx)?;
@@ -101,21 +100,20 @@ impl Adam {
                 count: p.value.numel() as u32,
                 ..base
             };
-            b.dispatch(
+            ctx.dispatch(
                 "optim",
                 "adam",
                 &q,
                 &[
-                    Binding::Write(1, &p.value),
-                    Binding::Read(2, &p.grad),
-                    Binding::Write(3, m),
-                    Binding::Write(4, v),
-                    Binding::Write(5, &clip),
+                    at(1, &p.value),
+                    at(2, &p.grad),
+                    at(3, m),
+                    at(4, v),
+                    at(5, &clip),
                 ],
-                groups_1d(p.value.numel())?,
+                groups(p.value.numel()),
             )?;
         }
-        b.submit();
         Ok(clip)
     }
 }

@@ -5,10 +5,10 @@
 
 use super::conv::{self, ConvSpec};
 use super::elementwise::mul_mask;
-use super::launch::{groups_1d, launch, Binding};
 use super::reduce::channel_sum;
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
+use crate::gpu::{at, groups};
 use anyhow::{bail, Result};
 use std::sync::Arc;
 
@@ -91,33 +91,27 @@ pub fn forward(
     let (oh, ow) = (p.oh as usize, p.ow as usize);
     let ratio = Tensor::empty(ctx, &[n, 1, oh, ow])?;
     let new_mask = Tensor::empty(ctx, &[n, 1, oh, ow])?;
-    launch(
-        ctx,
+    ctx.dispatch(
         "pconv",
         "mask_update",
         &p,
-        &[
-            Binding::Read(1, m),
-            Binding::Write(5, &ratio),
-            Binding::Write(6, &new_mask),
-        ],
-        groups_1d(n * oh * ow)?,
+        &[at(1, m), at(5, &ratio), at(6, &new_mask)],
+        groups(n * oh * ow),
     )?;
     p.has_bias = b.is_some() as u32;
     let y = Tensor::empty(ctx, &raw.shape)?;
-    launch(
-        ctx,
+    ctx.dispatch(
         "pconv",
         "finish",
         &p,
         &[
-            Binding::Read(1, &raw),
-            Binding::Read(2, &ratio),
-            Binding::Read(3, &new_mask),
-            Binding::Read(4, b.unwrap_or(w)),
-            Binding::Write(5, &y),
+            at(1, &raw),
+            at(2, &ratio),
+            at(3, &new_mask),
+            at(4, b.unwrap_or(w)),
+            at(5, &y),
         ],
-        groups_1d(y.numel())?,
+        groups(y.numel()),
     )?;
     Ok((
         y,
@@ -143,18 +137,17 @@ pub fn backward(
 ) -> Result<Tensor> {
     let p = params(s, x, m)?;
     let draw = Tensor::empty(ctx, &dy.shape)?;
-    launch(
-        ctx,
+    ctx.dispatch(
         "pconv",
         "grad_raw",
         &p,
         &[
-            Binding::Read(1, dy),
-            Binding::Read(2, &cache.ratio),
-            Binding::Read(3, &cache.new_mask),
-            Binding::Write(5, &draw),
+            at(1, dy),
+            at(2, &cache.ratio),
+            at(3, &cache.new_mask),
+            at(5, &draw),
         ],
-        groups_1d(dy.numel())?,
+        groups(dy.numel()),
     )?;
     if let Some(db) = db {
         channel_sum(

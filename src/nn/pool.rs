@@ -1,9 +1,9 @@
 //! Max and average pooling, nearest up-sampling (2-D / 3-D) and MVCNN view max-pooling,
 //! forward and backward (`shaders/pool.wgsl`).
 
-use super::launch::{groups_1d, launch, Binding};
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
+use crate::gpu::{at, groups};
 use anyhow::{bail, Result};
 
 #[repr(C)]
@@ -95,17 +95,12 @@ pub fn max_forward(ctx: &GpuContext, x: &Tensor, w: &Window) -> Result<(Tensor, 
     let y = Tensor::empty(ctx, &out_shape(x, o))?;
     let arg = Tensor::empty(ctx, &y.shape)?;
     let p = params((n, c, i), o, w, y.numel());
-    launch(
-        ctx,
+    ctx.dispatch(
         "pool",
         "max_forward",
         &p,
-        &[
-            Binding::Read(1, x),
-            Binding::Write(3, &y),
-            Binding::Write(4, &arg),
-        ],
-        groups_1d(y.numel())?,
+        &[at(1, x), at(3, &y), at(4, &arg)],
+        groups(y.numel()),
     )?;
     Ok((y, arg))
 }
@@ -128,17 +123,12 @@ pub fn max_backward(
         );
     }
     let p = params((n, c, i), o, w, dx.numel());
-    launch(
-        ctx,
+    ctx.dispatch(
         "pool",
         "max_backward",
         &p,
-        &[
-            Binding::Read(1, dy),
-            Binding::Read(2, arg),
-            Binding::Write(3, &dx),
-        ],
-        groups_1d(dx.numel())?,
+        &[at(1, dy), at(2, arg), at(3, &dx)],
+        groups(dx.numel()),
     )?;
     Ok(dx)
 }
@@ -149,13 +139,12 @@ pub fn avg_forward(ctx: &GpuContext, x: &Tensor, w: &Window) -> Result<Tensor> {
     let o = w.out_dims(i)?;
     let y = Tensor::empty(ctx, &out_shape(x, o))?;
     let p = params((n, c, i), o, w, y.numel());
-    launch(
-        ctx,
+    ctx.dispatch(
         "pool",
         "avg_forward",
         &p,
-        &[Binding::Read(1, x), Binding::Write(3, &y)],
-        groups_1d(y.numel())?,
+        &[at(1, x), at(3, &y)],
+        groups(y.numel()),
     )?;
     Ok(y)
 }
@@ -177,17 +166,12 @@ pub fn avg_backward(
     }
     let p = params((n, c, i), o, w, dx.numel());
     // binding 2 (the arg-max of the max pool) is referenced by the shared gather but unread here
-    launch(
-        ctx,
+    ctx.dispatch(
         "pool",
         "avg_backward",
         &p,
-        &[
-            Binding::Read(1, dy),
-            Binding::Read(2, dy),
-            Binding::Write(3, &dx),
-        ],
-        groups_1d(dx.numel())?,
+        &[at(1, dy), at(2, dy), at(3, &dx)],
+        groups(dx.numel()),
     )?;
     Ok(dx)
 }
@@ -206,13 +190,12 @@ pub fn upsample_forward(ctx: &GpuContext, x: &Tensor, factor: [usize; 3]) -> Res
         pad: [0; 3],
     };
     let p = params((n, c, i), o, &w, y.numel());
-    launch(
-        ctx,
+    ctx.dispatch(
         "pool",
         "up_forward",
         &p,
-        &[Binding::Read(1, x), Binding::Write(3, &y)],
-        groups_1d(y.numel())?,
+        &[at(1, x), at(3, &y)],
+        groups(y.numel()),
     )?;
     Ok(y)
 }
@@ -233,13 +216,12 @@ pub fn upsample_backward(ctx: &GpuContext, dy: &Tensor, factor: [usize; 3]) -> R
         pad: [0; 3],
     };
     let p = params((n, c, i), o, &w, dx.numel());
-    launch(
-        ctx,
+    ctx.dispatch(
         "pool",
         "up_backward",
         &p,
-        &[Binding::Read(1, dy), Binding::Write(3, &dx)],
-        groups_1d(dx.numel())?,
+        &[at(1, dy), at(3, &dx)],
+        groups(dx.numel()),
     )?;
     Ok(dx)
 }
@@ -263,17 +245,12 @@ pub fn view_max_forward(ctx: &GpuContext, x: &Tensor, views: usize) -> Result<(T
         plane: (x.numel() / x.shape[0]) as u32,
         ..Default::default()
     };
-    launch(
-        ctx,
+    ctx.dispatch(
         "pool",
         "view_max_forward",
         &p,
-        &[
-            Binding::Read(1, x),
-            Binding::Write(3, &y),
-            Binding::Write(4, &arg),
-        ],
-        groups_1d(y.numel())?,
+        &[at(1, x), at(3, &y), at(4, &arg)],
+        groups(y.numel()),
     )?;
     Ok((y, arg))
 }
@@ -300,17 +277,12 @@ pub fn view_max_backward(
         plane: (dy.numel() / dy.shape[0]) as u32,
         ..Default::default()
     };
-    launch(
-        ctx,
+    ctx.dispatch(
         "pool",
         "view_max_backward",
         &p,
-        &[
-            Binding::Read(1, dy),
-            Binding::Read(2, arg),
-            Binding::Write(3, &dx),
-        ],
-        groups_1d(dx.numel())?,
+        &[at(1, dy), at(2, arg), at(3, &dx)],
+        groups(dx.numel()),
     )?;
     Ok(dx)
 }

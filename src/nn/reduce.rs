@@ -1,9 +1,9 @@
 //! Sums on the GPU (`shaders/reduce.wgsl`): per channel of an NC... tensor (bias gradients,
 //! batch statistics) and over everything (losses, gradient norms), in two stages of short loops.
 
-use super::launch::{groups_1d, Batch, Binding};
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
+use crate::gpu::{at, groups, Groups};
 use anyhow::{bail, Result};
 
 const CHUNK: usize = 2048;
@@ -57,26 +57,20 @@ pub fn channel_sum(
         alpha,
         add: add as u32,
     };
-    let mut batch = Batch::new(ctx);
-    batch.dispatch(
+    ctx.dispatch(
         "reduce",
         "channel_partial",
         &p,
-        &[
-            Binding::Read(1, a),
-            Binding::Read(2, b.unwrap_or(a)),
-            Binding::Write(3, &part),
-        ],
-        [chunks.div_ceil(64) as u32, c as u32, 1],
+        &[at(1, a), at(2, b.unwrap_or(a)), at(3, &part)],
+        Groups::Grid([chunks.div_ceil(64) as u32, c as u32, 1]),
     )?;
-    batch.dispatch(
+    ctx.dispatch(
         "reduce",
         "finish",
         &p,
-        &[Binding::Read(1, &part), Binding::Write(3, out)],
-        [c.div_ceil(64) as u32, 1, 1],
+        &[at(1, &part), at(3, out)],
+        Groups::Grid([c.div_ceil(64) as u32, 1, 1]),
     )?;
-    batch.submit();
     Ok(())
 }
 
@@ -108,26 +102,20 @@ pub fn sum(
         add: add as u32,
         ..Default::default()
     };
-    let mut batch = Batch::new(ctx);
-    batch.dispatch(
+    ctx.dispatch(
         "reduce",
         "sum_partial",
         &p,
-        &[
-            Binding::Read(1, a),
-            Binding::Read(2, b.unwrap_or(a)),
-            Binding::Write(3, &part),
-        ],
-        groups_1d(chunks)?,
+        &[at(1, a), at(2, b.unwrap_or(a)), at(3, &part)],
+        groups(chunks),
     )?;
-    batch.dispatch(
+    ctx.dispatch(
         "reduce",
         "finish",
         &p,
-        &[Binding::Read(1, &part), Binding::Write(3, out)],
-        [1, 1, 1],
+        &[at(1, &part), at(3, out)],
+        Groups::Grid([1, 1, 1]),
     )?;
-    batch.submit();
     Ok(())
 }
 

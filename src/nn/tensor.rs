@@ -1,23 +1,17 @@
 //! The GPU tensor: f32, row-major with the batch dimension first (NCHW / NCDHW), in a storage
-//! buffer taken from the context's [`BufferPool`](crate::gpu::pool::BufferPool) and given back
-//! when dropped.
+//! buffer from the context's pool (given back when dropped).
 
-use crate::gpu::pool::BufferPool;
-use crate::gpu::GpuContext;
+use crate::gpu::{Buffered, GpuBuffer, GpuContext};
 use anyhow::{bail, Result};
-use std::sync::Arc;
 
 pub struct Tensor {
-    buf: Option<wgpu::Buffer>,
-    pool: Arc<BufferPool>,
+    buf: GpuBuffer,
     pub shape: Vec<usize>,
 }
 
-impl Drop for Tensor {
-    fn drop(&mut self) {
-        if let Some(b) = self.buf.take() {
-            self.pool.give(b);
-        }
+impl Buffered for Tensor {
+    fn gpu_buffer(&self) -> &wgpu::Buffer {
+        &self.buf
     }
 }
 
@@ -43,8 +37,7 @@ impl Tensor {
             );
         }
         Ok(Tensor {
-            buf: Some(ctx.pool.take(&ctx.device, bytes, ctx.max_binding())),
-            pool: ctx.pool.clone(),
+            buf: ctx.scratch(bytes),
             shape: shape.to_vec(),
         })
     }
@@ -52,9 +45,7 @@ impl Tensor {
     /// A tensor of zeros.
     pub fn zeros(ctx: &GpuContext, shape: &[usize]) -> Result<Tensor> {
         let t = Self::empty(ctx, shape)?;
-        let mut enc = ctx.device.create_command_encoder(&Default::default());
-        enc.clear_buffer(t.buffer(), 0, None);
-        ctx.queue.submit([enc.finish()]);
+        ctx.clear(t.buffer());
         Ok(t)
     }
 
@@ -67,10 +58,7 @@ impl Tensor {
             );
         }
         let t = Self::empty(ctx, shape)?;
-        if !data.is_empty() {
-            ctx.queue
-                .write_buffer(t.buffer(), 0, bytemuck::cast_slice(data));
-        }
+        ctx.write(t.buffer(), 0, data);
         Ok(t)
     }
 
@@ -93,24 +81,19 @@ impl Tensor {
                 self.shape
             );
         }
-        ctx.queue
-            .write_buffer(self.buffer(), 0, bytemuck::cast_slice(data));
+        ctx.write(self.buffer(), 0, data);
         Ok(())
     }
 
     /// A copy in a new buffer.
     pub fn duplicate(&self, ctx: &GpuContext) -> Result<Tensor> {
         let t = Self::empty(ctx, &self.shape)?;
-        let mut enc = ctx.device.create_command_encoder(&Default::default());
-        enc.copy_buffer_to_buffer(self.buffer(), 0, t.buffer(), 0, (self.numel() * 4) as u64);
-        ctx.queue.submit([enc.finish()]);
+        ctx.copy(self.buffer(), 0, t.buffer(), 0, (self.numel() * 4) as u64);
         Ok(t)
     }
 
     pub fn buffer(&self) -> &wgpu::Buffer {
-        self.buf
-            .as_ref()
-            .expect("tensor buffer is present until drop")
+        &self.buf
     }
 
     pub fn numel(&self) -> usize {

@@ -7,10 +7,7 @@
 use crate::camera::Camera;
 use crate::cloud::{pack_attr, PointCloud};
 use crate::formats::png::{DepthImage, LabelImage, RgbImage};
-use crate::gpu::{
-    buffers::{dispatch, groups},
-    GpuContext,
-};
+use crate::gpu::{at, Bind, GpuBuffer, GpuContext, Groups};
 use anyhow::{bail, Result};
 
 /// The images one back-projection reads.
@@ -107,12 +104,12 @@ pub fn backproject(ctx: &GpuContext, inp: &RgbdInput, cam: &Camera) -> Result<Po
     inp.validate(cam)?;
     let n = cam.pixels();
     let attr: Vec<u32> = (0..n).map(|p| inp.attr(p)).collect();
-    let depth = ctx.upload("depth", &inp.depth.data);
-    let attr = ctx.upload("attr", &attr);
+    let depth = ctx.upload(&inp.depth.data);
+    let attr = ctx.upload(&attr);
     let mask = inp
         .mask
-        .map(|m| ctx.upload("mask", &m.iter().map(|&v| v as u32).collect::<Vec<u32>>()));
-    let (out, total) = backproject_buffers(ctx, &depth, &attr, mask.as_ref(), cam)?;
+        .map(|m| ctx.upload(&m.iter().map(|&v| v as u32).collect::<Vec<u32>>()));
+    let (out, total) = backproject_buffers(ctx, &depth, &attr, mask.as_deref(), cam)?;
     let packed: Vec<[u32; 4]> = ctx.read(&out, total)?;
     let mut cloud = PointCloud::from_packed(&packed);
     cloud.has_labels = inp.label.is_some();
@@ -129,7 +126,7 @@ pub fn backproject_buffers(
     attr: &wgpu::Buffer,
     mask: Option<&wgpu::Buffer>,
     cam: &Camera,
-) -> Result<(wgpu::Buffer, usize)> {
+) -> Result<(GpuBuffer, usize)> {
     cam.validate("camera")?;
     let n = cam.pixels();
     if (n as u64) * 16 > ctx.max_binding() {
@@ -155,39 +152,26 @@ pub fn backproject_buffers(
         use_mask: mask.is_some() as u32,
         _pad: 0,
     };
-    let u = ctx.uniform("backproject params", &params);
-    let no_mask = ctx.zeroed("no mask", 16);
+    let no_mask = ctx.zeroed(16);
     let mask = mask.unwrap_or(&no_mask);
-    let counts = ctx.zeroed("row counts", (cam.height as u64 + 1) * 4);
-    let out = ctx.zeroed("points", n as u64 * 16);
-    let mut enc = ctx.device.create_command_encoder(&Default::default());
+    let counts = ctx.zeroed((cam.height as u64 + 1) * 4);
+    let out = ctx.zeroed(n as u64 * 16);
+    // every entry binds what it uses of the family's set
+    let binds = [
+        Bind::buf(1, depth),
+        Bind::buf(2, attr),
+        Bind::buf(3, mask),
+        at(4, &counts),
+        at(5, &out),
+    ];
     for (entry, wgs) in [
-        ("count_rows", groups(cam.height)),
-        ("scan_rows", 1),
-        ("emit_rows", groups(cam.height)),
+        ("count_rows", crate::gpu::groups(cam.height as usize)),
+        ("scan_rows", Groups::Spill(1)),
+        ("emit_rows", crate::gpu::groups(cam.height as usize)),
     ] {
-        let pipe = ctx.pipeline("backproject", entry);
-        let bg = match entry {
-            "count_rows" => ctx.bind(&pipe, &[(0, &u), (1, depth), (3, mask), (4, &counts)]),
-            "scan_rows" => ctx.bind(&pipe, &[(0, &u), (4, &counts)]),
-            _ => ctx.bind(
-                &pipe,
-                &[
-                    (0, &u),
-                    (1, depth),
-                    (2, attr),
-                    (3, mask),
-                    (4, &counts),
-                    (5, &out),
-                ],
-            ),
-        };
-        dispatch(&mut enc, &pipe, &bg, wgs);
+        ctx.dispatch("backproject", entry, &params, &binds, wgs)?;
     }
     // Only the total (the last row offset) comes back.
-    let total_buf = ctx.zeroed("point count", 16);
-    enc.copy_buffer_to_buffer(&counts, cam.height as u64 * 4, &total_buf, 0, 4);
-    ctx.queue.submit([enc.finish()]);
-    let total = ctx.read::<u32>(&total_buf, 1)?[0] as usize;
+    let total = ctx.read_at::<u32>(&counts, cam.height as usize, 1)?[0] as usize;
     Ok((out, total))
 }

@@ -6,7 +6,7 @@
 
 use super::ViewMaps;
 use crate::camera::Camera;
-use crate::gpu::{buffers::dispatch, GpuContext};
+use crate::gpu::{at, GpuBuffer, GpuContext, Groups};
 use crate::scene::mesh::Mesh;
 use anyhow::{bail, Result};
 use glam::Vec3;
@@ -38,10 +38,10 @@ fn pack(c: [u8; 3]) -> u32 {
 
 /// One chunk of triangles with its own (re-indexed) vertices.
 struct Chunk {
-    positions: wgpu::Buffer,
-    tris: wgpu::Buffer,
-    colors: wgpu::Buffer,
-    uvs: wgpu::Buffer,
+    positions: GpuBuffer,
+    tris: GpuBuffer,
+    colors: GpuBuffer,
+    uvs: GpuBuffer,
     num_tris: u32,
     base: u32,
 }
@@ -49,8 +49,8 @@ struct Chunk {
 /// A mesh uploaded once and rendered at many cameras, in chunks that fit one binding.
 pub struct GpuMesh {
     chunks: Vec<Chunk>,
-    materials: wgpu::Buffer,
-    texels: wgpu::Buffer,
+    materials: GpuBuffer,
+    texels: GpuBuffer,
 }
 
 impl GpuMesh {
@@ -107,18 +107,18 @@ impl GpuMesh {
                 bail!("a chunk's vertices exceed one storage binding");
             }
             chunks.push(Chunk {
-                positions: ctx.upload("mesh positions", &pos),
-                tris: ctx.upload("mesh triangles", &local),
-                colors: ctx.upload("mesh colors", &col),
-                uvs: ctx.upload("mesh uvs", &uv),
+                positions: ctx.upload(&pos),
+                tris: ctx.upload(&local),
+                colors: ctx.upload(&col),
+                uvs: ctx.upload(&uv),
                 num_tris: tris.len() as u32,
                 base: base as u32,
             });
         }
         Ok(GpuMesh {
             chunks,
-            materials: ctx.upload("mesh materials", &mats),
-            texels: ctx.upload("mesh texels", &texels),
+            materials: ctx.upload(&mats),
+            texels: ctx.upload(&texels),
         })
     }
 
@@ -156,48 +156,38 @@ impl GpuMesh {
             first_chunk: first as u32,
             _pad: [0; 2],
         };
-        let zbuf = ctx.zeroed("raster zbuf", n * 8);
-        let depth = ctx.zeroed("raster depth", n * 4);
-        let attr = ctx.zeroed("raster attr", n * 4);
-        let mut enc = ctx.device.create_command_encoder(&Default::default());
-        let raster = ctx.pipeline("raster", "raster");
-        let resolve = ctx.pipeline("raster", "resolve");
-        let uniforms: Vec<wgpu::Buffer> = self
-            .chunks
-            .iter()
-            .enumerate()
-            .map(|(k, c)| ctx.uniform("raster params", &params(c, k == 0)))
-            .collect();
-        for (c, u) in self.chunks.iter().zip(&uniforms) {
-            let bg = ctx.bind(
-                &raster,
-                &[(0, u), (1, &c.positions), (2, &c.tris), (3, &zbuf)],
-            );
+        let zbuf = ctx.zeroed(n * 8);
+        let depth = ctx.zeroed(n * 4);
+        let attr = ctx.zeroed(n * 4);
+        for (k, c) in self.chunks.iter().enumerate() {
             // x: blocks of 256 triangles, y: bands of 16 image rows.
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            pass.set_pipeline(&raster);
-            pass.set_bind_group(0, &bg, &[]);
-            pass.dispatch_workgroups(c.num_tris.div_ceil(256), cam.height.div_ceil(16), 1);
+            ctx.dispatch(
+                "raster",
+                "raster",
+                &params(c, k == 0),
+                &[at(1, &c.positions), at(2, &c.tris), at(3, &zbuf)],
+                Groups::Grid([c.num_tris.div_ceil(256), cam.height.div_ceil(16), 1]),
+            )?;
         }
-        for (c, u) in self.chunks.iter().zip(&uniforms) {
-            let bg = ctx.bind(
-                &resolve,
+        for (k, c) in self.chunks.iter().enumerate() {
+            ctx.dispatch(
+                "raster",
+                "resolve",
+                &params(c, k == 0),
                 &[
-                    (0, u),
-                    (1, &c.positions),
-                    (2, &c.tris),
-                    (4, &zbuf),
-                    (5, &c.colors),
-                    (6, &c.uvs),
-                    (7, &self.materials),
-                    (8, &self.texels),
-                    (9, &depth),
-                    (10, &attr),
+                    at(1, &c.positions),
+                    at(2, &c.tris),
+                    at(4, &zbuf),
+                    at(5, &c.colors),
+                    at(6, &c.uvs),
+                    at(7, &self.materials),
+                    at(8, &self.texels),
+                    at(9, &depth),
+                    at(10, &attr),
                 ],
-            );
-            dispatch(&mut enc, &resolve, &bg, (n as u32).div_ceil(64));
+                crate::gpu::groups(n as usize),
+            )?;
         }
-        ctx.queue.submit([enc.finish()]);
         let d: Vec<f32> = ctx.read(&depth, n as usize)?;
         let a: Vec<u32> = ctx.read(&attr, n as usize)?;
         Ok(ViewMaps::from_packed(cam.width, cam.height, d, &a))

@@ -17,9 +17,10 @@
 use super::ViewMaps;
 use crate::camera::Camera;
 use crate::cloud::{unpack_attr, PointCloud};
-use crate::gpu::{buffers::dispatch, GpuContext};
+use crate::gpu::{at, Bind, GpuBuffer, GpuContext, Groups};
 use anyhow::{bail, Result};
 use bytemuck::Zeroable;
+use std::sync::Arc;
 
 /// How much of the image one point covers.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -162,7 +163,7 @@ impl CamBand {
 
 /// A point cloud resident on the GPU, in chunks that each fit one storage binding.
 pub struct GpuCloud {
-    chunks: Vec<(wgpu::Buffer, u32, u32)>,
+    chunks: Vec<(Arc<GpuBuffer>, u32, u32)>,
     len: usize,
 }
 
@@ -191,7 +192,7 @@ impl GpuCloud {
         let chunks = packed
             .chunks(chunk)
             .enumerate()
-            .map(|(k, c)| (ctx.upload("points", c), c.len() as u32, (k * chunk) as u32))
+            .map(|(k, c)| (Arc::new(ctx.upload(c)), c.len() as u32, (k * chunk) as u32))
             .collect();
         Ok(Self {
             chunks,
@@ -200,7 +201,7 @@ impl GpuCloud {
     }
 
     /// A cloud already on the GPU: `len` packed points in one buffer (at most one chunk).
-    pub fn from_buffer(ctx: &GpuContext, buffer: wgpu::Buffer, len: usize) -> Result<Self> {
+    pub fn from_buffer(ctx: &GpuContext, buffer: Arc<GpuBuffer>, len: usize) -> Result<Self> {
         if len > Self::chunk_capacity(ctx) {
             bail!(
                 "{len} points exceed one chunk of {}",
@@ -238,9 +239,9 @@ struct Band {
 struct Group {
     bands: Vec<Band>,
     pixels: u32,
-    depth: wgpu::Buffer,
-    attr: wgpu::Buffer,
-    holes: wgpu::Buffer,
+    depth: GpuBuffer,
+    attr: GpuBuffer,
+    holes: GpuBuffer,
 }
 
 /// Splatted maps of every camera, still on the GPU.
@@ -326,17 +327,11 @@ pub fn splat_with_limit(
         plan_groups(cameras, max_pixels)?
     };
     let base = Params::new(fp, cloud.len);
-    let dev = &ctx.device;
-    let mut enc = dev.create_command_encoder(&Default::default());
-
-    let counts = ctx.zeroed(
-        "cell counts",
-        if fp.is_adaptive() {
-            4 * (base.hash_mask as u64 + 1)
-        } else {
-            16
-        },
-    );
+    let counts = ctx.zeroed(if fp.is_adaptive() {
+        4 * (base.hash_mask as u64 + 1)
+    } else {
+        16
+    });
     let chunk_params: Vec<Params> = cloud
         .chunks
         .iter()
@@ -348,17 +343,19 @@ pub fn splat_with_limit(
             ..base
         })
         .collect();
+    let point_groups = |n: u32| Groups::Spill(n.div_ceil(POINT_BLOCK) as u64);
     if fp.is_adaptive() {
-        let pipe = ctx.pipeline("splat", "count");
         for ((buf, n, _), p) in cloud.chunks.iter().zip(&chunk_params) {
-            let u = ctx.uniform("params", p);
-            let bg = ctx.bind(&pipe, &[(0, &u), (2, buf), (4, &counts)]);
-            dispatch(&mut enc, &pipe, &bg, n.div_ceil(POINT_BLOCK));
+            ctx.dispatch(
+                "splat",
+                "count",
+                p,
+                &[at(2, buf), at(4, &counts)],
+                point_groups(*n),
+            )?;
         }
     }
 
-    let splat_pipe = ctx.pipeline("splat", "splat");
-    let resolve_pipe = ctx.pipeline("splat", "resolve");
     let mut out_groups = Vec::new();
     for bands in plans {
         let last = bands.last().expect("groups are never empty");
@@ -370,64 +367,63 @@ pub fn splat_with_limit(
             .collect();
         let mut cam_block = vec![CamBand::zeroed(); MAX_BANDS];
         cam_block[..cam_data.len()].copy_from_slice(&cam_data);
-        let cams = ctx.uniform_slice("cameras", &cam_block);
-        let zbuf = ctx.zeroed("zbuf", pixels as u64 * 8);
-        let depth = ctx.zeroed("depth", pixels as u64 * 4);
-        let attr = ctx.zeroed("attr", pixels as u64 * 4);
-        let holes = ctx.zeroed("holes", bands.len() as u64 * 4);
-        let params: Vec<wgpu::Buffer> = chunk_params
+        let zbuf = ctx.zeroed(pixels as u64 * 8);
+        let depth = ctx.zeroed(pixels as u64 * 4);
+        let attr = ctx.zeroed(pixels as u64 * 4);
+        let holes = ctx.zeroed(bands.len() as u64 * 4);
+        let params: Vec<Params> = chunk_params
             .iter()
-            .map(|p| {
-                ctx.uniform(
-                    "params",
-                    &Params {
-                        num_cameras: bands.len() as u32,
-                        ..*p
-                    },
-                )
+            .map(|p| Params {
+                num_cameras: bands.len() as u32,
+                ..*p
             })
             .collect();
-        for ((buf, n, _), u) in cloud.chunks.iter().zip(&params) {
-            let bg = ctx.bind(
-                &splat_pipe,
-                &[(0, u), (1, &cams), (2, buf), (3, &zbuf), (4, &counts)],
-            );
-            dispatch(&mut enc, &splat_pipe, &bg, n.div_ceil(POINT_BLOCK));
+        for ((buf, n, _), p) in cloud.chunks.iter().zip(&params) {
+            ctx.dispatch(
+                "splat",
+                "splat",
+                p,
+                &[
+                    Bind::data(1, &cam_block),
+                    at(2, buf),
+                    at(3, &zbuf),
+                    at(4, &counts),
+                ],
+                point_groups(*n),
+            )?;
         }
         // An empty cloud still resolves once, so every pixel reads as a hole.
-        let empty = ctx.zeroed("no points", 16);
-        let empty_params = ctx.uniform(
-            "params",
-            &Params {
-                num_cameras: bands.len() as u32,
-                first_chunk: 1,
-                ..base
-            },
-        );
-        let resolves: Vec<(&wgpu::Buffer, &wgpu::Buffer)> = if cloud.chunks.is_empty() {
+        let empty = ctx.zeroed(16);
+        let empty_params = Params {
+            num_cameras: bands.len() as u32,
+            first_chunk: 1,
+            ..base
+        };
+        let resolves: Vec<(&wgpu::Buffer, &Params)> = if cloud.chunks.is_empty() {
             vec![(&empty, &empty_params)]
         } else {
             cloud
                 .chunks
                 .iter()
-                .map(|(b, _, _)| b)
+                .map(|(b, _, _)| &***b)
                 .zip(params.iter())
                 .collect()
         };
-        for (buf, u) in resolves {
-            let bg = ctx.bind(
-                &resolve_pipe,
+        for (buf, p) in resolves {
+            ctx.dispatch(
+                "splat",
+                "resolve",
+                p,
                 &[
-                    (0, u),
-                    (1, &cams),
-                    (2, buf),
-                    (5, &zbuf),
-                    (6, &depth),
-                    (7, &attr),
-                    (8, &holes),
+                    Bind::data(1, &cam_block),
+                    Bind::buf(2, buf),
+                    at(5, &zbuf),
+                    at(6, &depth),
+                    at(7, &attr),
+                    at(8, &holes),
                 ],
-            );
-            dispatch(&mut enc, &resolve_pipe, &bg, pixels / RESOLVE_BLOCK);
+                Groups::Spill((pixels / RESOLVE_BLOCK) as u64),
+            )?;
         }
         out_groups.push(Group {
             bands,
@@ -437,7 +433,6 @@ pub fn splat_with_limit(
             holes,
         });
     }
-    ctx.queue.submit([enc.finish()]);
     Ok(SplatResult {
         cameras: cameras.to_vec(),
         groups: out_groups,
@@ -467,7 +462,7 @@ impl SplatResult {
                 if found.is_some() || b.rows != self.cameras[k].height {
                     return None;
                 }
-                found = Some((&g.depth, &g.attr, b.offset as u64));
+                found = Some((&*g.depth, &*g.attr, b.offset as u64));
             }
         }
         found

@@ -11,7 +11,7 @@
 
 use super::Grid;
 use crate::camera::Camera;
-use crate::gpu::{buffers::dispatch, GpuContext};
+use crate::gpu::{at, Bind, GpuBuffer, GpuContext, Groups};
 use anyhow::{bail, Result};
 use bytemuck::Zeroable;
 
@@ -141,17 +141,11 @@ fn groups(
 
 struct Prepared {
     params: Params,
-    cams: wgpu::Buffer,
+    cams: Vec<Cam>,
     pixels: u32,
 }
 
-fn prepare(
-    ctx: &GpuContext,
-    grid: &Grid,
-    channels: usize,
-    cameras: &[Camera],
-    far: f32,
-) -> Prepared {
+fn prepare(grid: &Grid, channels: usize, cameras: &[Camera], far: f32) -> Prepared {
     let mut block = vec![Cam::zeroed(); CAMS_PER_GROUP];
     let mut offset = 0u32;
     for (k, c) in cameras.iter().enumerate() {
@@ -184,48 +178,66 @@ fn prepare(
             total_pixels: offset,
             has_seg_grad: 0,
         },
-        cams: ctx.uniform_slice("project cameras", &block),
+        cams: block,
         pixels: offset,
     }
 }
 
-/// Softmax of the logits per voxel, on the GPU.
-fn softmax(
-    ctx: &GpuContext,
-    enc: &mut wgpu::CommandEncoder,
-    vol: &Volume,
-    u: &wgpu::Buffer,
-    s: &wgpu::Buffer,
-) -> wgpu::Buffer {
-    let sigma = ctx.zeroed("sigma", (vol.s.len() * 4) as u64);
-    let pipe = ctx.pipeline("project", "softmax_volume");
-    let bg = ctx.bind(&pipe, &[(0, u), (3, s), (4, &sigma)]);
-    dispatch(enc, &pipe, &bg, (vol.grid.voxels() as u32).div_ceil(64));
-    sigma
+/// Softmax of the logits `s` (X,Y,Z,C) per voxel, on the GPU.
+fn softmax(ctx: &GpuContext, grid: &Grid, channels: usize, s: &GpuBuffer) -> Result<GpuBuffer> {
+    let sigma = ctx.scratch((grid.voxels() * channels * 4) as u64);
+    ctx.dispatch(
+        "project",
+        "softmax_volume",
+        &prepare(grid, channels, &[], 6.0).params,
+        &[at(3, s), at(4, &sigma)],
+        crate::gpu::groups(grid.voxels()),
+    )?;
+    Ok(sigma)
 }
 
 /// A volume resident on the GPU: empty probabilities and the per-voxel softmax of the logits.
 pub struct GpuVolume {
     pub grid: Grid,
     pub channels: usize,
-    v: wgpu::Buffer,
-    sigma: wgpu::Buffer,
+    v: GpuBuffer,
+    sigma: GpuBuffer,
 }
 
 impl GpuVolume {
     /// Validate, upload and take the softmax once.
     pub fn upload(ctx: &GpuContext, vol: &Volume) -> Result<Self> {
         vol.validate()?;
-        let v = ctx.upload("V", vol.v);
-        let s = ctx.upload("S", vol.s);
-        let prep = prepare(ctx, vol.grid, vol.channels, &[], 6.0);
-        let u = ctx.uniform("project params", &prep.params);
-        let mut enc = ctx.device.create_command_encoder(&Default::default());
-        let sigma = softmax(ctx, &mut enc, vol, &u, &s);
-        ctx.queue.submit([enc.finish()]);
+        Self::from_buffers(
+            ctx,
+            vol.grid,
+            vol.channels,
+            ctx.upload(vol.v),
+            ctx.upload(vol.s),
+        )
+    }
+
+    /// A volume already on the GPU: `v` (X,Y,Z) and logits `s` (X,Y,Z,C) on `grid`; takes
+    /// the softmax once.
+    pub fn from_buffers(
+        ctx: &GpuContext,
+        grid: &Grid,
+        channels: usize,
+        v: GpuBuffer,
+        s: GpuBuffer,
+    ) -> Result<Self> {
+        grid.validate("grid")?;
+        if channels == 0 || channels > MAX_C {
+            bail!("the layer takes 1..={MAX_C} classes, got {channels}");
+        }
+        let n = grid.voxels() as u64 * 4;
+        if v.size() < n || s.size() < n * channels as u64 {
+            bail!("volume buffers are smaller than grid {:?} needs", grid.dims);
+        }
+        let sigma = softmax(ctx, grid, channels, &s)?;
         Ok(GpuVolume {
-            grid: *vol.grid,
-            channels: vol.channels,
+            grid: *grid,
+            channels,
             v,
             sigma,
         })
@@ -236,7 +248,7 @@ impl GpuVolume {
 pub struct GpuProjection {
     pub cameras: Vec<Camera>,
     pub channels: usize,
-    groups: Vec<(usize, usize, u32, wgpu::Buffer, wgpu::Buffer)>,
+    groups: Vec<(usize, usize, u32, GpuBuffer, GpuBuffer)>,
 }
 
 impl GpuProjection {
@@ -286,29 +298,26 @@ pub fn project(
     }
     let c = vol.channels;
     let mut groups_out = Vec::new();
-    let mut enc = ctx.device.create_command_encoder(&Default::default());
     for (first, count, _) in groups(ctx, cameras, c)? {
         let cams = &cameras[first..first + count];
-        let prep = prepare(ctx, &vol.grid, c, cams, far);
-        let u = ctx.uniform("project params", &prep.params);
-        let depth = ctx.zeroed("proj depth", prep.pixels as u64 * 4);
-        let seg = ctx.zeroed("proj seg", prep.pixels as u64 * 4 * c as u64);
-        let pipe = ctx.pipeline("project", "forward");
-        let bg = ctx.bind(
-            &pipe,
+        let prep = prepare(&vol.grid, c, cams, far);
+        let depth = ctx.scratch(prep.pixels as u64 * 4);
+        let seg = ctx.scratch(prep.pixels as u64 * 4 * c as u64);
+        ctx.dispatch(
+            "project",
+            "forward",
+            &prep.params,
             &[
-                (0, &u),
-                (1, &prep.cams),
-                (2, &vol.v),
-                (5, &depth),
-                (6, &seg),
-                (11, &vol.sigma),
+                Bind::data(1, &prep.cams),
+                at(2, &vol.v),
+                at(5, &depth),
+                at(6, &seg),
+                at(11, &vol.sigma),
             ],
-        );
-        dispatch(&mut enc, &pipe, &bg, prep.pixels.div_ceil(PIXEL_BLOCK));
+            Groups::Spill(prep.pixels.div_ceil(PIXEL_BLOCK) as u64),
+        )?;
         groups_out.push((first, count, prep.pixels, depth, seg));
     }
-    ctx.queue.submit([enc.finish()]);
     Ok(GpuProjection {
         cameras: cameras.to_vec(),
         channels: c,
@@ -364,35 +373,32 @@ pub fn backward(
         }
     }
     let gvol = GpuVolume::upload(ctx, vol)?;
-    let gv = ctx.zeroed("grad V", vol.v.len() as u64 * 4);
-    let gs = ctx.zeroed("grad S", vol.s.len() as u64 * 4);
-    let mut enc = ctx.device.create_command_encoder(&Default::default());
+    let gv = ctx.zeroed(vol.v.len() as u64 * 4);
+    let gs = ctx.zeroed(vol.s.len() as u64 * 4);
     for (first, count, _) in groups(ctx, cameras, c)? {
         let cams = &cameras[first..first + count];
-        let mut prep = prepare(ctx, vol.grid, c, cams, far);
+        let mut prep = prepare(vol.grid, c, cams, far);
         prep.params.has_seg_grad = grad_seg.is_some() as u32;
-        let u = ctx.uniform("project params", &prep.params);
         let gd: Vec<f32> = grad_depth[first..first + count].concat();
         let gsd: Vec<f32> = grad_seg.map_or(vec![0.0; 4], |g| g[first..first + count].concat());
-        let gdb = ctx.upload("grad depth", &gd);
-        let gsb = ctx.upload("grad seg", &gsd);
-        let pipe = ctx.pipeline("project", "backward");
-        let bg = ctx.bind(
-            &pipe,
+        let gdb = ctx.upload(&gd);
+        let gsb = ctx.upload(&gsd);
+        ctx.dispatch(
+            "project",
+            "backward",
+            &prep.params,
             &[
-                (0, &u),
-                (1, &prep.cams),
-                (2, &gvol.v),
-                (7, &gdb),
-                (8, &gsb),
-                (9, &gv),
-                (10, &gs),
-                (11, &gvol.sigma),
+                Bind::data(1, &prep.cams),
+                at(2, &gvol.v),
+                at(7, &gdb),
+                at(8, &gsb),
+                at(9, &gv),
+                at(10, &gs),
+                at(11, &gvol.sigma),
             ],
-        );
-        dispatch(&mut enc, &pipe, &bg, prep.pixels.div_ceil(PIXEL_BLOCK));
+            Groups::Spill(prep.pixels.div_ceil(PIXEL_BLOCK) as u64),
+        )?;
     }
-    ctx.queue.submit([enc.finish()]);
     let grad_v = ctx.read(&gv, vol.v.len())?;
     let grad_s = ctx.read(&gs, vol.s.len())?;
     Ok((grad_v, grad_s))

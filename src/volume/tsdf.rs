@@ -14,7 +14,7 @@ use super::Grid;
 use crate::camera::Camera;
 use crate::cloud::PointCloud;
 use crate::formats::png::DepthImage;
-use crate::gpu::{buffers::dispatch, GpuContext};
+use crate::gpu::{at, groups, Bind, GpuBuffer, GpuContext};
 use anyhow::{bail, Result};
 use glam::Vec3;
 
@@ -107,6 +107,18 @@ pub fn encode(
     grid: &Grid,
     margin: u32,
 ) -> Result<Vec<f32>> {
+    let t = encode_gpu(ctx, depth, cam, grid, margin)?;
+    ctx.read(&t, grid.voxels())
+}
+
+/// [`encode`], left on the GPU (`[X][Y][Z]` f32).
+pub fn encode_gpu(
+    ctx: &GpuContext,
+    depth: &DepthImage,
+    cam: &Camera,
+    grid: &Grid,
+    margin: u32,
+) -> Result<GpuBuffer> {
     check(depth, cam, grid)?;
     let n = grid.voxels() as u64;
     if n * 4 > ctx.max_binding() {
@@ -140,60 +152,39 @@ pub fn encode(
         axis: 0,
         _pad: 0,
     };
-    let dbuf = ctx.upload("tsdf depth", &depth.data);
-    let surface = ctx.zeroed("tsdf surface", n * 4);
-    let (a, b) = (ctx.zeroed("tsdf a", n * 4), ctx.zeroed("tsdf b", n * 4));
-    let mut enc = ctx.device.create_command_encoder(&Default::default());
-    let run = |enc: &mut wgpu::CommandEncoder,
-               entry: &'static str,
-               p: &Params,
-               binds: &[(u32, &wgpu::Buffer)],
-               count: u64| {
-        let pipe = ctx.pipeline("tsdf", entry);
-        let u = ctx.uniform("tsdf params", p);
-        let mut all = vec![(0u32, &u)];
-        all.extend_from_slice(binds);
-        let bg = ctx.bind(&pipe, &all);
-        dispatch(enc, &pipe, &bg, (count as u32).div_ceil(64));
+    let dbuf = ctx.upload(&depth.data);
+    let surface = ctx.zeroed(n * 4);
+    let (a, b) = (ctx.scratch(n * 4), ctx.scratch(n * 4));
+    let run = |entry: &'static str, p: &Params, binds: &[Bind], count: u64| {
+        ctx.dispatch("tsdf", entry, p, binds, groups(count as usize))
     };
     run(
-        &mut enc,
         "mark_surface",
         &base,
-        &[(1, &dbuf), (2, &surface)],
+        &[at(1, &dbuf), at(2, &surface)],
         cam.pixels() as u64,
-    );
+    )?;
     // The x pass reads the marks (its `src` is unused), the others the previous pass.
     run(
-        &mut enc,
         "edt",
         &Params { axis: 0, ..base },
-        &[(5, &surface), (3, &b), (4, &a)],
+        &[at(5, &surface), at(3, &b), at(4, &a)],
         n,
-    );
+    )?;
     run(
-        &mut enc,
         "edt",
         &Params { axis: 1, ..base },
-        &[(5, &surface), (3, &a), (4, &b)],
+        &[at(5, &surface), at(3, &a), at(4, &b)],
         n,
-    );
+    )?;
     run(
-        &mut enc,
         "edt",
         &Params { axis: 2, ..base },
-        &[(5, &surface), (3, &b), (4, &a)],
+        &[at(5, &surface), at(3, &b), at(4, &a)],
         n,
-    );
-    run(
-        &mut enc,
-        "encode",
-        &base,
-        &[(1, &dbuf), (3, &a), (4, &b)],
-        n,
-    );
-    ctx.queue.submit([enc.finish()]);
-    ctx.read(&b, n as usize)
+    )?;
+    run("encode", &base, &[at(1, &dbuf), at(3, &a), at(4, &b)], n)?;
+    Ok(b)
 }
 
 /// CPU reference: SSCNet's direct cube search, same conventions.

@@ -5,7 +5,7 @@
 
 use super::Grid;
 use crate::cloud::PointCloud;
-use crate::gpu::{buffers::dispatch, GpuContext};
+use crate::gpu::{at, GpuContext, Groups};
 use crate::labels::NUM_CLASSES;
 use anyhow::{bail, Result};
 
@@ -73,50 +73,48 @@ pub fn voxelize_in_slabs(
     }
     let chunk = ((ctx.max_binding() / 16) as usize).min(65535 * 64 * 8);
     let packed = cloud.packed();
-    let chunks: Vec<(wgpu::Buffer, u32)> = packed
+    let chunks: Vec<_> = packed
         .chunks(chunk)
-        .map(|c| (ctx.upload("vox points", c), c.len() as u32))
+        .map(|c| (ctx.upload(c), c.len() as u32))
         .collect();
     let mut out = Voxels {
         occupancy: Vec::with_capacity(grid.voxels()),
         labels: Vec::with_capacity(grid.voxels()),
     };
-    let (hist_pipe, res_pipe) = (
-        ctx.pipeline("voxelize", "histogram"),
-        ctx.pipeline("voxelize", "resolve"),
-    );
     let mut x0 = 0;
     while x0 < grid.dims[0] {
         let nx = slab.min(grid.dims[0] - x0);
         let nv = nx as u64 * plane;
-        let hist = ctx.zeroed("vox hist", nv * L as u64 * 4);
-        let occ = ctx.zeroed("vox occ", nv * 4);
-        let lab = ctx.zeroed("vox labels", nv * 4);
-        let mut enc = ctx.device.create_command_encoder(&Default::default());
+        let hist = ctx.zeroed(nv * L as u64 * 4);
+        let occ = ctx.scratch(nv * 4);
+        let lab = ctx.scratch(nv * 4);
         for (buf, n) in &chunks {
-            let u = ctx.uniform(
-                "vox params",
-                &Params {
-                    num_points: *n,
-                    slab_x0: x0,
-                    slab_nx: nx,
-                    ..params(grid)
-                },
-            );
-            let bg = ctx.bind(&hist_pipe, &[(0, &u), (1, buf), (2, &hist)]);
-            dispatch(&mut enc, &hist_pipe, &bg, n.div_ceil(64 * 8));
-        }
-        let u = ctx.uniform(
-            "vox params",
-            &Params {
+            let p = Params {
+                num_points: *n,
                 slab_x0: x0,
                 slab_nx: nx,
                 ..params(grid)
-            },
-        );
-        let bg = ctx.bind(&res_pipe, &[(0, &u), (2, &hist), (3, &occ), (4, &lab)]);
-        dispatch(&mut enc, &res_pipe, &bg, (nv as u32).div_ceil(64));
-        ctx.queue.submit([enc.finish()]);
+            };
+            ctx.dispatch(
+                "voxelize",
+                "histogram",
+                &p,
+                &[at(1, buf), at(2, &hist)],
+                Groups::Spill(n.div_ceil(64 * 8) as u64),
+            )?;
+        }
+        let p = Params {
+            slab_x0: x0,
+            slab_nx: nx,
+            ..params(grid)
+        };
+        ctx.dispatch(
+            "voxelize",
+            "resolve",
+            &p,
+            &[at(2, &hist), at(3, &occ), at(4, &lab)],
+            crate::gpu::groups(nv as usize),
+        )?;
         out.occupancy.extend(ctx.read::<f32>(&occ, nv as usize)?);
         out.labels.extend(ctx.read::<f32>(&lab, nv as usize)?);
         x0 += nx;
@@ -168,20 +166,19 @@ pub fn downsample_labels(
             grid.voxels()
         );
     }
-    let fine = ctx.upload("fine labels", labels);
-    let out = ctx.zeroed("coarse labels", coarse.voxels() as u64 * 4);
-    let pipe = ctx.pipeline("voxelize", "downsample");
-    let u = ctx.uniform(
-        "vox params",
-        &Params {
-            factor: f,
-            ..params(grid)
-        },
-    );
-    let bg = ctx.bind(&pipe, &[(0, &u), (5, &fine), (6, &out)]);
-    let mut enc = ctx.device.create_command_encoder(&Default::default());
-    dispatch(&mut enc, &pipe, &bg, (coarse.voxels() as u32).div_ceil(64));
-    ctx.queue.submit([enc.finish()]);
+    let fine = ctx.upload(labels);
+    let out = ctx.scratch(coarse.voxels() as u64 * 4);
+    let p = Params {
+        factor: f,
+        ..params(grid)
+    };
+    ctx.dispatch(
+        "voxelize",
+        "downsample",
+        &p,
+        &[at(5, &fine), at(6, &out)],
+        crate::gpu::groups(coarse.voxels()),
+    )?;
     ctx.read(&out, coarse.voxels())
 }
 

@@ -3,7 +3,7 @@
 //! (kiddo, build + queries, all cores) in the same run.
 
 use criterion::{criterion_group, Criterion, Throughput};
-use cssc::eval::nn::{nearest_cpu, nearest_gpu};
+use cssc::eval::knn::{nearest_cpu, nearest_gpu};
 use cssc::gpu::GpuContext;
 use cssc::scene::analytic::BoxScene;
 use std::time::Instant;
@@ -23,7 +23,7 @@ fn bench(c: &mut Criterion) {
     let n = 800_000;
     let (gt, pred) = clouds(n);
     eprintln!("adapter: {} | {n} x {n}", ctx.info.name);
-    let mut g = c.benchmark_group("nn_800k_x_800k");
+    let mut g = c.benchmark_group("knn_800k_x_800k");
     g.sample_size(10);
     g.throughput(Throughput::Elements(n as u64));
     g.bench_function("gpu_grid", |b| {
@@ -47,7 +47,7 @@ fn bench(c: &mut Criterion) {
     let gpu = time(&|| drop(nearest_gpu(ctx, &gt, &pred).unwrap()));
     let cpu = time(&|| drop(nearest_cpu(&gt, &pred).unwrap()));
     println!(
-        "nn 800k x 800k: GPU grid {:.0} ms, CPU kd-tree {:.0} ms; GPU/CPU speed ratio {:.2}x",
+        "knn 800k x 800k: GPU grid {:.0} ms, CPU kd-tree {:.0} ms; GPU/CPU speed ratio {:.2}x",
         gpu * 1e3,
         cpu * 1e3,
         cpu / gpu

@@ -1,4 +1,4 @@
-// Exact nearest-neighbour search in a uniform grid (host side: src/eval/nn.rs).
+// Exact nearest-neighbour search in a uniform grid (host side: src/eval/knn.rs).
 //
 // The target cloud is sorted by grid cell on the host (counting sort); `cell_start[c]..
 // cell_start[c + 1]` are the points of cell c, each `vec4<u32>(xyz bits, original index)`. A query

@@ -1,4 +1,4 @@
-//! Exact nearest-neighbour search: a uniform grid on the GPU (`shaders/nn.wgsl`) and the CPU
+//! Exact nearest-neighbour search: a uniform grid on the GPU (`shaders/knn.wgsl`) and the CPU
 //! reference, a kd-tree (`kiddo`).
 //!
 //! How it works: the target cloud is cut into chunks that fit one storage binding; each chunk is
@@ -8,7 +8,7 @@
 //! [`MAX_RINGS`] shells (far outliers) are answered by a kd-tree of that chunk. Results of the
 //! chunks combine by the smaller (distance, index).
 
-use crate::gpu::{buffers::dispatch, GpuContext};
+use crate::gpu::{at, GpuContext, Groups};
 use anyhow::{bail, Result};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rayon::prelude::*;
@@ -177,12 +177,11 @@ pub fn nearest_gpu_chunked(
     let qchunk = ((ctx.max_binding() / 16) as usize)
         .min(ctx.limits.max_compute_workgroups_per_dimension as usize * QUERY_BLOCK);
     let packed_queries: Vec<[f32; 4]> = queries.iter().map(|q| [q[0], q[1], q[2], 0.0]).collect();
-    let pipe = ctx.pipeline("nn", "query");
     for (ci, tchunk) in targets.chunks(chunk.max(1)).enumerate() {
         let base = (ci * chunk) as u32;
         let grid = build_grid(tchunk, base);
-        let tbuf = ctx.upload("nn targets", &grid.sorted);
-        let sbuf = ctx.upload("nn cell starts", &grid.cell_start);
+        let tbuf = ctx.upload(&grid.sorted);
+        let sbuf = ctx.upload(&grid.cell_start);
         let mut part = Nearest {
             d2: Vec::with_capacity(queries.len()),
             index: Vec::with_capacity(queries.len()),
@@ -196,18 +195,15 @@ pub fn nearest_gpu_chunked(
                 max_rings: MAX_RINGS,
                 _pad: [0; 3],
             };
-            let u = ctx.uniform("nn params", &params);
-            let qbuf = ctx.upload("nn queries", qs);
-            let rbuf = ctx.zeroed("nn result", qs.len() as u64 * 8);
-            let bg = ctx.bind(
-                &pipe,
-                &[(0, &u), (1, &tbuf), (2, &sbuf), (3, &qbuf), (4, &rbuf)],
-            );
-            let mut enc = ctx.device.create_command_encoder(&Default::default());
-            {
-                dispatch(&mut enc, &pipe, &bg, qs.len().div_ceil(QUERY_BLOCK) as u32);
-            }
-            ctx.queue.submit([enc.finish()]);
+            let qbuf = ctx.upload(qs);
+            let rbuf = ctx.scratch(qs.len() as u64 * 8);
+            ctx.dispatch(
+                "knn",
+                "query",
+                &params,
+                &[at(1, &tbuf), at(2, &sbuf), at(3, &qbuf), at(4, &rbuf)],
+                Groups::Spill(qs.len().div_ceil(QUERY_BLOCK) as u64),
+            )?;
             let r: Vec<[u32; 2]> = ctx.read(&rbuf, qs.len())?;
             part.d2.extend(r.iter().map(|v| f32::from_bits(v[0])));
             part.index.extend(r.iter().map(|v| v[1]));

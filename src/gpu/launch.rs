@@ -1,0 +1,308 @@
+//! The one kernel-launch path: every dispatch, buffer copy and clear of the crate is recorded
+//! into the context's open command encoder, and submitted together when the host needs a
+//! result (a read-back, a wait, a host write) or the recording grows large.
+//!
+//! How it works: [`GpuContext::dispatch`] takes a kernel family and entry point, a parameter
+//! block and the storage bindings. The parameter block (and any other uniform data, such as
+//! camera arrays, passed with [`Bind::data`]) is appended to a uniform ring of the recording
+//! at the device's offset alignment; the bind group holds only the bindings the entry point
+//! uses (from naga's analysis), so callers may pass their family's full set. Consecutive
+//! dispatches share one compute pass (each dispatch is its own usage scope, so wgpu orders
+//! their accesses); copies and clears close it. On [`flush`](GpuContext::flush) the ring is
+//! written with one host write and the encoder is submitted; nothing waits.
+//!
+//! Workgroup counts past the 65535-per-dimension limit spill into y ([`Groups::Spill`]);
+//! kernels that can get that many linearise their invocation index as `x + y * 65535 * 64`.
+
+use super::pool::{GpuBuffer, Usage};
+use super::GpuContext;
+use anyhow::{bail, Result};
+
+/// Invocations per workgroup of the 1-D kernels (`@workgroup_size(64)` in the shaders).
+pub const WG: u32 = 64;
+/// Bytes of one uniform ring buffer.
+const RING_BYTES: u64 = 1 << 18;
+/// Dispatches after which a recording is submitted without waiting for a host request, so the
+/// device starts while the host records the rest.
+const FLUSH_EVERY: usize = 256;
+
+/// One binding of a dispatch: a buffer (whole or a range), or uniform data to copy into the
+/// recording's ring.
+pub struct Bind<'a> {
+    slot: u32,
+    what: What<'a>,
+}
+
+enum What<'a> {
+    Buffer(&'a wgpu::Buffer, Option<(u64, u64)>),
+    Data(&'a [u8]),
+}
+
+impl<'a> Bind<'a> {
+    /// The whole of `buf` at `slot`.
+    pub fn buf(slot: u32, buf: &'a wgpu::Buffer) -> Self {
+        Bind {
+            slot,
+            what: What::Buffer(buf, None),
+        }
+    }
+    /// `size` bytes of `buf` from `offset` at `slot`.
+    pub fn range(slot: u32, buf: &'a wgpu::Buffer, offset: u64, size: u64) -> Self {
+        Bind {
+            slot,
+            what: What::Buffer(buf, Some((offset, size))),
+        }
+    }
+    /// Uniform data (e.g. an array of cameras) at `slot`, copied into the ring.
+    pub fn data<T: bytemuck::Pod>(slot: u32, values: &'a [T]) -> Self {
+        Bind {
+            slot,
+            what: What::Data(bytemuck::cast_slice(values)),
+        }
+    }
+}
+
+/// Anything that holds one device buffer (a raw buffer, a [`GpuBuffer`], a tensor).
+pub trait Buffered {
+    fn gpu_buffer(&self) -> &wgpu::Buffer;
+}
+
+impl Buffered for wgpu::Buffer {
+    fn gpu_buffer(&self) -> &wgpu::Buffer {
+        self
+    }
+}
+
+impl Buffered for GpuBuffer {
+    fn gpu_buffer(&self) -> &wgpu::Buffer {
+        self
+    }
+}
+
+impl<T: Buffered> Buffered for std::sync::Arc<T> {
+    fn gpu_buffer(&self) -> &wgpu::Buffer {
+        (**self).gpu_buffer()
+    }
+}
+
+/// `Bind::buf` for anything that holds a buffer.
+pub fn at(slot: u32, b: &impl Buffered) -> Bind<'_> {
+    Bind::buf(slot, b.gpu_buffer())
+}
+
+/// Workgroups of a dispatch.
+#[derive(Clone, Copy, Debug)]
+pub enum Groups {
+    /// `n` workgroups along x, spilling into y past 65535.
+    Spill(u64),
+    /// An explicit grid.
+    Grid([u32; 3]),
+}
+
+/// Workgroups for `n` invocations of [`WG`] each (at least one), spilling into y.
+pub fn groups(n: usize) -> Groups {
+    Groups::Spill((n as u64).div_ceil(WG as u64).max(1))
+}
+
+impl Groups {
+    fn grid(self) -> Result<[u32; 3]> {
+        match self {
+            Groups::Grid(g) => {
+                if g.iter().any(|&v| v > 65535) {
+                    bail!("{g:?} workgroups exceed one dispatch");
+                }
+                Ok(g)
+            }
+            Groups::Spill(n) => {
+                let y = n.div_ceil(65535);
+                if y > 65535 {
+                    bail!("{n} workgroups exceed one dispatch");
+                }
+                Ok([n.min(65535) as u32, y as u32, 1])
+            }
+        }
+    }
+}
+
+/// What has been recorded but not submitted.
+#[derive(Default)]
+pub(crate) struct Recorder {
+    // the pass borrows the encoder: declared first so it is dropped first
+    pass: Option<wgpu::ComputePass<'static>>,
+    enc: Option<wgpu::CommandEncoder>,
+    ring: Vec<(GpuBuffer, Vec<u8>)>,
+    dispatches: usize,
+}
+
+impl Recorder {
+    fn encoder(&mut self, device: &wgpu::Device) -> &mut wgpu::CommandEncoder {
+        self.pass = None;
+        self.enc
+            .get_or_insert_with(|| device.create_command_encoder(&Default::default()))
+    }
+
+    fn is_empty(&self) -> bool {
+        self.enc.is_none()
+    }
+}
+
+impl GpuContext {
+    fn ring_alignment(&self) -> u64 {
+        self.limits.min_uniform_buffer_offset_alignment.max(16) as u64
+    }
+
+    /// Place `bytes` in the recording's uniform ring; returns (ring index, offset, size).
+    fn push_uniform(&self, rec: &mut Recorder, bytes: &[u8]) -> Result<(usize, u64, u64)> {
+        let size = (bytes.len() as u64).max(16).next_multiple_of(16);
+        if size > self.limits.max_uniform_buffer_binding_size as u64 || size > RING_BYTES {
+            bail!("{size} bytes of uniform data exceed one uniform binding");
+        }
+        let align = self.ring_alignment();
+        let fits = rec
+            .ring
+            .last()
+            .is_some_and(|(_, d)| (d.len() as u64).next_multiple_of(align) + size <= RING_BYTES);
+        if !fits {
+            let buf = self
+                .pool
+                .take(&self.device, RING_BYTES, RING_BYTES, Usage::Uniform);
+            rec.ring
+                .push((buf, Vec::with_capacity(RING_BYTES as usize)));
+        }
+        let k = rec.ring.len() - 1;
+        let data = &mut rec.ring[k].1;
+        let offset = (data.len() as u64).next_multiple_of(align);
+        data.resize(offset as usize, 0);
+        data.extend_from_slice(bytes);
+        data.resize((offset + size) as usize, 0);
+        Ok((k, offset, size))
+    }
+
+    /// Record `entry` of kernel family `shader` with parameter block `params` at binding 0 and
+    /// `binds` at the others (those the entry point does not use are skipped).
+    pub fn dispatch<P: bytemuck::Pod>(
+        &self,
+        shader: &'static str,
+        entry: &'static str,
+        params: &P,
+        binds: &[Bind],
+        groups: Groups,
+    ) -> Result<()> {
+        let grid = groups
+            .grid()
+            .map_err(|e| anyhow::anyhow!("{shader}::{entry}: {e}"))?;
+        if grid.contains(&0) {
+            return Ok(());
+        }
+        let pipe = self.pipeline(shader, entry);
+        let used = self.bindings_used(shader, entry);
+        let mut rec = self.recorder.lock().unwrap();
+        // ring slots first (they may start a new ring buffer), then the bind group
+        let mut slots = Vec::new();
+        if used.contains(&0) {
+            slots.push((0, self.push_uniform(&mut rec, bytemuck::bytes_of(params))?));
+        }
+        for b in binds {
+            if let What::Data(d) = b.what {
+                if used.contains(&b.slot) {
+                    slots.push((b.slot, self.push_uniform(&mut rec, d)?));
+                }
+            }
+        }
+        let mut entries = Vec::with_capacity(binds.len() + 1);
+        for &(slot, (k, offset, size)) in &slots {
+            entries.push(wgpu::BindGroupEntry {
+                binding: slot,
+                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                    buffer: &rec.ring[k].0,
+                    offset,
+                    size: std::num::NonZeroU64::new(size),
+                }),
+            });
+        }
+        for b in binds {
+            if let (What::Buffer(buf, range), true) = (&b.what, used.contains(&b.slot)) {
+                let resource = match range {
+                    None => buf.as_entire_binding(),
+                    Some((offset, size)) => wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                        buffer: buf,
+                        offset: *offset,
+                        size: std::num::NonZeroU64::new(*size),
+                    }),
+                };
+                entries.push(wgpu::BindGroupEntry {
+                    binding: b.slot,
+                    resource,
+                });
+            }
+        }
+        let bg = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some(entry),
+            layout: &pipe.get_bind_group_layout(0),
+            entries: &entries,
+        });
+        if rec.pass.is_none() {
+            let pass = rec
+                .encoder(&self.device)
+                .begin_compute_pass(&Default::default())
+                .forget_lifetime();
+            rec.pass = Some(pass);
+        }
+        let pass = rec.pass.as_mut().expect("opened above");
+        pass.set_pipeline(&pipe);
+        pass.set_bind_group(0, &bg, &[]);
+        pass.dispatch_workgroups(grid[0], grid[1], grid[2]);
+        rec.dispatches += 1;
+        if rec.dispatches >= FLUSH_EVERY {
+            self.submit(&mut rec);
+        }
+        Ok(())
+    }
+
+    /// Record a copy of `bytes` from `src` at `src_offset` to `dst` at `dst_offset`.
+    pub fn copy(
+        &self,
+        src: &wgpu::Buffer,
+        src_offset: u64,
+        dst: &wgpu::Buffer,
+        dst_offset: u64,
+        bytes: u64,
+    ) {
+        if bytes == 0 {
+            return;
+        }
+        let mut rec = self.recorder.lock().unwrap();
+        rec.encoder(&self.device)
+            .copy_buffer_to_buffer(src, src_offset, dst, dst_offset, bytes);
+    }
+
+    /// Record zeroing all of `buf`.
+    pub fn clear(&self, buf: &wgpu::Buffer) {
+        let mut rec = self.recorder.lock().unwrap();
+        rec.encoder(&self.device).clear_buffer(buf, 0, None);
+    }
+
+    /// Submit everything recorded (does not wait).
+    pub fn flush(&self) {
+        let mut rec = self.recorder.lock().unwrap();
+        self.submit(&mut rec);
+    }
+
+    fn submit(&self, rec: &mut Recorder) {
+        rec.pass = None;
+        let Some(enc) = rec.enc.take() else {
+            return;
+        };
+        for (buf, data) in &rec.ring {
+            self.queue.write_buffer(buf, 0, data);
+        }
+        self.queue.submit([enc.finish()]);
+        rec.ring.clear();
+        rec.dispatches = 0;
+    }
+
+    /// Whether nothing is recorded and unsubmitted.
+    pub fn idle_recording(&self) -> bool {
+        self.recorder.lock().unwrap().is_empty()
+    }
+}
