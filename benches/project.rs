@@ -36,7 +36,7 @@ fn main() {
         &v0,
     )
     .unwrap();
-    let (grid, v, s) = cssc::bench::room_volume(&cloud);
+    let (grid, v, s) = cssc::bench::pipeline::room_volume(&cloud);
     let vol = project::Volume {
         grid: &grid,
         v: &v,

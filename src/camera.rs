@@ -171,7 +171,7 @@ impl Camera {
 
     /// Write the camera JSON atomically.
     pub fn save(&self, path: &Path) -> Result<()> {
-        crate::formats::atomic::write(path, self.to_json().as_bytes())
+        crate::atomic::write(path, self.to_json().as_bytes())
     }
 }
 

@@ -19,7 +19,11 @@ pub const NAMES: [&str; NUM_CLASSES + 1] = [
     "objects",
 ];
 
+/// Label ids, and the class channels of volumes, projected maps and logits: 0..=11.
+pub const CHANNELS: usize = NUM_CLASSES + 1;
+
 /// Preview colors (sRGB) per label id, for colorized label images that are never read back.
+/// Use [`color`] / [`probs_color`] rather than indexing.
 pub const PALETTE: [[u8; 3]; NUM_CLASSES + 1] = [
     [0, 0, 0],
     [153, 204, 255],
@@ -47,4 +51,52 @@ pub fn parse(s: &str) -> Option<u8> {
 /// Whether `id` is a valid label id (0..=11).
 pub fn is_valid(id: u8) -> bool {
     (id as usize) <= NUM_CLASSES
+}
+
+/// Preview color of a label id; an id out of range shows black, like empty.
+pub fn color(id: u8) -> [u8; 3] {
+    PALETTE.get(id as usize).copied().unwrap_or([0; 3])
+}
+
+/// Least non-empty probability mass for [`probs_color`] to show a class: the pixel is then
+/// more likely a surface than empty (the volume-guided inpainting fills on the same rule).
+pub const PREVIEW_MIN_MASS: f32 = 0.5;
+
+/// Preview color of class probabilities (`probs[0]` = empty): the most probable non-empty
+/// class where the non-empty classes hold at least [`PREVIEW_MIN_MASS`], black elsewhere.
+pub fn probs_color(probs: &[f32]) -> [u8; 3] {
+    let mass: f32 = probs.iter().skip(1).sum();
+    let best = probs
+        .iter()
+        .enumerate()
+        .skip(1)
+        .fold(
+            (0, f32::NEG_INFINITY),
+            |b, (k, &x)| if x > b.1 { (k, x) } else { b },
+        )
+        .0;
+    if mass < PREVIEW_MIN_MASS || best >= CHANNELS {
+        [0; 3]
+    } else {
+        PALETTE[best]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    #[test]
+    fn previews_agree_on_edges() {
+        assert_eq!(color(3), PALETTE[3]);
+        assert_eq!(color(12), [0; 3]);
+        assert_eq!(color(255), [0; 3]);
+        let mut p = [0f32; CHANNELS];
+        p[0] = 0.6;
+        p[5] = 0.4;
+        assert_eq!(probs_color(&p), [0; 3]);
+        p[0] = 0.3;
+        p[5] = 0.5;
+        p[7] = 0.2;
+        assert_eq!(probs_color(&p), PALETTE[5]);
+    }
 }

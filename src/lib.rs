@@ -3,11 +3,14 @@
 //!
 //! Module map (follows the method's pipeline):
 //! - [`gpu`]: headless device, embedded WGSL kernels, buffer helpers.
-//! - [`formats`]: camera JSON, PNG images, PLY clouds, `.npy` arrays, atomic file writes.
+//! - [`atomic`]: atomic file writes (below everything that writes files).
+//! - [`formats`]: PNG images, PLY clouds, `.npy` arrays.
+//! - [`mesh`]: triangle meshes and their loaders (OBJ, glTF), below the rasteriser and scenes.
 //! - [`cloud`]: the colored, labeled point cloud every stage exchanges.
 //! - [`camera`]: pinhole cameras (OpenCV axes) and the 20-view action space.
 //! - [`complete`]: the method's scheduler (plan, splat, project, inpaint, back-project, merge), stages, planners, rewards.
 //! - [`eval`]: the seed's metrics (chamfer, completeness/accuracy, voxel IoU) and nearest neighbours.
+//! - [`rng`]: the seeded random generator (SplitMix64) every module draws from.
 //! - [`render`]: back-projection (image -> points) and z-buffered point splatting (points -> images).
 //! - [`bench`]: `cssc bench`, shader-level microbenchmarks against the CPU references.
 //! - [`labels`]: the 11 semantic classes of SPEC.md.
@@ -18,6 +21,7 @@
 // `!(a > b)` is used on purpose: it is true for NaN, which must be refused.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod atomic;
 pub mod bench;
 pub mod camera;
 pub mod cloud;
@@ -26,7 +30,9 @@ pub mod eval;
 pub mod formats;
 pub mod gpu;
 pub mod labels;
+pub mod mesh;
 pub mod nn;
 pub mod render;
+pub mod rng;
 pub mod scene;
 pub mod volume;

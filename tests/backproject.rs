@@ -19,7 +19,7 @@ fn gpu_matches_cpu_and_round_trips() {
     let gt = BoxScene::demo_room().render(&cam, 10.0);
     let mut depth = gt.depth_image();
     // Missing and invalid depths are skipped.
-    let mut rng = Rng(3);
+    let mut rng = Rng::new(3);
     for _ in 0..5000 {
         let i = rng.below(depth.data.len() as u64) as usize;
         depth.data[i] = [0.0, f32::NAN, -1.0, f32::INFINITY][rng.below(4) as usize];

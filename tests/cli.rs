@@ -68,7 +68,7 @@ fn scene_input(dir: &Path) -> (PathBuf, PathBuf, PathBuf, PathBuf) {
 #[test]
 fn splat_point_size_1_matches_independent_zbuffer() {
     let dir = tempfile::tempdir().unwrap();
-    let mut rng = Rng(11);
+    let mut rng = Rng::new(11);
     let mut cloud = random_cloud(&mut rng, 200_000);
     // Add a dense surface so many pixels hold competing points.
     for k in 0..200_000 {

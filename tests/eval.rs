@@ -41,7 +41,7 @@ fn room_like(rng: &mut Rng, n: usize) -> Vec<[f32; 3]> {
 
 #[test]
 fn gpu_nearest_matches_kdtree_and_brute_force() {
-    let mut rng = Rng(21);
+    let mut rng = Rng::new(21);
     let targets = room_like(&mut rng, 20_000);
     let mut queries = room_like(&mut rng, 30_000);
     // Far outliers (beyond the GPU's shells) and queries outside the grid.
@@ -231,7 +231,7 @@ fn scene_pair(rng: &mut Rng) -> (PointCloud, PointCloud) {
 #[test]
 fn eval_json_matches_independent_implementation() {
     let dir = tempfile::tempdir().unwrap();
-    let mut rng = Rng(4);
+    let mut rng = Rng::new(4);
     let (pred, gt) = scene_pair(&mut rng);
     let (pp, gp) = (dir.path().join("pred.ply"), dir.path().join("gt.ply"));
     ply::write(&pp, &pred).unwrap();
@@ -268,7 +268,7 @@ fn eval_json_matches_independent_implementation() {
 #[test]
 fn unlabeled_clouds_report_occupancy_only() {
     let dir = tempfile::tempdir().unwrap();
-    let mut rng = Rng(8);
+    let mut rng = Rng::new(8);
     let (pred, gt) = scene_pair(&mut rng);
     let pp = dir.path().join("pred.ply");
     std::fs::write(&pp, {
@@ -307,7 +307,7 @@ fn unlabeled_clouds_report_occupancy_only() {
 #[test]
 fn bad_eval_input_fails_cleanly() {
     let dir = tempfile::tempdir().unwrap();
-    let mut rng = Rng(9);
+    let mut rng = Rng::new(9);
     let (pred, gt) = scene_pair(&mut rng);
     let (pp, gp) = (dir.path().join("pred.ply"), dir.path().join("gt.ply"));
     ply::write(&pp, &pred).unwrap();
@@ -343,7 +343,7 @@ fn batch_averages_scenes_and_writes_tables() {
     for s in 0..3u64 {
         let sub = dir.path().join(format!("scene{s}"));
         std::fs::create_dir(&sub).unwrap();
-        let (pred, gt) = scene_pair(&mut Rng(100 + s));
+        let (pred, gt) = scene_pair(&mut Rng::new(100 + s));
         ply::write(&sub.join("completed.ply"), &pred).unwrap();
         ply::write(&sub.join("gt.ply"), &gt).unwrap();
         singles.push(cssc::eval::evaluate(&pred, &gt, None, cssc::eval::Backend::Cpu).unwrap());

@@ -4,8 +4,8 @@
 use cssc::gpu::GpuContext;
 use cssc::nn::conv::{self, ConvSpec};
 use cssc::nn::conv_cpu;
-use cssc::nn::init::Rng;
 use cssc::nn::Tensor;
+use cssc::rng::Rng;
 
 fn rel(a: &[f32], b: &[f64]) -> f64 {
     let num: f64 = a.iter().zip(b).map(|(&x, &y)| (x as f64 - y).powi(2)).sum();

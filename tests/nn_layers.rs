@@ -4,10 +4,10 @@
 use cssc::gpu::GpuContext;
 use cssc::nn::conv::ConvSpec;
 use cssc::nn::elementwise::{self, Activation};
-use cssc::nn::init::Rng;
 use cssc::nn::optim::Adam;
 use cssc::nn::pool::{self, Window};
 use cssc::nn::{batchnorm, concat, cpu, grid_sample, linear, loss, pconv, Param, Tensor};
+use cssc::rng::Rng;
 
 fn ctx() -> &'static GpuContext {
     GpuContext::shared().unwrap()

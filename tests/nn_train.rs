@@ -2,11 +2,11 @@
 //! checkpoint round-trip restores its outputs exactly.
 
 use cssc::gpu::GpuContext;
-use cssc::nn::init::Rng;
 use cssc::nn::loss::l1_masked;
 use cssc::nn::optim::Adam;
 use cssc::nn::unet::UNet;
 use cssc::nn::{checkpoint, Tensor};
+use cssc::rng::Rng;
 use std::sync::Arc;
 
 #[test]

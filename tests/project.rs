@@ -46,7 +46,7 @@ fn random_volume(rng: &mut Rng, g: &Grid) -> (Vec<f32>, Vec<f32>) {
     let n = g.voxels();
     let v = (0..n)
         .map(|_| {
-            if rng.f32() < 0.05 {
+            if rng.uniform() < 0.05 {
                 rng.range(0.0, 0.3)
             } else {
                 rng.range(0.85, 1.0)
@@ -168,7 +168,7 @@ fn analytic_cases() {
 #[test]
 fn gpu_forward_matches_independent_f64() {
     let g = grid();
-    let mut rng = Rng(31);
+    let mut rng = Rng::new(31);
     let (v, s) = random_volume(&mut rng, &g);
     let vol = Volume {
         grid: &g,
@@ -212,7 +212,7 @@ fn backward_matches_finite_differences_and_gpu() {
         voxel_size: 0.25,
         dims: [8, 6, 8],
     };
-    let mut rng = Rng(77);
+    let mut rng = Rng::new(77);
     let n = g.voxels();
     let v: Vec<f32> = (0..n).map(|_| rng.range(0.2, 0.95)).collect();
     let s: Vec<f32> = (0..n * C).map(|_| rng.range(-2.0, 2.0)).collect();
@@ -319,7 +319,7 @@ fn backward_matches_finite_differences_and_gpu() {
 #[test]
 fn batched_action_views_match_reference() {
     let g = grid();
-    let mut rng = Rng(12);
+    let mut rng = Rng::new(12);
     let (v, s) = random_volume(&mut rng, &g);
     let vol = Volume {
         grid: &g,
@@ -425,7 +425,7 @@ fn bad_volumes_are_refused() {
     .remove(0);
     assert!(m.depth.iter().all(|&d| d == 6.0));
     // A camera inside the grid: rays start at the camera (first entry depth 0), as the reference.
-    let mut rng = Rng(3);
+    let mut rng = Rng::new(3);
     let (v, s) = random_volume(&mut rng, &g);
     let vol = Volume {
         grid: &g,

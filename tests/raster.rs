@@ -6,9 +6,9 @@ mod common;
 use common::*;
 use cssc::camera::{Camera, Intrinsics};
 use cssc::gpu::GpuContext;
+use cssc::mesh::{Material, Mesh, Texture};
 use cssc::render::raster::{render_cpu, GpuMesh};
 use cssc::scene::analytic::{self, BoxScene};
-use cssc::scene::mesh::{Material, Mesh, Texture};
 use glam::Vec3;
 
 fn ctx() -> &'static GpuContext {
@@ -19,7 +19,7 @@ fn ctx() -> &'static GpuContext {
 fn box_room_matches_the_analytic_ray_caster() {
     for json in [analytic::DEMO_ROOM, analytic::HELDOUT_ROOM] {
         let (scene, cam) = BoxScene::from_json(json, "scene").unwrap();
-        let mesh = Mesh::from_boxes(&scene);
+        let mesh = scene.mesh();
         let g = GpuMesh::upload(ctx(), &mesh).unwrap();
         let side = Camera::look_at(
             Vec3::new(-1.5, 2.2, 1.5),
@@ -50,7 +50,7 @@ fn box_room_matches_the_analytic_ray_caster() {
 
 #[test]
 fn gpu_matches_cpu_reference_with_textures() {
-    let mut rng = Rng(17);
+    let mut rng = Rng::new(17);
     let tex = Texture {
         width: 4,
         height: 2,
@@ -425,7 +425,7 @@ fn gltf_and_glb_load_with_transforms_and_colors() {
 fn obj_and_gltf_rooms_match_the_ray_caster() {
     let dir = tempfile::tempdir().unwrap();
     let (scene, cam) = BoxScene::from_json(analytic::HELDOUT_ROOM, "heldout").unwrap();
-    let mesh = Mesh::from_boxes(&scene);
+    let mesh = scene.mesh();
     // OBJ: one object per box so each keeps its label through --label-free loading below.
     let mut obj = String::from("mtllib room.mtl\n");
     let mut mtl = String::new();

@@ -126,7 +126,7 @@ fn poisson_samples_keep_their_distance() {
     let (scene, _) =
         cssc::scene::analytic::BoxScene::from_json(cssc::scene::analytic::DEMO_ROOM, "demo")
             .unwrap();
-    let mesh = cssc::scene::mesh::Mesh::from_boxes(&scene);
+    let mesh = scene.mesh();
     let (pts, r) = mesh.sample_poisson(20_000, 5);
     assert!(
         pts.len() > 8_000 && pts.len() <= 40_000,
@@ -147,7 +147,7 @@ fn poisson_samples_keep_their_distance() {
 
 #[test]
 fn procedural_cylinders_are_closed_and_render() {
-    let m = cssc::scene::mesh::Mesh::cylinder(0.1, 0.3, 16, 11, [200, 10, 10]);
+    let m = cssc::mesh::Mesh::cylinder(0.1, 0.3, 16, 11, [200, 10, 10]);
     m.validate("cylinder").unwrap();
     assert_eq!(m.triangles.len(), 64);
     let ctx = GpuContext::shared().unwrap();

@@ -25,7 +25,7 @@ fn footprints() -> Vec<Footprint> {
 
 #[test]
 fn gpu_matches_cpu_on_random_clouds() {
-    let mut rng = Rng(7);
+    let mut rng = Rng::new(7);
     let cloud = random_cloud(&mut rng, 50_000);
     let cams = vec![
         origin_camera(),
@@ -136,7 +136,7 @@ fn empty_cloud_is_all_holes() {
 
 #[test]
 fn chunked_and_banded_splats_are_identical() {
-    let mut rng = Rng(99);
+    let mut rng = Rng::new(99);
     let cloud = random_cloud(&mut rng, 20_000);
     let cams = vec![
         origin_camera(),
@@ -160,7 +160,7 @@ fn chunked_and_banded_splats_are_identical() {
 
 #[test]
 fn batched_action_views_report_hole_area() {
-    let mut rng = Rng(5);
+    let mut rng = Rng::new(5);
     let mut cloud = random_cloud(&mut rng, 30_000);
     for p in &mut cloud.positions {
         p[2] -= 2.5; // centre the cloud on the origin

@@ -16,7 +16,7 @@ fn ctx() -> &'static GpuContext {
 
 #[test]
 fn voxelize_matches_cpu_in_one_pass_and_in_slabs() {
-    let mut rng = Rng(5);
+    let mut rng = Rng::new(5);
     let mut cloud = PointCloud::with_capacity(60_000);
     for _ in 0..60_000 {
         let p = [

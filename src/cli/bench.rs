@@ -1,7 +1,15 @@
 //! `cssc bench`: shader-level microbenchmarks (see `cssc::bench`).
 
 use anyhow::{bail, Result};
+use cssc::bench::Suite;
 use cssc::gpu::GpuContext;
+
+/// Every module's rows, in the order they print.
+const SUITES: &[Suite] = &[
+    cssc::bench::pipeline::rows,
+    cssc::nn::bench::conv_rows,
+    cssc::nn::bench::other_rows,
+];
 
 #[derive(clap::Args)]
 pub struct BenchArgs {
@@ -26,18 +34,22 @@ pub fn run(a: BenchArgs) -> Result<()> {
         println!("| kernel | pass | ms | GFLOP/s | rel_err | work |");
         println!("|---|---|---|---|---|---|");
     }
-    let rows = cssc::bench::run(ctx, &a.filter, a.runs, |r| {
-        if a.json {
-            println!("{}", r.to_json());
-        } else {
-            let gf = r.gflops.map_or("-".to_string(), |g| format!("{g:.2}"));
-            println!(
-                "| {} | {} | {:.2} | {gf} | {:.2e} | {} |",
-                r.kernel, r.pass, r.ms, r.rel_err, r.work
-            );
-        }
-    })?;
-    if rows.is_empty() {
+    let mut count = 0;
+    for suite in SUITES {
+        suite(ctx, &a.filter, a.runs, &mut |r| {
+            count += 1;
+            if a.json {
+                println!("{}", r.to_json());
+            } else {
+                let gf = r.gflops.map_or("-".to_string(), |g| format!("{g:.2}"));
+                println!(
+                    "| {} | {} | {:.2} | {gf} | {:.2e} | {} |",
+                    r.kernel, r.pass, r.ms, r.rel_err, r.work
+                );
+            }
+        })?;
+    }
+    if count == 0 {
         bail!("no benchmark matches --filter {:?}", a.filter);
     }
     Ok(())

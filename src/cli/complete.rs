@@ -269,8 +269,8 @@ pub fn demo(a: DemoArgs) -> Result<()> {
         c.stop_reason,
         after.to_table()
     );
-    cssc::formats::atomic::write(&d.join("eval.md"), table.as_bytes())?;
-    cssc::formats::atomic::write(
+    cssc::atomic::write(&d.join("eval.md"), table.as_bytes())?;
+    cssc::atomic::write(
         &d.join("eval.json"),
         serde_json::to_string_pretty(
             &serde_json::json!({"input": before.to_json(), "completed": after.to_json()}),

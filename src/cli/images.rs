@@ -1,8 +1,9 @@
 //! `cssc splat` and `cssc backproject`: between point clouds and images.
 
 use anyhow::{bail, Result};
+use cssc::atomic;
 use cssc::camera::Camera;
-use cssc::formats::{atomic, ply, png};
+use cssc::formats::{ply, png};
 use cssc::gpu::GpuContext;
 use cssc::render::{backproject, splat, splat_cpu, ViewMaps};
 use std::path::PathBuf;

@@ -5,8 +5,9 @@ use cssc::camera::Camera;
 use cssc::formats::ply;
 use cssc::gpu::GpuContext;
 use cssc::labels;
+use cssc::mesh::Mesh;
 use cssc::render::raster::GpuMesh;
-use cssc::scene::{mesh::Mesh, sh3f};
+use cssc::scene::sh3f;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]

@@ -1,10 +1,11 @@
 //! `cssc voxelize` and `cssc project`: the volume path driven from files.
 
 use anyhow::{bail, Context, Result};
+use cssc::atomic;
 use cssc::camera::Camera;
-use cssc::formats::{atomic, npy, ply, png};
+use cssc::formats::{npy, ply, png};
 use cssc::gpu::GpuContext;
-use cssc::labels::PALETTE;
+use cssc::labels;
 use cssc::render::backproject::{backproject, RgbdInput};
 use cssc::volume::{project, tsdf, voxelize, Grid};
 use std::path::{Path, PathBuf};
@@ -110,7 +111,7 @@ pub fn voxelize(a: VoxelizeArgs) -> Result<()> {
         )?;
     }
     if let Some(p) = &a.logits {
-        let c = 12;
+        let c = labels::CHANNELS;
         let mut s = vec![0f32; grid.voxels() * c];
         for (i, &l) in v.labels.iter().enumerate() {
             s[i * c + l as usize] = 10.0;
@@ -238,21 +239,7 @@ pub fn project(a: ProjectArgs) -> Result<()> {
             data: m.depth.clone(),
         },
     )?;
-    let preview = (0..h * w)
-        .map(|p| {
-            let probs = &m.seg[p * c..(p + 1) * c];
-            let (best, mass) =
-                probs
-                    .iter()
-                    .enumerate()
-                    .fold((0, 0f32), |b, (k, &x)| if x > b.1 { (k, x) } else { b });
-            if mass < 0.5 {
-                [0, 0, 0]
-            } else {
-                PALETTE[best.min(PALETTE.len() - 1)]
-            }
-        })
-        .collect();
+    let preview = m.seg.chunks(c).map(labels::probs_color).collect();
     png::write_rgb(
         &a.out.join("seg_preview.png"),
         &png::RgbImage {

@@ -56,9 +56,9 @@ impl Planner for Greedy {
     }
 }
 
-/// A uniformly random unused view (xorshift, seeded).
+/// A uniformly random unused view (seeded).
 pub struct Random {
-    pub state: u64,
+    pub rng: crate::rng::Rng,
 }
 
 impl Planner for Random {
@@ -70,10 +70,7 @@ impl Planner for Random {
         if free.is_empty() {
             return None;
         }
-        self.state ^= self.state << 13;
-        self.state ^= self.state >> 7;
-        self.state ^= self.state << 17;
-        Some(free[(self.state % free.len() as u64) as usize])
+        Some(*self.rng.pick(&free))
     }
 }
 
@@ -85,7 +82,7 @@ pub fn by_name(name: &str, seed: u64) -> Result<Box<dyn Planner>> {
         "u20" => Box::new(Uniform { stride: 1 }),
         "greedy" => Box::new(Greedy),
         "random" => Box::new(Random {
-            state: seed.wrapping_mul(0x9E3779B97F4A7C15) | 1,
+            rng: crate::rng::Rng::new(seed),
         }),
         _ => bail!("unknown planner {name:?}: use u5, u10, u20, greedy or random"),
     })

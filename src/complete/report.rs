@@ -5,8 +5,9 @@
 //! the output folder holds complete results or nothing.
 
 use super::Completion;
-use crate::formats::{atomic, ply, png};
-use crate::labels::PALETTE;
+use crate::atomic;
+use crate::formats::{ply, png};
+use crate::labels;
 use crate::render::ViewMaps;
 use crate::volume::project::ProjMaps;
 use anyhow::{bail, Context, Result};
@@ -100,34 +101,22 @@ fn depth_gray(d: &[f32], far: f32) -> Vec<[u8; 3]> {
 
 fn seg_colors(p: &ProjMaps) -> Vec<[u8; 3]> {
     let c = p.seg.len() / p.depth.len().max(1);
-    (0..p.depth.len())
-        .map(|i| {
-            let s = &p.seg[i * c..(i + 1) * c];
-            let (best, mass) =
-                s.iter()
-                    .enumerate()
-                    .skip(1)
-                    .fold((0, 0f32), |b, (k, &x)| if x > b.1 { (k, x) } else { b });
-            if mass < 0.3 {
-                [0, 0, 0]
-            } else {
-                PALETTE[best.min(PALETTE.len() - 1)]
-            }
-        })
-        .collect()
+    p.seg.chunks(c.max(1)).map(labels::probs_color).collect()
 }
 
 fn labels_rgb(m: &ViewMaps) -> Vec<[u8; 3]> {
     m.label
         .iter()
         .zip(&m.depth)
-        .map(|(&l, &d)| {
-            if d > 0.0 {
-                PALETTE[l as usize % PALETTE.len()]
-            } else {
-                [0, 0, 0]
-            }
-        })
+        .map(
+            |(&l, &d)| {
+                if d > 0.0 {
+                    labels::color(l)
+                } else {
+                    [0, 0, 0]
+                }
+            },
+        )
         .collect()
 }
 

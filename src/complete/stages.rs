@@ -15,13 +15,11 @@ use crate::camera::Camera;
 use crate::cloud::PointCloud;
 use crate::formats::png::{DepthImage, LabelImage, RgbImage};
 use crate::gpu::{at, groups, Bind, GpuBuffer, GpuContext};
-use crate::labels::NUM_CLASSES;
 use crate::volume::project::GpuVolume;
 use crate::volume::{tsdf, voxelize, Grid};
 use anyhow::{bail, Result};
 
-/// Class channels of the volume and the projected maps (label ids 0..=11).
-pub const CHANNELS: usize = NUM_CLASSES + 1;
+pub use crate::labels::CHANNELS;
 
 pub trait Segmenter {
     fn name(&self) -> String;

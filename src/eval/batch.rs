@@ -3,7 +3,8 @@
 //! Writes `DIR/eval.csv` (one row per scene, then `mean`) and `DIR/eval.md`.
 
 use super::{evaluate, Backend, Metrics, EDGES, RADII};
-use crate::formats::{atomic, ply};
+use crate::atomic;
+use crate::formats::ply;
 use crate::labels::{NAMES, NUM_CLASSES};
 use anyhow::{bail, Context, Result};
 use std::path::Path;

@@ -32,7 +32,7 @@ pub fn write(path: &Path, shape: &[usize], data: &[f32]) -> Result<()> {
         );
     }
     let shape64: Vec<u64> = shape.iter().map(|&s| s as u64).collect();
-    super::atomic::write_with(path, |w| {
+    crate::atomic::write_with(path, |w| {
         use npyz::WriterBuilder;
         let mut writer = npyz::WriteOptions::new()
             .dtype(npyz::DType::Plain("<f4".parse().unwrap()))

@@ -335,7 +335,7 @@ fn read_vertices(el: &Element, cur: &mut Body) -> Result<PointCloud> {
 
 /// Write `cloud` as binary little-endian PLY (SPEC.md layout), atomically.
 pub fn write(path: &Path, cloud: &PointCloud) -> Result<()> {
-    super::atomic::write_with(path, |w| write_to(w, cloud))
+    crate::atomic::write_with(path, |w| write_to(w, cloud))
 }
 
 /// Write `cloud` in SPEC.md's binary layout to any writer.
@@ -366,7 +366,7 @@ pub fn write_to(w: &mut dyn Write, cloud: &PointCloud) -> Result<()> {
 
 /// Write `cloud` as ascii PLY (for tests and interchange), atomically.
 pub fn write_ascii(path: &Path, cloud: &PointCloud) -> Result<()> {
-    super::atomic::write_with(path, |w| {
+    crate::atomic::write_with(path, |w| {
         write!(
             w,
             "ply\nformat ascii 1.0\nelement vertex {}\nproperty float x\nproperty float y\n\

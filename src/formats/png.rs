@@ -121,7 +121,7 @@ pub fn read_label(path: &Path) -> Result<LabelImage> {
 }
 
 fn save(path: &Path, img: DynamicImage) -> Result<()> {
-    super::atomic::write_with(path, |w| {
+    crate::atomic::write_with(path, |w| {
         let mut buf = std::io::Cursor::new(Vec::new());
         img.write_to(&mut buf, image::ImageFormat::Png)?;
         w.write_all(buf.get_ref())?;
@@ -163,11 +163,7 @@ pub fn write_label(path: &Path, img: &LabelImage) -> Result<()> {
 
 /// Colorized preview of a label image (SPEC.md: written beside, never read back).
 pub fn write_label_preview(path: &Path, img: &LabelImage) -> Result<()> {
-    let data = img
-        .data
-        .iter()
-        .map(|&l| labels::PALETTE[(l as usize).min(labels::NUM_CLASSES)])
-        .collect();
+    let data = img.data.iter().map(|&l| labels::color(l)).collect();
     write_rgb(
         path,
         &RgbImage {

@@ -3,10 +3,10 @@
 
 use super::conv::{self, ConvSpec};
 use super::conv_cpu;
-use super::init::Rng;
 use super::tensor::Tensor;
 use crate::bench::{median_ms, rel_l2, Row};
 use crate::gpu::GpuContext;
+use crate::rng::Rng;
 use anyhow::Result;
 
 /// (row name, layer, batch, input extent)
@@ -43,7 +43,7 @@ fn rel32(a: &[f32], b: &[f64]) -> f64 {
     rel_l2(a.iter().map(|&v| v as f64), b.iter().copied())
 }
 
-/// The convolution rows whose name contains `filter`.
+/// The convolution rows whose name contains `filter` (a [`crate::bench::Suite`]).
 pub fn conv_rows(
     ctx: &GpuContext,
     filter: &str,
@@ -118,7 +118,7 @@ pub fn conv_rows(
 }
 
 /// Partial convolution, grid sampling and the arithmetic ceiling rows whose name contains
-/// `filter`.
+/// `filter` (a [`crate::bench::Suite`]).
 pub fn other_rows(
     ctx: &GpuContext,
     filter: &str,

@@ -6,7 +6,7 @@
 use super::optim::Adam;
 use super::param::Param;
 use super::tensor::Tensor;
-use crate::formats::atomic;
+use crate::atomic;
 use crate::gpu::GpuContext;
 use anyhow::{bail, Context, Result};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};

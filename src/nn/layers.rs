@@ -5,13 +5,14 @@
 use super::batchnorm;
 use super::conv::{self, ConvSpec};
 use super::elementwise::{self, Activation};
-use super::init::{bias_uniform, kaiming_uniform, Rng};
+use super::init::{bias_uniform, kaiming_uniform};
 use super::linear as lin;
 use super::param::Param;
 use super::pconv::{self, PconvCache};
 use super::pool::{self, Window};
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
+use crate::rng::Rng;
 use anyhow::{anyhow, Result};
 use std::sync::Arc;
 

@@ -5,12 +5,12 @@
 use super::concat::{concat, split};
 use super::conv::ConvSpec;
 use super::elementwise::{axpy, Activation};
-use super::init::Rng;
 use super::layers::{Act, BatchNorm, Conv, MaxPool, T};
 use super::param::Param;
 use super::pool::{upsample_backward, upsample_forward, Window};
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
+use crate::rng::Rng;
 use anyhow::Result;
 use std::sync::Arc;
 

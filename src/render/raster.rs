@@ -7,7 +7,7 @@
 use super::ViewMaps;
 use crate::camera::Camera;
 use crate::gpu::{at, GpuBuffer, GpuContext, Groups};
-use crate::scene::mesh::Mesh;
+use crate::mesh::Mesh;
 use anyhow::{bail, Result};
 use glam::Vec3;
 use rayon::prelude::*;

@@ -7,6 +7,7 @@
 
 use crate::camera::Camera;
 use crate::labels;
+use crate::mesh::Mesh;
 use crate::render::ViewMaps;
 use glam::Vec3;
 use rayon::prelude::*;
@@ -36,6 +37,47 @@ pub struct BoxScene {
 }
 
 impl BoxScene {
+    /// The faces of every box of a box scene, two triangles each, in the box's color.
+    pub fn mesh(&self) -> Mesh {
+        let mut m = Mesh::default();
+        for b in &self.boxes {
+            let mat = m.materials.len() as u32;
+            m.materials.push(crate::mesh::Material {
+                color: b.color,
+                texture: None,
+            });
+            let c = |x: usize, y: usize, z: usize| {
+                [
+                    [b.min.x, b.max.x][x],
+                    [b.min.y, b.max.y][y],
+                    [b.min.z, b.max.z][z],
+                ]
+            };
+            let faces = [
+                [c(0, 0, 0), c(0, 1, 0), c(0, 1, 1), c(0, 0, 1)],
+                [c(1, 0, 0), c(1, 1, 0), c(1, 1, 1), c(1, 0, 1)],
+                [c(0, 0, 0), c(1, 0, 0), c(1, 0, 1), c(0, 0, 1)],
+                [c(0, 1, 0), c(1, 1, 0), c(1, 1, 1), c(0, 1, 1)],
+                [c(0, 0, 0), c(1, 0, 0), c(1, 1, 0), c(0, 1, 0)],
+                [c(0, 0, 1), c(1, 0, 1), c(1, 1, 1), c(0, 1, 1)],
+            ];
+            for f in faces {
+                let v0 = m.positions.len() as u32;
+                for p in f {
+                    m.positions.push(p);
+                    m.colors.push(b.color);
+                    m.uvs.push([0.0, 0.0]);
+                }
+                for t in [[v0, v0 + 1, v0 + 2], [v0, v0 + 2, v0 + 3]] {
+                    m.triangles.push(t);
+                    m.tri_material.push(mat);
+                    m.tri_label.push(b.label);
+                }
+            }
+        }
+        m
+    }
+
     /// The embedded default scene (`scenes/demo_room.json`).
     pub fn demo_room() -> Self {
         Self::from_json(DEMO_ROOM, "scenes/demo_room.json")

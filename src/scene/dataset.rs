@@ -9,16 +9,18 @@
 //! Deterministic for a seed; a scene is written into a temporary folder and renamed when
 //! complete, so an interrupted run resumes where it stopped.
 
-use super::mesh::Mesh;
-use super::room::{self, Rng};
+use super::room;
 use super::sh3f;
+use crate::atomic;
 use crate::camera::{Camera, Intrinsics, SceneFrame};
 use crate::cloud::PointCloud;
-use crate::formats::{atomic, ply, png};
+use crate::formats::{ply, png};
 use crate::gpu::GpuContext;
+use crate::mesh::Mesh;
 use crate::render::backproject::{backproject, RgbdInput};
 use crate::render::raster::GpuMesh;
 use crate::render::ViewMaps;
+use crate::rng::Rng;
 use anyhow::{Context, Result};
 use glam::Vec3;
 use serde_json::json;
@@ -58,11 +60,6 @@ pub fn voxel_downsample(c: &PointCloud, cell: f32) -> PointCloud {
     out
 }
 
-fn gaussian(rng: &mut Rng) -> f32 {
-    let (u1, u2) = (rng.next_f32().max(1e-7), rng.next_f32());
-    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f32::consts::PI * u2).cos()
-}
-
 fn build_scene(
     ctx: &GpuContext,
     dir: &Path,
@@ -89,10 +86,10 @@ fn build_scene(
     let mut noisy = input.depth_image();
     for d in &mut noisy.data {
         if *d > 0.0 {
-            if rng.next_f32() < opts.dropout {
+            if rng.uniform() < opts.dropout {
                 *d = 0.0;
             } else if opts.depth_noise > 0.0 {
-                *d = (*d + opts.depth_noise * gaussian(&mut rng)).max(0.0);
+                *d = (*d + opts.depth_noise * rng.normal()).max(0.0);
             }
         }
     }
@@ -259,7 +256,7 @@ pub fn montage(ctx: &GpuContext, out: &Path, n: usize, path: &Path) -> Result<()
                 };
                 [g, g, g]
             }),
-            half(640, &|i| crate::labels::PALETTE[label.data[i] as usize]),
+            half(640, &|i| crate::labels::color(label.data[i])),
             half(640, &|i| gt_view.rgb[i]),
         ]);
     }

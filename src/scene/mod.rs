@@ -3,6 +3,5 @@
 
 pub mod analytic;
 pub mod dataset;
-pub mod mesh;
 pub mod room;
 pub mod sh3f;

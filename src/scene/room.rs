@@ -5,32 +5,12 @@
 //! when libraries are given, from real Sweet Home 3D models.
 
 use super::analytic::{AaBox, BoxScene};
-use super::mesh::Mesh;
 use super::sh3f;
 use crate::labels;
+use crate::mesh::Mesh;
+pub use crate::rng::Rng;
 use anyhow::Result;
 use glam::Vec3;
-
-/// xorshift64*, seeded.
-pub struct Rng(u64);
-
-impl Rng {
-    pub fn new(seed: u64) -> Self {
-        Rng(seed.wrapping_mul(0x9E3779B97F4A7C15) | 1)
-    }
-    pub fn next_f32(&mut self) -> f32 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        (self.0.wrapping_mul(0x2545F4914F6CDD1D) >> 40) as f32 / (1u64 << 24) as f32
-    }
-    pub fn range(&mut self, lo: f32, hi: f32) -> f32 {
-        lo + (hi - lo) * self.next_f32()
-    }
-    pub fn pick<'a, T>(&mut self, v: &'a [T]) -> &'a T {
-        &v[((self.next_f32() * v.len() as f32) as usize).min(v.len() - 1)]
-    }
-}
 
 fn part(min: [f32; 3], max: [f32; 3], label: &str, color: [u8; 3]) -> AaBox {
     AaBox {
@@ -59,7 +39,7 @@ pub const KINDS: [&str; 7] = [
 /// One procedural piece as a mesh: the boxes of [`piece`], except that half the small objects
 /// are cylinders (cups, vases, bins).
 pub fn piece_mesh(kind: &str, rng: &mut Rng) -> Mesh {
-    if kind == "objects" && rng.next_f32() < 0.5 {
+    if kind == "objects" && rng.uniform() < 0.5 {
         let (r, h) = (rng.range(0.04, 0.15), rng.range(0.08, 0.5));
         let c = [
             rng.range(40.0, 230.0) as u8,
@@ -68,9 +48,10 @@ pub fn piece_mesh(kind: &str, rng: &mut Rng) -> Mesh {
         ];
         return Mesh::cylinder(r, h, 24, labels::parse("objects").unwrap(), c);
     }
-    Mesh::from_boxes(&BoxScene {
+    BoxScene {
         boxes: piece(kind, rng),
-    })
+    }
+    .mesh()
 }
 
 /// One procedural piece of class `kind` with random proportions and colors.
@@ -398,7 +379,7 @@ pub fn scene_mesh(text: &str, base: &std::path::Path, what: &str) -> Result<Mesh
     let boxes = BoxScene::boxes_from_json(text, what)?;
     let f: File =
         serde_json::from_str(text).with_context(|| format!("{what}: invalid scene JSON"))?;
-    let mut mesh = Mesh::from_boxes(&BoxScene { boxes });
+    let mut mesh = BoxScene { boxes }.mesh();
     for (i, spec) in f.objects.iter().enumerate() {
         let (mut m, ..) = object_mesh(spec, base).with_context(|| format!("{what}: object {i}"))?;
         turn(&mut m, spec.turns);
@@ -451,13 +432,13 @@ pub fn generate(seed: u64, library: &[sh3f::Entry]) -> Result<Room> {
         [120, 80, 50],
     ));
     // One to three windows, inset on the walls z = 0 and x = 0.
-    for _ in 0..(1 + (rng.next_f32() * 2.99) as usize) {
+    for _ in 0..(1 + (rng.uniform() * 2.99) as usize) {
         let (w, h, y) = (
             rng.range(0.8, 1.6),
             rng.range(0.9, 1.4),
             rng.range(0.8, 1.1),
         );
-        if rng.next_f32() < 0.5 {
+        if rng.uniform() < 0.5 {
             let x = rng.range(0.3, size.x - w - 0.3);
             shell.push(part(
                 [x, y, 0.0],
@@ -475,12 +456,13 @@ pub fn generate(seed: u64, library: &[sh3f::Entry]) -> Result<Room> {
             ));
         }
     }
-    let mut mesh = Mesh::from_boxes(&BoxScene {
+    let mut mesh = BoxScene {
         boxes: shell.clone(),
-    });
+    }
+    .mesh();
     let mut specs: Vec<ObjectSpec> = Vec::new();
     let mut objects: Vec<Placed> = Vec::new();
-    let count = 4 + (rng.next_f32() * 6.0) as usize;
+    let count = 4 + (rng.uniform() * 6.0) as usize;
     for k in 0..count * 8 {
         if objects.len() >= count {
             break;
@@ -499,7 +481,7 @@ pub fn generate(seed: u64, library: &[sh3f::Entry]) -> Result<Room> {
             }
         } else {
             let kind = *rng.pick(&KINDS);
-            let seed = (rng.next_f32() * 16_777_216.0) as u64 ^ (k as u64) << 24;
+            let seed = (rng.uniform() * 16_777_216.0) as u64 ^ (k as u64) << 24;
             ObjectSpec {
                 procedural: Some(kind.to_string()),
                 seed: Some(seed),
@@ -517,7 +499,7 @@ pub fn generate(seed: u64, library: &[sh3f::Entry]) -> Result<Room> {
             continue;
         };
         // Footprint, random quarter turn, then a spot: big pieces against a wall.
-        spec.turns = (rng.next_f32() * 4.0) as u32;
+        spec.turns = (rng.uniform() * 4.0) as u32;
         turn(&mut piece_mesh, spec.turns);
         let (mut lo, mut hi) = (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN));
         for p in &piece_mesh.positions {
@@ -528,13 +510,13 @@ pub fn generate(seed: u64, library: &[sh3f::Entry]) -> Result<Room> {
         if ext.x > size.x - 0.2 || ext.z > size.z - 0.2 || ext.y > size.y - 0.1 {
             continue;
         }
-        let against_wall = ext.x.max(ext.z) > 0.7 && rng.next_f32() < 0.8;
+        let against_wall = ext.x.max(ext.z) > 0.7 && rng.uniform() < 0.8;
         let (mut x, mut z) = (
             rng.range(0.05, size.x - ext.x - 0.05),
             rng.range(0.05, size.z - ext.z - 0.05),
         );
         if against_wall {
-            match (rng.next_f32() * 4.0) as u32 {
+            match (rng.uniform() * 4.0) as u32 {
                 0 => x = 0.02,
                 1 => x = size.x - ext.x - 0.02,
                 2 => z = 0.02,

@@ -5,8 +5,8 @@
 //! arbitrary units, Y up. Entries are scaled to their catalog size (width along x, height along
 //! y, depth along z), stood on y = 0 and centred, and mapped to the 11 classes by [`CLASS_TABLE`].
 
-use super::mesh::{Mesh, Texture};
 use crate::labels;
+use crate::mesh::{Mesh, Texture};
 use anyhow::{anyhow, bail, Context, Result};
 use std::collections::HashMap;
 use std::io::Read;

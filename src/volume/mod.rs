@@ -83,6 +83,6 @@ impl Grid {
     }
 
     pub fn save(&self, path: &Path) -> Result<()> {
-        crate::formats::atomic::write(path, serde_json::to_string_pretty(self).unwrap().as_bytes())
+        crate::atomic::write(path, serde_json::to_string_pretty(self).unwrap().as_bytes())
     }
 }

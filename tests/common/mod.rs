@@ -1,30 +1,10 @@
-//! Shared test helpers: a seeded generator and random clouds.
+//! Shared test helpers: the crate's seeded generator, random clouds, cameras.
 #![allow(dead_code)]
 
 use cssc::camera::{Camera, Intrinsics};
 use cssc::cloud::PointCloud;
+pub use cssc::rng::Rng;
 use glam::{Mat4, Vec3};
-
-/// xorshift64* — deterministic, no dependency.
-pub struct Rng(pub u64);
-
-impl Rng {
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545F4914F6CDD1D)
-    }
-    pub fn f32(&mut self) -> f32 {
-        (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32
-    }
-    pub fn range(&mut self, lo: f32, hi: f32) -> f32 {
-        lo + (hi - lo) * self.f32()
-    }
-    pub fn below(&mut self, n: u64) -> u64 {
-        self.next_u64() % n
-    }
-}
 
 /// `n` points spread in front of (and some behind) a camera at the origin looking down +z.
 pub fn random_cloud(rng: &mut Rng, n: usize) -> PointCloud {

@@ -1,8 +1,7 @@
 //! Triangle meshes with a label per triangle, per-vertex colors and optional textures: built
-//! from box scenes, loaded from OBJ + MTL (diffuse color `Kd`, diffuse texture `map_Kd`), or
+//! by scenes (`BoxScene::mesh`), loaded from OBJ + MTL (diffuse color `Kd`, diffuse texture `map_Kd`), or
 //! from glTF 2.0 (`.gltf`/`.glb`, node transforms, base color factor and texture).
 
-use super::analytic::BoxScene;
 use anyhow::{bail, Context, Result};
 use std::path::Path;
 
@@ -82,47 +81,6 @@ impl Mesh {
             .extend(other.tri_material.iter().map(|m| m + m0));
         self.tri_label.extend_from_slice(&other.tri_label);
         self.materials.extend_from_slice(&other.materials);
-    }
-
-    /// The faces of every box of a box scene, two triangles each, in the box's color.
-    pub fn from_boxes(scene: &BoxScene) -> Mesh {
-        let mut m = Mesh::default();
-        for b in &scene.boxes {
-            let mat = m.materials.len() as u32;
-            m.materials.push(Material {
-                color: b.color,
-                texture: None,
-            });
-            let c = |x: usize, y: usize, z: usize| {
-                [
-                    [b.min.x, b.max.x][x],
-                    [b.min.y, b.max.y][y],
-                    [b.min.z, b.max.z][z],
-                ]
-            };
-            let faces = [
-                [c(0, 0, 0), c(0, 1, 0), c(0, 1, 1), c(0, 0, 1)],
-                [c(1, 0, 0), c(1, 1, 0), c(1, 1, 1), c(1, 0, 1)],
-                [c(0, 0, 0), c(1, 0, 0), c(1, 0, 1), c(0, 0, 1)],
-                [c(0, 1, 0), c(1, 1, 0), c(1, 1, 1), c(0, 1, 1)],
-                [c(0, 0, 0), c(1, 0, 0), c(1, 1, 0), c(0, 1, 0)],
-                [c(0, 0, 1), c(1, 0, 1), c(1, 1, 1), c(0, 1, 1)],
-            ];
-            for f in faces {
-                let v0 = m.positions.len() as u32;
-                for p in f {
-                    m.positions.push(p);
-                    m.colors.push(b.color);
-                    m.uvs.push([0.0, 0.0]);
-                }
-                for t in [[v0, v0 + 1, v0 + 2], [v0, v0 + 2, v0 + 3]] {
-                    m.triangles.push(t);
-                    m.tri_material.push(mat);
-                    m.tri_label.push(b.label);
-                }
-            }
-        }
-        m
     }
 
     /// A closed cylinder of `radius` and `height` standing on y = 0 around the y axis, `segments`

@@ -1,8 +1,7 @@
-//! `cssc bench`: shader-level microbenchmarks. Every row times one kernel pass on the GPU
-//! (median of several runs, after a warm-up that also compiles the pipeline) and gives the
-//! relative L2 error of its output against the CPU reference on the same inputs.
-//! Inputs come from the analytic room, so rows are reproducible.
+//! Bench rows of the pipeline's kernels (splat, back-projection, nearest neighbours,
+//! voxelization, projection) on inputs from the analytic room, so rows are reproducible.
 
+use super::{median_ms, rel_l2, Row};
 use crate::camera::{action_intrinsics, Camera, Intrinsics, SceneFrame};
 use crate::cloud::PointCloud;
 use crate::eval::knn;
@@ -13,53 +12,6 @@ use crate::render::{splat_cpu, ViewMaps};
 use crate::scene::analytic::{demo_input_camera, BoxScene};
 use crate::volume::{project, project_cpu, voxelize, Grid};
 use anyhow::Result;
-use serde_json::json;
-use std::time::Instant;
-
-/// One benchmark row (SPEC.md's `cssc bench --json` object).
-#[derive(Clone, Debug)]
-pub struct Row {
-    pub kernel: String,
-    pub pass: String,
-    pub ms: f64,
-    /// Floating-point rate where the kernel is arithmetic.
-    pub gflops: Option<f64>,
-    pub rel_err: f64,
-    /// What one run processes, for people (e.g. "300000 points").
-    pub work: String,
-}
-
-impl Row {
-    pub fn to_json(&self) -> serde_json::Value {
-        json!({"kernel": self.kernel, "pass": self.pass, "ms": self.ms, "gflops": self.gflops, "rel_err": self.rel_err, "work": self.work})
-    }
-}
-
-/// Relative L2 error of `a` against the reference `b`.
-pub fn rel_l2(a: impl Iterator<Item = f64>, b: impl Iterator<Item = f64>) -> f64 {
-    let (mut num, mut den) = (0.0, 0.0);
-    for (x, y) in a.zip(b) {
-        num += (x - y) * (x - y);
-        den += y * y;
-    }
-    if den == 0.0 {
-        num.sqrt()
-    } else {
-        (num / den).sqrt()
-    }
-}
-
-pub fn median_ms<T>(runs: usize, mut f: impl FnMut() -> Result<T>) -> Result<f64> {
-    f()?; // warm-up (pipeline compilation)
-    let mut t = Vec::with_capacity(runs);
-    for _ in 0..runs {
-        let s = Instant::now();
-        std::hint::black_box(f()?);
-        t.push(s.elapsed().as_secs_f64() * 1e3);
-    }
-    t.sort_by(f64::total_cmp);
-    Ok(t[runs / 2])
-}
 
 fn maps_err(g: &[ViewMaps], c: &[ViewMaps]) -> f64 {
     rel_l2(
@@ -113,26 +65,16 @@ pub fn room_volume(cloud: &PointCloud) -> (Grid, Vec<f32>, Vec<f32>) {
         .iter()
         .map(|o| if *o > 0.0 { 0.05 } else { 0.97 })
         .collect();
-    let s = (0..grid.voxels() * 12)
+    let s = (0..grid.voxels() * crate::labels::CHANNELS)
         .map(|i| ((i * 2654435761) % 1000) as f32 / 250.0 - 2.0)
         .collect();
     (grid, v, s)
 }
 
-/// Run every row whose kernel name contains `filter`, calling `emit` as each finishes.
-pub fn run(
-    ctx: &GpuContext,
-    filter: &str,
-    runs: usize,
-    mut emit: impl FnMut(&Row),
-) -> Result<Vec<Row>> {
+/// The rows whose kernel name contains `filter`, given to `emit` as each finishes.
+pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Row)) -> Result<()> {
     let want = |k: &str| k.contains(filter);
     let inp = inputs()?;
-    let mut rows = Vec::new();
-    let mut push = |r: Row, rows: &mut Vec<Row>| {
-        emit(&r);
-        rows.push(r);
-    };
     let n = inp.cloud.len();
     let g = GpuCloud::upload(ctx, &inp.cloud)?;
     for (kernel, cams, fp) in [
@@ -160,17 +102,14 @@ pub fn run(
             &splat::splat(ctx, &g, &cams, &fp)?.read_maps(ctx)?,
             &splat_cpu::splat(&inp.cloud, &cams, &fp),
         );
-        push(
-            Row {
-                kernel: kernel.into(),
-                pass: "forward".into(),
-                ms,
-                gflops: None,
-                rel_err: err,
-                work: format!("{n} points x {} views", cams.len()),
-            },
-            &mut rows,
-        );
+        emit(Row {
+            kernel: kernel.into(),
+            pass: "forward".into(),
+            ms,
+            gflops: None,
+            rel_err: err,
+            work: format!("{n} points x {} views", cams.len()),
+        });
     }
     if want("backproject_640x480") {
         let m = BoxScene::demo_room().render(&inp.input, 10.0);
@@ -187,17 +126,14 @@ pub fn run(
             gp.positions.iter().flatten().map(|&v| v as f64),
             inp.cloud.positions.iter().flatten().map(|&v| v as f64),
         );
-        push(
-            Row {
-                kernel: "backproject_640x480".into(),
-                pass: "forward".into(),
-                ms,
-                gflops: None,
-                rel_err: err,
-                work: "307200 pixels".into(),
-            },
-            &mut rows,
-        );
+        emit(Row {
+            kernel: "backproject_640x480".into(),
+            pass: "forward".into(),
+            ms,
+            gflops: None,
+            rel_err: err,
+            work: "307200 pixels".into(),
+        });
     }
     if want("knn_grid_200k") {
         let room = BoxScene::demo_room();
@@ -210,17 +146,14 @@ pub fn run(
             gd.d2.iter().map(|&v| v as f64),
             cd.d2.iter().map(|&v| v as f64),
         );
-        push(
-            Row {
-                kernel: "knn_grid_200k".into(),
-                pass: "forward".into(),
-                ms,
-                gflops: None,
-                rel_err: err,
-                work: "200000 x 200000 points".into(),
-            },
-            &mut rows,
-        );
+        emit(Row {
+            kernel: "knn_grid_200k".into(),
+            pass: "forward".into(),
+            ms,
+            gflops: None,
+            rel_err: err,
+            work: "200000 x 200000 points".into(),
+        });
     }
     let (grid, v, s) = room_volume(&inp.cloud);
     if want("voxelize_60x36x60") {
@@ -231,23 +164,20 @@ pub fn run(
             a.labels.iter().map(|&v| v as f64),
             b.labels.iter().map(|&v| v as f64),
         );
-        push(
-            Row {
-                kernel: "voxelize_60x36x60".into(),
-                pass: "forward".into(),
-                ms,
-                gflops: None,
-                rel_err: err,
-                work: format!("{n} points"),
-            },
-            &mut rows,
-        );
+        emit(Row {
+            kernel: "voxelize_60x36x60".into(),
+            pass: "forward".into(),
+            ms,
+            gflops: None,
+            rel_err: err,
+            work: format!("{n} points"),
+        });
     }
     let vol = project::Volume {
         grid: &grid,
         v: &v,
         s: &s,
-        channels: 12,
+        channels: crate::labels::CHANNELS,
     };
     for (kernel, cams) in [
         ("project_60x36x60x12_640x480", vec![inp.big]),
@@ -264,19 +194,19 @@ pub fn run(
             g.iter().flat_map(|m| m.seg.iter().map(|&x| x as f64)),
             c.iter().flat_map(|m| m.seg.iter().map(|&x| x as f64)),
         );
-        push(
-            Row {
-                kernel: kernel.into(),
-                pass: "forward".into(),
-                ms,
-                gflops: None,
-                rel_err: err,
-                work: format!("{rays} rays"),
-            },
-            &mut rows,
-        );
+        emit(Row {
+            kernel: kernel.into(),
+            pass: "forward".into(),
+            ms,
+            gflops: None,
+            rel_err: err,
+            work: format!("{rays} rays"),
+        });
         let gd: Vec<Vec<f32>> = cams.iter().map(|c| vec![1.0; c.pixels()]).collect();
-        let gs: Vec<Vec<f32>> = cams.iter().map(|c| vec![0.1; c.pixels() * 12]).collect();
+        let gs: Vec<Vec<f32>> = cams
+            .iter()
+            .map(|c| vec![0.1; c.pixels() * crate::labels::CHANNELS])
+            .collect();
         let ms = median_ms(runs, || {
             project::backward(ctx, &vol, &cams, 6.0, &gd, Some(&gs))
         })?;
@@ -286,19 +216,14 @@ pub fn run(
             gv.iter().chain(&gsg).map(|&x| x as f64),
             cv.iter().chain(&csg).copied(),
         );
-        push(
-            Row {
-                kernel: kernel.into(),
-                pass: "backward".into(),
-                ms,
-                gflops: None,
-                rel_err: err,
-                work: format!("{rays} rays"),
-            },
-            &mut rows,
-        );
+        emit(Row {
+            kernel: kernel.into(),
+            pass: "backward".into(),
+            ms,
+            gflops: None,
+            rel_err: err,
+            work: format!("{rays} rays"),
+        });
     }
-    crate::nn::bench::conv_rows(ctx, filter, runs, &mut |r| push(r, &mut rows))?;
-    crate::nn::bench::other_rows(ctx, filter, runs, &mut |r| push(r, &mut rows))?;
-    Ok(rows)
+    Ok(())
 }

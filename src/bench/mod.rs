@@ -1,0 +1,61 @@
+//! `cssc bench`: shader-level microbenchmarks. Every row times one kernel pass on the GPU
+//! (median of several runs, after a warm-up that also compiles the pipeline) and gives the
+//! relative L2 error of its output against the CPU reference on the same inputs.
+//!
+//! Each kernel family's module registers its rows as a [`Suite`] (a function giving rows to a
+//! callback); this module holds only what the suites share, and `cssc bench` runs the list.
+
+pub mod pipeline;
+
+use anyhow::Result;
+use serde_json::json;
+use std::time::Instant;
+
+/// One benchmark row (SPEC.md's `cssc bench --json` object).
+#[derive(Clone, Debug)]
+pub struct Row {
+    pub kernel: String,
+    pub pass: String,
+    pub ms: f64,
+    /// Floating-point rate where the kernel is arithmetic.
+    pub gflops: Option<f64>,
+    pub rel_err: f64,
+    /// What one run processes, for people (e.g. "300000 points").
+    pub work: String,
+}
+
+impl Row {
+    pub fn to_json(&self) -> serde_json::Value {
+        json!({"kernel": self.kernel, "pass": self.pass, "ms": self.ms, "gflops": self.gflops, "rel_err": self.rel_err, "work": self.work})
+    }
+}
+
+/// Relative L2 error of `a` against the reference `b`.
+pub fn rel_l2(a: impl Iterator<Item = f64>, b: impl Iterator<Item = f64>) -> f64 {
+    let (mut num, mut den) = (0.0, 0.0);
+    for (x, y) in a.zip(b) {
+        num += (x - y) * (x - y);
+        den += y * y;
+    }
+    if den == 0.0 {
+        num.sqrt()
+    } else {
+        (num / den).sqrt()
+    }
+}
+
+pub fn median_ms<T>(runs: usize, mut f: impl FnMut() -> Result<T>) -> Result<f64> {
+    f()?; // warm-up (pipeline compilation)
+    let mut t = Vec::with_capacity(runs);
+    for _ in 0..runs {
+        let s = Instant::now();
+        std::hint::black_box(f()?);
+        t.push(s.elapsed().as_secs_f64() * 1e3);
+    }
+    t.sort_by(f64::total_cmp);
+    Ok(t[runs / 2])
+}
+
+/// A module's rows: `(ctx, filter, runs, emit)` gives every row whose kernel name contains
+/// `filter` to `emit` as it finishes.
+pub type Suite = fn(&crate::gpu::GpuContext, &str, usize, &mut dyn FnMut(Row)) -> Result<()>;
