@@ -3,7 +3,8 @@
 //! (kiddo, build + queries, all cores) in the same run.
 
 use criterion::{criterion_group, Criterion, Throughput};
-use cssc::eval::knn::{nearest_cpu, nearest_gpu};
+use cssc::eval::knn::nearest_gpu;
+use cssc::eval::knn_cpu;
 use cssc::gpu::GpuContext;
 use cssc::scene::analytic::BoxScene;
 use std::time::Instant;
@@ -30,7 +31,7 @@ fn bench(c: &mut Criterion) {
         b.iter(|| nearest_gpu(ctx, &gt, &pred).unwrap())
     });
     g.bench_function("cpu_kdtree", |b| {
-        b.iter(|| nearest_cpu(&gt, &pred).unwrap())
+        b.iter(|| knn_cpu::nearest(&gt, &pred).unwrap())
     });
     g.finish();
     let time = |f: &dyn Fn()| {
@@ -45,7 +46,7 @@ fn bench(c: &mut Criterion) {
         t[1]
     };
     let gpu = time(&|| drop(nearest_gpu(ctx, &gt, &pred).unwrap()));
-    let cpu = time(&|| drop(nearest_cpu(&gt, &pred).unwrap()));
+    let cpu = time(&|| drop(knn_cpu::nearest(&gt, &pred).unwrap()));
     println!(
         "knn 800k x 800k: GPU grid {:.0} ms, CPU kd-tree {:.0} ms; GPU/CPU speed ratio {:.2}x",
         gpu * 1e3,

@@ -4,7 +4,8 @@
 
 use cssc::camera::{action_intrinsics, Intrinsics, SceneFrame};
 use cssc::gpu::GpuContext;
-use cssc::render::backproject::{backproject_cpu, RgbdInput};
+use cssc::render::backproject::RgbdInput;
+use cssc::render::backproject_cpu;
 use cssc::scene::analytic::{demo_input_camera, BoxScene};
 use cssc::volume::{project, project_cpu};
 use std::time::Instant;
@@ -26,7 +27,7 @@ fn main() {
     let v0 = demo_input_camera();
     let m = BoxScene::demo_room().render(&v0, 10.0);
     let (d, c, l) = (m.depth_image(), m.rgb_image(), m.label_image());
-    let cloud = backproject_cpu(
+    let cloud = backproject_cpu::backproject(
         &RgbdInput {
             depth: &d,
             rgb: Some(&c),

@@ -5,7 +5,8 @@
 use criterion::{criterion_group, Criterion, Throughput};
 use cssc::camera::{action_intrinsics, Intrinsics, SceneFrame};
 use cssc::gpu::GpuContext;
-use cssc::render::backproject::{backproject_cpu, RgbdInput};
+use cssc::render::backproject::RgbdInput;
+use cssc::render::backproject_cpu;
 use cssc::render::splat::{self, Footprint, GpuCloud};
 use cssc::render::splat_cpu;
 use cssc::scene::analytic::{demo_input_camera, BoxScene};
@@ -21,7 +22,7 @@ fn setup() -> (cssc::cloud::PointCloud, Vec<cssc::camera::Camera>) {
         label: Some(&l),
         mask: None,
     };
-    let mut cloud = backproject_cpu(&inp, &v0).unwrap();
+    let mut cloud = backproject_cpu::backproject(&inp, &v0).unwrap();
     cloud.positions.truncate(300_000);
     cloud.colors.truncate(300_000);
     cloud.labels.truncate(300_000);

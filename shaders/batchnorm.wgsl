@@ -1,5 +1,5 @@
 // Batch normalisation over (N, spatial) per channel (host side: src/nn/batchnorm.rs, f64
-// reference: src/nn/cpu.rs). Sums come from reduce.wgsl.
+// reference: src/nn/batchnorm_cpu.rs). Sums come from reduce.wgsl.
 //
 //   stats     per channel: mean, 1/sqrt(var + eps) from sum x and sum x^2 over m elements
 //             (biased variance); training also moves the running mean / unbiased variance

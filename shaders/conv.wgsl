@@ -13,7 +13,7 @@
 //   backward_data    dx[n,c,q] = sum_{o,t} w[o,c,t] dy[n,o,(q + pad - t*d)/s]  (where divisible);
 //                    positions are walked per stride phase so a tap is valid for all lanes or none.
 //   backward_weight  partial sums over chunks of output rows of dy[n,o,p] x[n,c,p*s+t*d-pad]
-//                    (lane = (c,t), plus one lane with x = 1 for the bias); reduce_chunks adds
+//                    (lane = (c,t), plus one lane with x = 1 for the bias); reduce_weight and reduce_bias add
 //                    the chunks into dw / db (accumulating onto what is there).
 
 const CWG: u32 = 64u; // invocations per workgroup of the convolution passes

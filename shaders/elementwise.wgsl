@@ -1,5 +1,5 @@
 // Element-wise layers and tensor arithmetic (host side: src/nn/elementwise.rs, f64 reference:
-// src/nn/cpu.rs). One invocation per element; index = x + y * 65535 * 64.
+// src/nn/elementwise_cpu.rs). One invocation per element; index = x + y * 65535 * 64.
 //
 //   act_forward   y = f(x) for ReLU (0), LeakyReLU(alpha) (1), sigmoid (2), tanh (3)
 //   act_backward  dx = dy * f'(.) from x (ReLU, LeakyReLU) or from y (sigmoid, tanh)

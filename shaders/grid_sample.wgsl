@@ -1,5 +1,5 @@
 // Bilinear grid sampling (PyTorch's grid_sample, align_corners = false, zero padding) for
-// appearance-flow inpainting (host side: src/nn/grid_sample.rs, f64 reference: src/nn/cpu.rs).
+// appearance-flow inpainting (host side: src/nn/grid_sample.rs, f64 reference: src/nn/grid_sample_cpu.rs).
 // x (N, C, H, W), grid (N, Ho, Wo, 2) of (gx, gy) in [-1, 1], y (N, C, Ho, Wo):
 //   ix = ((gx + 1) W - 1) / 2,  iy = ((gy + 1) H - 1) / 2,  y = bilinear(x, ix, iy)
 //

@@ -1,4 +1,4 @@
-// Non-learned, volume-guided inpainting of one step view (host side: src/complete/inpaint.rs).
+// Non-learned, volume-guided inpainting of one step view (host side: GuidedInpaint in src/complete/stages.rs).
 // Inputs per pixel: the splatted depth (0 = hole) and packed color+label, the projected
 // guidance Dc (depth) and Sc (class probabilities, C per pixel).
 //

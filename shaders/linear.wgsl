@@ -1,5 +1,5 @@
 // Fully connected layer y = x W^T + b, x (N, I), W (O, I) (host side: src/nn/linear.rs, f64
-// reference: src/nn/cpu.rs). One invocation per output element; the nets' linear layers are
+// reference: src/nn/linear_cpu.rs). One invocation per output element; the nets' linear layers are
 // small (actor-critic heads), so these loop over the reduced dimension directly.
 
 struct Params {

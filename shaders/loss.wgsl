@@ -1,4 +1,4 @@
-// Losses (host side: src/nn/loss.rs, f64 reference: src/nn/cpu.rs). Per-position terms here,
+// Losses (host side: src/nn/loss.rs, f64 reference: src/nn/loss_cpu.rs). Per-position terms here,
 // totals through reduce.wgsl, gradients scaled by the totals read from a small tensor so
 // nothing returns to the host.
 //

@@ -1,5 +1,5 @@
 // Optimiser steps and gradient clipping (host side: src/nn/optim.rs, f64 reference:
-// src/nn/cpu.rs). One invocation per parameter element.
+// src/nn/optim_cpu.rs). One invocation per parameter element.
 //
 //   clip_scale  s = min(1, max_norm / (sqrt(sum g^2) + 1e-6)) from the summed squares
 //   adam        g' = g s (+ wd p for Adam); m = b1 m + (1-b1) g'; v = b2 v + (1-b2) g'^2;

@@ -1,5 +1,5 @@
 // Partial convolution 2-D (NVIDIA, Liu et al. 2018) around conv.wgsl (host side:
-// src/nn/pconv.rs, f64 reference: src/nn/cpu.rs). With a one-channel mask M (N, 1, H, W)
+// src/nn/pconv.rs, f64 reference: src/nn/pconv_cpu.rs). With a one-channel mask M (N, 1, H, W)
 // broadcast over the input channels:
 //   out = (W . (X * M)) * sum(1) / sum(M) + b  where the window holds a valid pixel, else 0,
 //   new mask = 1 there, else 0;  sum(1) / sum(M) = taps / (mask sum over the window).

@@ -1,5 +1,5 @@
 // Pooling and resampling of NCDHW tensors (2-D is D = 1) (host side: src/nn/pool.rs, f64
-// reference: src/nn/cpu.rs). One invocation per output element (forward) or input element
+// reference: src/nn/pool_cpu.rs). One invocation per output element (forward) or input element
 // (backward: gather over the windows holding it, no atomics).
 //
 //   max_forward / max_backward  window max (padding never wins); arg stores the flat input

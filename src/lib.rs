@@ -18,6 +18,10 @@
 //! - [`volume`]: voxel grids, voxelization, SSCNet's TSDF encoding, the differentiable projection layer.
 //! - [`scene`]: scenes with known ground truth (analytic box rooms and their ray caster).
 
+//! CPU references: the reference of every kernel module `foo` is `foo_cpu` beside it (rayon or
+//! plain loops, float64 where a kernel is arithmetic), with the GPU side's function names
+//! (`splat_cpu::splat`, `conv_cpu::forward`); the tests compare each kernel with it.
+
 // `!(a > b)` is used on purpose: it is true for NaN, which must be refused.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 

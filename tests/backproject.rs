@@ -4,19 +4,14 @@
 mod common;
 use common::*;
 use cssc::formats::png::{DepthImage, LabelImage, RgbImage};
-use cssc::gpu::GpuContext;
-use cssc::render::backproject::{backproject, backproject_cpu, RgbdInput};
+use cssc::render::backproject::{backproject, RgbdInput};
+use cssc::render::backproject_cpu;
 use cssc::render::splat::{splat_cloud, Footprint};
-use cssc::scene::analytic::{demo_input_camera, BoxScene};
-
-fn ctx() -> &'static GpuContext {
-    GpuContext::shared().expect("a Vulkan adapter (install mesa-vulkan-drivers)")
-}
+use cssc::scene::analytic::{demo_cloud, demo_input_camera, demo_view};
 
 #[test]
 fn gpu_matches_cpu_and_round_trips() {
-    let cam = demo_input_camera();
-    let gt = BoxScene::demo_room().render(&cam, 10.0);
+    let (cam, gt) = demo_view(10.0);
     let mut depth = gt.depth_image();
     // Missing and invalid depths are skipped.
     let mut rng = Rng::new(3);
@@ -33,7 +28,7 @@ fn gpu_matches_cpu_and_round_trips() {
         mask: None,
     };
     let g = backproject(ctx(), &inp, &cam).unwrap();
-    let c = backproject_cpu(&inp, &cam).unwrap();
+    let c = backproject_cpu::backproject(&inp, &cam).unwrap();
     assert_eq!(g.len(), c.len());
     let valid = depth
         .data
@@ -108,7 +103,10 @@ fn mask_selects_pixels_in_order() {
         .map(|i| (i % 12) as u8)
         .collect();
     assert_eq!(g.labels, want);
-    assert_eq!(backproject_cpu(&inp, &cam).unwrap().labels, want);
+    assert_eq!(
+        backproject_cpu::backproject(&inp, &cam).unwrap().labels,
+        want
+    );
 }
 
 #[test]
@@ -138,19 +136,7 @@ fn mismatched_sizes_are_refused() {
 fn splat_maps_chain_into_backprojection_on_the_gpu() {
     use cssc::render::backproject::backproject_buffers;
     use cssc::render::splat::{splat, GpuCloud};
-    let cam = demo_input_camera();
-    let gt = BoxScene::demo_room().render(&cam, 10.0);
-    let (d, c, l) = (gt.depth_image(), gt.rgb_image(), gt.label_image());
-    let p0 = backproject_cpu(
-        &RgbdInput {
-            depth: &d,
-            rgb: Some(&c),
-            label: Some(&l),
-            mask: None,
-        },
-        &cam,
-    )
-    .unwrap();
+    let (cam, p0) = demo_cloud(10.0);
     let other = small_camera(glam::Vec3::new(0.5, 1.4, 2.5), 160, 120);
     let other = cssc::camera::Camera::look_at(
         other.position(),
@@ -173,7 +159,7 @@ fn splat_maps_chain_into_backprojection_on_the_gpu() {
     let via_gpu =
         cssc::cloud::PointCloud::from_packed(&ctx().read::<[u32; 4]>(&pts, count).unwrap());
     let m = &maps[1];
-    let want = backproject_cpu(
+    let want = backproject_cpu::backproject(
         &RgbdInput {
             depth: &m.depth_image(),
             rgb: Some(&m.rgb_image()),

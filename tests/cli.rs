@@ -6,25 +6,7 @@ use common::*;
 use cssc::camera::Camera;
 use cssc::cloud::PointCloud;
 use cssc::formats::{ply, png};
-use cssc::scene::analytic::{demo_input_camera, BoxScene};
-use std::path::{Path, PathBuf};
-use std::process::Command;
-
-fn cssc(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_cssc"))
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
+use std::path::Path;
 
 /// Independent z-buffer: f64 arithmetic, sequential, written from SPEC.md's words alone.
 fn reference_zbuffer(cloud: &PointCloud, cam: &Camera) -> Vec<Option<(f64, [u8; 3], u8)>> {
@@ -47,22 +29,6 @@ fn reference_zbuffer(cloud: &PointCloud, cam: &Camera) -> Vec<Option<(f64, [u8; 
         }
     }
     img
-}
-
-fn scene_input(dir: &Path) -> (PathBuf, PathBuf, PathBuf, PathBuf) {
-    let cam = demo_input_camera();
-    let m = BoxScene::demo_room().render(&cam, 6.0);
-    let paths = (
-        dir.join("rgb.png"),
-        dir.join("depth.png"),
-        dir.join("label.png"),
-        dir.join("cam.json"),
-    );
-    png::write_rgb(&paths.0, &m.rgb_image()).unwrap();
-    png::write_depth(&paths.1, &m.depth_image()).unwrap();
-    png::write_label(&paths.2, &m.label_image()).unwrap();
-    cam.save(&paths.3).unwrap();
-    paths
 }
 
 #[test]
@@ -146,7 +112,12 @@ fn splat_point_size_1_matches_independent_zbuffer() {
 #[test]
 fn backproject_then_splat_reproduces_depth() {
     let dir = tempfile::tempdir().unwrap();
-    let (rgb, depth, label, camf) = scene_input(dir.path());
+    let InputFiles {
+        rgb,
+        depth,
+        label,
+        camera: camf,
+    } = write_demo_input(dir.path());
     let ply_path = dir.path().join("p0.ply");
     let (ok, _, err) = cssc(&[
         "backproject",
@@ -218,7 +189,12 @@ fn refuses(args: &[&str], needle: &str, out: &Path) {
 fn bad_input_is_refused_cleanly() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let (rgb, depth, label, camf) = scene_input(d);
+    let InputFiles {
+        rgb,
+        depth,
+        label,
+        camera: camf,
+    } = write_demo_input(d);
     let mut cloud = PointCloud::with_capacity(2);
     cloud.push([0.0, 0.0, 2.0], [1, 2, 3], 1);
     cloud.push([0.1, 0.0, 2.0], [1, 2, 3], 1);
@@ -351,13 +327,8 @@ fn bench_prints_spec_rows() {
 
 #[test]
 fn missing_adapter_is_one_clear_line() {
-    let out = Command::new(env!("CARGO_BIN_EXE_cssc"))
-        .arg("info")
-        .env("WGPU_ADAPTER_NAME", "no-such-gpu-xyz")
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let (ok, _, err) = cssc_env(&["info"], &[("WGPU_ADAPTER_NAME", "no-such-gpu-xyz")]);
+    assert!(!ok);
     assert_eq!(err.trim().lines().count(), 1, "{err}");
     assert!(
         err.contains("WGPU_ADAPTER_NAME") && err.contains("no-such-gpu-xyz"),

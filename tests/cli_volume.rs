@@ -2,45 +2,19 @@
 //! input depth to voxel accuracy, gradients are written, SSCNet's TSDF is placed and encoded,
 //! and bad volumes are refused in one line.
 
+mod common;
+use common::*;
+
 use cssc::formats::{npy, ply, png};
-use cssc::render::backproject::{backproject_cpu, RgbdInput};
-use cssc::scene::analytic::{demo_input_camera, BoxScene};
+use cssc::scene::analytic;
 use cssc::volume::Grid;
-use std::path::Path;
-use std::process::Command;
-
-fn cssc(args: &[&str]) -> (bool, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_cssc"))
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 #[test]
 fn voxelize_then_project_reproduces_input_depth() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let cam = demo_input_camera();
-    let m = BoxScene::demo_room().render(&cam, 6.0);
-    let (depth, rgb, label) = (m.depth_image(), m.rgb_image(), m.label_image());
-    let cloud = backproject_cpu(
-        &RgbdInput {
-            depth: &depth,
-            rgb: Some(&rgb),
-            label: Some(&label),
-            mask: None,
-        },
-        &cam,
-    )
-    .unwrap();
+    let (cam, cloud) = analytic::demo_cloud(6.0);
+    let depth = analytic::demo_view(6.0).1.depth_image();
     let (pp, gp, cp) = (d.join("p.ply"), d.join("grid.json"), d.join("cam.json"));
     ply::write(&pp, &cloud).unwrap();
     cam.save(&cp).unwrap();
@@ -57,7 +31,7 @@ fn voxelize_then_project_reproduces_input_depth() {
         d.join("s.npy"),
         d.join("gt.npy"),
     );
-    let (ok, err) = cssc(&[
+    let (ok, _, err) = cssc(&[
         "voxelize",
         s(&pp),
         "--grid",
@@ -79,7 +53,7 @@ fn voxelize_then_project_reproduces_input_depth() {
     assert_eq!(npy::read(&gt).unwrap().shape, vec![31, 15, 34]);
     assert_eq!(npy::read(&logits).unwrap().shape, vec![62, 30, 68, 12]);
     let out = d.join("proj");
-    let (ok, err) = cssc(&[
+    let (ok, _, err) = cssc(&[
         "project",
         s(&empty),
         s(&logits),
@@ -124,7 +98,7 @@ fn voxelize_then_project_reproduces_input_depth() {
     // Gradients.
     let g = d.join("g.npy");
     npy::write(&g, &[480, 640], &vec![1.0; 480 * 640]).unwrap();
-    let (ok, err) = cssc(&[
+    let (ok, _, err) = cssc(&[
         "project",
         s(&empty),
         s(&logits),
@@ -150,7 +124,7 @@ fn voxelize_then_project_reproduces_input_depth() {
     let bad = d.join("bad.npy");
     npy::write(&bad, &[2, 2, 2], &[0.5; 8]).unwrap();
     let out2 = d.join("proj2");
-    let (ok, err) = cssc(&[
+    let (ok, _, err) = cssc(&[
         "project",
         s(&bad),
         s(&logits),
@@ -172,7 +146,7 @@ fn voxelize_then_project_reproduces_input_depth() {
         &v.data.iter().map(|x| x * 2.0).collect::<Vec<_>>(),
     )
     .unwrap();
-    let (ok, err) = cssc(&[
+    let (ok, _, err) = cssc(&[
         "project",
         s(&bad),
         s(&logits),
@@ -190,7 +164,7 @@ fn voxelize_then_project_reproduces_input_depth() {
         r#"{"origin":[0,0,0],"voxel_size":0,"dims":[62,30,68]}"#,
     )
     .unwrap();
-    let (ok, err) = cssc(&[
+    let (ok, _, err) = cssc(&[
         "project",
         s(&empty),
         s(&logits),
@@ -210,7 +184,7 @@ fn voxelize_then_project_reproduces_input_depth() {
         d.join("sscnet_grid.json"),
     );
     png::write_depth(&dp, &depth).unwrap();
-    let (ok, err) = cssc(&[
+    let (ok, _, err) = cssc(&[
         "voxelize",
         "--tsdf",
         "--depth",

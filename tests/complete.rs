@@ -3,20 +3,16 @@
 //! points over the back-projected input, keep accuracy A_0.04 at 75% or more, and lower the
 //! chamfer distance; `cssc complete` writes complete results or none and refuses bad input.
 
+mod common;
+use common::*;
+
 use cssc::complete::{
     self, config::Config, planner, stages::Stages, GroundTruth, Input, RunOptions,
 };
 use cssc::eval::{evaluate, Backend};
 use cssc::formats::{ply, png};
-use cssc::gpu::GpuContext;
 use cssc::render::backproject::{backproject, RgbdInput};
 use cssc::scene::analytic::{self, BoxScene};
-use std::path::Path;
-use std::process::Command;
-
-fn ctx() -> &'static GpuContext {
-    GpuContext::shared().expect("a Vulkan adapter (install mesa-vulkan-drivers)")
-}
 
 #[test]
 fn heldout_room_gains_completeness_and_keeps_accuracy() {
@@ -98,38 +94,16 @@ fn heldout_room_gains_completeness_and_keeps_accuracy() {
     assert!(after.cd_l1 < before.cd_l1 && after.cd_l2sq < before.cd_l2sq);
 }
 
-fn cssc(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_cssc"))
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
 #[test]
 fn complete_cli_writes_results_or_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let (scene, camera) = BoxScene::from_json(analytic::DEMO_ROOM, "demo").unwrap();
-    let m = scene.render(&camera, 6.0);
-    let (rgb, depth, label, cam) = (
-        d.join("rgb.png"),
-        d.join("depth.png"),
-        d.join("label.png"),
-        d.join("cam.json"),
-    );
-    png::write_rgb(&rgb, &m.rgb_image()).unwrap();
-    png::write_depth(&depth, &m.depth_image()).unwrap();
-    png::write_label(&label, &m.label_image()).unwrap();
-    camera.save(&cam).unwrap();
+    let InputFiles {
+        rgb,
+        depth,
+        label,
+        camera: cam,
+    } = write_demo_input(d);
     let out = d.join("result");
     let (ok, stdout, err) = cssc(&[
         "complete",
@@ -188,7 +162,7 @@ fn complete_cli_writes_results_or_nothing() {
     assert!(!ok && err.contains("not empty"), "{err}");
     // Bad input: one line, non-zero, no output folder.
     let zero = d.join("zero.png");
-    let mut z = m.depth_image();
+    let mut z = png::read_depth(&depth, 1000.0).unwrap();
     z.data.iter_mut().for_each(|v| *v = 0.0);
     png::write_depth(&zero, &z).unwrap();
     let far = d.join("far.png");

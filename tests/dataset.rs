@@ -1,26 +1,17 @@
 //! `cssc dataset`: deterministic per seed, resumable, complete scene folders, and the ground
 //! truth agrees with the input view.
 
-use cssc::formats::{ply, png};
-use std::process::Command;
+mod common;
+use common::*;
 
-fn run(args: &[&str]) -> (bool, String) {
-    let o = Command::new(env!("CARGO_BIN_EXE_cssc"))
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        o.status.success(),
-        String::from_utf8_lossy(&o.stderr).into_owned(),
-    )
-}
+use cssc::formats::{ply, png};
 
 #[test]
 fn dataset_is_deterministic_complete_and_resumable() {
     let dir = tempfile::tempdir().unwrap();
     let (a, b) = (dir.path().join("a"), dir.path().join("b"));
     for d in [&a, &b] {
-        let (ok, err) = run(&[
+        let (ok, _, err) = cssc(&[
             "dataset",
             "--scenes",
             "2",
@@ -68,7 +59,7 @@ fn dataset_is_deterministic_complete_and_resumable() {
     assert!(missing > depth.data.len() / 50, "dropout leaves holes");
     // Resume: a scene removed is rebuilt identically, the other kept.
     std::fs::remove_dir_all(a.join("scene_0001")).unwrap();
-    let (ok, err) = run(&[
+    let (ok, _, err) = cssc(&[
         "dataset",
         "--scenes",
         "2",
@@ -93,7 +84,7 @@ fn dataset_is_deterministic_complete_and_resumable() {
         std::fs::read(a.join("scene_0001/gt.ply")).unwrap(),
         std::fs::read(b.join("scene_0001/gt.ply")).unwrap()
     );
-    let (ok, err) = run(&[
+    let (ok, _, err) = cssc(&[
         "dataset",
         "--scenes",
         "1",

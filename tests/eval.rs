@@ -4,15 +4,10 @@
 mod common;
 use common::*;
 use cssc::cloud::PointCloud;
-use cssc::eval::knn::{nearest_cpu, nearest_gpu, nearest_gpu_chunked};
+use cssc::eval::knn::{nearest_gpu, nearest_gpu_chunked};
+use cssc::eval::knn_cpu;
 use cssc::formats::ply;
-use cssc::gpu::GpuContext;
 use std::collections::HashMap;
-use std::process::Command;
-
-fn ctx() -> &'static GpuContext {
-    GpuContext::shared().expect("a Vulkan adapter (install mesa-vulkan-drivers)")
-}
 
 fn brute(t: &[[f32; 3]], q: &[f32; 3]) -> f64 {
     t.iter()
@@ -51,7 +46,7 @@ fn gpu_nearest_matches_kdtree_and_brute_force() {
         [0.0, -3.0, 0.0],
         [2.5, 2.5, 2.5],
     ]);
-    let cpu = nearest_cpu(&targets, &queries).unwrap();
+    let cpu = knn_cpu::nearest(&targets, &queries).unwrap();
     for gpu in [
         nearest_gpu(ctx(), &targets, &queries).unwrap(),
         nearest_gpu_chunked(ctx(), &targets, &queries, 3000).unwrap(),
@@ -240,25 +235,14 @@ fn eval_json_matches_independent_implementation() {
     for extra in [None, Some("--cpu")] {
         let mut args = vec!["eval", pp.to_str().unwrap(), gp.to_str().unwrap(), "--json"];
         args.extend(extra);
-        let out = Command::new(env!("CARGO_BIN_EXE_cssc"))
-            .args(&args)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let got: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let (ok, stdout, err) = cssc(&args);
+        assert!(ok, "{err}");
+        let got: serde_json::Value = serde_json::from_str(&stdout).unwrap();
         close(&want, &got, "");
         assert_eq!(got["labels"], true);
     }
     // The tie cell at e = 0.01: labels 4 and 5 once each; 4's point is nearer the corner.
-    let text = Command::new(env!("CARGO_BIN_EXE_cssc"))
-        .args(["eval", pp.to_str().unwrap(), gp.to_str().unwrap()])
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&text.stdout);
+    let (_, text, _) = cssc(&["eval", s(&pp), s(&gp)]);
     assert!(
         text.contains("| CD (l2sq) |") && text.contains("| 0.01 |"),
         "{text}"
@@ -281,12 +265,9 @@ fn unlabeled_clouds_report_occupancy_only() {
     .unwrap();
     let gp = dir.path().join("gt.ply");
     ply::write(&gp, &gt).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_cssc"))
-        .args(["eval", pp.to_str().unwrap(), gp.to_str().unwrap(), "--json"])
-        .output()
-        .unwrap();
-    assert!(out.status.success());
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let (ok, stdout, _) = cssc(&["eval", s(&pp), s(&gp), "--json"]);
+    assert!(ok);
+    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
     assert_eq!(v["labels"], false);
     assert!(v["iou"]["0.02"]["per_class"]
         .as_array()
@@ -295,11 +276,7 @@ fn unlabeled_clouds_report_occupancy_only() {
         .all(|x| x.is_null()));
     assert!(v["iou"]["0.02"]["mean"].is_null());
     assert!(v["iou"]["0.02"]["completion"].as_f64().unwrap() > 0.0);
-    let text = Command::new(env!("CARGO_BIN_EXE_cssc"))
-        .args(["eval", pp.to_str().unwrap(), gp.to_str().unwrap()])
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&text.stdout);
+    let (_, text, _) = cssc(&["eval", s(&pp), s(&gp)]);
     assert!(text.contains("occupancy only"), "{text}");
     assert!(!text.contains("NaN") && !text.contains("nan"), "{text}");
 }
@@ -315,12 +292,8 @@ fn bad_eval_input_fails_cleanly() {
     let empty = dir.path().join("empty.ply");
     ply::write(&empty, &PointCloud::default()).unwrap();
     let run = |args: &[&str]| {
-        let out = Command::new(env!("CARGO_BIN_EXE_cssc"))
-            .args(args)
-            .output()
-            .unwrap();
-        assert!(!out.status.success(), "{args:?} should fail");
-        let err = String::from_utf8_lossy(&out.stderr).to_string();
+        let (ok, _, err) = cssc(args);
+        assert!(!ok, "{args:?} should fail");
         assert_eq!(err.trim().lines().count(), 1, "{err}");
         err
     };
@@ -349,15 +322,8 @@ fn batch_averages_scenes_and_writes_tables() {
         singles.push(cssc::eval::evaluate(&pred, &gt, None, cssc::eval::Backend::Cpu).unwrap());
     }
     std::fs::create_dir(dir.path().join("broken")).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_cssc"))
-        .args(["eval", "--batch", dir.path().to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let (ok, _, err) = cssc(&["eval", "--batch", s(dir.path())]);
+    assert!(ok, "{err}");
     let csv = std::fs::read_to_string(dir.path().join("eval.csv")).unwrap();
     let md = std::fs::read_to_string(dir.path().join("eval.md")).unwrap();
     assert!(

@@ -1,17 +1,14 @@
 //! Convolution layers on the GPU against the float64 reference, and the reference's backward
 //! passes against finite differences.
 
+mod common;
+use common::*;
+
 use cssc::gpu::GpuContext;
 use cssc::nn::conv::{self, ConvSpec};
 use cssc::nn::conv_cpu;
 use cssc::nn::Tensor;
 use cssc::rng::Rng;
-
-fn rel(a: &[f32], b: &[f64]) -> f64 {
-    let num: f64 = a.iter().zip(b).map(|(&x, &y)| (x as f64 - y).powi(2)).sum();
-    let den: f64 = b.iter().map(|y| y * y).sum();
-    (num / den.max(1e-30)).sqrt()
-}
 
 fn cases() -> Vec<(ConvSpec, usize, [usize; 3])> {
     vec![
@@ -46,7 +43,7 @@ fn conv_matches_reference_forward_and_backward() {
         let dy = Tensor::from_slice(ctx, &ys, &gv).unwrap();
         let y = conv::forward(ctx, &s, &x, &w, Some(&b)).unwrap();
         assert_eq!(y.shape, ys);
-        let e = rel(
+        let e = rel_l2(
             &y.read(ctx).unwrap(),
             &conv_cpu::forward(&s, n, ie, &xv, &wv, Some(&bv)),
         );
@@ -59,17 +56,17 @@ fn conv_matches_reference_forward_and_backward() {
             .iter()
             .map(|v| v + 1.0)
             .collect();
-        let e = rel(&dx.read(ctx).unwrap(), &want);
+        let e = rel_l2(&dx.read(ctx).unwrap(), &want);
         assert!(e < 1e-5, "{s:?} backward_data rel err {e}");
 
         let dw = Tensor::zeros(ctx, &s.weight_shape()).unwrap();
         let db = Tensor::full(ctx, &[s.out_ch], 2.0).unwrap();
         conv::backward_weight(ctx, &s, &x, &dy, &dw, Some(&db), true).unwrap();
         let (cw, cb) = conv_cpu::backward_weight(&s, n, ie, &xv, &gv);
-        let e = rel(&dw.read(ctx).unwrap(), &cw);
+        let e = rel_l2(&dw.read(ctx).unwrap(), &cw);
         assert!(e < 1e-5, "{s:?} backward_weight rel err {e}");
         let cb2: Vec<f64> = cb.iter().map(|v| v + 2.0).collect();
-        let e = rel(&db.read(ctx).unwrap(), &cb2);
+        let e = rel_l2(&db.read(ctx).unwrap(), &cb2);
         assert!(e < 1e-5, "{s:?} bias grad rel err {e}");
     }
 }

@@ -1,27 +1,21 @@
 //! Every NN layer on the GPU against its float64 reference (forward and backward), and each
 //! reference backward pass against central finite differences of its forward pass.
 
-use cssc::gpu::GpuContext;
+mod common;
+use common::*;
+
 use cssc::nn::conv::ConvSpec;
 use cssc::nn::elementwise::{self, Activation};
 use cssc::nn::optim::Adam;
 use cssc::nn::pool::{self, Window};
-use cssc::nn::{batchnorm, concat, cpu, grid_sample, linear, loss, pconv, Param, Tensor};
+use cssc::nn::{
+    batchnorm, batchnorm_cpu, concat, elementwise_cpu, grid_sample, grid_sample_cpu, linear,
+    linear_cpu, loss, loss_cpu, optim_cpu, pconv, pconv_cpu, pool_cpu, Param, Tensor,
+};
 use cssc::rng::Rng;
 
-fn ctx() -> &'static GpuContext {
-    GpuContext::shared().unwrap()
-}
-
-fn rel(a: &[f32], b: &[f64]) -> f64 {
-    assert_eq!(a.len(), b.len(), "lengths differ");
-    let num: f64 = a.iter().zip(b).map(|(&x, &y)| (x as f64 - y).powi(2)).sum();
-    let den: f64 = b.iter().map(|y| y * y).sum();
-    (num / den.max(1e-30)).sqrt()
-}
-
 fn close(what: &str, a: &[f32], b: &[f64], tol: f64) {
-    let e = rel(a, b);
+    let e = rel_l2(a, b);
     assert!(e < tol, "{what}: relative error {e} (tolerance {tol})");
 }
 
@@ -84,11 +78,11 @@ fn activations() {
         close(
             &format!("{f:?} forward"),
             &y.read(ctx()).unwrap(),
-            &cpu::act(f, &f64s(&x)),
+            &elementwise_cpu::act_forward(f, &f64s(&x)),
             1e-6,
         );
         let dx = elementwise::act_backward(ctx(), f, &xt, &y, &t(&[3, 100], &g)).unwrap();
-        let want = cpu::act_backward(f, &f64s(&x), &f64s(&g));
+        let want = elementwise_cpu::act_backward(f, &f64s(&x), &f64s(&g));
         close(
             &format!("{f:?} backward"),
             &dx.read(ctx()).unwrap(),
@@ -96,7 +90,7 @@ fn activations() {
             1e-5,
         );
         fd(&format!("{f:?}"), &f64s(&x), &want, |x| {
-            dot(&cpu::act(f, x), &f64s(&g))
+            dot(&elementwise_cpu::act_forward(f, x), &f64s(&g))
         });
     }
 }
@@ -119,28 +113,28 @@ fn pooling_and_upsampling() {
         let x = values(&mut rng, shape.iter().product());
         let xt = t(&shape, &x);
         let (y, arg) = pool::max_forward(ctx(), &xt, &w).unwrap();
-        let (cy, carg) = cpu::max_pool(&f64s(&x), n * c, e, &w);
+        let (cy, carg) = pool_cpu::max_forward(&f64s(&x), n * c, e, &w);
         close("max pool forward", &y.read(ctx()).unwrap(), &cy, 1e-7);
         let g = values(&mut rng, y.numel());
         let dx = pool::max_backward(ctx(), &shape, &t(&y.shape, &g), &arg, &w).unwrap();
-        let want = cpu::max_pool_backward(&f64s(&g), &carg, n * c, e, &w);
+        let want = pool_cpu::max_backward(&f64s(&g), &carg, n * c, e, &w);
         close("max pool backward", &dx.read(ctx()).unwrap(), &want, 1e-7);
         fd("max pool", &f64s(&x), &want, |x| {
-            dot(&cpu::max_pool(x, n * c, e, &w).0, &f64s(&g))
+            dot(&pool_cpu::max_forward(x, n * c, e, &w).0, &f64s(&g))
         });
 
         let y = pool::avg_forward(ctx(), &xt, &w).unwrap();
         close(
             "avg pool forward",
             &y.read(ctx()).unwrap(),
-            &cpu::avg_pool(&f64s(&x), n * c, e, &w),
+            &pool_cpu::avg_forward(&f64s(&x), n * c, e, &w),
             1e-6,
         );
         let dx = pool::avg_backward(ctx(), &shape, &t(&y.shape, &g), &w).unwrap();
-        let want = cpu::avg_pool_backward(&f64s(&g), n * c, e, &w);
+        let want = pool_cpu::avg_backward(&f64s(&g), n * c, e, &w);
         close("avg pool backward", &dx.read(ctx()).unwrap(), &want, 1e-6);
         fd("avg pool", &f64s(&x), &want, |x| {
-            dot(&cpu::avg_pool(x, n * c, e, &w), &f64s(&g))
+            dot(&pool_cpu::avg_forward(x, n * c, e, &w), &f64s(&g))
         });
 
         let f = if shape.len() == 4 {
@@ -152,16 +146,16 @@ fn pooling_and_upsampling() {
         close(
             "upsample forward",
             &y.read(ctx()).unwrap(),
-            &cpu::upsample(&f64s(&x), n * c, e, f),
+            &pool_cpu::upsample_forward(&f64s(&x), n * c, e, f),
             1e-7,
         );
         let g = values(&mut rng, y.numel());
         let dx = pool::upsample_backward(ctx(), &t(&y.shape, &g), f).unwrap();
         assert_eq!(dx.shape, shape);
-        let want = cpu::upsample_backward(&f64s(&g), n * c, e, f);
+        let want = pool_cpu::upsample_backward(&f64s(&g), n * c, e, f);
         close("upsample backward", &dx.read(ctx()).unwrap(), &want, 1e-6);
         fd("upsample", &f64s(&x), &want, |x| {
-            dot(&cpu::upsample(x, n * c, e, f), &f64s(&g))
+            dot(&pool_cpu::upsample_forward(x, n * c, e, f), &f64s(&g))
         });
     }
 }
@@ -173,14 +167,14 @@ fn view_max_pooling_sends_the_gradient_to_the_arg_max_view() {
     let x = values(&mut rng, n * v * e);
     let (y, arg) = pool::view_max_forward(ctx(), &t(&[n * v, 4, 10], &x), v).unwrap();
     assert_eq!(y.shape, [n, 4, 10]);
-    let (cy, carg) = cpu::view_max(&f64s(&x), n, v);
+    let (cy, carg) = pool_cpu::view_max_forward(&f64s(&x), n, v);
     close("view max forward", &y.read(ctx()).unwrap(), &cy, 1e-7);
     let g = values(&mut rng, n * e);
     let dx = pool::view_max_backward(ctx(), &t(&y.shape, &g), &arg, v).unwrap();
-    let want = cpu::view_max_backward(&f64s(&g), &carg, n, v);
+    let want = pool_cpu::view_max_backward(&f64s(&g), &carg, n, v);
     close("view max backward", &dx.read(ctx()).unwrap(), &want, 1e-7);
     fd("view max", &f64s(&x), &want, |x| {
-        dot(&cpu::view_max(x, n, v).0, &f64s(&g))
+        dot(&pool_cpu::view_max_forward(x, n, v).0, &f64s(&g))
     });
 }
 
@@ -199,7 +193,8 @@ fn batch_norm_training_and_inference() {
     let (gt, bt) = (t(&[c], &gamma), t(&[c], &beta));
     let (y, stats) =
         batchnorm::forward(ctx(), &t(&shape, &x), &gt, &bt, &running, 1e-5, 0.1, true).unwrap();
-    let (cy, mean, inv) = cpu::batchnorm(&f64s(&x), n, c, p, &f64s(&gamma), &f64s(&beta), 1e-5);
+    let (cy, mean, inv) =
+        batchnorm_cpu::forward(&f64s(&x), n, c, p, &f64s(&gamma), &f64s(&beta), 1e-5);
     close("batch norm forward", &y.read(ctx()).unwrap(), &cy, 1e-5);
     let (dgamma, dbeta) = (
         Tensor::zeros(ctx(), &[c]).unwrap(),
@@ -217,7 +212,7 @@ fn batch_norm_training_and_inference() {
     )
     .unwrap();
     let (cdx, cdg, cdb) =
-        cpu::batchnorm_backward(&f64s(&x), &f64s(&g), n, c, p, &f64s(&gamma), 1e-5);
+        batchnorm_cpu::backward(&f64s(&x), &f64s(&g), n, c, p, &f64s(&gamma), 1e-5);
     close("batch norm dx", &dx.read(ctx()).unwrap(), &cdx, 1e-4);
     close(
         "batch norm dgamma",
@@ -229,7 +224,7 @@ fn batch_norm_training_and_inference() {
     let gg = f64s(&g);
     fd("batch norm", &f64s(&x), &cdx, |x| {
         dot(
-            &cpu::batchnorm(x, n, c, p, &f64s(&gamma), &f64s(&beta), 1e-5).0,
+            &batchnorm_cpu::forward(x, n, c, p, &f64s(&gamma), &f64s(&beta), 1e-5).0,
             &gg,
         )
     });
@@ -277,7 +272,7 @@ fn linear_layer() {
     close(
         "linear forward",
         &y.read(ctx()).unwrap(),
-        &cpu::linear(&f64s(&x), &f64s(&w), Some(&f64s(&b)), n, i, o),
+        &linear_cpu::forward(&f64s(&x), &f64s(&w), Some(&f64s(&b)), n, i, o),
         1e-6,
     );
     let (dw, db) = (
@@ -285,15 +280,15 @@ fn linear_layer() {
         Tensor::zeros(ctx(), &[o]).unwrap(),
     );
     let dx = linear::backward(ctx(), &xt, &wt, &t(&[n, o], &g), &dw, Some(&db)).unwrap();
-    let (cdx, cdw, cdb) = cpu::linear_backward(&f64s(&x), &f64s(&w), &f64s(&g), n, i, o);
+    let (cdx, cdw, cdb) = linear_cpu::backward(&f64s(&x), &f64s(&w), &f64s(&g), n, i, o);
     close("linear dx", &dx.read(ctx()).unwrap(), &cdx, 1e-6);
     close("linear dw", &dw.read(ctx()).unwrap(), &cdw, 1e-6);
     close("linear db", &db.read(ctx()).unwrap(), &cdb, 1e-6);
     fd("linear x", &f64s(&x), &cdx, |x| {
-        dot(&cpu::linear(x, &f64s(&w), None, n, i, o), &f64s(&g))
+        dot(&linear_cpu::forward(x, &f64s(&w), None, n, i, o), &f64s(&g))
     });
     fd("linear w", &f64s(&w), &cdw, |w| {
-        dot(&cpu::linear(&f64s(&x), w, None, n, i, o), &f64s(&g))
+        dot(&linear_cpu::forward(&f64s(&x), w, None, n, i, o), &f64s(&g))
     });
 }
 
@@ -315,7 +310,7 @@ fn weighted_cross_entropy_with_ignore_label() {
         255,
     )
     .unwrap();
-    let (cl, cg) = cpu::cross_entropy(&f64s(&z), &labels, &f64s(&wts), 255, n, c, p);
+    let (cl, cg) = loss_cpu::cross_entropy(&f64s(&z), &labels, &f64s(&wts), 255, n, c, p);
     let v = l.value(ctx()).unwrap() as f64;
     assert!((v - cl).abs() < 1e-5 * cl.abs(), "loss {v} vs {cl}");
     close(
@@ -325,7 +320,7 @@ fn weighted_cross_entropy_with_ignore_label() {
         1e-5,
     );
     fd("cross-entropy", &f64s(&z), &cg, |z| {
-        cpu::cross_entropy(z, &labels, &f64s(&wts), 255, n, c, p).0
+        loss_cpu::cross_entropy(z, &labels, &f64s(&wts), 255, n, c, p).0
     });
 }
 
@@ -343,11 +338,11 @@ fn masked_l1() {
         &t(&[n, 1, 4, 6], &m),
     )
     .unwrap();
-    let (cl, cg) = cpu::l1_masked(&f64s(&a), &f64s(&b), &f64s(&m), c, p, 1);
+    let (cl, cg) = loss_cpu::l1_masked(&f64s(&a), &f64s(&b), &f64s(&m), c, p, 1);
     assert!((l.value(ctx()).unwrap() as f64 - cl).abs() < 1e-5 * cl);
     close("L1 gradient", &l.grad.read(ctx()).unwrap(), &cg, 1e-6);
     fd("L1", &f64s(&a), &cg, |a| {
-        cpu::l1_masked(a, &f64s(&b), &f64s(&m), c, p, 1).0
+        loss_cpu::l1_masked(a, &f64s(&b), &f64s(&m), c, p, 1).0
     });
 }
 
@@ -363,20 +358,26 @@ fn bilinear_grid_sampling() {
     close(
         "grid sample forward",
         &y.read(ctx()).unwrap(),
-        &cpu::grid_sample(&f64s(&x), &f64s(&grid), n, c, h, w, ho, wo),
+        &grid_sample_cpu::forward(&f64s(&x), &f64s(&grid), n, c, h, w, ho, wo),
         1e-5,
     );
     let (dx, dg) = grid_sample::backward(ctx(), &xt, &gt, &t(&y.shape, &g)).unwrap();
     let (cdx, cdg) =
-        cpu::grid_sample_backward(&f64s(&x), &f64s(&grid), &f64s(&g), n, c, h, w, ho, wo);
+        grid_sample_cpu::backward(&f64s(&x), &f64s(&grid), &f64s(&g), n, c, h, w, ho, wo);
     close("grid sample dx", &dx.read(ctx()).unwrap(), &cdx, 1e-5);
     close("grid sample dgrid", &dg.read(ctx()).unwrap(), &cdg, 1e-4);
     let gg = f64s(&g);
     fd("grid sample x", &f64s(&x), &cdx, |x| {
-        dot(&cpu::grid_sample(x, &f64s(&grid), n, c, h, w, ho, wo), &gg)
+        dot(
+            &grid_sample_cpu::forward(x, &f64s(&grid), n, c, h, w, ho, wo),
+            &gg,
+        )
     });
     fd("grid sample grid", &f64s(&grid), &cdg, |gr| {
-        dot(&cpu::grid_sample(&f64s(&x), gr, n, c, h, w, ho, wo), &gg)
+        dot(
+            &grid_sample_cpu::forward(&f64s(&x), gr, n, c, h, w, ho, wo),
+            &gg,
+        )
     });
 }
 
@@ -408,7 +409,7 @@ fn partial_convolution_with_mask_update() {
             t(&[s.out_ch], &bv),
         );
         let (y, cache) = pconv::forward(ctx(), &s, &xt, &mt, &wt, Some(&bt)).unwrap();
-        let (cy, cm) = cpu::pconv(&s, n, ie, &x, &m, &wv, Some(&bv));
+        let (cy, cm) = pconv_cpu::forward(&s, n, ie, &x, &m, &wv, Some(&bv));
         close("pconv forward", &y.read(ctx()).unwrap(), &cy, 1e-5);
         let nm = cache.new_mask.read(ctx()).unwrap();
         assert_eq!(nm, cm.iter().map(|&v| v as f32).collect::<Vec<_>>());
@@ -433,13 +434,17 @@ fn partial_convolution_with_mask_update() {
             Some(&db),
         )
         .unwrap();
-        let (cdx, cdw, cdb) = cpu::pconv_backward(&s, n, ie, &x, &m, &wv, &g);
+        let (cdx, cdw, cdb) = pconv_cpu::backward(&s, n, ie, &x, &m, &wv, &g);
         close("pconv dx", &dx.read(ctx()).unwrap(), &cdx, 1e-5);
         close("pconv dw", &dw.read(ctx()).unwrap(), &cdw, 1e-5);
         close("pconv db", &db.read(ctx()).unwrap(), &cdb, 1e-5);
         // the reference is linear in x and w: differences of its forward pass, in f32 inputs
-        let loss =
-            |xv: &[f32], wv: &[f32]| dot(&cpu::pconv(&s, n, ie, xv, &m, wv, None).0, &f64s(&g));
+        let loss = |xv: &[f32], wv: &[f32]| {
+            dot(
+                &pconv_cpu::forward(&s, n, ie, xv, &m, wv, None).0,
+                &f64s(&g),
+            )
+        };
         for k in 0..10 {
             let i = (k * 7919) % x.len();
             let (mut a, mut b) = (x.clone(), x.clone());
@@ -516,7 +521,7 @@ fn adam_and_adamw_with_clipping_match_the_reference() {
             } else {
                 1.0
             };
-            cpu::adam_step(&check, step, scale, &mut cp, &f64s(&g), &mut cm, &mut cv);
+            optim_cpu::adam_step(&check, step, scale, &mut cp, &f64s(&g), &mut cm, &mut cv);
         }
         close("adam parameters", &p.value.read(ctx()).unwrap(), &cp, 1e-5);
         assert_eq!(a.t, 3);

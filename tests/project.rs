@@ -5,14 +5,9 @@
 mod common;
 use common::*;
 use cssc::camera::{action_intrinsics, Camera, Intrinsics, SceneFrame};
-use cssc::gpu::GpuContext;
 use cssc::volume::project::{backward, forward, Volume};
 use cssc::volume::{project_cpu, Grid};
 use glam::{DVec3, Vec3};
-
-fn ctx() -> &'static GpuContext {
-    GpuContext::shared().expect("a Vulkan adapter (install mesa-vulkan-drivers)")
-}
 
 const C: usize = 12;
 
@@ -197,12 +192,6 @@ fn gpu_forward_matches_independent_f64() {
     assert!(close as f64 >= 0.999 * cam.pixels() as f64);
     // Some rays must really composite (not only far plane).
     assert!(gpu.depth.iter().filter(|&&d| d < 5.0).count() > cam.pixels() / 2);
-}
-
-fn rel_l2(a: &[f32], b: &[f64]) -> f64 {
-    let num: f64 = a.iter().zip(b).map(|(x, y)| (*x as f64 - y).powi(2)).sum();
-    let den: f64 = b.iter().map(|y| y * y).sum();
-    (num / den.max(1e-30)).sqrt()
 }
 
 #[test]

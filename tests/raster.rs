@@ -5,15 +5,11 @@
 mod common;
 use common::*;
 use cssc::camera::{Camera, Intrinsics};
-use cssc::gpu::GpuContext;
 use cssc::mesh::{Material, Mesh, Texture};
-use cssc::render::raster::{render_cpu, GpuMesh};
+use cssc::render::raster::GpuMesh;
+use cssc::render::raster_cpu;
 use cssc::scene::analytic::{self, BoxScene};
 use glam::Vec3;
-
-fn ctx() -> &'static GpuContext {
-    GpuContext::shared().expect("a Vulkan adapter (install mesa-vulkan-drivers)")
-}
 
 #[test]
 fn box_room_matches_the_analytic_ray_caster() {
@@ -117,7 +113,7 @@ fn gpu_matches_cpu_reference_with_textures() {
         .unwrap()
         .render(ctx(), &cam, 10.0)
         .unwrap();
-    let cpu = render_cpu(&m, &cam, 10.0).unwrap();
+    let cpu = raster_cpu::render(&m, &cam, 10.0).unwrap();
     let a = agreement(&gpu, &cpu);
     assert!(a >= 0.995, "agreement {a}");
     assert!(gpu.hole_count() < (cam.pixels() / 2) as u64);
@@ -190,21 +186,14 @@ fn obj_with_mtl_and_texture_loads_and_renders() {
 
 #[test]
 fn render_cli_scene_and_mesh() {
-    use std::process::Command;
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let (scene, cam) = BoxScene::from_json(analytic::DEMO_ROOM, "demo").unwrap();
     let camf = d.join("cam.json");
     cam.save(&camf).unwrap();
     let scenef = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/demo_room.json");
-    let run = |args: &[&str]| {
-        Command::new(env!("CARGO_BIN_EXE_cssc"))
-            .args(args)
-            .output()
-            .unwrap()
-    };
     let out = d.join("r");
-    let o = run(&[
+    let (ok, _, err) = cssc(&[
         "render",
         scenef.to_str().unwrap(),
         "--camera",
@@ -214,7 +203,7 @@ fn render_cli_scene_and_mesh() {
         "--points",
         "50000",
     ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(ok, "{err}");
     let depth = cssc::formats::png::read_depth(&out.join("depth.png"), 1000.0).unwrap();
     let truth = scene.render(&cam, 20.0);
     let ok = depth
@@ -279,14 +268,13 @@ fn render_cli_scene_and_mesh() {
             "gone.obj",
         ),
     ] {
-        let o = run(&args);
-        let err = String::from_utf8_lossy(&o.stderr);
+        let (ok, _, err) = cssc(&args);
         assert!(
-            !o.status.success() && err.trim().lines().count() == 1 && err.contains(needle),
+            !ok && err.trim().lines().count() == 1 && err.contains(needle),
             "{args:?}: {err}"
         );
     }
-    let o = run(&[
+    let (ok, _, err) = cssc(&[
         "render",
         obj.to_str().unwrap(),
         "--label",
@@ -296,7 +284,7 @@ fn render_cli_scene_and_mesh() {
         "-o",
         d.join("m").to_str().unwrap(),
     ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(ok, "{err}");
 }
 
 fn b64(data: &[u8]) -> String {

@@ -5,14 +5,9 @@ mod common;
 use common::*;
 use cssc::camera::{action_intrinsics, SceneFrame};
 use cssc::cloud::PointCloud;
-use cssc::gpu::GpuContext;
 use cssc::render::splat::{self, Footprint, GpuCloud};
 use cssc::render::splat_cpu;
 use glam::Vec3;
-
-fn ctx() -> &'static GpuContext {
-    GpuContext::shared().expect("a Vulkan adapter (install mesa-vulkan-drivers)")
-}
 
 fn footprints() -> Vec<Footprint> {
     vec![

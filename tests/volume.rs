@@ -6,13 +6,8 @@ use common::*;
 use cssc::camera::{Camera, Intrinsics};
 use cssc::cloud::PointCloud;
 use cssc::formats::png::DepthImage;
-use cssc::gpu::GpuContext;
-use cssc::volume::{tsdf, voxelize, Grid};
+use cssc::volume::{tsdf, tsdf_cpu, voxelize, voxelize_cpu, Grid};
 use glam::Mat4;
-
-fn ctx() -> &'static GpuContext {
-    GpuContext::shared().expect("a Vulkan adapter (install mesa-vulkan-drivers)")
-}
 
 #[test]
 fn voxelize_matches_cpu_in_one_pass_and_in_slabs() {
@@ -31,7 +26,7 @@ fn voxelize_matches_cpu_in_one_pass_and_in_slabs() {
         voxel_size: 0.05,
         dims: [40, 20, 40],
     };
-    let cpu = voxelize::voxelize_cpu(&cloud, &grid);
+    let cpu = voxelize_cpu::voxelize(&cloud, &grid);
     let one = voxelize::voxelize(ctx(), &cloud, &grid).unwrap();
     let slabs = voxelize::voxelize_in_slabs(ctx(), &cloud, &grid, 7).unwrap();
     assert_eq!(one, cpu);
@@ -73,7 +68,7 @@ fn downsample_follows_sscnet_rule() {
     let gpu = voxelize::downsample_labels(ctx(), &labels, &grid, 4).unwrap();
     assert_eq!(gpu, vec![0.0, 5.0]);
     assert_eq!(
-        voxelize::downsample_labels_cpu(&labels, &grid, 4).unwrap(),
+        voxelize_cpu::downsample_labels(&labels, &grid, 4).unwrap(),
         gpu
     );
     assert!(voxelize::downsample_labels(ctx(), &labels, &grid, 3).is_err());
@@ -108,7 +103,7 @@ fn wall_case() -> (DepthImage, Camera, Grid) {
 fn tsdf_hand_computed_wall() {
     let (depth, cam, grid) = wall_case();
     let gpu = tsdf::encode(ctx(), &depth, &cam, &grid, 2).unwrap();
-    let cpu = tsdf::encode_cpu(&depth, &cam, &grid, 2).unwrap();
+    let cpu = tsdf_cpu::encode(&depth, &cam, &grid, 2).unwrap();
     for (i, (a, b)) in gpu.iter().zip(&cpu).enumerate() {
         assert!((a - b).abs() < 1e-6, "voxel {i}: gpu {a} cpu {b}");
     }

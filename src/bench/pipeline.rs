@@ -5,12 +5,13 @@ use super::{median_ms, rel_l2, Row};
 use crate::camera::{action_intrinsics, Camera, Intrinsics, SceneFrame};
 use crate::cloud::PointCloud;
 use crate::eval::knn;
+use crate::eval::knn_cpu;
 use crate::gpu::GpuContext;
-use crate::render::backproject::{backproject, backproject_cpu, RgbdInput};
+use crate::render::backproject::{backproject, RgbdInput};
 use crate::render::splat::{self, Footprint, GpuCloud};
 use crate::render::{splat_cpu, ViewMaps};
-use crate::scene::analytic::{demo_input_camera, BoxScene};
-use crate::volume::{project, project_cpu, voxelize, Grid};
+use crate::scene::analytic::{demo_cloud, demo_view, BoxScene};
+use crate::volume::{project, project_cpu, voxelize, voxelize_cpu, Grid};
 use anyhow::Result;
 
 fn maps_err(g: &[ViewMaps], c: &[ViewMaps]) -> f64 {
@@ -28,18 +29,7 @@ struct Inputs {
 }
 
 fn inputs() -> Result<Inputs> {
-    let input = demo_input_camera();
-    let m = BoxScene::demo_room().render(&input, 10.0);
-    let (d, c, l) = (m.depth_image(), m.rgb_image(), m.label_image());
-    let cloud = backproject_cpu(
-        &RgbdInput {
-            depth: &d,
-            rgb: Some(&c),
-            label: Some(&l),
-            mask: None,
-        },
-        &input,
-    )?;
+    let (input, cloud) = demo_cloud(10.0);
     let (centre, _) = cloud.bounding_sphere().expect("the room is seen");
     let views = SceneFrame::new(centre, input.position()).action_cameras(action_intrinsics(224));
     let big = Intrinsics::default_input().with_pose(views[4].world_from_camera);
@@ -59,7 +49,7 @@ pub fn room_volume(cloud: &PointCloud) -> (Grid, Vec<f32>, Vec<f32>) {
         voxel_size: 0.08,
         dims: [60, 36, 60],
     };
-    let vox = voxelize::voxelize_cpu(cloud, &grid);
+    let vox = voxelize_cpu::voxelize(cloud, &grid);
     let v = vox
         .occupancy
         .iter()
@@ -112,7 +102,7 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
         });
     }
     if want("backproject_640x480") {
-        let m = BoxScene::demo_room().render(&inp.input, 10.0);
+        let (_, m) = demo_view(10.0);
         let (d, c, l) = (m.depth_image(), m.rgb_image(), m.label_image());
         let rgbd = RgbdInput {
             depth: &d,
@@ -141,7 +131,7 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
         let q = room.sample_surface(200_000, 2).positions;
         let ms = median_ms(runs, || knn::nearest_gpu(ctx, &t, &q))?;
         let gd = knn::nearest_gpu(ctx, &t, &q)?;
-        let cd = knn::nearest_cpu(&t, &q)?;
+        let cd = knn_cpu::nearest(&t, &q)?;
         let err = rel_l2(
             gd.d2.iter().map(|&v| v as f64),
             cd.d2.iter().map(|&v| v as f64),
@@ -159,7 +149,7 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
     if want("voxelize_60x36x60") {
         let ms = median_ms(runs, || voxelize::voxelize(ctx, &inp.cloud, &grid))?;
         let a = voxelize::voxelize(ctx, &inp.cloud, &grid)?;
-        let b = voxelize::voxelize_cpu(&inp.cloud, &grid);
+        let b = voxelize_cpu::voxelize(&inp.cloud, &grid);
         let err = rel_l2(
             a.labels.iter().map(|&v| v as f64),
             b.labels.iter().map(|&v| v as f64),

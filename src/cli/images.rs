@@ -119,7 +119,7 @@ pub fn backproject(a: BackprojectArgs) -> Result<()> {
     };
     let t = Instant::now();
     let cloud = if a.cpu {
-        backproject::backproject_cpu(&inp, &cam)?
+        cssc::render::backproject_cpu::backproject(&inp, &cam)?
     } else {
         backproject::backproject(GpuContext::shared()?, &inp, &cam)?
     };

@@ -10,7 +10,6 @@
 
 use crate::gpu::{at, GpuContext, Groups};
 use anyhow::{bail, Result};
-use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rayon::prelude::*;
 
 /// Shells scanned on the GPU before a query is handed to the kd-tree.
@@ -35,7 +34,7 @@ impl Nearest {
     }
 }
 
-fn check(targets: &[[f32; 3]], queries: &[[f32; 3]]) -> Result<()> {
+pub(super) fn check(targets: &[[f32; 3]], queries: &[[f32; 3]]) -> Result<()> {
     if targets.is_empty() {
         bail!("nearest-neighbour search needs at least one target point");
     }
@@ -47,27 +46,6 @@ fn check(targets: &[[f32; 3]], queries: &[[f32; 3]]) -> Result<()> {
         bail!("nearest-neighbour search got non-finite coordinates");
     }
     Ok(())
-}
-
-/// CPU reference: kd-tree, queries in parallel.
-pub fn nearest_cpu(targets: &[[f32; 3]], queries: &[[f32; 3]]) -> Result<Nearest> {
-    check(targets, queries)?;
-    let tree: ImmutableKdTree<f32, 3> = ImmutableKdTree::new_from_slice(targets)
-        .map_err(|e| anyhow::anyhow!("kd-tree construction failed: {e:?}"))?;
-    let res: Vec<(f32, u32)> = queries
-        .par_iter()
-        .map(|q| {
-            let n = tree
-                .query(q)
-                .nearest_one::<SquaredEuclidean<f32>>()
-                .execute();
-            (n.distance, n.item)
-        })
-        .collect();
-    Ok(Nearest {
-        d2: res.iter().map(|r| r.0).collect(),
-        index: res.iter().map(|r| r.1).collect(),
-    })
 }
 
 #[repr(C)]
@@ -214,7 +192,7 @@ pub fn nearest_gpu_chunked(
             .collect();
         if !open.is_empty() {
             let qs: Vec<[f32; 3]> = open.iter().map(|&i| queries[i]).collect();
-            let r = nearest_cpu(tchunk, &qs)?;
+            let r = super::knn_cpu::nearest(tchunk, &qs)?;
             for (k, &i) in open.iter().enumerate() {
                 part.d2[i] = r.d2[k];
                 part.index[i] = base + r.index[k];

@@ -6,6 +6,7 @@
 pub mod batch;
 pub mod iou;
 pub mod knn;
+pub mod knn_cpu;
 
 use crate::cloud::PointCloud;
 use crate::gpu::GpuContext;
@@ -116,7 +117,7 @@ pub fn evaluate(
     }
     let near = |t: &PointCloud, q: &PointCloud| match nn {
         Backend::Gpu(ctx) => knn::nearest_gpu(ctx, &t.positions, &q.positions),
-        Backend::Cpu => knn::nearest_cpu(&t.positions, &q.positions),
+        Backend::Cpu => knn_cpu::nearest(&t.positions, &q.positions),
     };
     let p_to_gt = near(&gt, &pred)?;
     let gt_to_p = near(&pred, &gt)?;

@@ -125,7 +125,7 @@ pub fn other_rows(
     runs: usize,
     emit: &mut dyn FnMut(Row),
 ) -> Result<()> {
-    use super::{cpu, grid_sample, pconv};
+    use super::{grid_sample, grid_sample_cpu, pconv, pconv_cpu};
     let f64s = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<_>>();
     let name = "pconv2d_7x7s2_4to64_224x224";
     if name.contains(filter) {
@@ -158,7 +158,7 @@ pub fn other_rows(
             Ok(r)
         })?;
         let (y, cache) = pconv::forward(ctx, &s, &x, &m, &wt, Some(&bt))?;
-        let (cy, _) = cpu::pconv(&s, n, ie, &xv, &mv, &wv, Some(&bv));
+        let (cy, _) = pconv_cpu::forward(&s, n, ie, &xv, &mv, &wv, Some(&bv));
         emit(Row {
             kernel: name.into(),
             pass: "forward".into(),
@@ -181,7 +181,7 @@ pub fn other_rows(
             Tensor::zeros(ctx, &[64])?,
         );
         let dx = pconv::backward(ctx, &s, &x, &m, &cache, &wt, &dy, &dw, Some(&db))?;
-        let (cdx, cdw, cdb) = cpu::pconv_backward(&s, n, ie, &xv, &mv, &wv, &gv);
+        let (cdx, cdw, cdb) = pconv_cpu::backward(&s, n, ie, &xv, &mv, &wv, &gv);
         let got = [dx.read(ctx)?, dw.read(ctx)?, db.read(ctx)?].concat();
         emit(Row {
             kernel: name.into(),
@@ -222,7 +222,7 @@ pub fn other_rows(
             Ok(y)
         })?;
         let y = grid_sample::forward(ctx, &x, &g)?.read(ctx)?;
-        let cy = cpu::grid_sample(&f64s(&xv), &f64s(&gv), n, c, h, w, h, w);
+        let cy = grid_sample_cpu::forward(&f64s(&xv), &f64s(&gv), n, c, h, w, h, w);
         emit(Row {
             kernel: name.into(),
             pass: "forward".into(),
@@ -238,7 +238,7 @@ pub fn other_rows(
         })?;
         let (dx, dg) = grid_sample::backward(ctx, &x, &g, &dy)?;
         let (cdx, cdg) =
-            cpu::grid_sample_backward(&f64s(&xv), &f64s(&gv), &f64s(&dv), n, c, h, w, h, w);
+            grid_sample_cpu::backward(&f64s(&xv), &f64s(&gv), &f64s(&dv), n, c, h, w, h, w);
         let got = [dx.read(ctx)?, dg.read(ctx)?].concat();
         emit(Row {
             kernel: name.into(),

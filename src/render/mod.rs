@@ -1,9 +1,11 @@
 //! Renderers between points and images: [`backproject`] (RGB-D + labels -> points) and [`splat`]
 //! (points -> RGB-D + labels + holes), each a WGSL kernel family with a CPU reference
-//! ([`backproject::backproject_cpu`], [`splat_cpu`]).
+//! ([`backproject_cpu`], [`splat_cpu`]).
 
 pub mod backproject;
+pub mod backproject_cpu;
 pub mod raster;
+pub mod raster_cpu;
 pub mod splat;
 pub mod splat_cpu;
 

@@ -6,6 +6,7 @@
 //! are deterministic and vary across surfaces.
 
 use crate::camera::Camera;
+use crate::cloud::PointCloud;
 use crate::labels;
 use crate::mesh::Mesh;
 use crate::render::ViewMaps;
@@ -337,6 +338,31 @@ pub fn demo_input_camera() -> Camera {
     BoxScene::from_json(DEMO_ROOM, "scenes/demo_room.json")
         .expect("the embedded scene parses")
         .1
+}
+
+/// The demo room seen from its input camera (nothing beyond `far` meters): the camera and the
+/// exact maps.
+pub fn demo_view(far: f32) -> (Camera, ViewMaps) {
+    let cam = demo_input_camera();
+    let maps = BoxScene::demo_room().render(&cam, far);
+    (cam, maps)
+}
+
+/// The demo input view (nothing beyond `far`) back-projected with its labels.
+pub fn demo_cloud(far: f32) -> (Camera, PointCloud) {
+    let (cam, m) = demo_view(far);
+    let (d, c, l) = (m.depth_image(), m.rgb_image(), m.label_image());
+    let cloud = crate::render::backproject_cpu::backproject(
+        &crate::render::backproject::RgbdInput {
+            depth: &d,
+            rgb: Some(&c),
+            label: Some(&l),
+            mask: None,
+        },
+        &cam,
+    )
+    .expect("the demo view matches its camera");
+    (cam, cloud)
 }
 
 /// The ground-truth cloud of `scene` for input camera `cam` (the seed's recipe): `n` surface

@@ -5,7 +5,9 @@
 pub mod project;
 pub mod project_cpu;
 pub mod tsdf;
+pub mod tsdf_cpu;
 pub mod voxelize;
+pub mod voxelize_cpu;
 
 use anyhow::{bail, Context, Result};
 use glam::Vec3;

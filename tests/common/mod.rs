@@ -1,9 +1,76 @@
-//! Shared test helpers: the crate's seeded generator, random clouds, cameras.
+//! Shared test helpers: the GPU context, the `cssc` binary, the demo room's input files,
+//! relative errors, the crate's seeded generator, random clouds, cameras.
 #![allow(dead_code)]
 
 use cssc::camera::{Camera, Intrinsics};
 use cssc::cloud::PointCloud;
+use cssc::formats::png;
+use cssc::gpu::GpuContext;
 pub use cssc::rng::Rng;
+use cssc::scene::analytic;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// The process-wide GPU context (lavapipe in CI).
+pub fn ctx() -> &'static GpuContext {
+    GpuContext::shared().unwrap()
+}
+
+/// Run the `cssc` binary: (success, stdout, stderr).
+pub fn cssc(args: &[&str]) -> (bool, String, String) {
+    cssc_env(args, &[])
+}
+
+/// [`cssc`] with extra environment variables.
+pub fn cssc_env(args: &[&str], env: &[(&str, &str)]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_cssc"))
+        .args(args)
+        .envs(env.iter().copied())
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// A path as a command-line argument.
+pub fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// Relative L2 error of `a` against the reference `b` (the lengths must agree).
+pub fn rel_l2(a: &[f32], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len(), "lengths differ");
+    let num: f64 = a.iter().zip(b).map(|(&x, &y)| (x as f64 - y).powi(2)).sum();
+    let den: f64 = b.iter().map(|y| y * y).sum();
+    (num / den.max(1e-30)).sqrt()
+}
+
+/// Paths of one RGB-D input written by [`write_demo_input`].
+pub struct InputFiles {
+    pub rgb: PathBuf,
+    pub depth: PathBuf,
+    pub label: PathBuf,
+    pub camera: PathBuf,
+}
+
+/// The demo room's input view (6 m far plane, like `cssc demo`) as files in `dir`.
+pub fn write_demo_input(dir: &Path) -> InputFiles {
+    let (cam, m) = analytic::demo_view(6.0);
+    let f = InputFiles {
+        rgb: dir.join("rgb.png"),
+        depth: dir.join("depth.png"),
+        label: dir.join("label.png"),
+        camera: dir.join("cam.json"),
+    };
+    png::write_rgb(&f.rgb, &m.rgb_image()).unwrap();
+    png::write_depth(&f.depth, &m.depth_image()).unwrap();
+    png::write_label(&f.label, &m.label_image()).unwrap();
+    cam.save(&f.camera).unwrap();
+    f
+}
 use glam::{Mat4, Vec3};
 
 /// `n` points spread in front of (and some behind) a camera at the origin looking down +z.
