@@ -5,18 +5,14 @@
 //   scan_rows  - one invocation: exclusive prefix sum over rows; counts[height] = total.
 //   emit_rows  - per image row: write its points at the row's offset (deterministic order).
 
+//#include pinhole
+
 struct Params {
-    m0: vec4<f32>,      // rows of world_from_camera (3x4)
-    m1: vec4<f32>,
-    m2: vec4<f32>,
-    fx: f32,
-    fy: f32,
-    cx: f32,
-    cy: f32,
-    width: u32,
-    height: u32,
+    cam: Pinhole,       // world_from_camera
     use_mask: u32,
-    _pad: u32,
+    _p0: u32,
+    _p1: u32,
+    _p2: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
@@ -35,12 +31,12 @@ fn selected(p: u32) -> bool {
 @compute @workgroup_size(64)
 fn count_rows(@builtin(global_invocation_id) gid: vec3<u32>) {
     let j = gid.x;
-    if (j >= params.height) {
+    if (j >= params.cam.height) {
         return;
     }
     var n = 0u;
-    for (var i = 0u; i < params.width; i++) {
-        if (selected(j * params.width + i)) {
+    for (var i = 0u; i < params.cam.width; i++) {
+        if (selected(j * params.cam.width + i)) {
             n++;
         }
     }
@@ -50,32 +46,32 @@ fn count_rows(@builtin(global_invocation_id) gid: vec3<u32>) {
 @compute @workgroup_size(1)
 fn scan_rows() {
     var total = 0u;
-    for (var j = 0u; j < params.height; j++) {
+    for (var j = 0u; j < params.cam.height; j++) {
         let n = counts[j];
         counts[j] = total;
         total += n;
     }
-    counts[params.height] = total;
+    counts[params.cam.height] = total;
 }
 
 @compute @workgroup_size(64)
 fn emit_rows(@builtin(global_invocation_id) gid: vec3<u32>) {
     let j = gid.x;
-    if (j >= params.height) {
+    if (j >= params.cam.height) {
         return;
     }
     var o = counts[j];
-    for (var i = 0u; i < params.width; i++) {
-        let p = j * params.width + i;
+    for (var i = 0u; i < params.cam.width; i++) {
+        let p = j * params.cam.width + i;
         if (selected(p)) {
             let z = depth[p];
-            let x = ((f32(i) + 0.5 - params.cx) * z) / params.fx;
-            let y = ((f32(j) + 0.5 - params.cy) * z) / params.fy;
+            let x = ((f32(i) + 0.5 - params.cam.cx) * z) / params.cam.fx;
+            let y = ((f32(j) + 0.5 - params.cam.cy) * z) / params.cam.fy;
             let c = vec3<f32>(x, y, z);
             let w = vec3<f32>(
-                dot(params.m0.xyz, c) + params.m0.w,
-                dot(params.m1.xyz, c) + params.m1.w,
-                dot(params.m2.xyz, c) + params.m2.w,
+                dot(params.cam.m0.xyz, c) + params.cam.m0.w,
+                dot(params.cam.m1.xyz, c) + params.cam.m1.w,
+                dot(params.cam.m2.xyz, c) + params.cam.m2.w,
             );
             out_points[o] = vec4<u32>(bitcast<vec3<u32>>(w), attr[p]);
             o++;

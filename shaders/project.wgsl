@@ -29,18 +29,14 @@ struct Params {
     has_seg_grad: u32,
 }
 
+//#include pinhole
+
 struct Cam {
-    r0: vec4<f32>,      // rows of world_from_camera (3x4): rotation | position
-    r1: vec4<f32>,
-    r2: vec4<f32>,
-    fx: f32,
-    fy: f32,
-    cx: f32,
-    cy: f32,
-    width: u32,
-    height: u32,
+    cam: Pinhole,       // world_from_camera: rotation | position
     offset: u32,        // first pixel of this camera in the outputs
-    _pad: u32,
+    _p0: u32,
+    _p1: u32,
+    _p2: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
@@ -102,11 +98,8 @@ fn camera_of(p: u32) -> u32 {
 fn pixel_ray(p: u32) -> Ray {
     let c = cams[camera_of(p)];
     let local = p - c.offset;
-    let i = f32(local % c.width) + 0.5;
-    let j = f32(local / c.width) + 0.5;
-    let d = vec3<f32>((i - c.cx) / c.fx, (j - c.cy) / c.fy, 1.0);
-    let dir = vec3<f32>(dot(c.r0.xyz, d), dot(c.r1.xyz, d), dot(c.r2.xyz, d));
-    return Ray(vec3<f32>(c.r0.w, c.r1.w, c.r2.w), dir);
+    let d = pinhole_pixel_dir(c.cam, local % c.cam.width, local / c.cam.width);
+    return Ray(vec3<f32>(c.cam.m0.w, c.cam.m1.w, c.cam.m2.w), pinhole_rotate(c.cam, d));
 }
 
 // Amanatides-Woo state.

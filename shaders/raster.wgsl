@@ -15,22 +15,14 @@ const TPI: u32 = 4u;
 const BAND: u32 = 16u;
 const NEAR: f32 = 0.01;
 
+//#include pinhole
+
 struct Params {
-    r0: vec4<f32>,     // rows of camera_from_world
-    r1: vec4<f32>,
-    r2: vec4<f32>,
-    fx: f32,
-    fy: f32,
-    cx: f32,
-    cy: f32,
-    width: u32,
-    height: u32,
+    cam: Pinhole,      // camera_from_world
     num_tris: u32,     // triangles in this chunk
     far: f32,
     base: u32,         // global index of the chunk's first triangle
     first_chunk: u32,  // resolve: 1 = also write depth and clear holes
-    _pad0: u32,
-    _pad1: u32,
 }
 
 struct Material {
@@ -52,13 +44,6 @@ struct Material {
 @group(0) @binding(9) var<storage, read_write> out_depth: array<f32>;
 @group(0) @binding(10) var<storage, read_write> out_attr: array<u32>;
 
-fn to_camera(p: vec3<f32>) -> vec3<f32> {
-    return vec3<f32>(dot(params.r0.xyz, p) + params.r0.w, dot(params.r1.xyz, p) + params.r1.w, dot(params.r2.xyz, p) + params.r2.w);
-}
-
-fn pixel_dir(i: u32, j: u32) -> vec3<f32> {
-    return vec3<f32>((f32(i) + 0.5 - params.cx) / params.fx, (f32(j) + 0.5 - params.cy) / params.fy, 1.0);
-}
 
 // Moller-Trumbore from the camera centre: (t, b1, b2), t < 0 when missed.
 fn intersect(d: vec3<f32>, a: vec3<f32>, b: vec3<f32>, c: vec3<f32>) -> vec3<f32> {
@@ -83,9 +68,6 @@ fn intersect(d: vec3<f32>, a: vec3<f32>, b: vec3<f32>, c: vec3<f32>) -> vec3<f32
     return vec3<f32>(dot(e2, q) * inv, u, v);
 }
 
-fn project_x(p: vec3<f32>) -> vec2<f32> {
-    return vec2<f32>(params.fx * p.x / p.z + params.cx, params.fy * p.y / p.z + params.cy);
-}
 
 struct Box2 {
     lo: vec2<f32>,
@@ -98,9 +80,9 @@ fn grow(b: Box2, p: vec2<f32>) -> Box2 {
 
 fn raster_tri(t: u32, band: u32) {
     let tri = tris[t];
-    let a = to_camera(positions[tri.x].xyz);
-    let b = to_camera(positions[tri.y].xyz);
-    let c = to_camera(positions[tri.z].xyz);
+    let a = pinhole_apply(params.cam, positions[tri.x].xyz);
+    let b = pinhole_apply(params.cam, positions[tri.y].xyz);
+    let c = pinhole_apply(params.cam, positions[tri.z].xyz);
     // Screen box of the triangle clipped at z = NEAR: kept vertices and edge crossings.
     var bx = Box2(vec2<f32>(3.4e38), vec2<f32>(-3.4e38));
     var visible = false;
@@ -109,20 +91,20 @@ fn raster_tri(t: u32, band: u32) {
         let p = v[k];
         let q = v[(k + 1u) % 3u];
         if (p.z >= NEAR) {
-            bx = grow(bx, project_x(p));
+            bx = grow(bx, pinhole_project(params.cam, p));
             visible = true;
         }
         if ((p.z < NEAR) != (q.z < NEAR)) {
             let s = (NEAR - p.z) / (q.z - p.z);
-            bx = grow(bx, project_x(mix(p, q, s)));
+            bx = grow(bx, pinhole_project(params.cam, mix(p, q, s)));
             visible = true;
         }
     }
     if (!visible) {
         return;
     }
-    let w = f32(params.width);
-    let h = f32(params.height);
+    let w = f32(params.cam.width);
+    let h = f32(params.cam.height);
     if (bx.hi.x < 0.0 || bx.hi.y < 0.0 || bx.lo.x > w || bx.lo.y > h) {
         return;
     }
@@ -132,10 +114,10 @@ fn raster_tri(t: u32, band: u32) {
     let j1 = min(u32(min(ceil(bx.hi.y + 0.5), h - 1.0)), band * BAND + BAND - 1u);
     for (var j = j0; j <= j1; j++) {
         for (var i = i0; i <= i1; i++) {
-            let hit = intersect(pixel_dir(i, j), a, b, c);
+            let hit = intersect(pinhole_pixel_dir(params.cam, i, j), a, b, c);
             if (hit.x >= NEAR && hit.x <= params.far) {
                 let key = ~((u64(bitcast<u32>(hit.x)) << 32u) | u64(params.base + t));
-                atomicMax(&zbuf[j * params.width + i], key);
+                atomicMax(&zbuf[j * params.cam.width + i], key);
             }
         }
     }
@@ -159,7 +141,7 @@ fn unpack(c: u32) -> vec3<f32> {
 @compute @workgroup_size(64)
 fn resolve(@builtin(global_invocation_id) gid: vec3<u32>) {
     let p = gid.x + gid.y * 65535u * 64u;
-    if (p >= params.width * params.height) {
+    if (p >= params.cam.width * params.cam.height) {
         return;
     }
     let k = zread[p];
@@ -179,10 +161,10 @@ fn resolve(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let t = ~k.x - params.base;
     let tri = tris[t];
-    let a = to_camera(positions[tri.x].xyz);
-    let b = to_camera(positions[tri.y].xyz);
-    let c = to_camera(positions[tri.z].xyz);
-    let hit = intersect(pixel_dir(p % params.width, p / params.width), a, b, c);
+    let a = pinhole_apply(params.cam, positions[tri.x].xyz);
+    let b = pinhole_apply(params.cam, positions[tri.y].xyz);
+    let c = pinhole_apply(params.cam, positions[tri.z].xyz);
+    let hit = intersect(pinhole_pixel_dir(params.cam, p % params.cam.width, p / params.cam.width), a, b, c);
     let w = vec3<f32>(1.0 - hit.y - hit.z, hit.y, hit.z);
     let m = materials[tri.w & 0xffffffu];
     var rgb = vec3<f32>(0.0);

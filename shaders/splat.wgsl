@@ -32,18 +32,14 @@ struct Params {
 }
 
 // One camera band: rows [row0, row0 + rows) of a camera, stored at `offset` in its buffers.
+//#include pinhole
+
 struct Cam {
-    m0: vec4<f32>,      // rows of camera_from_world (3x4)
-    m1: vec4<f32>,
-    m2: vec4<f32>,
-    fx: f32,
-    fy: f32,
-    cx: f32,
-    cy: f32,
-    width: u32,
+    cam: Pinhole,       // camera_from_world
     rows: u32,
     row0: u32,
     offset: u32,
+    _p: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
@@ -108,24 +104,24 @@ fn splat_point(i: u32) {
     let index = params.base_index + i;
     for (var k = 0u; k < params.num_cameras; k++) {
         let c = cams[k];
-        let z = dot(c.m2.xyz, p) + c.m2.w;
+        let q = pinhole_apply(c.cam, p);
+        let z = q.z;
         if (!(z > 0.0) || !is_finite(z)) {
             continue;
         }
-        let x = dot(c.m0.xyz, p) + c.m0.w;
-        let y = dot(c.m1.xyz, p) + c.m1.w;
-        let u = (c.fx * x) / z + c.cx;
-        let v = (c.fy * y) / z + c.cy;
+        let uv = pinhole_project(c.cam, q);
+        let u = uv.x;
+        let v = uv.y;
         var hx = 0.0;
         var hy = 0.0;
         if (params.mode == 1u) {
-            hx = min((c.fx * radius) / z, params.max_half_px);
-            hy = min((c.fy * radius) / z, params.max_half_px);
+            hx = min((c.cam.fx * radius) / z, params.max_half_px);
+            hy = min((c.cam.fy * radius) / z, params.max_half_px);
         } else {
             hx = f32(params.size);
             hy = hx;
         }
-        let w = f32(c.width);
+        let w = f32(c.cam.width);
         let top = f32(c.row0);
         let bottom = f32(c.row0 + c.rows);
         // Reject far-off points before converting to integers.
@@ -151,12 +147,12 @@ fn splat_point(i: u32) {
             j1 = j0 + s - 1;
         }
         i0 = max(i0, 0);
-        i1 = min(i1, i32(c.width) - 1);
+        i1 = min(i1, i32(c.cam.width) - 1);
         j0 = max(j0, i32(c.row0));
         j1 = min(j1, i32(c.row0 + c.rows) - 1);
         let key = ~((u64(bitcast<u32>(z)) << 32u) | u64(index));
         for (var jj = j0; jj <= j1; jj++) {
-            let row = c.offset + u32(jj - i32(c.row0)) * c.width;
+            let row = c.offset + u32(jj - i32(c.row0)) * c.cam.width;
             for (var ii = i0; ii <= i1; ii++) {
                 atomicMax(&zbuf[row + u32(ii)], key);
             }
@@ -189,7 +185,7 @@ fn resolve(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
     var holes_here = 0u;
     for (var r = 0u; r < RESOLVE_PPI; r++) {
         let local = start - c.offset + r * 64u + lid;
-        if (local < c.width * c.rows) {
+        if (local < c.cam.width * c.rows) {
             let p = c.offset + local;
             let k = zread[p];
             if (k.x == 0u && k.y == 0u) {

@@ -9,25 +9,19 @@
 //                  surface is within 2*margin along the ray, else sign; out of view or behind
 //                  the camera 1, missing depth -1; then sign(v) * max(0.001, 1 - |v|).
 
+//#include pinhole
+
 struct Params {
     origin: vec3<f32>,
     voxel: f32,
     dims: vec3<u32>,
     margin: u32,
-    r0: vec4<f32>,     // rows of world_from_camera
-    r1: vec4<f32>,
-    r2: vec4<f32>,
-    c0: vec4<f32>,     // rows of camera_from_world
-    c1: vec4<f32>,
-    c2: vec4<f32>,
-    fx: f32,
-    fy: f32,
-    cx: f32,
-    cy: f32,
-    width: u32,
-    height: u32,
+    to_world: Pinhole,  // world_from_camera
+    to_camera: Pinhole, // camera_from_world (same intrinsics)
     axis: u32,
-    _pad: u32,
+    _p0: u32,
+    _p1: u32,
+    _p2: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
@@ -50,17 +44,18 @@ fn flat(gid: vec3<u32>) -> u32 {
 @compute @workgroup_size(64)
 fn mark_surface(@builtin(global_invocation_id) gid: vec3<u32>) {
     let p = flat(gid);
-    if (p >= params.width * params.height) {
+    if (p >= params.to_world.width * params.to_world.height) {
         return;
     }
     let z = depth[p];
     if (!(z > 0.0) || z > 1.0e6) {
         return;
     }
-    let i = f32(p % params.width) + 0.5;
-    let j = f32(p / params.width) + 0.5;
-    let c = vec3<f32>((i - params.cx) * z / params.fx, (j - params.cy) * z / params.fy, z);
-    let w = vec3<f32>(dot(params.r0.xyz, c) + params.r0.w, dot(params.r1.xyz, c) + params.r1.w, dot(params.r2.xyz, c) + params.r2.w);
+    let i = f32(p % params.to_world.width) + 0.5;
+    let j = f32(p / params.to_world.width) + 0.5;
+    let k = params.to_world;
+    let c = vec3<f32>((i - k.cx) * z / k.fx, (j - k.cy) * z / k.fy, z);
+    let w = pinhole_apply(k, c);
     let g = floor((w - params.origin) / params.voxel);
     if (all(g >= vec3<f32>(0.0)) && all(g < vec3<f32>(params.dims))) {
         let v = (u32(g.x) * params.dims.y + u32(g.y)) * params.dims.z + u32(g.z);
@@ -115,13 +110,14 @@ fn encode(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let g = coords(v);
     let w = params.origin + (vec3<f32>(g) + vec3<f32>(0.5)) * params.voxel;
-    let c = vec3<f32>(dot(params.c0.xyz, w) + params.c0.w, dot(params.c1.xyz, w) + params.c1.w, dot(params.c2.xyz, w) + params.c2.w);
+    let c = pinhole_apply(params.to_camera, w);
     var t = 1.0;
     if (c.z > 0.0) {
-        let u = params.fx * c.x / c.z + params.cx;
-        let vv = params.fy * c.y / c.z + params.cy;
-        if (u >= 0.0 && vv >= 0.0 && u < f32(params.width) && vv < f32(params.height)) {
-            let d = depth[u32(floor(vv)) * params.width + u32(floor(u))];
+        let uv = pinhole_project(params.to_camera, c);
+        let u = uv.x;
+        let vv = uv.y;
+        if (u >= 0.0 && vv >= 0.0 && u < f32(params.to_world.width) && vv < f32(params.to_world.height)) {
+            let d = depth[u32(floor(vv)) * params.to_world.width + u32(floor(u))];
             if (d == 0.0) {
                 t = -1.0;
             } else if (d > 0.0 && d <= 10.0) {

@@ -35,6 +35,46 @@ struct CameraFile {
     world_from_camera: Vec<f32>,
 }
 
+/// A camera as the kernels see it (`shaders/include/pinhole.wgsl`): the rows of a 3x4 pose
+/// and the intrinsics.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct GpuPinhole {
+    pub m: [[f32; 4]; 3],
+    pub fx: f32,
+    pub fy: f32,
+    pub cx: f32,
+    pub cy: f32,
+    pub width: u32,
+    pub height: u32,
+    pub _p: [u32; 2],
+}
+
+impl GpuPinhole {
+    fn new(cam: &Camera, pose: Mat4) -> Self {
+        GpuPinhole {
+            m: [0, 1, 2].map(|i| pose.row(i).to_array()),
+            fx: cam.fx,
+            fy: cam.fy,
+            cx: cam.cx,
+            cy: cam.cy,
+            width: cam.width,
+            height: cam.height,
+            _p: [0; 2],
+        }
+    }
+
+    /// With the pose `world_from_camera` (rays and back-projection).
+    pub fn world_from_camera(cam: &Camera) -> Self {
+        Self::new(cam, cam.world_from_camera)
+    }
+
+    /// With the pose `camera_from_world` (projecting points).
+    pub fn camera_from_world(cam: &Camera) -> Self {
+        Self::new(cam, cam.camera_from_world())
+    }
+}
+
 impl Camera {
     /// The default 640x480 camera at `world_from_camera`.
     pub fn default_at(world_from_camera: Mat4) -> Self {

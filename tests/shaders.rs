@@ -14,13 +14,21 @@ fn every_shader_validates_with_naga() {
 #[test]
 fn every_shader_file_is_embedded() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
-    for entry in std::fs::read_dir(dir).unwrap() {
-        let path = entry.unwrap().path();
-        let stem = path.file_stem().unwrap().to_string_lossy().to_string();
-        assert!(
-            cssc::gpu::kernels::SHADERS.iter().any(|(n, _)| *n == stem),
-            "{} is not embedded in gpu::kernels::SHADERS",
-            path.display()
-        );
+    for (sub, list, what) in [
+        ("", cssc::gpu::kernels::SHADERS, "SHADERS"),
+        ("include", cssc::gpu::kernels::INCLUDES, "INCLUDES"),
+    ] {
+        for entry in std::fs::read_dir(dir.join(sub)).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                continue;
+            }
+            let stem = path.file_stem().unwrap().to_string_lossy().to_string();
+            assert!(
+                list.iter().any(|(n, _)| *n == stem),
+                "{} is not embedded in gpu::kernels::{what}",
+                path.display()
+            );
+        }
     }
 }

@@ -45,6 +45,35 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("peak", include_str!("../../shaders/peak.wgsl")),
 ];
 
+/// Declarations shared by kernel families: a line `//#include NAME` in a family is replaced by
+/// the file's text.
+pub const INCLUDES: &[(&str, &str)] = &[(
+    "pinhole",
+    include_str!("../../shaders/include/pinhole.wgsl"),
+)];
+
+/// `src` with its `//#include NAME` lines expanded.
+fn expand(name: &str, src: &'static str) -> Cow<'static, str> {
+    if !src.contains("//#include ") {
+        return Cow::Borrowed(src);
+    }
+    let mut out = String::with_capacity(src.len() + 4096);
+    for line in src.lines() {
+        match line.trim().strip_prefix("//#include ") {
+            Some(inc) => {
+                let (_, text) = INCLUDES
+                    .iter()
+                    .find(|(n, _)| *n == inc.trim())
+                    .unwrap_or_else(|| panic!("{name}: unknown include {inc:?}"));
+                out.push_str(text);
+            }
+            None => out.push_str(line),
+        }
+        out.push('\n');
+    }
+    Cow::Owned(out)
+}
+
 /// Families compiled without wgpu's injected bounds checks and loop bounding: the NN kernels,
 /// whose inner loops are a few loads and multiply-adds each, so the checks cost a large share.
 const UNCHECKED: &[&str] = &["conv", "conv_ocb8", "conv_ocb4", "peak"];
@@ -69,7 +98,7 @@ pub const VARIANTS: &[(&str, &str, &str, &str)] = &[
 /// Source of a kernel family or specialisation by name.
 pub fn source(name: &str) -> Cow<'static, str> {
     if let Some((_, s)) = SHADERS.iter().find(|(n, _)| *n == name) {
-        return Cow::Borrowed(s);
+        return expand(name, s);
     }
     let (_, family, from, to) = VARIANTS
         .iter()

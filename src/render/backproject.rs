@@ -4,7 +4,7 @@
 //! row-major pixel order on both the GPU and the CPU reference [`backproject_cpu`].
 //! An optional mask selects pixels (the method back-projects only inpainted hole pixels).
 
-use crate::camera::Camera;
+use crate::camera::{Camera, GpuPinhole};
 use crate::cloud::{pack_attr, PointCloud};
 use crate::formats::png::{DepthImage, LabelImage, RgbImage};
 use crate::gpu::{at, Bind, GpuBuffer, GpuContext, Groups};
@@ -59,15 +59,9 @@ impl RgbdInput<'_> {
 #[repr(C)]
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
 struct Params {
-    m: [[f32; 4]; 3],
-    fx: f32,
-    fy: f32,
-    cx: f32,
-    cy: f32,
-    width: u32,
-    height: u32,
+    cam: GpuPinhole,
     use_mask: u32,
-    _pad: u32,
+    _pad: [u32; 3],
 }
 
 /// Back-project on the GPU and read the points back.
@@ -107,21 +101,10 @@ pub fn backproject_buffers(
             cam.height
         );
     }
-    let m = cam.world_from_camera;
     let params = Params {
-        m: [
-            m.row(0).to_array(),
-            m.row(1).to_array(),
-            m.row(2).to_array(),
-        ],
-        fx: cam.fx,
-        fy: cam.fy,
-        cx: cam.cx,
-        cy: cam.cy,
-        width: cam.width,
-        height: cam.height,
+        cam: GpuPinhole::world_from_camera(cam),
         use_mask: mask.is_some() as u32,
-        _pad: 0,
+        _pad: [0; 3],
     };
     let no_mask = ctx.zeroed(16);
     let mask = mask.unwrap_or(&no_mask);

@@ -5,7 +5,7 @@
 //! [`raster_cpu`](super::raster_cpu) casts the same rays against every triangle.
 
 use super::ViewMaps;
-use crate::camera::Camera;
+use crate::camera::{Camera, GpuPinhole};
 use crate::gpu::{at, GpuBuffer, GpuContext, Groups};
 use crate::mesh::Mesh;
 use anyhow::{bail, Result};
@@ -16,18 +16,11 @@ pub const NEAR: f32 = 0.01;
 #[repr(C)]
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
 struct Params {
-    r: [[f32; 4]; 3],
-    fx: f32,
-    fy: f32,
-    cx: f32,
-    cy: f32,
-    width: u32,
-    height: u32,
+    cam: GpuPinhole,
     num_tris: u32,
     far: f32,
     base: u32,
     first_chunk: u32,
-    _pad: [u32; 2],
 }
 
 fn pack(c: [u8; 3]) -> u32 {
@@ -135,24 +128,13 @@ impl GpuMesh {
                 cam.height
             );
         }
-        let m = cam.camera_from_world();
+        let pinhole = GpuPinhole::camera_from_world(cam);
         let params = |c: &Chunk, first: bool| Params {
-            r: [
-                m.row(0).to_array(),
-                m.row(1).to_array(),
-                m.row(2).to_array(),
-            ],
-            fx: cam.fx,
-            fy: cam.fy,
-            cx: cam.cx,
-            cy: cam.cy,
-            width: cam.width,
-            height: cam.height,
+            cam: pinhole,
             num_tris: c.num_tris,
             far,
             base: c.base,
             first_chunk: first as u32,
-            _pad: [0; 2],
         };
         let zbuf = ctx.zeroed(n * 8);
         let depth = ctx.zeroed(n * 4);

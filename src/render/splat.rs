@@ -15,7 +15,7 @@
 //! any view without pin-holes, while places with no points behind occluders stay holes.
 
 use super::ViewMaps;
-use crate::camera::Camera;
+use crate::camera::{Camera, GpuPinhole};
 use crate::cloud::{unpack_attr, PointCloud};
 use crate::gpu::{at, Bind, GpuBuffer, GpuContext, Groups};
 use anyhow::{bail, Result};
@@ -132,31 +132,22 @@ const RESOLVE_BLOCK: u32 = 64 * 16;
 #[repr(C)]
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
 pub(crate) struct CamBand {
-    pub m: [[f32; 4]; 3],
-    pub fx: f32,
-    pub fy: f32,
-    pub cx: f32,
-    pub cy: f32,
-    pub width: u32,
+    /// camera_from_world
+    pub cam: GpuPinhole,
     pub rows: u32,
     pub row0: u32,
     pub offset: u32,
+    pub _p: u32,
 }
 
 impl CamBand {
     pub(crate) fn new(cam: &Camera, row0: u32, rows: u32, offset: u32) -> Self {
-        let m = cam.camera_from_world();
-        let r = |i: usize| m.row(i).to_array();
         CamBand {
-            m: [r(0), r(1), r(2)],
-            fx: cam.fx,
-            fy: cam.fy,
-            cx: cam.cx,
-            cy: cam.cy,
-            width: cam.width,
+            cam: GpuPinhole::camera_from_world(cam),
             rows,
             row0,
             offset,
+            _p: 0,
         }
     }
 }

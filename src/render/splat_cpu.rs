@@ -58,18 +58,18 @@ fn splat_one(cloud: &PointCloud, cam: &Camera, prm: &Params, radii: &[f32]) -> V
         if !finite3(p) {
             continue;
         }
-        let z = dot(c.m[2], p);
+        let z = dot(c.cam.m[2], p);
         if !(z > 0.0) || !z.is_finite() {
             continue;
         }
-        let x = dot(c.m[0], p);
-        let y = dot(c.m[1], p);
-        let u = (c.fx * x) / z + c.cx;
-        let v = (c.fy * y) / z + c.cy;
+        let x = dot(c.cam.m[0], p);
+        let y = dot(c.cam.m[1], p);
+        let u = (c.cam.fx * x) / z + c.cam.cx;
+        let v = (c.cam.fy * y) / z + c.cam.cy;
         let (hx, hy) = if prm.mode == 1 {
             (
-                ((c.fx * radii[i]) / z).min(prm.max_half_px),
-                ((c.fy * radii[i]) / z).min(prm.max_half_px),
+                ((c.cam.fx * radii[i]) / z).min(prm.max_half_px),
+                ((c.cam.fy * radii[i]) / z).min(prm.max_half_px),
             )
         } else {
             (prm.size as f32, prm.size as f32)

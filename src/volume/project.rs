@@ -10,7 +10,7 @@
 //! exceeds a storage binding.
 
 use super::Grid;
-use crate::camera::Camera;
+use crate::camera::{Camera, GpuPinhole};
 use crate::gpu::{at, Bind, GpuBuffer, GpuContext, Groups};
 use anyhow::{bail, Result};
 use bytemuck::Zeroable;
@@ -99,15 +99,10 @@ struct Params {
 #[repr(C)]
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
 struct Cam {
-    r: [[f32; 4]; 3],
-    fx: f32,
-    fy: f32,
-    cx: f32,
-    cy: f32,
-    width: u32,
-    height: u32,
+    /// world_from_camera
+    cam: GpuPinhole,
     offset: u32,
-    _pad: u32,
+    _pad: [u32; 3],
 }
 
 /// Cameras packed into dispatch groups: (first camera, count, pixels).
@@ -149,21 +144,10 @@ fn prepare(grid: &Grid, channels: usize, cameras: &[Camera], far: f32) -> Prepar
     let mut block = vec![Cam::zeroed(); CAMS_PER_GROUP];
     let mut offset = 0u32;
     for (k, c) in cameras.iter().enumerate() {
-        let m = c.world_from_camera;
         block[k] = Cam {
-            r: [
-                m.row(0).to_array(),
-                m.row(1).to_array(),
-                m.row(2).to_array(),
-            ],
-            fx: c.fx,
-            fy: c.fy,
-            cx: c.cx,
-            cy: c.cy,
-            width: c.width,
-            height: c.height,
+            cam: GpuPinhole::world_from_camera(c),
             offset,
-            _pad: 0,
+            _pad: [0; 3],
         };
         offset += c.pixels() as u32;
     }

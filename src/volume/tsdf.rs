@@ -11,7 +11,7 @@
 //! three separable passes. The CPU reference ([`tsdf_cpu`](super::tsdf_cpu)) is the direct cube search.
 
 use super::Grid;
-use crate::camera::Camera;
+use crate::camera::{Camera, GpuPinhole};
 use crate::cloud::PointCloud;
 use crate::formats::png::DepthImage;
 use crate::gpu::{at, groups, Bind, GpuBuffer, GpuContext};
@@ -72,16 +72,10 @@ struct Params {
     voxel: f32,
     dims: [u32; 3],
     margin: u32,
-    r: [[f32; 4]; 3],
-    c: [[f32; 4]; 3],
-    fx: f32,
-    fy: f32,
-    cx: f32,
-    cy: f32,
-    width: u32,
-    height: u32,
+    to_world: GpuPinhole,
+    to_camera: GpuPinhole,
     axis: u32,
-    _pad: u32,
+    _pad: [u32; 3],
 }
 
 pub(super) fn check(depth: &DepthImage, cam: &Camera, grid: &Grid) -> Result<()> {
@@ -127,30 +121,15 @@ pub fn encode_gpu(
             grid.dims
         );
     }
-    let (w, c) = (cam.world_from_camera, cam.camera_from_world());
     let base = Params {
         origin: grid.origin,
         voxel: grid.voxel_size,
         dims: grid.dims,
         margin,
-        r: [
-            w.row(0).to_array(),
-            w.row(1).to_array(),
-            w.row(2).to_array(),
-        ],
-        c: [
-            c.row(0).to_array(),
-            c.row(1).to_array(),
-            c.row(2).to_array(),
-        ],
-        fx: cam.fx,
-        fy: cam.fy,
-        cx: cam.cx,
-        cy: cam.cy,
-        width: cam.width,
-        height: cam.height,
+        to_world: GpuPinhole::world_from_camera(cam),
+        to_camera: GpuPinhole::camera_from_world(cam),
         axis: 0,
-        _pad: 0,
+        _pad: [0; 3],
     };
     let dbuf = ctx.upload(&depth.data);
     let surface = ctx.zeroed(n * 4);
