@@ -250,13 +250,8 @@ impl Mesh {
             total += 0.5 * (p(t[1]) - p(t[0])).cross(p(t[2]) - p(t[0])).length() as f64;
             acc.push(total);
         }
-        let mut state = seed.wrapping_mul(0x9E3779B97F4A7C15) | 1;
-        let mut next = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = crate::rng::Rng::new(seed);
+        let mut next = move || rng.uniform_f64();
         let mut out = crate::cloud::PointCloud::with_capacity(n);
         if total <= 0.0 {
             return out;

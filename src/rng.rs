@@ -1,22 +1,31 @@
-//! The one seeded random generator of the crate (SplitMix64): parameter initialisation, room
-//! generation, sensor noise, the random planner and the tests all draw from it, so a seed
-//! means the same stream everywhere and on every machine.
+//! The one seeded random generator of the crate: parameter initialisation, surface sampling
+//! of the ground truth, room generation, sensor noise, the random planner and the tests all
+//! draw from it, so a seed means the same stream everywhere and on every machine.
+//!
+//! It is Marsaglia's xorshift64 (shifts 13, 7, 17) with the seed spread by the golden-ratio
+//! constant: the generator the ground-truth sampler has always used, kept so that published
+//! metrics (the demo's, the README's) stay reproducible. Its statistical weaknesses (low bits,
+//! linearity) do not matter for these uses; draws take the high bits.
 
-/// SplitMix64 (Steele, Lea, Flood 2014): a 64-bit state stepped by a Weyl constant and mixed.
+/// xorshift64, seeded with `seed * 0x9E3779B97F4A7C15 | 1` (never zero).
 #[derive(Clone, Debug)]
 pub struct Rng(u64);
 
 impl Rng {
     pub fn new(seed: u64) -> Self {
-        Rng(seed)
+        Rng(seed.wrapping_mul(0x9E3779B97F4A7C15) | 1)
     }
 
     pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E3779B97F4A7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58476D1CE4E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D049BB133111EB);
-        z ^ (z >> 31)
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        self.0
+    }
+
+    /// Uniform in [0, 1) with 53 bits.
+    pub fn uniform_f64(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
     }
 
     /// Uniform in [0, 1) with 24 bits (every value exact in f32).
@@ -64,10 +73,14 @@ mod tests {
     use super::Rng;
     #[test]
     fn stream_is_fixed_and_ranges_hold() {
-        // SplitMix64's reference output for seed 0
+        // xorshift64 from state 1 (seed 0), stepped by hand
         let mut r = Rng::new(0);
-        assert_eq!(r.next_u64(), 0xE220A8397B1DCDAF);
-        assert_eq!(r.next_u64(), 0x6E789E6AA1B965F4);
+        let mut x = 1u64;
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        assert_eq!(r.next_u64(), x);
+        assert_eq!(x, 0x4082_2041);
         let mut r = Rng::new(7);
         for _ in 0..1000 {
             let u = r.uniform();

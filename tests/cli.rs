@@ -112,36 +112,19 @@ fn splat_point_size_1_matches_independent_zbuffer() {
 #[test]
 fn backproject_then_splat_reproduces_depth() {
     let dir = tempfile::tempdir().unwrap();
-    let InputFiles {
-        rgb,
-        depth,
-        label,
-        camera: camf,
-    } = write_demo_input(dir.path());
+    let f = write_demo_input(dir.path());
     let ply_path = dir.path().join("p0.ply");
-    let (ok, _, err) = cssc(&[
-        "backproject",
-        "--rgb",
-        s(&rgb),
-        "--depth",
-        s(&depth),
-        "--label",
-        s(&label),
-        "--camera",
-        s(&camf),
-        "-o",
-        s(&ply_path),
-    ]);
+    let (ok, _, err) = cssc(&[&["backproject"], &f.args()[..], &["-o", s(&ply_path)]].concat());
     assert!(ok, "{err}");
     let cloud = ply::read(&ply_path).unwrap();
-    let d0 = png::read_depth(&depth, 1000.0).unwrap();
+    let d0 = png::read_depth(&f.depth, 1000.0).unwrap();
     assert_eq!(cloud.len(), d0.data.iter().filter(|&&d| d > 0.0).count());
     let out = dir.path().join("splat");
     let (ok, _, err) = cssc(&[
         "splat",
         s(&ply_path),
         "--camera",
-        s(&camf),
+        s(&f.camera),
         "-o",
         s(&out),
         "--point-size",
@@ -160,13 +143,20 @@ fn backproject_then_splat_reproduces_depth() {
         "{same} of {} depths reproduced",
         d0.data.len()
     );
-    let l0 = png::read_label(&label).unwrap();
+    let l0 = png::read_label(&f.label).unwrap();
     let l1 = png::read_label(&out.join("label.png")).unwrap();
     let same = l0.data.iter().zip(&l1.data).filter(|(a, b)| a == b).count();
     assert!(same as f64 >= 0.999 * l0.data.len() as f64);
     // The default footprint renders the same view without losing pixels either.
     let out2 = dir.path().join("splat2");
-    let (ok, stdout, err) = cssc(&["splat", s(&ply_path), "--camera", s(&camf), "-o", s(&out2)]);
+    let (ok, stdout, err) = cssc(&[
+        "splat",
+        s(&ply_path),
+        "--camera",
+        s(&f.camera),
+        "-o",
+        s(&out2),
+    ]);
     assert!(ok, "{err}");
     assert!(stdout.contains("hole pixels"), "{stdout}");
 }
@@ -189,12 +179,7 @@ fn refuses(args: &[&str], needle: &str, out: &Path) {
 fn bad_input_is_refused_cleanly() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let InputFiles {
-        rgb,
-        depth,
-        label,
-        camera: camf,
-    } = write_demo_input(d);
+    let f = write_demo_input(d);
     let mut cloud = PointCloud::with_capacity(2);
     cloud.push([0.0, 0.0, 2.0], [1, 2, 3], 1);
     cloud.push([0.1, 0.0, 2.0], [1, 2, 3], 1);
@@ -212,7 +197,7 @@ fn bad_input_is_refused_cleanly() {
     let zero_f = d.join("zero_f.json");
     std::fs::write(
         &zero_f,
-        std::fs::read_to_string(&camf)
+        std::fs::read_to_string(&f.camera)
             .unwrap()
             .replace("\"fx\": 518.8579", "\"fx\": 0.0"),
     )
@@ -220,7 +205,7 @@ fn bad_input_is_refused_cleanly() {
     let neg_f = d.join("neg_f.json");
     std::fs::write(
         &neg_f,
-        std::fs::read_to_string(&camf)
+        std::fs::read_to_string(&f.camera)
             .unwrap()
             .replace("\"fy\": 518.8579", "\"fy\": -5.0"),
     )
@@ -236,7 +221,7 @@ fn bad_input_is_refused_cleanly() {
     )
     .unwrap();
     let trunc_png = d.join("trunc.png");
-    let b = std::fs::read(&depth).unwrap();
+    let b = std::fs::read(&f.depth).unwrap();
     std::fs::write(&trunc_png, &b[..b.len() / 3]).unwrap();
     let out = d.join("out");
     let outply = d.join("out.ply");
@@ -254,10 +239,10 @@ fn bad_input_is_refused_cleanly() {
     let run = |v: Vec<String>, needle: &str, o: &Path| {
         refuses(&v.iter().map(|x| x.as_str()).collect::<Vec<_>>(), needle, o)
     };
-    run(sp(&trunc, &camf), "trunc.ply", &out);
-    run(sp(&nan, &camf), "non-finite", &out);
-    run(sp(&garbage, &camf), "garbage.ply", &out);
-    run(sp(&d.join("missing.ply"), &camf), "missing.ply", &out);
+    run(sp(&trunc, &f.camera), "trunc.ply", &out);
+    run(sp(&nan, &f.camera), "non-finite", &out);
+    run(sp(&garbage, &f.camera), "garbage.ply", &out);
+    run(sp(&d.join("missing.ply"), &f.camera), "missing.ply", &out);
     run(sp(&good, &badjson), "bad.json", &out);
     run(sp(&good, &zero_f), "focal length fx", &out);
     run(sp(&good, &neg_f), "focal length fy", &out);
@@ -269,19 +254,19 @@ fn bad_input_is_refused_cleanly() {
             "--depth".into(),
             s(depth).into(),
             "--label".into(),
-            s(&label).into(),
+            s(&f.label).into(),
             "--camera".into(),
-            s(&camf).into(),
+            s(&f.camera).into(),
             "-o".into(),
             s(&outply).into(),
         ]
     };
-    run(bp(&small_rgb, &depth), "RGB image is 4x4", &outply);
-    run(bp(&rgb, &trunc_png), "trunc.png", &outply);
-    run(bp(&rgb, &label), "16-bit", &outply);
+    run(bp(&small_rgb, &f.depth), "RGB image is 4x4", &outply);
+    run(bp(&f.rgb, &trunc_png), "trunc.png", &outply);
+    run(bp(&f.rgb, &f.label), "16-bit", &outply);
     // A good run afterwards still works and writes its output.
     let (ok, _, err) = cssc(
-        &bp(&rgb, &depth)
+        &bp(&f.rgb, &f.depth)
             .iter()
             .map(|x| x.as_str())
             .collect::<Vec<_>>(),

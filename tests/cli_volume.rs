@@ -4,10 +4,35 @@
 
 mod common;
 use common::*;
+use std::path::Path;
 
 use cssc::formats::{npy, ply, png};
 use cssc::scene::analytic;
 use cssc::volume::Grid;
+
+/// `cssc project V S --grid G --camera C -o OUT [extra...]`.
+fn project(
+    v: &Path,
+    logits: &Path,
+    grid: &Path,
+    cam: &Path,
+    out: &Path,
+    extra: &[&str],
+) -> (bool, String, String) {
+    let mut args = vec![
+        "project",
+        s(v),
+        s(logits),
+        "--grid",
+        s(grid),
+        "--camera",
+        s(cam),
+        "-o",
+        s(out),
+    ];
+    args.extend_from_slice(extra);
+    cssc(&args)
+}
 
 #[test]
 fn voxelize_then_project_reproduces_input_depth() {
@@ -53,17 +78,7 @@ fn voxelize_then_project_reproduces_input_depth() {
     assert_eq!(npy::read(&gt).unwrap().shape, vec![31, 15, 34]);
     assert_eq!(npy::read(&logits).unwrap().shape, vec![62, 30, 68, 12]);
     let out = d.join("proj");
-    let (ok, _, err) = cssc(&[
-        "project",
-        s(&empty),
-        s(&logits),
-        "--grid",
-        s(&gp),
-        "--camera",
-        s(&cp),
-        "-o",
-        s(&out),
-    ]);
+    let (ok, _, err) = project(&empty, &logits, &gp, &cp, &out, &[]);
     assert!(ok, "{err}");
     let pd = npy::read(&out.join("depth.npy")).unwrap();
     assert_eq!(pd.shape, vec![480, 640]);
@@ -98,19 +113,7 @@ fn voxelize_then_project_reproduces_input_depth() {
     // Gradients.
     let g = d.join("g.npy");
     npy::write(&g, &[480, 640], &vec![1.0; 480 * 640]).unwrap();
-    let (ok, _, err) = cssc(&[
-        "project",
-        s(&empty),
-        s(&logits),
-        "--grid",
-        s(&gp),
-        "--camera",
-        s(&cp),
-        "-o",
-        s(&out),
-        "--grad-depth",
-        s(&g),
-    ]);
+    let (ok, _, err) = project(&empty, &logits, &gp, &cp, &out, &["--grad-depth", s(&g)]);
     assert!(ok, "{err}");
     let gv = npy::read(&out.join("grad_v.npy")).unwrap();
     assert_eq!(gv.shape, vec![62, 30, 68]);
@@ -124,17 +127,7 @@ fn voxelize_then_project_reproduces_input_depth() {
     let bad = d.join("bad.npy");
     npy::write(&bad, &[2, 2, 2], &[0.5; 8]).unwrap();
     let out2 = d.join("proj2");
-    let (ok, _, err) = cssc(&[
-        "project",
-        s(&bad),
-        s(&logits),
-        "--grid",
-        s(&gp),
-        "--camera",
-        s(&cp),
-        "-o",
-        s(&out2),
-    ]);
+    let (ok, _, err) = project(&bad, &logits, &gp, &cp, &out2, &[]);
     assert!(
         !ok && err.trim().lines().count() == 1 && err.contains("bad.npy"),
         "{err}"
@@ -146,17 +139,7 @@ fn voxelize_then_project_reproduces_input_depth() {
         &v.data.iter().map(|x| x * 2.0).collect::<Vec<_>>(),
     )
     .unwrap();
-    let (ok, _, err) = cssc(&[
-        "project",
-        s(&bad),
-        s(&logits),
-        "--grid",
-        s(&gp),
-        "--camera",
-        s(&cp),
-        "-o",
-        s(&out2),
-    ]);
+    let (ok, _, err) = project(&bad, &logits, &gp, &cp, &out2, &[]);
     assert!(!ok && err.contains("probability"), "{err}");
     let badgrid = d.join("badgrid.json");
     std::fs::write(
@@ -164,17 +147,7 @@ fn voxelize_then_project_reproduces_input_depth() {
         r#"{"origin":[0,0,0],"voxel_size":0,"dims":[62,30,68]}"#,
     )
     .unwrap();
-    let (ok, _, err) = cssc(&[
-        "project",
-        s(&empty),
-        s(&logits),
-        "--grid",
-        s(&badgrid),
-        "--camera",
-        s(&cp),
-        "-o",
-        s(&out2),
-    ]);
+    let (ok, _, err) = project(&empty, &logits, &badgrid, &cp, &out2, &[]);
     assert!(!ok && err.contains("voxel_size"), "{err}");
     assert!(!out2.exists());
     // SSCNet's TSDF with its own grid placement.

@@ -6,44 +6,23 @@
 mod common;
 use common::*;
 
-use cssc::complete::{
-    self, config::Config, planner, stages::Stages, GroundTruth, Input, RunOptions,
-};
+use cssc::complete::{self, config::Config, planner, stages::Stages, RunOptions, SceneCase};
 use cssc::eval::{evaluate, Backend};
 use cssc::formats::{ply, png};
-use cssc::render::backproject::{backproject, RgbdInput};
 use cssc::scene::analytic::{self, BoxScene};
 
 #[test]
 fn heldout_room_gains_completeness_and_keeps_accuracy() {
     let (scene, camera) = BoxScene::from_json(analytic::HELDOUT_ROOM, "heldout").unwrap();
-    let m = scene.render(&camera, 6.0);
     let cfg = Config::tiny();
-    let input = Input {
-        rgb: m.rgb_image(),
-        depth: m.depth_image(),
-
-        camera,
-    };
-    let gt_cloud = analytic::ground_truth(&scene, &camera, 300_000, 11);
-    let p0 = backproject(
-        ctx(),
-        &RgbdInput {
-            depth: &input.depth,
-            rgb: Some(&input.rgb),
-            label: Some(&m.label_image()),
-            mask: None,
-        },
-        &camera,
-    )
-    .unwrap();
-    let (cams, _) = complete::views(&cfg, &p0, &camera).unwrap();
-    let gt = GroundTruth {
-        cloud: gt_cloud,
-        views: cams.iter().map(|c| scene.render(c, 10.0)).collect(),
-    };
+    let SceneCase {
+        input,
+        labels,
+        p0,
+        gt,
+    } = SceneCase::new(ctx(), &scene, camera, &cfg, 300_000, 11).unwrap();
     let mut plan = planner::by_name("greedy", 0).unwrap();
-    let stages = Stages::classical(Some(m.label_image()));
+    let stages = Stages::classical(Some(labels));
     let mut seen = vec![];
     let c = complete::complete(
         ctx(),
@@ -98,32 +77,25 @@ fn heldout_room_gains_completeness_and_keeps_accuracy() {
 fn complete_cli_writes_results_or_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let InputFiles {
-        rgb,
-        depth,
-        label,
-        camera: cam,
-    } = write_demo_input(d);
+    let f = write_demo_input(d);
     let out = d.join("result");
-    let (ok, stdout, err) = cssc(&[
-        "complete",
-        "--rgb",
-        s(&rgb),
-        "--depth",
-        s(&depth),
-        "--label",
-        s(&label),
-        "--camera",
-        s(&cam),
-        "-o",
-        s(&out),
-        "--config",
-        "tiny",
-        "--planner",
-        "u5",
-        "--max-views",
-        "3",
-    ]);
+    let (ok, stdout, err) = cssc(
+        &[
+            &["complete"],
+            &f.args()[..],
+            &[
+                "-o",
+                s(&out),
+                "--config",
+                "tiny",
+                "--planner",
+                "u5",
+                "--max-views",
+                "3",
+            ],
+        ]
+        .concat(),
+    );
     assert!(ok, "{err}");
     assert!(
         stdout.contains("completed.ply") && err.contains("step  1: view c01"),
@@ -146,23 +118,11 @@ fn complete_cli_writes_results_or_nothing() {
         assert!(out.join(f).exists(), "{f} missing");
     }
     // The output folder is taken: refused, nothing changed.
-    let (ok, _, err) = cssc(&[
-        "complete",
-        "--rgb",
-        s(&rgb),
-        "--depth",
-        s(&depth),
-        "--label",
-        s(&label),
-        "--camera",
-        s(&cam),
-        "-o",
-        s(&out),
-    ]);
+    let (ok, _, err) = cssc(&[&["complete"], &f.args()[..], &["-o", s(&out)]].concat());
     assert!(!ok && err.contains("not empty"), "{err}");
     // Bad input: one line, non-zero, no output folder.
     let zero = d.join("zero.png");
-    let mut z = png::read_depth(&depth, 1000.0).unwrap();
+    let mut z = png::read_depth(&f.depth, 1000.0).unwrap();
     z.data.iter_mut().for_each(|v| *v = 0.0);
     png::write_depth(&zero, &z).unwrap();
     let far = d.join("far.png");
@@ -181,20 +141,20 @@ fn complete_cli_writes_results_or_nothing() {
     let o2 = d.join("o2");
     for (args, needle) in [
         (
-            vec!["--depth", s(&zero), "--label", s(&label)],
+            vec!["--depth", s(&zero), "--label", s(&f.label)],
             "no valid pixel",
         ),
         (
-            vec!["--depth", s(&depth), "--label", s(&small)],
+            vec!["--depth", s(&f.depth), "--label", s(&small)],
             "label image is 4x4",
         ),
-        (vec!["--depth", s(&depth)], "--label"),
+        (vec!["--depth", s(&f.depth)], "--label"),
         (
             vec![
                 "--depth",
-                s(&depth),
+                s(&f.depth),
                 "--label",
-                s(&label),
+                s(&f.label),
                 "--max-views",
                 "0",
             ],
@@ -203,9 +163,9 @@ fn complete_cli_writes_results_or_nothing() {
         (
             vec![
                 "--depth",
-                s(&depth),
+                s(&f.depth),
                 "--label",
-                s(&label),
+                s(&f.label),
                 "--planner",
                 "dqn",
             ],
@@ -215,9 +175,9 @@ fn complete_cli_writes_results_or_nothing() {
         let mut a = vec![
             "complete",
             "--rgb",
-            s(&rgb),
+            s(&f.rgb),
             "--camera",
-            s(&cam),
+            s(&f.camera),
             "-o",
             s(&o2),
             "--config",

@@ -5,12 +5,11 @@ use anyhow::{bail, Context, Result};
 use cssc::camera::Camera;
 use cssc::complete::{
     self, config::Config, planner, report, stages::Stages, GroundTruth, Input, RunOptions,
-    StepRecord,
+    SceneCase, StepRecord,
 };
 use cssc::eval::{self, Backend};
 use cssc::formats::{ply, png};
 use cssc::gpu::GpuContext;
-use cssc::render::backproject::{backproject, RgbdInput};
 use cssc::render::ViewMaps;
 use cssc::scene::analytic::{self, BoxScene};
 use std::path::{Path, PathBuf};
@@ -207,40 +206,21 @@ pub fn demo(a: DemoArgs) -> Result<()> {
         "adapter: {} | config {} | planner {} | scene scenes/demo_room.json",
         ctx.info.name, cfg.name, a.run.planner
     );
-    let m = scene.render(&camera, 6.0);
-    let input = Input {
-        rgb: m.rgb_image(),
-        depth: m.depth_image(),
-
-        camera,
-    };
-    let gt_cloud = analytic::ground_truth(&scene, &camera, a.gt_points, 7);
-    // Ground-truth maps of the action views (the same scene frame the method derives from P0).
-    let p0 = backproject(
-        ctx,
-        &RgbdInput {
-            depth: &input.depth,
-            rgb: Some(&input.rgb),
-            label: Some(&m.label_image()),
-            mask: None,
-        },
-        &camera,
-    )?;
-    let (step_cams, _) = complete::views(&cfg, &p0, &camera)?;
-    let views = step_cams.iter().map(|c| scene.render(c, 10.0)).collect();
-    let gt = GroundTruth {
-        cloud: gt_cloud,
-        views,
-    };
+    let SceneCase {
+        input,
+        labels,
+        p0,
+        gt,
+    } = SceneCase::new(ctx, &scene, camera, &cfg, a.gt_points, 7)?;
     let d = &staging.dir;
     png::write_rgb(&d.join("input_rgb.png"), &input.rgb)?;
     png::write_depth(&d.join("input_depth.png"), &input.depth)?;
-    png::write_label_preview(&d.join("input_label_preview.png"), &m.label_image())?;
+    png::write_label_preview(&d.join("input_label_preview.png"), &labels)?;
     camera.save(&d.join("camera.json"))?;
     ply::write(&d.join("gt.ply"), &gt.cloud)?;
     ply::write(&d.join("input.ply"), &p0)?;
     let mut plan = planner::by_name(&a.run.planner, a.run.seed)?;
-    let stages = Stages::classical(Some(m.label_image()));
+    let stages = Stages::classical(Some(labels));
     let max_views = a.run.max_views.unwrap_or(cfg.max_views);
     let c = complete::complete(
         ctx,

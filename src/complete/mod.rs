@@ -18,11 +18,12 @@ pub mod stages;
 
 use crate::camera::{action_intrinsics, Camera, SceneFrame, NUM_ACTIONS};
 use crate::cloud::PointCloud;
-use crate::formats::png::{DepthImage, RgbImage};
+use crate::formats::png::{DepthImage, LabelImage, RgbImage};
 use crate::gpu::{GpuBuffer, GpuContext};
 use crate::render::backproject::{backproject, backproject_buffers, RgbdInput};
 use crate::render::splat::{self, Footprint, GpuCloud};
 use crate::render::ViewMaps;
+use crate::scene::analytic::{self, BoxScene};
 use crate::volume::project::{self, GpuVolume, ProjMaps};
 use anyhow::{anyhow, bail, Result};
 use config::Config;
@@ -45,6 +46,57 @@ pub struct Input {
 pub struct GroundTruth {
     pub cloud: PointCloud,
     pub views: Vec<ViewMaps>,
+}
+
+/// A scene with exact ground truth as one completion case: the input view (6 m far plane, its
+/// exact labels), `P0`, and the ground truth for the rewards and the metrics.
+pub struct SceneCase {
+    pub input: Input,
+    pub labels: LabelImage,
+    pub p0: PointCloud,
+    pub gt: GroundTruth,
+}
+
+impl SceneCase {
+    /// `scene` seen from `camera`; `gt_points` surface samples (seed `gt_seed`) cut to the
+    /// frustum, and the action views' maps in the scene frame the method derives from `P0`.
+    pub fn new(
+        ctx: &GpuContext,
+        scene: &BoxScene,
+        camera: Camera,
+        cfg: &Config,
+        gt_points: usize,
+        gt_seed: u64,
+    ) -> Result<Self> {
+        let m = scene.render(&camera, 6.0);
+        let input = Input {
+            rgb: m.rgb_image(),
+            depth: m.depth_image(),
+            camera,
+        };
+        let labels = m.label_image();
+        let p0 = backproject(
+            ctx,
+            &RgbdInput {
+                depth: &input.depth,
+                rgb: Some(&input.rgb),
+                label: Some(&labels),
+                mask: None,
+            },
+            &camera,
+        )?;
+        let (cams, _) = views(cfg, &p0, &camera)?;
+        let gt = GroundTruth {
+            cloud: analytic::ground_truth(scene, &camera, gt_points, gt_seed),
+            views: cams.iter().map(|c| scene.render(c, 10.0)).collect(),
+        };
+        Ok(SceneCase {
+            input,
+            labels,
+            p0,
+            gt,
+        })
+    }
 }
 
 /// Milliseconds per stage.

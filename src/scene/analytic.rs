@@ -252,13 +252,8 @@ impl BoxScene {
             }
         }
         let total: f64 = faces.iter().map(|f| f.3).sum();
-        let mut state = seed.wrapping_mul(0x9E3779B97F4A7C15) | 1;
-        let mut next = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = crate::rng::Rng::new(seed);
+        let mut next = move || rng.uniform_f64();
         let mut cloud = crate::cloud::PointCloud::with_capacity(n);
         let mut acc = Vec::with_capacity(faces.len());
         let mut run = 0.0;

@@ -390,6 +390,15 @@ pub fn scene_mesh(text: &str, base: &std::path::Path, what: &str) -> Result<Mesh
     Ok(mesh)
 }
 
+/// Where input cameras stand (`cssc dataset` puts the eye at 0.3-0.7 of the width, 0.2-0.5 m
+/// from the wall z = size.z): no object is placed there, so no input view starts inside one.
+pub fn camera_zone(size: Vec3) -> (Vec3, Vec3) {
+    (
+        Vec3::new(0.25 * size.x, 0.0, size.z - 0.9),
+        Vec3::new(0.75 * size.x, size.y, size.z),
+    )
+}
+
 /// Generate room `seed`; `library` entries (real models), when given, are drawn for about a
 /// third of the pieces.
 pub fn generate(seed: u64, library: &[sh3f::Entry]) -> Result<Room> {
@@ -525,9 +534,11 @@ pub fn generate(seed: u64, library: &[sh3f::Entry]) -> Result<Room> {
         }
         let offset = Vec3::new(x, 0.0, z) - Vec3::new(lo.x, lo.y, lo.z);
         let bounds = (lo + offset, hi + offset);
-        // Keep a 5 cm gap to everything placed so far.
+        // Keep a 5 cm gap to everything placed so far, and the camera zone free.
         let grown = (bounds.0 - Vec3::splat(0.05), bounds.1 + Vec3::splat(0.05));
-        if objects.iter().any(|o| overlaps(grown, (o.min, o.max))) {
+        if objects.iter().any(|o| overlaps(grown, (o.min, o.max)))
+            || overlaps(grown, camera_zone(size))
+        {
             continue;
         }
         translate(&mut piece_mesh, offset);

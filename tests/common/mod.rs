@@ -56,6 +56,22 @@ pub struct InputFiles {
     pub camera: PathBuf,
 }
 
+impl InputFiles {
+    /// `--rgb R --depth D --label L --camera C`.
+    pub fn args(&self) -> Vec<&str> {
+        vec![
+            "--rgb",
+            s(&self.rgb),
+            "--depth",
+            s(&self.depth),
+            "--label",
+            s(&self.label),
+            "--camera",
+            s(&self.camera),
+        ]
+    }
+}
+
 /// The demo room's input view (6 m far plane, like `cssc demo`) as files in `dir`.
 pub fn write_demo_input(dir: &Path) -> InputFiles {
     let (cam, m) = analytic::demo_view(6.0);
