@@ -78,15 +78,7 @@ impl GpuPinhole {
 impl Camera {
     /// The default 640x480 camera at `world_from_camera`.
     pub fn default_at(world_from_camera: Mat4) -> Self {
-        Self {
-            width: DEFAULT_WIDTH,
-            height: DEFAULT_HEIGHT,
-            fx: DEFAULT_F,
-            fy: DEFAULT_F,
-            cx: DEFAULT_WIDTH as f32 / 2.0,
-            cy: DEFAULT_HEIGHT as f32 / 2.0,
-            world_from_camera,
-        }
+        Intrinsics::default_input().with_pose(world_from_camera)
     }
 
     /// A camera at `eye` looking at `target` with world `up` (Y up by default), OpenCV axes.
@@ -227,22 +219,31 @@ pub struct Intrinsics {
 }
 
 impl Intrinsics {
-    /// Square `size`x`size` image with horizontal field of view `hfov_deg`.
-    pub fn square_fov(size: u32, hfov_deg: f32) -> Self {
-        let f = size as f32 / 2.0 / (hfov_deg.to_radians() / 2.0).tan();
+    /// A `width`x`height` image with focal length `f` (pixels) and the principal point at the
+    /// image centre.
+    pub fn centred(width: u32, height: u32, f: f32) -> Self {
         Self {
-            width: size,
-            height: size,
+            width,
+            height,
             fx: f,
             fy: f,
-            cx: size as f32 / 2.0,
-            cy: size as f32 / 2.0,
+            cx: width as f32 / 2.0,
+            cy: height as f32 / 2.0,
         }
     }
 
-    /// The default 640x480 intrinsics.
+    /// Square `size`x`size` image with horizontal field of view `hfov_deg`.
+    pub fn square_fov(size: u32, hfov_deg: f32) -> Self {
+        Self::centred(
+            size,
+            size,
+            size as f32 / 2.0 / (hfov_deg.to_radians() / 2.0).tan(),
+        )
+    }
+
+    /// The default 640x480 intrinsics (SPEC.md: the SSCNet/NYU camera).
     pub fn default_input() -> Self {
-        Camera::default_at(Mat4::IDENTITY).intrinsics()
+        Self::centred(DEFAULT_WIDTH, DEFAULT_HEIGHT, DEFAULT_F)
     }
 
     pub fn with_pose(self, world_from_camera: Mat4) -> Camera {

@@ -54,15 +54,7 @@ fn heldout_room_gains_completeness_and_keeps_accuracy() {
     }
     let before = evaluate(&p0, &gt.cloud, None, Backend::Gpu(ctx())).unwrap();
     let after = evaluate(&c.cloud, &gt.cloud, None, Backend::Gpu(ctx())).unwrap();
-    eprintln!(
-        "held-out: C_0.04 {:.2} -> {:.2}, A_0.04 {:.2} -> {:.2}, cd_l1 {:.4} -> {:.4}",
-        before.completeness[1],
-        after.completeness[1],
-        before.accuracy[1],
-        after.accuracy[1],
-        before.cd_l1,
-        after.cd_l1
-    );
+    eprintln!("held-out: {}", after.change_from(&before));
     assert!(
         after.completeness[1] >= before.completeness[1] + 5.0,
         "completeness {} -> {}",
@@ -139,6 +131,7 @@ fn complete_cli_writes_results_or_nothing() {
     )
     .unwrap();
     let o2 = d.join("o2");
+    let good = vec!["--depth", s(&f.depth), "--label", s(&f.label)];
     for (args, needle) in [
         (
             vec!["--depth", s(&zero), "--label", s(&f.label)],
@@ -149,26 +142,9 @@ fn complete_cli_writes_results_or_nothing() {
             "label image is 4x4",
         ),
         (vec!["--depth", s(&f.depth)], "--label"),
+        ([&good[..], &["--max-views", "0"]].concat(), "max-views"),
         (
-            vec![
-                "--depth",
-                s(&f.depth),
-                "--label",
-                s(&f.label),
-                "--max-views",
-                "0",
-            ],
-            "max-views",
-        ),
-        (
-            vec![
-                "--depth",
-                s(&f.depth),
-                "--label",
-                s(&f.label),
-                "--planner",
-                "dqn",
-            ],
+            [&good[..], &["--planner", "dqn"]].concat(),
             "unknown planner",
         ),
     ] {

@@ -10,15 +10,16 @@ use cssc::formats::{ply, png};
 fn dataset_is_deterministic_complete_and_resumable() {
     let dir = tempfile::tempdir().unwrap();
     let (a, b) = (dir.path().join("a"), dir.path().join("b"));
-    for d in [&a, &b] {
-        let (ok, _, err) = cssc(&[
+    // two small noisy scenes, seed 7
+    let build = |out: &std::path::Path| {
+        cssc(&[
             "dataset",
             "--scenes",
             "2",
             "--seed",
             "7",
             "-o",
-            d.to_str().unwrap(),
+            s(out),
             "--gt-points",
             "60000",
             "--view-size",
@@ -27,7 +28,10 @@ fn dataset_is_deterministic_complete_and_resumable() {
             "0.01",
             "--dropout",
             "0.05",
-        ]);
+        ])
+    };
+    for d in [&a, &b] {
+        let (ok, _, err) = build(d);
         assert!(ok, "{err}");
     }
     for f in [
@@ -59,23 +63,7 @@ fn dataset_is_deterministic_complete_and_resumable() {
     assert!(missing > depth.data.len() / 50, "dropout leaves holes");
     // Resume: a scene removed is rebuilt identically, the other kept.
     std::fs::remove_dir_all(a.join("scene_0001")).unwrap();
-    let (ok, _, err) = cssc(&[
-        "dataset",
-        "--scenes",
-        "2",
-        "--seed",
-        "7",
-        "-o",
-        a.to_str().unwrap(),
-        "--gt-points",
-        "60000",
-        "--view-size",
-        "48",
-        "--depth-noise",
-        "0.01",
-        "--dropout",
-        "0.05",
-    ]);
+    let (ok, _, err) = build(&a);
     assert!(
         ok && err.contains("scene_0000 kept") && err.contains("scene_0001 built"),
         "{err}"

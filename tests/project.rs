@@ -20,14 +20,7 @@ fn grid() -> Grid {
 }
 
 fn camera(w: u32, h: u32) -> Camera {
-    let intr = Intrinsics {
-        width: w,
-        height: h,
-        fx: w as f32 * 0.9,
-        fy: w as f32 * 0.9,
-        cx: w as f32 / 2.0,
-        cy: h as f32 / 2.0,
-    };
+    let intr = Intrinsics::centred(w, h, w as f32 * 0.9);
     Camera::look_at(
         Vec3::new(0.7, 1.9, 4.3),
         Vec3::new(0.0, 1.0, 0.0),
@@ -35,6 +28,15 @@ fn camera(w: u32, h: u32) -> Camera {
         intr,
     )
     .unwrap()
+}
+
+fn volume<'a>(g: &'a Grid, v: &'a [f32], s: &'a [f32]) -> Volume<'a> {
+    Volume {
+        grid: g,
+        v,
+        s,
+        channels: C,
+    }
 }
 
 fn random_volume(rng: &mut Rng, g: &Grid) -> (Vec<f32>, Vec<f32>) {
@@ -163,14 +165,8 @@ fn analytic_cases() {
 #[test]
 fn gpu_forward_matches_independent_f64() {
     let g = grid();
-    let mut rng = Rng::new(31);
-    let (v, s) = random_volume(&mut rng, &g);
-    let vol = Volume {
-        grid: &g,
-        v: &v,
-        s: &s,
-        channels: C,
-    };
+    let (v, s) = random_volume(&mut Rng::new(31), &g);
+    let vol = volume(&g, &v, &s);
     let cam = camera(64, 48);
     let gpu = forward(ctx(), &vol, &[cam], 6.0).unwrap().remove(0);
     let (dw, sw) = independent(&g, &v, &s, &cam, 6.0);
@@ -209,14 +205,7 @@ fn backward_matches_finite_differences_and_gpu() {
         Vec3::new(0.4, 1.2, 3.0),
         Vec3::new(0.0, 0.7, 0.0),
         Vec3::Y,
-        Intrinsics {
-            width: 24,
-            height: 18,
-            fx: 22.0,
-            fy: 22.0,
-            cx: 12.0,
-            cy: 9.0,
-        },
+        Intrinsics::centred(24, 18, 22.0),
     )
     .unwrap();
     let gd: Vec<f32> = (0..cam.pixels()).map(|_| rng.range(-1.0, 1.0)).collect();
@@ -308,14 +297,8 @@ fn backward_matches_finite_differences_and_gpu() {
 #[test]
 fn batched_action_views_match_reference() {
     let g = grid();
-    let mut rng = Rng::new(12);
-    let (v, s) = random_volume(&mut rng, &g);
-    let vol = Volume {
-        grid: &g,
-        v: &v,
-        s: &s,
-        channels: C,
-    };
+    let (v, s) = random_volume(&mut Rng::new(12), &g);
+    let vol = volume(&g, &v, &s);
     let frame = SceneFrame::new(Vec3::new(0.0, 1.2, 0.0), Vec3::new(0.0, 1.5, 3.0));
     let cams = frame.action_cameras(action_intrinsics(32));
     let gpu = forward(ctx(), &vol, &cams, 6.0).unwrap();

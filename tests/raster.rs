@@ -11,6 +11,14 @@ use cssc::render::raster_cpu;
 use cssc::scene::analytic::{self, BoxScene};
 use glam::Vec3;
 
+/// Upload `mesh` and render it at `cam` on the GPU.
+fn render_gpu(mesh: &Mesh, cam: &Camera, far: f32) -> cssc::render::ViewMaps {
+    GpuMesh::upload(ctx(), mesh)
+        .unwrap()
+        .render(ctx(), cam, far)
+        .unwrap()
+}
+
 #[test]
 fn box_room_matches_the_analytic_ray_caster() {
     for json in [analytic::DEMO_ROOM, analytic::HELDOUT_ROOM] {
@@ -100,19 +108,8 @@ fn gpu_matches_cpu_reference_with_textures() {
     m.triangles.push([v0, v0 + 1, v0 + 2]);
     m.tri_material.push(0);
     m.tri_label.push(3);
-    let cam = Intrinsics {
-        width: 96,
-        height: 72,
-        fx: 80.0,
-        fy: 80.0,
-        cx: 48.0,
-        cy: 36.0,
-    }
-    .with_pose(glam::Mat4::IDENTITY);
-    let gpu = GpuMesh::upload(ctx(), &m)
-        .unwrap()
-        .render(ctx(), &cam, 10.0)
-        .unwrap();
+    let cam = Intrinsics::centred(96, 72, 80.0).with_pose(glam::Mat4::IDENTITY);
+    let gpu = render_gpu(&m, &cam, 10.0);
     let cpu = raster_cpu::render(&m, &cam, 10.0).unwrap();
     let a = agreement(&gpu, &cpu);
     assert!(a >= 0.995, "agreement {a}");
@@ -140,19 +137,8 @@ fn obj_with_mtl_and_texture_loads_and_renders() {
     .unwrap();
     let m = Mesh::load_obj(&d.join("quad.obj"), 5).unwrap();
     assert_eq!(m.triangles.len(), 2);
-    let cam = Intrinsics {
-        width: 40,
-        height: 40,
-        fx: 30.0,
-        fy: 30.0,
-        cx: 20.0,
-        cy: 20.0,
-    }
-    .with_pose(glam::Mat4::IDENTITY);
-    let r = GpuMesh::upload(ctx(), &m)
-        .unwrap()
-        .render(ctx(), &cam, 10.0)
-        .unwrap();
+    let cam = Intrinsics::centred(40, 40, 30.0).with_pose(glam::Mat4::IDENTITY);
+    let r = render_gpu(&m, &cam, 10.0);
     // Camera y points down: image top = world y -1 = texture v 1 = texture row 0 (red, green).
     let at = |x: usize, y: usize| r.rgb[y * 40 + x];
     assert_eq!(at(14, 14), [255, 0, 0]);
@@ -373,22 +359,11 @@ fn gltf_quad(dir: &std::path::Path) -> (std::path::PathBuf, std::path::PathBuf) 
 fn gltf_and_glb_load_with_transforms_and_colors() {
     let dir = tempfile::tempdir().unwrap();
     let (gltf, glb) = gltf_quad(dir.path());
-    let cam = Intrinsics {
-        width: 40,
-        height: 40,
-        fx: 30.0,
-        fy: 30.0,
-        cx: 20.0,
-        cy: 20.0,
-    }
-    .with_pose(glam::Mat4::IDENTITY);
+    let cam = Intrinsics::centred(40, 40, 30.0).with_pose(glam::Mat4::IDENTITY);
     for p in [gltf, glb] {
         let m = Mesh::load_gltf(&p, 8).unwrap();
         assert_eq!(m.triangles.len(), 2);
-        let r = GpuMesh::upload(ctx(), &m)
-            .unwrap()
-            .render(ctx(), &cam, 10.0)
-            .unwrap();
+        let r = render_gpu(&m, &cam, 10.0);
         let c = 20 * 40 + 20;
         assert!((r.depth[c] - 3.0).abs() < 1e-5, "{}", r.depth[c]);
         assert_eq!(r.label[c], 8);

@@ -1,8 +1,8 @@
 //! `cssc complete` (the method on an RGB-D input) and `cssc demo` (the embedded scene end to
 //! end: render the input, complete, evaluate against ground truth).
 
+use super::rgbd::{Frame, RgbdArgs};
 use anyhow::{bail, Context, Result};
-use cssc::camera::Camera;
 use cssc::complete::{
     self, config::Config, planner, report, stages::Stages, GroundTruth, Input, RunOptions,
     SceneCase, StepRecord,
@@ -17,17 +17,8 @@ use std::time::Instant;
 
 #[derive(clap::Args)]
 pub struct CompleteArgs {
-    /// 8-bit sRGB PNG.
-    #[arg(long)]
-    rgb: PathBuf,
-    /// 16-bit depth PNG (millimeters by default).
-    #[arg(long)]
-    depth: PathBuf,
-    /// 8-bit label PNG (segmentation); needed until a segmentation network is trained.
-    #[arg(long)]
-    label: Option<PathBuf>,
-    #[arg(long)]
-    camera: PathBuf,
+    #[command(flatten)]
+    input: RgbdArgs,
     /// Output folder (must not exist or be empty).
     #[arg(short, long)]
     out: PathBuf,
@@ -37,8 +28,6 @@ pub struct CompleteArgs {
     /// 20 action views at the step resolution.
     #[arg(long)]
     gt_dir: Option<PathBuf>,
-    #[arg(long, default_value_t = 1000.0)]
-    depth_scale: f32,
 }
 
 #[derive(clap::Args)]
@@ -132,23 +121,12 @@ fn print_times(c: &complete::Completion) {
 pub fn run(a: CompleteArgs) -> Result<()> {
     let ctx = GpuContext::shared()?;
     let cfg = a.run.config(ctx)?;
-    let camera = Camera::load(&a.camera)?;
-    let rgb = png::read_rgb(&a.rgb)?;
-    let depth = png::read_depth(&a.depth, a.depth_scale)?;
-    let label = a.label.as_deref().map(png::read_label).transpose()?;
-    if (rgb.width, rgb.height) != (depth.width, depth.height)
-        || (depth.width, depth.height) != (camera.width, camera.height)
-    {
-        bail!(
-            "image sizes differ: RGB {}x{}, depth {}x{}, camera {}x{}",
-            rgb.width,
-            rgb.height,
-            depth.width,
-            depth.height,
-            camera.width,
-            camera.height
-        );
-    }
+    let Frame {
+        rgb,
+        depth,
+        label,
+        camera,
+    } = a.input.load()?;
     let max_views = a.run.max_views.unwrap_or(cfg.max_views);
     if max_views == 0 {
         bail!("--max-views must be at least 1");
@@ -260,15 +238,7 @@ pub fn demo(a: DemoArgs) -> Result<()> {
     let out = staging.finish()?;
     print_times(&c);
     println!("{table}");
-    println!(
-        "completeness C_0.04 {:.2} -> {:.2}, accuracy A_0.04 {:.2} -> {:.2}, cd_l1 {:.4} -> {:.4}",
-        before.completeness[1],
-        after.completeness[1],
-        before.accuracy[1],
-        after.accuracy[1],
-        before.cd_l1,
-        after.cd_l1
-    );
+    println!("{}", after.change_from(&before));
     println!(
         "results in {} ({:.1} s)",
         out.display(),

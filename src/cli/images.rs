@@ -1,5 +1,6 @@
 //! `cssc splat` and `cssc backproject`: between point clouds and images.
 
+use super::rgbd::{Frame, RgbdArgs};
 use anyhow::{bail, Result};
 use cssc::atomic;
 use cssc::camera::Camera;
@@ -83,34 +84,23 @@ pub fn write_maps(dir: &std::path::Path, m: &ViewMaps, holes: bool) -> Result<()
 
 #[derive(clap::Args)]
 pub struct BackprojectArgs {
-    /// 8-bit sRGB PNG.
-    #[arg(long)]
-    rgb: PathBuf,
-    /// 16-bit depth PNG (millimeters by default, 0 = missing).
-    #[arg(long)]
-    depth: PathBuf,
-    /// 8-bit label PNG of class ids 0..=11.
-    #[arg(long)]
-    label: Option<PathBuf>,
-    /// Camera JSON (SPEC.md).
-    #[arg(long)]
-    camera: PathBuf,
+    #[command(flatten)]
+    input: RgbdArgs,
     /// Output PLY (binary little-endian).
     #[arg(short, long)]
     out: PathBuf,
-    /// Depth units per meter (1000 = millimeters).
-    #[arg(long, default_value_t = 1000.0)]
-    depth_scale: f32,
     /// Use the CPU reference instead of the GPU.
     #[arg(long)]
     cpu: bool,
 }
 
 pub fn backproject(a: BackprojectArgs) -> Result<()> {
-    let cam = Camera::load(&a.camera)?;
-    let rgb = png::read_rgb(&a.rgb)?;
-    let depth = png::read_depth(&a.depth, a.depth_scale)?;
-    let label = a.label.as_deref().map(png::read_label).transpose()?;
+    let Frame {
+        rgb,
+        depth,
+        label,
+        camera: cam,
+    } = a.input.load()?;
     let inp = backproject::RgbdInput {
         depth: &depth,
         rgb: Some(&rgb),
@@ -127,7 +117,7 @@ pub fn backproject(a: BackprojectArgs) -> Result<()> {
     if cloud.is_empty() {
         bail!(
             "{}: no pixel has a valid depth; nothing to write",
-            a.depth.display()
+            a.input.depth.display()
         );
     }
     ply::write(&a.out, &cloud)?;

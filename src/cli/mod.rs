@@ -7,6 +7,7 @@ mod eval;
 mod images;
 mod info;
 mod render;
+mod rgbd;
 mod volume;
 
 use clap::{Parser, Subcommand};

@@ -1,6 +1,6 @@
 //! The two sizes of the method: `paper` (the seed's resolutions) and `tiny` (CPUs and CI).
 
-use crate::camera::{Intrinsics, DEFAULT_F, DEFAULT_HEIGHT, DEFAULT_WIDTH};
+use crate::camera::Intrinsics;
 use anyhow::{bail, Result};
 
 /// Sizes and thresholds of one completion run.
@@ -29,14 +29,7 @@ impl Config {
     pub fn paper() -> Self {
         Config {
             name: "paper",
-            step: Intrinsics {
-                width: DEFAULT_WIDTH,
-                height: DEFAULT_HEIGHT,
-                fx: DEFAULT_F,
-                fy: DEFAULT_F,
-                cx: DEFAULT_WIDTH as f32 / 2.0,
-                cy: DEFAULT_HEIGHT as f32 / 2.0,
-            },
+            step: Intrinsics::default_input(),
             area_size: 224,
             volume_dims: [60, 36, 60],
             volume_voxel: 0.08,
@@ -53,14 +46,7 @@ impl Config {
         let p = Self::paper();
         Config {
             name: "tiny",
-            step: Intrinsics {
-                width: 320,
-                height: 240,
-                fx: p.step.fx / 2.0,
-                fy: p.step.fy / 2.0,
-                cx: 160.0,
-                cy: 120.0,
-            },
+            step: Intrinsics::centred(320, 240, p.step.fx / 2.0),
             area_size: 64,
             volume_dims: [96, 58, 96],
             volume_voxel: 0.05,

@@ -186,25 +186,17 @@ pub fn write(dir: &Path, c: &Completion) -> Result<()> {
 fn write_montage(path: &Path, c: &Completion) -> Result<()> {
     let (w, h) = (c.config.step.width as usize, c.config.step.height as usize);
     let (tw, th) = (w / 2, h / 2);
-    let cols = 6;
-    let rows = c.images.len();
-    let mut img = image::RgbImage::new((tw * cols) as u32, (th * rows) as u32);
-    for r in 0..rows {
-        for (col, data) in tiles(c, r).iter().enumerate() {
-            for y in 0..th {
-                for x in 0..tw {
-                    let p = data[(y * 2) * w + x * 2];
-                    img.put_pixel((col * tw + x) as u32, (r * th + y) as u32, image::Rgb(p));
-                }
-            }
-        }
-    }
-    png::write_rgb(
-        path,
-        &png::RgbImage {
-            width: img.width(),
-            height: img.height(),
-            data: img.pixels().map(|p| p.0).collect(),
-        },
-    )
+    let rows: Vec<Vec<Vec<[u8; 3]>>> = (0..c.images.len())
+        .map(|r| {
+            tiles(c, r)
+                .iter()
+                .map(|data| {
+                    (0..tw * th)
+                        .map(|i| data[(i / tw) * 2 * w + (i % tw) * 2])
+                        .collect()
+                })
+                .collect()
+        })
+        .collect();
+    png::write_montage(path, &rows, tw, th)
 }

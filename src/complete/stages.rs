@@ -291,48 +291,42 @@ impl Inpainter for GuidedInpaint {
     }
 
     fn depth(&self, ctx: &GpuContext, v: &StepView, f: Filled) -> Result<Filled> {
-        let n = v.cam.pixels() as u64;
-        let mask = Self::copy(ctx, &f.mask, n * 4);
-        self.run(
-            ctx,
-            v,
-            "depth",
-            &[
-                Bind::buf(1, v.splat.depth),
-                Bind::buf(3, v.guide.depth),
-                Bind::buf(4, v.guide.seg),
-                at(5, &f.depth),
-                at(7, &mask),
-                at(10, &f.mask),
-            ],
-        )?;
-        Ok(Filled {
-            depth: f.depth,
-            attr: f.attr,
-            mask,
-        })
+        self.refine(ctx, v, "depth", f)
     }
 
     fn color(&self, ctx: &GpuContext, v: &StepView, f: Filled) -> Result<Filled> {
-        let n = v.cam.pixels() as u64;
-        let attr = Self::copy(ctx, &f.attr, n * 4);
+        self.refine(ctx, v, "color", f)
+    }
+}
+
+impl GuidedInpaint {
+    /// One pass of `entry` from the maps so far (bound as inputs) into copies of them (the
+    /// outputs, which keep what the pass does not change).
+    fn refine(&self, ctx: &GpuContext, v: &StepView, entry: &'static str, f: Filled) -> Result<Filled> {
+        let bytes = v.cam.pixels() as u64 * 4;
+        let out = Filled {
+            depth: Self::copy(ctx, &f.depth, bytes),
+            attr: Self::copy(ctx, &f.attr, bytes),
+            mask: Self::copy(ctx, &f.mask, bytes),
+        };
         self.run(
             ctx,
             v,
-            "color",
+            entry,
             &[
                 Bind::buf(1, v.splat.depth),
                 Bind::buf(2, v.splat.attr),
-                at(6, &attr),
+                Bind::buf(3, v.guide.depth),
+                Bind::buf(4, v.guide.seg),
+                at(5, &out.depth),
+                at(6, &out.attr),
+                at(7, &out.mask),
+                at(8, &f.depth),
                 at(9, &f.attr),
                 at(10, &f.mask),
             ],
         )?;
-        Ok(Filled {
-            depth: f.depth,
-            attr,
-            mask: f.mask,
-        })
+        Ok(out)
     }
 }
 

@@ -83,6 +83,21 @@ pub struct Metrics {
     pub gt_points: usize,
 }
 
+impl Metrics {
+    /// One line from `before` to `self`: `C_0.04`, `A_0.04` and `cd_l1`.
+    pub fn change_from(&self, before: &Metrics) -> String {
+        format!(
+            "completeness C_0.04 {:.2} -> {:.2}, accuracy A_0.04 {:.2} -> {:.2}, cd_l1 {:.4} -> {:.4}",
+            before.completeness[1],
+            self.completeness[1],
+            before.accuracy[1],
+            self.accuracy[1],
+            before.cd_l1,
+            self.cd_l1
+        )
+    }
+}
+
 /// Which nearest-neighbour implementation to use.
 #[derive(Clone, Copy)]
 pub enum Backend<'a> {

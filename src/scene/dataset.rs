@@ -260,24 +260,5 @@ pub fn montage(ctx: &GpuContext, out: &Path, n: usize, path: &Path) -> Result<()
             half(640, &|i| gt_view.rgb[i]),
         ]);
     }
-    let mut img = image::RgbImage::new((tw * 4) as u32, (th * rows.len().max(1)) as u32);
-    for (r, row) in rows.iter().enumerate() {
-        for (c, tile) in row.iter().enumerate() {
-            for (i, p) in tile.iter().enumerate() {
-                img.put_pixel(
-                    (c * tw + i % tw) as u32,
-                    (r * th + i / tw) as u32,
-                    image::Rgb(*p),
-                );
-            }
-        }
-    }
-    png::write_rgb(
-        path,
-        &png::RgbImage {
-            width: img.width(),
-            height: img.height(),
-            data: img.pixels().map(|p| p.0).collect(),
-        },
-    )
+    png::write_montage(path, &rows, tw, th)
 }

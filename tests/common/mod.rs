@@ -112,14 +112,7 @@ pub fn origin_camera() -> Camera {
 
 /// A small camera looking at the origin from `eye`.
 pub fn small_camera(eye: Vec3, w: u32, h: u32) -> Camera {
-    let intr = Intrinsics {
-        width: w,
-        height: h,
-        fx: w as f32 * 0.8,
-        fy: w as f32 * 0.8,
-        cx: w as f32 / 2.0,
-        cy: h as f32 / 2.0,
-    };
+    let intr = Intrinsics::centred(w, h, w as f32 * 0.8);
     Camera::look_at(eye, Vec3::new(0.0, 0.0, 2.5), Vec3::Y, intr).unwrap()
 }
 
