@@ -3,10 +3,14 @@
 //
 //   act_forward   y = f(x) for ReLU (0), LeakyReLU(alpha) (1), sigmoid (2), tanh (3)
 //   act_backward  dx = dy * f'(.) from x (ReLU, LeakyReLU) or from y (sigmoid, tanh)
-//   mul_mask      y[n,c,p] = x[n,c,p] * m[n, c % mc, p]   (masks of 1 or C channels)
+//   mul_mask      y[n,c,p] = x[n,c,p] * m[n, c % mc, p]   (masks of 1 or C channels; for
+//                 2-D (N, C) tensors the plane is 1)
 //   axpy          y += alpha * x
 //   scale         y *= alpha
 //   fill          y = alpha
+//   fill_scaled   y = alpha * b[0]   (a one-element tensor spread over y)
+//   masked_fill   y = a where b == 0, alpha where b != 0 (b broadcast like mul_mask's masks)
+//   masked_keep   y = a where b == 0, 0 where b != 0      (its gradient)
 
 struct Params {
     count: u32,
@@ -102,4 +106,38 @@ fn fill(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     y[i] = p.alpha;
+}
+
+@compute @workgroup_size(64)
+fn fill_scaled(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = index(gid);
+    if i >= p.count {
+        return;
+    }
+    y[i] = p.alpha * b[0];
+}
+
+fn mask_value(i: u32) -> f32 {
+    let q = i % p.plane;
+    let c = (i / p.plane) % p.channels;
+    let n = i / (p.plane * p.channels);
+    return b[(n * p.mask_channels + c % p.mask_channels) * p.plane + q];
+}
+
+@compute @workgroup_size(64)
+fn masked_fill(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = index(gid);
+    if i >= p.count {
+        return;
+    }
+    y[i] = select(a[i], p.alpha, mask_value(i) != 0.0);
+}
+
+@compute @workgroup_size(64)
+fn masked_keep(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = index(gid);
+    if i >= p.count {
+        return;
+    }
+    y[i] = select(a[i], 0.0, mask_value(i) != 0.0);
 }

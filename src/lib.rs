@@ -10,14 +10,15 @@
 //! - [`camera`]: pinhole cameras (OpenCV axes) and the 20-view action space.
 //! - [`complete`]: the method's scheduler (plan, splat, project, inpaint, back-project, merge), stages, planners, rewards.
 //! - [`eval`]: the seed's metrics (chamfer, completeness/accuracy, voxel IoU) and nearest neighbours.
-//! - [`rng`]: the seeded random generator (SplitMix64) every module draws from.
+//! - [`rng`]: the seeded random generator every module draws from.
 //! - [`render`]: back-projection (image -> points) and z-buffered point splatting (points -> images).
 //! - [`bench`]: `cssc bench`, shader-level microbenchmarks against the CPU references.
 //! - [`labels`]: the 11 semantic classes of SPEC.md.
 //! - [`nn`]: the neural-network engine (tensors, layers forward/backward in WGSL, Adam, checkpoints).
 //! - [`volume`]: voxel grids, voxelization, SSCNet's TSDF encoding, the differentiable projection layer.
 //! - [`scene`]: scenes with known ground truth (analytic box rooms and their ray caster).
-
+//! - [`nets`]: the six networks of the method on the engine.
+//!
 //! CPU references: the reference of every kernel module `foo` is `foo_cpu` beside it (rayon or
 //! plain loops, float64 where a kernel is arithmetic), with the GPU side's function names
 //! (`splat_cpu::splat`, `conv_cpu::forward`); the tests compare each kernel with it.
@@ -35,6 +36,7 @@ pub mod formats;
 pub mod gpu;
 pub mod labels;
 pub mod mesh;
+pub mod nets;
 pub mod nn;
 pub mod render;
 pub mod rng;

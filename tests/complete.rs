@@ -131,7 +131,7 @@ fn complete_cli_writes_results_or_nothing() {
     )
     .unwrap();
     let o2 = d.join("o2");
-    let good = vec!["--depth", s(&f.depth), "--label", s(&f.label)];
+    let good = ["--depth", s(&f.depth), "--label", s(&f.label)];
     for (args, needle) in [
         (
             vec!["--depth", s(&zero), "--label", s(&f.label)],

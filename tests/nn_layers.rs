@@ -6,8 +6,10 @@ use common::*;
 
 use cssc::nn::conv::ConvSpec;
 use cssc::nn::elementwise::{self, Activation};
+use cssc::nn::ops;
 use cssc::nn::optim::Adam;
 use cssc::nn::pool::{self, Window};
+use cssc::nn::tape::{Tape, Var};
 use cssc::nn::{
     batchnorm, batchnorm_cpu, concat, elementwise_cpu, grid_sample, grid_sample_cpu, linear,
     linear_cpu, loss, loss_cpu, optim_cpu, pconv, pconv_cpu, pool_cpu, Param, Tensor,
@@ -302,7 +304,7 @@ fn weighted_cross_entropy_with_ignore_label() {
         .collect();
     let wts = rng.fill(c, 0.2, 2.0);
     let lt: Vec<f32> = labels.iter().map(|&l| l as f32).collect();
-    let l = loss::cross_entropy(
+    let l = loss::cross_entropy_loss(
         ctx(),
         &t(&[n, c, 5, 7], &z),
         &t(&[n, 5, 7], &lt),
@@ -432,7 +434,9 @@ fn partial_convolution_with_mask_update() {
             &t(&y.shape, &g),
             &dw,
             Some(&db),
+            true,
         )
+        .unwrap()
         .unwrap();
         let (cdx, cdw, cdb) = pconv_cpu::backward(&s, n, ie, &x, &m, &wv, &g);
         close("pconv dx", &dx.read(ctx()).unwrap(), &cdx, 1e-5);
@@ -508,13 +512,18 @@ fn adam_and_adamw_with_clipping_match_the_reference() {
         ),
     ] {
         let v0 = rng.fill(50, -1.0, 1.0);
-        let mut p = Param::new(ctx(), "p", &[5, 10], &v0).unwrap();
+        let p = Param::new(ctx(), "p", &[5, 10], &v0).unwrap();
         let (mut cp, mut cm, mut cv) = (f64s(&v0), vec![0.0; 50], vec![0.0; 50]);
-        let check = a.clone();
+        let check = a.settings();
         for step in 1..=3u32 {
             let g = rng.fill(50, -1.0, 1.0);
-            p.grad.write(ctx(), &g).unwrap();
-            a.step(ctx(), &mut [&mut p]).unwrap();
+            // the gradient of sum(p * g) is g
+            let tape = Tape::new(ctx());
+            let gv = Var::constant(t(&[5, 10], &g));
+            let l = ops::sum_scaled(&tape, &ops::mul(&tape, &tape.param(&p), &gv).unwrap(), 1.0)
+                .unwrap();
+            let grads = tape.backward(&l).unwrap();
+            a.step(ctx(), &[&p], &grads).unwrap();
             let norm = g.iter().map(|&v| (v as f64).powi(2)).sum::<f64>().sqrt();
             let scale = if clip > 0.0 {
                 (clip / (norm + 1e-6)).min(1.0)
@@ -535,6 +544,7 @@ fn initialisation_is_deterministic_for_a_seed() {
     let c = cssc::nn::unet::UNet::new(ctx(), 3, 2, 4, 1, 43);
     let (mut a, mut b, mut c) = (a.unwrap(), b.unwrap(), c.unwrap());
     let read = |n: &mut cssc::nn::unet::UNet| -> Vec<Vec<f32>> {
+        use cssc::nn::module::Module;
         n.params()
             .iter()
             .map(|p| p.value.read(ctx()).unwrap())

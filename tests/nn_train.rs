@@ -1,13 +1,28 @@
-//! Training sanity: a small U-Net overfits one batch with Adam (the loss falls by 10x), and a
-//! checkpoint round-trip restores its outputs exactly.
+//! Training sanity on the tape: a small U-Net overfits one batch with Adam (the loss falls by
+//! 10x), training is bit-for-bit repeatable, and checkpoints round-trip parameters, batch-norm
+//! statistics and optimiser state, refusing files of another net or shape.
 
 use cssc::gpu::GpuContext;
-use cssc::nn::loss::l1_masked;
+use cssc::nn::module::{Forward, Module};
+use cssc::nn::ops::{self, Pointwise};
 use cssc::nn::optim::Adam;
+use cssc::nn::tape::{Tape, Var};
 use cssc::nn::unet::UNet;
 use cssc::nn::{checkpoint, Tensor};
 use cssc::rng::Rng;
-use std::sync::Arc;
+
+/// One Adam step of `net` on masked L1 towards `target`; returns the loss before the step.
+fn step(ctx: &GpuContext, net: &UNet, adam: &mut Adam, x: &Var, target: &Tensor) -> f32 {
+    let (n, h, w) = (x.shape[0], x.shape[2], x.shape[3]);
+    let mask = Tensor::full(ctx, &[n, 1, h, w], 1.0).unwrap();
+    let t = Tape::new(ctx);
+    let y = net.forward(&t, x).unwrap();
+    let loss = ops::pointwise(&t, Pointwise::L1, &y, target, &mask).unwrap();
+    let value = loss.read(ctx).unwrap()[0];
+    let grads = t.backward(&loss).unwrap();
+    adam.step(ctx, &net.params(), &grads).unwrap();
+    value
+}
 
 #[test]
 fn unet_overfits_one_batch_and_checkpoints_round_trip() {
@@ -24,26 +39,17 @@ fn unet_overfits_one_batch_and_checkpoints_round_trip() {
             0.5 * a - 0.3 * b2 + 0.2
         })
         .collect();
-    let x = Arc::new(Tensor::from_slice(ctx, &[n, 3, h, w], &xv).unwrap());
+    let x = Var::constant(Tensor::from_slice(ctx, &[n, 3, h, w], &xv).unwrap());
     let t = Tensor::from_slice(ctx, &[n, 2, h, w], &tv).unwrap();
-    let mask = Tensor::full(ctx, &[n, 1, h, w], 1.0).unwrap();
-    let mut net = UNet::new(ctx, 3, 2, 8, 2, 1).unwrap();
+    let net = UNet::new(ctx, 3, 2, 8, 2, 1).unwrap();
     let mut adam = Adam {
         lr: 1e-2,
         max_norm: 10.0,
         ..Default::default()
     };
-    let mut losses = Vec::new();
-    for _ in 0..120 {
-        for p in net.params() {
-            p.zero_grad(ctx).unwrap();
-        }
-        let y = net.forward(ctx, x.clone()).unwrap();
-        let loss = l1_masked(ctx, &y, &t, &mask).unwrap();
-        losses.push(loss.value(ctx).unwrap());
-        net.backward(ctx, &loss.grad).unwrap();
-        adam.step(ctx, &mut net.params()).unwrap();
-    }
+    let losses: Vec<f32> = (0..120)
+        .map(|_| step(ctx, &net, &mut adam, &x, &t))
+        .collect();
     let (first, last) = (losses[0], *losses.last().unwrap());
     println!("loss {first} -> {last}");
     assert!(
@@ -51,33 +57,49 @@ fn unet_overfits_one_batch_and_checkpoints_round_trip() {
         "loss fell only from {first} to {last}: {losses:?}"
     );
 
-    // checkpoint round trip: same outputs after loading into a freshly initialised net
+    // checkpoint round trip: the same eval-mode outputs (running statistics included) after
+    // loading into a freshly initialised net
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("unet.safetensors");
-    let refs: Vec<&cssc::nn::Param> = net.params().into_iter().map(|p| &*p).collect();
-    checkpoint::save(ctx, &path, &refs, Some(&adam)).unwrap();
-    let mut other = UNet::new(ctx, 3, 2, 8, 2, 99).unwrap();
+    let meta = [("net", "unet"), ("size", "test")];
+    checkpoint::save(ctx, &path, &net, &meta, Some(&adam)).unwrap();
+    let other = UNet::new(ctx, 3, 2, 8, 2, 99).unwrap();
     let mut adam2 = Adam::default();
-    checkpoint::load(ctx, &path, &mut other.params(), Some(&mut adam2)).unwrap();
+    checkpoint::load(ctx, &path, &other, &meta, Some(&mut adam2)).unwrap();
     assert_eq!(adam2.t, adam.t);
-    // batch statistics, not running ones, in training mode: outputs depend only on weights
-    let a = net.forward(ctx, x.clone()).unwrap().read(ctx).unwrap();
-    let b = other.forward(ctx, x.clone()).unwrap().read(ctx).unwrap();
+    assert_eq!(adam2.state.len(), net.params().len());
+    net.set_training(false);
+    other.set_training(false);
+    let eval = |m: &UNet| {
+        m.forward(&Tape::inference(ctx), &x)
+            .unwrap()
+            .read(ctx)
+            .unwrap()
+    };
+    let (a, b) = (eval(&net), eval(&other));
     assert_eq!(a, b);
+    // the running statistics are what eval mode uses: a fresh net's differ
+    let fresh = UNet::new(ctx, 3, 2, 8, 2, 1).unwrap();
+    fresh.set_training(false);
+    assert_ne!(eval(&fresh), a);
 
-    // a model of another shape is refused with the mismatches listed
-    let mut wide = UNet::new(ctx, 3, 2, 16, 2, 1).unwrap();
-    let e = checkpoint::load(ctx, &path, &mut wide.params(), None)
+    // a model of another shape, or a checkpoint of another net, is refused naming what differs
+    let wide = UNet::new(ctx, 3, 2, 16, 2, 1).unwrap();
+    let e = checkpoint::load(ctx, &path, &wide, &meta, None)
         .unwrap_err()
         .to_string();
     assert!(
         e.contains("enc0.conv.weight: shape [8, 3, 3, 3] in the file, the model has [16, 3, 3, 3]"),
         "{e}"
     );
+    let e = checkpoint::load(ctx, &path, &other, &[("net", "seg")], None)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("net \"unet\", expected net seg"), "{e}");
 }
 
-/// Same seed, same data: the same parameters after training, bit for bit (no layer of the
-/// U-Net sums in an order that depends on scheduling).
+/// Same seed, same data: the same parameters after training, bit for bit (no op of the U-Net
+/// sums in an order that depends on scheduling).
 #[test]
 fn training_is_deterministic_for_a_seed() {
     let ctx = GpuContext::shared().unwrap();
@@ -85,19 +107,12 @@ fn training_is_deterministic_for_a_seed() {
     let xv = rng.fill(3 * 8 * 8, -1.0, 1.0);
     let tv = rng.fill(2 * 8 * 8, -1.0, 1.0);
     let run = || -> Vec<Vec<f32>> {
-        let x = Arc::new(Tensor::from_slice(ctx, &[1, 3, 8, 8], &xv).unwrap());
+        let x = Var::constant(Tensor::from_slice(ctx, &[1, 3, 8, 8], &xv).unwrap());
         let t = Tensor::from_slice(ctx, &[1, 2, 8, 8], &tv).unwrap();
-        let mask = Tensor::full(ctx, &[1, 1, 8, 8], 1.0).unwrap();
-        let mut net = UNet::new(ctx, 3, 2, 4, 1, 5).unwrap();
+        let net = UNet::new(ctx, 3, 2, 4, 1, 5).unwrap();
         let mut adam = Adam::adamw(1e-2, 1e-2);
         for _ in 0..5 {
-            for p in net.params() {
-                p.zero_grad(ctx).unwrap();
-            }
-            let y = net.forward(ctx, x.clone()).unwrap();
-            let loss = l1_masked(ctx, &y, &t, &mask).unwrap();
-            net.backward(ctx, &loss.grad).unwrap();
-            adam.step(ctx, &mut net.params()).unwrap();
+            step(ctx, &net, &mut adam, &x, &t);
         }
         net.params()
             .iter()
@@ -114,15 +129,19 @@ fn checkpoints_survive_failed_saves_and_refuse_damaged_files() {
     let ctx = GpuContext::shared().unwrap();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("net.safetensors");
-    let mut net = UNet::new(ctx, 3, 2, 4, 1, 8).unwrap();
-    let refs: Vec<&cssc::nn::Param> = net.params().into_iter().map(|p| &*p).collect();
-    checkpoint::save(ctx, &path, &refs, None).unwrap();
+    let net = UNet::new(ctx, 3, 2, 4, 1, 8).unwrap();
+    checkpoint::save(ctx, &path, &net, &[], None).unwrap();
     let good = std::fs::read(&path).unwrap();
-    // two parameters under one name: refused before anything is written
-    let p = cssc::nn::Param::new(ctx, "enc0.conv.weight", &[1], &[0.0]).unwrap();
-    let mut dup = refs.clone();
-    dup.push(&p);
-    assert!(checkpoint::save(ctx, &path, &dup, None).is_err());
+    // two tensors under one name: refused before anything is written
+    struct Twice(UNet);
+    impl cssc::nn::module::Module for Twice {
+        fn visit<'a>(&'a self, f: &mut dyn FnMut(cssc::nn::module::Item<'a>)) {
+            self.0.visit(f);
+            self.0.visit(f);
+        }
+    }
+    let twice = Twice(UNet::new(ctx, 3, 2, 4, 1, 8).unwrap());
+    assert!(checkpoint::save(ctx, &path, &twice, &[], None).is_err());
     assert_eq!(std::fs::read(&path).unwrap(), good);
     let leftovers: Vec<_> = std::fs::read_dir(dir.path())
         .unwrap()
@@ -135,14 +154,14 @@ fn checkpoints_survive_failed_saves_and_refuse_damaged_files() {
     );
     // a truncated file (a crash of some other writer) is refused, not half-loaded
     std::fs::write(&path, &good[..good.len() / 2]).unwrap();
-    let e = checkpoint::load(ctx, &path, &mut net.params(), None)
+    let e = checkpoint::load(ctx, &path, &net, &[], None)
         .unwrap_err()
         .to_string();
     assert!(e.contains("not a safetensors file"), "{e}");
-    // and a missing parameter is named
+    // and a missing tensor is named
     std::fs::write(&path, &good).unwrap();
-    let mut deeper = UNet::new(ctx, 3, 2, 4, 2, 8).unwrap();
-    let e = checkpoint::load(ctx, &path, &mut deeper.params(), None)
+    let deeper = UNet::new(ctx, 3, 2, 4, 2, 8).unwrap();
+    let e = checkpoint::load(ctx, &path, &deeper, &[], None)
         .unwrap_err()
         .to_string();
     assert!(e.contains("enc2.conv.weight: missing from the file"), "{e}");

@@ -302,7 +302,13 @@ impl Inpainter for GuidedInpaint {
 impl GuidedInpaint {
     /// One pass of `entry` from the maps so far (bound as inputs) into copies of them (the
     /// outputs, which keep what the pass does not change).
-    fn refine(&self, ctx: &GpuContext, v: &StepView, entry: &'static str, f: Filled) -> Result<Filled> {
+    fn refine(
+        &self,
+        ctx: &GpuContext,
+        v: &StepView,
+        entry: &'static str,
+        f: Filled,
+    ) -> Result<Filled> {
         let bytes = v.cam.pixels() as u64 * 4;
         let out = Filled {
             depth: Self::copy(ctx, &f.depth, bytes),

@@ -47,7 +47,7 @@ impl GpuContext {
             return;
         }
         self.flush();
-        if bytes.len() % 4 == 0 {
+        if bytes.len().is_multiple_of(4) {
             self.queue.write_buffer(buf, offset, bytes);
         } else {
             let mut padded = bytes.to_vec();

@@ -42,6 +42,10 @@ pub const SHADERS: &[(&str, &str)] = &[
     ),
     ("pconv", include_str!("../../shaders/pconv.wgsl")),
     ("optim", include_str!("../../shaders/optim.wgsl")),
+    ("broadcast", include_str!("../../shaders/broadcast.wgsl")),
+    ("softmax", include_str!("../../shaders/softmax.wgsl")),
+    ("matmul", include_str!("../../shaders/matmul.wgsl")),
+    ("index", include_str!("../../shaders/index.wgsl")),
     ("peak", include_str!("../../shaders/peak.wgsl")),
 ];
 

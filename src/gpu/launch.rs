@@ -26,6 +26,16 @@ const RING_BYTES: u64 = 1 << 18;
 /// device starts while the host records the rest.
 const FLUSH_EVERY: usize = 256;
 
+fn flush_every() -> usize {
+    static N: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+    *N.get_or_init(|| {
+        std::env::var("CSSC_FLUSH_EVERY")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(FLUSH_EVERY)
+    })
+}
+
 /// One binding of a dispatch: a buffer (whole or a range), or uniform data to copy into the
 /// recording's ring.
 pub struct Bind<'a> {
@@ -154,7 +164,7 @@ impl GpuContext {
     /// Place `bytes` in the recording's uniform ring; returns (ring index, offset, size).
     fn push_uniform(&self, rec: &mut Recorder, bytes: &[u8]) -> Result<(usize, u64, u64)> {
         let size = (bytes.len() as u64).max(16).next_multiple_of(16);
-        if size > self.limits.max_uniform_buffer_binding_size as u64 || size > RING_BYTES {
+        if size > self.limits.max_uniform_buffer_binding_size || size > RING_BYTES {
             bail!("{size} bytes of uniform data exceed one uniform binding");
         }
         let align = self.ring_alignment();
@@ -253,7 +263,10 @@ impl GpuContext {
         pass.set_bind_group(0, &bg, &[]);
         pass.dispatch_workgroups(grid[0], grid[1], grid[2]);
         rec.dispatches += 1;
-        if rec.dispatches >= FLUSH_EVERY {
+        if std::env::var("CSSC_PASS_EACH").is_ok() {
+            rec.pass = None;
+        }
+        if rec.dispatches >= flush_every() {
             self.submit(&mut rec);
         }
         Ok(())

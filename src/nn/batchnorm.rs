@@ -3,6 +3,7 @@
 
 use super::concat::join;
 use super::reduce::channel_sum;
+use super::tape::{Tape, Var};
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
 use crate::gpu::{at, groups, Groups};
@@ -132,4 +133,26 @@ pub fn backward(
         Groups::Grid([c.div_ceil(64) as u32, 1, 1]),
     )?;
     Ok(dx)
+}
+
+/// Batch norm on the tape: batch statistics (moving `running` by `momentum`) when
+/// `training`, else the running statistics.
+pub fn batch_norm(
+    t: &Tape,
+    x: &Var,
+    gamma: &Var,
+    beta: &Var,
+    running: &Tensor,
+    eps: f32,
+    momentum: f32,
+    training: bool,
+) -> Result<Var> {
+    let (y, stats) = forward(t.ctx(), x, gamma, beta, running, eps, momentum, training)?;
+    let (xs, gs) = (x.arc(), gamma.arc());
+    Ok(t.record(&[x, gamma, beta], y, move |ctx, dy| {
+        let c = gs.numel();
+        let (dg, db) = (Tensor::zeros(ctx, &[c])?, Tensor::zeros(ctx, &[c])?);
+        let dx = backward(ctx, &xs, dy, &gs, &stats, &dg, &db, training)?;
+        Ok(vec![Some(dx), Some(dg), Some(db)])
+    }))
 }

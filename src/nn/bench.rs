@@ -172,7 +172,7 @@ pub fn other_rows(
             Tensor::zeros(ctx, &[64])?,
         );
         let ms = median_ms(runs, || {
-            let r = pconv::backward(ctx, &s, &x, &m, &cache, &wt, &dy, &dw, Some(&db))?;
+            let r = pconv::backward(ctx, &s, &x, &m, &cache, &wt, &dy, &dw, Some(&db), true)?;
             ctx.wait()?;
             Ok(r)
         })?;
@@ -180,7 +180,8 @@ pub fn other_rows(
             Tensor::zeros(ctx, &s.weight_shape())?,
             Tensor::zeros(ctx, &[64])?,
         );
-        let dx = pconv::backward(ctx, &s, &x, &m, &cache, &wt, &dy, &dw, Some(&db))?;
+        let dx = pconv::backward(ctx, &s, &x, &m, &cache, &wt, &dy, &dw, Some(&db), true)?
+            .expect("asked for");
         let (cdx, cdw, cdb) = pconv_cpu::backward(&s, n, ie, &xv, &mv, &wv, &gv);
         let got = [dx.read(ctx)?, dw.read(ctx)?, db.read(ctx)?].concat();
         emit(Row {

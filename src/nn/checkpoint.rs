@@ -1,92 +1,132 @@
-//! Checkpoints as safetensors files: every parameter under its stable name (f32, its shape),
-//! optionally Adam's moments as `<name>.adam_m` / `<name>.adam_v` with the step count in the
-//! metadata. Written atomically (temporary file, fsync, rename), so a crash mid-write leaves
-//! the previous checkpoint whole. Loading checks names and shapes and lists every mismatch.
+//! Checkpoints as safetensors files: every parameter and buffer of a [`Module`] under its
+//! stable name (f32, its shape), optionally Adam's moments as `<name>.adam_m` / `<name>.adam_v`
+//! with the step count, and string metadata (which net, which size, ...). Written atomically
+//! (temporary file, fsync, rename), so a crash mid-write leaves the previous checkpoint whole.
+//! Loading checks the expected metadata first (a checkpoint of another net or size is refused
+//! naming both), then names and shapes, listing every mismatch.
 
+use super::module::{Item, Module};
 use super::optim::Adam;
-use super::param::Param;
 use super::tensor::Tensor;
 use crate::atomic;
 use crate::gpu::GpuContext;
 use anyhow::{bail, Context, Result};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::Path;
 
-/// Save `params` (and the optimiser state when `adam` is given) to `path`.
-pub fn save(ctx: &GpuContext, path: &Path, params: &[&Param], adam: Option<&Adam>) -> Result<()> {
+/// Every tensor a module saves: (name, tensor), parameters then buffers in visit order.
+fn tensors(net: &dyn Module) -> Vec<(String, &Tensor)> {
+    let mut v = Vec::new();
+    net.visit(&mut |i| match i {
+        Item::Param(p) => v.push((p.name.clone(), &*p.value)),
+        Item::Buffer(b) => v.push((b.name.clone(), &b.value)),
+        Item::Mode(_) => {}
+    });
+    v
+}
+
+/// Save `net` (and the optimiser state when `adam` is given) to `path` with `meta`.
+pub fn save(
+    ctx: &GpuContext,
+    path: &Path,
+    net: &dyn Module,
+    meta: &[(&str, &str)],
+    adam: Option<&Adam>,
+) -> Result<()> {
     let mut blobs: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
-    let mut seen = std::collections::HashSet::new();
-    for p in params {
-        if !seen.insert(p.name.clone()) {
-            bail!("two parameters are both named {:?}", p.name);
+    let mut seen = HashSet::new();
+    let mut push = |name: String, t: &Tensor| -> Result<()> {
+        if !seen.insert(name.clone()) {
+            bail!("two tensors are both named {name:?}");
         }
-        let mut push = |name: String, t: &Tensor| -> Result<()> {
-            blobs.push((
-                name,
-                t.shape.clone(),
-                bytemuck::cast_slice(&t.read(ctx)?).to_vec(),
-            ));
-            Ok(())
-        };
-        push(p.name.clone(), &p.value)?;
-        if let (Some(_), Some((m, v))) = (adam, &p.state) {
-            push(format!("{}.adam_m", p.name), m)?;
-            push(format!("{}.adam_v", p.name), v)?;
+        blobs.push((
+            name,
+            t.shape.clone(),
+            bytemuck::cast_slice(&t.read(ctx)?).to_vec(),
+        ));
+        Ok(())
+    };
+    for (name, t) in tensors(net) {
+        if let Some((m, v)) = adam.and_then(|a| a.state.get(&name)) {
+            push(format!("{name}.adam_m"), m)?;
+            push(format!("{name}.adam_v"), v)?;
         }
+        push(name, t)?;
     }
     let views: Vec<(String, TensorView)> = blobs
         .iter()
         .map(|(n, s, b)| Ok((n.clone(), TensorView::new(Dtype::F32, s.clone(), b)?)))
         .collect::<Result<_>>()?;
-    let mut meta = HashMap::new();
-    meta.insert("format".to_string(), "cssc".to_string());
+    let mut md: HashMap<String, String> = meta
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect();
+    md.insert("format".into(), "cssc".into());
     if let Some(a) = adam {
-        meta.insert("adam_t".to_string(), a.t.to_string());
+        md.insert("adam_t".into(), a.t.to_string());
     }
-    let bytes = safetensors::serialize(views, &Some(meta))?;
+    let bytes = safetensors::serialize(views, &Some(md))?;
     atomic::write(path, &bytes)
 }
 
-/// Load `path` into `params` (and the optimiser state into `adam` when given and present).
-/// Every parameter must be in the file with its shape; extra tensors are refused too.
+/// The metadata of a checkpoint file.
+pub fn metadata(path: &Path) -> Result<HashMap<String, String>> {
+    let bytes = std::fs::read(path)
+        .with_context(|| format!("{}: cannot read checkpoint", path.display()))?;
+    let (_, m) = SafeTensors::read_metadata(&bytes)
+        .with_context(|| format!("{}: not a safetensors file", path.display()))?;
+    Ok(m.metadata().clone().unwrap_or_default())
+}
+
+/// Load `path` into `net` (and the optimiser state into `adam` when given and present).
+/// `expect` metadata must match; every tensor of the net must be in the file with its
+/// shape, and the file may hold nothing else. Returns the file's metadata.
 pub fn load(
     ctx: &GpuContext,
     path: &Path,
-    params: &mut [&mut Param],
+    net: &dyn Module,
+    expect: &[(&str, &str)],
     adam: Option<&mut Adam>,
-) -> Result<()> {
+) -> Result<HashMap<String, String>> {
     let what = path.display();
     let bytes = std::fs::read(path).with_context(|| format!("{what}: cannot read checkpoint"))?;
     let st = SafeTensors::deserialize(&bytes)
         .with_context(|| format!("{what}: not a safetensors file"))?;
+    let (_, m) = SafeTensors::read_metadata(&bytes)?;
+    let meta = m.metadata().clone().unwrap_or_default();
+    for (k, v) in expect {
+        match meta.get(*k) {
+            Some(got) if got == v => {}
+            got => bail!(
+                "{what}: a checkpoint of {k} {}, expected {k} {v}",
+                got.map_or("(none)".to_string(), |g| format!("{g:?}"))
+            ),
+        }
+    }
     let mut problems = Vec::new();
     let names: BTreeMap<String, ()> = st.names().into_iter().map(|n| (n.clone(), ())).collect();
-    let mut used = std::collections::HashSet::new();
-    for p in params.iter() {
-        match st.tensor(&p.name) {
-            Ok(t) if t.dtype() != Dtype::F32 => problems.push(format!(
-                "{}: stored as {:?}, expected F32",
-                p.name,
-                t.dtype()
-            )),
-            Ok(t) if t.shape() != p.shape() => problems.push(format!(
-                "{}: shape {:?} in the file, the model has {:?}",
-                p.name,
-                t.shape(),
-                p.shape()
+    let mut used = HashSet::new();
+    let list = tensors(net);
+    for (name, t) in &list {
+        match st.tensor(name) {
+            Ok(f) if f.dtype() != Dtype::F32 => {
+                problems.push(format!("{name}: stored as {:?}, expected F32", f.dtype()))
+            }
+            Ok(f) if f.shape() != t.shape => problems.push(format!(
+                "{name}: shape {:?} in the file, the model has {:?}",
+                f.shape(),
+                t.shape
             )),
             Ok(_) => {}
-            Err(_) => problems.push(format!("{}: missing from the file", p.name)),
+            Err(_) => problems.push(format!("{name}: missing from the file")),
         }
-        used.insert(p.name.clone());
-        used.insert(format!("{}.adam_m", p.name));
-        used.insert(format!("{}.adam_v", p.name));
+        used.insert(name.clone());
+        used.insert(format!("{name}.adam_m"));
+        used.insert(format!("{name}.adam_v"));
     }
-    for n in names.keys() {
-        if !used.contains(n) {
-            problems.push(format!("{n}: in the file but not in the model"));
-        }
+    for n in names.keys().filter(|n| !used.contains(*n)) {
+        problems.push(format!("{n}: in the file but not in the model"));
     }
     if !problems.is_empty() {
         bail!(
@@ -97,29 +137,27 @@ pub fn load(
     let f32s = |name: &str| -> Result<Vec<f32>> {
         Ok(bytemuck::pod_collect_to_vec(st.tensor(name)?.data()))
     };
-    let with_state = adam.is_some();
-    for p in params.iter_mut() {
-        p.value.write(ctx, &f32s(&p.name)?)?;
-        let (m, v) = (format!("{}.adam_m", p.name), format!("{}.adam_v", p.name));
-        if with_state && names.contains_key(&m) && names.contains_key(&v) {
-            p.state = Some((
-                Tensor::from_slice(ctx, p.shape(), &f32s(&m)?)?,
-                Tensor::from_slice(ctx, p.shape(), &f32s(&v)?)?,
-            ));
-        }
+    for (name, t) in &list {
+        t.write(ctx, &f32s(name)?)?;
     }
     if let Some(a) = adam {
-        let meta = st_metadata(&bytes)?;
+        for (name, t) in &list {
+            let (m, v) = (format!("{name}.adam_m"), format!("{name}.adam_v"));
+            if names.contains_key(&m) && names.contains_key(&v) {
+                a.state.insert(
+                    name.clone(),
+                    (
+                        Tensor::from_slice(ctx, &t.shape, &f32s(&m)?)?,
+                        Tensor::from_slice(ctx, &t.shape, &f32s(&v)?)?,
+                    ),
+                );
+            }
+        }
         if let Some(t) = meta.get("adam_t") {
             a.t = t
                 .parse()
                 .with_context(|| format!("{what}: bad adam_t {t:?}"))?;
         }
     }
-    Ok(())
-}
-
-fn st_metadata(bytes: &[u8]) -> Result<HashMap<String, String>> {
-    let (_, meta) = SafeTensors::read_metadata(bytes)?;
-    Ok(meta.metadata().clone().unwrap_or_default())
+    Ok(meta)
 }

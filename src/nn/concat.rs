@@ -1,6 +1,7 @@
 //! Channel concatenation and its inverse as buffer copies (no kernel): for NC... tensors the
 //! channels of one batch item are contiguous, so each item is one copy per part.
 
+use super::tape::{Tape, Var};
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
 use anyhow::{bail, Result};
@@ -99,4 +100,49 @@ pub fn join(ctx: &GpuContext, parts: &[&Tensor], out: &Tensor) -> Result<()> {
         at += bytes;
     }
     Ok(())
+}
+
+/// Channel concatenation on the tape.
+pub fn cat(t: &Tape, parts: &[&Var]) -> Result<Var> {
+    let ts: Vec<&Tensor> = parts.iter().map(|v| &***v).collect();
+    let y = concat(t.ctx(), &ts)?;
+    let channels: Vec<usize> = parts.iter().map(|v| v.shape[1]).collect();
+    Ok(t.record(parts, y, move |ctx, dy| {
+        Ok(split(ctx, dy, &channels)?.into_iter().map(Some).collect())
+    }))
+}
+
+/// Split along channels into parts of `channels` each, on the tape.
+pub fn split_channels(t: &Tape, x: &Var, channels: &[usize]) -> Result<Vec<Var>> {
+    let parts = split(t.ctx(), x, channels)?;
+    let mut out = Vec::with_capacity(parts.len());
+    for (k, p) in parts.into_iter().enumerate() {
+        let (channels, shape) = (channels.to_vec(), x.shape.clone());
+        out.push(t.record(&[x], p, move |ctx, dy| {
+            // the gradient of one part: zeros elsewhere
+            let zeros: Vec<Tensor> = channels
+                .iter()
+                .enumerate()
+                .map(|(j, &c)| {
+                    let mut s = shape.clone();
+                    s[1] = c;
+                    if j == k {
+                        dy.duplicate(ctx)
+                    } else {
+                        Tensor::zeros(ctx, &s)
+                    }
+                })
+                .collect::<Result<_>>()?;
+            let refs: Vec<&Tensor> = zeros.iter().collect();
+            Ok(vec![Some(concat(ctx, &refs)?)])
+        }));
+    }
+    Ok(out)
+}
+
+/// The same values under another shape (a view, no copy), on the tape.
+pub fn reshape(t: &Tape, x: &Var, shape: &[usize]) -> Result<Var> {
+    let y = x.view(shape)?;
+    let back = x.shape.clone();
+    Ok(t.record(&[x], y, move |_, dy| Ok(vec![Some(dy.view(&back)?)])))
 }

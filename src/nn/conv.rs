@@ -9,6 +9,7 @@
 //! Backward-weight sums over chunks of output rows into partials (one extra lane sums the bias
 //! gradient), then `reduce_weight` / `reduce_bias` add the chunks onto `dw` / `db`.
 
+use super::tape::{Tape, Var};
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
 use crate::gpu::{at, groups, Bind, GpuBuffer, Groups, Usage};
@@ -554,4 +555,44 @@ pub fn backward_weight(
         )?;
     }
     Ok(())
+}
+
+/// `conv(x, w) + b` on the tape.
+pub fn conv(t: &Tape, s: &ConvSpec, x: &Var, w: &Var, b: Option<&Var>) -> Result<Var> {
+    let y = forward(t.ctx(), s, x, w, b.map(|b| &**b))?;
+    let (s, xs, ws) = (*s, x.arc(), w.arc());
+    let want = (
+        x.is_tracked(),
+        w.is_tracked() || b.is_some_and(|b| b.is_tracked()),
+    );
+    let has_bias = b.is_some();
+    let mut inputs = vec![x, w];
+    inputs.extend(b);
+    Ok(t.record(&inputs, y, move |ctx, dy| {
+        let dx = if want.0 {
+            let dx = Tensor::empty(ctx, &xs.shape)?;
+            backward_data(ctx, &s, dy, &ws, &dx, false)?;
+            Some(dx)
+        } else {
+            None
+        };
+        let mut g = vec![dx];
+        if want.1 {
+            let dw = Tensor::empty(ctx, &ws.shape)?;
+            let db = has_bias
+                .then(|| Tensor::empty(ctx, &[s.out_ch]))
+                .transpose()?;
+            backward_weight(ctx, &s, &xs, dy, &dw, db.as_ref(), false)?;
+            g.push(Some(dw));
+            if has_bias {
+                g.push(db);
+            }
+        } else {
+            g.push(None);
+            if has_bias {
+                g.push(None);
+            }
+        }
+        Ok(g)
+    }))
 }

@@ -1,6 +1,7 @@
 //! Element-wise layers (ReLU, LeakyReLU, sigmoid, tanh) forward and backward, masks, and the
 //! tensor arithmetic the layers and the optimiser need (`shaders/elementwise.wgsl`).
 
+use super::tape::{Tape, Var};
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
 use crate::gpu::{at, groups};
@@ -120,23 +121,8 @@ pub fn act_backward(
 
 /// `x * m`, with a mask of 1 or C channels broadcast over the channels of `x`.
 pub fn mul_mask(ctx: &GpuContext, x: &Tensor, m: &Tensor) -> Result<Tensor> {
-    let (n, c, e) = x.ncdhw()?;
-    let (mn, mc, me) = m.ncdhw()?;
-    if mn != n || me != e || (mc != 1 && mc != c) {
-        bail!(
-            "mask of shape {:?} does not fit a tensor of shape {:?}",
-            m.shape,
-            x.shape
-        );
-    }
+    let p = mask_params(x, m, 0.0)?;
     let y = Tensor::empty(ctx, &x.shape)?;
-    let p = Params {
-        count: x.numel() as u32,
-        plane: e.iter().product::<usize>() as u32,
-        channels: c as u32,
-        mask_channels: mc as u32,
-        ..Default::default()
-    };
     run(ctx, "mul_mask", p, x, m, &y)?;
     Ok(y)
 }
@@ -172,4 +158,85 @@ pub fn fill(ctx: &GpuContext, y: &Tensor, value: f32) -> Result<()> {
         ..Default::default()
     };
     ctx.dispatch("elementwise", "fill", &p, &[at(3, y)], groups(y.numel()))
+}
+
+/// `y = alpha * s[0]` everywhere, for a one-element `s` (a loss's gradient spread out).
+pub fn fill_scaled(ctx: &GpuContext, y: &Tensor, s: &Tensor, alpha: f32) -> Result<()> {
+    let p = Params {
+        count: y.numel() as u32,
+        alpha,
+        ..Default::default()
+    };
+    run(ctx, "fill_scaled", p, s, s, y)
+}
+
+/// Mask parameters of `x` against a mask of 1 or C channels (N, 1 | C, ...).
+fn mask_params(x: &Tensor, m: &Tensor, value: f32) -> Result<Params> {
+    let lead = |t: &Tensor| -> Result<(usize, usize, usize)> {
+        match t.shape.len() {
+            2 => Ok((t.shape[0], t.shape[1], 1)),
+            _ => t.ncdhw().map(|(n, c, e)| (n, c, e.iter().product())),
+        }
+    };
+    let ((n, c, e), (mn, mc, me)) = (lead(x)?, lead(m)?);
+    if mn != n || me != e || (mc != 1 && mc != c) {
+        bail!(
+            "mask of shape {:?} does not fit a tensor of shape {:?}",
+            m.shape,
+            x.shape
+        );
+    }
+    Ok(Params {
+        count: x.numel() as u32,
+        alpha: value,
+        plane: e as u32,
+        channels: c as u32,
+        mask_channels: mc as u32,
+        ..Default::default()
+    })
+}
+
+/// `x` with `value` where the mask is non-zero (e.g. used views' logits at -1e9), on the tape;
+/// no gradient reaches the filled entries.
+pub fn masked_fill(t: &Tape, x: &Var, mask: &Tensor, value: f32) -> Result<Var> {
+    let ctx = t.ctx();
+    let p = mask_params(x, mask, value)?;
+    let y = Tensor::empty(ctx, &x.shape)?;
+    run(ctx, "masked_fill", p, x, mask, &y)?;
+    let m = mask.duplicate(ctx)?;
+    Ok(t.record(&[x], y, move |ctx, dy| {
+        let dx = Tensor::empty(ctx, &dy.shape)?;
+        run(ctx, "masked_keep", p, dy, &m, &dx)?;
+        Ok(vec![Some(dx)])
+    }))
+}
+
+/// `f(x)` on the tape.
+pub fn activation(t: &Tape, f: Activation, x: &Var) -> Result<Var> {
+    let y = std::sync::Arc::new(act_forward(t.ctx(), f, x)?);
+    let (xs, ys) = (x.arc(), y.clone());
+    Ok(t.record(&[x], y.view(&y.shape)?, move |ctx, dy| {
+        Ok(vec![Some(act_backward(ctx, f, &xs, &ys, dy)?)])
+    }))
+}
+
+/// `alpha * x` on the tape.
+pub fn scaled(t: &Tape, x: &Var, alpha: f32) -> Result<Var> {
+    let ctx = t.ctx();
+    let y = x.duplicate(ctx)?;
+    scale(ctx, &y, alpha)?;
+    Ok(t.record(&[x], y, move |ctx, dy| {
+        let dx = dy.duplicate(ctx)?;
+        scale(ctx, &dx, alpha)?;
+        Ok(vec![Some(dx)])
+    }))
+}
+
+/// `x * m` with a constant mask of 1 or C channels, on the tape.
+pub fn masked(t: &Tape, x: &Var, m: &Tensor) -> Result<Var> {
+    let y = mul_mask(t.ctx(), x, m)?;
+    let m = m.duplicate(t.ctx())?;
+    Ok(t.record(&[x], y, move |ctx, dy| {
+        Ok(vec![Some(mul_mask(ctx, dy, &m)?)])
+    }))
 }

@@ -2,6 +2,7 @@
 //! grid (`shaders/grid_sample.wgsl`); PyTorch's `grid_sample` with `align_corners=False` and
 //! zero padding.
 
+use super::tape::{Tape, Var};
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
 use crate::gpu::{at, groups};
@@ -79,4 +80,14 @@ pub fn backward(
         groups(grid.numel() / 2),
     )?;
     Ok((dx, dgrid))
+}
+
+/// Bilinear sampling of `x` at `grid` on the tape (gradients to both).
+pub fn grid_sample(t: &Tape, x: &Var, grid: &Var) -> Result<Var> {
+    let y = forward(t.ctx(), x, grid)?;
+    let (xs, gs) = (x.arc(), grid.arc());
+    Ok(t.record(&[x, grid], y, move |ctx, dy| {
+        let (dx, dg) = backward(ctx, &xs, &gs, dy)?;
+        Ok(vec![Some(dx), Some(dg)])
+    }))
 }

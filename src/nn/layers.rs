@@ -1,283 +1,178 @@
-//! Layers as objects: each owns its parameters, keeps what its backward pass needs from the
-//! last forward pass, and accumulates parameter gradients on `backward`. Activations are
-//! shared as `Arc<Tensor>` so a layer can keep its input without a copy.
+//! Layers as modules: each owns its parameters (named by the [`Init`] that built it) and runs
+//! forward on `&self` with a [`Tape`]; what a backward pass needs lives on the tape, not in the
+//! layer. Initialisation is PyTorch's default (Kaiming-uniform weights, uniform bias).
 
-use super::batchnorm;
-use super::conv::{self, ConvSpec};
-use super::elementwise::{self, Activation};
+use super::batchnorm::batch_norm;
+use super::conv::{conv, ConvSpec};
+use super::elementwise::{activation, Activation};
 use super::init::{bias_uniform, kaiming_uniform};
-use super::linear as lin;
+use super::linear::linear;
+use super::module::{Buffer, Forward, Init, Item, Module};
 use super::param::Param;
-use super::pconv::{self, PconvCache};
-use super::pool::{self, Window};
-use super::tensor::Tensor;
-use crate::gpu::GpuContext;
-use crate::rng::Rng;
-use anyhow::{anyhow, Result};
-use std::sync::Arc;
+use super::pconv::pconv;
+use super::pool::{max_pool, Window};
+use super::tape::{Tape, Var};
+use anyhow::Result;
+use std::sync::atomic::{AtomicBool, Ordering};
 
-pub type T = Arc<Tensor>;
-
-fn cached<'a, X>(c: &'a Option<X>, what: &str) -> Result<&'a X> {
-    c.as_ref()
-        .ok_or_else(|| anyhow!("{what}: backward called before forward"))
+/// Weight (`<name>.weight`) and optional bias (`<name>.bias`) of a layer with `fan_in` inputs
+/// per output.
+fn weight_and_bias(
+    init: &Init,
+    shape: &[usize],
+    fan_in: usize,
+    outputs: usize,
+    bias: bool,
+) -> Result<(Param, Option<Param>)> {
+    let w = init.param("weight", shape, |r, n| kaiming_uniform(r, n, fan_in))?;
+    let b = bias
+        .then(|| init.param("bias", &[outputs], |r, n| bias_uniform(r, n, fan_in)))
+        .transpose()?;
+    Ok((w, b))
 }
 
-/// Convolution 2-D / 3-D with optional bias (`<name>.weight`, `<name>.bias`).
+fn visit_wb<'a>(w: &'a Param, b: &'a Option<Param>, f: &mut dyn FnMut(Item<'a>)) {
+    f(Item::Param(w));
+    if let Some(b) = b {
+        f(Item::Param(b));
+    }
+}
+
+/// Convolution 2-D / 3-D with optional bias.
 pub struct Conv {
     pub spec: ConvSpec,
     pub w: Param,
     pub b: Option<Param>,
-    x: Option<T>,
 }
 
 impl Conv {
-    pub fn new(
-        ctx: &GpuContext,
-        name: &str,
-        spec: ConvSpec,
-        bias: bool,
-        rng: &mut Rng,
-    ) -> Result<Conv> {
-        let fan_in = spec.in_ch * spec.taps();
-        let ws = spec.weight_shape();
-        let w = Param::new(
-            ctx,
-            format!("{name}.weight"),
-            &ws,
-            &kaiming_uniform(rng, ws.iter().product(), fan_in),
+    pub fn new(init: &Init, spec: ConvSpec, bias: bool) -> Result<Conv> {
+        let (w, b) = weight_and_bias(
+            init,
+            &spec.weight_shape(),
+            spec.in_ch * spec.taps(),
+            spec.out_ch,
+            bias,
         )?;
-        let b = if bias {
-            Some(Param::new(
-                ctx,
-                format!("{name}.bias"),
-                &[spec.out_ch],
-                &bias_uniform(rng, spec.out_ch, fan_in),
-            )?)
-        } else {
-            None
-        };
-        Ok(Conv {
-            spec,
-            w,
-            b,
-            x: None,
-        })
-    }
-
-    pub fn forward(&mut self, ctx: &GpuContext, x: T) -> Result<T> {
-        let y = conv::forward(
-            ctx,
-            &self.spec,
-            &x,
-            &self.w.value,
-            self.b.as_ref().map(|b| &b.value),
-        )?;
-        self.x = Some(x);
-        Ok(Arc::new(y))
-    }
-
-    pub fn backward(&mut self, ctx: &GpuContext, dy: &Tensor) -> Result<Tensor> {
-        let x = cached(&self.x, "conv")?;
-        conv::backward_weight(
-            ctx,
-            &self.spec,
-            x,
-            dy,
-            &self.w.grad,
-            self.b.as_ref().map(|b| &b.grad),
-            true,
-        )?;
-        let dx = Tensor::empty(ctx, &x.shape)?;
-        conv::backward_data(ctx, &self.spec, dy, &self.w.value, &dx, false)?;
-        Ok(dx)
-    }
-
-    pub fn params(&mut self) -> Vec<&mut Param> {
-        let mut v = vec![&mut self.w];
-        v.extend(self.b.as_mut());
-        v
+        Ok(Conv { spec, w, b })
     }
 }
 
-/// Partial convolution 2-D: `forward(x, mask) -> (y, new mask)`.
+impl Module for Conv {
+    fn visit<'a>(&'a self, f: &mut dyn FnMut(Item<'a>)) {
+        visit_wb(&self.w, &self.b, f)
+    }
+}
+
+impl Forward for Conv {
+    fn forward(&self, t: &Tape, x: &Var) -> Result<Var> {
+        let b = self.b.as_ref().map(|b| t.param(b));
+        conv(t, &self.spec, x, &t.param(&self.w), b.as_ref())
+    }
+}
+
+/// Partial convolution 2-D: `forward(x, mask) -> (y, updated mask)`.
 pub struct PartialConv {
     pub spec: ConvSpec,
     pub w: Param,
     pub b: Option<Param>,
-    cache: Option<(T, T, PconvCache)>,
 }
 
 impl PartialConv {
-    pub fn new(
-        ctx: &GpuContext,
-        name: &str,
-        spec: ConvSpec,
-        bias: bool,
-        rng: &mut Rng,
-    ) -> Result<PartialConv> {
-        let c = Conv::new(ctx, name, spec, bias, rng)?;
+    pub fn new(init: &Init, spec: ConvSpec, bias: bool) -> Result<PartialConv> {
+        let c = Conv::new(init, spec, bias)?;
         Ok(PartialConv {
             spec,
             w: c.w,
             b: c.b,
-            cache: None,
         })
     }
 
-    pub fn forward(&mut self, ctx: &GpuContext, x: T, m: T) -> Result<(T, T)> {
-        let (y, cache) = pconv::forward(
-            ctx,
-            &self.spec,
-            &x,
-            &m,
-            &self.w.value,
-            self.b.as_ref().map(|b| &b.value),
-        )?;
-        let nm = cache.new_mask.clone();
-        self.cache = Some((x, m, cache));
-        Ok((Arc::new(y), nm))
-    }
-
-    pub fn backward(&mut self, ctx: &GpuContext, dy: &Tensor) -> Result<Tensor> {
-        let (x, m, c) = cached(&self.cache, "partial conv")?;
-        pconv::backward(
-            ctx,
-            &self.spec,
-            x,
-            m,
-            c,
-            &self.w.value,
-            dy,
-            &self.w.grad,
-            self.b.as_ref().map(|b| &b.grad),
-        )
-    }
-
-    pub fn params(&mut self) -> Vec<&mut Param> {
-        let mut v = vec![&mut self.w];
-        v.extend(self.b.as_mut());
-        v
+    pub fn forward(&self, t: &Tape, x: &Var, m: &Var) -> Result<(Var, Var)> {
+        let b = self.b.as_ref().map(|b| t.param(b));
+        pconv(t, &self.spec, x, m, &t.param(&self.w), b.as_ref())
     }
 }
 
-/// Batch normalisation (`<name>.weight`, `<name>.bias`; running statistics are state, kept
-/// in `running` = (mean, var)).
+impl Module for PartialConv {
+    fn visit<'a>(&'a self, f: &mut dyn FnMut(Item<'a>)) {
+        visit_wb(&self.w, &self.b, f)
+    }
+}
+
+/// Batch normalisation (`<name>.weight`, `<name>.bias`, running statistics in the buffer
+/// `<name>.running` = (mean[C], var[C])).
 pub struct BatchNorm {
     pub gamma: Param,
     pub beta: Param,
-    pub running: Tensor,
+    pub running: Buffer,
     pub eps: f32,
     pub momentum: f32,
-    pub training: bool,
-    cache: Option<(T, Tensor)>,
+    pub training: AtomicBool,
 }
 
 impl BatchNorm {
-    pub fn new(ctx: &GpuContext, name: &str, channels: usize) -> Result<BatchNorm> {
+    pub fn new(init: &Init, channels: usize) -> Result<BatchNorm> {
         let mut run = vec![0.0; channels];
         run.extend(vec![1.0; channels]);
         Ok(BatchNorm {
-            gamma: Param::new(
-                ctx,
-                format!("{name}.weight"),
-                &[channels],
-                &vec![1.0; channels],
-            )?,
-            beta: Param::new(
-                ctx,
-                format!("{name}.bias"),
-                &[channels],
-                &vec![0.0; channels],
-            )?,
-            running: Tensor::from_slice(ctx, &[2 * channels], &run)?,
+            gamma: init.constant("weight", &[channels], 1.0)?,
+            beta: init.constant("bias", &[channels], 0.0)?,
+            running: init.buffer("running", &[2, channels], &run)?,
             eps: 1e-5,
             momentum: 0.1,
-            training: true,
-            cache: None,
+            training: AtomicBool::new(true),
         })
     }
+}
 
-    pub fn forward(&mut self, ctx: &GpuContext, x: T) -> Result<T> {
-        let (y, stats) = batchnorm::forward(
-            ctx,
-            &x,
-            &self.gamma.value,
-            &self.beta.value,
-            &self.running,
+impl Module for BatchNorm {
+    fn visit<'a>(&'a self, f: &mut dyn FnMut(Item<'a>)) {
+        f(Item::Param(&self.gamma));
+        f(Item::Param(&self.beta));
+        f(Item::Buffer(&self.running));
+        f(Item::Mode(&self.training));
+    }
+}
+
+impl Forward for BatchNorm {
+    fn forward(&self, t: &Tape, x: &Var) -> Result<Var> {
+        batch_norm(
+            t,
+            x,
+            &t.param(&self.gamma),
+            &t.param(&self.beta),
+            &self.running.value,
             self.eps,
             self.momentum,
-            self.training,
-        )?;
-        self.cache = Some((x, stats));
-        Ok(Arc::new(y))
-    }
-
-    pub fn backward(&mut self, ctx: &GpuContext, dy: &Tensor) -> Result<Tensor> {
-        let (x, stats) = cached(&self.cache, "batch norm")?;
-        batchnorm::backward(
-            ctx,
-            x,
-            dy,
-            &self.gamma.value,
-            stats,
-            &self.gamma.grad,
-            &self.beta.grad,
-            self.training,
+            self.training.load(Ordering::Relaxed),
         )
-    }
-
-    pub fn params(&mut self) -> Vec<&mut Param> {
-        vec![&mut self.gamma, &mut self.beta]
     }
 }
 
 /// An activation function as a layer.
-pub struct Act {
-    pub f: Activation,
-    cache: Option<(T, T)>,
+pub struct Act(pub Activation);
+
+impl Module for Act {
+    fn visit<'a>(&'a self, _: &mut dyn FnMut(Item<'a>)) {}
 }
 
-impl Act {
-    pub fn new(f: Activation) -> Act {
-        Act { f, cache: None }
-    }
-
-    pub fn forward(&mut self, ctx: &GpuContext, x: T) -> Result<T> {
-        let y = Arc::new(elementwise::act_forward(ctx, self.f, &x)?);
-        self.cache = Some((x, y.clone()));
-        Ok(y)
-    }
-
-    pub fn backward(&mut self, ctx: &GpuContext, dy: &Tensor) -> Result<Tensor> {
-        let (x, y) = cached(&self.cache, "activation")?;
-        elementwise::act_backward(ctx, self.f, x, y, dy)
+impl Forward for Act {
+    fn forward(&self, t: &Tape, x: &Var) -> Result<Var> {
+        activation(t, self.0, x)
     }
 }
 
-/// Max pooling.
-pub struct MaxPool {
-    pub window: Window,
-    cache: Option<(Vec<usize>, Tensor)>,
+/// Max pooling as a layer.
+pub struct MaxPool(pub Window);
+
+impl Module for MaxPool {
+    fn visit<'a>(&'a self, _: &mut dyn FnMut(Item<'a>)) {}
 }
 
-impl MaxPool {
-    pub fn new(window: Window) -> MaxPool {
-        MaxPool {
-            window,
-            cache: None,
-        }
-    }
-
-    pub fn forward(&mut self, ctx: &GpuContext, x: T) -> Result<T> {
-        let (y, arg) = pool::max_forward(ctx, &x, &self.window)?;
-        self.cache = Some((x.shape.clone(), arg));
-        Ok(Arc::new(y))
-    }
-
-    pub fn backward(&mut self, ctx: &GpuContext, dy: &Tensor) -> Result<Tensor> {
-        let (shape, arg) = cached(&self.cache, "max pool")?;
-        pool::max_backward(ctx, shape, dy, arg, &self.window)
+impl Forward for MaxPool {
+    fn forward(&self, t: &Tape, x: &Var) -> Result<Var> {
+        max_pool(t, x, &self.0)
     }
 }
 
@@ -285,58 +180,67 @@ impl MaxPool {
 pub struct Linear {
     pub w: Param,
     pub b: Option<Param>,
-    x: Option<T>,
 }
 
 impl Linear {
-    pub fn new(
-        ctx: &GpuContext,
-        name: &str,
-        inputs: usize,
-        outputs: usize,
-        bias: bool,
-        rng: &mut Rng,
-    ) -> Result<Linear> {
-        let w = Param::new(
-            ctx,
-            format!("{name}.weight"),
-            &[outputs, inputs],
-            &kaiming_uniform(rng, outputs * inputs, inputs),
-        )?;
-        let b = if bias {
-            Some(Param::new(
-                ctx,
-                format!("{name}.bias"),
-                &[outputs],
-                &bias_uniform(rng, outputs, inputs),
-            )?)
-        } else {
-            None
-        };
-        Ok(Linear { w, b, x: None })
+    pub fn new(init: &Init, inputs: usize, outputs: usize, bias: bool) -> Result<Linear> {
+        let (w, b) = weight_and_bias(init, &[outputs, inputs], inputs, outputs, bias)?;
+        Ok(Linear { w, b })
     }
+}
 
-    pub fn forward(&mut self, ctx: &GpuContext, x: T) -> Result<T> {
-        let y = lin::forward(ctx, &x, &self.w.value, self.b.as_ref().map(|b| &b.value))?;
-        self.x = Some(x);
-        Ok(Arc::new(y))
+impl Module for Linear {
+    fn visit<'a>(&'a self, f: &mut dyn FnMut(Item<'a>)) {
+        visit_wb(&self.w, &self.b, f)
     }
+}
 
-    pub fn backward(&mut self, ctx: &GpuContext, dy: &Tensor) -> Result<Tensor> {
-        let x = cached(&self.x, "linear")?;
-        lin::backward(
-            ctx,
-            x,
-            &self.w.value,
-            dy,
-            &self.w.grad,
-            self.b.as_ref().map(|b| &b.grad),
-        )
+impl Forward for Linear {
+    fn forward(&self, t: &Tape, x: &Var) -> Result<Var> {
+        let b = self.b.as_ref().map(|b| t.param(b));
+        linear(t, x, &t.param(&self.w), b.as_ref())
     }
+}
 
-    pub fn params(&mut self) -> Vec<&mut Param> {
-        let mut v = vec![&mut self.w];
-        v.extend(self.b.as_mut());
-        v
+/// Convolution, then batch norm (when given; the convolution has no bias then), then an
+/// activation (when given): the block most of the networks are made of (`<name>.conv`,
+/// `<name>.bn`).
+pub struct ConvBlock {
+    pub conv: Conv,
+    pub bn: Option<BatchNorm>,
+    pub act: Option<Activation>,
+}
+
+impl ConvBlock {
+    pub fn new(init: &Init, spec: ConvSpec, bn: bool, act: Option<Activation>) -> Result<Self> {
+        Ok(ConvBlock {
+            conv: Conv::new(&init.sub("conv"), spec, !bn)?,
+            bn: bn
+                .then(|| BatchNorm::new(&init.sub("bn"), spec.out_ch))
+                .transpose()?,
+            act,
+        })
+    }
+}
+
+impl Module for ConvBlock {
+    fn visit<'a>(&'a self, f: &mut dyn FnMut(Item<'a>)) {
+        self.conv.visit(f);
+        if let Some(bn) = &self.bn {
+            bn.visit(f);
+        }
+    }
+}
+
+impl Forward for ConvBlock {
+    fn forward(&self, t: &Tape, x: &Var) -> Result<Var> {
+        let mut h = self.conv.forward(t, x)?;
+        if let Some(bn) = &self.bn {
+            h = bn.forward(t, &h)?;
+        }
+        match self.act {
+            Some(a) => activation(t, a, &h),
+            None => Ok(h),
+        }
     }
 }

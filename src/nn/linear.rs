@@ -2,6 +2,7 @@
 //! (`shaders/linear.wgsl`; the bias gradient is a channel sum from [`reduce`](super::reduce)).
 
 use super::reduce::channel_sum;
+use super::tape::{Tape, Var};
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
 use crate::gpu::{at, groups};
@@ -80,4 +81,25 @@ pub fn backward(
         channel_sum(ctx, dy, None, db, 1.0, true)?;
     }
     Ok(dx)
+}
+
+/// `x W^T + b` on the tape.
+pub fn linear(t: &Tape, x: &Var, w: &Var, b: Option<&Var>) -> Result<Var> {
+    let y = forward(t.ctx(), x, w, b.map(|b| &**b))?;
+    let (xs, ws) = (x.arc(), w.arc());
+    let has_bias = b.is_some();
+    let mut inputs = vec![x, w];
+    inputs.extend(b);
+    Ok(t.record(&inputs, y, move |ctx, dy| {
+        let dw = Tensor::zeros(ctx, &ws.shape)?;
+        let db = has_bias
+            .then(|| Tensor::zeros(ctx, &[ws.shape[0]]))
+            .transpose()?;
+        let dx = backward(ctx, &xs, &ws, dy, &dw, db.as_ref())?;
+        let mut g = vec![Some(dx), Some(dw)];
+        if has_bias {
+            g.push(db);
+        }
+        Ok(g)
+    }))
 }

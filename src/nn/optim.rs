@@ -3,10 +3,12 @@
 
 use super::param::Param;
 use super::reduce::sum;
+use super::tape::Grads;
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
 use crate::gpu::{at, groups, Groups};
-use anyhow::Result;
+use anyhow::{bail, Result};
+use std::collections::HashMap;
 
 #[repr(C)]
 #[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
@@ -25,7 +27,7 @@ struct Params {
 }
 
 /// Adam's settings; `decoupled` makes it AdamW. `max_norm` > 0 clips the global gradient norm.
-#[derive(Clone, Debug)]
+#[derive(Debug)]
 pub struct Adam {
     pub lr: f32,
     pub beta1: f32,
@@ -36,6 +38,8 @@ pub struct Adam {
     pub max_norm: f32,
     /// Steps taken.
     pub t: u32,
+    /// First and second moments per parameter name, made on a parameter's first step.
+    pub state: HashMap<String, (Tensor, Tensor)>,
 }
 
 impl Default for Adam {
@@ -49,11 +53,20 @@ impl Default for Adam {
             decoupled: false,
             max_norm: 0.0,
             t: 0,
+            state: HashMap::new(),
         }
     }
 }
 
 impl Adam {
+    /// The same settings and step count, without moments.
+    pub fn settings(&self) -> Adam {
+        Adam {
+            state: HashMap::new(),
+            ..*self
+        }
+    }
+
     pub fn adamw(lr: f32, weight_decay: f32) -> Self {
         Adam {
             lr,
@@ -63,15 +76,20 @@ impl Adam {
         }
     }
 
-    /// One step over `params` (their gradients as they are now); returns the gradient norm
-    /// tensor [sum of squares, clip factor] (left on the GPU).
-    pub fn step(&mut self, ctx: &GpuContext, params: &mut [&mut Param]) -> Result<Tensor> {
+    /// One step over `params` with their gradients in `grads` (a parameter without a gradient
+    /// is left as it is); returns the gradient norm tensor [sum of squares, clip factor], left
+    /// on the GPU.
+    pub fn step(&mut self, ctx: &GpuContext, params: &[&Param], grads: &Grads) -> Result<Tensor> {
         self.t += 1;
+        let live: Vec<(&Param, &Tensor)> = params
+            .iter()
+            .filter_map(|p| grads.param(p).map(|g| (*p, g)))
+            .collect();
         // [sum of squared gradients, clip factor]; the sums add onto element 0
         let clip = Tensor::zeros(ctx, &[2])?;
         if self.max_norm > 0.0 {
-            for p in params.iter() {
-                sum(ctx, &p.grad, Some(&p.grad), &clip, 1.0, true)?;
+            for (_, g) in &live {
+                sum(ctx, g, Some(g), &clip, 1.0, true)?;
             }
         }
         let base = Params {
@@ -93,25 +111,25 @@ impl Adam {
             &[at(5, &clip)],
             Groups::Grid([1, 1, 1]),
         )?;
-        for p in params.iter_mut() {
-            p.ensure_state(ctx)?;
-            let (m, v) = p.state.as_ref().expect("state made above");
+        for (p, g) in live {
+            if g.shape != p.value.shape {
+                bail!("{}: gradient of shape {:?}", p.name, g.shape);
+            }
+            if !self.state.contains_key(&p.name) {
+                let z = || Tensor::zeros(ctx, p.shape());
+                self.state.insert(p.name.clone(), (z()?, z()?));
+            }
+            let (m, v) = &self.state[&p.name];
             let q = Params {
-                count: p.value.numel() as u32,
+                count: p.numel() as u32,
                 ..base
             };
             ctx.dispatch(
                 "optim",
                 "adam",
                 &q,
-                &[
-                    at(1, &p.value),
-                    at(2, &p.grad),
-                    at(3, m),
-                    at(4, v),
-                    at(5, &clip),
-                ],
-                groups(p.value.numel()),
+                &[at(1, &*p.value), at(2, g), at(3, m), at(4, v), at(5, &clip)],
+                groups(p.numel()),
             )?;
         }
         Ok(clip)

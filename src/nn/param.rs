@@ -1,17 +1,25 @@
-//! A trainable parameter: its value, gradient (accumulated by the backward passes) and the
-//! optimiser's moment estimates, under a stable name used by checkpoints.
+//! A trainable parameter: its value under a stable name (the checkpoint name) and an id that
+//! keys its gradient in [`Grads`](super::tape::Grads) and its optimiser state.
 
-use super::elementwise::fill;
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
 use anyhow::Result;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+
+static NEXT_UID: AtomicU64 = AtomicU64::new(1);
 
 pub struct Param {
+    pub uid: u64,
     pub name: String,
-    pub value: Tensor,
-    pub grad: Tensor,
-    /// Adam's first and second moments, made on the first step.
-    pub state: Option<(Tensor, Tensor)>,
+    /// Shared with the tapes that use it; the optimiser updates it in place on the GPU.
+    pub value: Arc<Tensor>,
+}
+
+impl std::fmt::Debug for Param {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Param({}, {:?})", self.name, self.value.shape)
+    }
 }
 
 impl Param {
@@ -22,28 +30,17 @@ impl Param {
         data: &[f32],
     ) -> Result<Param> {
         Ok(Param {
+            uid: NEXT_UID.fetch_add(1, Ordering::Relaxed),
             name: name.into(),
-            value: Tensor::from_slice(ctx, shape, data)?,
-            grad: Tensor::zeros(ctx, shape)?,
-            state: None,
+            value: Arc::new(Tensor::from_slice(ctx, shape, data)?),
         })
-    }
-
-    pub fn zero_grad(&self, ctx: &GpuContext) -> Result<()> {
-        fill(ctx, &self.grad, 0.0)
-    }
-
-    pub fn ensure_state(&mut self, ctx: &GpuContext) -> Result<()> {
-        if self.state.is_none() {
-            self.state = Some((
-                Tensor::zeros(ctx, &self.value.shape)?,
-                Tensor::zeros(ctx, &self.value.shape)?,
-            ));
-        }
-        Ok(())
     }
 
     pub fn shape(&self) -> &[usize] {
         &self.value.shape
+    }
+
+    pub fn numel(&self) -> usize {
+        self.value.numel()
     }
 }

@@ -6,6 +6,7 @@
 use super::conv::{self, ConvSpec};
 use super::elementwise::mul_mask;
 use super::reduce::channel_sum;
+use super::tape::{Tape, Var};
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
 use crate::gpu::{at, groups};
@@ -123,7 +124,7 @@ pub fn forward(
     ))
 }
 
-/// dx, with dW and db accumulated. The mask gets no gradient.
+/// dx (when `want_dx`), with dW and db accumulated. The mask gets no gradient.
 pub fn backward(
     ctx: &GpuContext,
     s: &ConvSpec,
@@ -134,7 +135,8 @@ pub fn backward(
     dy: &Tensor,
     dw: &Tensor,
     db: Option<&Tensor>,
-) -> Result<Tensor> {
+    want_dx: bool,
+) -> Result<Option<Tensor>> {
     let p = params(s, x, m)?;
     let draw = Tensor::empty(ctx, &dy.shape)?;
     ctx.dispatch(
@@ -160,7 +162,53 @@ pub fn backward(
         )?;
     }
     conv::backward_weight(ctx, s, &cache.masked, &draw, dw, None, true)?;
+    if !want_dx {
+        return Ok(None);
+    }
     let dxm = Tensor::empty(ctx, &x.shape)?;
     conv::backward_data(ctx, s, &draw, w, &dxm, false)?;
-    mul_mask(ctx, &dxm, m)
+    Ok(Some(mul_mask(ctx, &dxm, m)?))
+}
+
+/// Partial convolution on the tape: (output, updated mask). The mask is a constant (no
+/// gradient flows into it), as in Liu et al.
+pub fn pconv(
+    t: &Tape,
+    s: &ConvSpec,
+    x: &Var,
+    m: &Var,
+    w: &Var,
+    b: Option<&Var>,
+) -> Result<(Var, Var)> {
+    let (y, cache) = forward(t.ctx(), s, x, m, w, b.map(|b| &**b))?;
+    let new_mask = Var::shared(cache.new_mask.clone());
+    let (s, xs, ms, ws) = (*s, x.arc(), m.arc(), w.arc());
+    let want_dx = x.is_tracked();
+    let has_bias = b.is_some();
+    let mut inputs = vec![x, w];
+    inputs.extend(b);
+    let y = t.record(&inputs, y, move |ctx, dy| {
+        let dw = Tensor::zeros(ctx, &ws.shape)?;
+        let db = has_bias
+            .then(|| Tensor::zeros(ctx, &[s.out_ch]))
+            .transpose()?;
+        let dx = backward(
+            ctx,
+            &s,
+            &xs,
+            &ms,
+            &cache,
+            &ws,
+            dy,
+            &dw,
+            db.as_ref(),
+            want_dx,
+        )?;
+        let mut g = vec![dx, Some(dw)];
+        if has_bias {
+            g.push(db);
+        }
+        Ok(g)
+    });
+    Ok((y, new_mask))
 }

@@ -1,6 +1,7 @@
 //! Max and average pooling, nearest up-sampling (2-D / 3-D) and MVCNN view max-pooling,
 //! forward and backward (`shaders/pool.wgsl`).
 
+use super::tape::{Tape, Var};
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
 use crate::gpu::{at, groups};
@@ -285,4 +286,38 @@ pub fn view_max_backward(
         groups(dx.numel()),
     )?;
     Ok(dx)
+}
+
+/// Max pooling on the tape.
+pub fn max_pool(t: &Tape, x: &Var, w: &Window) -> Result<Var> {
+    let (y, arg) = max_forward(t.ctx(), x, w)?;
+    let (shape, w) = (x.shape.clone(), *w);
+    Ok(t.record(&[x], y, move |ctx, dy| {
+        Ok(vec![Some(max_backward(ctx, &shape, dy, &arg, &w)?)])
+    }))
+}
+
+/// Average pooling (padding counted) on the tape.
+pub fn avg_pool(t: &Tape, x: &Var, w: &Window) -> Result<Var> {
+    let y = avg_forward(t.ctx(), x, w)?;
+    let (shape, w) = (x.shape.clone(), *w);
+    Ok(t.record(&[x], y, move |ctx, dy| {
+        Ok(vec![Some(avg_backward(ctx, &shape, dy, &w)?)])
+    }))
+}
+
+/// Nearest up-sampling by `factor` per axis (D, H, W) on the tape.
+pub fn upsample(t: &Tape, x: &Var, factor: [usize; 3]) -> Result<Var> {
+    let y = upsample_forward(t.ctx(), x, factor)?;
+    Ok(t.record(&[x], y, move |ctx, dy| {
+        Ok(vec![Some(upsample_backward(ctx, dy, factor)?)])
+    }))
+}
+
+/// MVCNN view max-pooling of (N*V, ...) rows into (N, ...) on the tape.
+pub fn view_max(t: &Tape, x: &Var, views: usize) -> Result<Var> {
+    let (y, arg) = view_max_forward(t.ctx(), x, views)?;
+    Ok(t.record(&[x], y, move |ctx, dy| {
+        Ok(vec![Some(view_max_backward(ctx, dy, &arg, views)?)])
+    }))
 }

@@ -1,6 +1,8 @@
 //! Sums on the GPU (`shaders/reduce.wgsl`): per channel of an NC... tensor (bias gradients,
 //! batch statistics) and over everything (losses, gradient norms), in two stages of short loops.
 
+use super::elementwise::fill_scaled;
+use super::tape::{Tape, Var};
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
 use crate::gpu::{at, groups, Groups};
@@ -124,4 +126,22 @@ pub fn total(ctx: &GpuContext, a: &Tensor) -> Result<f32> {
     let out = Tensor::empty(ctx, &[1])?;
     sum(ctx, a, None, &out, 1.0, false)?;
     Ok(out.read(ctx)?[0])
+}
+
+/// `alpha * sum(x)` as a one-element tensor, on the tape.
+pub fn sum_scaled(t: &Tape, x: &Var, alpha: f32) -> Result<Var> {
+    let ctx = t.ctx();
+    let out = Tensor::empty(ctx, &[1])?;
+    sum(ctx, x, None, &out, alpha, false)?;
+    let shape = x.shape.clone();
+    Ok(t.record(&[x], out, move |ctx, dy| {
+        let dx = Tensor::empty(ctx, &shape)?;
+        fill_scaled(ctx, &dx, dy, alpha)?;
+        Ok(vec![Some(dx)])
+    }))
+}
+
+/// The mean of all elements as a one-element tensor, on the tape.
+pub fn mean(t: &Tape, x: &Var) -> Result<Var> {
+    sum_scaled(t, x, 1.0 / x.numel().max(1) as f32)
 }

@@ -3,9 +3,11 @@
 
 use crate::gpu::{Buffered, GpuBuffer, GpuContext};
 use anyhow::{bail, Result};
+use std::sync::Arc;
 
+/// A view of a shape over a buffer; [`Tensor::view`] shares the buffer under another shape.
 pub struct Tensor {
-    buf: GpuBuffer,
+    buf: Arc<GpuBuffer>,
     pub shape: Vec<usize>,
 }
 
@@ -37,7 +39,7 @@ impl Tensor {
             );
         }
         Ok(Tensor {
-            buf: ctx.scratch(bytes),
+            buf: Arc::new(ctx.scratch(bytes)),
             shape: shape.to_vec(),
         })
     }
@@ -107,6 +109,18 @@ impl Tensor {
         }
         self.shape = shape.to_vec();
         Ok(self)
+    }
+
+    /// The same buffer under another shape with as many elements (no copy). Writes through
+    /// either alias the other: the tape only makes views of values it never writes again.
+    pub fn view(&self, shape: &[usize]) -> Result<Tensor> {
+        if numel(shape) != self.numel() {
+            bail!("cannot view {:?} as {shape:?}", self.shape);
+        }
+        Ok(Tensor {
+            buf: self.buf.clone(),
+            shape: shape.to_vec(),
+        })
     }
 
     /// Batch, channels and the spatial extent as (D, H, W) for 4-D (D = 1) and 5-D tensors.

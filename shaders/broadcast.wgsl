@@ -1,0 +1,87 @@
+// Element-wise binary ops with NumPy broadcasting over up to 8 dimensions, and the sums that
+// take a gradient back to a broadcast operand's shape (host side: src/nn/broadcast.rs, f64
+// reference: src/nn/broadcast_cpu.rs). One invocation per output element; index = x + y * 65535 * 64.
+//
+//   binary     y[i] = a[ia] op b[ib], op: 0 add, 1 subtract, 2 multiply; ia, ib follow the
+//              operands' strides per output dimension (0 where an operand is broadcast)
+//   reduce_to  y[j] = sum of g[i] over every output position i that reads element j of a
+//              broadcast operand (strides of g per kept dimension in `sa`, the summed
+//              dimensions' sizes and strides in `dims` / `sb`)
+
+struct Params {
+    count: u32,
+    rank: u32,
+    op: u32,
+    inner: u32,      // reduce_to: number of summed dimensions
+    dims: array<vec4<u32>, 2>, // binary: output sizes; reduce_to: sizes of the kept dims, then the summed ones
+    sa: array<vec4<u32>, 2>,   // binary: strides of a; reduce_to: strides of g for the kept dims
+    sb: array<vec4<u32>, 2>,   // binary: strides of b; reduce_to: strides of g for the summed dims
+}
+
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> a: array<f32>;
+@group(0) @binding(2) var<storage, read> b: array<f32>;
+@group(0) @binding(3) var<storage, read_write> y: array<f32>;
+
+fn at8(v: array<vec4<u32>, 2>, k: u32) -> u32 {
+    return v[k / 4u][k % 4u];
+}
+
+@compute @workgroup_size(64)
+fn binary(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x + gid.y * 65535u * 64u;
+    if i >= p.count {
+        return;
+    }
+    var rest = i;
+    var ia = 0u;
+    var ib = 0u;
+    for (var k = p.rank; k > 0u; k--) {
+        let d = at8(p.dims, k - 1u);
+        let c = rest % d;
+        rest = rest / d;
+        ia += c * at8(p.sa, k - 1u);
+        ib += c * at8(p.sb, k - 1u);
+    }
+    let x = a[ia];
+    let z = b[ib];
+    var v = x + z;
+    if p.op == 1u {
+        v = x - z;
+    } else if p.op == 2u {
+        v = x * z;
+    }
+    y[i] = v;
+}
+
+// a = g; one invocation per element of the reduced operand (the kept dims, row-major).
+@compute @workgroup_size(64)
+fn reduce_to(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let j = gid.x + gid.y * 65535u * 64u;
+    if j >= p.count {
+        return;
+    }
+    var rest = j;
+    var base = 0u;
+    for (var k = p.rank; k > 0u; k--) {
+        let d = at8(p.dims, k - 1u);
+        base += (rest % d) * at8(p.sa, k - 1u);
+        rest = rest / d;
+    }
+    var total = 1u;
+    for (var k = 0u; k < p.inner; k++) {
+        total *= at8(p.dims, p.rank + k);
+    }
+    var s = 0.0;
+    for (var r = 0u; r < total; r++) {
+        var q = r;
+        var off = base;
+        for (var k = p.inner; k > 0u; k--) {
+            let d = at8(p.dims, p.rank + k - 1u);
+            off += (q % d) * at8(p.sb, k - 1u);
+            q = q / d;
+        }
+        s += a[off];
+    }
+    y[j] = s;
+}

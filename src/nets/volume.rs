@@ -1,0 +1,191 @@
+//! The volume completion network (SSCNet, Song et al. 2017): the flipped TSDF of the input
+//! depth in, 12-class logits (0 = empty) at a quarter of its resolution out.
+//!
+//! SSCNet's layer list: a 7x7x7 stride-2 convolution; a residual block to the second width
+//! (1x1x1 projection on the skip); 2x2x2 max pooling; two residual blocks at the third width;
+//! two residual blocks of dilation-2 3x3x3 convolutions; the outputs of the last three blocks
+//! concatenated; two 1x1x1 convolutions and the 1x1x1 classifier. ReLU after every
+//! convolution, no batch norm (as in SSCNet). Tensors are (N, C, X, Y, Z).
+
+use super::Size;
+use crate::gpu::GpuContext;
+use crate::labels::CHANNELS;
+use crate::nn::conv::ConvSpec;
+use crate::nn::elementwise::Activation;
+use crate::nn::layers::{Conv, ConvBlock};
+use crate::nn::module::{Forward, Init, Item, Module};
+use crate::nn::ops::{activation, add, cat, max_pool, Window};
+use crate::nn::tape::{Tape, Var};
+use anyhow::{bail, Result};
+
+/// Sizes of the volume network.
+#[derive(Clone, Debug, PartialEq)]
+pub struct VolumeConfig {
+    /// Input grid (X, Y, Z), multiples of 4; the output is a quarter of it.
+    pub input: [usize; 3],
+    /// Channels after the first convolution, of the full-resolution and the pooled blocks.
+    pub widths: [usize; 3],
+    /// Channels of the 1x1x1 head.
+    pub head: usize,
+}
+
+impl VolumeConfig {
+    pub fn new(size: Size) -> Self {
+        match size {
+            Size::Toy => VolumeConfig {
+                input: [16, 8, 16],
+                widths: [4, 6, 8],
+                head: 8,
+            },
+            // 120x72x120 at 4 cm (SSCNet's box at half resolution): 30x18x30 out at 16 cm
+            Size::Tiny => VolumeConfig {
+                input: [120, 72, 120],
+                widths: [8, 16, 24],
+                head: 32,
+            },
+            Size::Paper => VolumeConfig {
+                input: [240, 144, 240],
+                widths: [16, 32, 64],
+                head: 128,
+            },
+        }
+    }
+
+    /// The output grid (X, Y, Z).
+    pub fn output(&self) -> [usize; 3] {
+        self.input.map(|d| d / 4)
+    }
+}
+
+/// `relu(conv(relu(conv(x))) + skip(x))`, the skip a 1x1x1 projection where widths differ.
+struct Residual {
+    a: ConvBlock,
+    b: Conv,
+    skip: Option<Conv>,
+}
+
+impl Residual {
+    fn new(init: &Init, cin: usize, cout: usize, dilation: usize) -> Result<Self> {
+        let c3 = |i, o| ConvSpec::conv3d(i, o, 3, 1, dilation, dilation);
+        Ok(Residual {
+            a: ConvBlock::new(&init.sub("a"), c3(cin, cout), false, Some(Activation::Relu))?,
+            b: Conv::new(&init.sub("b"), c3(cout, cout), true)?,
+            skip: (cin != cout)
+                .then(|| {
+                    Conv::new(
+                        &init.sub("skip"),
+                        ConvSpec::conv3d(cin, cout, 1, 1, 0, 1),
+                        true,
+                    )
+                })
+                .transpose()?,
+        })
+    }
+}
+
+impl Module for Residual {
+    fn visit<'a>(&'a self, f: &mut dyn FnMut(Item<'a>)) {
+        self.a.visit(f);
+        self.b.visit(f);
+        if let Some(s) = &self.skip {
+            s.visit(f);
+        }
+    }
+}
+
+impl Forward for Residual {
+    fn forward(&self, t: &Tape, x: &Var) -> Result<Var> {
+        let h = self.b.forward(t, &self.a.forward(t, x)?)?;
+        let s = match &self.skip {
+            Some(s) => s.forward(t, x)?,
+            None => x.clone(),
+        };
+        activation(t, Activation::Relu, &add(t, &h, &s)?)
+    }
+}
+
+pub struct VolumeNet {
+    pub config: VolumeConfig,
+    conv1: ConvBlock,
+    res1: Residual,
+    res2: Residual,
+    res3: Residual,
+    dil1: Residual,
+    dil2: Residual,
+    head: [ConvBlock; 2],
+    classify: Conv,
+}
+
+impl VolumeNet {
+    pub const NAME: &'static str = "volume";
+
+    pub fn new(ctx: &GpuContext, config: VolumeConfig, seed: u64) -> Result<Self> {
+        let init = Init::new(ctx, seed);
+        let [c1, c2, c3] = config.widths;
+        let one = |i, o| ConvSpec::conv3d(i, o, 1, 1, 0, 1);
+        let relu = Some(Activation::Relu);
+        Ok(VolumeNet {
+            conv1: ConvBlock::new(
+                &init.sub("conv1"),
+                ConvSpec::conv3d(1, c1, 7, 2, 3, 1),
+                false,
+                relu,
+            )?,
+            res1: Residual::new(&init.sub("res1"), c1, c2, 1)?,
+            res2: Residual::new(&init.sub("res2"), c2, c3, 1)?,
+            res3: Residual::new(&init.sub("res3"), c3, c3, 1)?,
+            dil1: Residual::new(&init.sub("dil1"), c3, c3, 2)?,
+            dil2: Residual::new(&init.sub("dil2"), c3, c3, 2)?,
+            head: [
+                ConvBlock::new(&init.sub("head.0"), one(3 * c3, config.head), false, relu)?,
+                ConvBlock::new(
+                    &init.sub("head.1"),
+                    one(config.head, config.head),
+                    false,
+                    relu,
+                )?,
+            ],
+            classify: Conv::new(&init.sub("classify"), one(config.head, CHANNELS), true)?,
+            config,
+        })
+    }
+}
+
+impl Module for VolumeNet {
+    fn visit<'a>(&'a self, f: &mut dyn FnMut(Item<'a>)) {
+        self.conv1.visit(f);
+        for r in [&self.res1, &self.res2, &self.res3, &self.dil1, &self.dil2] {
+            r.visit(f);
+        }
+        for h in &self.head {
+            h.visit(f);
+        }
+        self.classify.visit(f);
+    }
+}
+
+impl Forward for VolumeNet {
+    /// (N, 1, X, Y, Z) flipped TSDF to (N, 12, X/4, Y/4, Z/4) logits.
+    fn forward(&self, t: &Tape, x: &Var) -> Result<Var> {
+        let d = &self.config.input;
+        if x.shape.len() != 5 || x.shape[1] != 1 || x.shape[2..] != d[..] {
+            bail!(
+                "the volume net takes (N, 1, {}, {}, {}), got {:?}",
+                d[0],
+                d[1],
+                d[2],
+                x.shape
+            );
+        }
+        let h = self.res1.forward(t, &self.conv1.forward(t, x)?)?;
+        let h = max_pool(t, &h, &Window::cube(2, 2, 0))?;
+        let a = self.res3.forward(t, &self.res2.forward(t, &h)?)?;
+        let b = self.dil1.forward(t, &a)?;
+        let c = self.dil2.forward(t, &b)?;
+        let mut h = cat(t, &[&a, &b, &c])?;
+        for l in &self.head {
+            h = l.forward(t, &h)?;
+        }
+        self.classify.forward(t, &h)
+    }
+}

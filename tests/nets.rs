@@ -1,0 +1,312 @@
+//! The six networks of the method at their toy sizes: whole-network gradient checks (the
+//! tape's backward against central differences of the forward pass, for a sample of parameters
+//! and inputs), shapes at the tiny sizes, and checkpoint round trips (parameters and batch-norm
+//! statistics; another net or size is refused).
+
+mod common;
+use common::*;
+use cssc::labels::CHANNELS;
+use cssc::nets::inpaint::{InpaintConfig, InpaintNet};
+use cssc::nets::inpaint_rgb::{RgbConfig, RgbNet};
+use cssc::nets::planner_net::{PlannerConfig, PlannerNet};
+use cssc::nets::seg::{SegConfig, SegNet};
+use cssc::nets::volume::{VolumeConfig, VolumeNet};
+use cssc::nets::Size;
+use cssc::nn::module::{Forward, Module};
+use cssc::nn::tape::{Tape, Var};
+use cssc::nn::{checkpoint, Param, Tensor};
+use std::sync::Arc;
+
+/// Runs a network on the tape from its inputs (as vars) to one output.
+type Run<'a> = dyn Fn(&Tape, &[Var]) -> Var + 'a;
+
+fn tensor(shape: &[usize], data: &[f32]) -> Arc<Tensor> {
+    Arc::new(Tensor::from_slice(ctx(), shape, data).unwrap())
+}
+
+/// `sum(out * r)` in float64 on the host, and the root of `sum (out * r)^2` (the scale of its
+/// rounding: independent float32 errors of the outputs add in quadrature).
+fn score(out: &Var, r: &[f32]) -> (f64, f64) {
+    let y = out.read(ctx()).unwrap();
+    let (s, q) = y.iter().zip(r).fold((0.0, 0.0), |(s, q), (&x, &b)| {
+        let v = x as f64 * b as f64;
+        (s + v, q + v * v)
+    });
+    (s, q.sqrt())
+}
+
+/// One coordinate to check: (what, analytic derivative, a way to nudge it).
+enum Coord<'a> {
+    Param(&'a Param, usize),
+    Input(usize, usize),
+}
+
+/// The tape's gradient of `sum(f(inputs) * r)` against central differences, at the largest
+/// analytic derivative among a few random coordinates of each parameter tensor (and of each
+/// input marked in `grad_inputs`), so float32 rounding stays far below the derivative.
+fn gradient_check(
+    name: &str,
+    net: &dyn Module,
+    inputs: &[Arc<Tensor>],
+    grad_inputs: &[bool],
+    f: &Run,
+) {
+    let ctx = ctx();
+    let t = Tape::new(ctx);
+    let vars: Vec<Var> = inputs
+        .iter()
+        .zip(grad_inputs)
+        .map(|(x, &g)| {
+            if g {
+                t.leaf(x.clone())
+            } else {
+                Var::shared(x.clone())
+            }
+        })
+        .collect();
+    let out = f(&t, &vars);
+    let mut rng = Rng::new(17);
+    let r = rng.fill(out.numel(), -1.0, 1.0);
+    let rv = Var::constant(Tensor::from_slice(ctx, &out.shape, &r).unwrap());
+    let loss =
+        cssc::nn::ops::sum_scaled(&t, &cssc::nn::ops::mul(&t, &out, &rv).unwrap(), 1.0).unwrap();
+    let grads = t.backward(&loss).unwrap();
+    let mut coords: Vec<(Coord, f64)> = Vec::new();
+    for p in net.params() {
+        let g = grads.param(p).map(|g| g.read(ctx).unwrap());
+        let Some(g) = g else { continue };
+        let best = (0..8)
+            .map(|_| rng.below(g.len() as u64) as usize)
+            .max_by(|&a, &b| g[a].abs().total_cmp(&g[b].abs()))
+            .unwrap();
+        coords.push((Coord::Param(p, best), g[best] as f64));
+    }
+    for (k, v) in vars.iter().enumerate().filter(|(k, _)| grad_inputs[*k]) {
+        let g = grads.of(v).unwrap().read(ctx).unwrap();
+        for _ in 0..3 {
+            let best = (0..16)
+                .map(|_| rng.below(g.len() as u64) as usize)
+                .max_by(|&a, &b| g[a].abs().total_cmp(&g[b].abs()))
+                .unwrap();
+            coords.push((Coord::Input(k, best), g[best] as f64));
+        }
+    }
+    assert!(coords.len() >= 4, "{name}: too few coordinates to sample");
+    let eval = || {
+        let t = Tape::inference(ctx);
+        let vars: Vec<Var> = inputs.iter().map(|x| Var::shared(x.clone())).collect();
+        score(&f(&t, &vars), &r)
+    };
+    let mut bad = Vec::new();
+    let mut n = 0;
+    for (c, an) in &coords {
+        let (target, i): (&Tensor, usize) = match c {
+            Coord::Param(p, i) => (&p.value, *i),
+            Coord::Input(k, i) => (&inputs[*k], *i),
+        };
+        let mut v = target.read(ctx).unwrap();
+        let x0 = v[i];
+        let h = 3e-3 * x0.abs().max(0.1);
+        v[i] = x0 + h;
+        target.write(ctx, &v).unwrap();
+        let (up, scale) = eval();
+        v[i] = x0 - h;
+        target.write(ctx, &v).unwrap();
+        let (down, _) = eval();
+        v[i] = x0;
+        target.write(ctx, &v).unwrap();
+        let fd = (up - down) / (2.0 * h as f64);
+        // float32 rounding of the outputs (about 1e-6 of each) over the step: a derivative
+        // below five times that is not measurable here
+        let noise = 1e-6 * scale / h as f64;
+        if std::env::var("GC_DEBUG").is_ok() {
+            eprintln!("{name} an {an:.3e} fd {fd:.3e} noise {noise:.3e}");
+        }
+        if fd.abs().max(an.abs()) < 5.0 * noise {
+            continue;
+        }
+        n += 1;
+        let what = match c {
+            Coord::Param(p, i) => format!("{}[{i}]", p.name),
+            Coord::Input(k, i) => format!("input {k}[{i}]"),
+        };
+        if (fd - an).abs() > 0.05 * fd.abs().max(an.abs()) + 1e-3 {
+            bad.push(format!("{what}: tape {an:.5}, finite differences {fd:.5}"));
+        }
+    }
+    assert!(n >= 4, "{name}: only {n} measurable derivatives");
+    // a kink (ReLU, max pooling) inside the step may spoil a coordinate or two
+    assert!(
+        bad.len() * 10 <= n,
+        "{name}: {} of {n} derivatives disagree:\n{}",
+        bad.len(),
+        bad.join("\n")
+    );
+    eprintln!("{name}: {n} derivatives checked, {} off {bad:?}", bad.len());
+}
+
+fn random(rng: &mut Rng, shape: &[usize], lo: f32, hi: f32) -> Arc<Tensor> {
+    tensor(shape, &rng.fill(shape.iter().product(), lo, hi))
+}
+
+/// Move every parameter off its initial value so every branch carries gradient (attention
+/// gains start at 0, as in DANet; biases at toy widths leave ReLUs dead).
+fn perturb(net: &dyn Module, rng: &mut Rng) {
+    for p in net.params() {
+        let v: Vec<f32> = p
+            .value
+            .read(ctx())
+            .unwrap()
+            .iter()
+            .map(|x| x + rng.range(-0.2, 0.2))
+            .collect();
+        p.value.write(ctx(), &v).unwrap();
+    }
+}
+
+fn mask(rng: &mut Rng, n: usize, h: usize, w: usize) -> Arc<Tensor> {
+    let m: Vec<f32> = (0..n * h * w)
+        .map(|i| (rng.uniform() < 0.7 || i % w < 3) as u8 as f32)
+        .collect();
+    tensor(&[n, 1, h, w], &m)
+}
+
+#[test]
+fn segmentation_net_gradients() {
+    let mut rng = Rng::new(1);
+    let net = SegNet::new(ctx(), SegConfig::new(Size::Toy), 1).unwrap();
+    perturb(&net, &mut rng);
+    let x = random(&mut rng, &[2, 4, 16, 16], -1.0, 1.0);
+    gradient_check("seg", &net, &[x], &[true], &|t, v| {
+        net.forward(t, &v[0]).unwrap()
+    });
+}
+
+#[test]
+fn volume_net_gradients() {
+    let mut rng = Rng::new(2);
+    let c = VolumeConfig::new(Size::Toy);
+    let net = VolumeNet::new(ctx(), c.clone(), 2).unwrap();
+    perturb(&net, &mut rng);
+    let [x, y, z] = c.input;
+    let tsdf = random(&mut rng, &[1, 1, x, y, z], -1.0, 1.0);
+    gradient_check("volume", &net, &[tsdf], &[true], &|t, v| {
+        net.forward(t, &v[0]).unwrap()
+    });
+}
+
+#[test]
+fn label_and_depth_inpainting_net_gradients() {
+    let mut rng = Rng::new(3);
+    for (name, cin, cout) in [("inpaint_label", 30, CHANNELS), ("inpaint_depth", 19, 1)] {
+        let net = InpaintNet::new(ctx(), InpaintConfig::new(Size::Toy, cin, cout), 3).unwrap();
+        perturb(&net, &mut rng);
+        let x = random(&mut rng, &[2, cin, 16, 16], -1.0, 1.0);
+        let m = mask(&mut rng, 2, 16, 16);
+        gradient_check(name, &net, &[x, m], &[true, false], &|t, v| {
+            net.forward(t, &v[0], &v[1]).unwrap()
+        });
+    }
+}
+
+#[test]
+fn rgb_inpainting_net_gradients() {
+    let mut rng = Rng::new(4);
+    let guide = 1 + CHANNELS + 1;
+    let net = RgbNet::new(ctx(), RgbConfig::new(Size::Toy, guide), 4).unwrap();
+    perturb(&net, &mut rng);
+    let rgb = random(&mut rng, &[1, 3, 16, 16], 0.0, 1.0);
+    let g = random(&mut rng, &[1, guide, 16, 16], -1.0, 1.0);
+    let m = mask(&mut rng, 1, 16, 16);
+    gradient_check(
+        "inpaint_rgb",
+        &net,
+        &[rgb, g, m],
+        &[true, true, false],
+        &|t, v| net.forward(t, &v[0], &v[1], &v[2]).unwrap().rgb,
+    );
+}
+
+#[test]
+fn planner_nets_gradients() {
+    let mut rng = Rng::new(5);
+    for dqn in [false, true] {
+        let c = PlannerConfig::new(Size::Toy);
+        let net = PlannerNet::new(ctx(), c.clone(), dqn, 5).unwrap();
+        perturb(&net, &mut rng);
+        let a = c.resolution;
+        let views = random(&mut rng, &[c.views, c.in_ch, a, a], -1.0, 1.0);
+        let used: Vec<f32> = (0..c.views).map(|k| (k % 7 == 0) as u8 as f32).collect();
+        let used = Tensor::from_slice(ctx(), &[1, c.views], &used).unwrap();
+        gradient_check(net.name(), &net, &[views], &[true], &|t, v| {
+            let o = net.forward(t, &v[0], &used).unwrap();
+            match o.value {
+                // both heads in one output: the policy logits of unused views and the value
+                Some(value) => cssc::nn::ops::cat(
+                    t,
+                    &[
+                        &cssc::nn::ops::masked_fill(t, &o.scores, &used, 0.0).unwrap(),
+                        &value,
+                    ],
+                )
+                .unwrap(),
+                None => cssc::nn::ops::masked_fill(t, &o.scores, &used, 0.0).unwrap(),
+            }
+        });
+    }
+}
+
+#[test]
+fn tiny_sizes_give_the_method_shapes_and_checkpoints_round_trip() {
+    let ctx = ctx();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("seg.safetensors");
+    let seg = SegNet::new(ctx, SegConfig::new(Size::Tiny), 1).unwrap();
+    let x = Var::constant(Tensor::full(ctx, &[1, 4, 240, 320], 0.3).unwrap());
+    // a few training-mode passes move the batch-norm statistics off their initial values
+    for _ in 0..2 {
+        let y = seg.forward(&Tape::inference(ctx), &x).unwrap();
+        assert_eq!(y.shape, vec![1, CHANNELS, 240, 320]);
+    }
+    seg.set_training(false);
+    let before = seg
+        .forward(&Tape::inference(ctx), &x)
+        .unwrap()
+        .read(ctx)
+        .unwrap();
+    let meta = Size::Tiny.meta(SegNet::NAME);
+    checkpoint::save(ctx, &path, &seg, &meta, None).unwrap();
+    let other = SegNet::new(ctx, SegConfig::new(Size::Tiny), 2).unwrap();
+    checkpoint::load(ctx, &path, &other, &meta, None).unwrap();
+    other.set_training(false);
+    let after = other
+        .forward(&Tape::inference(ctx), &x)
+        .unwrap()
+        .read(ctx)
+        .unwrap();
+    assert_eq!(before, after);
+    // another size or another net is refused, naming what does not match
+    let e = checkpoint::load(ctx, &path, &other, &Size::Paper.meta(SegNet::NAME), None)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("size \"tiny\", expected size paper"), "{e}");
+    let vol = VolumeNet::new(ctx, VolumeConfig::new(Size::Toy), 1).unwrap();
+    let e = checkpoint::load(ctx, &path, &vol, &[], None)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("missing from the file") && e.contains("conv1.conv.weight"),
+        "{e}"
+    );
+    // the tiny volume net maps SSCNet's half-resolution box to a quarter of it
+    let vc = VolumeConfig::new(Size::Tiny);
+    let vnet = VolumeNet::new(ctx, vc.clone(), 1).unwrap();
+    let [a, b, c] = vc.input;
+    let y = vnet
+        .forward(
+            &Tape::inference(ctx),
+            &Var::constant(Tensor::full(ctx, &[1, 1, a, b, c], 1.0).unwrap()),
+        )
+        .unwrap();
+    assert_eq!(y.shape, vec![1, CHANNELS, a / 4, b / 4, c / 4]);
+}
