@@ -57,8 +57,9 @@ struct Params {
     add: u32,  // add onto dst instead of overwriting
 }
 
-// pack: dst[seg][r][j] = src[blk*OCB*sj + j*sj + (L / r0)*s1 + (L % r0)*s0], L = part*rp + r,
-// seg = blk*parts + part; zero where r >= rp, L >= rows or blk*OCB + j >= jn.
+// pack: dst[seg - seg0][r][j] = src[blk*OCB*sj + j*sj + (L / r0)*s1 + (L % r0)*s0],
+// L = part*rp + r, seg = blk*parts + part for the segments seg0 .. seg0 + segs of this buffer;
+// zero where r >= rp, L >= rows or blk*OCB + j >= jn.
 struct Pack {
     rows: u32,
     rp: u32,
@@ -68,6 +69,10 @@ struct Pack {
     sj: u32,
     jn: u32,
     parts: u32,
+    seg0: u32,
+    segs: u32,
+    _p0: u32,
+    _p1: u32,
 }
 
 const SEG_ROWS: u32 = 16384u / OCB; // 64 KiB of OCB floats
@@ -90,9 +95,13 @@ fn block_load(row: u32) -> array<vec4<f32>, OCV> {
 @compute @workgroup_size(64)
 fn pack(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x + gid.y * 65535u * 64u;
+    // the grid spills whole rows of 65535 workgroups into y: invocations past the buffer
+    if i >= pk.segs * OCB * SEG_ROWS {
+        return;
+    }
     let j = i % OCB;
     let r = (i / OCB) % SEG_ROWS;
-    let seg = i / (OCB * SEG_ROWS);
+    let seg = pk.seg0 + i / (OCB * SEG_ROWS);
     let part = seg % pk.parts;
     let b = seg / pk.parts;
     let l = part * pk.rp + r;
@@ -106,6 +115,10 @@ fn pack(@builtin(global_invocation_id) gid: vec3<u32>) {
 
 @compute @workgroup_size(CWG)
 fn forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
+    // invocations past `half` own no position: whole SIMD groups of them skip the work
+    if gid.x >= p.half {
+        return;
+    }
     let plane_o = p.od * p.oh * p.ow;
     let plane_i = p.id * p.ih * p.iw;
     let oc0 = p.j0;
@@ -184,6 +197,9 @@ fn forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id)
 // blk holds w packed per block of input channels c (rows o*T + t): sum over o and t.
 @compute @workgroup_size(CWG)
 fn backward_data(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
+    if gid.x >= p.half {
+        return;
+    }
     let plane_o = p.od * p.oh * p.ow;
     let plane_i = p.id * p.ih * p.iw;
     let c0 = p.j0;
@@ -282,6 +298,10 @@ fn backward_data(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgro
 // partials (chunks x shares, OC, IC*T + 1).
 @compute @workgroup_size(CWG)
 fn backward_weight(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
+    // invocations past `half` own no (channel, tap) lane
+    if gid.x >= p.half {
+        return;
+    }
     let plane_o = p.od * p.oh * p.ow;
     let plane_i = p.id * p.ih * p.iw;
     let ict = p.ic * p.taps;

@@ -4,7 +4,7 @@
 
 struct Params {
     iters: u32,
-    _p0: u32,
+    count: u32,
     _p1: u32,
     _p2: u32,
 }
@@ -35,5 +35,7 @@ fn fma_peak(@builtin(global_invocation_id) gid: vec3<u32>) {
         a6 = fma(a6, w, v);
         a7 = fma(a7, w, v);
     }
-    y[gid.x] = dot(a0 + a1 + a2 + a3 + a4 + a5 + a6 + a7, vec4<f32>(1.0));
+    if gid.x < p.count {
+        y[gid.x] = dot(a0 + a1 + a2 + a3 + a4 + a5 + a6 + a7, vec4<f32>(1.0));
+    }
 }

@@ -1,6 +1,8 @@
 // Pooling and resampling of NCDHW tensors (2-D is D = 1) (host side: src/nn/pool.rs, f64
-// reference: src/nn/pool_cpu.rs). One invocation per output element (forward) or input element
-// (backward: gather over the windows holding it, no atomics).
+// reference: src/nn/pool_cpu.rs). The row passes run on a grid: x along the row (W), y the row
+// (z * H + y), z the (batch item, channel): no invocation divides to find its place (llvmpipe
+// divides lane by lane). The gather passes (one invocation per input element over the windows
+// holding it) serve the windows that do not tile the input.
 //
 //   max_forward / max_backward  window max (padding never wins); arg stores the flat input
 //                               position of the max as f32 (exact below 2^24)
@@ -52,14 +54,9 @@ struct Window {
     sum: f32,
 }
 
-fn window_reduce(i: u32) -> Window {
-    let po = p.od * p.oh * p.ow;
+// The window of output (nc, oz, oy, ox).
+fn window_reduce(nc: u32, oz: u32, oy: u32, ox: u32) -> Window {
     let pi = p.id * p.ih * p.iw;
-    let o = i % po;
-    let nc = i / po;
-    let ox = o % p.ow;
-    let oy = (o / p.ow) % p.oh;
-    let oz = o / (p.ow * p.oh);
     var best = -3.4e38;
     var at = 0u;
     var s = 0.0;
@@ -85,21 +82,59 @@ fn window_reduce(i: u32) -> Window {
     return Window(best, at, s);
 }
 
-@compute @workgroup_size(64)
-fn max_forward(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = index(gid);
-    if i < p.count {
-        let r = window_reduce(i);
-        y[i] = r.best;
-        arg[i] = f32(r.at);
-    }
+// The output row of this workgroup (grid: x = ox, y = oz * oh + oy, z = nc); false past it.
+struct Out {
+    nc: u32,
+    oz: u32,
+    oy: u32,
+    ox: u32,
+    i: u32,
+}
+
+fn out_at(gid: vec3<u32>, wg: vec3<u32>) -> Out {
+    let oy = wg.y % p.oh;
+    let oz = wg.y / p.oh;
+    return Out(wg.z, oz, oy, gid.x, ((wg.z * p.od + oz) * p.oh + oy) * p.ow + gid.x);
 }
 
 @compute @workgroup_size(64)
-fn avg_forward(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = index(gid);
-    if i < p.count {
-        y[i] = window_reduce(i).sum / f32(p.kd * p.kh * p.kw);
+fn max_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
+    if gid.x >= p.ow {
+        return;
+    }
+    let o = out_at(gid, wg);
+    let r = window_reduce(o.nc, o.oz, o.oy, o.ox);
+    y[o.i] = r.best;
+    arg[o.i] = f32(r.at);
+}
+
+@compute @workgroup_size(64)
+fn avg_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
+    if gid.x >= p.ow {
+        return;
+    }
+    let o = out_at(gid, wg);
+    y[o.i] = window_reduce(o.nc, o.oz, o.oy, o.ox).sum / f32(p.kd * p.kh * p.kw);
+}
+
+// Windows that tile the input (stride = kernel, no padding, input = output x stride): each
+// output writes its window of dx, the gradient at the max and 0 elsewhere. a = dy, b = arg.
+@compute @workgroup_size(64)
+fn max_backward_tiled(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
+    if gid.x >= p.ow {
+        return;
+    }
+    let o = out_at(gid, wg);
+    let g = a[o.i];
+    let at = u32(b[o.i]);
+    let base = o.nc * p.id * p.ih * p.iw;
+    for (var kz = 0u; kz < p.kd; kz++) {
+        for (var ky = 0u; ky < p.kh; ky++) {
+            let row = ((o.oz * p.kd + kz) * p.ih + o.oy * p.kh + ky) * p.iw + o.ox * p.kw;
+            for (var kx = 0u; kx < p.kw; kx++) {
+                y[base + row + kx] = select(0.0, g, row + kx == at);
+            }
+        }
     }
 }
 
@@ -148,7 +183,7 @@ fn window_gather(i: u32, is_max: bool) {
 }
 
 @compute @workgroup_size(64)
-fn max_backward(@builtin(global_invocation_id) gid: vec3<u32>) {
+fn max_backward_gather(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = index(gid);
     if i < p.count {
         window_gather(i, true);
@@ -163,41 +198,43 @@ fn avg_backward(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
 }
 
-// factors in (kd, kh, kw); i over outputs; input extent (id, ih, iw)
+// Nearest up-sampling by factors (kd, kh, kw), per input element (grid: x = ix, y = iz * ih +
+// iy, z = nc): forward writes its block of outputs, backward sums it.
 @compute @workgroup_size(64)
-fn up_forward(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = index(gid);
-    if i >= p.count {
+fn up_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
+    if gid.x >= p.iw {
         return;
     }
-    let po = p.od * p.oh * p.ow;
-    let o = i % po;
-    let nc = i / po;
-    let x = (o % p.ow) / p.kw;
-    let yy = ((o / p.ow) % p.oh) / p.kh;
-    let z = (o / (p.ow * p.oh)) / p.kd;
-    y[i] = a[nc * p.id * p.ih * p.iw + (z * p.ih + yy) * p.iw + x];
+    let iy = wg.y % p.ih;
+    let iz = wg.y / p.ih;
+    let v = a[((wg.z * p.id + iz) * p.ih + iy) * p.iw + gid.x];
+    let obase = wg.z * p.od * p.oh * p.ow;
+    for (var dz = 0u; dz < p.kd; dz++) {
+        for (var dy = 0u; dy < p.kh; dy++) {
+            let row = obase + ((iz * p.kd + dz) * p.oh + iy * p.kh + dy) * p.ow + gid.x * p.kw;
+            for (var dx = 0u; dx < p.kw; dx++) {
+                y[row + dx] = v;
+            }
+        }
+    }
 }
 
-// i over inputs: sum of the factor block of dy (a)
+// a = dy here (the output's extent in (od, oh, ow)); y = dx at the input
 @compute @workgroup_size(64)
-fn up_backward(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = index(gid);
-    if i >= p.count {
+fn up_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
+    if gid.x >= p.iw {
         return;
     }
-    let pi = p.id * p.ih * p.iw;
-    let q = i % pi;
-    let nc = i / pi;
-    let x = q % p.iw;
-    let yy = (q / p.iw) % p.ih;
-    let z = q / (p.iw * p.ih);
+    let iy = wg.y % p.ih;
+    let iz = wg.y / p.ih;
+    let i = ((wg.z * p.id + iz) * p.ih + iy) * p.iw + gid.x;
+    let obase = wg.z * p.od * p.oh * p.ow;
     var s = 0.0;
     for (var dz = 0u; dz < p.kd; dz++) {
         for (var dy = 0u; dy < p.kh; dy++) {
+            let row = obase + ((iz * p.kd + dz) * p.oh + iy * p.kh + dy) * p.ow + gid.x * p.kw;
             for (var dx = 0u; dx < p.kw; dx++) {
-                let o = ((z * p.kd + dz) * p.oh + yy * p.kh + dy) * p.ow + x * p.kw + dx;
-                s += a[nc * p.od * p.oh * p.ow + o];
+                s += a[row + dx];
             }
         }
     }

@@ -1,6 +1,7 @@
 // Reductions (host side: src/nn/reduce.rs). Two stages so no invocation loops long:
-//   channel_partial  part[c][k] = sum over chunk k of {(n, q)} of a[n,c,q] * (b[n,c,q] if
-//                    p.with_b) for an (N, C, P) tensor; chunks of `chunk` elements
+//   channel_partial  part[c][k] = sum over every n and the positions q of chunk k of the plane
+//                    of a[n,c,q] * (b[n,c,q] if p.with_b) for an (N, C, P) tensor; chunks of
+//                    `chunk` positions (no per-element index division)
 //   sum_partial      part[k] = sum_{i in chunk k} a[i] * (b[i] if p.with_b)  (a flat sum)
 //   finish           y[r] = p.alpha * sum_k part[r][k] (+ y[r] if p.add)
 
@@ -28,18 +29,18 @@ fn channel_partial(@builtin(global_invocation_id) gid: vec3<u32>) {
     if k >= p.chunks {
         return;
     }
-    let total = p.n * p.plane;
     let lo = k * p.chunk;
-    let hi = min(total, lo + p.chunk);
+    let hi = min(p.plane, lo + p.chunk);
     var s = 0.0;
-    for (var e = lo; e < hi; e++) {
-        let n = e / p.plane;
-        let i = (n * p.channels + c) * p.plane + e % p.plane;
-        var v = a[i];
-        if p.with_b != 0u {
-            v *= b[i];
+    for (var n = 0u; n < p.n; n++) {
+        let base = (n * p.channels + c) * p.plane;
+        for (var q = lo; q < hi; q++) {
+            var v = a[base + q];
+            if p.with_b != 0u {
+                v *= b[base + q];
+            }
+            s += v;
         }
-        s += v;
     }
     y[c * p.chunks + k] = s;
 }

@@ -139,3 +139,30 @@ fn conv_refuses_mismatched_shapes() {
     let w = Tensor::zeros(ctx, &big.weight_shape()).unwrap();
     assert!(conv::forward(ctx, &big, &x, &w, None).is_err());
 }
+
+/// The packing kernel runs compiled without bounds checks; its grid spills whole rows of
+/// 65535 workgroups into y, so an operand past 65535 x 64 elements has invocations beyond its
+/// end. They must not store: a sentinel right after the packed range stays untouched.
+#[test]
+fn packing_stays_inside_its_range_past_one_grid_row() {
+    let ctx = ctx();
+    let rows = 65535 * 64 / 16 + 1000;
+    let data: Vec<f32> = (0..rows * 16).map(|i| (i % 9973) as f32).collect();
+    let src = Tensor::from_slice(ctx, &[rows, 16], &data).unwrap();
+    let pk = conv::pack_rows(rows);
+    let segs = rows.div_ceil(1024);
+    let range = segs * 16384;
+    assert!(range > 65535 * 64, "the operand must cross one grid row");
+    let sentinel = 1 << 20;
+    let dst = ctx.scratch(((range + sentinel) * 4) as u64);
+    ctx.write(&dst, 0, &vec![-7.0f32; range + sentinel]);
+    conv::pack_into(ctx, "conv", &src, pk, &dst, 0, segs).unwrap();
+    let got: Vec<f32> = ctx.read(&dst, range + sentinel).unwrap();
+    assert_eq!(&got[..data.len()], &data[..], "packed rows");
+    assert!(
+        got[data.len()..range].iter().all(|&v| v == 0.0),
+        "padding rows are zero"
+    );
+    let hit = got[range..].iter().filter(|&&v| v != -7.0).count();
+    assert_eq!(hit, 0, "{hit} values written past the packed range");
+}

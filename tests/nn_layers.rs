@@ -193,8 +193,18 @@ fn batch_norm_training_and_inference() {
     let shape = [n, c, 5, 6];
     let running = t(&[2 * c], &[vec![0.0; c], vec![1.0; c]].concat());
     let (gt, bt) = (t(&[c], &gamma), t(&[c], &beta));
-    let (y, stats) =
-        batchnorm::forward(ctx(), &t(&shape, &x), &gt, &bt, &running, 1e-5, 0.1, true).unwrap();
+    let (y, stats) = batchnorm::forward(
+        ctx(),
+        &t(&shape, &x),
+        &gt,
+        &bt,
+        &running,
+        1e-5,
+        0.1,
+        true,
+        None,
+    )
+    .unwrap();
     let (cy, mean, inv) =
         batchnorm_cpu::forward(&f64s(&x), n, c, p, &f64s(&gamma), &f64s(&beta), 1e-5);
     close("batch norm forward", &y.read(ctx()).unwrap(), &cy, 1e-5);
@@ -207,10 +217,12 @@ fn batch_norm_training_and_inference() {
         &t(&shape, &x),
         &t(&shape, &g),
         &gt,
+        &bt,
         &stats,
         &dgamma,
         &dbeta,
         true,
+        None,
     )
     .unwrap();
     let (cdx, cdg, cdb) =
@@ -242,8 +254,18 @@ fn batch_norm_training_and_inference() {
         &want_run,
         1e-4,
     );
-    let (yi, _) =
-        batchnorm::forward(ctx(), &t(&shape, &x), &gt, &bt, &running, 1e-5, 0.1, false).unwrap();
+    let (yi, _) = batchnorm::forward(
+        ctx(),
+        &t(&shape, &x),
+        &gt,
+        &bt,
+        &running,
+        1e-5,
+        0.1,
+        false,
+        None,
+    )
+    .unwrap();
     let want: Vec<f64> = (0..x.len())
         .map(|i| {
             let k = (i / p) % c;
@@ -257,6 +279,57 @@ fn batch_norm_training_and_inference() {
         &want,
         1e-4,
     );
+}
+
+/// Batch norm with the activation fused into its passes equals batch norm then the
+/// activation (the references composed), forward and backward.
+#[test]
+fn batch_norm_fused_with_relu_and_leaky_relu() {
+    let mut rng = Rng::new(41);
+    let (n, c, p) = (2, 3, 20);
+    let x = rng.fill(n * c * p, -1.0, 1.0);
+    let gamma = rng.fill(c, 0.5, 1.5);
+    let beta = rng.fill(c, -0.5, 0.5);
+    let g = rng.fill(n * c * p, -1.0, 1.0);
+    let shape = [n, c, 4, 5];
+    for act in [Activation::Relu, Activation::LeakyRelu(0.2)] {
+        let running = t(&[2 * c], &[vec![0.0; c], vec![1.0; c]].concat());
+        let (gt, bt) = (t(&[c], &gamma), t(&[c], &beta));
+        let xt = t(&shape, &x);
+        let (y, stats) =
+            batchnorm::forward(ctx(), &xt, &gt, &bt, &running, 1e-5, 0.1, true, Some(act)).unwrap();
+        let (pre, _, _) =
+            batchnorm_cpu::forward(&f64s(&x), n, c, p, &f64s(&gamma), &f64s(&beta), 1e-5);
+        close(
+            "fused forward",
+            &y.read(ctx()).unwrap(),
+            &elementwise_cpu::act_forward(act, &pre),
+            1e-5,
+        );
+        let (dgamma, dbeta) = (
+            Tensor::zeros(ctx(), &[c]).unwrap(),
+            Tensor::zeros(ctx(), &[c]).unwrap(),
+        );
+        let dx = batchnorm::backward(
+            ctx(),
+            &xt,
+            &t(&shape, &g),
+            &gt,
+            &bt,
+            &stats,
+            &dgamma,
+            &dbeta,
+            true,
+            Some(act),
+        )
+        .unwrap();
+        let gpre = elementwise_cpu::act_backward(act, &pre, &f64s(&g));
+        let (cdx, cdg, cdb) =
+            batchnorm_cpu::backward(&f64s(&x), &gpre, n, c, p, &f64s(&gamma), 1e-5);
+        close("fused dx", &dx.read(ctx()).unwrap(), &cdx, 1e-4);
+        close("fused dgamma", &dgamma.read(ctx()).unwrap(), &cdg, 1e-4);
+        close("fused dbeta", &dbeta.read(ctx()).unwrap(), &cdb, 1e-4);
+    }
 }
 
 #[test]

@@ -19,7 +19,9 @@ pub struct Row {
     pub ms: f64,
     /// Floating-point rate where the kernel is arithmetic.
     pub gflops: Option<f64>,
-    pub rel_err: f64,
+    /// Relative L2 error against the CPU reference on the same inputs; `None` for whole
+    /// networks (every op of them has its own reference, checked by the tests).
+    pub rel_err: Option<f64>,
     /// What one run processes, for people (e.g. "300000 points").
     pub work: String,
 }

@@ -97,7 +97,7 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
             pass: "forward".into(),
             ms,
             gflops: None,
-            rel_err: err,
+            rel_err: Some(err),
             work: format!("{n} points x {} views", cams.len()),
         });
     }
@@ -121,7 +121,7 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
             pass: "forward".into(),
             ms,
             gflops: None,
-            rel_err: err,
+            rel_err: Some(err),
             work: "307200 pixels".into(),
         });
     }
@@ -141,7 +141,7 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
             pass: "forward".into(),
             ms,
             gflops: None,
-            rel_err: err,
+            rel_err: Some(err),
             work: "200000 x 200000 points".into(),
         });
     }
@@ -159,7 +159,7 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
             pass: "forward".into(),
             ms,
             gflops: None,
-            rel_err: err,
+            rel_err: Some(err),
             work: format!("{n} points"),
         });
     }
@@ -189,7 +189,7 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
             pass: "forward".into(),
             ms,
             gflops: None,
-            rel_err: err,
+            rel_err: Some(err),
             work: format!("{rays} rays"),
         });
         let gd: Vec<Vec<f32>> = cams.iter().map(|c| vec![1.0; c.pixels()]).collect();
@@ -211,7 +211,7 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
             pass: "backward".into(),
             ms,
             gflops: None,
-            rel_err: err,
+            rel_err: Some(err),
             work: format!("{rays} rays"),
         });
     }

@@ -9,6 +9,7 @@ const SUITES: &[Suite] = &[
     cssc::bench::pipeline::rows,
     cssc::nn::bench::conv_rows,
     cssc::nn::bench::other_rows,
+    cssc::nets::bench::rows,
 ];
 
 #[derive(clap::Args)]
@@ -42,9 +43,10 @@ pub fn run(a: BenchArgs) -> Result<()> {
                 println!("{}", r.to_json());
             } else {
                 let gf = r.gflops.map_or("-".to_string(), |g| format!("{g:.2}"));
+                let err = r.rel_err.map_or("-".to_string(), |e| format!("{e:.2e}"));
                 println!(
-                    "| {} | {} | {:.2} | {gf} | {:.2e} | {} |",
-                    r.kernel, r.pass, r.ms, r.rel_err, r.work
+                    "| {} | {} | {:.2} | {gf} | {err} | {} |",
+                    r.kernel, r.pass, r.ms, r.work
                 );
             }
         })?;

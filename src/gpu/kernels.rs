@@ -82,38 +82,40 @@ fn expand(name: &str, src: &'static str) -> Cow<'static, str> {
 /// whose inner loops are a few loads and multiply-adds each, so the checks cost a large share.
 const UNCHECKED: &[&str] = &["conv", "conv_ocb8", "conv_ocb4", "peak"];
 
-/// Specialisations of a family: (name, family, constant declaration in the family, the
-/// declaration that replaces it). They are validated like the families.
-pub const VARIANTS: &[(&str, &str, &str, &str)] = &[
-    (
-        "conv_ocb8",
-        "conv",
-        "const OCB: u32 = 16u;",
-        "const OCB: u32 = 8u;",
-    ),
-    (
-        "conv_ocb4",
-        "conv",
-        "const OCB: u32 = 16u;",
-        "const OCB: u32 = 4u;",
-    ),
+/// (name, family, replacements of constant declarations).
+pub type Variant = (
+    &'static str,
+    &'static str,
+    &'static [(&'static str, &'static str)],
+);
+
+/// Specialisations of a family: (name, family, [(constant declaration in the family, the
+/// declaration that replaces it)]). They are validated like the families.
+pub const VARIANTS: &[Variant] = &[
+    ("conv_ocb8", "conv", &[(CONV_OCB, "const OCB: u32 = 8u;")]),
+    ("conv_ocb4", "conv", &[(CONV_OCB, "const OCB: u32 = 4u;")]),
 ];
+
+const CONV_OCB: &str = "const OCB: u32 = 16u;";
 
 /// Source of a kernel family or specialisation by name.
 pub fn source(name: &str) -> Cow<'static, str> {
     if let Some((_, s)) = SHADERS.iter().find(|(n, _)| *n == name) {
         return expand(name, s);
     }
-    let (_, family, from, to) = VARIANTS
+    let (_, family, swaps) = VARIANTS
         .iter()
         .find(|(n, ..)| *n == name)
         .unwrap_or_else(|| panic!("unknown kernel family {name}"));
-    let base = source(family);
-    assert!(
-        base.contains(from),
-        "{name}: {family} no longer declares {from:?}"
-    );
-    Cow::Owned(base.replace(from, to))
+    let mut text = source(family).into_owned();
+    for (from, to) in *swaps {
+        assert!(
+            text.contains(from),
+            "{name}: {family} no longer declares {from:?}"
+        );
+        text = text.replace(from, to);
+    }
+    Cow::Owned(text)
 }
 
 /// Every family and specialisation with its source.

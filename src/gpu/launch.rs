@@ -26,6 +26,28 @@ const RING_BYTES: u64 = 1 << 18;
 /// device starts while the host records the rest.
 const FLUSH_EVERY: usize = 256;
 
+/// With `CSSC_PROFILE` set, every dispatch is submitted and waited for alone and its time is
+/// added to a per-kernel table ([`profile_report`]): slow, for finding where time goes.
+fn profiling() -> bool {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| std::env::var_os("CSSC_PROFILE").is_some())
+}
+
+static PROFILE: std::sync::Mutex<std::collections::BTreeMap<String, (usize, f64)>> =
+    std::sync::Mutex::new(std::collections::BTreeMap::new());
+
+/// The per-kernel times gathered under `CSSC_PROFILE` (calls, ms), most expensive first; the
+/// table is emptied.
+pub fn profile_report() -> Vec<(String, usize, f64)> {
+    let mut p = PROFILE.lock().unwrap();
+    let mut v: Vec<_> = std::mem::take(&mut *p)
+        .into_iter()
+        .map(|(k, (n, ms))| (k, n, ms))
+        .collect();
+    v.sort_by(|a, b| b.2.total_cmp(&a.2));
+    v
+}
+
 fn flush_every() -> usize {
     static N: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
     *N.get_or_init(|| {
@@ -204,6 +226,10 @@ impl GpuContext {
         if grid.contains(&0) {
             return Ok(());
         }
+        let t0 = profiling().then(|| {
+            let _ = self.wait();
+            std::time::Instant::now()
+        });
         let pipe = self.pipeline(shader, entry);
         let used = self.bindings_used(shader, entry);
         let mut rec = self.recorder.lock().unwrap();
@@ -263,8 +289,17 @@ impl GpuContext {
         pass.set_bind_group(0, &bg, &[]);
         pass.dispatch_workgroups(grid[0], grid[1], grid[2]);
         rec.dispatches += 1;
-        if std::env::var("CSSC_PASS_EACH").is_ok() {
-            rec.pass = None;
+        if profiling() {
+            // time this dispatch alone (its recording included)
+            self.submit(&mut rec);
+            drop(rec);
+            self.poll_wait()?;
+            let key = format!("{shader}::{entry}");
+            let mut p = PROFILE.lock().unwrap();
+            let e = p.entry(key).or_insert((0, 0.0));
+            e.0 += 1;
+            e.1 += t0.map_or(0.0, |t| t.elapsed().as_secs_f64() * 1e3);
+            return Ok(());
         }
         if rec.dispatches >= flush_every() {
             self.submit(&mut rec);

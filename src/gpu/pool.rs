@@ -9,6 +9,7 @@
 //! overtakes a recorded command that still uses the buffer's previous contents.
 
 use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
 /// What a buffer is for; each usage has its own free lists.
@@ -39,6 +40,10 @@ impl Usage {
 #[derive(Default)]
 pub struct BufferPool {
     free: Mutex<HashMap<(Usage, u64), Vec<wgpu::Buffer>>>,
+    /// Bytes of buffers handed out and not given back, and the most there were since
+    /// [`BufferPool::reset_peak`].
+    live: AtomicU64,
+    peak: AtomicU64,
 }
 
 /// The size class holding `bytes` (at least 256).
@@ -102,6 +107,8 @@ impl BufferPool {
                 mapped_at_creation: false,
             })
         });
+        let live = self.live.fetch_add(class, Ordering::Relaxed) + class;
+        self.peak.fetch_max(live, Ordering::Relaxed);
         GpuBuffer {
             buf: Some(buf),
             usage,
@@ -111,12 +118,28 @@ impl BufferPool {
 
     fn give(&self, usage: Usage, buffer: wgpu::Buffer) {
         let class = buffer.size();
+        self.live.fetch_sub(class, Ordering::Relaxed);
         self.free
             .lock()
             .unwrap()
             .entry((usage, class))
             .or_default()
             .push(buffer);
+    }
+
+    /// Bytes of buffers in use.
+    pub fn live_bytes(&self) -> u64 {
+        self.live.load(Ordering::Relaxed)
+    }
+
+    /// The most bytes in use since the last reset.
+    pub fn peak_bytes(&self) -> u64 {
+        self.peak.load(Ordering::Relaxed)
+    }
+
+    /// Start a new peak from what is in use now.
+    pub fn reset_peak(&self) {
+        self.peak.store(self.live_bytes(), Ordering::Relaxed);
     }
 
     /// Bytes held by free buffers.

@@ -16,10 +16,17 @@ use crate::nn::broadcast::{binary, BinOp};
 use crate::nn::conv::ConvSpec;
 use crate::nn::elementwise::Activation;
 use crate::nn::layers::{BatchNorm, PartialConv};
-use crate::nn::module::{Forward, Init, Item, Module};
+use crate::nn::module::{Init, Item, Module};
 use crate::nn::ops::{activation, cat, upsample};
 use crate::nn::tape::{Tape, Var};
 use anyhow::{bail, Result};
+
+/// Input channels of the label inpainting: the splat's labels (one-hot), color, depth, the
+/// projected `Sc` and `Dc`, and the hole mask.
+pub const LABEL_INPUTS: usize = crate::labels::CHANNELS + 3 + 1 + crate::labels::CHANNELS + 1 + 1;
+/// Input channels of the depth inpainting: depth, color, `Dc`, the inpainted label
+/// probabilities and the hole mask.
+pub const DEPTH_INPUTS: usize = 1 + 3 + 1 + crate::labels::CHANNELS + 1;
 
 /// Sizes of one partial-convolution U-Net.
 #[derive(Clone, Debug, PartialEq)]
@@ -81,13 +88,12 @@ impl PBlock {
     }
 
     fn forward(&self, t: &Tape, x: &Var, m: &Var) -> Result<(Var, Var)> {
-        let (mut h, m) = self.conv.forward(t, x, m)?;
-        if let Some(bn) = &self.bn {
-            h = bn.forward(t, &h)?;
-        }
-        if let Some(a) = self.act {
-            h = activation(t, a, &h)?;
-        }
+        let (h, m) = self.conv.forward(t, x, m)?;
+        let h = match (&self.bn, self.act) {
+            (Some(bn), a) => bn.forward_act(t, &h, a)?,
+            (None, Some(a)) => activation(t, a, &h)?,
+            (None, None) => h,
+        };
         Ok((h, m))
     }
 }

@@ -21,6 +21,10 @@ use crate::nn::tape::{Tape, Var};
 use crate::nn::Tensor;
 use anyhow::{bail, Result};
 
+/// Guidance channels of the color inpainting: `Dc`, the inpainted label probabilities, the
+/// hole mask.
+pub const RGB_GUIDE: usize = 1 + crate::labels::CHANNELS + 1;
+
 /// Sizes of the color inpainting network.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RgbConfig {

@@ -13,6 +13,7 @@
 //! A network never reads files; checkpoints go through [`crate::nn::checkpoint`] with the
 //! net's name and size as metadata.
 
+pub mod bench;
 pub mod inpaint;
 pub mod inpaint_rgb;
 pub mod planner_net;

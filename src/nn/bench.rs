@@ -73,7 +73,7 @@ pub fn conv_rows(
             pass: pass.into(),
             ms,
             gflops: Some(flops / ms / 1e6),
-            rel_err: err,
+            rel_err: Some(err),
             work: work.clone(),
         };
 
@@ -164,7 +164,7 @@ pub fn other_rows(
             pass: "forward".into(),
             ms,
             gflops: Some(flops / ms / 1e6),
-            rel_err: rel32(&y.read(ctx)?, &cy),
+            rel_err: Some(rel32(&y.read(ctx)?, &cy)),
             work: work.clone(),
         });
         let (dw, db) = (
@@ -189,7 +189,7 @@ pub fn other_rows(
             pass: "backward".into(),
             ms,
             gflops: Some(2.0 * flops / ms / 1e6),
-            rel_err: rel32(&got, &[cdx, cdw, cdb].concat()),
+            rel_err: Some(rel32(&got, &[cdx, cdw, cdb].concat())),
             work,
         });
     }
@@ -229,7 +229,7 @@ pub fn other_rows(
             pass: "forward".into(),
             ms,
             gflops: None,
-            rel_err: rel32(&y, &cy),
+            rel_err: Some(rel32(&y, &cy)),
             work: work.clone(),
         });
         let ms = median_ms(runs, || {
@@ -246,7 +246,7 @@ pub fn other_rows(
             pass: "backward".into(),
             ms,
             gflops: None,
-            rel_err: rel32(&got, &[cdx, cdg].concat()),
+            rel_err: Some(rel32(&got, &[cdx, cdg].concat())),
             work,
         });
     }
@@ -266,7 +266,7 @@ fn fma_peak(ctx: &GpuContext, runs: usize) -> Result<Row> {
         ctx.dispatch(
             "peak",
             "fma_peak",
-            &[iters, 0, 0, 0],
+            &[iters, n as u32, 0, 0],
             &[at(1, &y)],
             Groups::Grid([(n / 64) as u32, 1, 1]),
         )?;
@@ -296,7 +296,7 @@ fn fma_peak(ctx: &GpuContext, runs: usize) -> Result<Row> {
         pass: "forward".into(),
         ms,
         gflops: Some(n as f64 * iters as f64 * 64.0 / ms / 1e6),
-        rel_err: rel32(&got, &want),
+        rel_err: Some(rel32(&got, &want)),
         work: format!("{n} invocations x {iters} x 32 multiply-adds"),
     })
 }

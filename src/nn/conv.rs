@@ -247,7 +247,7 @@ struct Params {
 
 #[repr(C)]
 #[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct Pack {
+pub struct Pack {
     rows: u32,
     rp: u32,
     r0: u32,
@@ -256,6 +256,10 @@ struct Pack {
     sj: u32,
     jn: u32,
     parts: u32,
+    /// First segment (global) and segment count of the buffer being written.
+    seg0: u32,
+    segs: u32,
+    _p: [u32; 2],
 }
 
 fn params(s: &ConvSpec, n: usize, i: [usize; 3], o: [usize; 3]) -> Params {
@@ -302,17 +306,21 @@ fn position_groups(positions: usize) -> Result<(u32, u32)> {
 
 /// An operand packed into uniform segments: segment `blk * parts + part` holds rows
 /// `part * rp ..` of block `blk` (`ocb` channels), one row of `ocb` floats per summed index.
+/// Segments are spread over as many buffers as one binding's size requires (each segment is
+/// bound on its own).
 struct Packed {
-    buf: GpuBuffer,
+    bufs: Vec<GpuBuffer>,
+    per_buf: usize,
     parts: usize,
 }
 
 impl Packed {
     fn segment(&self, blk: usize, part: usize) -> Bind<'_> {
+        let g = blk * self.parts + part;
         Bind::range(
             2,
-            &self.buf,
-            (blk * self.parts + part) as u64 * SEG_BYTES,
+            &self.bufs[g / self.per_buf],
+            (g % self.per_buf) as u64 * SEG_BYTES,
             SEG_BYTES,
         )
     }
@@ -321,20 +329,71 @@ impl Packed {
 /// Pack `src` (see `pack` in the shader) into `blocks x parts` segments.
 fn pack(ctx: &GpuContext, bk: Blocking, src: &Tensor, pk: Pack, blocks: usize) -> Result<Packed> {
     let parts = pk.parts as usize;
-    let bytes = (blocks * parts) as u64 * SEG_BYTES;
-    if bytes > ctx.max_binding() {
-        bail!("packed convolution operand of {bytes} bytes exceeds one storage binding");
+    let total = blocks * parts;
+    let per_buf = (ctx.max_binding() / SEG_BYTES) as usize;
+    let mut bufs = Vec::with_capacity(total.div_ceil(per_buf));
+    for seg0 in (0..total).step_by(per_buf) {
+        let segs = per_buf.min(total - seg0);
+        let buf = ctx.buffer(segs as u64 * SEG_BYTES, Usage::StorageUniform);
+        pack_into(ctx, bk.family, src, pk, &buf, seg0, segs)?;
+        bufs.push(buf);
     }
-    let buf = ctx.buffer(bytes, Usage::StorageUniform);
-    let n = bytes as usize / 4;
+    Ok(Packed {
+        bufs,
+        per_buf,
+        parts,
+    })
+}
+
+/// Pack segments `seg0 .. seg0 + segs` of `src` into the start of `dst` with kernel family
+/// `family`; nothing past `segs` segments of `dst` is written (`dst` is bound whole, so this
+/// holds whatever the driver does about out-of-range stores).
+pub fn pack_into(
+    ctx: &GpuContext,
+    family: &'static str,
+    src: &Tensor,
+    pk: Pack,
+    dst: &wgpu::Buffer,
+    seg0: usize,
+    segs: usize,
+) -> Result<()> {
+    let bytes = segs as u64 * SEG_BYTES;
+    if bytes > ctx.max_binding() || dst.size() < bytes {
+        bail!(
+            "{segs} packed segments do not fit one binding of {} bytes",
+            dst.size()
+        );
+    }
+    let p = Pack {
+        seg0: seg0 as u32,
+        segs: segs as u32,
+        ..pk
+    };
     ctx.dispatch(
-        bk.family,
+        family,
         "pack",
-        &pk,
-        &[at(1, src), Bind::buf(4, &buf)],
-        groups(n),
-    )?;
-    Ok(Packed { buf, parts })
+        &p,
+        // the whole buffer: the kernel itself keeps to its segments
+        &[at(1, src), at(4, dst)],
+        groups(bytes as usize / 4),
+    )
+}
+
+/// The packing of a (rows, 16) row-major tensor as one block of 16 channels: a plain copy in
+/// segments of 1024 rows (the layout tests check packing against).
+pub fn pack_rows(rows: usize) -> Pack {
+    let rp = SEG_BYTES as usize / (4 * 16);
+    Pack {
+        rows: rows as u32,
+        rp: rp as u32,
+        r0: 1,
+        s1: 16,
+        s0: 0,
+        sj: 1,
+        jn: 16,
+        parts: rows.div_ceil(rp) as u32,
+        ..Default::default()
+    }
 }
 
 /// Split `count` summed channels of `taps` rows each into parts that fit a segment.
@@ -361,6 +420,7 @@ pub fn forward(
     s.check_weight(w)?;
     let o = s.out_dims(i)?;
     let y = Tensor::empty(ctx, &s.shape(n, s.out_ch, o))?;
+    super::stats::count(s.flops(n, o));
     let t = s.taps();
     let bk = Blocking::for_channels(s.out_ch);
     let (per, parts) = channel_parts(s.in_ch, t, bk)?;
@@ -374,6 +434,7 @@ pub fn forward(
         sj: (s.in_ch * t) as u32,
         jn: s.out_ch as u32,
         parts: parts as u32,
+        ..Default::default()
     };
     let packed = pack(ctx, bk, w, pk, blocks)?;
     let (half, gx) = position_groups(o.iter().product())?;
@@ -414,6 +475,7 @@ pub fn backward_data(
     accumulate: bool,
 ) -> Result<()> {
     let (n, i, o) = s.check_backward(dx, w, dy)?;
+    super::stats::count(s.flops(n, o));
     if s.stride.iter().any(|&v| v > 255) {
         bail!("strides above 255 are not supported");
     }
@@ -430,6 +492,7 @@ pub fn backward_data(
         sj: t as u32,
         jn: s.in_ch as u32,
         parts: parts as u32,
+        ..Default::default()
     };
     let packed = pack(ctx, bk, w, pk, blocks)?;
     for rz in 0..s.stride[0] {
@@ -478,6 +541,7 @@ pub fn backward_weight(
     accumulate: bool,
 ) -> Result<()> {
     let (n, i, o) = s.check_backward(x, dw, dy)?;
+    super::stats::count(s.flops(n, o));
     if let Some(db) = db {
         if db.shape != [s.out_ch] {
             bail!(
@@ -509,6 +573,7 @@ pub fn backward_weight(
         sj: po as u32,
         jn: s.out_ch as u32,
         parts: chunks as u32,
+        ..Default::default()
     };
     let packed = pack(ctx, bk, dy, pk, blocks)?;
     // each dispatch covers one chunk; split it across enough workgroups to fill the device

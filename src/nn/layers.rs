@@ -135,8 +135,9 @@ impl Module for BatchNorm {
     }
 }
 
-impl Forward for BatchNorm {
-    fn forward(&self, t: &Tape, x: &Var) -> Result<Var> {
+impl BatchNorm {
+    /// Normalise, then `act` (ReLU or LeakyReLU) in the same pass.
+    pub fn forward_act(&self, t: &Tape, x: &Var, act: Option<Activation>) -> Result<Var> {
         batch_norm(
             t,
             x,
@@ -146,7 +147,14 @@ impl Forward for BatchNorm {
             self.eps,
             self.momentum,
             self.training.load(Ordering::Relaxed),
+            act,
         )
+    }
+}
+
+impl Forward for BatchNorm {
+    fn forward(&self, t: &Tape, x: &Var) -> Result<Var> {
+        self.forward_act(t, x, None)
     }
 }
 
@@ -234,13 +242,14 @@ impl Module for ConvBlock {
 
 impl Forward for ConvBlock {
     fn forward(&self, t: &Tape, x: &Var) -> Result<Var> {
-        let mut h = self.conv.forward(t, x)?;
-        if let Some(bn) = &self.bn {
-            h = bn.forward(t, &h)?;
-        }
-        match self.act {
-            Some(a) => activation(t, a, &h),
-            None => Ok(h),
+        let h = self.conv.forward(t, x)?;
+        match (&self.bn, self.act) {
+            (Some(bn), a @ (None | Some(Activation::Relu | Activation::LeakyRelu(_)))) => {
+                bn.forward_act(t, &h, a)
+            }
+            (Some(bn), Some(a)) => activation(t, a, &bn.forward(t, &h)?),
+            (None, Some(a)) => activation(t, a, &h),
+            (None, None) => Ok(h),
         }
     }
 }

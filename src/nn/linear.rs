@@ -39,6 +39,7 @@ pub fn forward(ctx: &GpuContext, x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> 
     let mut p = dims(x, w)?;
     p.has_bias = b.is_some() as u32;
     let y = Tensor::empty(ctx, &[x.shape[0], w.shape[0]])?;
+    super::stats::count(2.0 * (x.numel() * w.shape[0]) as f64);
     ctx.dispatch(
         "linear",
         "forward",
@@ -63,6 +64,7 @@ pub fn backward(
         bail!("linear backward: gradient {:?} does not fit", dy.shape);
     }
     let dx = Tensor::empty(ctx, &x.shape)?;
+    super::stats::count(4.0 * (x.numel() * w.shape[0]) as f64);
     ctx.dispatch(
         "linear",
         "backward_data",

@@ -36,6 +36,7 @@ pub fn dims(a: &[usize], b: &[usize], ta: bool, tb: bool) -> Result<(usize, usiz
 pub fn bmm(ctx: &GpuContext, a: &Tensor, b: &Tensor, ta: bool, tb: bool) -> Result<Tensor> {
     let (batch, m, k, n) = dims(&a.shape, &b.shape, ta, tb)?;
     let c = Tensor::empty(ctx, &[batch, m, n])?;
+    super::stats::count(2.0 * (batch * m * n * k) as f64);
     let p = Params {
         batch: batch as u32,
         m: m as u32,

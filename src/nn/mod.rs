@@ -61,6 +61,7 @@ pub mod pconv_cpu;
 pub mod pool;
 pub mod pool_cpu;
 pub mod reduce;
+pub mod stats;
 pub mod tape;
 pub mod tensor;
 pub mod unet;

@@ -4,7 +4,7 @@
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
-use crate::gpu::{at, groups};
+use crate::gpu::{at, groups, Groups};
 use anyhow::{bail, Result};
 
 #[repr(C)]
@@ -74,6 +74,19 @@ fn out_shape(x: &Tensor, e: [usize; 3]) -> Vec<usize> {
     s
 }
 
+/// The row grid over an extent `e` (D, H, W) of `nc` planes: x along W, y the (D, H) rows,
+/// z the planes (see `shaders/pool.wgsl`).
+fn row_grid(e: [usize; 3], nc: usize) -> Result<Groups> {
+    if e[0] * e[1] > 65535 || nc > 65535 {
+        bail!("{nc} planes of extent {e:?} exceed one dispatch");
+    }
+    Ok(Groups::Grid([
+        e[2].div_ceil(64) as u32,
+        (e[0] * e[1]) as u32,
+        nc as u32,
+    ]))
+}
+
 fn params(x_shape: (usize, usize, [usize; 3]), o: [usize; 3], w: &Window, count: usize) -> Params {
     let (n, c, i) = x_shape;
     Params {
@@ -101,7 +114,7 @@ pub fn max_forward(ctx: &GpuContext, x: &Tensor, w: &Window) -> Result<(Tensor, 
         "max_forward",
         &p,
         &[at(1, x), at(3, &y), at(4, &arg)],
-        groups(y.numel()),
+        row_grid(o, n * c)?,
     )?;
     Ok((y, arg))
 }
@@ -124,12 +137,20 @@ pub fn max_backward(
         );
     }
     let p = params((n, c, i), o, w, dx.numel());
+    // windows that tile the input scatter from the outputs, others gather at the inputs
+    let tiled =
+        w.stride == w.kernel && w.pad == [0; 3] && (0..3).all(|a| o[a] * w.kernel[a] == i[a]);
+    let (entry, grid) = if tiled {
+        ("max_backward_tiled", row_grid(o, n * c)?)
+    } else {
+        ("max_backward_gather", groups(dx.numel()))
+    };
     ctx.dispatch(
         "pool",
-        "max_backward",
+        entry,
         &p,
         &[at(1, dy), at(2, arg), at(3, &dx)],
-        groups(dx.numel()),
+        grid,
     )?;
     Ok(dx)
 }
@@ -145,7 +166,7 @@ pub fn avg_forward(ctx: &GpuContext, x: &Tensor, w: &Window) -> Result<Tensor> {
         "avg_forward",
         &p,
         &[at(1, x), at(3, &y)],
-        groups(y.numel()),
+        row_grid(o, n * c)?,
     )?;
     Ok(y)
 }
@@ -196,7 +217,7 @@ pub fn upsample_forward(ctx: &GpuContext, x: &Tensor, factor: [usize; 3]) -> Res
         "up_forward",
         &p,
         &[at(1, x), at(3, &y)],
-        groups(y.numel()),
+        row_grid(i, n * c)?,
     )?;
     Ok(y)
 }
@@ -222,7 +243,7 @@ pub fn upsample_backward(ctx: &GpuContext, dy: &Tensor, factor: [usize; 3]) -> R
         "up_backward",
         &p,
         &[at(1, dy), at(3, &dx)],
-        groups(dx.numel()),
+        row_grid(i, n * c)?,
     )?;
     Ok(dx)
 }

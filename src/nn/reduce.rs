@@ -44,7 +44,9 @@ pub fn channel_sum(
             out.shape
         );
     }
-    let chunks = (n * plane).div_ceil(CHUNK).max(1);
+    // chunks of the plane, each summed over the batch: about CHUNK elements an invocation
+    let chunk = CHUNK.div_ceil(n).max(64);
+    let chunks = plane.div_ceil(chunk).max(1);
     if c > 65535 {
         bail!("{c} channels exceed one dispatch");
     }
@@ -53,7 +55,7 @@ pub fn channel_sum(
         n: n as u32,
         channels: c as u32,
         plane: plane as u32,
-        chunk: CHUNK as u32,
+        chunk: chunk as u32,
         chunks: chunks as u32,
         with_b: b.is_some() as u32,
         alpha,

@@ -1,0 +1,235 @@
+//! `cssc bench` rows of the networks: `net_<name>_<tiny|paper>` with the `forward` pass
+//! (inference tape) and `forward_backward` (training tape, mean of the output as the loss,
+//! backward), GFLOP/s of the arithmetic kernels, and in the row's work text the parameter count
+//! and the activation memory a training forward keeps; `net_step_tiny`, the three inpainting
+//! nets of one completion step together at the tiny step resolution. Paper-size rows run once
+//! after the warm-up (they take minutes on a CPU). Whole networks have no CPU reference row
+//! (`rel_err` is null); every op they use is checked against its float64 reference by the tests.
+
+use super::inpaint::{InpaintConfig, InpaintNet, DEPTH_INPUTS, LABEL_INPUTS};
+use super::inpaint_rgb::{RgbConfig, RgbNet, RGB_GUIDE};
+use super::planner_net::{PlannerConfig, PlannerNet};
+use super::seg::{SegConfig, SegNet};
+use super::volume::{VolumeConfig, VolumeNet};
+use super::Size;
+use crate::bench::{median_ms, Row};
+use crate::gpu::GpuContext;
+use crate::labels::CHANNELS;
+use crate::nn::module::{Forward, Module};
+use crate::nn::ops::{add, mean};
+use crate::nn::stats;
+use crate::nn::tape::{Tape, Var};
+use crate::nn::Tensor;
+use crate::rng::Rng;
+use anyhow::Result;
+use std::sync::Arc;
+
+/// A network with inputs to run: the forward pass gives one output var.
+/// A forward pass from the case's inputs to one output.
+type Run = Box<dyn Fn(&Tape, &[Var]) -> Result<Var>>;
+
+struct Case {
+    net: Arc<dyn Module>,
+    inputs: Vec<Var>,
+    run: Run,
+}
+
+impl Case {
+    fn new<N: Module + 'static>(
+        net: N,
+        inputs: Vec<Var>,
+        run: impl Fn(&N, &Tape, &[Var]) -> Result<Var> + 'static,
+    ) -> Case {
+        let net = Arc::new(net);
+        let n2 = net.clone();
+        Case {
+            net,
+            inputs,
+            run: Box::new(move |t, v| run(&n2, t, v)),
+        }
+    }
+}
+
+fn random(ctx: &GpuContext, rng: &mut Rng, shape: &[usize]) -> Result<Var> {
+    let n = shape.iter().product();
+    Ok(Var::shared(Arc::new(Tensor::from_slice(
+        ctx,
+        shape,
+        &rng.fill(n, 0.0, 1.0),
+    )?)))
+}
+
+fn mask(ctx: &GpuContext, rng: &mut Rng, h: usize, w: usize) -> Result<Var> {
+    let m: Vec<f32> = (0..h * w)
+        .map(|_| (rng.uniform() < 0.8) as u8 as f32)
+        .collect();
+    Ok(Var::constant(Tensor::from_slice(ctx, &[1, 1, h, w], &m)?))
+}
+
+fn case(ctx: &GpuContext, name: &str, size: Size) -> Result<Case> {
+    let mut rng = Rng::new(3);
+    Ok(match name {
+        "seg" => {
+            let c = SegConfig::new(size);
+            let (w, h) = c.resolution;
+            let inputs = vec![random(ctx, &mut rng, &[1, c.in_ch, h, w])?];
+            Case::new(SegNet::new(ctx, c, 1)?, inputs, |m, t, v| {
+                m.forward(t, &v[0])
+            })
+        }
+        "volume" => {
+            let c = VolumeConfig::new(size);
+            let [x, y, z] = c.input;
+            let inputs = vec![random(ctx, &mut rng, &[1, 1, x, y, z])?];
+            Case::new(VolumeNet::new(ctx, c, 1)?, inputs, |m, t, v| {
+                m.forward(t, &v[0])
+            })
+        }
+        "inpaint_label" | "inpaint_depth" => {
+            let (cin, cout) = if name == "inpaint_label" {
+                (LABEL_INPUTS, CHANNELS)
+            } else {
+                (DEPTH_INPUTS, 1)
+            };
+            let c = InpaintConfig::new(size, cin, cout);
+            let (w, h) = c.resolution;
+            let inputs = vec![
+                random(ctx, &mut rng, &[1, cin, h, w])?,
+                mask(ctx, &mut rng, h, w)?,
+            ];
+            Case::new(InpaintNet::new(ctx, c, 1)?, inputs, |m, t, v| {
+                m.forward(t, &v[0], &v[1])
+            })
+        }
+        "inpaint_rgb" => {
+            let c = RgbConfig::new(size, RGB_GUIDE);
+            let (w, h) = c.refine.resolution;
+            let inputs = vec![
+                random(ctx, &mut rng, &[1, 3, h, w])?,
+                random(ctx, &mut rng, &[1, RGB_GUIDE, h, w])?,
+                mask(ctx, &mut rng, h, w)?,
+            ];
+            Case::new(RgbNet::new(ctx, c, 1)?, inputs, |m, t, v| {
+                Ok(m.forward(t, &v[0], &v[1], &v[2])?.rgb)
+            })
+        }
+        _ => {
+            let c = PlannerConfig::new(size);
+            let a = c.resolution;
+            let used = Tensor::zeros(ctx, &[1, c.views])?;
+            let inputs = vec![random(ctx, &mut rng, &[c.views, c.in_ch, a, a])?];
+            Case::new(
+                PlannerNet::new(ctx, c, false, 1)?,
+                inputs,
+                move |m, t, v| {
+                    let o = m.forward(t, &v[0], &used)?;
+                    add(
+                        t,
+                        &mean(t, &o.scores)?,
+                        &mean(t, &o.value.expect("actor-critic"))?,
+                    )
+                },
+            )
+        }
+    })
+}
+
+/// (forward ms, GFLOP/s), (forward+backward ms, GFLOP/s), activation MiB of a training forward.
+fn time_case(ctx: &GpuContext, c: &Case, runs: usize) -> Result<[(f64, f64); 2]> {
+    let fwd = || -> Result<()> {
+        let t = Tape::inference(ctx);
+        (c.run)(&t, &c.inputs)?;
+        ctx.wait()
+    };
+    let both = || -> Result<()> {
+        let t = Tape::new(ctx);
+        let y = (c.run)(&t, &c.inputs)?;
+        let loss = mean(&t, &y)?;
+        t.backward(&loss)?;
+        ctx.wait()
+    };
+    stats::take();
+    let ms_f = median_ms(runs, fwd)?;
+    let flops_f = stats::take() / (runs + 1) as f64;
+    let ms_b = median_ms(runs, both)?;
+    let flops_b = stats::take() / (runs + 1) as f64;
+    Ok([(ms_f, flops_f / ms_f / 1e6), (ms_b, flops_b / ms_b / 1e6)])
+}
+
+/// Activation memory a training forward keeps (MiB).
+fn activations(ctx: &GpuContext, c: &Case) -> Result<f64> {
+    ctx.wait()?;
+    let before = ctx.pool.live_bytes();
+    let t = Tape::new(ctx);
+    let y = (c.run)(&t, &c.inputs)?;
+    ctx.wait()?;
+    let kept = ctx.pool.live_bytes().saturating_sub(before);
+    drop((y, t));
+    Ok(kept as f64 / (1 << 20) as f64)
+}
+
+const NETS: [&str; 6] = [
+    "seg",
+    "volume",
+    "inpaint_label",
+    "inpaint_depth",
+    "inpaint_rgb",
+    "planner",
+];
+
+/// The network rows whose name contains `filter` (a [`crate::bench::Suite`]).
+pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Row)) -> Result<()> {
+    for size in [Size::Tiny, Size::Paper] {
+        for name in NETS {
+            let kernel = format!("net_{name}_{}", size.name());
+            if !kernel.contains(filter) {
+                continue;
+            }
+            let c = case(ctx, name, size)?;
+            let runs = if size == Size::Paper { 1 } else { runs };
+            let act = activations(ctx, &c)?;
+            let shapes: Vec<_> = c.inputs.iter().map(|v| v.shape.clone()).collect();
+            let work = format!(
+                "{:.2} M parameters, {act:.1} MiB activations (training forward), inputs {shapes:?}",
+                c.net.param_count() as f64 / 1e6
+            );
+            for (pass, (ms, gf)) in ["forward", "forward_backward"]
+                .into_iter()
+                .zip(time_case(ctx, &c, runs)?)
+            {
+                emit(Row {
+                    kernel: kernel.clone(),
+                    pass: pass.into(),
+                    ms,
+                    gflops: Some(gf),
+                    rel_err: None,
+                    work: work.clone(),
+                });
+            }
+        }
+    }
+    if "net_step_tiny".contains(filter) {
+        let cases: Vec<Case> = ["inpaint_label", "inpaint_depth", "inpaint_rgb"]
+            .into_iter()
+            .map(|n| case(ctx, n, Size::Tiny))
+            .collect::<Result<_>>()?;
+        stats::take();
+        let ms = median_ms(runs, || {
+            let t = Tape::inference(ctx);
+            for c in &cases {
+                (c.run)(&t, &c.inputs)?;
+            }
+            ctx.wait()
+        })?;
+        let flops = stats::take() / (runs + 1) as f64;
+        emit(Row {
+            kernel: "net_step_tiny".into(),
+            pass: "forward".into(),
+            ms,
+            gflops: Some(flops / ms / 1e6),
+            rel_err: None,
+            work: "label, depth and color inpainting at 320x240 (one completion step)".into(),
+        });
+    }
+    Ok(())
+}
