@@ -3,23 +3,22 @@
 //
 //   act_forward   y = f(x) for ReLU (0), LeakyReLU(alpha) (1), sigmoid (2), tanh (3)
 //   act_backward  dx = dy * f'(.) from x (ReLU, LeakyReLU) or from y (sigmoid, tanh)
-//   mul_mask      y[n,c,p] = x[n,c,p] * m[n, c % mc, p]   (masks of 1 or C channels; for
-//                 2-D (N, C) tensors the plane is 1)
+//   masked        with a mask m[n, c % mc, p] of 1 or C channels (2-D (N, C) tensors have a
+//                 plane of 1): x m (op 0), alpha where m != 0 (op 1), 0 where m != 0 (op 2)
+//   maximum       y = max(a, b)
 //   axpy          y += alpha * x
 //   scale         y *= alpha
 //   fill          y = alpha
 //   fill_scaled   y = alpha * b[0]   (a one-element tensor spread over y)
-//   masked_fill   y = a where b == 0, alpha where b != 0 (b broadcast like mul_mask's masks)
-//   masked_keep   y = a where b == 0, 0 where b != 0      (its gradient)
 
 struct Params {
     count: u32,
     op: u32,
     alpha: f32,
-    plane: u32, // mul_mask: positions per channel
+    plane: u32, // the mask passes: positions per channel
     channels: u32,
     mask_channels: u32,
-    _p0: u32,
+    batch: u32,
     _p1: u32,
 }
 
@@ -70,18 +69,6 @@ fn act_backward(@builtin(global_invocation_id) gid: vec3<u32>) {
 }
 
 @compute @workgroup_size(64)
-fn mul_mask(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = index(gid);
-    if i >= p.count {
-        return;
-    }
-    let q = i % p.plane;
-    let c = (i / p.plane) % p.channels;
-    let n = i / (p.plane * p.channels);
-    y[i] = a[i] * b[(n * p.mask_channels + c % p.mask_channels) * p.plane + q];
-}
-
-@compute @workgroup_size(64)
 fn axpy(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = index(gid);
     if i >= p.count {
@@ -117,27 +104,34 @@ fn fill_scaled(@builtin(global_invocation_id) gid: vec3<u32>) {
     y[i] = p.alpha * b[0];
 }
 
-fn mask_value(i: u32) -> f32 {
-    let q = i % p.plane;
-    let c = (i / p.plane) % p.channels;
-    let n = i / (p.plane * p.channels);
-    return b[(n * p.mask_channels + c % p.mask_channels) * p.plane + q];
+// The mask passes run on a grid (x: positions, y: channel, z: batch item), each invocation
+// striding over the plane: mask m[n, c % mc, q] against x[n, c, q] with no index division.
+// op: 0 multiply (mul_mask), 1 fill with alpha where m != 0 (masked_fill), 2 zero where
+// m != 0 (masked_keep, the fill's gradient).
+@compute @workgroup_size(64)
+fn masked(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw: vec3<u32>) {
+    let c = wg.y;
+    let base = (wg.z * p.channels + c) * p.plane;
+    let mbase = (wg.z * p.mask_channels + c % p.mask_channels) * p.plane;
+    for (var q = gid.x; q < p.plane; q += nw.x * 64u) {
+        let m = b[mbase + q];
+        let x = a[base + q];
+        var v = x * m;
+        if p.op == 1u {
+            v = select(x, p.alpha, m != 0.0);
+        } else if p.op == 2u {
+            v = select(x, 0.0, m != 0.0);
+        }
+        y[base + q] = v;
+    }
 }
 
+// y = max(a, b) elementwise (masks: either valid)
 @compute @workgroup_size(64)
-fn masked_fill(@builtin(global_invocation_id) gid: vec3<u32>) {
+fn maximum(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = index(gid);
     if i >= p.count {
         return;
     }
-    y[i] = select(a[i], p.alpha, mask_value(i) != 0.0);
-}
-
-@compute @workgroup_size(64)
-fn masked_keep(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = index(gid);
-    if i >= p.count {
-        return;
-    }
-    y[i] = select(a[i], 0.0, mask_value(i) != 0.0);
+    y[i] = max(a[i], b[i]);
 }

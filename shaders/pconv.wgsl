@@ -4,8 +4,8 @@
 //   out = (W . (X * M)) * sum(1) / sum(M) + b  where the window holds a valid pixel, else 0,
 //   new mask = 1 there, else 0;  sum(1) / sum(M) = taps / (mask sum over the window).
 //
-//   mask_update  per output position: ratio and new mask
-//   finish       y = (raw * ratio + b) * new_mask
+//   mask_update  per output position: ratio and new mask (grid: x = ox, y = oy, z = n)
+//   finish       y = (raw * ratio + b) * new_mask   (grid: x = positions, y = channel, z = n)
 //   grad_raw     draw = dy * ratio * new_mask  (the conv backward passes take it from there)
 
 struct Params {
@@ -41,16 +41,13 @@ fn index(gid: vec3<u32>) -> u32 {
 
 // a = mask; out = ratio, out2 = new mask
 @compute @workgroup_size(64)
-fn mask_update(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = index(gid);
-    let po = p.oh * p.ow;
-    if i >= p.n * po {
+fn mask_update(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
+    let ox = gid.x;
+    if ox >= p.ow {
         return;
     }
-    let o = i % po;
-    let n = i / po;
-    let ox = o % p.ow;
-    let oy = o / p.ow;
+    let oy = wg.y;
+    let n = wg.z;
     var s = 0.0;
     for (var ky = 0u; ky < p.kh; ky++) {
         let iy = i32(oy * p.sh + ky * p.dh) - i32(p.ph);
@@ -62,39 +59,34 @@ fn mask_update(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
     }
     let ok = s > 0.0;
+    let i = (n * p.oh + oy) * p.ow + ox;
     out[i] = select(0.0, f32(p.kh * p.kw) / s, ok);
     out2[i] = select(0.0, 1.0, ok);
 }
 
 // a = raw (N, C, Ho, Wo); out = y
 @compute @workgroup_size(64)
-fn finish(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = index(gid);
+fn finish(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw: vec3<u32>) {
     let po = p.oh * p.ow;
-    if i >= p.n * p.c * po {
-        return;
-    }
-    let o = i % po;
-    let c = (i / po) % p.c;
-    let n = i / (po * p.c);
-    let j = n * po + o;
+    let c = wg.y;
+    let base = (wg.z * p.c + c) * po;
+    let mbase = wg.z * po;
     var b = 0.0;
     if p.has_bias != 0u {
         b = bias[c];
     }
-    out[i] = (a[i] * ratio[j] + b) * valid[j];
+    for (var o = gid.x; o < po; o += nw.x * 64u) {
+        out[base + o] = (a[base + o] * ratio[mbase + o] + b) * valid[mbase + o];
+    }
 }
 
 // a = dy; out = draw
 @compute @workgroup_size(64)
-fn grad_raw(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = index(gid);
+fn grad_raw(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw: vec3<u32>) {
     let po = p.oh * p.ow;
-    if i >= p.n * p.c * po {
-        return;
+    let base = (wg.z * p.c + wg.y) * po;
+    let mbase = wg.z * po;
+    for (var o = gid.x; o < po; o += nw.x * 64u) {
+        out[base + o] = a[base + o] * ratio[mbase + o] * valid[mbase + o];
     }
-    let o = i % po;
-    let n = i / (po * p.c);
-    let j = n * po + o;
-    out[i] = a[i] * ratio[j] * valid[j];
 }

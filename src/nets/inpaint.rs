@@ -12,8 +12,8 @@
 
 use super::Size;
 use crate::gpu::GpuContext;
-use crate::nn::broadcast::{binary, BinOp};
 use crate::nn::conv::ConvSpec;
+use crate::nn::elementwise::maximum;
 use crate::nn::elementwise::Activation;
 use crate::nn::layers::{BatchNorm, PartialConv};
 use crate::nn::module::{Init, Item, Module};
@@ -35,21 +35,35 @@ pub struct InpaintConfig {
     pub out_ch: usize,
     /// Channels per encoder level (each halves the resolution).
     pub widths: Vec<usize>,
+    /// Encoder kernel per level (Liu et al.: 7, 5, 5, 3, ...).
+    pub kernels: Vec<usize>,
+    /// Kernel of the last decoder level, at the input resolution (Liu et al.: 3).
+    pub last_kernel: usize,
     /// Input resolution (width, height) the config is meant for.
     pub resolution: (usize, usize),
 }
 
 impl InpaintConfig {
+    /// `tiny` keeps Liu et al.'s shape at a CPU's budget: 3x3 kernels throughout and a 1x1 last
+    /// level, whose full-resolution 3x3 over the input's 30 channels would cost more than the
+    /// rest of the net together.
     pub fn new(size: Size, in_ch: usize, out_ch: usize) -> Self {
-        let (widths, resolution) = match size {
-            Size::Toy => (vec![4, 6], (16, 16)),
-            Size::Tiny => (vec![16, 32, 48, 64], (320, 240)),
-            Size::Paper => (vec![64, 128, 256, 512, 512], (640, 480)),
+        let (widths, kernels, last_kernel, resolution) = match size {
+            Size::Toy => (vec![4, 6], vec![5, 3], 3, (16, 16)),
+            Size::Tiny => (vec![12, 24, 32, 48], vec![3, 3, 3, 3], 1, (320, 240)),
+            Size::Paper => (
+                vec![64, 128, 256, 512, 512],
+                vec![7, 5, 5, 3, 3],
+                3,
+                (640, 480),
+            ),
         };
         InpaintConfig {
             in_ch,
             out_ch,
             widths,
+            kernels,
+            last_kernel,
             resolution,
         }
     }
@@ -57,15 +71,6 @@ impl InpaintConfig {
     /// Inputs must be multiples of this.
     pub fn multiple(&self) -> usize {
         1 << self.widths.len()
-    }
-}
-
-/// Encoder kernel of level `l` (Liu et al.: 7, 5, 5, then 3).
-fn kernel(l: usize) -> usize {
-    match l {
-        0 => 7,
-        1 | 2 => 5,
-        _ => 3,
     }
 }
 
@@ -125,7 +130,7 @@ impl InpaintNet {
         let enc = (0..levels)
             .map(|l| {
                 let cin = if l == 0 { config.in_ch } else { w[l - 1] };
-                let k = kernel(l);
+                let k = config.kernels[l];
                 PBlock::new(
                     &init.sub(format!("enc.{l}")),
                     ConvSpec::conv2d(cin, w[l], k, 2, k / 2, 1),
@@ -140,9 +145,10 @@ impl InpaintNet {
                 let skip = if l == 0 { config.in_ch } else { w[l - 1] };
                 let last = l == 0;
                 let cout = if last { config.out_ch } else { w[l - 1] };
+                let k = if last { config.last_kernel } else { 3 };
                 PBlock::new(
                     &init.sub(format!("dec.{l}")),
-                    ConvSpec::conv2d(w[l] + skip, cout, 3, 1, 1, 1),
+                    ConvSpec::conv2d(w[l] + skip, cout, k, 1, k / 2, 1),
                     !last,
                     (!last).then_some(Activation::LeakyRelu(0.2)),
                 )
@@ -177,15 +183,8 @@ impl InpaintNet {
             let (skip, skip_m) = &feats[l];
             let up = upsample(t, &h, [1, 2, 2])?;
             let up_m = upsample(t, &m.detach(), [1, 2, 2])?;
-            // either valid: a + b - a b for 0/1 masks
-            let ctx = t.ctx();
-            let both = binary(ctx, BinOp::Mul, &up_m, skip_m)?;
-            let either = binary(
-                ctx,
-                BinOp::Sub,
-                &binary(ctx, BinOp::Add, &up_m, skip_m)?,
-                &both,
-            )?;
+            // either valid
+            let either = maximum(t.ctx(), &up_m, skip_m)?;
             (h, m) = self.dec[l].forward(t, &cat(t, &[&up, skip])?, &Var::constant(either))?;
         }
         Ok(h)

@@ -40,7 +40,7 @@ impl VolumeConfig {
             // 120x72x120 at 4 cm (SSCNet's box at half resolution): 30x18x30 out at 16 cm
             Size::Tiny => VolumeConfig {
                 input: [120, 72, 120],
-                widths: [8, 16, 24],
+                widths: [8, 12, 16],
                 head: 32,
             },
             Size::Paper => VolumeConfig {

@@ -4,7 +4,7 @@
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
-use crate::gpu::{at, groups};
+use crate::gpu::{at, groups, Groups};
 use anyhow::{bail, Result};
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -56,7 +56,8 @@ struct Params {
     plane: u32,
     channels: u32,
     mask_channels: u32,
-    _p: [u32; 2],
+    batch: u32,
+    _p: u32,
 }
 
 fn run(
@@ -123,7 +124,45 @@ pub fn act_backward(
 pub fn mul_mask(ctx: &GpuContext, x: &Tensor, m: &Tensor) -> Result<Tensor> {
     let p = mask_params(x, m, 0.0)?;
     let y = Tensor::empty(ctx, &x.shape)?;
-    run(ctx, "mul_mask", p, x, m, &y)?;
+    run_masked(ctx, 0, p, x, m, &y)?;
+    Ok(y)
+}
+
+/// One of the mask passes (`masked` in the shader, `op` 0 multiply, 1 fill, 2 keep).
+fn run_masked(
+    ctx: &GpuContext,
+    op: u32,
+    p: Params,
+    x: &Tensor,
+    m: &Tensor,
+    y: &Tensor,
+) -> Result<()> {
+    if p.channels > 65535 || p.batch > 65535 {
+        bail!("mask pass over {:?} exceeds one dispatch", x.shape);
+    }
+    let p = Params { op, ..p };
+    ctx.dispatch(
+        "elementwise",
+        "masked",
+        &p,
+        &[at(1, x), at(2, m), at(3, y)],
+        Groups::Grid([
+            (p.plane as usize).div_ceil(64).clamp(1, 256) as u32,
+            p.channels,
+            p.batch,
+        ]),
+    )
+}
+
+/// `max(a, b)` elementwise (masks: either valid).
+pub fn maximum(ctx: &GpuContext, a: &Tensor, b: &Tensor) -> Result<Tensor> {
+    same(a, b, "maximum")?;
+    let y = Tensor::empty(ctx, &a.shape)?;
+    let p = Params {
+        count: a.numel() as u32,
+        ..Default::default()
+    };
+    run(ctx, "maximum", p, a, b, &y)?;
     Ok(y)
 }
 
@@ -192,6 +231,7 @@ fn mask_params(x: &Tensor, m: &Tensor, value: f32) -> Result<Params> {
         plane: e as u32,
         channels: c as u32,
         mask_channels: mc as u32,
+        batch: n as u32,
         ..Default::default()
     })
 }
@@ -202,11 +242,11 @@ pub fn masked_fill(t: &Tape, x: &Var, mask: &Tensor, value: f32) -> Result<Var> 
     let ctx = t.ctx();
     let p = mask_params(x, mask, value)?;
     let y = Tensor::empty(ctx, &x.shape)?;
-    run(ctx, "masked_fill", p, x, mask, &y)?;
+    run_masked(ctx, 1, p, x, mask, &y)?;
     let m = mask.duplicate(ctx)?;
     Ok(t.record(&[x], y, move |ctx, dy| {
         let dx = Tensor::empty(ctx, &dy.shape)?;
-        run(ctx, "masked_keep", p, dy, &m, &dx)?;
+        run_masked(ctx, 2, p, dy, &m, &dx)?;
         Ok(vec![Some(dx)])
     }))
 }

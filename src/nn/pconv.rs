@@ -9,7 +9,7 @@ use super::reduce::channel_sum;
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
 use crate::gpu::GpuContext;
-use crate::gpu::{at, groups};
+use crate::gpu::{at, Groups};
 use anyhow::{bail, Result};
 use std::sync::Arc;
 
@@ -76,6 +76,13 @@ fn params(s: &ConvSpec, x: &Tensor, m: &Tensor) -> Result<Params> {
     })
 }
 
+/// The grid of the per-channel passes: output positions along x (each invocation striding),
+/// channel along y, batch item along z.
+fn plane_grid(p: &Params) -> Groups {
+    let po = (p.oh * p.ow) as usize;
+    Groups::Grid([po.div_ceil(64).clamp(1, 256) as u32, p.c, p.n])
+}
+
 /// (output, cache with the new mask).
 pub fn forward(
     ctx: &GpuContext,
@@ -97,7 +104,7 @@ pub fn forward(
         "mask_update",
         &p,
         &[at(1, m), at(5, &ratio), at(6, &new_mask)],
-        groups(n * oh * ow),
+        Groups::Grid([ow.div_ceil(64) as u32, oh as u32, n as u32]),
     )?;
     p.has_bias = b.is_some() as u32;
     let y = Tensor::empty(ctx, &raw.shape)?;
@@ -112,7 +119,7 @@ pub fn forward(
             at(4, b.unwrap_or(w)),
             at(5, &y),
         ],
-        groups(y.numel()),
+        plane_grid(&p),
     )?;
     Ok((
         y,
@@ -149,7 +156,7 @@ pub fn backward(
             at(3, &cache.new_mask),
             at(5, &draw),
         ],
-        groups(dy.numel()),
+        plane_grid(&p),
     )?;
     if let Some(db) = db {
         channel_sum(
