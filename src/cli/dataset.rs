@@ -2,6 +2,7 @@
 
 use anyhow::{bail, Result};
 use cssc::camera::action_intrinsics;
+use cssc::complete::config::Config;
 use cssc::gpu::GpuContext;
 use cssc::scene::dataset::{self, Options};
 use std::path::PathBuf;
@@ -20,7 +21,11 @@ pub struct DatasetArgs {
     /// Surface samples per scene before the frustum cut (the seed: about 800,000).
     #[arg(long, default_value_t = 800_000)]
     gt_points: usize,
-    /// Edge of the square view maps (action views and views around v0).
+    /// The views (action views and views around v0) at this config's step resolution (tiny:
+    /// 320x240, paper: 640x480): what `cssc train` and `cssc complete --gt-dir` read.
+    #[arg(long, conflicts_with = "view_size")]
+    config: Option<String>,
+    /// Square view maps of this edge instead (the input camera's field of view).
     #[arg(long, default_value_t = 224)]
     view_size: u32,
     /// Gaussian depth noise of the input (m).
@@ -50,7 +55,10 @@ pub fn run(a: DatasetArgs) -> Result<()> {
         scenes: a.scenes,
         seed: a.seed,
         gt_points: a.gt_points,
-        views: action_intrinsics(a.view_size),
+        views: match &a.config {
+            Some(c) => Config::by_name(c)?.step,
+            None => action_intrinsics(a.view_size),
+        },
         depth_noise: a.depth_noise,
         dropout: a.dropout,
         real_furniture: !a.procedural_only,

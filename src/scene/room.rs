@@ -399,8 +399,11 @@ pub fn camera_zone(size: Vec3) -> (Vec3, Vec3) {
     )
 }
 
-/// Generate room `seed`; `library` entries (real models), when given, are drawn for about a
-/// third of the pieces.
+/// Share of the pieces drawn from the real models when a library is given.
+pub const REAL_SHARE: f32 = 0.75;
+
+/// Generate room `seed`; `library` entries (real models), when given, are drawn for about
+/// [`REAL_SHARE`] of the pieces (procedural boxes and cylinders for the rest).
 pub fn generate(seed: u64, library: &[sh3f::Entry]) -> Result<Room> {
     let mut rng = Rng::new(seed);
     let size = Vec3::new(
@@ -476,7 +479,7 @@ pub fn generate(seed: u64, library: &[sh3f::Entry]) -> Result<Room> {
         if objects.len() >= count {
             break;
         }
-        let mut spec = if !library.is_empty() && k % 3 == 0 {
+        let mut spec = if !library.is_empty() && rng.uniform() < REAL_SHARE {
             let e = rng.pick(library);
             ObjectSpec {
                 procedural: None,
