@@ -41,4 +41,5 @@ pub mod nn;
 pub mod render;
 pub mod rng;
 pub mod scene;
+pub mod train;
 pub mod volume;

@@ -8,6 +8,7 @@ mod images;
 mod info;
 mod render;
 mod rgbd;
+mod train;
 mod volume;
 
 use clap::{Parser, Subcommand};
@@ -47,6 +48,8 @@ enum Command {
     Project(volume::ProjectArgs),
     /// Chamfer distance, completeness/accuracy and voxel IoU of a prediction against ground truth.
     Eval(eval::EvalArgs),
+    /// Train a stage's nets on a `cssc dataset` folder (or `eval`: the per-stage table).
+    Train(train::TrainArgs),
 }
 
 pub fn run() -> anyhow::Result<()> {
@@ -62,5 +65,6 @@ pub fn run() -> anyhow::Result<()> {
         Command::Dataset(a) => dataset::run(a),
         Command::Complete(a) => complete::run(a),
         Command::Project(a) => volume::project(a),
+        Command::Train(a) => train::run(a),
     }
 }

@@ -16,6 +16,7 @@
 pub mod bench;
 pub mod inpaint;
 pub mod inpaint_rgb;
+pub mod inputs;
 pub mod planner_net;
 pub mod seg;
 pub mod volume;

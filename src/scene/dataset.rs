@@ -6,7 +6,7 @@
 //! cut to the input frustum between 0.1 m and 6 m) and `gt_2cm.ply` (voxel down-sampled), and the
 //! ground-truth maps of the 20 action views (`views/cNN_*.png`, scene frame of the back-projected
 //! input) and of 20 views sampled around `v0` (`around/aNN_*.png` + `aNN_camera.json`).
-//! Deterministic for a seed; a scene is written into a temporary folder and renamed when
+//! `dataset.json` records the options. Deterministic for a seed; a scene is written into a temporary folder and renamed when
 //! complete, so an interrupted run resumes where it stopped.
 
 use super::room;
@@ -201,6 +201,20 @@ pub fn build(
         built += 1;
         progress(k + 1, opts.scenes, &name, true);
     }
+    let meta = json!({
+        "seed": opts.seed,
+        "scenes": opts.scenes,
+        "gt_points": opts.gt_points,
+        "views": {"width": opts.views.width, "height": opts.views.height, "fx": opts.views.fx},
+        "depth_noise": opts.depth_noise,
+        "dropout": opts.dropout,
+        "real_furniture": opts.real_furniture && !library.is_empty(),
+        "real_share": if library.is_empty() { 0.0 } else { room::REAL_SHARE },
+    });
+    atomic::write(
+        &out.join("dataset.json"),
+        serde_json::to_string_pretty(&meta)?.as_bytes(),
+    )?;
     Ok(built)
 }
 

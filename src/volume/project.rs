@@ -14,6 +14,7 @@ use crate::camera::{Camera, GpuPinhole};
 use crate::gpu::{at, Bind, GpuBuffer, GpuContext, Groups};
 use anyhow::{bail, Result};
 use bytemuck::Zeroable;
+use std::sync::Arc;
 
 /// Longest ray the kernel can walk (voxels), and most classes.
 pub const MAX_STEPS: u32 = 256;
@@ -168,7 +169,12 @@ fn prepare(grid: &Grid, channels: usize, cameras: &[Camera], far: f32) -> Prepar
 }
 
 /// Softmax of the logits `s` (X,Y,Z,C) per voxel, on the GPU.
-fn softmax(ctx: &GpuContext, grid: &Grid, channels: usize, s: &GpuBuffer) -> Result<GpuBuffer> {
+fn softmax(
+    ctx: &GpuContext,
+    grid: &Grid,
+    channels: usize,
+    s: &impl crate::gpu::Buffered,
+) -> Result<GpuBuffer> {
     let sigma = ctx.scratch((grid.voxels() * channels * 4) as u64);
     ctx.dispatch(
         "project",
@@ -225,6 +231,33 @@ impl GpuVolume {
             v,
             sigma,
         })
+    }
+}
+
+impl GpuVolume {
+    /// Host copies of `V` (X,Y,Z) and the per-voxel class probabilities (X,Y,Z,C).
+    pub fn read(&self, ctx: &GpuContext) -> Result<(Vec<f32>, Vec<f32>)> {
+        let n = self.grid.voxels();
+        Ok((
+            ctx.read(&self.v, n)?,
+            ctx.read(&self.sigma, n * self.channels)?,
+        ))
+    }
+
+    /// Label per voxel: empty where `V >= 0.5`, else the most probable non-empty class.
+    pub fn labels(&self, ctx: &GpuContext) -> Result<Vec<u8>> {
+        let (v, sigma) = self.read(ctx)?;
+        let c = self.channels;
+        Ok((0..v.len())
+            .map(|i| {
+                if v[i] >= 0.5 {
+                    return 0;
+                }
+                (1..c)
+                    .max_by(|&a, &b| sigma[i * c + a].total_cmp(&sigma[i * c + b]))
+                    .unwrap_or(0) as u8
+            })
+            .collect())
     }
 }
 
@@ -386,4 +419,107 @@ pub fn backward(
     let grad_v = ctx.read(&gv, vol.v.len())?;
     let grad_s = ctx.read(&gs, vol.s.len())?;
     Ok((grad_v, grad_s))
+}
+
+/// Which output of the layer a tape node carries.
+#[derive(Clone, Copy, PartialEq)]
+enum Output {
+    Depth,
+    Seg,
+}
+
+/// The projection layer on the tape (the joint training's path from the 2-D losses into the
+/// volume net): `v` (the grid's voxels, `[X][Y][Z]`) and logits `s` (`[X][Y][Z][C]`) into
+/// every camera of `cameras` (one size, one dispatch group): depth (K, 1, H, W) and class
+/// probabilities (K, H*W, C). Each output's backward runs the layer's backward kernel with
+/// that output's gradient.
+pub fn project_on_tape(
+    t: &crate::nn::tape::Tape,
+    grid: &Grid,
+    channels: usize,
+    v: &crate::nn::tape::Var,
+    s: &crate::nn::tape::Var,
+    cameras: &[Camera],
+    far: f32,
+) -> Result<(crate::nn::tape::Var, crate::nn::tape::Var)> {
+    use crate::nn::Tensor;
+    let ctx = t.ctx();
+    let n = grid.voxels();
+    let c = channels;
+    if v.numel() != n || s.numel() != n * c || c == 0 || c > MAX_C {
+        bail!(
+            "the layer takes V of {n} voxels and S of {n} x C (C <= {MAX_C}) logits, got {:?} and {:?}",
+            v.shape,
+            s.shape
+        );
+    }
+    if grid.dims.iter().sum::<u32>() > MAX_STEPS {
+        bail!("grid {:?} is too large for the layer's backward pass", grid.dims);
+    }
+    let Some(first) = cameras.first() else {
+        bail!("no camera to project into");
+    };
+    if cameras.iter().any(|k| (k.width, k.height) != (first.width, first.height)) {
+        bail!("the cameras of one projection must share one size");
+    }
+    if groups(ctx, cameras, c)?.len() != 1 {
+        bail!("{} cameras do not fit one projection dispatch", cameras.len());
+    }
+    let (k, h, w) = (cameras.len(), first.height as usize, first.width as usize);
+    let prep = prepare(grid, c, cameras, far);
+    let sigma = Arc::new(softmax(ctx, grid, c, &**s)?);
+    let depth = Tensor::empty(ctx, &[k, 1, h, w])?;
+    let seg = Tensor::empty(ctx, &[k, h * w, c])?;
+    let spill = Groups::Spill(prep.pixels.div_ceil(PIXEL_BLOCK) as u64);
+    ctx.dispatch(
+        "project",
+        "forward",
+        &prep.params,
+        &[
+            Bind::data(1, &prep.cams),
+            at(2, &**v),
+            at(5, &depth),
+            at(6, &seg),
+            at(11, &*sigma),
+        ],
+        spill,
+    )?;
+    let record = |out: Tensor, which: Output| {
+        let (v_in, sigma, vshape, sshape) = (v.arc(), sigma.clone(), v.shape.clone(), s.shape.clone());
+        let mut prep = prepare(grid, c, cameras, far);
+        prep.params.has_seg_grad = (which == Output::Seg) as u32;
+        let pixels = prep.pixels as usize;
+        t.record(&[v, s], out, move |ctx, g| {
+            let gv = Tensor::zeros(ctx, &vshape)?;
+            let gs = Tensor::zeros(ctx, &sshape)?;
+            let zero;
+            let (gd, gsd): (&Tensor, &Tensor) = match which {
+                Output::Depth => {
+                    zero = Tensor::zeros(ctx, &[1])?;
+                    (g, &zero)
+                }
+                Output::Seg => {
+                    zero = Tensor::zeros(ctx, &[pixels])?;
+                    (&zero, g)
+                }
+            };
+            ctx.dispatch(
+                "project",
+                "backward",
+                &prep.params,
+                &[
+                    Bind::data(1, &prep.cams),
+                    at(2, &*v_in),
+                    at(7, gd),
+                    at(8, gsd),
+                    at(9, &gv),
+                    at(10, &gs),
+                    at(11, &*sigma),
+                ],
+                Groups::Spill(prep.pixels.div_ceil(PIXEL_BLOCK) as u64),
+            )?;
+            Ok(vec![Some(gv), Some(gs)])
+        })
+    };
+    Ok((record(depth, Output::Depth), record(seg, Output::Seg)))
 }

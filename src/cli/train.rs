@@ -1,0 +1,243 @@
+//! `cssc train STAGE --data DIR -o WEIGHTS_DIR`: caches, the stage's training, the manifest;
+//! `cssc train eval --data DIR --weights DIR`: the per-stage table on the test split.
+
+use anyhow::{bail, Context, Result};
+use cssc::complete::learned::{LearnedVolume, Weights};
+use cssc::gpu::GpuContext;
+use cssc::nets::Size;
+use cssc::train::data::{fnv, Dataset, Split};
+use cssc::train::inpaint::InpaintStage;
+use cssc::train::joint::JointStage;
+use cssc::train::stages::{Common, SegStage, VolumeStage};
+use cssc::train::trainer::{self, Options, Stage, Summary};
+use cssc::train::{eval, StageKind};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Args)]
+pub struct TrainArgs {
+    /// seg, volume, inpaint-label, inpaint-depth, inpaint-rgb, joint; or `eval` for the
+    /// per-stage table of the test split.
+    stage: String,
+    /// A `cssc dataset` folder (built at this --config's view resolution).
+    #[arg(long)]
+    data: PathBuf,
+    /// Weights folder: trained nets are written here, fixed ones read from here.
+    #[arg(short, long, default_value = "weights/tiny")]
+    out: PathBuf,
+    #[arg(long, default_value = "tiny")]
+    config: String,
+    /// Total steps (a resumed run continues to this count).
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Continue the run in OUT/train_<stage>/ where it stopped.
+    #[arg(long)]
+    resume: bool,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Crops (scenes for the volume) per step.
+    #[arg(long)]
+    batch: Option<usize>,
+    #[arg(long)]
+    lr: Option<f32>,
+    /// Validate every N steps.
+    #[arg(long, default_value_t = 100)]
+    val_every: u64,
+    /// Checkpoint every N steps.
+    #[arg(long, default_value_t = 100)]
+    ckpt_every: u64,
+    /// eval: also run `cssc complete` end to end on this many test scenes.
+    #[arg(long, default_value_t = 0)]
+    end_to_end: usize,
+    /// Plain output, no progress bars.
+    #[arg(long)]
+    no_progress: bool,
+}
+
+/// Steps, batch and learning rate a stage trains with unless told.
+fn defaults(kind: StageKind) -> (u64, usize, f32) {
+    match kind {
+        StageKind::Seg => (2000, 4, 2e-3),
+        StageKind::Volume => (1500, 1, 1e-3),
+        StageKind::InpaintLabel => (2000, 4, 2e-3),
+        StageKind::InpaintDepth => (2000, 4, 2e-3),
+        StageKind::InpaintRgb => (1500, 4, 1e-3),
+        StageKind::Joint => (300, 2, 2e-4),
+    }
+}
+
+fn git_commit() -> String {
+    std::process::Command::new("git")
+        .args(["rev-parse", "HEAD"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .unwrap_or_else(|| "unknown".into())
+}
+
+/// A tag of a weights file's content.
+pub fn weights_tag(path: &Path) -> Result<String> {
+    let b = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
+    Ok(format!("{:016x}", fnv(&b)))
+}
+
+fn bar(n: u64, what: &str, show: bool) -> Option<indicatif::ProgressBar> {
+    show.then(|| {
+        let b = indicatif::ProgressBar::new(n);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} ETA {eta}")
+                .expect("a valid template"),
+        );
+        b.set_prefix(what.to_string());
+        b
+    })
+}
+
+/// The caches every stage reads, and the volume guidance where the stage needs it.
+fn prepare(ctx: &GpuContext, ds: &Dataset, out: &Path, guide: bool, show: bool) -> Result<()> {
+    let b = bar(ds.scenes.len() as u64, "caching scenes", show);
+    ds.prepare(ctx, |k, _| {
+        if let Some(b) = &b {
+            b.set_position(k as u64)
+        }
+    })?;
+    if let Some(b) = b {
+        b.finish_and_clear();
+    }
+    if guide {
+        let w = Weights {
+            dir: out.to_path_buf(),
+            size: ds.size,
+        };
+        let vol = LearnedVolume::load(ctx, &w)?;
+        let tag = weights_tag(&w.path("volume"))?;
+        let b = bar(ds.scenes.len() as u64, "projecting Vc", show);
+        ds.prepare_guide(ctx, &vol, &tag, |k, _| {
+            if let Some(b) = &b {
+                b.set_position(k as u64)
+            }
+        })?;
+        if let Some(b) = b {
+            b.finish_and_clear();
+        }
+    }
+    Ok(())
+}
+
+fn update_manifest(
+    ctx: &GpuContext,
+    o: &Options,
+    ds: &Dataset,
+    nets: &[&str],
+    s: &Summary,
+) -> Result<()> {
+    let path = o.out.join("manifest.json");
+    let mut m: serde_json::Value = match std::fs::read(&path) {
+        Ok(b) => serde_json::from_slice(&b)?,
+        Err(_) => json!({}),
+    };
+    let dataset_seed = std::fs::read(ds.root.join("dataset.json"))
+        .ok()
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+        .map(|v| v["seed"].clone())
+        .unwrap_or(serde_json::Value::Null);
+    for net in nets {
+        m[*net] = json!({
+            "file": format!("{net}.safetensors"),
+            "stage": s.state.stage,
+            "command": o.command,
+            "dataset": {
+                "path": ds.root.display().to_string(),
+                "seed": dataset_seed,
+                "scenes": ds.scenes.len(),
+                "train": ds.split(Split::Train).len(),
+                "val": ds.split(Split::Val).len(),
+                "test": ds.split(Split::Test).len(),
+            },
+            "seed": o.seed,
+            "steps": s.state.step,
+            "wall_seconds": s.state.seconds,
+            "device": format!("{} ({:?})", ctx.info.name, ctx.info.backend),
+            "final_train_loss": s.state.train.last().map(|t| t.1),
+            "final_validation": s.state.val.last().map(|v| v.1.iter().cloned().collect::<std::collections::BTreeMap<_, _>>()),
+            "commit": git_commit(),
+        });
+    }
+    cssc::atomic::write(&path, serde_json::to_string_pretty(&m)?.as_bytes())
+}
+
+fn run_stage<S: Stage>(ctx: &GpuContext, st: &S, o: &Options, ds: &Dataset) -> Result<()> {
+    let s = trainer::train(ctx, st, o)?;
+    let nets: Vec<&str> = st.nets().iter().map(|n| n.0).collect();
+    update_manifest(ctx, o, ds, &nets, &s)?;
+    let val = s.state.val.last().map_or(String::new(), |v| {
+        v.1.iter()
+            .map(|(k, x)| format!("{k} {x:.4}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    });
+    println!(
+        "{}: step {} of {}, loss {:.4}, validation {val}, {:.0} s; weights in {}",
+        s.state.stage,
+        s.state.step,
+        o.steps,
+        s.last_loss,
+        s.state.seconds,
+        o.out.display()
+    );
+    Ok(())
+}
+
+pub fn run(a: TrainArgs) -> Result<()> {
+    let size = Size::by_name(&a.config)?;
+    if size == Size::Toy {
+        bail!("--config takes tiny or paper");
+    }
+    let ctx = GpuContext::shared()?;
+    let ds = Dataset::open(&a.data, size)?;
+    let show = !a.no_progress;
+    if a.stage == "eval" {
+        prepare(ctx, &ds, &a.out, true, show)?;
+        let t = eval::run(ctx, &ds, &a.out, a.end_to_end, show)?;
+        print!("{}", t.to_text());
+        let p = a.out.join("eval.json");
+        cssc::atomic::write(&p, serde_json::to_string_pretty(&t.to_json())?.as_bytes())?;
+        println!("table in {}", p.display());
+        return Ok(());
+    }
+    let kind = StageKind::by_name(&a.stage)?;
+    let (steps, batch, lr) = defaults(kind);
+    let o = Options {
+        data: a.data.clone(),
+        out: if kind == StageKind::Joint {
+            a.out.join("joint")
+        } else {
+            a.out.clone()
+        },
+        size,
+        steps: a.steps.unwrap_or(steps),
+        resume: a.resume,
+        seed: a.seed,
+        lr: a.lr.unwrap_or(lr),
+        val_every: a.val_every.max(1),
+        ckpt_every: a.ckpt_every.max(1),
+        progress: show,
+        command: std::env::args().collect::<Vec<_>>().join(" "),
+    };
+    cssc::atomic::ensure_dir(&o.out)?;
+    let guide = !matches!(kind, StageKind::Seg | StageKind::Volume);
+    prepare(ctx, &ds, &a.out, guide, show)?;
+    let c = Common::new(ds.clone(), a.batch.unwrap_or(batch))?;
+    let fixed = Weights {
+        dir: a.out.clone(),
+        size,
+    };
+    match kind {
+        StageKind::Seg => run_stage(ctx, &SegStage::new(ctx, c, a.seed)?, &o, &ds),
+        StageKind::Volume => run_stage(ctx, &VolumeStage::new(ctx, c, a.seed)?, &o, &ds),
+        StageKind::Joint => run_stage(ctx, &JointStage::new(ctx, c, &fixed)?, &o, &ds),
+        _ => run_stage(ctx, &InpaintStage::new(ctx, kind, c, a.seed, &fixed)?, &o, &ds),
+    }
+}

@@ -1,0 +1,443 @@
+//! The learned stages: the segmentation net, SSCNet volume completion and the three
+//! inpainting nets behind the same traits as the non-learned stages, with weights from
+//! `weights/<size>/<net>.safetensors` (SPEC.md).
+//!
+//! How it works: each stage reads its maps back to the host (a step view is 320x240 at `tiny`,
+//! so this costs a few milliseconds), turns them into the net's channels with
+//! [`crate::nets::inputs`] (the functions training uses), runs the net on an inference tape
+//! and uploads the result in the layout the scheduler expects. The volume net sees the flipped
+//! TSDF on SSCNet's box in front of the camera (4.8 x 2.88 x 4.8 m) and gives `Vc` at a
+//! quarter of its resolution; `V` is the softmax's empty probability, `S` the logits with the
+//! empty class suppressed, so that `Sc` is the distribution over the classes of surfaces.
+//! The label net's probabilities are kept between the label, depth and color calls of a step.
+
+use super::stages::{Filled, Inpainter, Segmenter, StepView, VolumeCompleter};
+use crate::camera::Camera;
+use crate::cloud::{pack_attr, unpack_attr, PointCloud};
+use crate::formats::png::{DepthImage, LabelImage, RgbImage};
+use crate::gpu::GpuContext;
+use crate::labels::CHANNELS;
+use crate::nets::inpaint::{InpaintConfig, InpaintNet, DEPTH_INPUTS, LABEL_INPUTS};
+use crate::nets::inpaint_rgb::{RgbConfig, RgbNet, RGB_GUIDE};
+use crate::nets::inputs::{self, View, DEPTH_SCALE};
+use crate::nets::seg::{SegConfig, SegNet};
+use crate::nets::volume::{VolumeConfig, VolumeNet};
+use crate::nets::Size;
+use crate::nn::checkpoint;
+use crate::nn::module::{Forward, Module};
+use crate::nn::tape::{Tape, Var};
+use crate::nn::Tensor;
+use crate::volume::project::GpuVolume;
+use crate::volume::{tsdf, voxelize, Grid};
+use anyhow::{bail, Context, Result};
+use std::cell::RefCell;
+use std::path::{Path, PathBuf};
+
+/// SSCNet's box edge along x and z (m).
+pub const SSCNET_EXTENT: f32 = 4.8;
+/// The logit given to the empty class in `S` (suppressed).
+const EMPTY_LOGIT: f32 = -30.0;
+
+/// The nets of the learned stages, by file name under a weights folder.
+pub const NETS: [&str; 5] = [
+    SegNet::NAME,
+    VolumeNet::NAME,
+    "inpaint_label",
+    "inpaint_depth",
+    RgbNet::NAME,
+];
+
+/// The weights folder of a size: `<dir>/<net>.safetensors`.
+#[derive(Clone, Debug)]
+pub struct Weights {
+    pub dir: PathBuf,
+    pub size: Size,
+}
+
+impl Weights {
+    /// The shipped weights of `size` (`weights/<size>` beside the crate).
+    pub fn shipped(size: Size) -> Self {
+        Weights {
+            dir: Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("weights")
+                .join(size.name()),
+            size,
+        }
+    }
+
+    pub fn path(&self, net: &str) -> PathBuf {
+        self.dir.join(format!("{net}.safetensors"))
+    }
+
+    /// The nets whose file is missing.
+    pub fn missing(&self) -> Vec<&'static str> {
+        NETS.iter()
+            .copied()
+            .filter(|n| !self.path(n).is_file())
+            .collect()
+    }
+
+    /// Load `net` (built at this size) from its file, in eval mode.
+    pub fn load(&self, ctx: &GpuContext, name: &'static str, net: &dyn Module) -> Result<()> {
+        let p = self.path(name);
+        if !p.is_file() {
+            bail!(
+                "{}: no weights for {name} (train them with `cssc train`, or use --stages classical)",
+                p.display()
+            );
+        }
+        checkpoint::load(ctx, &p, net, &self.size.meta(name), None)
+            .with_context(|| format!("loading {name}"))?;
+        net.set_training(false);
+        Ok(())
+    }
+}
+
+/// The label net at a size.
+pub fn label_net(ctx: &GpuContext, size: Size, seed: u64) -> Result<InpaintNet> {
+    InpaintNet::new(ctx, InpaintConfig::new(size, LABEL_INPUTS, CHANNELS), seed)
+}
+
+/// The depth net at a size.
+pub fn depth_net(ctx: &GpuContext, size: Size, seed: u64) -> Result<InpaintNet> {
+    InpaintNet::new(ctx, InpaintConfig::new(size, DEPTH_INPUTS, 1), seed)
+}
+
+/// The color net at a size.
+pub fn rgb_net(ctx: &GpuContext, size: Size, seed: u64) -> Result<RgbNet> {
+    RgbNet::new(ctx, RgbConfig::new(size, RGB_GUIDE), seed)
+}
+
+/// One image's planes as a (1, C, H, W) constant.
+pub fn image(ctx: &GpuContext, data: &[f32], h: usize, w: usize) -> Result<Var> {
+    let c = data.len() / (h * w);
+    Ok(Var::constant(Tensor::from_slice(ctx, &[1, c, h, w], data)?))
+}
+
+// ---------------------------------------------------------------------------------------------
+// segmentation
+
+/// Segmentation by the net, at its resolution (the input is sampled down to it and the labels
+/// up again, nearest); pixels are labelled with the best non-empty class.
+pub struct LearnedSeg {
+    pub net: SegNet,
+}
+
+impl LearnedSeg {
+    pub fn load(ctx: &GpuContext, w: &Weights) -> Result<Self> {
+        let net = SegNet::new(ctx, SegConfig::new(w.size), 0)?;
+        w.load(ctx, SegNet::NAME, &net)?;
+        Ok(LearnedSeg { net })
+    }
+
+    /// Class probabilities (C planes) at the net's resolution of an RGB-D image sampled down
+    /// (nearest) to it.
+    pub fn probabilities(
+        &self,
+        ctx: &GpuContext,
+        rgb: &RgbImage,
+        depth: &DepthImage,
+    ) -> Result<(Vec<f32>, usize, usize)> {
+        let (nw, nh) = self.net.config.resolution;
+        let (w, h) = (rgb.width as usize, rgb.height as usize);
+        let at = |i: usize| ((i / nw) * h / nh) * w + (i % nw) * w / nw;
+        let px: Vec<[u8; 3]> = (0..nw * nh).map(|i| rgb.data[at(i)]).collect();
+        let d: Vec<f32> = (0..nw * nh).map(|i| depth.data[at(i)]).collect();
+        let x = image(ctx, &inputs::seg_input(&px, &d), nh, nw)?;
+        let z = self.net.forward(&Tape::inference(ctx), &x)?.read(ctx)?;
+        Ok((inputs::softmax_planes(&z, CHANNELS), nw, nh))
+    }
+}
+
+impl Segmenter for LearnedSeg {
+    fn name(&self) -> String {
+        format!(
+            "segmentation net ({}x{})",
+            self.net.config.resolution.0, self.net.config.resolution.1
+        )
+    }
+
+    fn segment(&self, rgb: &RgbImage, depth: &DepthImage) -> Result<LabelImage> {
+        let ctx = GpuContext::shared()?;
+        if (rgb.width, rgb.height) != (depth.width, depth.height) {
+            bail!(
+                "RGB is {}x{} but depth is {}x{}",
+                rgb.width,
+                rgb.height,
+                depth.width,
+                depth.height
+            );
+        }
+        let (p, nw, nh) = self.probabilities(ctx, rgb, depth)?;
+        let lab = inputs::argmax_planes(&p, CHANNELS, 1);
+        let (w, h) = (rgb.width as usize, rgb.height as usize);
+        let data = (0..w * h)
+            .map(|i| lab[((i / w) * nh / h) * nw + (i % w) * nw / w])
+            .collect();
+        Ok(LabelImage {
+            width: rgb.width,
+            height: rgb.height,
+            data,
+        })
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// volume
+
+/// SSCNet volume completion by the net.
+pub struct LearnedVolume {
+    pub net: VolumeNet,
+}
+
+impl LearnedVolume {
+    pub fn load(ctx: &GpuContext, w: &Weights) -> Result<Self> {
+        let net = VolumeNet::new(ctx, VolumeConfig::new(w.size), 0)?;
+        w.load(ctx, VolumeNet::NAME, &net)?;
+        Ok(LearnedVolume { net })
+    }
+
+    /// The input grid for `cam` (SSCNet's box at the net's input resolution, floor of `p0`
+    /// at its bottom) and the flipped TSDF of `depth` on it.
+    pub fn input(
+        config: &VolumeConfig,
+        ctx: &GpuContext,
+        p0: &PointCloud,
+        depth: &DepthImage,
+        cam: &Camera,
+    ) -> Result<(Grid, Vec<f32>)> {
+        let floor = tsdf::floor_height(p0).context("the input cloud is empty")?;
+        let voxel = SSCNET_EXTENT / config.input[0] as f32;
+        let dims = config.input.map(|d| d as u32);
+        let grid = tsdf::sscnet_grid(cam, floor, dims, voxel);
+        let margin = (tsdf::MARGIN as f32 * 0.02 / voxel).round().max(1.0) as u32;
+        let t = tsdf::encode(ctx, depth, cam, &grid, margin)?;
+        Ok((grid, t))
+    }
+
+    /// SSCNet's ground truth on the output grid of `grid`: the labels of `gt` voxelized at
+    /// the input resolution, blocks of 4^3 by SSCNet's rule.
+    pub fn ground_truth(ctx: &GpuContext, gt: &PointCloud, grid: &Grid) -> Result<Vec<u8>> {
+        let fine = voxelize::voxelize(ctx, gt, grid)?;
+        let coarse = voxelize::downsample_labels(ctx, &fine.labels, grid, 4)?;
+        Ok(coarse.iter().map(|&l| l as u8).collect())
+    }
+
+    /// Logits (C, X/4, Y/4, Z/4) of a flipped TSDF.
+    pub fn logits(&self, ctx: &GpuContext, tsdf: &[f32]) -> Result<Vec<f32>> {
+        let d = self.net.config.input;
+        let x = Var::constant(Tensor::from_slice(ctx, &[1, 1, d[0], d[1], d[2]], tsdf)?);
+        self.net.forward(&Tape::inference(ctx), &x)?.read(ctx)
+    }
+}
+
+/// `Vc` on the GPU from the volume net's logits (C, X, Y, Z) on `grid` (module docs).
+pub fn volume_from_logits(ctx: &GpuContext, grid: &Grid, logits: &[f32]) -> Result<GpuVolume> {
+    let n = grid.voxels();
+    if logits.len() != n * CHANNELS {
+        bail!(
+            "{} logits for grid {:?} of {CHANNELS} classes",
+            logits.len(),
+            grid.dims
+        );
+    }
+    let mut v = vec![0f32; n];
+    let mut s = vec![0f32; n * CHANNELS];
+    for i in 0..n {
+        let m = (0..CHANNELS)
+            .map(|c| logits[c * n + i])
+            .fold(f32::MIN, f32::max);
+        let sum: f32 = (0..CHANNELS).map(|c| (logits[c * n + i] - m).exp()).sum();
+        v[i] = (logits[i] - m).exp() / sum;
+        for c in 0..CHANNELS {
+            s[i * CHANNELS + c] = if c == 0 {
+                EMPTY_LOGIT
+            } else {
+                logits[c * n + i]
+            };
+        }
+    }
+    GpuVolume::from_buffers(ctx, grid, CHANNELS, ctx.upload(&v), ctx.upload(&s))
+}
+
+impl VolumeCompleter for LearnedVolume {
+    fn name(&self) -> String {
+        let d = self.net.config.output();
+        format!("SSCNet volume net ({}x{}x{} out)", d[0], d[1], d[2])
+    }
+
+    fn complete(
+        &self,
+        ctx: &GpuContext,
+        p0: &PointCloud,
+        depth: &DepthImage,
+        cam: &Camera,
+        _grid: &Grid,
+    ) -> Result<GpuVolume> {
+        let (grid, t) = Self::input(&self.net.config, ctx, p0, depth, cam)?;
+        let z = self.logits(ctx, &t)?;
+        volume_from_logits(ctx, &grid.downsampled(4)?, &z)
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// inpainting
+
+/// Label, depth and color inpainting by the three nets.
+pub struct LearnedInpaint {
+    pub label: InpaintNet,
+    pub depth: InpaintNet,
+    pub rgb: RgbNet,
+    /// The step's view and the label net's probabilities, from `label` to `color`.
+    state: RefCell<Option<(View, Vec<f32>)>>,
+}
+
+/// A step view's maps read back from the GPU.
+pub fn read_view(ctx: &GpuContext, v: &StepView) -> Result<View> {
+    let n = v.cam.pixels();
+    let depth: Vec<f32> = ctx.read_at(v.splat.depth, v.splat.offset as usize, n)?;
+    let attr: Vec<u32> = ctx.read_at(v.splat.attr, v.splat.offset as usize, n)?;
+    let dc: Vec<f32> = ctx.read_at(v.guide.depth, v.guide.offset as usize, n)?;
+    let sc: Vec<f32> = ctx.read_at(v.guide.seg, v.guide.offset as usize * CHANNELS, n * CHANNELS)?;
+    let (rgb, label) = attr.iter().map(|&a| unpack_attr(a)).unzip();
+    Ok(View {
+        width: v.cam.width as usize,
+        height: v.cam.height as usize,
+        depth,
+        rgb,
+        label,
+        dc,
+        sc,
+        far: v.far,
+    })
+}
+
+impl LearnedInpaint {
+    pub fn load(ctx: &GpuContext, w: &Weights) -> Result<Self> {
+        let label = label_net(ctx, w.size, 0)?;
+        w.load(ctx, "inpaint_label", &label)?;
+        let depth = depth_net(ctx, w.size, 0)?;
+        w.load(ctx, "inpaint_depth", &depth)?;
+        let rgb = rgb_net(ctx, w.size, 0)?;
+        w.load(ctx, RgbNet::NAME, &rgb)?;
+        Ok(LearnedInpaint {
+            label,
+            depth,
+            rgb,
+            state: RefCell::new(None),
+        })
+    }
+
+    /// The label net's class probabilities (C planes) for a view.
+    pub fn label_probs(&self, ctx: &GpuContext, v: &View) -> Result<Vec<f32>> {
+        let (h, w) = (v.height, v.width);
+        let t = Tape::inference(ctx);
+        let z = self.label.forward(
+            &t,
+            &image(ctx, &v.label_input(), h, w)?,
+            &image(ctx, &v.valid_mask(), h, w)?,
+        )?;
+        Ok(inputs::softmax_planes(&z.read(ctx)?, CHANNELS))
+    }
+
+    /// The depth net's depth (m) for a view and label probabilities.
+    pub fn depth_map(&self, ctx: &GpuContext, v: &View, s_hat: &[f32]) -> Result<Vec<f32>> {
+        let (h, w) = (v.height, v.width);
+        let t = Tape::inference(ctx);
+        let z = self.depth.forward(
+            &t,
+            &image(ctx, &v.depth_input(s_hat), h, w)?,
+            &image(ctx, &v.valid_mask(), h, w)?,
+        )?;
+        Ok(z.read(ctx)?.iter().map(|d| d / DEPTH_SCALE).collect())
+    }
+
+    /// The color net's colors (3 planes in [0, 1]) for a view and label probabilities.
+    pub fn color_map(&self, ctx: &GpuContext, v: &View, s_hat: &[f32]) -> Result<Vec<f32>> {
+        let (h, w) = (v.height, v.width);
+        let (rgb, guide) = v.rgb_input(s_hat);
+        let t = Tape::inference(ctx);
+        let out = self.rgb.forward(
+            &t,
+            &image(ctx, &rgb, h, w)?,
+            &image(ctx, &guide, h, w)?,
+            &image(ctx, &v.known_mask(), h, w)?,
+        )?;
+        out.rgb.read(ctx)
+    }
+
+    fn state(&self) -> Result<std::cell::Ref<'_, (View, Vec<f32>)>> {
+        let s = self.state.borrow();
+        if s.is_none() {
+            bail!("depth or color inpainting asked before the labels of the step");
+        }
+        Ok(std::cell::Ref::map(s, |s| s.as_ref().expect("checked")))
+    }
+}
+
+impl Inpainter for LearnedInpaint {
+    fn name(&self) -> String {
+        "partial-conv U-Nets (labels, depth) and appearance-flow color net".into()
+    }
+
+    fn label(&self, ctx: &GpuContext, v: &StepView) -> Result<Filled> {
+        let view = read_view(ctx, v)?;
+        let p = self.label_probs(ctx, &view)?;
+        let lab = inputs::argmax_planes(&p, CHANNELS, 0);
+        let n = view.pixels();
+        let fill: Vec<u32> = (0..n)
+            .map(|i| (view.is_hole(i) && lab[i] != 0) as u32)
+            .collect();
+        let attr: Vec<u32> = (0..n)
+            .map(|i| pack_attr([0; 3], if fill[i] == 1 { lab[i] } else { 0 }))
+            .collect();
+        *self.state.borrow_mut() = Some((view, p));
+        Ok(Filled {
+            depth: ctx.upload(&vec![0f32; n]),
+            attr: ctx.upload(&attr),
+            mask: ctx.upload(&fill),
+        })
+    }
+
+    fn depth(&self, ctx: &GpuContext, v: &StepView, f: Filled) -> Result<Filled> {
+        let st = self.state()?;
+        let (view, p) = &*st;
+        let d = self.depth_map(ctx, view, p)?;
+        let n = view.pixels();
+        let mut mask: Vec<u32> = ctx.read(&f.mask, n)?;
+        let depth: Vec<f32> = (0..n)
+            .map(|i| {
+                if mask[i] == 1 && d[i] > 0.1 && d[i] < v.far {
+                    d[i]
+                } else {
+                    mask[i] = 0;
+                    0.0
+                }
+            })
+            .collect();
+        Ok(Filled {
+            depth: ctx.upload(&depth),
+            attr: f.attr,
+            mask: ctx.upload(&mask),
+        })
+    }
+
+    fn color(&self, ctx: &GpuContext, _v: &StepView, f: Filled) -> Result<Filled> {
+        let st = self.state()?;
+        let (view, p) = &*st;
+        let c = self.color_map(ctx, view, p)?;
+        let n = view.pixels();
+        let attr: Vec<u32> = ctx.read(&f.attr, n)?;
+        let out: Vec<u32> = (0..n)
+            .map(|i| {
+                let rgb = [0, 1, 2].map(|k| (c[k * n + i].clamp(0.0, 1.0) * 255.0).round() as u8);
+                pack_attr(rgb, unpack_attr(attr[i]).1)
+            })
+            .collect();
+        Ok(Filled {
+            depth: f.depth,
+            attr: ctx.upload(&out),
+            mask: f.mask,
+        })
+    }
+}

@@ -1,0 +1,160 @@
+//! Loss curves as a PNG: the smoothed training loss (left) and each validation figure (right,
+//! each scaled to its own range), over steps, with the axis ranges written in a small digit
+//! font (no font files needed).
+
+use super::trainer::State;
+use crate::formats::png;
+use anyhow::Result;
+use std::path::Path;
+
+const W: usize = 360;
+const H: usize = 240;
+const PAD: usize = 28;
+const COLORS: [[u8; 3]; 6] = [
+    [31, 119, 180],
+    [214, 39, 40],
+    [44, 160, 44],
+    [148, 103, 189],
+    [255, 127, 14],
+    [23, 190, 207],
+];
+
+/// 3x5 glyphs of `0-9 . - e`, rows top to bottom, bit 2 = left column.
+fn glyph(c: char) -> [u8; 5] {
+    match c {
+        '0' => [7, 5, 5, 5, 7],
+        '1' => [2, 6, 2, 2, 7],
+        '2' => [7, 1, 7, 4, 7],
+        '3' => [7, 1, 7, 1, 7],
+        '4' => [5, 5, 7, 1, 1],
+        '5' => [7, 4, 7, 1, 7],
+        '6' => [7, 4, 7, 5, 7],
+        '7' => [7, 1, 1, 1, 1],
+        '8' => [7, 5, 7, 5, 7],
+        '9' => [7, 5, 7, 1, 7],
+        '.' => [0, 0, 0, 0, 2],
+        '-' => [0, 0, 7, 0, 0],
+        'e' => [7, 5, 7, 4, 7],
+        _ => [0; 5],
+    }
+}
+
+struct Canvas {
+    px: Vec<[u8; 3]>,
+    w: usize,
+}
+
+impl Canvas {
+    fn set(&mut self, x: i64, y: i64, c: [u8; 3]) {
+        if x >= 0 && y >= 0 && (x as usize) < self.w && (y as usize) < H {
+            self.px[y as usize * self.w + x as usize] = c;
+        }
+    }
+
+    fn line(&mut self, (x0, y0): (f64, f64), (x1, y1): (f64, f64), c: [u8; 3]) {
+        let n = ((x1 - x0).abs().max((y1 - y0).abs()).ceil() as usize).max(1);
+        for i in 0..=n {
+            let t = i as f64 / n as f64;
+            self.set(
+                (x0 + (x1 - x0) * t).round() as i64,
+                (y0 + (y1 - y0) * t).round() as i64,
+                c,
+            );
+        }
+    }
+
+    fn text(&mut self, x: usize, y: usize, s: &str) {
+        for (k, ch) in s.chars().enumerate() {
+            let g = glyph(ch);
+            for (r, bits) in g.iter().enumerate() {
+                for col in 0..3 {
+                    if bits >> (2 - col) & 1 == 1 {
+                        self.set((x + k * 4 + col) as i64, (y + r) as i64, [0, 0, 0]);
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn fmt(v: f64) -> String {
+    if v != 0.0 && (v.abs() < 0.01 || v.abs() >= 1e4) {
+        format!("{v:.1e}")
+    } else {
+        format!("{v:.3}")
+    }
+}
+
+/// One panel at `x0`: series of (step, value), each scaled to the common range when
+/// `shared`, else to its own.
+fn panel(c: &mut Canvas, x0: usize, series: &[Vec<(f64, f64)>], shared: bool) {
+    let (l, r, t, b) = (x0 + PAD, x0 + W - 8, 8, H - PAD);
+    for x in l..=r {
+        c.set(x as i64, b as i64, [0, 0, 0]);
+    }
+    for y in t..=b {
+        c.set(l as i64, y as i64, [0, 0, 0]);
+    }
+    let all: Vec<(f64, f64)> = series.iter().flatten().copied().collect();
+    if all.is_empty() {
+        return;
+    }
+    let xmax = all.iter().map(|p| p.0).fold(1.0, f64::max);
+    let range = |pts: &[(f64, f64)]| {
+        let lo = pts.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
+        let hi = pts.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
+        (lo, if hi > lo { hi } else { lo + 1e-9 })
+    };
+    let common = range(&all);
+    if shared {
+        c.text(x0 + 2, t, &fmt(common.1));
+        c.text(x0 + 2, b - 5, &fmt(common.0));
+    }
+    c.text(r - 24, b + 4, &format!("{xmax:.0}"));
+    c.text(l, b + 4, "0");
+    for (k, s) in series.iter().enumerate() {
+        let (lo, hi) = if shared { common } else { range(s) };
+        let at = |p: &(f64, f64)| {
+            (
+                l as f64 + (p.0 / xmax) * (r - l) as f64,
+                b as f64 - (p.1 - lo) / (hi - lo) * (b - t) as f64,
+            )
+        };
+        let col = COLORS[k % COLORS.len()];
+        for w in s.windows(2) {
+            c.line(at(&w[0]), at(&w[1]), col);
+        }
+        if s.len() == 1 {
+            let (x, y) = at(&s[0]);
+            c.line((x - 1.0, y), (x + 1.0, y), col);
+        }
+    }
+}
+
+/// Write the curves of a run's state.
+pub fn plot(path: &Path, s: &State) -> Result<()> {
+    let mut c = Canvas {
+        px: vec![[255; 3]; 2 * W * H],
+        w: 2 * W,
+    };
+    let train: Vec<(f64, f64)> = s.train.iter().map(|&(k, v)| (k as f64, v)).collect();
+    panel(&mut c, 0, &[train], true);
+    let names: Vec<&String> = s.val.first().map_or(vec![], |v| v.1.iter().map(|x| &x.0).collect());
+    let val: Vec<Vec<(f64, f64)>> = (0..names.len())
+        .map(|k| {
+            s.val
+                .iter()
+                .filter_map(|(step, v)| v.get(k).map(|x| (*step as f64, x.1)))
+                .collect()
+        })
+        .collect();
+    panel(&mut c, W, &val, false);
+    png::write_rgb(
+        path,
+        &png::RgbImage {
+            width: (2 * W) as u32,
+            height: H as u32,
+            data: c.px,
+        },
+    )
+}
