@@ -224,7 +224,10 @@ pub fn run(a: TrainArgs) -> Result<()> {
         val_every: a.val_every.max(1),
         ckpt_every: a.ckpt_every.max(1),
         progress: show,
-        command: std::env::args().collect::<Vec<_>>().join(" "),
+        command: std::iter::once("cssc".to_string())
+            .chain(std::env::args().skip(1))
+            .collect::<Vec<_>>()
+            .join(" "),
     };
     cssc::atomic::ensure_dir(&o.out)?;
     let guide = !matches!(kind, StageKind::Seg | StageKind::Volume);
