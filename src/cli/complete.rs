@@ -3,10 +3,13 @@
 
 use super::rgbd::{Frame, RgbdArgs};
 use anyhow::{bail, Context, Result};
+use cssc::complete::learned::{self, Choice, Weights};
 use cssc::complete::{
     self, config::Config, planner, report, stages::Stages, GroundTruth, Input, RunOptions,
     SceneCase, StepRecord,
 };
+use cssc::formats::png::LabelImage;
+use cssc::nets::Size;
 use cssc::eval::{self, Backend};
 use cssc::formats::{ply, png};
 use cssc::gpu::GpuContext;
@@ -44,9 +47,28 @@ pub struct RunArgs {
     /// Seed of the random planner.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// learned or classical (default: learned where every weights file is present).
+    #[arg(long)]
+    stages: Option<String>,
+    /// Weights folder of the learned stages (default: the shipped weights/<config>).
+    #[arg(long)]
+    weights: Option<PathBuf>,
 }
 
 impl RunArgs {
+    fn stages(&self, ctx: &GpuContext, cfg: &Config, labels: Option<LabelImage>) -> Result<Stages> {
+        let size = Size::by_name(cfg.name)?;
+        let w = match &self.weights {
+            Some(d) => Weights {
+                dir: d.clone(),
+                size,
+            },
+            None => Weights::shipped(size),
+        };
+        let choice = self.stages.as_deref().map(Choice::by_name).transpose()?;
+        learned::stages(ctx, choice, &w, labels)
+    }
+
     fn config(&self, ctx: &GpuContext) -> Result<Config> {
         match &self.config {
             Some(n) => Config::by_name(n),
@@ -134,7 +156,13 @@ pub fn run(a: CompleteArgs) -> Result<()> {
     let gt = a.gt_dir.as_deref().map(|d| load_gt(d, &cfg)).transpose()?;
     let staging = report::Staging::new(&a.out)?;
     let mut plan = planner::by_name(&a.run.planner, a.run.seed)?;
-    let stages = Stages::classical(label);
+    let stages = a.run.stages(ctx, &cfg, label)?;
+    eprintln!(
+        "stages: {} | {} | {}",
+        stages.segmenter.name(),
+        stages.volume.name(),
+        stages.inpainter.name()
+    );
     let input = Input { rgb, depth, camera };
     let c = complete::complete(
         ctx,
@@ -198,7 +226,13 @@ pub fn demo(a: DemoArgs) -> Result<()> {
     ply::write(&d.join("gt.ply"), &gt.cloud)?;
     ply::write(&d.join("input.ply"), &p0)?;
     let mut plan = planner::by_name(&a.run.planner, a.run.seed)?;
-    let stages = Stages::classical(Some(labels));
+    let stages = a.run.stages(ctx, &cfg, Some(labels))?;
+    eprintln!(
+        "stages: {} | {} | {}",
+        stages.segmenter.name(),
+        stages.volume.name(),
+        stages.inpainter.name()
+    );
     let max_views = a.run.max_views.unwrap_or(cfg.max_views);
     let c = complete::complete(
         ctx,

@@ -11,7 +11,9 @@
 //! empty class suppressed, so that `Sc` is the distribution over the classes of surfaces.
 //! The label net's probabilities are kept between the label, depth and color calls of a step.
 
-use super::stages::{Filled, Inpainter, Segmenter, StepView, VolumeCompleter};
+use super::stages::{
+    Filled, GivenLabels, Inpainter, Segmenter, Stages, StepView, VolumeCompleter,
+};
 use crate::camera::Camera;
 use crate::cloud::{pack_attr, unpack_attr, PointCloud};
 use crate::formats::png::{DepthImage, LabelImage, RgbImage};
@@ -112,6 +114,77 @@ pub fn rgb_net(ctx: &GpuContext, size: Size, seed: u64) -> Result<RgbNet> {
 pub fn image(ctx: &GpuContext, data: &[f32], h: usize, w: usize) -> Result<Var> {
     let c = data.len() / (h * w);
     Ok(Var::constant(Tensor::from_slice(ctx, &[1, c, h, w], data)?))
+}
+
+/// Which stages a run uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Choice {
+    Learned,
+    Classical,
+}
+
+impl Choice {
+    pub fn by_name(s: &str) -> Result<Self> {
+        match s {
+            "learned" => Ok(Choice::Learned),
+            "classical" => Ok(Choice::Classical),
+            _ => bail!("unknown --stages {s:?}: use learned or classical"),
+        }
+    }
+}
+
+/// The stages of a run: `choice` (default: learned where every weights file is there, else
+/// classical). Without a label image the segmentation net labels the input (it has no
+/// classical counterpart, so the classical stages use it too when its weights exist).
+pub fn stages(
+    ctx: &GpuContext,
+    choice: Option<Choice>,
+    w: &Weights,
+    labels: Option<LabelImage>,
+) -> Result<Stages> {
+    let missing = w.missing();
+    let choice = choice.unwrap_or(if missing.is_empty() {
+        Choice::Learned
+    } else {
+        Choice::Classical
+    });
+    let from = Some(w.dir.display().to_string());
+    let segmenter = |labels: Option<LabelImage>| -> Result<Box<dyn Segmenter>> {
+        Ok(match labels {
+            Some(l) => Box::new(GivenLabels(Some(l))),
+            None if w.path(SegNet::NAME).is_file() => Box::new(LearnedSeg::load(ctx, w)?),
+            None => Box::new(GivenLabels(None)),
+        })
+    };
+    match choice {
+        Choice::Classical => {
+            let mut s = Stages::classical(None);
+            s.segmenter = segmenter(labels)?;
+            if labels_used_net(&s) {
+                s.weights = from;
+            }
+            Ok(s)
+        }
+        Choice::Learned => {
+            if !missing.is_empty() {
+                bail!(
+                    "{}: no weights for {} (train them with `cssc train`, or use --stages classical)",
+                    w.dir.display(),
+                    missing.join(", ")
+                );
+            }
+            Ok(Stages {
+                segmenter: segmenter(labels)?,
+                volume: Box::new(LearnedVolume::load(ctx, w)?),
+                inpainter: Box::new(LearnedInpaint::load(ctx, w)?),
+                weights: from,
+            })
+        }
+    }
+}
+
+fn labels_used_net(s: &Stages) -> bool {
+    s.segmenter.name().starts_with("segmentation net")
 }
 
 // ---------------------------------------------------------------------------------------------

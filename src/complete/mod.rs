@@ -524,6 +524,10 @@ impl<'a> Run<'a> {
                 ("segmenter".into(), s.segmenter.name()),
                 ("volume".into(), s.volume.name()),
                 ("inpainter".into(), s.inpainter.name()),
+                (
+                    "weights".into(),
+                    s.weights.clone().unwrap_or_else(|| "none".into()),
+                ),
             ],
             config: self.opts.config.clone(),
             action_cameras: self.step_cams,

@@ -341,6 +341,8 @@ pub struct Stages {
     pub segmenter: Box<dyn Segmenter>,
     pub volume: Box<dyn VolumeCompleter>,
     pub inpainter: Box<dyn Inpainter>,
+    /// The weights folder of the learned stages, if any.
+    pub weights: Option<String>,
 }
 
 impl Stages {
@@ -350,6 +352,7 @@ impl Stages {
             segmenter: Box::new(GivenLabels(labels)),
             volume: Box::new(ObservedVolume::default()),
             inpainter: Box::new(GuidedInpaint::default()),
+            weights: None,
         }
     }
 }

@@ -289,6 +289,7 @@ pub fn run(
                 },
                 volume: Box::new(LearnedVolume::load(ctx, &w).expect("loaded above")),
                 inpainter: Box::new(LearnedInpaint::load(ctx, &w).expect("loaded above")),
+                weights: Some(w.dir.display().to_string()),
             }
         };
         let classical_seg = |l: Option<crate::formats::png::LabelImage>| -> Stages {

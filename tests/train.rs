@@ -1,0 +1,184 @@
+//! `cssc train` on a small fixture (six generated rooms at the tiny step resolution; by the
+//! name hash scene_0004 is the test split, scene_0005 validation): every stage trains a few
+//! steps and writes its weights, logs, curves and manifest entry; a run stopped and resumed
+//! ends bit for bit where an uninterrupted one does; training steps lower the loss of the
+//! batch they train on; `cssc train eval` prints the per-stage table; `cssc complete` runs the
+//! learned stages without a label image.
+
+mod common;
+use common::*;
+
+use cssc::complete::learned::Weights;
+use cssc::nets::Size;
+use cssc::nn::optim::Adam;
+use cssc::nn::tape::Tape;
+use cssc::train::data::Dataset;
+use cssc::train::inpaint::InpaintStage;
+use cssc::train::stages::Common;
+use cssc::train::trainer::Stage;
+use cssc::train::StageKind;
+use std::path::Path;
+
+fn tensors(path: &Path) -> Vec<(String, Vec<u8>)> {
+    let bytes = std::fs::read(path).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let mut v: Vec<(String, Vec<u8>)> = st
+        .tensors()
+        .into_iter()
+        .map(|(n, t)| (n, t.data().to_vec()))
+        .collect();
+    v.sort();
+    v
+}
+
+fn train(data: &Path, out: &Path, stage: &str, extra: &[&str]) -> String {
+    let mut args = vec![
+        "train",
+        stage,
+        "--data",
+        s(data),
+        "-o",
+        s(out),
+        "--no-progress",
+        "--val-every",
+        "2",
+        "--ckpt-every",
+        "2",
+    ];
+    args.extend_from_slice(extra);
+    let (ok, stdout, err) = cssc(&args);
+    assert!(ok, "train {stage} failed: {err}");
+    stdout
+}
+
+#[test]
+fn stages_train_resume_exactly_and_complete_without_labels() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, w) = (dir.path().join("rooms"), dir.path().join("weights"));
+    let (ok, _, err) = cssc(&[
+        "dataset", "--scenes", "6", "--seed", "3", "-o", s(&data), "--config", "tiny",
+        "--gt-points", "40000", "--depth-noise", "0.01", "--dropout", "0.02",
+    ]);
+    assert!(ok, "{err}");
+
+    // the inpainting stages need the volume net, the depth and color stages the label net
+    train(&data, &w, "volume", &["--steps", "2"]);
+    for f in [
+        "volume.safetensors",
+        "manifest.json",
+        "train_volume/train.csv",
+        "train_volume/val.csv",
+        "train_volume/curves.png",
+        "train_volume/log.json",
+    ] {
+        assert!(w.join(f).is_file(), "{f} missing");
+    }
+    let csv = std::fs::read_to_string(w.join("train_volume/train.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 3, "{csv}");
+    let loss: f64 = csv.lines().nth(2).unwrap().split(',').nth(1).unwrap().parse().unwrap();
+    assert!(loss.is_finite() && loss > 0.0);
+
+    // resume: 4 steps at once == 2 steps, stop, resume to 4
+    train(&data, &w, "inpaint-label", &["--steps", "4", "--batch", "2"]);
+    let once = tensors(&w.join("inpaint_label.safetensors"));
+    std::fs::remove_dir_all(w.join("train_inpaint-label")).unwrap();
+    train(&data, &w, "inpaint-label", &["--steps", "2", "--batch", "2"]);
+    let half = tensors(&w.join("inpaint_label.safetensors"));
+    assert_ne!(half, once, "two steps and four gave the same weights");
+    train(
+        &data,
+        &w,
+        "inpaint-label",
+        &["--steps", "4", "--batch", "2", "--resume"],
+    );
+    assert!(
+        tensors(&w.join("inpaint_label.safetensors")) == once,
+        "resumed training differs from an uninterrupted run"
+    );
+    // a resume with another seed is refused
+    let (ok, _, err) = cssc(&[
+        "train", "inpaint-label", "--data", s(&data), "-o", s(&w), "--steps", "6", "--resume",
+        "--seed", "9", "--no-progress",
+    ]);
+    assert!(!ok && err.contains("same --seed"), "{err}");
+
+    for stage in ["seg", "inpaint-depth", "inpaint-rgb"] {
+        train(&data, &w, stage, &["--steps", "2", "--batch", "2"]);
+    }
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(w.join("manifest.json")).unwrap()).unwrap();
+    for net in ["seg", "volume", "inpaint_label", "inpaint_depth", "inpaint_rgb"] {
+        let e = &manifest[net];
+        assert!(e["command"].as_str().unwrap().starts_with("cssc train"), "{net}: {e}");
+        assert_eq!(e["dataset"]["seed"], 3, "{net}");
+        assert!(e["steps"].as_u64().unwrap() >= 2 && e["wall_seconds"].as_f64().unwrap() > 0.0);
+    }
+
+    // training steps lower the loss of the batch they train on
+    let ctx = ctx();
+    let ds = Dataset::open(&data, Size::Tiny).unwrap();
+    let fixed = Weights {
+        dir: w.clone(),
+        size: Size::Tiny,
+    };
+    let st = InpaintStage::new(ctx, StageKind::InpaintDepth, Common::new(ds, 2).unwrap(), 5, &fixed)
+        .unwrap();
+    let batch = st.batches(1)(0).unwrap();
+    let nets = st.nets();
+    let mut adam = Adam {
+        lr: 2e-3,
+        ..Default::default()
+    };
+    let mut losses = Vec::new();
+    for _ in 0..6 {
+        let t = Tape::new(ctx);
+        let (loss, _) = st.loss(&t, &batch).unwrap();
+        losses.push(loss.read(ctx).unwrap()[0]);
+        let g = t.backward(&loss).unwrap();
+        adam.step(ctx, &nets[0].1.params(), &g).unwrap();
+    }
+    assert!(
+        losses[5] < 0.9 * losses[0],
+        "six steps on one batch did not lower its loss: {losses:?}"
+    );
+
+    // joint training through the projection layer writes its nets apart
+    train(&data, &w, "joint", &["--steps", "1"]);
+    for net in ["volume", "inpaint_label", "inpaint_depth", "inpaint_rgb"] {
+        assert!(w.join(format!("joint/{net}.safetensors")).is_file(), "joint {net}");
+    }
+
+    // the per-stage table
+    let (ok, table, err) = cssc(&[
+        "train", "eval", "--data", s(&data), "-o", s(&w), "--no-progress",
+    ]);
+    assert!(ok, "{err}");
+    for row in ["classical", "learned", "joint, PBP", "segmentation net: mIoU", "Table 6"] {
+        assert!(table.contains(row), "{row} missing from\n{table}");
+    }
+    assert!(w.join("eval.json").is_file());
+
+    // the learned stages end to end, without a label image
+    let scene = data.join("scene_0004");
+    let out = dir.path().join("out");
+    let (ok, _, err) = cssc(&[
+        "complete", "--rgb", s(&scene.join("input_rgb.png")), "--depth",
+        s(&scene.join("input_depth.png")), "--camera", s(&scene.join("camera.json")), "-o",
+        s(&out), "--config", "tiny", "--stages", "learned", "--weights", s(&w), "--max-views", "2",
+    ]);
+    assert!(ok, "{err}");
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    let stages = report["stages"].to_string();
+    assert!(stages.contains("segmentation net") && stages.contains("SSCNet"), "{stages}");
+    let cloud = cssc::formats::ply::read(&out.join("completed.ply")).unwrap();
+    assert!(cloud.has_labels && cloud.labels.iter().any(|&l| l != 0));
+    // asking for learned stages without weights names what is missing
+    let (ok, _, err) = cssc(&[
+        "complete", "--rgb", s(&scene.join("input_rgb.png")), "--depth",
+        s(&scene.join("input_depth.png")), "--camera", s(&scene.join("camera.json")), "-o",
+        s(&dir.path().join("out2")), "--config", "tiny", "--stages", "learned", "--weights",
+        s(&dir.path().join("nothing")),
+    ]);
+    assert!(!ok && err.contains("no weights for seg"), "{err}");
+}
