@@ -141,7 +141,10 @@ fn complete_cli_writes_results_or_nothing() {
             vec!["--depth", s(&f.depth), "--label", s(&small)],
             "label image is 4x4",
         ),
-        (vec!["--depth", s(&f.depth)], "--label"),
+        (
+            vec!["--depth", s(&f.depth), "--weights", "no-such-weights"],
+            "--label",
+        ),
         ([&good[..], &["--max-views", "0"]].concat(), "max-views"),
         (
             [&good[..], &["--planner", "dqn"]].concat(),

@@ -1,5 +1,6 @@
-//! Loss curves as a PNG: the smoothed training loss (left) and each validation figure (right,
-//! each scaled to its own range), over steps, with the axis ranges written in a small digit
+//! Loss curves as a PNG: the smoothed training loss (left) and the validation figures (right,
+//! in the order of `val.csv`'s columns: blue, red, green, ...; on one axis when all lie in
+//! [0, 1], else each scaled to its own range), over steps, with the axis ranges written in a small digit
 //! font (no font files needed).
 
 use super::trainer::State;
@@ -148,7 +149,9 @@ pub fn plot(path: &Path, s: &State) -> Result<()> {
                 .collect()
         })
         .collect();
-    panel(&mut c, W, &val, false);
+    // figures within [0, 1] (IoU, accuracy, SSIM) share one axis; others get their own
+    let unit = val.iter().flatten().all(|p| (0.0..=1.0).contains(&p.1));
+    panel(&mut c, W, &val, unit);
     png::write_rgb(
         path,
         &png::RgbImage {
