@@ -421,3 +421,54 @@ fn bad_volumes_are_refused() {
         );
     }
 }
+
+/// The layer on the tape (joint training's path into the volume net): its outputs are the
+/// forward pass's and its gradients, for a loss weighting both outputs, are the backward
+/// pass's (itself checked against finite differences above).
+#[test]
+fn tape_op_matches_forward_and_backward() {
+    use cssc::nn::ops;
+    use cssc::nn::tape::Tape;
+    use cssc::nn::Tensor;
+    use std::sync::Arc;
+    let ctx = ctx();
+    let g = grid();
+    let mut rng = Rng::new(31);
+    let (v, s) = random_volume(&mut rng, &g);
+    let cams = [camera(24, 16), camera(24, 16)];
+    let far = 6.0;
+    let n = g.voxels();
+    let t = Tape::new(ctx);
+    let vt = t.leaf(Arc::new(Tensor::from_slice(ctx, &[n], &v).unwrap()));
+    let st = t.leaf(Arc::new(Tensor::from_slice(ctx, &[n, C], &s).unwrap()));
+    let (d, sc) = cssc::volume::project::project_on_tape(&t, &g, C, &vt, &st, &cams, far).unwrap();
+    let px = cams[0].pixels();
+    let wd = rng.fill(2 * px, -1.0, 1.0);
+    let ws = rng.fill(2 * px * C, -1.0, 1.0);
+    let want = forward(ctx, &volume(&g, &v, &s), &cams, far).unwrap();
+    let dv = d.read(ctx).unwrap();
+    let sv = sc.read(ctx).unwrap();
+    for k in 0..2 {
+        assert_eq!(&dv[k * px..(k + 1) * px], &want[k].depth[..]);
+        assert_eq!(&sv[k * px * C..(k + 1) * px * C], &want[k].seg[..]);
+    }
+    let wdt = cssc::nn::tape::Var::constant(Tensor::from_slice(ctx, &[2, 1, 16, 24], &wd).unwrap());
+    let wst = cssc::nn::tape::Var::constant(Tensor::from_slice(ctx, &[2, px, C], &ws).unwrap());
+    let loss = ops::add(
+        &t,
+        &ops::sum_scaled(&t, &ops::mul(&t, &d, &wdt).unwrap(), 1.0).unwrap(),
+        &ops::sum_scaled(&t, &ops::mul(&t, &sc, &wst).unwrap(), 1.0).unwrap(),
+    )
+    .unwrap();
+    let grads = t.backward(&loss).unwrap();
+    let gd: Vec<Vec<f32>> = (0..2).map(|k| wd[k * px..(k + 1) * px].to_vec()).collect();
+    let gs: Vec<Vec<f32>> = (0..2)
+        .map(|k| ws[k * px * C..(k + 1) * px * C].to_vec())
+        .collect();
+    let (bv, bs) = backward(ctx, &volume(&g, &v, &s), &cams, far, &gd, Some(&gs)).unwrap();
+    let as64 = |x: &[f32]| x.iter().map(|&a| a as f64).collect::<Vec<_>>();
+    let ev = rel_l2(&grads.of(&vt).unwrap().read(ctx).unwrap(), &as64(&bv));
+    let es = rel_l2(&grads.of(&st).unwrap().read(ctx).unwrap(), &as64(&bs));
+    assert!(ev < 1e-5 && es < 1e-5, "dV {ev}, dS {es}");
+    assert!(bv.iter().any(|&x| x != 0.0) && bs.iter().any(|&x| x != 0.0));
+}

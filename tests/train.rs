@@ -56,8 +56,21 @@ fn stages_train_resume_exactly_and_complete_without_labels() {
     let dir = tempfile::tempdir().unwrap();
     let (data, w) = (dir.path().join("rooms"), dir.path().join("weights"));
     let (ok, _, err) = cssc(&[
-        "dataset", "--scenes", "6", "--seed", "3", "-o", s(&data), "--config", "tiny",
-        "--gt-points", "40000", "--depth-noise", "0.01", "--dropout", "0.02",
+        "dataset",
+        "--scenes",
+        "6",
+        "--seed",
+        "3",
+        "-o",
+        s(&data),
+        "--config",
+        "tiny",
+        "--gt-points",
+        "40000",
+        "--depth-noise",
+        "0.01",
+        "--dropout",
+        "0.02",
     ]);
     assert!(ok, "{err}");
 
@@ -75,14 +88,32 @@ fn stages_train_resume_exactly_and_complete_without_labels() {
     }
     let csv = std::fs::read_to_string(w.join("train_volume/train.csv")).unwrap();
     assert_eq!(csv.lines().count(), 3, "{csv}");
-    let loss: f64 = csv.lines().nth(2).unwrap().split(',').nth(1).unwrap().parse().unwrap();
+    let loss: f64 = csv
+        .lines()
+        .nth(2)
+        .unwrap()
+        .split(',')
+        .nth(1)
+        .unwrap()
+        .parse()
+        .unwrap();
     assert!(loss.is_finite() && loss > 0.0);
 
     // resume: 4 steps at once == 2 steps, stop, resume to 4
-    train(&data, &w, "inpaint-label", &["--steps", "4", "--batch", "2"]);
+    train(
+        &data,
+        &w,
+        "inpaint-label",
+        &["--steps", "4", "--batch", "2"],
+    );
     let once = tensors(&w.join("inpaint_label.safetensors"));
     std::fs::remove_dir_all(w.join("train_inpaint-label")).unwrap();
-    train(&data, &w, "inpaint-label", &["--steps", "2", "--batch", "2"]);
+    train(
+        &data,
+        &w,
+        "inpaint-label",
+        &["--steps", "2", "--batch", "2"],
+    );
     let half = tensors(&w.join("inpaint_label.safetensors"));
     assert_ne!(half, once, "two steps and four gave the same weights");
     train(
@@ -97,8 +128,18 @@ fn stages_train_resume_exactly_and_complete_without_labels() {
     );
     // a resume with another seed is refused
     let (ok, _, err) = cssc(&[
-        "train", "inpaint-label", "--data", s(&data), "-o", s(&w), "--steps", "6", "--resume",
-        "--seed", "9", "--no-progress",
+        "train",
+        "inpaint-label",
+        "--data",
+        s(&data),
+        "-o",
+        s(&w),
+        "--steps",
+        "6",
+        "--resume",
+        "--seed",
+        "9",
+        "--no-progress",
     ]);
     assert!(!ok && err.contains("same --seed"), "{err}");
 
@@ -107,9 +148,18 @@ fn stages_train_resume_exactly_and_complete_without_labels() {
     }
     let manifest: serde_json::Value =
         serde_json::from_slice(&std::fs::read(w.join("manifest.json")).unwrap()).unwrap();
-    for net in ["seg", "volume", "inpaint_label", "inpaint_depth", "inpaint_rgb"] {
+    for net in [
+        "seg",
+        "volume",
+        "inpaint_label",
+        "inpaint_depth",
+        "inpaint_rgb",
+    ] {
         let e = &manifest[net];
-        assert!(e["command"].as_str().unwrap().starts_with("cssc train"), "{net}: {e}");
+        assert!(
+            e["command"].as_str().unwrap().starts_with("cssc train"),
+            "{net}: {e}"
+        );
         assert_eq!(e["dataset"]["seed"], 3, "{net}");
         assert!(e["steps"].as_u64().unwrap() >= 2 && e["wall_seconds"].as_f64().unwrap() > 0.0);
     }
@@ -121,8 +171,14 @@ fn stages_train_resume_exactly_and_complete_without_labels() {
         dir: w.clone(),
         size: Size::Tiny,
     };
-    let st = InpaintStage::new(ctx, StageKind::InpaintDepth, Common::new(ds, 2).unwrap(), 5, &fixed)
-        .unwrap();
+    let st = InpaintStage::new(
+        ctx,
+        StageKind::InpaintDepth,
+        Common::new(ds, 2).unwrap(),
+        5,
+        &fixed,
+    )
+    .unwrap();
     let batch = st.batches(1)(0).unwrap();
     let nets = st.nets();
     let mut adam = Adam {
@@ -145,15 +201,30 @@ fn stages_train_resume_exactly_and_complete_without_labels() {
     // joint training through the projection layer writes its nets apart
     train(&data, &w, "joint", &["--steps", "1"]);
     for net in ["volume", "inpaint_label", "inpaint_depth", "inpaint_rgb"] {
-        assert!(w.join(format!("joint/{net}.safetensors")).is_file(), "joint {net}");
+        assert!(
+            w.join(format!("joint/{net}.safetensors")).is_file(),
+            "joint {net}"
+        );
     }
 
     // the per-stage table
     let (ok, table, err) = cssc(&[
-        "train", "eval", "--data", s(&data), "-o", s(&w), "--no-progress",
+        "train",
+        "eval",
+        "--data",
+        s(&data),
+        "-o",
+        s(&w),
+        "--no-progress",
     ]);
     assert!(ok, "{err}");
-    for row in ["classical", "learned", "joint, PBP", "segmentation net: mIoU", "Table 6"] {
+    for row in [
+        "classical",
+        "learned",
+        "joint, PBP",
+        "segmentation net: mIoU",
+        "Table 6",
+    ] {
         assert!(table.contains(row), "{row} missing from\n{table}");
     }
     assert!(w.join("eval.json").is_file());
@@ -162,22 +233,50 @@ fn stages_train_resume_exactly_and_complete_without_labels() {
     let scene = data.join("scene_0004");
     let out = dir.path().join("out");
     let (ok, _, err) = cssc(&[
-        "complete", "--rgb", s(&scene.join("input_rgb.png")), "--depth",
-        s(&scene.join("input_depth.png")), "--camera", s(&scene.join("camera.json")), "-o",
-        s(&out), "--config", "tiny", "--stages", "learned", "--weights", s(&w), "--max-views", "2",
+        "complete",
+        "--rgb",
+        s(&scene.join("input_rgb.png")),
+        "--depth",
+        s(&scene.join("input_depth.png")),
+        "--camera",
+        s(&scene.join("camera.json")),
+        "-o",
+        s(&out),
+        "--config",
+        "tiny",
+        "--stages",
+        "learned",
+        "--weights",
+        s(&w),
+        "--max-views",
+        "2",
     ]);
     assert!(ok, "{err}");
     let report: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
     let stages = report["stages"].to_string();
-    assert!(stages.contains("segmentation net") && stages.contains("SSCNet"), "{stages}");
+    assert!(
+        stages.contains("segmentation net") && stages.contains("SSCNet"),
+        "{stages}"
+    );
     let cloud = cssc::formats::ply::read(&out.join("completed.ply")).unwrap();
     assert!(cloud.has_labels && cloud.labels.iter().any(|&l| l != 0));
     // asking for learned stages without weights names what is missing
     let (ok, _, err) = cssc(&[
-        "complete", "--rgb", s(&scene.join("input_rgb.png")), "--depth",
-        s(&scene.join("input_depth.png")), "--camera", s(&scene.join("camera.json")), "-o",
-        s(&dir.path().join("out2")), "--config", "tiny", "--stages", "learned", "--weights",
+        "complete",
+        "--rgb",
+        s(&scene.join("input_rgb.png")),
+        "--depth",
+        s(&scene.join("input_depth.png")),
+        "--camera",
+        s(&scene.join("camera.json")),
+        "-o",
+        s(&dir.path().join("out2")),
+        "--config",
+        "tiny",
+        "--stages",
+        "learned",
+        "--weights",
         s(&dir.path().join("nothing")),
     ]);
     assert!(!ok && err.contains("no weights for seg"), "{err}");

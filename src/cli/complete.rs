@@ -8,11 +8,11 @@ use cssc::complete::{
     self, config::Config, planner, report, stages::Stages, GroundTruth, Input, RunOptions,
     SceneCase, StepRecord,
 };
-use cssc::formats::png::LabelImage;
-use cssc::nets::Size;
 use cssc::eval::{self, Backend};
+use cssc::formats::png::LabelImage;
 use cssc::formats::{ply, png};
 use cssc::gpu::GpuContext;
+use cssc::nets::Size;
 use cssc::render::ViewMaps;
 use cssc::scene::analytic::{self, BoxScene};
 use std::path::{Path, PathBuf};

@@ -241,6 +241,11 @@ pub fn run(a: TrainArgs) -> Result<()> {
         StageKind::Seg => run_stage(ctx, &SegStage::new(ctx, c, a.seed)?, &o, &ds),
         StageKind::Volume => run_stage(ctx, &VolumeStage::new(ctx, c, a.seed)?, &o, &ds),
         StageKind::Joint => run_stage(ctx, &JointStage::new(ctx, c, &fixed)?, &o, &ds),
-        _ => run_stage(ctx, &InpaintStage::new(ctx, kind, c, a.seed, &fixed)?, &o, &ds),
+        _ => run_stage(
+            ctx,
+            &InpaintStage::new(ctx, kind, c, a.seed, &fixed)?,
+            &o,
+            &ds,
+        ),
     }
 }

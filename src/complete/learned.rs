@@ -11,9 +11,7 @@
 //! empty class suppressed, so that `Sc` is the distribution over the classes of surfaces.
 //! The label net's probabilities are kept between the label, depth and color calls of a step.
 
-use super::stages::{
-    Filled, GivenLabels, Inpainter, Segmenter, Stages, StepView, VolumeCompleter,
-};
+use super::stages::{Filled, GivenLabels, Inpainter, Segmenter, Stages, StepView, VolumeCompleter};
 use crate::camera::Camera;
 use crate::cloud::{pack_attr, unpack_attr, PointCloud};
 use crate::formats::png::{DepthImage, LabelImage, RgbImage};
@@ -371,7 +369,11 @@ pub fn read_view(ctx: &GpuContext, v: &StepView) -> Result<View> {
     let depth: Vec<f32> = ctx.read_at(v.splat.depth, v.splat.offset as usize, n)?;
     let attr: Vec<u32> = ctx.read_at(v.splat.attr, v.splat.offset as usize, n)?;
     let dc: Vec<f32> = ctx.read_at(v.guide.depth, v.guide.offset as usize, n)?;
-    let sc: Vec<f32> = ctx.read_at(v.guide.seg, v.guide.offset as usize * CHANNELS, n * CHANNELS)?;
+    let sc: Vec<f32> = ctx.read_at(
+        v.guide.seg,
+        v.guide.offset as usize * CHANNELS,
+        n * CHANNELS,
+    )?;
     let (rgb, label) = attr.iter().map(|&a| unpack_attr(a)).unzip();
     Ok(View {
         width: v.cam.width as usize,

@@ -127,9 +127,9 @@ impl View {
         let n = self.pixels();
         let mut x = Vec::with_capacity(super::inpaint::LABEL_INPUTS * n);
         for c in 0..CHANNELS {
-            x.extend((0..n).map(|i| {
-                (!self.is_hole(i) && self.label[i] as usize == c) as u8 as f32
-            }));
+            x.extend(
+                (0..n).map(|i| (!self.is_hole(i) && self.label[i] as usize == c) as u8 as f32),
+            );
         }
         self.push_color(&mut x, true);
         self.push_depth(&mut x);

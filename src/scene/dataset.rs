@@ -21,10 +21,54 @@ use crate::render::backproject::{backproject, RgbdInput};
 use crate::render::raster::GpuMesh;
 use crate::render::ViewMaps;
 use crate::rng::Rng;
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use glam::Vec3;
 use serde_json::json;
 use std::path::Path;
+
+/// The input of a scene folder: noisy depth (beyond `far` dropped), color, given labels,
+/// camera, and `P0`.
+pub struct SceneInput {
+    pub rgb: png::RgbImage,
+    pub depth: png::DepthImage,
+    pub label: png::LabelImage,
+    pub camera: Camera,
+    pub p0: PointCloud,
+}
+
+impl SceneInput {
+    pub fn read(ctx: &GpuContext, dir: &Path, far: f32) -> Result<Self> {
+        let rgb = png::read_rgb(&dir.join("input_rgb.png"))?;
+        let mut depth = png::read_depth(&dir.join("input_depth.png"), 1000.0)?;
+        for d in &mut depth.data {
+            if *d > far {
+                *d = 0.0;
+            }
+        }
+        let label = png::read_label(&dir.join("input_label.png"))?;
+        let camera = Camera::load(&dir.join("camera.json"))?;
+        let p0 = backproject(
+            ctx,
+            &RgbdInput {
+                depth: &depth,
+                rgb: Some(&rgb),
+                label: Some(&label),
+                mask: None,
+            },
+            &camera,
+        )?;
+        if p0.is_empty() {
+            bail!("{}: the input has no valid depth", dir.display());
+        }
+        Ok(SceneInput {
+            rgb,
+            depth,
+            label,
+            camera,
+            p0,
+        })
+    }
+}
 
 /// Options of one dataset build.
 pub struct Options {
@@ -229,21 +273,14 @@ pub fn montage(ctx: &GpuContext, out: &Path, n: usize, path: &Path) -> Result<()
         if !d.join("scene.json").is_file() {
             break;
         }
-        let rgb = png::read_rgb(&d.join("input_rgb.png"))?;
-        let depth = png::read_depth(&d.join("input_depth.png"), 1000.0)?;
-        let label = png::read_label(&d.join("input_label.png"))?;
-        let cam = Camera::load(&d.join("camera.json"))?;
+        let SceneInput {
+            rgb,
+            depth,
+            label,
+            camera: cam,
+            p0,
+        } = SceneInput::read(ctx, &d, f32::INFINITY)?;
         let gt = ply::read(&d.join("gt.ply"))?;
-        let p0 = backproject(
-            ctx,
-            &RgbdInput {
-                depth: &depth,
-                rgb: Some(&rgb),
-                label: Some(&label),
-                mask: None,
-            },
-            &cam,
-        )?;
         let (centre, _) = p0.bounding_sphere().context("empty input")?;
         let view = SceneFrame::new(centre, cam.position()).action_cameras(Intrinsics {
             width: 640,

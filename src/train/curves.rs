@@ -140,7 +140,10 @@ pub fn plot(path: &Path, s: &State) -> Result<()> {
     };
     let train: Vec<(f64, f64)> = s.train.iter().map(|&(k, v)| (k as f64, v)).collect();
     panel(&mut c, 0, &[train], true);
-    let names: Vec<&String> = s.val.first().map_or(vec![], |v| v.1.iter().map(|x| &x.0).collect());
+    let names: Vec<&String> = s
+        .val
+        .first()
+        .map_or(vec![], |v| v.1.iter().map(|x| &x.0).collect());
     let val: Vec<Vec<(f64, f64)>> = (0..names.len())
         .map(|k| {
             s.val

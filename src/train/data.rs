@@ -16,7 +16,6 @@
 
 use super::store::{self, Array, Stored};
 use crate::camera::Camera;
-use crate::cloud::PointCloud;
 use crate::complete::config::Config;
 use crate::complete::learned::LearnedVolume;
 use crate::formats::{ply, png};
@@ -25,8 +24,8 @@ use crate::labels::CHANNELS;
 use crate::nets::inputs::{crop, View};
 use crate::nets::volume::VolumeConfig;
 use crate::nets::Size;
-use crate::render::backproject::{backproject, RgbdInput};
 use crate::render::splat::{splat_cloud, Footprint};
+pub use crate::scene::dataset::SceneInput;
 use crate::volume::project::project;
 use crate::volume::Grid;
 use anyhow::{bail, Context, Result};
@@ -134,50 +133,6 @@ fn cams_around(dir: &Path) -> Result<Vec<Camera>> {
     (1..=VIEWS)
         .map(|k| Camera::load(&dir.join(format!("around/a{k:02}_camera.json"))))
         .collect()
-}
-
-/// The input of a scene folder: noisy depth (beyond `far` dropped), color, given labels,
-/// camera, and `P0`.
-pub struct SceneInput {
-    pub rgb: png::RgbImage,
-    pub depth: png::DepthImage,
-    pub label: png::LabelImage,
-    pub camera: Camera,
-    pub p0: PointCloud,
-}
-
-impl SceneInput {
-    pub fn read(ctx: &GpuContext, dir: &Path, far: f32) -> Result<Self> {
-        let rgb = png::read_rgb(&dir.join("input_rgb.png"))?;
-        let mut depth = png::read_depth(&dir.join("input_depth.png"), 1000.0)?;
-        for d in &mut depth.data {
-            if *d > far {
-                *d = 0.0;
-            }
-        }
-        let label = png::read_label(&dir.join("input_label.png"))?;
-        let camera = Camera::load(&dir.join("camera.json"))?;
-        let p0 = backproject(
-            ctx,
-            &RgbdInput {
-                depth: &depth,
-                rgb: Some(&rgb),
-                label: Some(&label),
-                mask: None,
-            },
-            &camera,
-        )?;
-        if p0.is_empty() {
-            bail!("{}: the input has no valid depth", dir.display());
-        }
-        Ok(SceneInput {
-            rgb,
-            depth,
-            label,
-            camera,
-            p0,
-        })
-    }
 }
 
 impl Dataset {
@@ -298,7 +253,10 @@ impl Dataset {
         let (w, h) = self.view;
         for (k, (cam, sp)) in cams.iter().zip(&splats).enumerate() {
             let stem = s.dir.join(format!("around/a{:02}", k + 1));
-            let gd = png::read_depth(&stem.with_file_name(format!("a{:02}_depth.png", k + 1)), 1000.0)?;
+            let gd = png::read_depth(
+                &stem.with_file_name(format!("a{:02}_depth.png", k + 1)),
+                1000.0,
+            )?;
             let grgb = png::read_rgb(&stem.with_file_name(format!("a{:02}_rgb.png", k + 1)))?;
             let glab = png::read_label(&stem.with_file_name(format!("a{:02}_label.png", k + 1)))?;
             let inside = inside_input(cam, &gd.data, &inp.camera);
@@ -307,10 +265,18 @@ impl Dataset {
                 &out.join(format!("views/a{:02}.safetensors", k + 1)),
                 &[
                     ("splat_depth", hw.clone(), Array::F32(&sp.depth)),
-                    ("splat_rgb", vec![h, w, 3], Array::U8(bytemuck::cast_slice(&sp.rgb))),
+                    (
+                        "splat_rgb",
+                        vec![h, w, 3],
+                        Array::U8(bytemuck::cast_slice(&sp.rgb)),
+                    ),
                     ("splat_label", hw.clone(), Array::U8(&sp.label)),
                     ("gt_depth", hw.clone(), Array::F32(&gd.data)),
-                    ("gt_rgb", vec![h, w, 3], Array::U8(bytemuck::cast_slice(&grgb.data))),
+                    (
+                        "gt_rgb",
+                        vec![h, w, 3],
+                        Array::U8(bytemuck::cast_slice(&grgb.data)),
+                    ),
                     ("gt_label", hw.clone(), Array::U8(&glab.data)),
                     ("inside", hw, Array::U8(&inside)),
                 ],
@@ -351,7 +317,11 @@ impl Dataset {
         let maps = project(ctx, &gv, &cams, self.far)?.read(ctx)?;
         let (w, h) = self.view;
         for (k, m) in maps.iter().enumerate() {
-            let sc: Vec<u8> = m.seg.iter().map(|p| (p.clamp(0.0, 1.0) * 255.0).round() as u8).collect();
+            let sc: Vec<u8> = m
+                .seg
+                .iter()
+                .map(|p| (p.clamp(0.0, 1.0) * 255.0).round() as u8)
+                .collect();
             store::write(
                 &out.join(format!("a{:02}.safetensors", k + 1)),
                 &[
@@ -380,7 +350,11 @@ impl Dataset {
 
     /// The camera of view `k` (0-based) of scene `i`.
     pub fn camera(&self, i: usize, k: usize) -> Result<Camera> {
-        Camera::load(&self.scenes[i].dir.join(format!("around/a{:02}_camera.json", k + 1)))
+        Camera::load(
+            &self.scenes[i]
+                .dir
+                .join(format!("around/a{:02}_camera.json", k + 1)),
+        )
     }
 
     /// View `k` (0-based) of scene `i`; without `guide` its `Dc` is the far plane and `Sc` 0.
@@ -458,10 +432,16 @@ pub fn inside_input(cam: &Camera, depth: &[f32], input: &Camera) -> Vec<u8> {
             if z <= 0.0 {
                 return 0;
             }
-            let (u, v) = ((i % cam.width as usize) as f32 + 0.5, (i / cam.width as usize) as f32 + 0.5);
+            let (u, v) = (
+                (i % cam.width as usize) as f32 + 0.5,
+                (i / cam.width as usize) as f32 + 0.5,
+            );
             let p = Vec3::new((u - cam.cx) / cam.fx * z, (v - cam.cy) / cam.fy * z, z);
             let q = to_input.transform_point3(to_world.transform_point3(p));
-            let (iu, iv) = (input.fx * q.x / q.z + input.cx, input.fy * q.y / q.z + input.cy);
+            let (iu, iv) = (
+                input.fx * q.x / q.z + input.cx,
+                input.fy * q.y / q.z + input.cy,
+            );
             (q.z >= 0.1
                 && q.z <= 6.0
                 && iu >= 0.0
@@ -518,8 +498,6 @@ impl<T: Send + 'static> Loader<T> {
     }
 
     pub fn next(&self) -> Result<T> {
-        self.rx
-            .recv()
-            .context("the data loader stopped")?
+        self.rx.recv().context("the data loader stopped")?
     }
 }

@@ -19,8 +19,8 @@ use crate::cloud::unpack_attr;
 use crate::complete::config::Config;
 use crate::complete::learned::{LearnedInpaint, LearnedSeg, LearnedVolume, Weights};
 use crate::complete::stages::{
-    Filled, GivenLabels, GuideView, Inpainter, MapsView, ObservedVolume, Stages,
-    StepView, VolumeCompleter,
+    Filled, GivenLabels, GuideView, Inpainter, MapsView, ObservedVolume, Stages, StepView,
+    VolumeCompleter,
 };
 use crate::complete::{self, planner, Input, RunOptions};
 use crate::eval::{self as metrics_eval, Backend};
@@ -122,7 +122,11 @@ fn score_method(
             let mask: Vec<u32> = ctx.read(&f.mask, n)?;
             let attr: Vec<u32> = ctx.read(&f.attr, n)?;
             for p in (0..n).filter(|&p| holes[p]) {
-                let pred = if mask[p] == 1 { unpack_attr(attr[p]).1 } else { 0 };
+                let pred = if mask[p] == 1 {
+                    unpack_attr(attr[p]).1
+                } else {
+                    0
+                };
                 row.labels.add(s.gt.fill_label(p), pred);
             }
             let f = inpainter.depth(
@@ -160,7 +164,11 @@ fn score_method(
                     }
                 })
                 .collect();
-            let truth: Vec<[f32; 3]> = s.gt.rgb.iter().map(|q| q.map(|c| c as f32 / 255.0)).collect();
+            let truth: Vec<[f32; 3]> =
+                s.gt.rgb
+                    .iter()
+                    .map(|q| q.map(|c| c as f32 / 255.0))
+                    .collect();
             let judged: Vec<bool> = fill.iter().map(|&x| x == 1).collect();
             row.color.add(&pred, &truth, &judged, w, h);
         }
@@ -240,7 +248,8 @@ pub fn run(
     let has_joint = joint.missing().len() <= 1; // joint does not train seg
     let methods = 2 + has_joint as usize;
     let bar = show.then(|| {
-        let b = indicatif::ProgressBar::new((test.len() * methods + 4 * e2e.min(test.len())) as u64);
+        let b =
+            indicatif::ProgressBar::new((test.len() * methods + 4 * e2e.min(test.len())) as u64);
         b.set_style(
             indicatif::ProgressStyle::with_template("evaluating [{bar:30}] {pos}/{len} ETA {eta}")
                 .expect("a valid template"),
@@ -253,9 +262,11 @@ pub fn run(
         }
     };
     let seg = if w.path("seg").is_file() {
-        let s = LearnedSeg::load(ctx, &w, )?;
-        let views: Vec<(usize, usize)> =
-            test.iter().flat_map(|&i| (0..VIEWS).step_by(5).map(move |k| (i, k))).collect();
+        let s = LearnedSeg::load(ctx, &w)?;
+        let views: Vec<(usize, usize)> = test
+            .iter()
+            .flat_map(|&i| (0..VIEWS).step_by(5).map(move |k| (i, k)))
+            .collect();
         let c = seg_confusion(ctx, &s.net, ds, &views)?;
         Some((c.mean_iou(), c.accuracy()))
     } else {
@@ -272,11 +283,21 @@ pub fn run(
     )?];
     let vol = LearnedVolume::load(ctx, &w)?;
     let inp = LearnedInpaint::load(ctx, &w)?;
-    rows.push(score_method(ctx, ds, &test, "learned", &vol, &inp, &mut tick)?);
+    rows.push(score_method(
+        ctx, ds, &test, "learned", &vol, &inp, &mut tick,
+    )?);
     if has_joint {
         let vol = LearnedVolume::load(ctx, &joint)?;
         let inp = LearnedInpaint::load(ctx, &joint)?;
-        rows.push(score_method(ctx, ds, &test, "learned (joint, PBP)", &vol, &inp, &mut tick)?);
+        rows.push(score_method(
+            ctx,
+            ds,
+            &test,
+            "learned (joint, PBP)",
+            &vol,
+            &inp,
+            &mut tick,
+        )?);
     }
     let mut e = Vec::new();
     if e2e > 0 {
@@ -299,10 +320,42 @@ pub fn run(
             }
             s
         };
-        e.push(end_to_end(ctx, ds, scenes, "classical, given labels", &classical_seg, true, &mut tick)?);
-        e.push(end_to_end(ctx, ds, scenes, "learned, given labels", &learned, true, &mut tick)?);
-        e.push(end_to_end(ctx, ds, scenes, "classical, labels from the seg net", &classical_seg, false, &mut tick)?);
-        e.push(end_to_end(ctx, ds, scenes, "learned, labels from the seg net", &learned, false, &mut tick)?);
+        e.push(end_to_end(
+            ctx,
+            ds,
+            scenes,
+            "classical, given labels",
+            &classical_seg,
+            true,
+            &mut tick,
+        )?);
+        e.push(end_to_end(
+            ctx,
+            ds,
+            scenes,
+            "learned, given labels",
+            &learned,
+            true,
+            &mut tick,
+        )?);
+        e.push(end_to_end(
+            ctx,
+            ds,
+            scenes,
+            "classical, labels from the seg net",
+            &classical_seg,
+            false,
+            &mut tick,
+        )?);
+        e.push(end_to_end(
+            ctx,
+            ds,
+            scenes,
+            "learned, labels from the seg net",
+            &learned,
+            false,
+            &mut tick,
+        )?);
     }
     if let Some(b) = bar {
         b.finish_and_clear();
@@ -333,7 +386,16 @@ impl EvalTable {
         s += "\nTable 5 form (inpainting in the holes; volume: SSCNet voxel IoU)\n";
         s += &format!(
             "{:<22} {:>8} {:>8} {:>9} {:>9} {:>8} {:>7} {:>6} {:>8} {:>8}\n",
-            "method", "lab.acc", "lab.IoU", "depth.L1", "depth.RMS", "rgb.L1", "PSNR", "SSIM", "vol.IoU", "vol.cmp"
+            "method",
+            "lab.acc",
+            "lab.IoU",
+            "depth.L1",
+            "depth.RMS",
+            "rgb.L1",
+            "PSNR",
+            "SSIM",
+            "vol.IoU",
+            "vol.cmp"
         );
         for r in &self.rows {
             s += &format!(
@@ -365,7 +427,10 @@ impl EvalTable {
         }
         if !self.end_to_end.is_empty() {
             s += "\nend to end (cssc complete, greedy planner; means over test scenes)\n";
-            s += &format!("{:<38} {:>8} {:>8} {:>10}\n", "stages", "cd_l1", "C_0.02", "mIoU_0.08");
+            s += &format!(
+                "{:<38} {:>8} {:>8} {:>10}\n",
+                "stages", "cd_l1", "C_0.02", "mIoU_0.08"
+            );
             for e in &self.end_to_end {
                 s += &format!(
                     "{:<38} {:>8.4} {:>8.2} {:>10.2}\n",

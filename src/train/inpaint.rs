@@ -142,7 +142,11 @@ pub fn depth_loss(t: &Tape, out: &Var, b: &InpaintBatch) -> Result<[Var; 4]> {
 }
 
 /// Color losses: (total, valid L1, hole L1, flow-sampling L1, total variation).
-pub fn rgb_loss(t: &Tape, out: &crate::nets::inpaint_rgb::RgbOut, b: &InpaintBatch) -> Result<[Var; 5]> {
+pub fn rgb_loss(
+    t: &Tape,
+    out: &crate::nets::inpaint_rgb::RgbOut,
+    b: &InpaintBatch,
+) -> Result<[Var; 5]> {
     let ctx = t.ctx();
     let target = b.target_rgb.tensor(ctx)?;
     let fill = b.fill.tensor(ctx)?;
@@ -182,7 +186,9 @@ impl InpaintStage {
     /// The label net's probabilities on a batch, as a constant (the label net fixed).
     pub fn s_hat(&self, ctx: &GpuContext, b: &InpaintBatch) -> Result<Var> {
         let t = Tape::inference(ctx);
-        let z = self.label.forward(&t, &b.label_x.var(ctx)?, &b.mask.var(ctx)?)?;
+        let z = self
+            .label
+            .forward(&t, &b.label_x.var(ctx)?, &b.mask.var(ctx)?)?;
         Ok(ops::softmax(&t, &z, 1)?.detach())
     }
 
@@ -231,10 +237,7 @@ impl Stage for InpaintStage {
                 let mut rng = rng_for(seed, step, slot as u64);
                 let (i, k, r, flip) = c.pick(&mut rng);
                 let s = c.ds.view_sample(i, k, true)?;
-                b.push(
-                    &s.view.crop(r, flip),
-                    &s.gt.crop(c.ds.view.0, r, flip),
-                );
+                b.push(&s.view.crop(r, flip), &s.gt.crop(c.ds.view.0, r, flip));
             }
             Ok(b)
         })
@@ -244,7 +247,9 @@ impl Stage for InpaintStage {
         let ctx = t.ctx();
         match self.kind {
             StageKind::InpaintLabel => {
-                let z = self.label.forward(t, &b.label_x.var(ctx)?, &b.mask.var(ctx)?)?;
+                let z = self
+                    .label
+                    .forward(t, &b.label_x.var(ctx)?, &b.mask.var(ctx)?)?;
                 let ce = label_loss(t, &z, b, &self.weights)?;
                 Ok((ce.clone(), vec![("ce", ce)]))
             }
@@ -329,12 +334,11 @@ impl InpaintStage {
                     let c = self.rgb_out(&t, &b, &sh)?.rgb.read(ctx)?;
                     let pred: Vec<[f32; 3]> =
                         (0..n).map(|p| [c[p], c[n + p], c[2 * n + p]]).collect();
-                    let truth: Vec<[f32; 3]> = s
-                        .gt
-                        .rgb
-                        .iter()
-                        .map(|q| q.map(|x| x as f32 / 255.0))
-                        .collect();
+                    let truth: Vec<[f32; 3]> =
+                        s.gt.rgb
+                            .iter()
+                            .map(|q| q.map(|x| x as f32 / 255.0))
+                            .collect();
                     f.color
                         .add(&pred, &truth, &fill, s.view.width, s.view.height);
                 }

@@ -198,7 +198,12 @@ impl Stage for JointStage {
         let [c_total, ..] = rgb_loss(t, &out, &planes)?;
         let total = weighted(
             t,
-            &[(1.0, &vol_ce), (1.0, &l_ce), (1.0, &d_total), (1.0, &c_total)],
+            &[
+                (1.0, &vol_ce),
+                (1.0, &l_ce),
+                (1.0, &d_total),
+                (1.0, &c_total),
+            ],
         )?;
         Ok((
             total,

@@ -91,7 +91,8 @@ pub fn ssim_map(a: &[[f32; 3]], b: &[[f32; 3]], w: usize, h: usize) -> Vec<f32> 
         for x in 0..w as i64 {
             let mut s = 0.0;
             for ch in 0..3 {
-                let (mut ma, mut mb, mut aa, mut bb, mut ab, mut n) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+                let (mut ma, mut mb, mut aa, mut bb, mut ab, mut n) =
+                    (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
                 for dy in -R..=R {
                     for dx in -R..=R {
                         let (xx, yy) = (x + dx, y + dy);
@@ -129,7 +130,14 @@ pub struct ColorErrors {
 
 impl ColorErrors {
     /// Add one image: prediction and truth ([0, 1] colors) and the mask of pixels to judge.
-    pub fn add(&mut self, pred: &[[f32; 3]], truth: &[[f32; 3]], mask: &[bool], w: usize, h: usize) {
+    pub fn add(
+        &mut self,
+        pred: &[[f32; 3]],
+        truth: &[[f32; 3]],
+        mask: &[bool],
+        w: usize,
+        h: usize,
+    ) {
         if !mask.iter().any(|&m| m) {
             return;
         }

@@ -326,7 +326,9 @@ impl Stage for VolumeStage {
                 let i = c.train[rng.below(c.train.len() as u64) as usize];
                 let v = c.ds.volume_sample(i)?;
                 tsdf.data.extend(v.tsdf);
-                labels.data.extend(Self::sampled_labels(&v.labels, &mut rng));
+                labels
+                    .data
+                    .extend(Self::sampled_labels(&v.labels, &mut rng));
             }
             Ok(VolumeBatch { tsdf, labels })
         })

@@ -15,7 +15,11 @@ pub enum Array<'a> {
 }
 
 /// Write `arrays` (name, shape, data) and `meta` to `path`.
-pub fn write(path: &Path, arrays: &[(&str, Vec<usize>, Array)], meta: &[(&str, String)]) -> Result<()> {
+pub fn write(
+    path: &Path,
+    arrays: &[(&str, Vec<usize>, Array)],
+    meta: &[(&str, String)],
+) -> Result<()> {
     let views = arrays
         .iter()
         .map(|(name, shape, a)| {
@@ -23,10 +27,16 @@ pub fn write(path: &Path, arrays: &[(&str, Vec<usize>, Array)], meta: &[(&str, S
                 Array::F32(v) => (Dtype::F32, bytemuck::cast_slice(v)),
                 Array::U8(v) => (Dtype::U8, v),
             };
-            Ok((name.to_string(), TensorView::new(dtype, shape.clone(), bytes)?))
+            Ok((
+                name.to_string(),
+                TensorView::new(dtype, shape.clone(), bytes)?,
+            ))
         })
         .collect::<Result<Vec<_>>>()?;
-    let md: HashMap<String, String> = meta.iter().map(|(k, v)| (k.to_string(), v.clone())).collect();
+    let md: HashMap<String, String> = meta
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.clone()))
+        .collect();
     let bytes = safetensors::serialize(views, &Some(md))?;
     atomic::write(path, &bytes)
 }
@@ -55,7 +65,11 @@ impl Stored {
             .tensor(name)
             .with_context(|| format!("{}: no array {name:?}", self.what))?;
         if t.dtype() != dtype {
-            bail!("{}: {name} is {:?}, expected {dtype:?}", self.what, t.dtype());
+            bail!(
+                "{}: {name} is {:?}, expected {dtype:?}",
+                self.what,
+                t.dtype()
+            );
         }
         let shape = t.shape().to_vec();
         // the data lies inside self.bytes; find it by its address

@@ -123,7 +123,13 @@ pub fn train<S: Stage>(ctx: &GpuContext, stage: &S, o: &Options) -> Result<Summa
             );
         }
         for ((name, net), a) in nets.iter().zip(&mut adams) {
-            checkpoint::load(ctx, &resume_path(&dir, name), *net, &o.size.meta(name), Some(a))?;
+            checkpoint::load(
+                ctx,
+                &resume_path(&dir, name),
+                *net,
+                &o.size.meta(name),
+                Some(a),
+            )?;
         }
         s
     } else {
@@ -138,7 +144,12 @@ pub fn train<S: Stage>(ctx: &GpuContext, stage: &S, o: &Options) -> Result<Summa
         }
     };
     if state.step >= o.steps {
-        eprintln!("{}: already at step {} of {}", kind.name(), state.step, o.steps);
+        eprintln!(
+            "{}: already at step {} of {}",
+            kind.name(),
+            state.step,
+            o.steps
+        );
         return Ok(Summary {
             last_loss: state.train.last().map_or(f64::NAN, |t| t.1),
             state,
@@ -170,7 +181,11 @@ pub fn train<S: Stage>(ctx: &GpuContext, stage: &S, o: &Options) -> Result<Summa
         }
         last = loss.read(ctx)?[0] as f64;
         if !last.is_finite() {
-            bail!("{}: the loss became {last} at step {}", kind.name(), state.step);
+            bail!(
+                "{}: the loss became {last} at step {}",
+                kind.name(),
+                state.step
+            );
         }
         let values: Vec<f64> = parts
             .iter()
@@ -303,7 +318,13 @@ fn checkpoint_all(
             ("seed", seed.as_str()),
         ]);
         checkpoint::save(ctx, &resume_path(dir, name), *net, &meta, Some(a))?;
-        checkpoint::save(ctx, &o.out.join(format!("{name}.safetensors")), *net, &meta, None)?;
+        checkpoint::save(
+            ctx,
+            &o.out.join(format!("{name}.safetensors")),
+            *net,
+            &meta,
+            None,
+        )?;
     }
     crate::atomic::write(
         &dir.join("state.json"),

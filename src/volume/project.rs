@@ -454,16 +454,25 @@ pub fn project_on_tape(
         );
     }
     if grid.dims.iter().sum::<u32>() > MAX_STEPS {
-        bail!("grid {:?} is too large for the layer's backward pass", grid.dims);
+        bail!(
+            "grid {:?} is too large for the layer's backward pass",
+            grid.dims
+        );
     }
     let Some(first) = cameras.first() else {
         bail!("no camera to project into");
     };
-    if cameras.iter().any(|k| (k.width, k.height) != (first.width, first.height)) {
+    if cameras
+        .iter()
+        .any(|k| (k.width, k.height) != (first.width, first.height))
+    {
         bail!("the cameras of one projection must share one size");
     }
     if groups(ctx, cameras, c)?.len() != 1 {
-        bail!("{} cameras do not fit one projection dispatch", cameras.len());
+        bail!(
+            "{} cameras do not fit one projection dispatch",
+            cameras.len()
+        );
     }
     let (k, h, w) = (cameras.len(), first.height as usize, first.width as usize);
     let prep = prepare(grid, c, cameras, far);
@@ -485,7 +494,8 @@ pub fn project_on_tape(
         spill,
     )?;
     let record = |out: Tensor, which: Output| {
-        let (v_in, sigma, vshape, sshape) = (v.arc(), sigma.clone(), v.shape.clone(), s.shape.clone());
+        let (v_in, sigma, vshape, sshape) =
+            (v.arc(), sigma.clone(), v.shape.clone(), s.shape.clone());
         let mut prep = prepare(grid, c, cameras, far);
         prep.params.has_seg_grad = (which == Output::Seg) as u32;
         let pixels = prep.pixels as usize;
