@@ -7,7 +7,6 @@ use cssc::eval::knn::nearest_gpu;
 use cssc::eval::knn_cpu;
 use cssc::gpu::GpuContext;
 use cssc::scene::analytic::BoxScene;
-use std::time::Instant;
 
 fn clouds(n: usize) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
     let room = BoxScene::demo_room();
@@ -35,15 +34,12 @@ fn bench(c: &mut Criterion) {
     });
     g.finish();
     let time = |f: &dyn Fn()| {
-        let mut t: Vec<f64> = (0..3)
-            .map(|_| {
-                let s = Instant::now();
-                f();
-                s.elapsed().as_secs_f64()
-            })
-            .collect();
-        t.sort_by(f64::total_cmp);
-        t[1]
+        cssc::bench::median_ms(3, || {
+            f();
+            Ok(())
+        })
+        .expect("timing")
+            / 1e3
     };
     let gpu = time(&|| drop(nearest_gpu(ctx, &gt, &pred).unwrap()));
     let cpu = time(&|| drop(knn_cpu::nearest(&gt, &pred).unwrap()));

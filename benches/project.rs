@@ -8,18 +8,15 @@ use cssc::render::backproject::RgbdInput;
 use cssc::render::backproject_cpu;
 use cssc::scene::analytic::{demo_input_camera, BoxScene};
 use cssc::volume::{project, project_cpu};
-use std::time::Instant;
 
+/// Median seconds of `n` runs (after a warm-up run).
 fn median(n: usize, mut f: impl FnMut()) -> f64 {
-    let mut t: Vec<f64> = (0..n)
-        .map(|_| {
-            let s = Instant::now();
-            f();
-            s.elapsed().as_secs_f64()
-        })
-        .collect();
-    t.sort_by(f64::total_cmp);
-    t[n / 2]
+    cssc::bench::median_ms(n, || {
+        f();
+        Ok(())
+    })
+    .expect("timing")
+        / 1e3
 }
 
 fn main() {

@@ -93,8 +93,7 @@ fn complete_cli_writes_results_or_nothing() {
         stdout.contains("completed.ply") && err.contains("step  1: view c01"),
         "{stdout}\n{err}"
     );
-    let report: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    let report = read_json(&out.join("report.json"));
     assert_eq!(report["chosen_views"], serde_json::json!([1, 5, 9]));
     assert_eq!(report["steps"].as_array().unwrap().len(), 3);
     assert!(report["stage_ms"]["splat"].as_f64().unwrap() > 0.0);
@@ -201,8 +200,7 @@ fn demo_runs_end_to_end() {
         stdout.contains("| CD (l2sq) |") && err.contains("time per stage"),
         "{stdout}\n{err}"
     );
-    let ev: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("eval.json")).unwrap()).unwrap();
+    let ev = read_json(&out.join("eval.json"));
     let c = |k: &str| ev[k]["completeness"]["0.04"].as_f64().unwrap();
     assert!(c("completed") > c("input"), "{ev}");
     for f in [
@@ -226,7 +224,6 @@ fn demo_runs_end_to_end() {
         "1",
     ]);
     assert!(ok, "{err}");
-    let report: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    let report = read_json(&out.join("report.json"));
     assert_eq!(report["steps"].as_array().unwrap().len(), 1);
 }

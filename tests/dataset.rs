@@ -48,8 +48,7 @@ fn dataset_is_deterministic_complete_and_resumable() {
             "{f} differs between runs"
         );
     }
-    let meta: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(a.join("scene_0000/scene.json")).unwrap()).unwrap();
+    let meta = read_json(&a.join("scene_0000/scene.json"));
     assert!(meta["objects"]
         .as_array()
         .unwrap()

@@ -146,8 +146,7 @@ fn stages_train_resume_exactly_and_complete_without_labels() {
     for stage in ["seg", "inpaint-depth", "inpaint-rgb"] {
         train(&data, &w, stage, &["--steps", "2", "--batch", "2"]);
     }
-    let manifest: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(w.join("manifest.json")).unwrap()).unwrap();
+    let manifest = read_json(&w.join("manifest.json"));
     for net in [
         "seg",
         "volume",
@@ -232,28 +231,30 @@ fn stages_train_resume_exactly_and_complete_without_labels() {
     // the learned stages end to end, without a label image
     let scene = data.join("scene_0004");
     let out = dir.path().join("out");
-    let (ok, _, err) = cssc(&[
-        "complete",
-        "--rgb",
-        s(&scene.join("input_rgb.png")),
-        "--depth",
-        s(&scene.join("input_depth.png")),
-        "--camera",
-        s(&scene.join("camera.json")),
-        "-o",
-        s(&out),
-        "--config",
-        "tiny",
-        "--stages",
-        "learned",
-        "--weights",
-        s(&w),
-        "--max-views",
-        "2",
-    ]);
+    let complete = |out: &Path, weights: &Path| {
+        cssc(&[
+            "complete",
+            "--rgb",
+            s(&scene.join("input_rgb.png")),
+            "--depth",
+            s(&scene.join("input_depth.png")),
+            "--camera",
+            s(&scene.join("camera.json")),
+            "-o",
+            s(out),
+            "--config",
+            "tiny",
+            "--stages",
+            "learned",
+            "--weights",
+            s(weights),
+            "--max-views",
+            "2",
+        ])
+    };
+    let (ok, _, err) = complete(&out, &w);
     assert!(ok, "{err}");
-    let report: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    let report = read_json(&out.join("report.json"));
     let stages = report["stages"].to_string();
     assert!(
         stages.contains("segmentation net") && stages.contains("SSCNet"),
@@ -262,22 +263,6 @@ fn stages_train_resume_exactly_and_complete_without_labels() {
     let cloud = cssc::formats::ply::read(&out.join("completed.ply")).unwrap();
     assert!(cloud.has_labels && cloud.labels.iter().any(|&l| l != 0));
     // asking for learned stages without weights names what is missing
-    let (ok, _, err) = cssc(&[
-        "complete",
-        "--rgb",
-        s(&scene.join("input_rgb.png")),
-        "--depth",
-        s(&scene.join("input_depth.png")),
-        "--camera",
-        s(&scene.join("camera.json")),
-        "-o",
-        s(&dir.path().join("out2")),
-        "--config",
-        "tiny",
-        "--stages",
-        "learned",
-        "--weights",
-        s(&dir.path().join("nothing")),
-    ]);
+    let (ok, _, err) = complete(&dir.path().join("out2"), &dir.path().join("nothing"));
     assert!(!ok && err.contains("no weights for seg"), "{err}");
 }

@@ -27,6 +27,18 @@ pub struct Row {
 }
 
 impl Row {
+    /// A row of a kernel that is not arithmetic (no GFLOP/s), checked against its reference.
+    pub fn checked(kernel: &str, pass: &str, ms: f64, rel_err: f64, work: String) -> Row {
+        Row {
+            kernel: kernel.into(),
+            pass: pass.into(),
+            ms,
+            gflops: None,
+            rel_err: Some(rel_err),
+            work,
+        }
+    }
+
     pub fn to_json(&self) -> serde_json::Value {
         json!({"kernel": self.kernel, "pass": self.pass, "ms": self.ms, "gflops": self.gflops, "rel_err": self.rel_err, "work": self.work})
     }

@@ -92,14 +92,13 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
             &splat::splat(ctx, &g, &cams, &fp)?.read_maps(ctx)?,
             &splat_cpu::splat(&inp.cloud, &cams, &fp),
         );
-        emit(Row {
-            kernel: kernel.into(),
-            pass: "forward".into(),
+        emit(Row::checked(
+            kernel,
+            "forward",
             ms,
-            gflops: None,
-            rel_err: Some(err),
-            work: format!("{n} points x {} views", cams.len()),
-        });
+            err,
+            format!("{n} points x {} views", cams.len()),
+        ));
     }
     if want("backproject_640x480") {
         let (_, m) = demo_view(10.0);
@@ -116,14 +115,13 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
             gp.positions.iter().flatten().map(|&v| v as f64),
             inp.cloud.positions.iter().flatten().map(|&v| v as f64),
         );
-        emit(Row {
-            kernel: "backproject_640x480".into(),
-            pass: "forward".into(),
+        emit(Row::checked(
+            "backproject_640x480",
+            "forward",
             ms,
-            gflops: None,
-            rel_err: Some(err),
-            work: "307200 pixels".into(),
-        });
+            err,
+            "307200 pixels".to_string(),
+        ));
     }
     if want("knn_grid_200k") {
         let room = BoxScene::demo_room();
@@ -136,14 +134,13 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
             gd.d2.iter().map(|&v| v as f64),
             cd.d2.iter().map(|&v| v as f64),
         );
-        emit(Row {
-            kernel: "knn_grid_200k".into(),
-            pass: "forward".into(),
+        emit(Row::checked(
+            "knn_grid_200k",
+            "forward",
             ms,
-            gflops: None,
-            rel_err: Some(err),
-            work: "200000 x 200000 points".into(),
-        });
+            err,
+            "200000 x 200000 points".to_string(),
+        ));
     }
     let (grid, v, s) = room_volume(&inp.cloud);
     if want("voxelize_60x36x60") {
@@ -154,14 +151,13 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
             a.labels.iter().map(|&v| v as f64),
             b.labels.iter().map(|&v| v as f64),
         );
-        emit(Row {
-            kernel: "voxelize_60x36x60".into(),
-            pass: "forward".into(),
+        emit(Row::checked(
+            "voxelize_60x36x60",
+            "forward",
             ms,
-            gflops: None,
-            rel_err: Some(err),
-            work: format!("{n} points"),
-        });
+            err,
+            format!("{n} points"),
+        ));
     }
     let vol = project::Volume {
         grid: &grid,
@@ -184,14 +180,13 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
             g.iter().flat_map(|m| m.seg.iter().map(|&x| x as f64)),
             c.iter().flat_map(|m| m.seg.iter().map(|&x| x as f64)),
         );
-        emit(Row {
-            kernel: kernel.into(),
-            pass: "forward".into(),
+        emit(Row::checked(
+            kernel,
+            "forward",
             ms,
-            gflops: None,
-            rel_err: Some(err),
-            work: format!("{rays} rays"),
-        });
+            err,
+            format!("{rays} rays"),
+        ));
         let gd: Vec<Vec<f32>> = cams.iter().map(|c| vec![1.0; c.pixels()]).collect();
         let gs: Vec<Vec<f32>> = cams
             .iter()
@@ -206,14 +201,13 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
             gv.iter().chain(&gsg).map(|&x| x as f64),
             cv.iter().chain(&csg).copied(),
         );
-        emit(Row {
-            kernel: kernel.into(),
-            pass: "backward".into(),
+        emit(Row::checked(
+            kernel,
+            "backward",
             ms,
-            gflops: None,
-            rel_err: Some(err),
-            work: format!("{rays} rays"),
-        });
+            err,
+            format!("{rays} rays"),
+        ));
     }
     Ok(())
 }

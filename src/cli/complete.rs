@@ -69,6 +69,42 @@ impl RunArgs {
         learned::stages(ctx, choice, &w, labels)
     }
 
+    /// The method on `input` with these options' stages and planner, printing each step.
+    fn complete(
+        &self,
+        ctx: &GpuContext,
+        cfg: &Config,
+        input: &Input,
+        labels: Option<LabelImage>,
+        ground_truth: Option<&GroundTruth>,
+    ) -> Result<complete::Completion> {
+        let max_views = self.max_views.unwrap_or(cfg.max_views);
+        if max_views == 0 {
+            bail!("--max-views must be at least 1");
+        }
+        let mut plan = planner::by_name(&self.planner, self.seed)?;
+        let stages = self.stages(ctx, cfg, labels)?;
+        eprintln!(
+            "stages: {} | {} | {}",
+            stages.segmenter.name(),
+            stages.volume.name(),
+            stages.inpainter.name()
+        );
+        complete::complete(
+            ctx,
+            input,
+            &stages,
+            plan.as_mut(),
+            &RunOptions {
+                config: cfg,
+                max_views,
+                ground_truth,
+                keep_images: true,
+            },
+            print_step,
+        )
+    }
+
     fn config(&self, ctx: &GpuContext) -> Result<Config> {
         match &self.config {
             Some(n) => Config::by_name(n),
@@ -149,34 +185,10 @@ pub fn run(a: CompleteArgs) -> Result<()> {
         label,
         camera,
     } = a.input.load()?;
-    let max_views = a.run.max_views.unwrap_or(cfg.max_views);
-    if max_views == 0 {
-        bail!("--max-views must be at least 1");
-    }
     let gt = a.gt_dir.as_deref().map(|d| load_gt(d, &cfg)).transpose()?;
     let staging = report::Staging::new(&a.out)?;
-    let mut plan = planner::by_name(&a.run.planner, a.run.seed)?;
-    let stages = a.run.stages(ctx, &cfg, label)?;
-    eprintln!(
-        "stages: {} | {} | {}",
-        stages.segmenter.name(),
-        stages.volume.name(),
-        stages.inpainter.name()
-    );
     let input = Input { rgb, depth, camera };
-    let c = complete::complete(
-        ctx,
-        &input,
-        &stages,
-        plan.as_mut(),
-        &RunOptions {
-            config: &cfg,
-            max_views,
-            ground_truth: gt.as_ref(),
-            keep_images: true,
-        },
-        print_step,
-    )?;
+    let c = a.run.complete(ctx, &cfg, &input, label, gt.as_ref())?;
     report::write(&staging.dir, &c)?;
     let out = staging.finish()?;
     eprintln!("stopped: {}", c.stop_reason);
@@ -225,28 +237,7 @@ pub fn demo(a: DemoArgs) -> Result<()> {
     camera.save(&d.join("camera.json"))?;
     ply::write(&d.join("gt.ply"), &gt.cloud)?;
     ply::write(&d.join("input.ply"), &p0)?;
-    let mut plan = planner::by_name(&a.run.planner, a.run.seed)?;
-    let stages = a.run.stages(ctx, &cfg, Some(labels))?;
-    eprintln!(
-        "stages: {} | {} | {}",
-        stages.segmenter.name(),
-        stages.volume.name(),
-        stages.inpainter.name()
-    );
-    let max_views = a.run.max_views.unwrap_or(cfg.max_views);
-    let c = complete::complete(
-        ctx,
-        &input,
-        &stages,
-        plan.as_mut(),
-        &RunOptions {
-            config: &cfg,
-            max_views,
-            ground_truth: Some(&gt),
-            keep_images: true,
-        },
-        print_step,
-    )?;
+    let c = a.run.complete(ctx, &cfg, &input, Some(labels), Some(&gt))?;
     report::write(d, &c)?;
     let before =
         eval::evaluate(&p0, &gt.cloud, None, Backend::Gpu(ctx)).context("evaluating the input")?;

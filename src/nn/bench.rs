@@ -224,14 +224,13 @@ pub fn other_rows(
         })?;
         let y = grid_sample::forward(ctx, &x, &g)?.read(ctx)?;
         let cy = grid_sample_cpu::forward(&f64s(&xv), &f64s(&gv), n, c, h, w, h, w);
-        emit(Row {
-            kernel: name.into(),
-            pass: "forward".into(),
+        emit(Row::checked(
+            name,
+            "forward",
             ms,
-            gflops: None,
-            rel_err: Some(rel32(&y, &cy)),
-            work: work.clone(),
-        });
+            rel32(&y, &cy),
+            work.clone(),
+        ));
         let ms = median_ms(runs, || {
             let r = grid_sample::backward(ctx, &x, &g, &dy)?;
             ctx.wait()?;
@@ -241,14 +240,8 @@ pub fn other_rows(
         let (cdx, cdg) =
             grid_sample_cpu::backward(&f64s(&xv), &f64s(&gv), &f64s(&dv), n, c, h, w, h, w);
         let got = [dx.read(ctx)?, dg.read(ctx)?].concat();
-        emit(Row {
-            kernel: name.into(),
-            pass: "backward".into(),
-            ms,
-            gflops: None,
-            rel_err: Some(rel32(&got, &[cdx, cdg].concat())),
-            work,
-        });
+        let err = rel32(&got, &[cdx, cdg].concat());
+        emit(Row::checked(name, "backward", ms, err, work));
     }
     if "fma_peak".contains(filter) {
         emit(fma_peak(ctx, runs)?);

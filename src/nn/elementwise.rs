@@ -84,16 +84,20 @@ fn same(a: &Tensor, b: &Tensor, what: &str) -> Result<()> {
     Ok(())
 }
 
-/// `f(x)`.
-pub fn act_forward(ctx: &GpuContext, f: Activation, x: &Tensor) -> Result<Tensor> {
-    let y = Tensor::empty(ctx, &x.shape)?;
+fn act_params(f: Activation, x: &Tensor) -> Params {
     let (op, alpha) = f.code();
-    let p = Params {
+    Params {
         count: x.numel() as u32,
         op,
         alpha,
         ..Default::default()
-    };
+    }
+}
+
+/// `f(x)`.
+pub fn act_forward(ctx: &GpuContext, f: Activation, x: &Tensor) -> Result<Tensor> {
+    let y = Tensor::empty(ctx, &x.shape)?;
+    let p = act_params(f, x);
     run(ctx, "act_forward", p, x, x, &y)?;
     Ok(y)
 }
@@ -108,13 +112,7 @@ pub fn act_backward(
 ) -> Result<Tensor> {
     same(x, dy, "activation backward")?;
     let dx = Tensor::empty(ctx, &x.shape)?;
-    let (op, alpha) = f.code();
-    let p = Params {
-        count: x.numel() as u32,
-        op,
-        alpha,
-        ..Default::default()
-    };
+    let p = act_params(f, x);
     let s = if f.backward_from_output() { y } else { x };
     run(ctx, "act_backward", p, s, dy, &dx)?;
     Ok(dx)

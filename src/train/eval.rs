@@ -118,6 +118,11 @@ fn score_method(
             let fill: Vec<u32> = (0..n)
                 .map(|p| (holes[p] && s.gt.fill_label(p) != 0) as u32)
                 .collect();
+            // depth and color are asked for where a surface is to be judged
+            let judged_only = |f: Filled| Filled {
+                mask: ctx.upload(&fill),
+                ..f
+            };
             let f = inpainter.label(ctx, &sv)?;
             let mask: Vec<u32> = ctx.read(&f.mask, n)?;
             let attr: Vec<u32> = ctx.read(&f.attr, n)?;
@@ -129,30 +134,14 @@ fn score_method(
                 };
                 row.labels.add(s.gt.fill_label(p), pred);
             }
-            let f = inpainter.depth(
-                ctx,
-                &sv,
-                Filled {
-                    depth: f.depth,
-                    attr: f.attr,
-                    mask: ctx.upload(&fill),
-                },
-            )?;
+            let f = inpainter.depth(ctx, &sv, judged_only(f))?;
             let mask: Vec<u32> = ctx.read(&f.mask, n)?;
             let depth: Vec<f32> = ctx.read(&f.depth, n)?;
             for p in (0..n).filter(|&p| fill[p] == 1) {
                 let d = if mask[p] == 1 { depth[p] } else { 0.0 };
                 row.depth.add(d, s.gt.depth[p]);
             }
-            let f = inpainter.color(
-                ctx,
-                &sv,
-                Filled {
-                    depth: f.depth,
-                    attr: f.attr,
-                    mask: ctx.upload(&fill),
-                },
-            )?;
+            let f = inpainter.color(ctx, &sv, judged_only(f))?;
             let mask: Vec<u32> = ctx.read(&f.mask, n)?;
             let attr: Vec<u32> = ctx.read(&f.attr, n)?;
             let pred: Vec<[f32; 3]> = (0..n)
@@ -320,42 +309,16 @@ pub fn run(
             }
             s
         };
-        e.push(end_to_end(
-            ctx,
-            ds,
-            scenes,
-            "classical, given labels",
-            &classical_seg,
-            true,
-            &mut tick,
-        )?);
-        e.push(end_to_end(
-            ctx,
-            ds,
-            scenes,
-            "learned, given labels",
-            &learned,
-            true,
-            &mut tick,
-        )?);
-        e.push(end_to_end(
-            ctx,
-            ds,
-            scenes,
-            "classical, labels from the seg net",
-            &classical_seg,
-            false,
-            &mut tick,
-        )?);
-        e.push(end_to_end(
-            ctx,
-            ds,
-            scenes,
-            "learned, labels from the seg net",
-            &learned,
-            false,
-            &mut tick,
-        )?);
+        type MakeStages<'a> = &'a dyn Fn(Option<crate::formats::png::LabelImage>) -> Stages;
+        let runs: [(&str, MakeStages, bool); 4] = [
+            ("classical, given labels", &classical_seg, true),
+            ("learned, given labels", &learned, true),
+            ("classical, labels from the seg net", &classical_seg, false),
+            ("learned, labels from the seg net", &learned, false),
+        ];
+        for (name, stages, given) in runs {
+            e.push(end_to_end(ctx, ds, scenes, name, stages, given, &mut tick)?);
+        }
     }
     if let Some(b) = bar {
         b.finish_and_clear();
