@@ -239,9 +239,9 @@ pub fn demo(a: DemoArgs) -> Result<()> {
     ply::write(&d.join("input.ply"), &p0)?;
     let c = a.run.complete(ctx, &cfg, &input, Some(labels), Some(&gt))?;
     report::write(d, &c)?;
-    let before =
-        eval::evaluate(&p0, &gt.cloud, None, Backend::Gpu(ctx)).context("evaluating the input")?;
-    let after = eval::evaluate(&c.cloud, &gt.cloud, None, Backend::Gpu(ctx))
+    let before = eval::evaluate(&p0, &gt.cloud, None, Backend::fastest(ctx))
+        .context("evaluating the input")?;
+    let after = eval::evaluate(&c.cloud, &gt.cloud, None, Backend::fastest(ctx))
         .context("evaluating the completion")?;
     let table = format!(
         "input (back-projected, {} points):\n{}\ncompleted ({} points, {} views, {}):\n{}",

@@ -66,17 +66,6 @@ fn defaults(kind: StageKind) -> (u64, usize, f32) {
     }
 }
 
-fn git_commit() -> String {
-    std::process::Command::new("git")
-        .args(["rev-parse", "HEAD"])
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-        .unwrap_or_else(|| "unknown".into())
-}
-
 /// A tag of a weights file's content.
 pub fn weights_tag(path: &Path) -> Result<String> {
     let b = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
@@ -162,7 +151,7 @@ fn update_manifest(
             "device": format!("{} ({:?})", ctx.info.name, ctx.info.backend),
             "final_train_loss": s.state.train.last().map(|t| t.1),
             "final_validation": s.state.val.last().map(|v| v.1.iter().cloned().collect::<std::collections::BTreeMap<_, _>>()),
-            "commit": git_commit(),
+            "commit": env!("CSSC_COMMIT"),
         });
     }
     cssc::atomic::write(&path, serde_json::to_string_pretty(&m)?.as_bytes())

@@ -105,6 +105,19 @@ pub enum Backend<'a> {
     Cpu,
 }
 
+impl<'a> Backend<'a> {
+    /// The faster of the two on `ctx`: on a CPU adapter (lavapipe) the kd-tree reference (the
+    /// whole `cssc eval` of the demo's clouds: 0.42 s against 1.8 s through the GPU kernels),
+    /// else the GPU. Both give the same figures (tests/eval.rs).
+    pub fn fastest(ctx: &'a GpuContext) -> Self {
+        if ctx.is_cpu() {
+            Backend::Cpu
+        } else {
+            Backend::Gpu(ctx)
+        }
+    }
+}
+
 /// Evaluate `pred` against `gt` (SPEC.md definitions), optionally inside `region`.
 pub fn evaluate(
     pred: &PointCloud,

@@ -199,7 +199,7 @@ fn end_to_end(
             |_| {},
         )?;
         let gt = ply::read(&ds.scenes[i].dir.join("gt.ply"))?;
-        let m = metrics_eval::evaluate(&c.cloud, &gt, None, Backend::Gpu(ctx))?;
+        let m = metrics_eval::evaluate(&c.cloud, &gt, None, Backend::fastest(ctx))?;
         cd += m.cd_l1;
         c2 += m.completeness[0];
         miou += m.iou[4].mean.unwrap_or(0.0);

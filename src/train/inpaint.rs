@@ -316,9 +316,9 @@ impl InpaintStage {
                         .forward(&t, &b.label_x.var(ctx)?, &b.mask.var(ctx)?)?
                         .read(ctx)?;
                     let pred = inputs::argmax_planes(&z, CHANNELS, 0);
-                    for p in 0..n {
+                    for (p, &l) in pred.iter().enumerate().take(n) {
                         if s.view.is_hole(p) {
-                            f.labels.add(s.gt.fill_label(p), pred[p]);
+                            f.labels.add(s.gt.fill_label(p), l);
                         }
                     }
                 }

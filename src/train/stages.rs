@@ -231,9 +231,9 @@ pub fn seg_confusion(
         )?);
         let z = net.forward(&Tape::inference(ctx), &x)?.read(ctx)?;
         let pred = inputs::argmax_planes(&z, CHANNELS, 1);
-        for p in 0..w * h {
-            if gt.label[p] != 0 {
-                conf.add(gt.label[p], pred[p]);
+        for (&t, &l) in gt.label.iter().zip(&pred).take(w * h) {
+            if t != 0 {
+                conf.add(t, l);
             }
         }
     }
