@@ -231,5 +231,49 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
             work: "label, depth and color inpainting at 320x240 (one completion step)".into(),
         });
     }
+    if "train_step_unet16_120x160".contains(filter) {
+        emit(train_step_unet16(ctx, runs)?);
+    }
     Ok(())
+}
+
+/// One training step of the crate's U-Net (base 16, depth 3) on a batch of 4 x 16 channels x
+/// 120x160 with an L1 loss and Adam: forward, backward, update, and the wait for the device.
+fn train_step_unet16(ctx: &GpuContext, runs: usize) -> Result<Row> {
+    use crate::nn::ops::{pointwise, Pointwise};
+    use crate::nn::optim::Adam;
+    use crate::nn::unet::UNet;
+    let (n, c, h, w) = (4, 16, 120, 160);
+    let mut rng = Rng::new(1);
+    let x = Var::constant(Tensor::from_slice(
+        ctx,
+        &[n, c, h, w],
+        &rng.fill(n * c * h * w, -1.0, 1.0),
+    )?);
+    let target = Tensor::from_slice(ctx, &[n, 2, h, w], &rng.fill(n * 2 * h * w, -1.0, 1.0))?;
+    let mask = Tensor::full(ctx, &[n, 1, h, w], 1.0)?;
+    let net = UNet::new(ctx, c, 2, 16, 3, 1)?;
+    let mut adam = Adam::default();
+    stats::take();
+    let ms = median_ms(runs, || {
+        let tape = Tape::new(ctx);
+        let y = net.forward(&tape, &x)?;
+        let loss = pointwise(&tape, Pointwise::L1, &y, &target, &mask)?;
+        let grads = tape.backward(&loss)?;
+        adam.step(ctx, &net.params(), &grads)?;
+        ctx.wait()
+    })?;
+    let flops = stats::take() / (runs + 1) as f64;
+    let params: usize = net.params().iter().map(|p| p.value.numel()).sum();
+    Ok(Row {
+        kernel: "train_step_unet16_120x160".into(),
+        pass: "forward_backward".into(),
+        ms,
+        gflops: Some(flops / ms / 1e6),
+        rel_err: None,
+        work: format!(
+            "U-Net base 16 depth 3 ({:.2} M parameters), batch 4 x 16 x 120x160, L1 + Adam",
+            params as f64 / 1e6
+        ),
+    })
 }
