@@ -186,15 +186,18 @@ fn complete_cli_writes_results_or_nothing() {
 fn demo_runs_end_to_end() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("demo");
-    let (ok, stdout, err) = cssc(&[
-        "demo",
-        "-o",
-        s(&out),
-        "--config",
-        "tiny",
-        "--max-views",
-        "4",
-    ]);
+    let demo = |views: &str| {
+        cssc(&[
+            "demo",
+            "-o",
+            s(&out),
+            "--config",
+            "tiny",
+            "--max-views",
+            views,
+        ])
+    };
+    let (ok, stdout, err) = demo("4");
     assert!(ok, "{err}");
     assert!(
         stdout.contains("| CD (l2sq) |") && err.contains("time per stage"),
@@ -214,15 +217,7 @@ fn demo_runs_end_to_end() {
         assert!(out.join(f).exists(), "{f}");
     }
     // A second run replaces the previous results.
-    let (ok, _, err) = cssc(&[
-        "demo",
-        "-o",
-        s(&out),
-        "--config",
-        "tiny",
-        "--max-views",
-        "1",
-    ]);
+    let (ok, _, err) = demo("1");
     assert!(ok, "{err}");
     let report = read_json(&out.join("report.json"));
     assert_eq!(report["steps"].as_array().unwrap().len(), 1);

@@ -11,28 +11,29 @@ use anyhow::Result;
 
 /// (row name, layer, batch, input extent)
 pub fn conv_shapes() -> Vec<(&'static str, ConvSpec, usize, [usize; 3])> {
+    use ConvSpec as S;
     vec![
         (
             "conv2d_3x3_64_160x120",
-            ConvSpec::conv2d(64, 64, 3, 1, 1, 1),
+            S::conv2d(64, 64, 3, 1, 1, 1),
             1,
             [1, 120, 160],
         ),
         (
             "conv2d_7x7s2_8to64_640x480",
-            ConvSpec::conv2d(8, 64, 7, 2, 3, 1),
+            S::conv2d(8, 64, 7, 2, 3, 1),
             1,
             [1, 480, 640],
         ),
         (
             "conv3d_3x3x3_32_60x36x60",
-            ConvSpec::conv3d(32, 32, 3, 1, 1, 1),
+            S::conv3d(32, 32, 3, 1, 1, 1),
             1,
             [60, 36, 60],
         ),
         (
             "conv3d_3x3x3_dil2_64_60x36x60",
-            ConvSpec::conv3d(64, 64, 3, 1, 2, 2),
+            S::conv3d(64, 64, 3, 1, 2, 2),
             1,
             [60, 36, 60],
         ),
