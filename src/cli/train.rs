@@ -10,7 +10,7 @@ use cssc::train::inpaint::InpaintStage;
 use cssc::train::joint::JointStage;
 use cssc::train::stages::{Common, SegStage, VolumeStage};
 use cssc::train::trainer::{self, Options, Stage, Summary};
-use cssc::train::{eval, StageKind};
+use cssc::train::{bar, eval, StageKind};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 
@@ -70,18 +70,6 @@ fn defaults(kind: StageKind) -> (u64, usize, f32) {
 pub fn weights_tag(path: &Path) -> Result<String> {
     let b = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
     Ok(format!("{:016x}", fnv(&b)))
-}
-
-fn bar(n: u64, what: &str, show: bool) -> Option<indicatif::ProgressBar> {
-    show.then(|| {
-        let b = indicatif::ProgressBar::new(n);
-        b.set_style(
-            indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} ETA {eta}")
-                .expect("a valid template"),
-        );
-        b.set_prefix(what.to_string());
-        b
-    })
 }
 
 /// The caches every stage reads, and the volume guidance where the stage needs it.

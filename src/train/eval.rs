@@ -76,21 +76,27 @@ fn score_method(
     };
     let (w, h) = ds.view;
     let n = w * h;
+    let cfg = Config::by_name(ds.size.name()).unwrap_or_else(|_| Config::tiny());
     for &i in scenes {
         let inp = SceneInput::read(ctx, &ds.scenes[i].dir, ds.far)?;
         let vs = ds.volume_sample(i)?;
         let coarse = vs.grid.downsampled(4)?;
+        // the volume the pipeline would use (the classical one on its own grid; the net's
+        // is always on SSCNet's output grid, so it serves the IoU below as well)
+        let grid = crate::complete::stages::volume_grid(&cfg, &inp.p0, &inp.camera)?;
+        let gv = volume.complete(ctx, &inp.p0, &inp.depth, &inp.camera, &grid)?;
         // volume IoU on SSCNet's output grid
-        let gv = volume.complete(ctx, &inp.p0, &inp.depth, &inp.camera, &coarse)?;
-        if gv.grid == coarse {
-            for (t, p) in vs.labels.iter().zip(gv.labels(ctx)?) {
+        let on_coarse = if gv.grid == coarse {
+            None
+        } else {
+            Some(volume.complete(ctx, &inp.p0, &inp.depth, &inp.camera, &coarse)?)
+        };
+        let scored = on_coarse.as_ref().unwrap_or(&gv);
+        if scored.grid == coarse {
+            for (t, p) in vs.labels.iter().zip(scored.labels(ctx)?) {
                 row.volume.add(*t, p);
             }
         }
-        // the volume the pipeline would use (the classical one on its own grid)
-        let cfg = Config::by_name(ds.size.name()).unwrap_or_else(|_| Config::tiny());
-        let grid = crate::complete::stages::volume_grid(&cfg, &inp.p0, &inp.camera)?;
-        let gv = volume.complete(ctx, &inp.p0, &inp.depth, &inp.camera, &grid)?;
         let cloud = GpuCloud::upload(ctx, &inp.p0)?;
         for k in (0..VIEWS).step_by(2) {
             let s = ds.view_sample(i, k, false)?;
@@ -236,15 +242,8 @@ pub fn run(
     };
     let has_joint = joint.missing().len() <= 1; // joint does not train seg
     let methods = 2 + has_joint as usize;
-    let bar = show.then(|| {
-        let b =
-            indicatif::ProgressBar::new((test.len() * methods + 4 * e2e.min(test.len())) as u64);
-        b.set_style(
-            indicatif::ProgressStyle::with_template("evaluating [{bar:30}] {pos}/{len} ETA {eta}")
-                .expect("a valid template"),
-        );
-        b
-    });
+    let n = test.len() * methods + 4 * e2e.min(test.len());
+    let bar = super::bar(n as u64, "evaluating", show);
     let mut tick = || {
         if let Some(b) = &bar {
             b.inc(1)

@@ -25,6 +25,19 @@ pub mod trainer;
 
 use anyhow::{bail, Result};
 
+/// A progress bar over `n` items named `what` (`None` when progress is not shown).
+pub fn bar(n: u64, what: &str, show: bool) -> Option<indicatif::ProgressBar> {
+    show.then(|| {
+        let b = indicatif::ProgressBar::new(n);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} ETA {eta}")
+                .expect("a valid template"),
+        );
+        b.set_prefix(what.to_string());
+        b
+    })
+}
+
 /// What `cssc train` trains.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum StageKind {
