@@ -9,6 +9,7 @@
 //! - [`cloud`]: the colored, labeled point cloud every stage exchanges.
 //! - [`camera`]: pinhole cameras (OpenCV axes) and the 20-view action space.
 //! - [`complete`]: the method's scheduler (plan, splat, project, inpaint, back-project, merge), stages, planners, rewards.
+//! - [`batch`]: `cssc batch` manifests, shards and per-scene result folders.
 //! - [`eval`]: the seed's metrics (chamfer, completeness/accuracy, voxel IoU) and nearest neighbours.
 //! - [`rng`]: the seeded random generator every module draws from.
 //! - [`render`]: back-projection (image -> points) and z-buffered point splatting (points -> images).
@@ -27,6 +28,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod atomic;
+pub mod batch;
 pub mod bench;
 pub mod camera;
 pub mod cloud;

@@ -56,6 +56,29 @@ pub struct RunArgs {
 }
 
 impl RunArgs {
+    /// These options as `cssc complete` arguments (what `cssc batch` hands its workers).
+    pub(super) fn to_args(&self) -> Vec<String> {
+        let mut v = vec![
+            "--planner".to_string(),
+            self.planner.clone(),
+            "--seed".into(),
+            self.seed.to_string(),
+        ];
+        let mut opt = |flag: &str, x: Option<String>| {
+            if let Some(x) = x {
+                v.extend([flag.to_string(), x]);
+            }
+        };
+        opt("--config", self.config.clone());
+        opt("--max-views", self.max_views.map(|m| m.to_string()));
+        opt("--stages", self.stages.clone());
+        opt(
+            "--weights",
+            self.weights.as_ref().map(|w| w.display().to_string()),
+        );
+        v
+    }
+
     fn stages(&self, ctx: &GpuContext, cfg: &Config, labels: Option<LabelImage>) -> Result<Stages> {
         let size = Size::by_name(cfg.name)?;
         let w = match &self.weights {

@@ -1,5 +1,6 @@
 //! Command definitions (clap) and dispatch; one module per command family.
 
+mod batch;
 mod bench;
 mod complete;
 mod dataset;
@@ -38,6 +39,8 @@ enum Command {
     Demo(complete::DemoArgs),
     /// Complete a scene from one RGB-D image (+ labels): completed.ply, report.json, images.
     Complete(complete::CompleteArgs),
+    /// Many scenes from a JSON-lines manifest: one shard of them, resumable, per-scene results.
+    Batch(batch::BatchArgs),
     /// Generated rooms: input views, ground-truth clouds and view maps (deterministic, resumable).
     Dataset(dataset::DatasetArgs),
     /// Shader-level microbenchmarks against the CPU references.
@@ -64,6 +67,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Demo(a) => complete::demo(a),
         Command::Dataset(a) => dataset::run(a),
         Command::Complete(a) => complete::run(a),
+        Command::Batch(a) => batch::run(a),
         Command::Project(a) => volume::project(a),
         Command::Train(a) => train::run(a),
     }

@@ -1,6 +1,8 @@
 //! `cssc eval --batch DIR`: evaluate every scene folder of DIR and average per-scene metrics
 //! like the seed (mean over scenes; a class's IoU averages the scenes where it is defined).
-//! Writes `DIR/eval.csv` (one row per scene, then `mean`) and `DIR/eval.md`.
+//! Writes `DIR/eval.csv` (one row per scene, then `mean`) and `DIR/eval.md`. Hidden folders are
+//! passed over; a scene folder of `cssc batch` without its own ground truth names it in
+//! `batch.json`.
 
 use super::{evaluate, Backend, Metrics, EDGES, RADII};
 use crate::atomic;
@@ -171,7 +173,12 @@ pub fn evaluate_dir(
         .with_context(|| format!("{}: cannot read directory", dir.display()))?
         .filter_map(|e| e.ok())
         .map(|e| e.path())
-        .filter(|p| p.is_dir())
+        .filter(|p| {
+            p.is_dir()
+                && !p
+                    .file_name()
+                    .is_some_and(|n| n.to_string_lossy().starts_with('.'))
+        })
         .collect();
     subdirs.sort();
     let mut batch = Batch {
@@ -181,7 +188,10 @@ pub fn evaluate_dir(
     let total = subdirs.len();
     for (k, sub) in subdirs.iter().enumerate() {
         let name = sub.file_name().unwrap().to_string_lossy().to_string();
-        let (p, g) = (sub.join(pred_name), sub.join(gt_name));
+        let (p, g) = (
+            sub.join(pred_name),
+            crate::batch::ground_truth_of(sub, gt_name),
+        );
         let result = (|| -> Result<Metrics> {
             let pred = ply::read(&p)?;
             let gt = ply::read(&g)?;

@@ -2,7 +2,9 @@
 //!
 //! How it works: [`GpuContext::new`] enumerates adapters of the backends allowed by `WGPU_BACKEND`
 //! (default: Vulkan), keeps those whose name contains `WGPU_ADAPTER_NAME` (case-insensitive) when
-//! that is set, and prefers a discrete GPU, then integrated, virtual, CPU (lavapipe). It requests
+//! that is set (else the NVIDIA adapter `CUDA_VISIBLE_DEVICES` names, see [`cuda_pick`], so a
+//! Slurm task with one GPU uses that one), and prefers a discrete GPU, then integrated, virtual,
+//! CPU (lavapipe). It requests
 //! the adapter's own limits (lavapipe: 128 MiB per storage binding) and the 64-bit atomic min/max
 //! the splatting z-buffer needs. Most users take the process-wide [`GpuContext::shared`].
 //! Kernels are WGSL files from `shaders/` embedded in the binary ([`kernels`]); their pipelines are
@@ -71,6 +73,29 @@ impl GpuContext {
                 None => true,
             })
             .collect();
+        if wanted.is_none() {
+            let cuda = std::env::var("CUDA_VISIBLE_DEVICES").ok();
+            let nvidia: Vec<String> = candidates
+                .iter()
+                .map(|a| a.get_info())
+                .filter(|i| i.vendor == NVIDIA)
+                .map(|i| i.device_pci_bus_id)
+                .collect();
+            let pick = cuda_pick(cuda.as_deref(), &nvidia)?;
+            let mut k = 0;
+            candidates.retain(|a| {
+                let info = a.get_info();
+                if info.vendor != NVIDIA {
+                    return !matches!(pick, CudaPick::Index(_));
+                }
+                k += 1;
+                match pick {
+                    CudaPick::Any => true,
+                    CudaPick::Hide => false,
+                    CudaPick::Index(i) => i == k - 1,
+                }
+            });
+        }
         if candidates.is_empty() {
             if let Some(w) = wanted {
                 bail!(
@@ -157,6 +182,9 @@ impl GpuContext {
         let mut s = String::new();
         s += &format!("adapter: {}\n", self.info.name);
         s += &format!("type: {:?}\n", self.info.device_type);
+        if !self.info.device_pci_bus_id.is_empty() {
+            s += &format!("pci bus: {}\n", self.info.device_pci_bus_id);
+        }
         s += &format!("backend: {:?}\n", self.info.backend);
         s += &format!("driver: {} ({})\n", self.info.driver, self.info.driver_info);
         s += &format!("features in use: {:?}\n", self.features);
@@ -234,6 +262,63 @@ fn quiet_wayland_probe() {
     });
 }
 
+/// NVIDIA's PCI vendor id.
+const NVIDIA: u32 = 0x10de;
+
+/// What `CUDA_VISIBLE_DEVICES` says about the NVIDIA Vulkan adapters.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CudaPick {
+    /// No constraint (unset, no NVIDIA adapter, or entries that cannot be mapped: UUIDs).
+    Any,
+    /// An empty list or `-1`: no NVIDIA GPU may be used.
+    Hide,
+    /// The adapter at this index of the enumeration order (only that one).
+    Index(usize),
+}
+
+/// Map `CUDA_VISIBLE_DEVICES` onto the NVIDIA adapters, given by PCI bus id in enumeration
+/// order. CUDA indices follow the PCI bus order (as Slurm's gres and `nvidia-smi` number them); the
+/// first listed device is taken. When exactly as many NVIDIA adapters are visible as the list
+/// names, the devices are fenced (Slurm's `ConstrainDevices`) and the first by bus is taken, since
+/// the list then may hold the node's numbering.
+pub fn cuda_pick(var: Option<&str>, buses: &[String]) -> Result<CudaPick> {
+    let Some(var) = var else {
+        return Ok(CudaPick::Any);
+    };
+    if buses.is_empty() {
+        return Ok(CudaPick::Any);
+    }
+    let entries: Vec<&str> = var
+        .split(',')
+        .map(str::trim)
+        .filter(|e| !e.is_empty())
+        .collect();
+    let Some(first) = entries.first() else {
+        return Ok(CudaPick::Hide);
+    };
+    if first.starts_with('-') || *first == "NoDevFiles" {
+        return Ok(CudaPick::Hide);
+    }
+    let Ok(want) = first.parse::<usize>() else {
+        eprintln!("warning: CUDA_VISIBLE_DEVICES={var:?} names devices by UUID, which cannot be matched to a Vulkan adapter; set WGPU_ADAPTER_NAME to choose one");
+        return Ok(CudaPick::Any);
+    };
+    let mut order: Vec<usize> = (0..buses.len()).collect();
+    order.sort_by(|&a, &b| buses[a].cmp(&buses[b]).then(a.cmp(&b)));
+    let rank = if entries.len() == buses.len() {
+        0
+    } else {
+        want
+    };
+    match order.get(rank) {
+        Some(&k) => Ok(CudaPick::Index(k)),
+        None => bail!(
+            "CUDA_VISIBLE_DEVICES={var:?} names GPU {want}, but only {} NVIDIA Vulkan adapter(s) are visible",
+            buses.len()
+        ),
+    }
+}
+
 fn device_rank(t: wgpu::DeviceType) -> u32 {
     match t {
         wgpu::DeviceType::DiscreteGpu => 0,
@@ -241,5 +326,32 @@ fn device_rank(t: wgpu::DeviceType) -> u32 {
         wgpu::DeviceType::VirtualGpu => 2,
         wgpu::DeviceType::Cpu => 3,
         wgpu::DeviceType::Other => 4,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{cuda_pick, CudaPick};
+
+    #[test]
+    fn cuda_visible_devices_picks_one_nvidia_adapter() {
+        let buses: Vec<String> = ["0000:41:00.0", "0000:01:00.0", "0000:81:00.0"]
+            .map(String::from)
+            .to_vec();
+        assert_eq!(cuda_pick(None, &buses).unwrap(), CudaPick::Any);
+        assert_eq!(cuda_pick(Some("0"), &[]).unwrap(), CudaPick::Any);
+        // By PCI bus order: GPU 0 is bus 01 (enumerated second), GPU 2 is bus 81.
+        assert_eq!(cuda_pick(Some("0"), &buses).unwrap(), CudaPick::Index(1));
+        assert_eq!(cuda_pick(Some("2,1"), &buses).unwrap(), CudaPick::Index(2));
+        // Fenced: as many adapters visible as listed, whatever the node numbering.
+        assert_eq!(
+            cuda_pick(Some("5,6,7"), &buses).unwrap(),
+            CudaPick::Index(1)
+        );
+        assert_eq!(cuda_pick(Some(""), &buses).unwrap(), CudaPick::Hide);
+        assert_eq!(cuda_pick(Some("-1"), &buses).unwrap(), CudaPick::Hide);
+        assert_eq!(cuda_pick(Some("GPU-8a1b"), &buses).unwrap(), CudaPick::Any);
+        let e = cuda_pick(Some("3"), &buses).unwrap_err();
+        assert!(format!("{e}").contains("only 3 NVIDIA"), "{e}");
     }
 }

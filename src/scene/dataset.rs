@@ -6,7 +6,8 @@
 //! cut to the input frustum between 0.1 m and 6 m) and `gt_2cm.ply` (voxel down-sampled), and the
 //! ground-truth maps of the 20 action views (`views/cNN_*.png`, scene frame of the back-projected
 //! input) and of 20 views sampled around `v0` (`around/aNN_*.png` + `aNN_camera.json`).
-//! `dataset.json` records the options. Deterministic for a seed; a scene is written into a temporary folder and renamed when
+//! `dataset.json` records the options; `manifest.jsonl` lists the scenes for `cssc batch`
+//! (with their labels and ground truth). Deterministic for a seed; a scene is written into a temporary folder and renamed when
 //! complete, so an interrupted run resumes where it stopped.
 
 use super::room;
@@ -255,6 +256,17 @@ pub fn build(
         "real_furniture": opts.real_furniture && !library.is_empty(),
         "real_share": if library.is_empty() { 0.0 } else { room::REAL_SHARE },
     });
+    // A `cssc batch` manifest of the scenes (ground truth folders included).
+    let manifest: String = (0..opts.scenes)
+        .map(|k| {
+            let n = format!("scene_{k:04}");
+            json!({"id": n, "rgb": format!("{n}/input_rgb.png"), "depth": format!("{n}/input_depth.png"),
+                "label": format!("{n}/input_label.png"), "camera": format!("{n}/camera.json"), "gt": n})
+            .to_string()
+                + "\n"
+        })
+        .collect();
+    atomic::write(&out.join("manifest.jsonl"), manifest.as_bytes())?;
     atomic::write(
         &out.join("dataset.json"),
         serde_json::to_string_pretty(&meta)?.as_bytes(),

@@ -40,13 +40,13 @@ pub fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
-/// Relative L2 error of `a` against the reference `b` (the lengths must agree).
 /// A JSON file the command under test wrote.
 pub fn read_json(path: &Path) -> serde_json::Value {
     let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     serde_json::from_slice(&bytes).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
+/// Relative L2 error of `a` against the reference `b` (the lengths must agree).
 pub fn rel_l2(a: &[f32], b: &[f64]) -> f64 {
     assert_eq!(a.len(), b.len(), "lengths differ");
     let num: f64 = a.iter().zip(b).map(|(&x, &y)| (x as f64 - y).powi(2)).sum();
