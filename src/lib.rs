@@ -11,8 +11,10 @@
 //! - [`complete`]: the method's scheduler (plan, splat, project, inpaint, back-project, merge), stages, planners, rewards.
 //! - [`batch`]: `cssc batch` manifests, shards and per-scene result folders.
 //! - [`eval`]: the seed's metrics (chamfer, completeness/accuracy, voxel IoU) and nearest neighbours.
+//! - [`plot`]: a raster canvas with a pixel font for the pictures (curves, benchmark plots).
 //! - [`rng`]: the seeded random generator every module draws from.
 //! - [`render`]: back-projection (image -> points) and z-buffered point splatting (points -> images).
+//! - [`benchmark`]: `cssc benchmark`, the seed's tables on a dataset split, with pictures.
 //! - [`bench`]: `cssc bench`, shader-level microbenchmarks against the CPU references.
 //! - [`labels`]: the 11 semantic classes of SPEC.md.
 //! - [`nn`]: the neural-network engine (tensors, layers forward/backward in WGSL, Adam, checkpoints).
@@ -30,6 +32,7 @@
 pub mod atomic;
 pub mod batch;
 pub mod bench;
+pub mod benchmark;
 pub mod camera;
 pub mod cloud;
 pub mod complete;
@@ -40,6 +43,7 @@ pub mod labels;
 pub mod mesh;
 pub mod nets;
 pub mod nn;
+pub mod plot;
 pub mod render;
 pub mod rng;
 pub mod scene;

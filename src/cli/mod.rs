@@ -2,6 +2,7 @@
 
 mod batch;
 mod bench;
+mod benchmark;
 mod complete;
 mod dataset;
 mod eval;
@@ -43,6 +44,10 @@ enum Command {
     Batch(batch::BatchArgs),
     /// Generated rooms: input views, ground-truth clouds and view maps (deterministic, resumable).
     Dataset(dataset::DatasetArgs),
+    /// The seed's Tables 1 and 2 on a dataset split (every method row), with plots and strips.
+    Benchmark(benchmark::BenchmarkArgs),
+    /// A turntable strip of a point cloud: 8 azimuths side by side in one PNG.
+    View(benchmark::ViewArgs),
     /// Shader-level microbenchmarks against the CPU references.
     Bench(bench::BenchArgs),
     /// Voxelize a labeled cloud into a grid, or encode a depth image as SSCNet's flipped TSDF.
@@ -68,6 +73,8 @@ pub fn run() -> anyhow::Result<()> {
         Command::Dataset(a) => dataset::run(a),
         Command::Complete(a) => complete::run(a),
         Command::Batch(a) => batch::run(a),
+        Command::Benchmark(a) => benchmark::run(a),
+        Command::View(a) => benchmark::view(a),
         Command::Project(a) => volume::project(a),
         Command::Train(a) => train::run(a),
     }

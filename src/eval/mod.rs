@@ -221,6 +221,47 @@ impl Metrics {
         })
     }
 
+    /// Read back [`Metrics::to_json`]'s object.
+    pub fn from_json(v: &Value) -> Result<Metrics> {
+        let num = |x: &Value, what: &str| {
+            x.as_f64()
+                .ok_or_else(|| anyhow::anyhow!("{what} is not a number"))
+        };
+        let by_r = |name: &str| -> Result<[f64; 5]> {
+            let mut out = [0.0; 5];
+            for (k, r) in RADII.iter().enumerate() {
+                out[k] = num(&v[name][key(*r)], name)?;
+            }
+            Ok(out)
+        };
+        let mut iou = Vec::new();
+        for e in EDGES {
+            let row = &v["iou"][key(e)];
+            let mut per_class = [None; NUM_CLASSES];
+            let list = row["per_class"]
+                .as_array()
+                .ok_or_else(|| anyhow::anyhow!("iou {e}: no per_class"))?;
+            for (k, x) in list.iter().enumerate().take(NUM_CLASSES) {
+                per_class[k] = x.as_f64();
+            }
+            iou.push(iou::IouRow {
+                per_class,
+                mean: row["mean"].as_f64(),
+                completion: num(&row["completion"], "completion")?,
+            });
+        }
+        Ok(Metrics {
+            cd_l2sq: num(&v["cd_l2sq"], "cd_l2sq")?,
+            cd_l1: num(&v["cd_l1"], "cd_l1")?,
+            completeness: by_r("completeness")?,
+            accuracy: by_r("accuracy")?,
+            iou,
+            labels: v["labels"].as_bool().unwrap_or(true),
+            pred_points: v["points"]["pred"].as_u64().unwrap_or(0) as usize,
+            gt_points: v["points"]["gt"].as_u64().unwrap_or(0) as usize,
+        })
+    }
+
     /// The seed's tables: one row of Table 1 (CD, C_r/A_r), then the IoU rows (percent).
     pub fn to_table(&self) -> String {
         let mut s = String::new();
@@ -248,5 +289,32 @@ impl Metrics {
             s += &format!(" {} |\n", cell(row.mean));
         }
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn metrics_round_trip_through_json() {
+        let m = Metrics {
+            cd_l2sq: 0.25,
+            cd_l1: 0.5,
+            completeness: [1.0, 2.0, 3.0, 4.0, 5.0],
+            accuracy: [6.0, 7.0, 8.0, 9.0, 10.0],
+            iou: EDGES
+                .iter()
+                .map(|&e| iou::IouRow {
+                    per_class: std::array::from_fn(|k| (k % 3 != 0).then_some(e + k as f64)),
+                    mean: Some(e),
+                    completion: 2.0 * e,
+                })
+                .collect(),
+            labels: true,
+            pred_points: 3,
+            gt_points: 4,
+        };
+        assert_eq!(Metrics::from_json(&m.to_json()).unwrap(), m);
     }
 }

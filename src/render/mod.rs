@@ -1,6 +1,6 @@
 //! Renderers between points and images: [`backproject`] (RGB-D + labels -> points) and [`splat`]
 //! (points -> RGB-D + labels + holes), each a WGSL kernel family with a CPU reference
-//! ([`backproject_cpu`], [`splat_cpu`]).
+//! ([`backproject_cpu`], [`splat_cpu`]); [`turntable`] strips of a cloud built on the splat.
 
 pub mod backproject;
 pub mod backproject_cpu;
@@ -8,6 +8,7 @@ pub mod raster;
 pub mod raster_cpu;
 pub mod splat;
 pub mod splat_cpu;
+pub mod turntable;
 
 use crate::formats::png::{DepthImage, LabelImage, RgbImage};
 

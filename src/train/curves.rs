@@ -1,83 +1,16 @@
 //! Loss curves as a PNG: the smoothed training loss (left) and the validation figures (right,
 //! in the order of `val.csv`'s columns: blue, red, green, ...; on one axis when all lie in
 //! [0, 1], else each scaled to its own range), over steps, with the axis ranges written in a small digit
-//! font (no font files needed).
+//! font ([`crate::plot`]).
 
 use super::trainer::State;
-use crate::formats::png;
+use crate::plot::{Canvas, COLORS};
 use anyhow::Result;
 use std::path::Path;
 
 const W: usize = 360;
 const H: usize = 240;
 const PAD: usize = 28;
-const COLORS: [[u8; 3]; 6] = [
-    [31, 119, 180],
-    [214, 39, 40],
-    [44, 160, 44],
-    [148, 103, 189],
-    [255, 127, 14],
-    [23, 190, 207],
-];
-
-/// 3x5 glyphs of `0-9 . - e`, rows top to bottom, bit 2 = left column.
-fn glyph(c: char) -> [u8; 5] {
-    match c {
-        '0' => [7, 5, 5, 5, 7],
-        '1' => [2, 6, 2, 2, 7],
-        '2' => [7, 1, 7, 4, 7],
-        '3' => [7, 1, 7, 1, 7],
-        '4' => [5, 5, 7, 1, 1],
-        '5' => [7, 4, 7, 1, 7],
-        '6' => [7, 4, 7, 5, 7],
-        '7' => [7, 1, 1, 1, 1],
-        '8' => [7, 5, 7, 5, 7],
-        '9' => [7, 5, 7, 1, 7],
-        '.' => [0, 0, 0, 0, 2],
-        '-' => [0, 0, 7, 0, 0],
-        'e' => [7, 5, 7, 4, 7],
-        _ => [0; 5],
-    }
-}
-
-struct Canvas {
-    px: Vec<[u8; 3]>,
-    w: usize,
-}
-
-impl Canvas {
-    fn set(&mut self, x: i64, y: i64, c: [u8; 3]) {
-        if x >= 0 && y >= 0 && (x as usize) < self.w && (y as usize) < H {
-            self.px[y as usize * self.w + x as usize] = c;
-        }
-    }
-
-    fn line(&mut self, (x0, y0): (f64, f64), (x1, y1): (f64, f64), c: [u8; 3]) {
-        let n = ((x1 - x0).abs().max((y1 - y0).abs()).ceil() as usize).max(1);
-        for i in 0..=n {
-            let t = i as f64 / n as f64;
-            self.set(
-                (x0 + (x1 - x0) * t).round() as i64,
-                (y0 + (y1 - y0) * t).round() as i64,
-                c,
-            );
-        }
-    }
-
-    fn text(&mut self, x: usize, y: usize, s: &str) {
-        for (k, ch) in s.chars().enumerate() {
-            let g = glyph(ch);
-            for (r, bits) in g.iter().enumerate() {
-                for col in 0..3 {
-                    if bits >> (2 - col) & 1 == 1 {
-                        self.set((x + k * 4 + col) as i64, (y + r) as i64, [0, 0, 0]);
-                    }
-                }
-            }
-        }
-    }
-}
-
 fn fmt(v: f64) -> String {
     if v != 0.0 && (v.abs() < 0.01 || v.abs() >= 1e4) {
         format!("{v:.1e}")
@@ -134,10 +67,7 @@ fn panel(c: &mut Canvas, x0: usize, series: &[Vec<(f64, f64)>], shared: bool) {
 
 /// Write the curves of a run's state.
 pub fn plot(path: &Path, s: &State) -> Result<()> {
-    let mut c = Canvas {
-        px: vec![[255; 3]; 2 * W * H],
-        w: 2 * W,
-    };
+    let mut c = Canvas::new(2 * W, H);
     let train: Vec<(f64, f64)> = s.train.iter().map(|&(k, v)| (k as f64, v)).collect();
     panel(&mut c, 0, &[train], true);
     let names: Vec<&String> = s
@@ -155,12 +85,5 @@ pub fn plot(path: &Path, s: &State) -> Result<()> {
     // figures within [0, 1] (IoU, accuracy, SSIM) share one axis; others get their own
     let unit = val.iter().flatten().all(|p| (0.0..=1.0).contains(&p.1));
     panel(&mut c, W, &val, unit);
-    png::write_rgb(
-        path,
-        &png::RgbImage {
-            width: (2 * W) as u32,
-            height: H as u32,
-            data: c.px,
-        },
-    )
+    c.save(path)
 }

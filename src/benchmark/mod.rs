@@ -1,0 +1,510 @@
+//! `cssc benchmark`: the seed's Tables 1 and 2 rebuilt on a `cssc dataset` split, with pictures.
+//! (Not `cssc bench`, the shader microbenchmarks of [`crate::bench`].)
+//!
+//! How it works: every row of [`ROWS`] is one way of completing a scene (the input alone, the
+//! completed volume alone, classical stages, learned stages under each planner, with and without
+//! the given label image). Each (scene, row) runs in-process through [`crate::complete`] and is
+//! scored by [`crate::eval`] against the scene's `gt.ply`; its cloud and figures are written to
+//! `OUT/scenes/<scene>/<row>/` (`completed.ply`, then `result.json` last, which marks it done, so
+//! an interrupted benchmark resumes). Rows whose parts do not exist in this build (a planner, a
+//! weights file) are listed as missing with the reason. [`tables`] averages the results into
+//! `table1` / `table2` (`.md`, `.csv`), [`pictures`] draws `plot_views.png` and a turntable strip
+//! per scene.
+
+pub mod pictures;
+pub mod tables;
+
+use crate::complete::config::Config;
+use crate::complete::learned::{self, Choice, LearnedVolume, Weights};
+use crate::complete::stages::{GivenLabels, GuidedInpaint, Stages};
+use crate::complete::{self, planner, Input, RunOptions};
+use crate::eval::{self, Backend, Metrics};
+use crate::formats::ply;
+use crate::gpu::GpuContext;
+use crate::scene::dataset::SceneInput;
+use crate::{atomic, cloud::PointCloud};
+use anyhow::{bail, Context, Result};
+use serde_json::{json, Value};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// How a row completes a scene.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RowKind {
+    /// The back-projected input `P0`.
+    Input,
+    /// The learned volume rendered at the planner's views and back-projected into the holes
+    /// (depth and labels from `Dc`, `Sc` only), like the seed's SSCNet row.
+    VolumeOnly,
+    /// Rule-based stages.
+    Classical,
+    /// Learned stages.
+    Learned,
+}
+
+/// One row of the tables.
+#[derive(Clone, Copy, Debug)]
+pub struct Row {
+    pub name: &'static str,
+    pub kind: RowKind,
+    pub planner: &'static str,
+    /// Whether the given label image is used (else the segmentation net labels the input).
+    pub labels: bool,
+    pub what: &'static str,
+}
+
+const fn row(
+    name: &'static str,
+    kind: RowKind,
+    planner: &'static str,
+    labels: bool,
+    what: &'static str,
+) -> Row {
+    Row {
+        name,
+        kind,
+        planner,
+        labels,
+        what,
+    }
+}
+
+/// Every row, in table order.
+pub const ROWS: [Row; 15] = [
+    row(
+        "input",
+        RowKind::Input,
+        "",
+        true,
+        "the back-projected input P0",
+    ),
+    row(
+        "volume-only",
+        RowKind::VolumeOnly,
+        "greedy",
+        true,
+        "learned volume rendered at the greedy views, holes filled from Dc, Sc only",
+    ),
+    row(
+        "classical",
+        RowKind::Classical,
+        "greedy",
+        true,
+        "rule-based stages, greedy views",
+    ),
+    row(
+        "u5",
+        RowKind::Learned,
+        "u5",
+        true,
+        "learned stages, 5 uniform views",
+    ),
+    row(
+        "u10",
+        RowKind::Learned,
+        "u10",
+        true,
+        "learned stages, 10 uniform views",
+    ),
+    row(
+        "u20",
+        RowKind::Learned,
+        "u20",
+        true,
+        "learned stages, all 20 views",
+    ),
+    row(
+        "random",
+        RowKind::Learned,
+        "random",
+        true,
+        "learned stages, random views",
+    ),
+    row(
+        "greedy",
+        RowKind::Learned,
+        "greedy",
+        true,
+        "learned stages, most holes first",
+    ),
+    row(
+        "dqn",
+        RowKind::Learned,
+        "dqn",
+        true,
+        "learned stages, DQN agent",
+    ),
+    row(
+        "a3c",
+        RowKind::Learned,
+        "a3c",
+        true,
+        "learned stages, A3C agent",
+    ),
+    row(
+        "a3c-no-hole",
+        RowKind::Learned,
+        "a3c-no-hole",
+        true,
+        "A3C trained without R_hole",
+    ),
+    row(
+        "a3c-no-3d",
+        RowKind::Learned,
+        "a3c-no-3d",
+        true,
+        "A3C trained without R_pcacc",
+    ),
+    row(
+        "classical-no-label",
+        RowKind::Classical,
+        "greedy",
+        false,
+        "rule-based stages, labels from the seg net",
+    ),
+    row(
+        "greedy-no-label",
+        RowKind::Learned,
+        "greedy",
+        false,
+        "learned stages, greedy, labels from the seg net",
+    ),
+    row(
+        "a3c-no-label",
+        RowKind::Learned,
+        "a3c",
+        false,
+        "learned stages, A3C, labels from the seg net",
+    ),
+];
+
+pub fn row_by_name(name: &str) -> Result<Row> {
+    ROWS.iter()
+        .copied()
+        .find(|r| r.name == name)
+        .with_context(|| {
+            format!(
+                "unknown row {name:?}: use {}",
+                ROWS.iter().map(|r| r.name).collect::<Vec<_>>().join(", ")
+            )
+        })
+}
+
+/// What the benchmark runs on and with.
+pub struct Setup<'a> {
+    pub ctx: &'a GpuContext,
+    pub config: Config,
+    pub weights: Weights,
+}
+
+impl Setup<'_> {
+    /// Why `row` cannot run in this build, if it cannot.
+    pub fn missing(&self, row: &Row) -> Option<String> {
+        if row.kind != RowKind::Input && planner::by_name(row.planner, 0).is_err() {
+            return Some(format!("no {:?} planner in this build", row.planner));
+        }
+        let need: Vec<&str> = match (row.kind, row.labels) {
+            (RowKind::Input, _) => vec![],
+            (RowKind::VolumeOnly, _) => vec!["volume"],
+            (RowKind::Classical, true) => vec![],
+            (RowKind::Classical, false) => vec!["seg"],
+            (RowKind::Learned, true) => {
+                vec!["volume", "inpaint_label", "inpaint_depth", "inpaint_rgb"]
+            }
+            (RowKind::Learned, false) => {
+                vec![
+                    "seg",
+                    "volume",
+                    "inpaint_label",
+                    "inpaint_depth",
+                    "inpaint_rgb",
+                ]
+            }
+        };
+        let absent: Vec<&str> = need
+            .into_iter()
+            .filter(|n| !self.weights.path(n).is_file())
+            .collect();
+        (!absent.is_empty()).then(|| {
+            format!(
+                "no {} weights in {}",
+                absent.join(", "),
+                self.weights.dir.display()
+            )
+        })
+    }
+
+    fn stages(&self, row: &Row, inp: &SceneInput) -> Result<Stages> {
+        let labels = row.labels.then(|| inp.label.clone());
+        Ok(match row.kind {
+            RowKind::Input => unreachable!("the input row runs no stages"),
+            RowKind::VolumeOnly => Stages {
+                segmenter: Box::new(GivenLabels(labels)),
+                volume: Box::new(LearnedVolume::load(self.ctx, &self.weights)?),
+                inpainter: Box::new(GuidedInpaint {
+                    confident_mass: 0.0,
+                    ..Default::default()
+                }),
+                weights: Some(self.weights.dir.display().to_string()),
+            },
+            RowKind::Classical => {
+                learned::stages(self.ctx, Some(Choice::Classical), &self.weights, labels)?
+            }
+            RowKind::Learned => {
+                learned::stages(self.ctx, Some(Choice::Learned), &self.weights, labels)?
+            }
+        })
+    }
+}
+
+/// One finished (scene, row).
+#[derive(Clone, Debug)]
+pub struct RowResult {
+    pub metrics: Metrics,
+    pub views: usize,
+    pub seconds: f64,
+}
+
+/// The folder of (scene, row).
+pub fn row_dir(out: &Path, scene: &str, row: &str) -> PathBuf {
+    out.join("scenes").join(scene).join(row)
+}
+
+/// The result of (scene, row) if it is finished.
+pub fn load_result(out: &Path, scene: &str, row: &str) -> Result<Option<RowResult>> {
+    let p = row_dir(out, scene, row).join("result.json");
+    if !p.is_file() {
+        return Ok(None);
+    }
+    let v: Value = serde_json::from_slice(&std::fs::read(&p)?)
+        .with_context(|| format!("{}: not JSON", p.display()))?;
+    Ok(Some(RowResult {
+        metrics: Metrics::from_json(&v["metrics"])
+            .with_context(|| format!("{}: metrics", p.display()))?,
+        views: v["views"].as_u64().unwrap_or(0) as usize,
+        seconds: v["seconds"].as_f64().unwrap_or(0.0),
+    }))
+}
+
+/// Complete scene `dir` by `row`, score it and write its folder (unless already there).
+pub fn run_row(s: &Setup, out: &Path, scene: &str, dir: &Path, row: &Row) -> Result<RowResult> {
+    if let Some(r) = load_result(out, scene, row.name)? {
+        return Ok(r);
+    }
+    let t = Instant::now();
+    let inp = SceneInput::read(s.ctx, dir, s.config.far)?;
+    let (cloud, views, stop, chosen): (PointCloud, usize, String, Vec<usize>) = match row.kind {
+        RowKind::Input => (inp.p0.clone(), 0, "the input alone".into(), vec![]),
+        _ => {
+            let stages = s.stages(row, &inp)?;
+            let mut plan = planner::by_name(row.planner, 0)?;
+            let c = complete::complete(
+                s.ctx,
+                &Input {
+                    rgb: inp.rgb.clone(),
+                    depth: inp.depth.clone(),
+                    camera: inp.camera,
+                },
+                &stages,
+                plan.as_mut(),
+                &RunOptions {
+                    config: &s.config,
+                    max_views: s.config.max_views,
+                    ground_truth: None,
+                    keep_images: false,
+                },
+                |_| {},
+            )?;
+            let chosen = c.steps.iter().map(|r| r.view + 1).collect();
+            (c.cloud, c.steps.len(), c.stop_reason, chosen)
+        }
+    };
+    let seconds = t.elapsed().as_secs_f64();
+    let gt = ply::read(&dir.join("gt.ply"))?;
+    let metrics = eval::evaluate(&cloud, &gt, None, Backend::fastest(s.ctx))
+        .with_context(|| format!("{scene} / {}: evaluating", row.name))?;
+    let d = row_dir(out, scene, row.name);
+    atomic::ensure_dir(&d)?;
+    ply::write(&d.join("completed.ply"), &cloud)?;
+    let v = json!({
+        "scene": scene,
+        "row": row.name,
+        "what": row.what,
+        "views": views,
+        "chosen_views": chosen,
+        "stop_reason": stop,
+        "seconds": seconds,
+        "metrics": metrics.to_json(),
+    });
+    atomic::write(
+        &d.join("result.json"),
+        serde_json::to_string_pretty(&v)?.as_bytes(),
+    )?;
+    Ok(RowResult {
+        metrics,
+        views,
+        seconds,
+    })
+}
+
+/// `--rows a,b,c` (default: every row).
+pub fn parse_rows(arg: Option<&str>) -> Result<Vec<Row>> {
+    match arg {
+        None => Ok(ROWS.to_vec()),
+        Some(list) => {
+            let rows: Vec<Row> = list
+                .split(',')
+                .map(str::trim)
+                .filter(|s| !s.is_empty())
+                .map(row_by_name)
+                .collect::<Result<_>>()?;
+            if rows.is_empty() {
+                bail!("--rows lists no row");
+            }
+            Ok(rows)
+        }
+    }
+}
+
+/// Which scenes of a dataset folder the benchmark runs on.
+pub fn scenes_of(
+    data: &Path,
+    test_split: bool,
+    size: crate::nets::Size,
+) -> Result<Vec<(String, PathBuf)>> {
+    let list: Vec<(String, PathBuf)> = if test_split {
+        let ds = crate::train::data::Dataset::open(data, size)?;
+        ds.split(crate::train::data::Split::Test)
+            .into_iter()
+            .map(|i| (ds.scenes[i].name.clone(), ds.scenes[i].dir.clone()))
+            .collect()
+    } else {
+        let mut v: Vec<(String, PathBuf)> = std::fs::read_dir(data)
+            .with_context(|| format!("{}: cannot read the dataset folder", data.display()))?
+            .filter_map(|e| e.ok())
+            .map(|e| e.path())
+            .filter(|p| p.join("scene.json").is_file())
+            .map(|p| (p.file_name().unwrap().to_string_lossy().to_string(), p))
+            .collect();
+        v.sort();
+        v
+    };
+    if list.is_empty() {
+        bail!(
+            "{}: no scene folders (with scene.json); build them with `cssc dataset`",
+            data.display()
+        );
+    }
+    Ok(list)
+}
+
+/// Run `rows` on `scenes` (finished pairs are kept), then write the tables, the per-stage
+/// table, `plot_views.png` and the strips; `progress(done, total, what)` after each pair.
+pub fn run(
+    s: &Setup,
+    scenes: &[(String, PathBuf)],
+    rows: &[Row],
+    out: &Path,
+    mut progress: impl FnMut(usize, usize, &str),
+) -> Result<Vec<tables::RowSummary>> {
+    atomic::ensure_dir(out)?;
+    let mut sums: Vec<tables::RowSummary> = rows
+        .iter()
+        .map(|r| tables::RowSummary {
+            row: *r,
+            missing: s.missing(r),
+            results: vec![],
+            failed: vec![],
+        })
+        .collect();
+    let total = scenes.len() * sums.iter().filter(|r| r.missing.is_none()).count();
+    let mut done = 0;
+    for (name, dir) in scenes {
+        for sum in sums.iter_mut().filter(|r| r.missing.is_none()) {
+            match run_row(s, out, name, dir, &sum.row) {
+                Ok(r) => sum.results.push((name.clone(), r)),
+                Err(e) => {
+                    let why = format!("{e:#}").replace('\n', " ");
+                    let d = row_dir(out, name, sum.row.name);
+                    atomic::ensure_dir(&d)?;
+                    atomic::write(&d.join("error.txt"), format!("{why}\n").as_bytes())?;
+                    sum.failed.push((name.clone(), why));
+                }
+            }
+            done += 1;
+            progress(done, total, &format!("{name} / {}", sum.row.name));
+        }
+    }
+    let n = scenes.len();
+    atomic::write(
+        &out.join("table1.csv"),
+        tables::table1_csv(&sums).as_bytes(),
+    )?;
+    atomic::write(
+        &out.join("table1.md"),
+        tables::table1_md(&sums, n).as_bytes(),
+    )?;
+    atomic::write(
+        &out.join("table2.csv"),
+        tables::table2_csv(&sums).as_bytes(),
+    )?;
+    atomic::write(
+        &out.join("table2.md"),
+        tables::table2_md(&sums, n).as_bytes(),
+    )?;
+    let eval_json = s.weights.dir.join("eval.json");
+    let stages = match std::fs::read(&eval_json) {
+        Ok(b) => {
+            let v: Value = serde_json::from_slice(&b)
+                .with_context(|| format!("{}: not JSON", eval_json.display()))?;
+            tables::stages_md(&v, &eval_json.display().to_string())
+        }
+        Err(_) => format!(
+            "No per-stage evaluation: {} is missing (run `cssc train eval`).\n",
+            eval_json.display()
+        ),
+    };
+    atomic::write(&out.join("table_stages.md"), stages.as_bytes())?;
+    pictures::plot_views(&out.join("plot_views.png"), &sums)?;
+    // The strip shows the first of these rows that ran.
+    let main = ["a3c", "greedy", "u10", "u20", "u5", "classical"]
+        .iter()
+        .find_map(|m| {
+            sums.iter()
+                .find(|r| r.row.name == *m && !r.results.is_empty())
+        });
+    if let Some(main) = main {
+        for (name, dir) in scenes {
+            let d = row_dir(out, name, main.row.name);
+            if !d.join("result.json").is_file() {
+                continue;
+            }
+            let inp = SceneInput::read(s.ctx, dir, s.config.far)?;
+            let completed = ply::read(&d.join("completed.ply"))?;
+            let gt = ply::read(&dir.join("gt.ply"))?;
+            pictures::scene_strip(
+                s.ctx,
+                &out.join("scenes").join(name).join("strip.png"),
+                &inp.p0,
+                &completed,
+                main.row.name,
+                &gt,
+                inp.camera.position(),
+            )?;
+        }
+    }
+    let summary = json!({
+        "scenes": scenes.iter().map(|s| &s.0).collect::<Vec<_>>(),
+        "config": s.config.name,
+        "weights": s.weights.dir.display().to_string(),
+        "rows": sums.iter().map(|r| json!({
+            "row": r.row.name, "what": r.row.what, "missing": r.missing,
+            "scenes": r.results.len(), "failed": r.failed.len(),
+        })).collect::<Vec<_>>(),
+    });
+    atomic::write(
+        &out.join("benchmark.json"),
+        serde_json::to_string_pretty(&summary)?.as_bytes(),
+    )?;
+    Ok(sums)
+}

@@ -1,0 +1,180 @@
+//! `cssc benchmark` (the seed's tables on a dataset split, with pictures) and `cssc view` (a
+//! turntable strip of any cloud).
+
+use anyhow::{bail, Result};
+use cssc::benchmark::{self, Setup};
+use cssc::camera::Camera;
+use cssc::complete::config::Config;
+use cssc::complete::learned::Weights;
+use cssc::formats::ply;
+use cssc::gpu::GpuContext;
+use cssc::nets::Size;
+use cssc::render::turntable;
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(clap::Args)]
+pub struct BenchmarkArgs {
+    /// A `cssc dataset` folder.
+    #[arg(long, required_unless_present = "list_rows")]
+    data: Option<PathBuf>,
+    /// Output folder: tables, plot, per scene and row the completed cloud and its figures.
+    #[arg(short, long, required_unless_present = "list_rows")]
+    out: Option<PathBuf>,
+    /// Comma-separated rows (default: all; see --list-rows).
+    #[arg(long)]
+    rows: Option<String>,
+    /// Only the first N scenes.
+    #[arg(long)]
+    scenes: Option<usize>,
+    /// all (every scene of --data) or test (the test split `cssc train` keeps apart).
+    #[arg(long, default_value = "all")]
+    split: String,
+    /// Keep the finished (scene, row) pairs of a previous run in OUT and do the rest.
+    #[arg(long)]
+    resume: bool,
+    /// tiny or paper (default: tiny on a CPU adapter, else paper).
+    #[arg(long)]
+    config: Option<String>,
+    /// Weights folder of the learned rows (default: the shipped weights/<config>).
+    #[arg(long)]
+    weights: Option<PathBuf>,
+    /// Print the rows and exit.
+    #[arg(long)]
+    list_rows: bool,
+}
+
+pub fn run(a: BenchmarkArgs) -> Result<()> {
+    if a.list_rows {
+        for r in benchmark::ROWS {
+            println!("{:<20} {}", r.name, r.what);
+        }
+        return Ok(());
+    }
+    let (Some(data), Some(out)) = (&a.data, &a.out) else {
+        bail!("give --data DIR and -o OUT");
+    };
+    let rows = benchmark::parse_rows(a.rows.as_deref())?;
+    let test_split = match a.split.as_str() {
+        "all" => false,
+        "test" => true,
+        s => bail!("--split {s:?}: use all or test"),
+    };
+    let non_empty = out.is_dir() && std::fs::read_dir(out).is_ok_and(|mut d| d.next().is_some());
+    if non_empty && !a.resume {
+        bail!(
+            "{}: exists and is not empty; pass --resume to continue it, or choose another -o",
+            out.display()
+        );
+    }
+    let ctx = GpuContext::shared()?;
+    let config = match &a.config {
+        Some(n) => Config::by_name(n)?,
+        None if ctx.is_cpu() => Config::tiny(),
+        None => Config::paper(),
+    };
+    let size = Size::by_name(config.name)?;
+    let weights = match &a.weights {
+        Some(d) => Weights {
+            dir: d.clone(),
+            size,
+        },
+        None => Weights::shipped(size),
+    };
+    let mut scenes = benchmark::scenes_of(data, test_split, size)?;
+    if let Some(n) = a.scenes {
+        if n == 0 {
+            bail!("--scenes must be at least 1");
+        }
+        scenes.truncate(n);
+    }
+    let setup = Setup {
+        ctx,
+        config,
+        weights,
+    };
+    for r in &rows {
+        if let Some(why) = setup.missing(r) {
+            eprintln!("row {}: missing ({why})", r.name);
+        }
+    }
+    let t0 = Instant::now();
+    let runnable = rows.iter().filter(|r| setup.missing(r).is_none()).count();
+    let bar = cssc::train::bar((scenes.len() * runnable) as u64, "benchmark", true);
+    if let Some(b) = &bar {
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{prefix} [{bar:30}] {pos}/{len} scene x row, ETA {eta} {msg}",
+            )
+            .expect("a valid template"),
+        );
+    }
+    let sums = benchmark::run(&setup, &scenes, &rows, out, |k, n, what| match &bar {
+        Some(b) => {
+            b.set_position(k as u64);
+            b.set_message(what.to_string());
+        }
+        None => eprintln!("[{k}/{n}] {what}"),
+    })?;
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    print!(
+        "{}",
+        cssc::benchmark::tables::table1_md(&sums, scenes.len())
+    );
+    for s in &sums {
+        for (scene, why) in &s.failed {
+            eprintln!("row {} failed on {scene}: {why}", s.row.name);
+        }
+    }
+    println!(
+        "\ntables, plot_views.png and per-scene strips in {} ({:.1} s)",
+        out.display(),
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct ViewArgs {
+    /// Point cloud (PLY).
+    cloud: PathBuf,
+    /// Output PNG: 8 tiles side by side.
+    #[arg(short, long)]
+    out: PathBuf,
+    /// Put azimuth 0 on this camera's side (e.g. the input camera.json).
+    #[arg(long)]
+    camera: Option<PathBuf>,
+    /// Tile width and height in pixels.
+    #[arg(long, default_value = "240x180")]
+    tile: String,
+}
+
+pub fn view(a: ViewArgs) -> Result<()> {
+    let (w, h) = a
+        .tile
+        .split_once('x')
+        .and_then(|(w, h)| Some((w.parse::<u32>().ok()?, h.parse::<u32>().ok()?)))
+        .filter(|&(w, h)| (8..=2048).contains(&w) && (8..=2048).contains(&h))
+        .ok_or_else(|| anyhow::anyhow!("--tile {:?}: expected WxH, 8..=2048 each", a.tile))?;
+    let cloud = ply::read(&a.cloud)?;
+    let front = a
+        .camera
+        .as_deref()
+        .map(Camera::load)
+        .transpose()?
+        .map(|c| c.position());
+    let ctx = GpuContext::shared()?;
+    let cams = turntable::cameras(&cloud, front, w, h)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", a.cloud.display()))?;
+    let strip = turntable::strip(ctx, &[&cloud], &[], &cams)?;
+    strip.save(&a.out)?;
+    println!(
+        "{} points from {} azimuths in {}",
+        cloud.len(),
+        turntable::AZIMUTHS,
+        a.out.display()
+    );
+    Ok(())
+}
