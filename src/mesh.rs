@@ -125,20 +125,22 @@ impl Mesh {
     }
 
     /// A mesh from `tobj` models and materials (`Kd` colors, `map_Kd` textures through
-    /// `texture`, vertex colors when the OBJ has them), every triangle labeled `label`.
+    /// `texture`, vertex colors when the OBJ has them), every triangle labeled `label`. A
+    /// texture that `texture` cannot give (`None`) leaves its material with the `Kd` color.
     pub fn from_tobj(
         models: &[tobj::Model],
         mats: &[tobj::Material],
         label: u8,
-        mut texture: impl FnMut(&str) -> Result<Texture>,
+        mut texture: impl FnMut(&str) -> Option<Texture>,
     ) -> Result<Mesh> {
         let mut m = Mesh::default();
+        let mut cache: std::collections::HashMap<String, Option<Texture>> = Default::default();
         for mt in mats {
             let kd = mt.diffuse.unwrap_or([0.8, 0.8, 0.8]);
             let color = kd.map(|v| (v * 255.0).round().clamp(0.0, 255.0) as u8);
             let tex = match &mt.diffuse_texture {
                 Some(t) if !t.is_empty() => {
-                    Some(texture(t).with_context(|| format!("material {}", mt.name))?)
+                    cache.entry(t.clone()).or_insert_with(|| texture(t)).clone()
                 }
                 _ => None,
             };
@@ -204,7 +206,21 @@ impl Mesh {
             tobj::load_obj(path, &opts).map_err(|e| anyhow::anyhow!("{what}: {e}"))?;
         let dir = path.parent().unwrap_or(Path::new("."));
         let m = Self::from_tobj(&models, &mats.unwrap_or_default(), label, |t| {
-            load_texture(&dir.join(t))
+            let found = find_texture(dir, t);
+            let result = match &found {
+                Some(p) => load_texture(p),
+                None => Err(anyhow::anyhow!(
+                    "not found (looked for {t:?} and {:?} beside the model)",
+                    file_name_of(t)
+                )),
+            };
+            result
+                .map_err(|e| {
+                    eprintln!(
+                        "warning: {what}: texture {t:?}: {e:#}; using the material's Kd color"
+                    )
+                })
+                .ok()
         })
         .with_context(|| what.clone())?;
         m.validate(&what)?;
@@ -281,8 +297,17 @@ impl Mesh {
     /// base-color texture, labeled `label`.
     pub fn load_gltf(path: &Path, label: u8) -> Result<Mesh> {
         let what = path.display().to_string();
-        let (doc, buffers, images) =
-            gltf::import(path).map_err(|e| anyhow::anyhow!("{what}: {e}"))?;
+        let gltf::Gltf {
+            document: doc,
+            blob,
+        } = gltf::Gltf::open(path).map_err(|e| anyhow::anyhow!("{what}: {e}"))?;
+        let base = path.parent();
+        let buffers =
+            gltf::import_buffers(&doc, base, blob).map_err(|e| anyhow::anyhow!("{what}: {e}"))?;
+        refuse_node_cycles(&doc).with_context(|| what.clone())?;
+        // Images are decoded when a material uses them; one that cannot be read is warned
+        // about once and its material keeps the base color.
+        let mut images: std::collections::HashMap<usize, Option<Texture>> = Default::default();
         let mut m = Mesh::default();
         let mut mat_of: std::collections::HashMap<Option<usize>, u32> = Default::default();
         let scene = doc
@@ -319,10 +344,26 @@ impl Mesh {
                         });
                         let texture = match pbr.base_color_texture() {
                             Some(info) => {
-                                let img = images
-                                    .get(info.texture().source().index())
-                                    .ok_or_else(|| anyhow::anyhow!("{what}: missing image"))?;
-                                Some(gltf_texture(img).with_context(|| what.clone())?)
+                                let img = info.texture().source();
+                                images
+                                    .entry(img.index())
+                                    .or_insert_with(|| {
+                                        let t = gltf::image::Data::from_source(
+                                            img.source(),
+                                            base,
+                                            &buffers,
+                                        )
+                                        .map_err(anyhow::Error::from)
+                                        .and_then(|d| gltf_texture(&d));
+                                        match t {
+                                            Ok(t) => Some(t),
+                                            Err(e) => {
+                                                eprintln!("warning: {what}: image {} ({}) cannot be read ({e:#}); using the base color", img.index(), image_name(&img));
+                                                None
+                                            }
+                                        }
+                                    })
+                                    .clone()
                             }
                             None => None,
                         };
@@ -425,6 +466,69 @@ impl Mesh {
     }
 }
 
+/// What names a glTF image in messages: its URI, name or buffer view.
+fn image_name(img: &gltf::Image) -> String {
+    match img.source() {
+        gltf::image::Source::Uri { uri, .. } if !uri.starts_with("data:") => format!("{uri:?}"),
+        _ => img
+            .name()
+            .map_or_else(|| "embedded".to_string(), |n| format!("{n:?}")),
+    }
+}
+
+/// Refuse a node hierarchy in which a node is its own ancestor (the walk would never end) or has
+/// more than one parent (glTF allows one; shared subtrees could grow the walk exponentially).
+fn refuse_node_cycles(doc: &gltf::Document) -> Result<()> {
+    let mut parent: Vec<Option<usize>> = vec![None; doc.nodes().len()];
+    for n in doc.nodes() {
+        for c in n.children() {
+            if let Some(p) = parent[c.index()].replace(n.index()) {
+                if p != n.index() || n.children().filter(|x| x.index() == c.index()).count() > 1 {
+                    bail!(
+                        "node {} has more than one parent (nodes {p} and {}); glTF allows one",
+                        c.index(),
+                        n.index()
+                    );
+                }
+            }
+        }
+    }
+    // 0 unvisited, 1 on the current path, 2 done
+    let mut state = vec![0u8; doc.nodes().len()];
+    for root in doc.nodes() {
+        if state[root.index()] != 0 {
+            continue;
+        }
+        let mut stack: Vec<(gltf::Node, bool)> = vec![(root, false)];
+        while let Some((node, leaving)) = stack.pop() {
+            let i = node.index();
+            if leaving {
+                state[i] = 2;
+                continue;
+            }
+            if state[i] == 2 {
+                continue;
+            }
+            state[i] = 1;
+            stack.push((node.clone(), true));
+            for c in node.children() {
+                match state[c.index()] {
+                    1 => {
+                        let name = c.name().map_or(String::new(), |n| format!(" ({n:?})"));
+                        bail!(
+                            "node {}{name} is its own ancestor: the node hierarchy has a cycle",
+                            c.index()
+                        );
+                    }
+                    0 => stack.push((c, false)),
+                    _ => {}
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
 fn gltf_texture(img: &gltf::image::Data) -> Result<Texture> {
     use gltf::image::Format;
     let step = match img.format {
@@ -449,6 +553,37 @@ fn gltf_texture(img: &gltf::image::Data) -> Result<Texture> {
         height: img.height,
         texels,
     })
+}
+
+/// The last component of a texture path written on any system (`C:\\...\\Wood.jpg`, `a/b.png`).
+pub fn file_name_of(t: &str) -> &str {
+    t.rsplit(['/', '\\']).next().unwrap_or(t)
+}
+
+/// Where the texture `t` named by a material of a model in `dir` is: `dir/t`, else its file name
+/// beside the model (exactly, then ignoring case).
+pub fn find_texture(dir: &Path, t: &str) -> Option<std::path::PathBuf> {
+    let direct = dir.join(t);
+    if direct.is_file() {
+        return Some(direct);
+    }
+    let name = file_name_of(t);
+    if name.is_empty() {
+        return None;
+    }
+    let beside = dir.join(name);
+    if beside.is_file() {
+        return Some(beside);
+    }
+    std::fs::read_dir(dir)
+        .ok()?
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .find(|p| {
+            p.is_file()
+                && p.file_name()
+                    .is_some_and(|n| n.to_string_lossy().eq_ignore_ascii_case(name))
+        })
 }
 
 fn load_texture(path: &Path) -> Result<Texture> {

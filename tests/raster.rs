@@ -165,9 +165,9 @@ fn obj_with_mtl_and_texture_loads_and_renders() {
         "mtllib notex.mtl\nv 0 0 1\nv 1 0 1\nv 0 1 1\nusemtl m\nf 1 2 3\n",
     )
     .unwrap();
-    assert!(
-        format!("{:#}", Mesh::load_obj(&d.join("notex.obj"), 1).unwrap_err()).contains("gone.png")
-    );
+    // A texture that is not there leaves the material's color (tests/hostile.rs: the warning).
+    let m = Mesh::load_obj(&d.join("notex.obj"), 1).unwrap();
+    assert!(m.materials.iter().all(|mt| mt.texture.is_none()));
 }
 
 #[test]

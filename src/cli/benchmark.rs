@@ -100,7 +100,12 @@ pub fn run(a: BenchmarkArgs) -> Result<()> {
     }
     let t0 = Instant::now();
     let runnable = rows.iter().filter(|r| setup.missing(r).is_none()).count();
-    let bar = cssc::train::bar((scenes.len() * runnable) as u64, "benchmark", true);
+    use std::io::IsTerminal;
+    let bar = cssc::train::bar(
+        (scenes.len() * runnable) as u64,
+        "benchmark",
+        std::io::stderr().is_terminal(),
+    );
     if let Some(b) = &bar {
         b.set_style(
             indicatif::ProgressStyle::with_template(

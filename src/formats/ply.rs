@@ -228,6 +228,31 @@ pub fn parse(bytes: &[u8]) -> Result<PointCloud> {
             big: true,
         },
     };
+    // Refuse counts the bytes after the header cannot hold before allocating anything.
+    let mut need: u128 = 0;
+    for el in &h.elements {
+        let record: u128 = el
+            .props
+            .iter()
+            .map(|p| match (h.encoding, p) {
+                (Encoding::Ascii, _) => 2,
+                (_, Property::Scalar(_, t)) => t.size() as u128,
+                (_, Property::List(c, _)) => c.size() as u128,
+            })
+            .sum();
+        need += el.count as u128 * record.max(1);
+        if need > body.len() as u128 + 1 {
+            bail!(
+                "the header claims {} {} items, which need at least {need} bytes, but only {} bytes follow the header",
+                el.count,
+                el.name,
+                body.len()
+            );
+        }
+        if el.name == "vertex" {
+            break;
+        }
+    }
     let mut cloud = None;
     for el in &h.elements {
         if el.name == "vertex" {
@@ -277,7 +302,7 @@ fn read_vertices(el: &Element, cur: &mut Body) -> Result<PointCloud> {
             Property::List(..) => None,
         })
         .collect();
-    let mut cloud = PointCloud::with_capacity(el.count.min(1 << 26));
+    let mut cloud = PointCloud::with_capacity(el.count);
     cloud.has_labels = il.is_some();
     let mut vals = vec![0f64; el.props.len()];
     for i in 0..el.count {

@@ -244,9 +244,15 @@ pub fn load(entry: &Entry) -> Result<Mesh> {
     })
     .map_err(|e| anyhow!("{what}: {e}"))?;
     let mut m = Mesh::from_tobj(&models, &mats.unwrap_or_default(), entry.label, |t| {
-        let bytes = read_entry(&mut z, &format!("{dir}{t}"), lib)?;
-        let img = image::load_from_memory(&bytes).with_context(|| format!("texture {t}"))?;
-        Ok(Texture::from_image(&img))
+        let got = read_entry(&mut z, &format!("{dir}{t}"), lib)
+            .and_then(|bytes| image::load_from_memory(&bytes).map_err(anyhow::Error::from));
+        match got {
+            Ok(img) => Some(Texture::from_image(&img)),
+            Err(e) => {
+                eprintln!("warning: {what}: texture {t:?}: {e:#}; using the material's Kd color");
+                None
+            }
+        }
     })
     .with_context(|| what.clone())?;
     m.validate(&what)?;
