@@ -29,6 +29,21 @@
 // `!(a > b)` is used on purpose: it is true for NaN, which must be refused.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+/// Warnings that let a command go on (a missing texture, an unmapped GPU list) go to stderr as
+/// one `warning: ...` line each, unless [`set_quiet`] silenced them (the fuzz harness).
+pub fn warn(msg: &str) {
+    if !QUIET.load(std::sync::atomic::Ordering::Relaxed) {
+        eprintln!("warning: {msg}");
+    }
+}
+
+static QUIET: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Silence (or restore) [`warn`].
+pub fn set_quiet(quiet: bool) {
+    QUIET.store(quiet, std::sync::atomic::Ordering::Relaxed);
+}
+
 pub mod atomic;
 pub mod batch;
 pub mod bench;

@@ -196,14 +196,17 @@ impl Mesh {
 
     /// Load an OBJ (+ MTL and its diffuse textures) with every triangle labeled `label`.
     pub fn load_obj(path: &Path, label: u8) -> Result<Mesh> {
+        guard(path, || Self::load_obj_unguarded(path, label))
+    }
+
+    fn load_obj_unguarded(path: &Path, label: u8) -> Result<Mesh> {
         let what = path.display().to_string();
         let opts = tobj::LoadOptions {
             triangulate: true,
             single_index: true,
             ..Default::default()
         };
-        let (models, mats) =
-            tobj::load_obj(path, &opts).map_err(|e| anyhow::anyhow!("{what}: {e}"))?;
+        let (models, mats) = guard_tobj(&what, || tobj::load_obj(path, &opts))?;
         let dir = path.parent().unwrap_or(Path::new("."));
         let m = Self::from_tobj(&models, &mats.unwrap_or_default(), label, |t| {
             let found = find_texture(dir, t);
@@ -216,9 +219,9 @@ impl Mesh {
             };
             result
                 .map_err(|e| {
-                    eprintln!(
-                        "warning: {what}: texture {t:?}: {e:#}; using the material's Kd color"
-                    )
+                    crate::warn(&format!(
+                        "{what}: texture {t:?}: {e:#}; using the material's Kd color"
+                    ))
                 })
                 .ok()
         })
@@ -296,11 +299,17 @@ impl Mesh {
     /// triangle primitive of the default scene with its node transforms, base color factor or
     /// base-color texture, labeled `label`.
     pub fn load_gltf(path: &Path, label: u8) -> Result<Mesh> {
+        guard(path, || Self::load_gltf_unguarded(path, label))
+    }
+
+    fn load_gltf_unguarded(path: &Path, label: u8) -> Result<Mesh> {
         let what = path.display().to_string();
+        let bytes = std::fs::read(path).with_context(|| format!("{what}: cannot read"))?;
+        check_glb_lengths(&bytes).with_context(|| what.clone())?;
         let gltf::Gltf {
             document: doc,
             blob,
-        } = gltf::Gltf::open(path).map_err(|e| anyhow::anyhow!("{what}: {e}"))?;
+        } = gltf::Gltf::from_slice(&bytes).map_err(|e| anyhow::anyhow!("{what}: {e}"))?;
         let base = path.parent();
         let buffers =
             gltf::import_buffers(&doc, base, blob).map_err(|e| anyhow::anyhow!("{what}: {e}"))?;
@@ -358,7 +367,7 @@ impl Mesh {
                                         match t {
                                             Ok(t) => Some(t),
                                             Err(e) => {
-                                                eprintln!("warning: {what}: image {} ({}) cannot be read ({e:#}); using the base color", img.index(), image_name(&img));
+                                                crate::warn(&format!("{what}: image {} ({}) cannot be read ({e:#}); using the base color", img.index(), image_name(&img)));
                                                 None
                                             }
                                         }
@@ -466,6 +475,38 @@ impl Mesh {
     }
 }
 
+/// A GLB's header and chunk lengths must fit the file (the `gltf` crate allocates what they
+/// claim before it looks: found by `tests/fuzz.rs`). Not a GLB: nothing to check.
+fn check_glb_lengths(b: &[u8]) -> Result<()> {
+    if !b.starts_with(b"glTF") {
+        return Ok(());
+    }
+    let word = |o: usize| -> Result<usize> {
+        b.get(o..o + 4)
+            .map(|w| u32::from_le_bytes(w.try_into().expect("4 bytes")) as usize)
+            .ok_or_else(|| anyhow::anyhow!("GLB: truncated at byte {o}"))
+    };
+    let total = word(8)?;
+    if total > b.len() {
+        bail!(
+            "GLB: the header claims {total} bytes, the file has {}",
+            b.len()
+        );
+    }
+    let mut at = 12;
+    while at + 8 <= total {
+        let len = word(at)?;
+        if len > total - at - 8 {
+            bail!(
+                "GLB: a chunk at byte {at} claims {len} bytes, only {} follow",
+                total - at - 8
+            );
+        }
+        at += 8 + len;
+    }
+    Ok(())
+}
+
 /// What names a glTF image in messages: its URI, name or buffer view.
 fn image_name(img: &gltf::Image) -> String {
     match img.source() {
@@ -553,6 +594,28 @@ fn gltf_texture(img: &gltf::image::Data) -> Result<Texture> {
         height: img.height,
         texels,
     })
+}
+
+/// Run a loader, turning a panic of the parsing crates under it (tobj 4.0 unwraps a color with
+/// fewer than three values, gltf-json 1.4 indexes an empty list while validating: both found by
+/// `tests/fuzz.rs`) into an error naming the file.
+fn guard(path: &Path, load: impl FnOnce() -> Result<Mesh>) -> Result<Mesh> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(load)).unwrap_or_else(|_| {
+        bail!(
+            "{}: malformed file (its parser gave up on it)",
+            path.display()
+        )
+    })
+}
+
+/// Run a `tobj` parse, turning its panics on malformed files (tobj 4.0 unwraps a color with
+/// fewer than three values, found by `tests/fuzz.rs`) into an error naming the file.
+pub fn guard_tobj<T>(what: &str, parse: impl FnOnce() -> Result<T, tobj::LoadError>) -> Result<T> {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(parse)) {
+        Ok(Ok(v)) => Ok(v),
+        Ok(Err(e)) => bail!("{what}: {e}"),
+        Err(_) => bail!("{what}: malformed OBJ or MTL file (the parser gave up)"),
+    }
 }
 
 /// The last component of a texture path written on any system (`C:\\...\\Wood.jpg`, `a/b.png`).

@@ -261,3 +261,33 @@ fn the_same_input_gives_a_byte_identical_completion() {
     assert!(outs[0].len() > 1000);
     assert!(outs[0] == outs[1], "two runs of the same input differ");
 }
+
+/// Inputs `tests/fuzz.rs` found that crashed a reader: each is now refused with an error.
+#[test]
+fn fuzz_crashes_stay_fixed() {
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/fuzz");
+    let dir = tempfile::tempdir().unwrap();
+    // GLB chunk length near 2^31: the gltf crate allocated it (aborting the process).
+    let e = format!(
+        "{:#}",
+        cssc::mesh::Mesh::load_gltf(&data.join("crash_glb.glb"), 1).unwrap_err()
+    );
+    assert!(
+        e.contains("GLB: a chunk") || e.contains("GLB: the header"),
+        "{e}"
+    );
+    // gltf-json indexed an empty list while validating (a panic).
+    assert!(cssc::mesh::Mesh::load_gltf(&data.join("crash_gltf.gltf"), 1).is_err());
+    // tobj unwrapped a two-value Kd (a panic).
+    std::fs::copy(data.join("crash_mtl.mtl"), dir.path().join("m.mtl")).unwrap();
+    std::fs::write(
+        dir.path().join("m.obj"),
+        "mtllib m.mtl\nv 0 0 1\nv 1 0 1\nv 0 1 1\nusemtl Skin\nf 1 2 3\n",
+    )
+    .unwrap();
+    let e = format!(
+        "{:#}",
+        cssc::mesh::Mesh::load_obj(&dir.path().join("m.obj"), 1).unwrap_err()
+    );
+    assert!(e.contains("m.obj") && e.contains("malformed"), "{e}");
+}

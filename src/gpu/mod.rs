@@ -300,7 +300,7 @@ pub fn cuda_pick(var: Option<&str>, buses: &[String]) -> Result<CudaPick> {
         return Ok(CudaPick::Hide);
     }
     let Ok(want) = first.parse::<usize>() else {
-        eprintln!("warning: CUDA_VISIBLE_DEVICES={var:?} names devices by UUID, which cannot be matched to a Vulkan adapter; set WGPU_ADAPTER_NAME to choose one");
+        crate::warn(&format!("CUDA_VISIBLE_DEVICES={var:?} names devices by UUID, which cannot be matched to a Vulkan adapter; set WGPU_ADAPTER_NAME to choose one"));
         return Ok(CudaPick::Any);
     };
     let mut order: Vec<usize> = (0..buses.len()).collect();
