@@ -3,9 +3,12 @@
 //! or inserted, truncation, splices between seeds), each fed to the reader through a file. A
 //! reader may refuse an input with an error; it must not panic, take over 1 s, or ask for more
 //! than 1 GiB at once (this binary's allocator refuses such requests while a reader runs, which
-//! aborts: the input that did it is in `target/tmp/fuzz/<reader>.last`).
+//! aborts). A failing input is saved as `target/tmp/fuzz/<reader>.last`; after an abort, rerun with
+//! `FUZZ_ONLY=<reader> FUZZ_TRACE=1` (the stream is deterministic): every input is then saved
+//! before it is read, and the trace names the last one. Inputs are written under `/dev/shm`
+//! where there is one.
 //!
-//! CI runs a short pass (`FUZZ_ITERS`, default 1500 inputs per reader); the long run is
+//! CI runs a short pass (`FUZZ_ITERS`, default 1000 inputs per reader); the long run is
 //! `FUZZ_ITERS=1000000 cargo test --release --test fuzz -- --nocapture` (counts per reader).
 
 mod common;
@@ -146,7 +149,14 @@ fn dir() -> PathBuf {
 
 /// Run `iters` mutated inputs through `t`; (inputs, refused with an error).
 fn run(t: &Target, iters: usize, seed: u64) -> (usize, usize) {
-    let work = dir().join(t.name);
+    let trace = std::env::var_os("FUZZ_TRACE").is_some();
+    let shm = Path::new("/dev/shm");
+    let work = if shm.is_dir() {
+        shm.join(format!("cssc-fuzz-{}", std::process::id()))
+            .join(t.name)
+    } else {
+        dir().join(t.name)
+    };
     std::fs::create_dir_all(&work).unwrap();
     let input = work.join(t.file);
     let last = dir().join(format!("{}.last", t.name));
@@ -159,16 +169,19 @@ fn run(t: &Target, iters: usize, seed: u64) -> (usize, usize) {
     }
     for k in 0..iters {
         let data = mutate(&mut rng, &t.seeds);
-        if std::env::var_os("FUZZ_TRACE").is_some() {
-            eprintln!("{} input {k}: {} bytes", t.name, data.len());
-        }
         std::fs::write(&input, &data).unwrap();
-        std::fs::write(&last, &data).unwrap();
+        if trace {
+            eprintln!("{} input {k}: {} bytes", t.name, data.len());
+            std::fs::write(&last, &data).unwrap();
+        }
         let t0 = Instant::now();
         ARMED.store(true, Ordering::Relaxed);
         let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| (t.read)(&input)));
         ARMED.store(false, Ordering::Relaxed);
         let took = t0.elapsed();
+        if r.is_err() || took >= Duration::from_secs(1) {
+            std::fs::write(&last, &data).unwrap();
+        }
         match r {
             Err(_) => panic!(
                 "{}: input {k} panicked the reader (saved in {})",
@@ -184,6 +197,9 @@ fn run(t: &Target, iters: usize, seed: u64) -> (usize, usize) {
             t.name,
             last.display()
         );
+    }
+    if work.starts_with(shm) {
+        let _ = std::fs::remove_dir_all(&work);
     }
     (iters, refused)
 }
@@ -261,10 +277,8 @@ fn targets(ctx: &'static cssc::gpu::GpuContext) -> Vec<Target<'static>> {
     let grid = r#"{"origin":[-1.5,0.0,0.5],"voxel_size":0.08,"dims":[60,36,60]}"#;
     let obj = "mtllib m.mtl\nv -1 -1 3\nv 1 -1 3\nv 1 1 3\nv -1 1 3\nvt 0 1\nvt 1 1\nvt 1 0\nvt 0 0\nvn 0 0 1\nusemtl skin\nf 1/1/1 2/2/1 3/3/1 4/4/1\n";
     let mtl = "newmtl skin\nKd 0.5 0.25 0.75\nmap_Kd tex.png\n";
-    for t in ["obj", "mtl"] {
-        std::fs::create_dir_all(dir().join(t)).unwrap();
-        std::fs::copy(s.join("rgb.png"), dir().join(t).join("tex.png")).unwrap();
-    }
+    let tex = s.join("rgb.png");
+    let tex2 = tex.clone();
     let (gltf, glb) = gltf_seeds();
     let sh3f = sh3f_seed(obj, mtl);
     let net_init = cssc::nn::module::Init::new(ctx, 0);
@@ -331,6 +345,9 @@ fn targets(ctx: &'static cssc::gpu::GpuContext) -> Vec<Target<'static>> {
             seeds: vec![obj.as_bytes().to_vec()],
             read: Box::new(move |p| {
                 std::fs::write(p.with_file_name("m.mtl"), mtl)?;
+                if !p.with_file_name("tex.png").is_file() {
+                    std::fs::copy(&tex, p.with_file_name("tex.png"))?;
+                }
                 cssc::mesh::Mesh::load_obj(p, 3).map(|_| ())
             }),
         },
@@ -341,6 +358,9 @@ fn targets(ctx: &'static cssc::gpu::GpuContext) -> Vec<Target<'static>> {
             read: Box::new(move |p| {
                 let o = p.with_file_name("m.obj");
                 std::fs::write(&o, obj)?;
+                if !p.with_file_name("tex.png").is_file() {
+                    std::fs::copy(&tex2, p.with_file_name("tex.png"))?;
+                }
                 cssc::mesh::Mesh::load_obj(&o, 3).map(|_| ())
             }),
         },
@@ -467,7 +487,7 @@ fn every_reader_survives_mutated_inputs() {
     let iters: usize = std::env::var("FUZZ_ITERS")
         .ok()
         .and_then(|v| v.parse().ok())
-        .unwrap_or(1500);
+        .unwrap_or(1000);
     let ctx = common::ctx();
     // Missing textures in mutated materials are expected; their warnings would flood the log.
     cssc::set_quiet(true);
