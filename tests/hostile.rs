@@ -291,3 +291,27 @@ fn fuzz_crashes_stay_fixed() {
     );
     assert!(e.contains("m.obj") && e.contains("malformed"), "{e}");
 }
+
+/// `.npy` headers and shapes that claim more than the file holds (npyz allocated the header
+/// length it read: found by `tests/fuzz.rs`) are refused before allocating.
+#[test]
+fn npy_lengths_beyond_the_file_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("a.npy");
+    let mut v2 = b"\x93NUMPY\x02\x00".to_vec();
+    v2.extend_from_slice(&0x7380_0000u32.to_le_bytes());
+    v2.extend_from_slice(b"{'descr': '<f4'");
+    std::fs::write(&p, &v2).unwrap();
+    let e = format!("{:#}", cssc::formats::npy::read(&p).unwrap_err());
+    assert!(e.contains("header claims"), "{e}");
+    let head = "{'descr': '<f4', 'fortran_order': False, 'shape': (1000000000000, 1000000), }";
+    let mut v1 = b"\x93NUMPY\x01\x00".to_vec();
+    let pad = 64 - (10 + head.len() + 1) % 64;
+    let text = format!("{head}{}\n", " ".repeat(pad));
+    v1.extend_from_slice(&(text.len() as u16).to_le_bytes());
+    v1.extend_from_slice(text.as_bytes());
+    v1.extend_from_slice(&[0u8; 16]);
+    std::fs::write(&p, &v1).unwrap();
+    let e = format!("{:#}", cssc::formats::npy::read(&p).unwrap_err());
+    assert!(e.contains("needs more data"), "{e}");
+}

@@ -2,7 +2,8 @@
 //! (`step_NN_{splat,holes,guide_depth,guide_seg,rgb,depth,label}.png`) and `montage.png` (one row
 //! per step: splat, holes, projected depth, projected classes, inpainted color and labels).
 //! Everything is written into a fresh sibling folder that is renamed into place at the end, so
-//! the output folder holds complete results or nothing.
+//! the output folder holds complete results or nothing; the sibling folders of interrupted runs
+//! are removed by the next run.
 
 use super::Completion;
 use crate::atomic;
@@ -19,6 +20,31 @@ pub struct Staging {
     pub dir: PathBuf,
     out: PathBuf,
     replace: bool,
+}
+
+/// Remove the working folders that interrupted runs for `name` left in `parent` (their process
+/// is gone; on systems without `/proc` nothing is removed).
+fn remove_abandoned(parent: &Path, name: &str) {
+    let prefix = format!(".{name}.partial-");
+    let Ok(entries) = std::fs::read_dir(parent) else {
+        return;
+    };
+    for e in entries.filter_map(|e| e.ok()) {
+        let file = e.file_name().to_string_lossy().to_string();
+        let Some(pid) = file
+            .strip_prefix(&prefix)
+            .and_then(|p| p.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        let proc_root = Path::new("/proc");
+        if pid != std::process::id()
+            && proc_root.join("self").exists()
+            && !proc_root.join(pid.to_string()).exists()
+        {
+            let _ = std::fs::remove_dir_all(e.path());
+        }
+    }
 }
 
 impl Staging {
@@ -55,6 +81,7 @@ impl Staging {
             .unwrap_or_else(|| "out".into());
         let dir = parent.join(format!(".{name}.partial-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
+        remove_abandoned(&parent, &name);
         atomic::ensure_dir(&dir)?;
         Ok(Staging {
             dir,

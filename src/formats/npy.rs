@@ -45,10 +45,32 @@ pub fn write(path: &Path, shape: &[usize], data: &[f32]) -> Result<()> {
     })
 }
 
+/// Where the data of an `.npy` file starts, its header length checked against the file.
+fn header_end(b: &[u8]) -> Result<usize> {
+    if b.len() < 10 || &b[..6] != b"\x93NUMPY" {
+        bail!("missing the \\x93NUMPY magic");
+    }
+    let (len, at) = match b[6] {
+        1 => (u16::from_le_bytes([b[8], b[9]]) as usize, 10),
+        2 | 3 if b.len() >= 12 => (u32::from_le_bytes([b[8], b[9], b[10], b[11]]) as usize, 12),
+        v => bail!("format version {v} is not supported"),
+    };
+    if len > b.len() - at {
+        bail!(
+            "the header claims {len} bytes, only {} follow",
+            b.len() - at
+        );
+    }
+    Ok(at + len)
+}
+
 /// Read a float32 (`<f4`) C-order array; other dtypes and Fortran order are refused.
 pub fn read(path: &Path) -> Result<Array> {
     let what = path.display();
     let bytes = std::fs::read(path).with_context(|| format!("{what}: cannot read"))?;
+    // npyz allocates the header length it reads before looking (found by tests/fuzz.rs).
+    let data_start =
+        header_end(&bytes).with_context(|| format!("{what}: not a valid .npy file"))?;
     let npy =
         npyz::NpyFile::new(&bytes[..]).with_context(|| format!("{what}: not a valid .npy file"))?;
     if npy.order() != npyz::Order::C {
@@ -63,7 +85,19 @@ pub fn read(path: &Path) -> Result<Array> {
         );
     }
     let shape: Vec<usize> = npy.shape().iter().map(|&s| s as usize).collect();
-    let n: usize = shape.iter().product();
+    let n = shape
+        .iter()
+        .try_fold(1usize, |a, &d| a.checked_mul(d))
+        .filter(|n| {
+            n.checked_mul(4)
+                .is_some_and(|b| b <= bytes.len() - data_start)
+        })
+        .with_context(|| {
+            format!(
+                "{what}: shape {shape:?} needs more data than the {} bytes after the header",
+                bytes.len() - data_start
+            )
+        })?;
     let data: Vec<f32> = npy
         .into_vec()
         .with_context(|| format!("{what}: truncated or corrupt data"))?;
