@@ -600,7 +600,7 @@ fn gltf_texture(img: &gltf::image::Data) -> Result<Texture> {
 /// fewer than three values, gltf-json 1.4 indexes an empty list while validating: both found by
 /// `tests/fuzz.rs`) into an error naming the file.
 fn guard(path: &Path, load: impl FnOnce() -> Result<Mesh>) -> Result<Mesh> {
-    std::panic::catch_unwind(std::panic::AssertUnwindSafe(load)).unwrap_or_else(|_| {
+    guarded(load).unwrap_or_else(|_| {
         bail!(
             "{}: malformed file (its parser gave up on it)",
             path.display()
@@ -608,10 +608,37 @@ fn guard(path: &Path, load: impl FnOnce() -> Result<Mesh>) -> Result<Mesh> {
     })
 }
 
+/// Run `f`, catching its panic; the panic prints nothing (the caller's error says it in one line).
+fn guarded<T>(f: impl FnOnce() -> T) -> std::thread::Result<T> {
+    quiet_guarded_panics();
+    let was = GUARDED.with(|g| g.replace(true));
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+    GUARDED.with(|g| g.set(was));
+    r
+}
+
+thread_local! {
+    /// Whether this thread is inside [`guarded`].
+    static GUARDED: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Wrap the panic hook once so that panics inside [`guarded`] print nothing.
+fn quiet_guarded_panics() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if !GUARDED.with(|g| g.get()) {
+                previous(info)
+            }
+        }));
+    });
+}
+
 /// Run a `tobj` parse, turning its panics on malformed files (tobj 4.0 unwraps a color with
 /// fewer than three values, found by `tests/fuzz.rs`) into an error naming the file.
 pub fn guard_tobj<T>(what: &str, parse: impl FnOnce() -> Result<T, tobj::LoadError>) -> Result<T> {
-    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(parse)) {
+    match guarded(parse) {
         Ok(Ok(v)) => Ok(v),
         Ok(Err(e)) => bail!("{what}: {e}"),
         Err(_) => bail!("{what}: malformed OBJ or MTL file (the parser gave up)"),

@@ -290,6 +290,26 @@ fn fuzz_crashes_stay_fixed() {
         cssc::mesh::Mesh::load_obj(&dir.path().join("m.obj"), 1).unwrap_err()
     );
     assert!(e.contains("m.obj") && e.contains("malformed"), "{e}");
+    // From the command line: one error line, no panic message.
+    let cam = camera(dir.path());
+    let (ok, err) = cssc_within(
+        &[
+            "render",
+            s(&dir.path().join("m.obj")),
+            "--camera",
+            s(&cam),
+            "-o",
+            s(&dir.path().join("out")),
+            "--label",
+            "1",
+        ],
+        Duration::from_secs(20),
+    );
+    assert!(!ok);
+    assert!(
+        err.trim().lines().count() == 1 && err.contains("malformed") && !err.contains("panicked"),
+        "{err}"
+    );
 }
 
 /// `.npy` headers and shapes that claim more than the file holds (npyz allocated the header
