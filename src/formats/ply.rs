@@ -243,7 +243,7 @@ pub fn parse(bytes: &[u8]) -> Result<PointCloud> {
         need += el.count as u128 * record.max(1);
         if need > body.len() as u128 + 1 {
             bail!(
-                "the header claims {} {} items, which need at least {need} bytes, but only {} bytes follow the header",
+                "truncated: the header claims {} {} items, which need at least {need} bytes, but only {} bytes follow the header",
                 el.count,
                 el.name,
                 body.len()
