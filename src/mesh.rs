@@ -196,7 +196,9 @@ impl Mesh {
 
     /// Load an OBJ (+ MTL and its diffuse textures) with every triangle labeled `label`.
     pub fn load_obj(path: &Path, label: u8) -> Result<Mesh> {
-        guard(path, || Self::load_obj_unguarded(path, label))
+        guard(&path.display().to_string(), || {
+            Self::load_obj_unguarded(path, label)
+        })
     }
 
     fn load_obj_unguarded(path: &Path, label: u8) -> Result<Mesh> {
@@ -206,7 +208,8 @@ impl Mesh {
             single_index: true,
             ..Default::default()
         };
-        let (models, mats) = guard_tobj(&what, || tobj::load_obj(path, &opts))?;
+        let (models, mats) =
+            tobj::load_obj(path, &opts).map_err(|e| anyhow::anyhow!("{what}: {e}"))?;
         let dir = path.parent().unwrap_or(Path::new("."));
         let m = Self::from_tobj(&models, &mats.unwrap_or_default(), label, |t| {
             let found = find_texture(dir, t);
@@ -299,7 +302,9 @@ impl Mesh {
     /// triangle primitive of the default scene with its node transforms, base color factor or
     /// base-color texture, labeled `label`.
     pub fn load_gltf(path: &Path, label: u8) -> Result<Mesh> {
-        guard(path, || Self::load_gltf_unguarded(path, label))
+        guard(&path.display().to_string(), || {
+            Self::load_gltf_unguarded(path, label)
+        })
     }
 
     fn load_gltf_unguarded(path: &Path, label: u8) -> Result<Mesh> {
@@ -596,33 +601,24 @@ fn gltf_texture(img: &gltf::image::Data) -> Result<Texture> {
     })
 }
 
-/// Run a loader, turning a panic of the parsing crates under it (tobj 4.0 unwraps a color with
+/// Run a parse, turning a panic of the parsing crates under it (tobj 4.0 unwraps a color with
 /// fewer than three values, gltf-json 1.4 indexes an empty list while validating: both found by
-/// `tests/fuzz.rs`) into an error naming the file.
-fn guard(path: &Path, load: impl FnOnce() -> Result<Mesh>) -> Result<Mesh> {
-    guarded(load).unwrap_or_else(|_| {
-        bail!(
-            "{}: malformed file (its parser gave up on it)",
-            path.display()
-        )
-    })
-}
-
-/// Run `f`, catching its panic; the panic prints nothing (the caller's error says it in one line).
-fn guarded<T>(f: impl FnOnce() -> T) -> std::thread::Result<T> {
+/// `tests/fuzz.rs`) into an error naming `what`.
+pub fn guard<T>(what: &str, parse: impl FnOnce() -> Result<T>) -> Result<T> {
+    // The panic prints nothing: the error says it in one line.
     quiet_guarded_panics();
     let was = GUARDED.with(|g| g.replace(true));
-    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(parse));
     GUARDED.with(|g| g.set(was));
-    r
+    r.unwrap_or_else(|_| bail!("{what}: malformed file (its parser gave up on it)"))
 }
 
 thread_local! {
-    /// Whether this thread is inside [`guarded`].
+    /// Whether this thread is inside [`guard`].
     static GUARDED: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
 }
 
-/// Wrap the panic hook once so that panics inside [`guarded`] print nothing.
+/// Wrap the panic hook once so that panics inside [`guard`] print nothing.
 fn quiet_guarded_panics() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
@@ -633,16 +629,6 @@ fn quiet_guarded_panics() {
             }
         }));
     });
-}
-
-/// Run a `tobj` parse, turning its panics on malformed files (tobj 4.0 unwraps a color with
-/// fewer than three values, found by `tests/fuzz.rs`) into an error naming the file.
-pub fn guard_tobj<T>(what: &str, parse: impl FnOnce() -> Result<T, tobj::LoadError>) -> Result<T> {
-    match guarded(parse) {
-        Ok(Ok(v)) => Ok(v),
-        Ok(Err(e)) => bail!("{what}: {e}"),
-        Err(_) => bail!("{what}: malformed OBJ or MTL file (the parser gave up)"),
-    }
 }
 
 /// The last component of a texture path written on any system (`C:\\...\\Wood.jpg`, `a/b.png`).

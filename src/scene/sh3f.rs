@@ -237,12 +237,13 @@ pub fn load(entry: &Entry) -> Result<Mesh> {
         let d = read_entry(&mut z, &n, lib)?;
         mtls.insert(n, d);
     }
-    let (models, mats) = crate::mesh::guard_tobj(&what, || {
+    let (models, mats) = crate::mesh::guard(&what, || {
         tobj::load_obj_buf(&mut std::io::Cursor::new(obj), &opts, |p| {
             let name = format!("{dir}{}", p.to_string_lossy());
             let data = mtls.get(&name).ok_or(tobj::LoadError::OpenFileFailed)?;
             tobj::load_mtl_buf(&mut std::io::Cursor::new(data))
         })
+        .map_err(|e| anyhow!("{what}: {e}"))
     })?;
     let mut m = Mesh::from_tobj(&models, &mats.unwrap_or_default(), entry.label, |t| {
         let got = read_entry(&mut z, &format!("{dir}{t}"), lib)
