@@ -286,17 +286,43 @@ pub fn load_result(out: &Path, scene: &str, row: &str) -> Result<Option<RowResul
     }))
 }
 
-/// Complete scene `dir` by `row`, score it and write its folder (unless already there).
-pub fn run_row(s: &Setup, out: &Path, scene: &str, dir: &Path, row: &Row) -> Result<RowResult> {
-    if let Some(r) = load_result(out, scene, row.name)? {
-        return Ok(r);
+/// A scene's input (with `P0`) and ground truth, read once for all its rows and its strip.
+pub struct Loaded {
+    pub input: SceneInput,
+    pub gt: PointCloud,
+}
+
+impl Loaded {
+    pub fn read(s: &Setup, dir: &Path) -> Result<Self> {
+        Ok(Loaded {
+            input: SceneInput::read(s.ctx, dir, s.config.far)?,
+            gt: ply::read(&dir.join("gt.ply"))?,
+        })
     }
+
+    /// The scene in `slot`, read into it on first use.
+    pub fn once<'a>(slot: &'a mut Option<Loaded>, s: &Setup, dir: &Path) -> Result<&'a Loaded> {
+        if slot.is_none() {
+            *slot = Some(Loaded::read(s, dir)?);
+        }
+        Ok(slot.as_ref().expect("filled above"))
+    }
+}
+
+/// Complete the loaded scene by `row`, score it and write its folder.
+pub fn run_row(
+    s: &Setup,
+    out: &Path,
+    scene: &str,
+    loaded: &Loaded,
+    row: &Row,
+) -> Result<RowResult> {
+    let Loaded { input: inp, gt } = loaded;
     let t = Instant::now();
-    let inp = SceneInput::read(s.ctx, dir, s.config.far)?;
     let (cloud, views, stop, chosen): (PointCloud, usize, String, Vec<usize>) = match row.kind {
         RowKind::Input => (inp.p0.clone(), 0, "the input alone".into(), vec![]),
         _ => {
-            let stages = s.stages(row, &inp)?;
+            let stages = s.stages(row, inp)?;
             let mut plan = planner::by_name(row.planner, 0)?;
             let c = complete::complete(
                 s.ctx,
@@ -320,8 +346,7 @@ pub fn run_row(s: &Setup, out: &Path, scene: &str, dir: &Path, row: &Row) -> Res
         }
     };
     let seconds = t.elapsed().as_secs_f64();
-    let gt = ply::read(&dir.join("gt.ply"))?;
-    let metrics = eval::evaluate(&cloud, &gt, None, Backend::fastest(s.ctx))
+    let metrics = eval::evaluate(&cloud, gt, None, Backend::fastest(s.ctx))
         .with_context(|| format!("{scene} / {}: evaluating", row.name))?;
     let d = row_dir(out, scene, row.name);
     atomic::ensure_dir(&d)?;
@@ -418,10 +443,25 @@ pub fn run(
         })
         .collect();
     let total = scenes.len() * sums.iter().filter(|r| r.missing.is_none()).count();
+    // The strips show the first of these rows that can run.
+    let main = ["a3c", "greedy", "u10", "u20", "u5", "classical"]
+        .iter()
+        .find(|m| {
+            sums.iter()
+                .any(|r| r.row.name == **m && r.missing.is_none())
+        })
+        .copied();
     let mut done = 0;
     for (name, dir) in scenes {
+        let mut loaded: Option<Loaded> = None;
         for sum in sums.iter_mut().filter(|r| r.missing.is_none()) {
-            match run_row(s, out, name, dir, &sum.row) {
+            let result = match load_result(out, name, sum.row.name) {
+                Ok(Some(r)) => Ok(r),
+                Ok(None) => Loaded::once(&mut loaded, s, dir)
+                    .and_then(|l| run_row(s, out, name, l, &sum.row)),
+                Err(e) => Err(e),
+            };
+            match result {
                 Ok(r) => sum.results.push((name.clone(), r)),
                 Err(e) => {
                     let why = format!("{e:#}").replace('\n', " ");
@@ -433,6 +473,22 @@ pub fn run(
             }
             done += 1;
             progress(done, total, &format!("{name} / {}", sum.row.name));
+        }
+        if let Some(main) = main {
+            let d = row_dir(out, name, main);
+            if d.join("result.json").is_file() {
+                let l = Loaded::once(&mut loaded, s, dir)?;
+                let completed = ply::read(&d.join("completed.ply"))?;
+                pictures::scene_strip(
+                    s.ctx,
+                    &out.join("scenes").join(name).join("strip.png"),
+                    &l.input.p0,
+                    &completed,
+                    main,
+                    &l.gt,
+                    l.input.camera.position(),
+                )?;
+            }
         }
     }
     let n = scenes.len();
@@ -466,33 +522,6 @@ pub fn run(
     };
     atomic::write(&out.join("table_stages.md"), stages.as_bytes())?;
     pictures::plot_views(&out.join("plot_views.png"), &sums)?;
-    // The strip shows the first of these rows that ran.
-    let main = ["a3c", "greedy", "u10", "u20", "u5", "classical"]
-        .iter()
-        .find_map(|m| {
-            sums.iter()
-                .find(|r| r.row.name == *m && !r.results.is_empty())
-        });
-    if let Some(main) = main {
-        for (name, dir) in scenes {
-            let d = row_dir(out, name, main.row.name);
-            if !d.join("result.json").is_file() {
-                continue;
-            }
-            let inp = SceneInput::read(s.ctx, dir, s.config.far)?;
-            let completed = ply::read(&d.join("completed.ply"))?;
-            let gt = ply::read(&dir.join("gt.ply"))?;
-            pictures::scene_strip(
-                s.ctx,
-                &out.join("scenes").join(name).join("strip.png"),
-                &inp.p0,
-                &completed,
-                main.row.name,
-                &gt,
-                inp.camera.position(),
-            )?;
-        }
-    }
     let summary = json!({
         "scenes": scenes.iter().map(|s| &s.0).collect::<Vec<_>>(),
         "config": s.config.name,

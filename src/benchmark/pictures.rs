@@ -67,7 +67,7 @@ pub fn plot_views(path: &Path, rows: &[RowSummary]) -> Result<()> {
         .collect();
     let dots = |col: &str| -> Vec<(&str, f64, f64)> {
         runs.iter()
-            .filter_map(|r| r.get(col).map(|v| (r.row.name, r.mean_views(), v)))
+            .filter_map(|r| r.means().get(col).map(|v| (r.row.name, r.mean_views(), v)))
             .collect()
     };
     let mut c = Canvas::new(2 * PW, PH);

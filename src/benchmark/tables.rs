@@ -17,9 +17,11 @@ pub struct RowSummary {
 }
 
 impl RowSummary {
-    fn columns(&self) -> Option<Vec<(String, Option<f64>)>> {
+    /// The means over scenes of every metric column (see [`Batch::mean_columns`]), computed
+    /// once per row by the tables and the plot.
+    pub fn means(&self) -> Means {
         if self.results.is_empty() {
-            return None;
+            return Means(vec![]);
         }
         let b = Batch {
             scenes: self
@@ -29,7 +31,7 @@ impl RowSummary {
                 .collect(),
             skipped: vec![],
         };
-        Some(b.mean_columns())
+        Means(b.mean_columns())
     }
 
     pub fn mean_views(&self) -> f64 {
@@ -38,14 +40,6 @@ impl RowSummary {
 
     pub fn mean_seconds(&self) -> f64 {
         mean(self.results.iter().map(|r| r.1.seconds))
-    }
-
-    /// The mean of column `name` (see [`Batch::mean_columns`]).
-    pub fn get(&self, name: &str) -> Option<f64> {
-        self.columns()?
-            .into_iter()
-            .find(|c| c.0 == name)
-            .and_then(|c| c.1)
     }
 
     fn note(&self) -> String {
@@ -59,6 +53,16 @@ impl RowSummary {
             ),
             None => String::new(),
         }
+    }
+}
+
+/// A row's mean metric columns.
+pub struct Means(Vec<(String, Option<f64>)>);
+
+impl Means {
+    /// The mean of column `name` (`None` when undefined or the row has no results).
+    pub fn get(&self, name: &str) -> Option<f64> {
+        self.0.iter().find(|c| c.0 == name).and_then(|c| c.1)
     }
 }
 
@@ -89,8 +93,9 @@ pub fn table1_csv(rows: &[RowSummary]) -> String {
     let cols = table1_columns();
     let mut s = format!("row,{},views,seconds\n", cols.join(","));
     for r in rows {
+        let m = r.means();
         let have = r.missing.is_none() && !r.results.is_empty();
-        let vals: Vec<String> = cols.iter().map(|c| cell(r.get(c), 6)).collect();
+        let vals: Vec<String> = cols.iter().map(|c| cell(m.get(c), 6)).collect();
         s += &format!(
             "{},{},{},{}\n",
             r.row.name,
@@ -117,6 +122,7 @@ pub fn table1_md(rows: &[RowSummary], scenes: usize) -> String {
     }
     s += " views | s | note |\n|---|---|---|---|---|---|---|---|---|---|---|\n";
     for r in rows {
+        let m = r.means();
         if r.results.is_empty() {
             s += &format!("| {} | | | | | | | | | | {} |\n", r.row.name, r.note());
             continue;
@@ -124,14 +130,14 @@ pub fn table1_md(rows: &[RowSummary], scenes: usize) -> String {
         s += &format!(
             "| {} | {} | {} |",
             r.row.name,
-            cell(r.get("cd_l2sq"), 5),
-            cell(r.get("cd_l1"), 4)
+            cell(m.get("cd_l2sq"), 5),
+            cell(m.get("cd_l1"), 4)
         );
         for rad in RADII {
             s += &format!(
                 " {}/{} |",
-                cell(r.get(&format!("C_{rad:.2}")), 1),
-                cell(r.get(&format!("A_{rad:.2}")), 1)
+                cell(m.get(&format!("C_{rad:.2}")), 1),
+                cell(m.get(&format!("A_{rad:.2}")), 1)
             );
         }
         s += &format!(
@@ -148,8 +154,9 @@ pub fn table1_md(rows: &[RowSummary], scenes: usize) -> String {
 pub fn table2_csv(rows: &[RowSummary]) -> String {
     let mut s = format!("row,e,completion,{},mean\n", NAMES[1..].join(","));
     for r in rows {
+        let m = r.means();
         for e in EDGES {
-            let k = |n: &str| cell(r.get(&format!("iou_{e:.2}_{n}")), 4);
+            let k = |n: &str| cell(m.get(&format!("iou_{e:.2}_{n}")), 4);
             let classes: Vec<String> = NAMES[1..].iter().map(|n| k(n)).collect();
             s += &format!(
                 "{},{e:.2},{},{},{}\n",
@@ -170,6 +177,7 @@ pub fn table2_md(rows: &[RowSummary], scenes: usize) -> String {
         "---|".repeat(4 + NAMES.len() - 1)
     );
     for r in rows {
+        let m = r.means();
         if r.results.is_empty() {
             s += &format!(
                 "| {} | | {} |{}\n",
@@ -180,7 +188,7 @@ pub fn table2_md(rows: &[RowSummary], scenes: usize) -> String {
             continue;
         }
         for e in EDGES {
-            let k = |n: &str| cell(r.get(&format!("iou_{e:.2}_{n}")), 1);
+            let k = |n: &str| cell(m.get(&format!("iou_{e:.2}_{n}")), 1);
             let classes: Vec<String> = NAMES[1..].iter().map(|n| k(n)).collect();
             s += &format!(
                 "| {} | {e:.2} | {} | {} | {} |\n",
