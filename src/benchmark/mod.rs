@@ -404,15 +404,7 @@ pub fn scenes_of(
             .map(|i| (ds.scenes[i].name.clone(), ds.scenes[i].dir.clone()))
             .collect()
     } else {
-        let mut v: Vec<(String, PathBuf)> = std::fs::read_dir(data)
-            .with_context(|| format!("{}: cannot read the dataset folder", data.display()))?
-            .filter_map(|e| e.ok())
-            .map(|e| e.path())
-            .filter(|p| p.join("scene.json").is_file())
-            .map(|p| (p.file_name().unwrap().to_string_lossy().to_string(), p))
-            .collect();
-        v.sort();
-        v
+        crate::scene::dataset::built_scenes(data)?
     };
     if list.is_empty() {
         bail!(

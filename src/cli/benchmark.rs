@@ -68,19 +68,9 @@ pub fn run(a: BenchmarkArgs) -> Result<()> {
         );
     }
     let ctx = GpuContext::shared()?;
-    let config = match &a.config {
-        Some(n) => Config::by_name(n)?,
-        None if ctx.is_cpu() => Config::tiny(),
-        None => Config::paper(),
-    };
+    let config = Config::named_or_for(a.config.as_deref(), ctx.is_cpu())?;
     let size = Size::by_name(config.name)?;
-    let weights = match &a.weights {
-        Some(d) => Weights {
-            dir: d.clone(),
-            size,
-        },
-        None => Weights::shipped(size),
-    };
+    let weights = Weights::in_dir_or_shipped(a.weights.as_deref(), size);
     let mut scenes = benchmark::scenes_of(data, test_split, size)?;
     if let Some(n) = a.scenes {
         if n == 0 {

@@ -81,13 +81,7 @@ impl RunArgs {
 
     fn stages(&self, ctx: &GpuContext, cfg: &Config, labels: Option<LabelImage>) -> Result<Stages> {
         let size = Size::by_name(cfg.name)?;
-        let w = match &self.weights {
-            Some(d) => Weights {
-                dir: d.clone(),
-                size,
-            },
-            None => Weights::shipped(size),
-        };
+        let w = Weights::in_dir_or_shipped(self.weights.as_deref(), size);
         let choice = self.stages.as_deref().map(Choice::by_name).transpose()?;
         learned::stages(ctx, choice, &w, labels)
     }
@@ -129,11 +123,7 @@ impl RunArgs {
     }
 
     fn config(&self, ctx: &GpuContext) -> Result<Config> {
-        match &self.config {
-            Some(n) => Config::by_name(n),
-            None if ctx.is_cpu() => Ok(Config::tiny()),
-            None => Ok(Config::paper()),
-        }
+        Config::named_or_for(self.config.as_deref(), ctx.is_cpu())
     }
 }
 

@@ -63,4 +63,13 @@ impl Config {
             _ => bail!("unknown config {name:?}: use tiny or paper"),
         }
     }
+
+    /// The config `name`, or by default `tiny` on a CPU adapter (lavapipe) and `paper` on a GPU.
+    pub fn named_or_for(name: Option<&str>, cpu_adapter: bool) -> Result<Self> {
+        match name {
+            Some(n) => Self::by_name(n),
+            None if cpu_adapter => Ok(Self::tiny()),
+            None => Ok(Self::paper()),
+        }
+    }
 }

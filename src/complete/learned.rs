@@ -65,6 +65,17 @@ impl Weights {
         }
     }
 
+    /// The weights in `dir`, or the shipped ones.
+    pub fn in_dir_or_shipped(dir: Option<&Path>, size: Size) -> Self {
+        match dir {
+            Some(d) => Weights {
+                dir: d.to_path_buf(),
+                size,
+            },
+            None => Weights::shipped(size),
+        }
+    }
+
     pub fn path(&self, net: &str) -> PathBuf {
         self.dir.join(format!("{net}.safetensors"))
     }

@@ -214,6 +214,26 @@ pub fn frustum_samples(mesh: &Mesh, cam: &Camera, n: usize, seed: u64) -> PointC
     mesh.sample_poisson(n, seed).0.frustum_cut(cam, 0.1, 6.0)
 }
 
+/// The built scene folders of a dataset (`scene_*` holding `scene.json`), sorted by name.
+pub fn built_scenes(root: &Path) -> Result<Vec<(String, std::path::PathBuf)>> {
+    let mut v = Vec::new();
+    let entries = std::fs::read_dir(root)
+        .with_context(|| format!("{}: cannot read the dataset folder", root.display()))?;
+    for e in entries {
+        let dir = e?.path();
+        let name = dir
+            .file_name()
+            .and_then(|n| n.to_str())
+            .unwrap_or("")
+            .to_string();
+        if name.starts_with("scene_") && dir.join("scene.json").is_file() {
+            v.push((name, dir));
+        }
+    }
+    v.sort();
+    Ok(v)
+}
+
 /// Build (or resume) a dataset in `out`; `progress(k, n, name, built)` after each scene.
 pub fn build(
     ctx: &GpuContext,

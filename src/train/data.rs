@@ -143,18 +143,7 @@ impl Dataset {
             _ => Config::tiny(),
         };
         let mut scenes = Vec::new();
-        let entries = std::fs::read_dir(root)
-            .with_context(|| format!("{}: cannot read the dataset folder", root.display()))?;
-        for e in entries {
-            let dir = e?.path();
-            let name = dir
-                .file_name()
-                .and_then(|n| n.to_str())
-                .unwrap_or("")
-                .to_string();
-            if !name.starts_with("scene_") || !dir.join("scene.json").is_file() {
-                continue;
-            }
+        for (name, dir) in crate::scene::dataset::built_scenes(root)? {
             let meta: serde_json::Value =
                 serde_json::from_slice(&std::fs::read(dir.join("scene.json"))?)
                     .with_context(|| format!("{}: bad scene.json", dir.display()))?;
@@ -166,7 +155,6 @@ impl Dataset {
                 dir,
             });
         }
-        scenes.sort_by(|a, b| a.name.cmp(&b.name));
         if scenes.is_empty() {
             bail!(
                 "{}: no scenes (build them with `cssc dataset --config {} -o {}`)",
