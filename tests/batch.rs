@@ -3,7 +3,7 @@
 //! the job-array script under a real single-node Slurm (`slurm/localhost.sh`).
 
 mod common;
-use common::{cssc, read_json, s};
+use common::{cssc, fresh, read_json, s};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
@@ -40,12 +40,6 @@ fn dataset() -> &'static Path {
         assert!(ok, "{err}");
         dir
     })
-}
-
-fn fresh(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
-    let _ = std::fs::remove_dir_all(&d);
-    d
 }
 
 /// `cssc batch` without any Slurm variables of the calling environment.

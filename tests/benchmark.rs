@@ -2,14 +2,8 @@
 //! with `cssc eval` on the row's own outputs, the pictures, resumption; `cssc view` strips.
 
 mod common;
-use common::{cssc, read_json, s};
-use std::path::{Path, PathBuf};
-
-fn fresh(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
+use common::{cssc, fresh, read_json, s};
+use std::path::Path;
 
 fn png_size(p: &Path) -> (u32, u32) {
     let b = std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));

@@ -39,6 +39,23 @@ fn cssc_within(args: &[&str], limit: Duration) -> (bool, String) {
     }
 }
 
+/// `cssc render MESH --camera CAM -o OUT --label LABEL` within `limit` seconds.
+fn render(mesh: &Path, cam: &Path, out: &Path, label: &str, limit: u64) -> (bool, String) {
+    cssc_within(
+        &[
+            "render",
+            s(mesh),
+            "--camera",
+            s(cam),
+            "-o",
+            s(out),
+            "--label",
+            label,
+        ],
+        Duration::from_secs(limit),
+    )
+}
+
 fn camera(dir: &Path) -> std::path::PathBuf {
     let p = dir.join("cam.json");
     Intrinsics::centred(40, 40, 30.0)
@@ -98,19 +115,7 @@ fn gltf_node_cycles_are_refused_naming_the_node() {
         let g = gltf(d, "cyc", nodes, mat);
         let out = d.join("out");
         let _ = std::fs::remove_dir_all(&out);
-        let (ok, err) = cssc_within(
-            &[
-                "render",
-                s(&g),
-                "--camera",
-                s(&cam),
-                "-o",
-                s(&out),
-                "--label",
-                "chair",
-            ],
-            Duration::from_secs(20),
-        );
+        let (ok, err) = render(&g, &cam, &out, "chair", 20);
         assert!(!ok, "{nodes}");
         assert!(
             err.contains(want) && err.trim().lines().count() == 1,
@@ -118,18 +123,12 @@ fn gltf_node_cycles_are_refused_naming_the_node() {
         );
         assert!(err.contains("cyc.gltf"), "{err}");
     }
-    let (ok, err) = cssc_within(
-        &[
-            "render",
-            s(&gltf(d, "ok", r#"[{"mesh":0}]"#, mat)),
-            "--camera",
-            s(&cam),
-            "-o",
-            s(&d.join("ok_out")),
-            "--label",
-            "chair",
-        ],
-        Duration::from_secs(20),
+    let (ok, err) = render(
+        &gltf(d, "ok", r#"[{"mesh":0}]"#, mat),
+        &cam,
+        &d.join("ok_out"),
+        "chair",
+        20,
     );
     assert!(ok, "{err}");
 }
@@ -159,19 +158,7 @@ fn missing_textures_warn_once_and_render_with_the_material_color() {
     )
     .unwrap();
     let out = d.join("out");
-    let (ok, err) = cssc_within(
-        &[
-            "render",
-            s(&d.join("m.obj")),
-            "--camera",
-            s(&cam),
-            "-o",
-            s(&out),
-            "--label",
-            "table",
-        ],
-        Duration::from_secs(30),
-    );
+    let (ok, err) = render(&d.join("m.obj"), &cam, &out, "table", 30);
     assert!(ok, "{err}");
     let warnings: Vec<&str> = err.lines().filter(|l| l.starts_with("warning:")).collect();
     assert_eq!(warnings.len(), 2, "one per missing texture path: {err}");
@@ -198,19 +185,7 @@ fn missing_textures_warn_once_and_render_with_the_material_color() {
 "textures":[{"source":0}],"images":[{"uri":"C:/models/missing.png"}]"#;
     let g = gltf(d, "tex", r#"[{"mesh":0}]"#, mat);
     let out = d.join("gout");
-    let (ok, err) = cssc_within(
-        &[
-            "render",
-            s(&g),
-            "--camera",
-            s(&cam),
-            "-o",
-            s(&out),
-            "--label",
-            "table",
-        ],
-        Duration::from_secs(30),
-    );
+    let (ok, err) = render(&g, &cam, &out, "table", 30);
     assert!(ok, "{err}");
     assert_eq!(
         err.lines().filter(|l| l.starts_with("warning:")).count(),
@@ -292,18 +267,12 @@ fn fuzz_crashes_stay_fixed() {
     assert!(e.contains("m.obj") && e.contains("malformed"), "{e}");
     // From the command line: one error line, no panic message.
     let cam = camera(dir.path());
-    let (ok, err) = cssc_within(
-        &[
-            "render",
-            s(&dir.path().join("m.obj")),
-            "--camera",
-            s(&cam),
-            "-o",
-            s(&dir.path().join("out")),
-            "--label",
-            "1",
-        ],
-        Duration::from_secs(20),
+    let (ok, err) = render(
+        &dir.path().join("m.obj"),
+        &cam,
+        &dir.path().join("out"),
+        "1",
+        20,
     );
     assert!(!ok);
     assert!(
