@@ -409,23 +409,6 @@ fn gltf_seeds() -> (Vec<u8>, Vec<u8>) {
     for i in [0u16, 1, 2, 0] {
         bin.extend_from_slice(&i.to_le_bytes());
     }
-    let b64 = |b: &[u8]| -> String {
-        const T: &[u8] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-        let mut s = String::new();
-        for c in b.chunks(3) {
-            let n = (c[0] as u32) << 16
-                | (*c.get(1).unwrap_or(&0) as u32) << 8
-                | *c.get(2).unwrap_or(&0) as u32;
-            for k in 0..4 {
-                if k <= c.len() {
-                    s.push(T[(n >> (18 - 6 * k) & 63) as usize] as char);
-                } else {
-                    s.push('=');
-                }
-            }
-        }
-        s
-    };
     let json = |buffer: String| {
         format!(
             r#"{{"asset":{{"version":"2.0"}},"scene":0,"scenes":[{{"nodes":[0]}}],"nodes":[{{"mesh":0,"children":[1]}},{{"mesh":0,"translation":[0,0,1]}}],
@@ -440,25 +423,9 @@ fn gltf_seeds() -> (Vec<u8>, Vec<u8>) {
     let gltf = json(format!(
         r#"{{"byteLength":{},"uri":"data:application/octet-stream;base64,{}"}}"#,
         bin.len(),
-        b64(&bin)
+        common::b64(&bin)
     ));
-    let mut j = json(format!(r#"{{"byteLength":{}}}"#, bin.len())).into_bytes();
-    while j.len() % 4 != 0 {
-        j.push(b' ');
-    }
-    while bin.len() % 4 != 0 {
-        bin.push(0);
-    }
-    let mut glb = Vec::new();
-    glb.extend_from_slice(b"glTF");
-    glb.extend_from_slice(&2u32.to_le_bytes());
-    glb.extend_from_slice(&((12 + 8 + j.len() + 8 + bin.len()) as u32).to_le_bytes());
-    glb.extend_from_slice(&(j.len() as u32).to_le_bytes());
-    glb.extend_from_slice(b"JSON");
-    glb.extend_from_slice(&j);
-    glb.extend_from_slice(&(bin.len() as u32).to_le_bytes());
-    glb.extend_from_slice(b"BIN\0");
-    glb.extend_from_slice(&bin);
+    let glb = common::glb(&json(format!(r#"{{"byteLength":{}}}"#, bin.len())), &bin);
     (gltf.into_bytes(), glb)
 }
 

@@ -273,24 +273,6 @@ fn render_cli_scene_and_mesh() {
     assert!(ok, "{err}");
 }
 
-fn b64(data: &[u8]) -> String {
-    const T: &[u8] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-    let mut s = String::new();
-    for c in data.chunks(3) {
-        let n = (c[0] as u32) << 16
-            | (*c.get(1).unwrap_or(&0) as u32) << 8
-            | *c.get(2).unwrap_or(&0) as u32;
-        for k in 0..4 {
-            s.push(if k <= c.len() {
-                T[(n >> (18 - 6 * k) & 63) as usize] as char
-            } else {
-                '='
-            });
-        }
-    }
-    s
-}
-
 /// A quad at z = 0 (two triangles, indices) moved to z = 3 by a node translation, with a base
 /// color factor; as `.gltf` with a data-URI buffer and as `.glb`.
 fn gltf_quad(dir: &std::path::Path) -> (std::path::PathBuf, std::path::PathBuf) {
@@ -328,28 +310,11 @@ fn gltf_quad(dir: &std::path::Path) -> (std::path::PathBuf, std::path::PathBuf) 
         &gltf,
         json(Some(format!(
             "data:application/octet-stream;base64,{}",
-            b64(&bin)
+            common::b64(&bin)
         ))),
     )
     .unwrap();
-    let mut j = json(None).into_bytes();
-    while j.len() % 4 != 0 {
-        j.push(b' ');
-    }
-    let mut b = bin.clone();
-    while b.len() % 4 != 0 {
-        b.push(0);
-    }
-    let mut glb = Vec::new();
-    glb.extend_from_slice(b"glTF");
-    glb.extend_from_slice(&2u32.to_le_bytes());
-    glb.extend_from_slice(&((12 + 8 + j.len() + 8 + b.len()) as u32).to_le_bytes());
-    glb.extend_from_slice(&(j.len() as u32).to_le_bytes());
-    glb.extend_from_slice(b"JSON");
-    glb.extend_from_slice(&j);
-    glb.extend_from_slice(&(b.len() as u32).to_le_bytes());
-    glb.extend_from_slice(b"BIN\0");
-    glb.extend_from_slice(&b);
+    let glb = common::glb(&json(None), &bin);
     let glbp = dir.join("quad.glb");
     std::fs::write(&glbp, glb).unwrap();
     (gltf, glbp)
@@ -442,7 +407,7 @@ fn obj_and_gltf_rooms_match_the_ray_caster() {
 "bufferViews":[{{"buffer":0,"byteOffset":0,"byteLength":{off}}},{{"buffer":0,"byteOffset":{off},"byteLength":{}}}],
 "accessors":[{{"bufferView":0,"componentType":5126,"count":{},"type":"VEC3","min":{:?},"max":{:?}}},{{"bufferView":1,"componentType":5125,"count":{},"type":"SCALAR"}}]}}"#,
         bin.len(),
-        b64(&bin),
+        common::b64(&bin),
         bin.len() - off,
         mesh.positions.len(),
         lo,
