@@ -94,9 +94,9 @@ pub fn run(a: BatchArgs) -> Result<()> {
     let exe = std::env::current_exe().context("cannot find the cssc executable")?;
     let gpus: Vec<String> = std::env::var("CUDA_VISIBLE_DEVICES")
         .map(|v| {
-            v.split(',')
-                .map(|s| s.trim().to_string())
-                .filter(|s| !s.is_empty())
+            cssc::gpu::cuda_entries(&v)
+                .into_iter()
+                .map(String::from)
                 .collect()
         })
         .unwrap_or_default();

@@ -276,6 +276,14 @@ pub enum CudaPick {
     Index(usize),
 }
 
+/// The devices a `CUDA_VISIBLE_DEVICES` value lists (comma-separated, blanks dropped).
+pub fn cuda_entries(var: &str) -> Vec<&str> {
+    var.split(',')
+        .map(str::trim)
+        .filter(|e| !e.is_empty())
+        .collect()
+}
+
 /// Map `CUDA_VISIBLE_DEVICES` onto the NVIDIA adapters, given by PCI bus id in enumeration
 /// order. CUDA indices follow the PCI bus order (as Slurm's gres and `nvidia-smi` number them); the
 /// first listed device is taken. When exactly as many NVIDIA adapters are visible as the list
@@ -288,11 +296,7 @@ pub fn cuda_pick(var: Option<&str>, buses: &[String]) -> Result<CudaPick> {
     if buses.is_empty() {
         return Ok(CudaPick::Any);
     }
-    let entries: Vec<&str> = var
-        .split(',')
-        .map(str::trim)
-        .filter(|e| !e.is_empty())
-        .collect();
+    let entries = cuda_entries(var);
     let Some(first) = entries.first() else {
         return Ok(CudaPick::Hide);
     };
