@@ -5,7 +5,10 @@ mod cli;
 
 fn main() {
     if let Err(e) = cli::run() {
-        let msg = format!("{e:#}").replace('\n', " ");
+        // after a GPU fault (out of memory, device loss) other errors are its consequences
+        let msg = cssc::gpu::GpuContext::shared_fault()
+            .unwrap_or_else(|| format!("{e:#}"))
+            .replace('\n', " ");
         eprintln!("error: {msg}");
         std::process::exit(1);
     }

@@ -7,13 +7,31 @@ use anyhow::{anyhow, Result};
 
 impl GpuContext {
     /// A pooled buffer of at least `bytes` for `usage` (contents undefined).
+    /// Past the `CSSC_GPU_MEMORY` budget the request is an out-of-memory fault (see
+    /// [`fault`](super::fault)) and a small stand-in comes back: nothing reaches the host after it.
     pub fn buffer(&self, bytes: u64, usage: Usage) -> GpuBuffer {
-        self.pool.take(
-            &self.device,
-            bytes.max(16).next_multiple_of(4),
-            self.max_binding(),
-            usage,
-        )
+        let bytes = bytes.max(16).next_multiple_of(4);
+        let cap = self.max_binding();
+        match self
+            .pool
+            .take(&self.device, bytes, cap, usage, self.memory_budget)
+        {
+            Ok(b) => b,
+            Err(held) => {
+                self.faults.record(
+                    super::fault::Kind::OutOfMemory,
+                    format!(
+                    "GPU out of memory: {} MiB more on top of the {} MiB in use exceeds CSSC_GPU_MEMORY={} MiB",
+                    bytes.div_ceil(1 << 20),
+                    held >> 20,
+                    self.memory_budget.unwrap_or(0) >> 20
+                    ),
+                );
+                self.pool
+                    .take(&self.device, 16, cap, usage, None)
+                    .expect("no budget")
+            }
+        }
     }
 
     /// A storage buffer of at least `bytes` (contents undefined).
@@ -64,12 +82,14 @@ impl GpuContext {
         let staging = self.buffer(bytes, Usage::Readback);
         self.copy(buffer, offset, &staging, 0, bytes.next_multiple_of(4));
         self.flush();
+        self.check()?;
         let slice = staging.slice(..bytes.next_multiple_of(4));
         let (tx, rx) = std::sync::mpsc::channel();
         slice.map_async(wgpu::MapMode::Read, move |r| {
             let _ = tx.send(r);
         });
         self.poll_wait()?;
+        self.check()?;
         rx.recv()
             .map_err(|_| anyhow!("GPU read-back was dropped"))?
             .map_err(|e| anyhow!("GPU read-back failed: {e}"))?;

@@ -197,7 +197,8 @@ impl GpuContext {
         if !fits {
             let buf = self
                 .pool
-                .take(&self.device, RING_BYTES, RING_BYTES, Usage::Uniform);
+                .take(&self.device, RING_BYTES, RING_BYTES, Usage::Uniform, None)
+                .expect("no budget");
             rec.ring
                 .push((buf, Vec::with_capacity(RING_BYTES as usize)));
         }
@@ -220,6 +221,7 @@ impl GpuContext {
         binds: &[Bind],
         groups: Groups,
     ) -> Result<()> {
+        self.check()?;
         let grid = groups
             .grid()
             .map_err(|e| anyhow::anyhow!("{shader}::{entry}: {e}"))?;

@@ -12,6 +12,7 @@
 //! every kernel launch goes through one recorder ([`launch`]).
 
 pub mod buffers;
+pub mod fault;
 pub mod kernels;
 pub mod launch;
 pub mod pool;
@@ -26,6 +27,24 @@ use std::sync::OnceLock;
 pub const REQUIRED_FEATURES: wgpu::Features =
     wgpu::Features::SHADER_INT64.union(wgpu::Features::SHADER_INT64_ATOMIC_MIN_MAX);
 
+/// Sizes a context is held to below the adapter's own limits (see [`fault`]).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Caps {
+    /// Most bytes of buffers held at once (`CSSC_GPU_MEMORY`).
+    pub memory: Option<u64>,
+    /// Largest storage binding (`CSSC_MAX_BINDING`).
+    pub binding: Option<u64>,
+}
+
+impl Caps {
+    pub fn from_env() -> Result<Self> {
+        Ok(Caps {
+            memory: fault::env_bytes("CSSC_GPU_MEMORY")?,
+            binding: fault::env_bytes("CSSC_MAX_BINDING")?,
+        })
+    }
+}
+
 /// A device and queue plus what was learnt about the adapter.
 pub struct GpuContext {
     pub device: wgpu::Device,
@@ -37,6 +56,12 @@ pub struct GpuContext {
     /// Reused buffers (see [`pool`]).
     pub pool: std::sync::Arc<pool::BufferPool>,
     pub(crate) recorder: std::sync::Mutex<launch::Recorder>,
+    /// The first error or loss the device reported ([`fault`]).
+    pub faults: fault::Faults,
+    /// `CSSC_GPU_MEMORY`: most bytes of buffers held at once.
+    pub memory_budget: Option<u64>,
+    /// `CSSC_MAX_BINDING`: a storage binding cap below the adapter's.
+    binding_cap: Option<u64>,
 }
 
 static SHARED: OnceLock<std::result::Result<GpuContext, String>> = OnceLock::new();
@@ -50,12 +75,24 @@ impl GpuContext {
             .map_err(|e| anyhow!("{e}"))
     }
 
-    /// Create a new context (see the module docs for the adapter choice).
-    pub fn new() -> Result<Self> {
-        pollster::block_on(Self::new_async())
+    /// The fault the shared context's device reported, if it was created and one was: an error
+    /// of a command after it is its consequence, so this is what the command should report.
+    pub fn shared_fault() -> Option<String> {
+        SHARED.get()?.as_ref().ok()?.faults.first()
     }
 
-    async fn new_async() -> Result<Self> {
+    /// Create a new context (see the module docs for the adapter choice), with the caps the
+    /// environment sets ([`fault`]).
+    pub fn new() -> Result<Self> {
+        Self::with_caps(Caps::from_env()?)
+    }
+
+    /// Create a new context held to `caps`.
+    pub fn with_caps(caps: Caps) -> Result<Self> {
+        pollster::block_on(Self::new_async(caps))
+    }
+
+    async fn new_async(caps: Caps) -> Result<Self> {
         quiet_wayland_probe();
         let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
         desc.backends = wgpu::Backends::VULKAN;
@@ -135,6 +172,8 @@ impl GpuContext {
             })
             .await
             .map_err(|e| anyhow!("cannot open device on {:?}: {e}", info.name))?;
+        let faults = fault::Faults::default();
+        faults.install(&device, &info.name);
         Ok(Self {
             device,
             queue,
@@ -144,14 +183,20 @@ impl GpuContext {
             kernels: kernels::KernelCache::default(),
             pool: Default::default(),
             recorder: Default::default(),
+            faults,
+            memory_budget: caps.memory,
+            binding_cap: caps.binding,
         })
     }
 
     /// Largest storage buffer binding in bytes (work above it is split).
     pub fn max_binding(&self) -> u64 {
-        self.limits
+        let adapter = self
+            .limits
             .max_storage_buffer_binding_size
-            .min(self.limits.max_buffer_size)
+            .min(self.limits.max_buffer_size);
+        self.binding_cap
+            .map_or(adapter, |c| c.min(adapter) / 16 * 16)
     }
 
     /// Whether the adapter is a CPU implementation (lavapipe / llvmpipe).
@@ -172,8 +217,11 @@ impl GpuContext {
                 submission_index: None,
                 timeout: None,
             })
-            .map_err(|e| anyhow!("GPU wait failed: {e}"))?;
-        Ok(())
+            .map_err(|e| match self.faults.first() {
+                Some(f) => anyhow!("{f}"),
+                None => anyhow!("GPU wait failed: {e}"),
+            })?;
+        self.check()
     }
 
     /// Human-readable report for `cssc info`.

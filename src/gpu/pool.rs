@@ -84,14 +84,17 @@ impl std::fmt::Debug for GpuBuffer {
 
 impl BufferPool {
     /// A buffer of at least `bytes` (contents undefined) for `usage`, no larger than
-    /// `cap.max(bytes)` (one binding's limit).
+    /// `cap.max(bytes)` (one binding's limit). With a `budget`, a new buffer that would make the
+    /// pool hold more than `budget` bytes (in use and free) first drops the free buffers, and is
+    /// refused if that is not enough: `Err` carries the bytes in use.
     pub fn take(
         self: &Arc<Self>,
         device: &wgpu::Device,
         bytes: u64,
         cap: u64,
         usage: Usage,
-    ) -> GpuBuffer {
+        budget: Option<u64>,
+    ) -> Result<GpuBuffer, u64> {
         let class = size_class(bytes).min(cap.max(bytes).next_multiple_of(4));
         let reused = self
             .free
@@ -99,6 +102,16 @@ impl BufferPool {
             .unwrap()
             .get_mut(&(usage, class))
             .and_then(|v| v.pop());
+        if reused.is_none() {
+            if let Some(budget) = budget {
+                if self.live_bytes() + self.free_bytes() + class > budget {
+                    self.clear();
+                }
+                if self.live_bytes() + class > budget {
+                    return Err(self.live_bytes());
+                }
+            }
+        }
         let buf = reused.unwrap_or_else(|| {
             device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("pooled"),
@@ -109,11 +122,11 @@ impl BufferPool {
         });
         let live = self.live.fetch_add(class, Ordering::Relaxed) + class;
         self.peak.fetch_max(live, Ordering::Relaxed);
-        GpuBuffer {
+        Ok(GpuBuffer {
             buf: Some(buf),
             usage,
             pool: self.clone(),
-        }
+        })
     }
 
     fn give(&self, usage: Usage, buffer: wgpu::Buffer) {
