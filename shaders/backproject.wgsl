@@ -10,7 +10,7 @@
 struct Params {
     cam: Pinhole,       // world_from_camera
     use_mask: u32,
-    _p0: u32,
+    row0: u32,          // image row of the band's row 0 (cam.height = the band's rows)
     _p1: u32,
     _p2: u32,
 }
@@ -66,7 +66,7 @@ fn emit_rows(@builtin(global_invocation_id) gid: vec3<u32>) {
         if (selected(p)) {
             let z = depth[p];
             let x = ((f32(i) + 0.5 - params.cam.cx) * z) / params.cam.fx;
-            let y = ((f32(j) + 0.5 - params.cam.cy) * z) / params.cam.fy;
+            let y = ((f32(j + params.row0) + 0.5 - params.cam.cy) * z) / params.cam.fy;
             let c = vec3<f32>(x, y, z);
             let w = vec3<f32>(
                 dot(params.cam.m0.xyz, c) + params.cam.m0.w,

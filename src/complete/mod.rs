@@ -32,7 +32,6 @@ use planner::{PlanState, Planner};
 use reward::Rewards;
 use serde::Serialize;
 use stages::{Filled, GuideView, MapsView, Stages, StepView};
-use std::sync::Arc;
 use std::time::Instant;
 
 /// The RGB-D input with its camera (labels come from the segmentation stage).
@@ -188,35 +187,17 @@ fn read_maps(ctx: &GpuContext, m: MapsView, cam: &Camera) -> Result<ViewMaps> {
     Ok(ViewMaps::from_packed(cam.width, cam.height, depth, &attr))
 }
 
-/// The cloud `P_i` resident on the GPU as packed points.
-struct Resident {
-    buf: Arc<GpuBuffer>,
-    len: usize,
-}
+/// The cloud `P_i` resident on the GPU as packed points (in chunks of one binding each).
+struct Resident(GpuCloud);
 
 impl Resident {
     fn splat(&self, ctx: &GpuContext, cams: &[Camera]) -> Result<splat::SplatResult> {
-        let g = GpuCloud::from_buffer(ctx, self.buf.clone(), self.len)?;
-        splat::splat(ctx, &g, cams, &Footprint::default())
+        splat::splat(ctx, &self.0, cams, &Footprint::default())
     }
 
     /// `P_i = P_{i-1} + P~_i`: append `count` packed points of `new` (GPU copies only).
     fn merge(&mut self, ctx: &GpuContext, new: &GpuBuffer, count: usize) -> Result<()> {
-        let total = self.len + count;
-        if total > GpuCloud::chunk_capacity(ctx) {
-            bail!(
-                "the completed cloud would exceed {} points",
-                GpuCloud::chunk_capacity(ctx)
-            );
-        }
-        let out = ctx.scratch(total as u64 * 16);
-        ctx.copy(&self.buf, 0, &out, 0, self.len as u64 * 16);
-        ctx.copy(new, 0, &out, self.len as u64 * 16, count as u64 * 16);
-        *self = Resident {
-            buf: Arc::new(out),
-            len: total,
-        };
-        Ok(())
+        self.0.append(ctx, new, count)
     }
 }
 
@@ -328,10 +309,7 @@ impl<'a> Run<'a> {
         let vc = stages.volume.complete(ctx, &p0, &depth, cam, &grid)?;
         ctx.wait()?;
         timed("complete volume", t);
-        let cloud = Resident {
-            buf: Arc::new(ctx.upload(&p0.packed())),
-            len: p0.len(),
-        };
+        let cloud = Resident(GpuCloud::upload(ctx, &p0)?);
         let t = Instant::now();
         let holes = cloud.splat(ctx, &area_cams)?.hole_counts(ctx)?;
         timed("area of P0", t);
@@ -505,7 +483,7 @@ impl<'a> Run<'a> {
     }
 
     fn finish(self, stop_reason: String, planner: String) -> Result<Completion> {
-        let packed: Vec<[u32; 4]> = self.ctx.read(&self.cloud.buf, self.cloud.len)?;
+        let packed: Vec<[u32; 4]> = self.cloud.0.read(self.ctx)?;
         let mut cloud = PointCloud::from_packed(&packed);
         cloud.has_labels = true;
         let s = self.stages;

@@ -61,21 +61,44 @@ impl RgbdInput<'_> {
 struct Params {
     cam: GpuPinhole,
     use_mask: u32,
-    _pad: [u32; 3],
+    /// Image row of the band's first row (the band's height is `cam.height`).
+    row0: u32,
+    _pad: [u32; 2],
 }
 
-/// Back-project on the GPU and read the points back.
+/// Back-project on the GPU and read the points back. Images whose points would not fit one
+/// storage binding (16 bytes a pixel: 4096x4096 needs 256 MiB, lavapipe binds 128 MiB) go in
+/// bands of rows, each its own dispatch and read-back; the points come out in the same order.
 pub fn backproject(ctx: &GpuContext, inp: &RgbdInput, cam: &Camera) -> Result<PointCloud> {
     inp.validate(cam)?;
-    let n = cam.pixels();
-    let attr: Vec<u32> = (0..n).map(|p| inp.attr(p)).collect();
-    let depth = ctx.upload(&inp.depth.data);
-    let attr = ctx.upload(&attr);
-    let mask = inp
-        .mask
-        .map(|m| ctx.upload(&m.iter().map(|&v| v as u32).collect::<Vec<u32>>()));
-    let (out, total) = backproject_buffers(ctx, &depth, &attr, mask.as_deref(), cam)?;
-    let packed: Vec<[u32; 4]> = ctx.read(&out, total)?;
+    let w = cam.width as usize;
+    let band = (ctx.max_binding() / (w as u64 * 16)).min(cam.height as u64) as u32;
+    if band == 0 {
+        bail!(
+            "one {}-pixel row of points needs {} MiB, over the device's {} MiB storage binding limit",
+            cam.width,
+            (w as u64 * 16) >> 20,
+            ctx.max_binding() >> 20
+        );
+    }
+    let mut packed: Vec<[u32; 4]> = Vec::new();
+    for row0 in (0..cam.height).step_by(band as usize) {
+        let rows = band.min(cam.height - row0);
+        let px = row0 as usize * w..(row0 + rows) as usize * w;
+        let attr: Vec<u32> = px.clone().map(|p| inp.attr(p)).collect();
+        let depth = ctx.upload(&inp.depth.data[px.clone()]);
+        let attr = ctx.upload(&attr);
+        let mask = inp.mask.map(|m| {
+            ctx.upload(
+                &m[px.clone()]
+                    .iter()
+                    .map(|&v| v as u32)
+                    .collect::<Vec<u32>>(),
+            )
+        });
+        let (out, total) = backproject_band(ctx, &depth, &attr, mask.as_deref(), cam, row0, rows)?;
+        packed.extend(ctx.read::<[u32; 4]>(&out, total)?);
+    }
     let mut cloud = PointCloud::from_packed(&packed);
     cloud.has_labels = inp.label.is_some();
     Ok(cloud)
@@ -93,23 +116,46 @@ pub fn backproject_buffers(
     cam: &Camera,
 ) -> Result<(GpuBuffer, usize)> {
     cam.validate("camera")?;
-    let n = cam.pixels();
-    if (n as u64) * 16 > ctx.max_binding() {
+    backproject_band(ctx, depth, attr, mask, cam, 0, cam.height)
+}
+
+/// Rows `row0 .. row0 + rows` of `cam`'s image, whose pixels `depth`, `attr` and `mask` hold
+/// (row-major, the band only).
+fn backproject_band(
+    ctx: &GpuContext,
+    depth: &wgpu::Buffer,
+    attr: &wgpu::Buffer,
+    mask: Option<&wgpu::Buffer>,
+    cam: &Camera,
+    row0: u32,
+    rows: u32,
+) -> Result<(GpuBuffer, usize)> {
+    let n = cam.width as u64 * rows as u64;
+    if n * 16 > ctx.max_binding() {
         bail!(
-            "a {}x{} image exceeds the device's storage binding limit",
+            "the points of a {}x{} image need {} MiB, over the device's {} MiB storage binding limit",
             cam.width,
-            cam.height
+            rows,
+            (n * 16) >> 20,
+            ctx.max_binding() >> 20
         );
     }
+    let mut pinhole = GpuPinhole::world_from_camera(cam);
+    pinhole.height = rows;
     let params = Params {
-        cam: GpuPinhole::world_from_camera(cam),
+        cam: pinhole,
         use_mask: mask.is_some() as u32,
-        _pad: [0; 3],
+        row0,
+        _pad: [0; 2],
+    };
+    let cam = &Camera {
+        height: rows,
+        ..*cam
     };
     let no_mask = ctx.zeroed(16);
     let mask = mask.unwrap_or(&no_mask);
     let counts = ctx.zeroed((cam.height as u64 + 1) * 4);
-    let out = ctx.zeroed(n as u64 * 16);
+    let out = ctx.zeroed(n * 16);
     // every entry binds what it uses of the family's set
     let binds = [
         Bind::buf(1, depth),

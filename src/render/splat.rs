@@ -207,6 +207,52 @@ impl GpuCloud {
         Ok(Self { chunks, len })
     }
 
+    /// Append `count` packed points of `new` (GPU copies only): into the last chunk while it
+    /// has room, else as a new chunk, so a growing cloud is never limited by one binding.
+    pub fn append(&mut self, ctx: &GpuContext, new: &wgpu::Buffer, count: usize) -> Result<()> {
+        if count == 0 {
+            return Ok(());
+        }
+        if self.len + count > u32::MAX as usize {
+            bail!(
+                "{} points exceed the 2^32 point limit of one splat",
+                self.len + count
+            );
+        }
+        let cap = Self::chunk_capacity(ctx);
+        let mut from = 0;
+        if let Some((buf, n, _)) = self.chunks.last_mut() {
+            let take = (cap - (*n as usize).min(cap)).min(count);
+            if take > 0 {
+                let out = ctx.scratch((*n as usize + take) as u64 * 16);
+                ctx.copy(buf, 0, &out, 0, *n as u64 * 16);
+                ctx.copy(new, 0, &out, *n as u64 * 16, take as u64 * 16);
+                *buf = Arc::new(out);
+                *n += take as u32;
+                from = take;
+            }
+        }
+        while from < count {
+            let take = cap.min(count - from);
+            let out = ctx.scratch(take as u64 * 16);
+            ctx.copy(new, from as u64 * 16, &out, 0, take as u64 * 16);
+            self.chunks
+                .push((Arc::new(out), take as u32, (self.len + from) as u32));
+            from += take;
+        }
+        self.len += count;
+        Ok(())
+    }
+
+    /// All points back on the host, in order.
+    pub fn read(&self, ctx: &GpuContext) -> Result<Vec<[u32; 4]>> {
+        let mut out = Vec::with_capacity(self.len);
+        for (buf, n, _) in &self.chunks {
+            out.extend(ctx.read::<[u32; 4]>(buf, *n as usize)?);
+        }
+        Ok(out)
+    }
+
     pub fn len(&self) -> usize {
         self.len
     }
