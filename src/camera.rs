@@ -12,6 +12,10 @@ pub const DEFAULT_HEIGHT: u32 = 480;
 pub const DEFAULT_F: f32 = 518.8579;
 
 /// A pinhole camera with its pose.
+/// Largest image side cssc reads or renders (8192 x 8192 is 67 M pixels, 1 GiB of points; a
+/// 4096 x 4096 input completes end to end on lavapipe, see the README).
+pub const MAX_IMAGE_SIDE: u32 = 8192;
+
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Camera {
     pub width: u32,
@@ -123,9 +127,9 @@ impl Camera {
         if self.width == 0 || self.height == 0 {
             bail!("{what}: image size {}x{} is empty", self.width, self.height);
         }
-        if self.width > 16384 || self.height > 16384 {
+        if self.width > MAX_IMAGE_SIDE || self.height > MAX_IMAGE_SIDE {
             bail!(
-                "{what}: image size {}x{} exceeds 16384",
+                "{what}: image size {}x{} exceeds the {MAX_IMAGE_SIDE}x{MAX_IMAGE_SIDE} image limit",
                 self.width,
                 self.height
             );

@@ -304,3 +304,99 @@ fn npy_lengths_beyond_the_file_are_refused() {
     let e = format!("{:#}", cssc::formats::npy::read(&p).unwrap_err());
     assert!(e.contains("needs more data"), "{e}");
 }
+
+/// `complete` on a GPU that holds too little: one line naming the shortage, exit 1, and no
+/// output folder left behind (nothing partial).
+#[test]
+fn gpu_out_of_memory_is_one_line_and_leaves_no_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = common::write_demo_input(dir.path());
+    let out = dir.path().join("out");
+    let mut args = vec!["complete"];
+    args.extend(input.args());
+    args.extend(["-o", s(&out), "--max-views", "2"]);
+    let (ok, _, err) = common::cssc_env(&args, &[("CSSC_GPU_MEMORY", "48M")]);
+    assert!(!ok);
+    let last: Vec<&str> = err.lines().filter(|l| l.starts_with("error")).collect();
+    assert_eq!(last.len(), 1, "{err}");
+    assert!(
+        last[0].starts_with("error: GPU out of memory")
+            && last[0].contains("CSSC_GPU_MEMORY=48 MiB"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(!out.join("completed.ply").exists());
+    let left: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .filter(|n| n.starts_with("out") || n.starts_with(".out"))
+        .collect();
+    assert!(left.is_empty() || left == ["out"], "{left:?}");
+    if out.exists() {
+        assert_eq!(std::fs::read_dir(&out).unwrap().count(), 0);
+    }
+    let (ok, _, err) = common::cssc_env(&["info"], &[("CSSC_GPU_MEMORY", "lots")]);
+    assert!(
+        !ok && err.contains("CSSC_GPU_MEMORY=\"lots\" is not a size"),
+        "{err}"
+    );
+}
+
+/// Inputs whose points do not fit one storage binding go in bands and chunks: with the binding
+/// capped at 4 MiB the 640x480 input (4.7 MiB of points) is back-projected in two bands and the
+/// cloud grows over several chunks, and the completion is byte-identical to one binding's.
+#[test]
+fn chunked_completion_is_byte_identical() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = common::write_demo_input(dir.path());
+    let mut outs = Vec::new();
+    for cap in [None, Some("4M")] {
+        let out = dir.path().join(format!("run{}", outs.len()));
+        let mut args = vec!["complete"];
+        args.extend(input.args());
+        args.extend(["-o", s(&out), "--stages", "classical", "--max-views", "3"]);
+        let env: Vec<(&str, &str)> = cap.map(|c| ("CSSC_MAX_BINDING", c)).into_iter().collect();
+        let (ok, _, err) = common::cssc_env(&args, &env);
+        assert!(ok, "{err}");
+        outs.push(std::fs::read(out.join("completed.ply")).unwrap());
+    }
+    assert!(outs[0].len() > (4 << 20) + 1000, "{}", outs[0].len());
+    assert!(outs[0] == outs[1], "the chunked completion differs");
+}
+
+/// Images past the size limit are refused from the PNG header (before the pixels are decoded),
+/// naming the limit; so are cameras.
+#[test]
+fn oversized_images_are_refused_naming_the_limit() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = common::write_demo_input(dir.path());
+    let wide = dir.path().join("wide.png");
+    let img = cssc::formats::png::RgbImage {
+        width: 9000,
+        height: 2,
+        data: vec![[9, 9, 9]; 18000],
+    };
+    cssc::formats::png::write_rgb(&wide, &img).unwrap();
+    let mut args = vec!["complete"];
+    args.extend(input.args());
+    args[2] = s(&wide);
+    let out = dir.path().join("out");
+    args.extend(["-o", s(&out)]);
+    let (ok, _, err) = cssc(&args);
+    assert!(!ok);
+    assert!(
+        err.contains("wide.png: a 9000x2 image exceeds the 8192x8192 image limit"),
+        "{err}"
+    );
+    let mut cam = cssc::camera::Camera::load(&input.camera).unwrap();
+    cam.width = 9000;
+    cam.save(&input.camera).unwrap();
+    let mut args = vec!["complete"];
+    args.extend(input.args());
+    args.extend(["-o", s(&out)]);
+    let (ok, _, err) = cssc(&args);
+    assert!(
+        !ok && err.contains("9000x480 exceeds the 8192x8192 image limit"),
+        "{err}"
+    );
+}

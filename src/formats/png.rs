@@ -39,6 +39,17 @@ fn open(path: &Path) -> Result<DynamicImage> {
     if reader.format() != Some(image::ImageFormat::Png) {
         bail!("{what}: not a PNG file");
     }
+    // the size from the header, before anything is allocated for the pixels
+    let (w, h) = image::ImageReader::open(path)
+        .with_context(|| format!("{what}: cannot open"))?
+        .with_guessed_format()
+        .with_context(|| format!("{what}: cannot read"))?
+        .into_dimensions()
+        .with_context(|| format!("{what}: corrupt or truncated PNG"))?;
+    let max = crate::camera::MAX_IMAGE_SIDE;
+    if w > max || h > max {
+        bail!("{what}: a {w}x{h} image exceeds the {max}x{max} image limit");
+    }
     reader
         .decode()
         .with_context(|| format!("{what}: corrupt or truncated PNG"))

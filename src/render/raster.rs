@@ -123,9 +123,11 @@ impl GpuMesh {
         let n = cam.pixels() as u64;
         if n * 8 > ctx.max_binding() {
             bail!(
-                "a {}x{} image exceeds the device's storage binding limit",
+                "a {}x{} render needs a {} MiB z-buffer, over the device's {} MiB storage binding limit",
                 cam.width,
-                cam.height
+                cam.height,
+                (n * 8) >> 20,
+                ctx.max_binding() >> 20
             );
         }
         let pinhole = GpuPinhole::camera_from_world(cam);

@@ -117,8 +117,10 @@ pub fn encode_gpu(
     let n = grid.voxels() as u64;
     if n * 4 > ctx.max_binding() {
         bail!(
-            "grid {:?} exceeds the device's storage binding limit for the TSDF",
-            grid.dims
+            "the TSDF of grid {:?} needs {} MiB, over the device's {} MiB storage binding limit",
+            grid.dims,
+            (n * 4) >> 20,
+            ctx.max_binding() >> 20
         );
     }
     let base = Params {
