@@ -52,13 +52,17 @@ fn scan_cell(q: vec3<f32>, c: vec3<i32>, best_in: Best) -> Best {
     return best;
 }
 
+// No `return` inside the loops (here and in `query`): with early returns llvmpipe (Mesa 22.3)
+// gave about one query in 4 M the result of the query 64 before it, the same lane's previous
+// QPI round (found comparing against the kd-tree on 50 M queries; a small case did not show it).
 fn nearest(q: vec3<f32>) -> vec2<u32> {
     let maxc = vec3<f32>(params.dims) - vec3<f32>(1.0);
     let cf = clamp(floor((q - params.origin) / params.cell), vec3<f32>(0.0), maxc);
     let c = vec3<i32>(cf);
     var best = Best(3.4e38, 0xffffffffu);
     let max_rings = i32(params.max_rings);
-    for (var k = 0; k <= max_rings; k++) {
+    var settled = false;
+    for (var k = 0; k <= max_rings && !settled; k++) {
         for (var dz = -k; dz <= k; dz++) {
             for (var dy = -k; dy <= k; dy++) {
                 let full = abs(dz) == k || abs(dy) == k;
@@ -77,20 +81,17 @@ fn nearest(q: vec3<f32>) -> vec2<u32> {
             }
         }
         let reach = f32(k) * params.cell;
-        if (best.index != 0xffffffffu && best.d2 <= reach * reach) {
-            return vec2<u32>(bitcast<u32>(best.d2), best.index);
-        }
+        settled = best.index != 0xffffffffu && best.d2 <= reach * reach;
     }
-    return vec2<u32>(bitcast<u32>(best.d2), 0xffffffffu);
+    return vec2<u32>(bitcast<u32>(best.d2), select(0xffffffffu, best.index, settled));
 }
 
 @compute @workgroup_size(64)
 fn query(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     for (var r = 0u; r < QPI; r++) {
         let i = wid.x * 64u * QPI + r * 64u + lid;
-        if (i >= params.num_queries) {
-            return;
+        if (i < params.num_queries) {
+            result[i] = nearest(queries[i].xyz);
         }
-        result[i] = nearest(queries[i].xyz);
     }
 }

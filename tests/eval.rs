@@ -232,7 +232,7 @@ fn eval_json_matches_independent_implementation() {
     ply::write(&pp, &pred).unwrap();
     ply::write(&gp, &gt).unwrap();
     let want = reference(&pred, &gt);
-    for extra in [None, Some("--cpu")] {
+    for extra in [None, Some("--cpu"), Some("--gpu")] {
         let mut args = vec!["eval", pp.to_str().unwrap(), gp.to_str().unwrap(), "--json"];
         args.extend(extra);
         let (ok, stdout, err) = cssc(&args);

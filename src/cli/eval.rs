@@ -28,16 +28,21 @@ pub struct EvalArgs {
     /// File name of the ground truth inside each scene folder (--batch).
     #[arg(long, default_value = "gt.ply")]
     gt_name: String,
-    /// Nearest neighbours by the CPU kd-tree instead of the GPU grid.
-    #[arg(long)]
+    /// Nearest neighbours by the CPU kd-tree (the default on a CPU adapter such as lavapipe)
+    #[arg(long, conflicts_with = "gpu")]
     cpu: bool,
+    /// Nearest neighbours by the GPU grid (the default on a GPU)
+    #[arg(long)]
+    gpu: bool,
 }
 
 pub fn run(a: EvalArgs) -> Result<()> {
     let backend = if a.cpu {
         Backend::Cpu
-    } else {
+    } else if a.gpu {
         Backend::Gpu(GpuContext::shared()?)
+    } else {
+        Backend::fastest(GpuContext::shared()?)
     };
     if let Some(dir) = &a.batch {
         let b = batch::evaluate_dir(dir, &a.pred_name, &a.gt_name, backend, |k, n, name| {
