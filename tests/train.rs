@@ -265,4 +265,91 @@ fn stages_train_resume_exactly_and_complete_without_labels() {
     // asking for learned stages without weights names what is missing
     let (ok, _, err) = complete(&dir.path().join("out2"), &dir.path().join("nothing"));
     assert!(!ok && err.contains("no weights for seg"), "{err}");
+
+    interrupted_training_checkpoints_and_resumes(&data, &dir.path().join("w_int"));
+}
+
+/// SIGINT and SIGTERM during `cssc train`: the run stops after its step with a whole checkpoint
+/// and weights file, exits non-zero naming the step, and `--resume` continues from there.
+fn interrupted_training_checkpoints_and_resumes(data: &Path, w: &Path) {
+    use std::process::{Command, Stdio};
+    use std::time::{Duration, Instant};
+    let steps_done = || -> usize {
+        std::fs::read_to_string(w.join("train_seg/train.csv"))
+            .map_or(0, |t| t.lines().count().saturating_sub(1))
+    };
+    let mut resume = false;
+    for signal in ["-INT", "-TERM"] {
+        let mut args = vec![
+            "train",
+            "seg",
+            "--data",
+            s(data),
+            "-o",
+            s(w),
+            "--no-progress",
+            "--steps",
+            "100000",
+            "--val-every",
+            "100000",
+            "--ckpt-every",
+            "100000",
+        ];
+        if resume {
+            args.push("--resume");
+        }
+        let before = steps_done();
+        let mut child = Command::new(env!("CARGO_BIN_EXE_cssc"))
+            .args(&args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let t = Instant::now();
+        while steps_done() < before + 1 {
+            assert!(child.try_wait().unwrap().is_none(), "train ended early");
+            assert!(t.elapsed() < Duration::from_secs(300), "no step logged");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let kill = Command::new("kill")
+            .args([signal, &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(kill.success());
+        let out = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success(),
+            "{signal}: an interrupted run reported success"
+        );
+        let state = read_json(&w.join("train_seg/state.json"));
+        let step = state["step"].as_u64().unwrap() as usize;
+        assert!(step > before, "{signal}: no checkpoint past step {before}");
+        assert!(
+            err.contains(&format!("interrupted at step {step} of 100000")),
+            "{signal}: {err}"
+        );
+        // the weights and the resume checkpoint are whole files of that step
+        assert!(!tensors(&w.join("seg.safetensors")).is_empty());
+        let ck = std::fs::read(w.join("train_seg/seg.resume.safetensors")).unwrap();
+        let (_, meta) = safetensors::SafeTensors::read_metadata(&ck).unwrap();
+        let meta = meta.metadata().clone().unwrap_or_default();
+        assert_eq!(
+            meta.get("step").map(String::as_str),
+            Some(step.to_string().as_str())
+        );
+        assert_eq!(
+            steps_done(),
+            step,
+            "{signal}: train.csv and the checkpoint disagree"
+        );
+        resume = true;
+    }
+    // the resumed run goes on to its end from the checkpoint
+    let step = read_json(&w.join("train_seg/state.json"))["step"]
+        .as_u64()
+        .unwrap() as usize;
+    let target = (step + 1).to_string();
+    train(data, w, "seg", &["--steps", &target, "--resume"]);
+    assert_eq!(steps_done(), step + 1);
 }

@@ -149,6 +149,13 @@ fn run_stage<S: Stage>(ctx: &GpuContext, st: &S, o: &Options, ds: &Dataset) -> R
     let s = trainer::train(ctx, st, o)?;
     let nets: Vec<&str> = st.nets().iter().map(|n| n.0).collect();
     update_manifest(ctx, o, ds, &nets, &s)?;
+    if s.interrupted {
+        bail!(
+            "interrupted at step {} of {}: checkpoint written; `--resume` continues",
+            s.state.step,
+            o.steps
+        );
+    }
     let val = s.state.val.last().map_or(String::new(), |v| {
         v.1.iter()
             .map(|(k, x)| format!("{k} {x:.4}"))

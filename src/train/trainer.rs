@@ -1,7 +1,7 @@
 //! The training loop shared by every stage: batches from the background loader, one tape per
 //! step, Adam per net, a progress bar (loss, steps/s, ETA), validation every N steps, logs
 //! (`train.csv`, `val.csv`, `log.json`) and loss curves (`curves.png`) in `OUT/train_<stage>/`,
-//! checkpoints every N steps and on Ctrl-C.
+//! checkpoints every N steps and on SIGINT / SIGTERM (Ctrl-C, `kill`, a Slurm preemption).
 //!
 //! How resume stays exact: a step's batch is a function of (seed, step) only, and a
 //! checkpoint holds every parameter, batch-norm statistic and Adam moment (f32, bit for bit)
@@ -248,12 +248,6 @@ pub fn train<S: Stage>(ctx: &GpuContext, stage: &S, o: &Options) -> Result<Summa
     }
     if let Some(b) = &bar {
         b.finish_and_clear();
-    }
-    if interrupted {
-        eprintln!(
-            "interrupted at step {}: checkpoint written; `--resume` continues",
-            state.step
-        );
     }
     Ok(Summary {
         state,
