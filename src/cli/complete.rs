@@ -3,16 +3,14 @@
 
 use super::rgbd::{Frame, RgbdArgs};
 use anyhow::{bail, Context, Result};
-use cssc::complete::learned::{self, Choice, Weights};
 use cssc::complete::{
-    self, config::Config, planner, report, stages::Stages, GroundTruth, Input, RunOptions,
-    SceneCase, StepRecord,
+    self, config::Config, report, spec::Spec, stages::Stages, GroundTruth, Input, SceneCase,
+    StepRecord,
 };
 use cssc::eval::{self, Backend};
 use cssc::formats::png::LabelImage;
 use cssc::formats::{ply, png};
 use cssc::gpu::GpuContext;
-use cssc::nets::Size;
 use cssc::render::ViewMaps;
 use cssc::scene::analytic::{self, BoxScene};
 use std::path::{Path, PathBuf};
@@ -79,11 +77,16 @@ impl RunArgs {
         v
     }
 
-    fn stages(&self, ctx: &GpuContext, cfg: &Config, labels: Option<LabelImage>) -> Result<Stages> {
-        let size = Size::by_name(cfg.name)?;
-        let w = Weights::in_dir_or_shipped(self.weights.as_deref(), size);
-        let choice = self.stages.as_deref().map(Choice::by_name).transpose()?;
-        learned::stages(ctx, choice, &w, labels)
+    /// These options as the library's run description.
+    pub(super) fn spec(&self) -> Spec {
+        Spec {
+            config: self.config.clone(),
+            planner: self.planner.clone(),
+            seed: self.seed,
+            max_views: self.max_views,
+            stages: self.stages.clone(),
+            weights: self.weights.clone(),
+        }
     }
 
     /// The method on `input` with these options' stages and planner, printing each step.
@@ -95,35 +98,20 @@ impl RunArgs {
         labels: Option<LabelImage>,
         ground_truth: Option<&GroundTruth>,
     ) -> Result<complete::Completion> {
-        let max_views = self.max_views.unwrap_or(cfg.max_views);
-        if max_views == 0 {
-            bail!("--max-views must be at least 1");
-        }
-        let mut plan = planner::by_name(&self.planner, self.seed)?;
-        let stages = self.stages(ctx, cfg, labels)?;
-        eprintln!(
-            "stages: {} | {} | {}",
-            stages.segmenter.name(),
-            stages.volume.name(),
-            stages.inpainter.name()
-        );
-        complete::complete(
-            ctx,
-            input,
-            &stages,
-            plan.as_mut(),
-            &RunOptions {
-                config: cfg,
-                max_views,
-                ground_truth,
-                keep_images: true,
-            },
-            print_step,
-        )
+        let announce = |stages: &Stages| {
+            eprintln!(
+                "stages: {} | {} | {}",
+                stages.segmenter.name(),
+                stages.volume.name(),
+                stages.inpainter.name()
+            )
+        };
+        self.spec()
+            .run(ctx, cfg, input, labels, ground_truth, announce, print_step)
     }
 
     fn config(&self, ctx: &GpuContext) -> Result<Config> {
-        Config::named_or_for(self.config.as_deref(), ctx.is_cpu())
+        self.spec().config(ctx)
     }
 }
 

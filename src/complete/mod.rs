@@ -15,6 +15,7 @@ pub mod learned;
 pub mod planner;
 pub mod report;
 pub mod reward;
+pub mod spec;
 pub mod stages;
 
 use crate::camera::{action_intrinsics, Camera, SceneFrame, NUM_ACTIONS};

@@ -189,7 +189,15 @@ pub fn write(dir: &Path, c: &Completion) -> Result<()> {
     if !c.images.is_empty() {
         write_montage(&dir.join("montage.png"), c)?;
     }
-    let report = json!({
+    atomic::write(
+        &dir.join("report.json"),
+        serde_json::to_string_pretty(&json_of(c))?.as_bytes(),
+    )
+}
+
+/// The content of `report.json` (SPEC.md).
+pub fn json_of(c: &Completion) -> serde_json::Value {
+    json!({
         "config": c.config.name,
         "planner": c.planner,
         "stages": c.stage_names.iter().map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
@@ -202,11 +210,7 @@ pub fn write(dir: &Path, c: &Completion) -> Result<()> {
         "stop_reason": c.stop_reason,
         "setup_ms": c.setup_ms.iter().map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
         "stage_ms": c.totals,
-    });
-    atomic::write(
-        &dir.join("report.json"),
-        serde_json::to_string_pretty(&report)?.as_bytes(),
-    )
+    })
 }
 
 /// One row per step, six tiles per row, each tile at half the step resolution.
