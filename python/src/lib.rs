@@ -368,7 +368,12 @@ fn frame(
     label: Option<&PyReadonlyArrayDyn<'_, u8>>,
 ) -> PyResult<(RgbImage, DepthImage, Option<LabelImage>)> {
     let (c, shape) = take(rgb, "rgb")?;
-    let (d, _) = take(depth, "depth")?;
+    let (d, dshape) = take(depth, "depth")?;
+    if shape.len() != 3 || shape[2] != 3 || dshape != shape[..2] {
+        return Err(pyo3::exceptions::PyValueError::new_err(format!(
+            "rgb must be (H, W, 3) and depth (H, W), got {shape:?} and {dshape:?}"
+        )));
+    }
     let (h, w) = (shape[0] as u32, shape[1] as u32);
     let rgb = RgbImage {
         width: w,
@@ -380,14 +385,20 @@ fn frame(
         height: h,
         data: d,
     };
-    let label = label
-        .map(|l| take(l, "label"))
-        .transpose()?
-        .map(|(data, _)| LabelImage {
-            width: w,
-            height: h,
-            data,
-        });
+    let label = label.map(|l| take(l, "label")).transpose()?;
+    if let Some((_, lshape)) = &label {
+        if *lshape != shape[..2] {
+            return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                "label must be (H, W) = {:?}, got {lshape:?}",
+                &shape[..2]
+            )));
+        }
+    }
+    let label = label.map(|(data, _)| LabelImage {
+        width: w,
+        height: h,
+        data,
+    });
     Ok((rgb, depth, label))
 }
 
@@ -436,6 +447,15 @@ fn splat<'py>(
     cell: f32,
 ) -> PyResult<Maps<'py>> {
     let cams: Vec<RsCamera> = cameras.iter().map(|c| c.inner).collect();
+    if cams.is_empty()
+        || cams
+            .iter()
+            .any(|c| (c.width, c.height) != (cams[0].width, cams[0].height))
+    {
+        return Err(pyo3::exceptions::PyValueError::new_err(
+            "cameras must be one or more cameras of one size",
+        ));
+    }
     let fp = match point_size {
         Some(s) => Footprint::Square(s),
         None => Footprint::Adaptive(rs_splat::Adaptive {
@@ -582,6 +602,16 @@ fn grid_of(origin: [f32; 3], voxel_size: f32, dims: [u32; 3]) -> anyhow::Result<
     Ok(g)
 }
 
+/// The class count of an (X, Y, Z, C) volume.
+fn channels(shape: &[usize]) -> PyResult<usize> {
+    match shape {
+        [_, _, _, c] => Ok(*c),
+        _ => Err(pyo3::exceptions::PyValueError::new_err(format!(
+            "S must have shape (X, Y, Z, C), got {shape:?}"
+        ))),
+    }
+}
+
 type Pair<'py> = (Bound<'py, PyArrayDyn<f32>>, Bound<'py, PyArrayDyn<f32>>);
 
 /// The projection layer forward: (depth (H, W), seg (H, W, C)).
@@ -600,7 +630,7 @@ fn project<'py>(
 ) -> PyResult<Pair<'py>> {
     let (v, _) = take(&v, "V")?;
     let (s, sshape) = take(&s, "S")?;
-    let c = sshape[3];
+    let c = channels(&sshape)?;
     let cam = camera.inner;
     let m = py.detach(|| {
         guarded(|| {
@@ -639,7 +669,7 @@ fn project_backward<'py>(
     let (s, sshape) = take(&s, "S")?;
     let (gd, _) = take(&grad_depth, "grad_depth")?;
     let gs = grad_seg.as_ref().map(|g| take(g, "grad_seg")).transpose()?;
-    let c = sshape[3];
+    let c = channels(&sshape)?;
     let cam = camera.inner;
     let (gv, gsv) = py.detach(|| {
         guarded(|| {

@@ -165,8 +165,12 @@ def test_project_is_cssc_project_and_its_gradient_the_finite_difference(tmp_path
     run("project", tmp_path / "V.npy", tmp_path / "S.npy", "--grid", tmp_path / "grid.json",
         "--camera", tmp_path / "cam.json", "-o", tmp_path / "out",
         "--grad-depth", tmp_path / "G.npy", "--grad-seg", tmp_path / "GS.npy")
-    for mine, file in [(depth, "depth"), (seg, "seg"), (gv, "grad_v"), (gs, "grad_s")]:
+    for mine, file in [(depth, "depth"), (seg, "seg")]:
         np.testing.assert_allclose(mine, np.load(tmp_path / f"out/{file}.npy"), rtol=0, atol=1e-6)
+    # the backward pass sums with float atomics, whose order varies from run to run: 1e-6
+    # relative (one float32 ulp is 1.2e-7)
+    for mine, file in [(gv, "grad_v"), (gs, "grad_s")]:
+        np.testing.assert_allclose(mine, np.load(tmp_path / f"out/{file}.npy"), rtol=1e-6, atol=1e-6)
     assert (depth < 6.0).sum() > 100, "the camera should see the volume"
 
     def loss(v, s):
@@ -241,8 +245,8 @@ def test_torch_wrapper_when_installed():
     GS = rng.normal(size=seg.shape).astype(np.float32)
     ((depth * torch.tensor(G)).sum() + (seg * torch.tensor(GS)).sum()).backward()
     gv, gs = cssc.project_backward(V, S, grid, cam, G, GS)
-    np.testing.assert_allclose(v.grad.numpy(), gv, atol=1e-6)
-    np.testing.assert_allclose(s.grad.numpy(), gs, atol=1e-6)
+    np.testing.assert_allclose(v.grad.numpy(), gv, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(s.grad.numpy(), gs, rtol=1e-6, atol=1e-6)
     # gradcheck-style: autograd's gradient against central differences at a few voxels
     eps = 1e-2
     for idx in np.argsort(-np.abs(gv).ravel())[:3]:
