@@ -4,7 +4,11 @@
 mod cli;
 
 fn main() {
-    if let Err(e) = cli::run() {
+    let r = cli::run();
+    if cssc::gpu::launch::profiling() {
+        eprint!("{}", cssc::gpu::launch::profile_table());
+    }
+    if let Err(e) = r {
         // after a GPU fault (out of memory, device loss) other errors are its consequences
         let msg = cssc::gpu::GpuContext::shared_fault()
             .unwrap_or_else(|| format!("{e:#}"))

@@ -320,3 +320,41 @@ fn missing_adapter_is_one_clear_line() {
         "{err}"
     );
 }
+
+/// `CSSC_PROFILE`: every dispatch timed alone, host and device (timestamp queries) time per
+/// kernel printed at exit; the results are those of an unprofiled run.
+#[test]
+fn profile_table_has_device_times_per_kernel() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut rng = cssc::rng::Rng::new(5);
+    let cloud = common::random_cloud(&mut rng, 20_000);
+    let ply = dir.path().join("p.ply");
+    cssc::formats::ply::write(&ply, &cloud).unwrap();
+    let cam = dir.path().join("cam.json");
+    common::origin_camera().save(&cam).unwrap();
+    let mut outs = Vec::new();
+    for profile in [false, true] {
+        let out = dir.path().join(format!("s{profile}"));
+        let args = ["splat", s(&ply), "--camera", s(&cam), "-o", s(&out)];
+        let env: &[(&str, &str)] = if profile {
+            &[("CSSC_PROFILE", "1")]
+        } else {
+            &[]
+        };
+        let (ok, _, err) = common::cssc_env(&args, env);
+        assert!(ok, "{err}");
+        assert_eq!(err.contains("kernel (CSSC_PROFILE)"), profile, "{err}");
+        if profile {
+            let row = err
+                .lines()
+                .find(|l| l.starts_with("splat::splat "))
+                .unwrap_or_else(|| panic!("no splat row in\n{err}"));
+            let f: Vec<&str> = row.split_whitespace().collect();
+            assert!(f[1].parse::<usize>().unwrap() >= 1, "{row}");
+            let (host, device): (f64, f64) = (f[2].parse().unwrap(), f[3].parse().unwrap());
+            assert!(device > 0.0 && device <= host * 1.05 + 0.05, "{row}");
+        }
+        outs.push(std::fs::read(out.join("depth.png")).unwrap());
+    }
+    assert_eq!(outs[0], outs[1]);
+}

@@ -26,26 +26,71 @@ const RING_BYTES: u64 = 1 << 18;
 /// device starts while the host records the rest.
 const FLUSH_EVERY: usize = 256;
 
-/// With `CSSC_PROFILE` set, every dispatch is submitted and waited for alone and its time is
-/// added to a per-kernel table ([`profile_report`]): slow, for finding where time goes.
-fn profiling() -> bool {
+/// With `CSSC_PROFILE` set, every dispatch is submitted and waited for alone and its host time
+/// (recording, submission, wait) and device time (timestamp queries, where the adapter has
+/// them: [`timestamps`](super::timestamps)) are added to a per-kernel table
+/// ([`profile_report`], printed by the `cssc` commands at exit): slow, for finding where time
+/// goes.
+pub fn profiling() -> bool {
     static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     *ON.get_or_init(|| std::env::var_os("CSSC_PROFILE").is_some())
 }
 
-static PROFILE: std::sync::Mutex<std::collections::BTreeMap<String, (usize, f64)>> =
+/// Per kernel: calls, host ms, device ms (None without timestamp queries).
+type ProfileRow = (usize, f64, Option<f64>);
+
+static PROFILE: std::sync::Mutex<std::collections::BTreeMap<String, ProfileRow>> =
     std::sync::Mutex::new(std::collections::BTreeMap::new());
 
-/// The per-kernel times gathered under `CSSC_PROFILE` (calls, ms), most expensive first; the
-/// table is emptied.
-pub fn profile_report() -> Vec<(String, usize, f64)> {
+/// One kernel's line of the `CSSC_PROFILE` table.
+#[derive(Clone, Debug)]
+pub struct KernelTime {
+    pub kernel: String,
+    pub calls: usize,
+    pub host_ms: f64,
+    pub device_ms: Option<f64>,
+}
+
+/// The per-kernel times gathered under `CSSC_PROFILE`, most expensive first; the table is
+/// emptied.
+pub fn profile_report() -> Vec<KernelTime> {
     let mut p = PROFILE.lock().unwrap();
-    let mut v: Vec<_> = std::mem::take(&mut *p)
+    let mut v: Vec<KernelTime> = std::mem::take(&mut *p)
         .into_iter()
-        .map(|(k, (n, ms))| (k, n, ms))
+        .map(|(kernel, (calls, host_ms, device_ms))| KernelTime {
+            kernel,
+            calls,
+            host_ms,
+            device_ms,
+        })
         .collect();
-    v.sort_by(|a, b| b.2.total_cmp(&a.2));
+    v.sort_by(|a, b| {
+        let key = |k: &KernelTime| k.device_ms.unwrap_or(k.host_ms);
+        key(b).total_cmp(&key(a))
+    });
     v
+}
+
+/// The `CSSC_PROFILE` table as text (empty when nothing was profiled).
+pub fn profile_table() -> String {
+    let rows = profile_report();
+    if rows.is_empty() {
+        return String::new();
+    }
+    let total: f64 = rows.iter().map(|r| r.device_ms.unwrap_or(r.host_ms)).sum();
+    let mut s = format!(
+        "{:<34} {:>7} {:>11} {:>11} {:>6}\n",
+        "kernel (CSSC_PROFILE)", "calls", "host ms", "device ms", "share"
+    );
+    for r in &rows {
+        let dev = r.device_ms.map_or("-".to_string(), |d| format!("{d:.2}"));
+        let share = 100.0 * r.device_ms.unwrap_or(r.host_ms) / total.max(1e-12);
+        s += &format!(
+            "{:<34} {:>7} {:>11.2} {:>11} {:>5.1}%\n",
+            r.kernel, r.calls, r.host_ms, dev, share
+        );
+    }
+    s
 }
 
 fn flush_every() -> usize {
@@ -280,9 +325,13 @@ impl GpuContext {
             entries: &entries,
         });
         if rec.pass.is_none() {
+            let timed = self.timestamps.as_ref().filter(|_| profiling());
             let pass = rec
                 .encoder(&self.device)
-                .begin_compute_pass(&Default::default())
+                .begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: None,
+                    timestamp_writes: timed.map(|t| t.writes()),
+                })
                 .forget_lifetime();
             rec.pass = Some(pass);
         }
@@ -293,14 +342,23 @@ impl GpuContext {
         rec.dispatches += 1;
         if profiling() {
             // time this dispatch alone (its recording included)
+            if let Some(t) = &self.timestamps {
+                t.resolve(rec.encoder(&self.device));
+            }
             self.submit(&mut rec);
             drop(rec);
             self.poll_wait()?;
+            let host = t0.map_or(0.0, |t| t.elapsed().as_secs_f64() * 1e3);
+            let device = match &self.timestamps {
+                Some(t) => Some(t.read_ms(&self.device)?),
+                None => None,
+            };
             let key = format!("{shader}::{entry}");
             let mut p = PROFILE.lock().unwrap();
-            let e = p.entry(key).or_insert((0, 0.0));
+            let e = p.entry(key).or_insert((0, 0.0, None));
             e.0 += 1;
-            e.1 += t0.map_or(0.0, |t| t.elapsed().as_secs_f64() * 1e3);
+            e.1 += host;
+            e.2 = device.map(|d| e.2.unwrap_or(0.0) + d);
             return Ok(());
         }
         if rec.dispatches >= flush_every() {

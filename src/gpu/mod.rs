@@ -16,6 +16,7 @@ pub mod fault;
 pub mod kernels;
 pub mod launch;
 pub mod pool;
+pub mod timestamps;
 
 pub use launch::{at, groups, Bind, Buffered, Groups, WG};
 pub use pool::{GpuBuffer, Usage};
@@ -62,6 +63,8 @@ pub struct GpuContext {
     pub memory_budget: Option<u64>,
     /// `CSSC_MAX_BINDING`: a storage binding cap below the adapter's.
     binding_cap: Option<u64>,
+    /// Under `CSSC_PROFILE` where the adapter has timestamp queries: each dispatch's device time.
+    pub(crate) timestamps: Option<timestamps::Timestamps>,
 }
 
 static SHARED: OnceLock<std::result::Result<GpuContext, String>> = OnceLock::new();
@@ -159,7 +162,12 @@ impl GpuContext {
                 REQUIRED_FEATURES - have
             );
         }
-        let features = REQUIRED_FEATURES;
+        let timed = launch::profiling() && have.contains(wgpu::Features::TIMESTAMP_QUERY);
+        let features = if timed {
+            REQUIRED_FEATURES | wgpu::Features::TIMESTAMP_QUERY
+        } else {
+            REQUIRED_FEATURES
+        };
         let limits = adapter.limits();
         let (device, queue) = adapter
             .request_device(&wgpu::DeviceDescriptor {
@@ -174,6 +182,7 @@ impl GpuContext {
             .map_err(|e| anyhow!("cannot open device on {:?}: {e}", info.name))?;
         let faults = fault::Faults::default();
         faults.install(&device, &info.name);
+        let timestamps = timed.then(|| timestamps::Timestamps::new(&device, &queue));
         Ok(Self {
             device,
             queue,
@@ -186,6 +195,7 @@ impl GpuContext {
             faults,
             memory_budget: caps.memory,
             binding_cap: caps.binding,
+            timestamps,
         })
     }
 
