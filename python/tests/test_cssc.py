@@ -177,22 +177,20 @@ def test_project_is_cssc_project_and_its_gradient_the_finite_difference(tmp_path
         d, q = cssc.project(v, s, grid, cam)
         return float((G.astype(np.float64) * d).sum() + (GS.astype(np.float64) * q).sum())
 
-    # central differences at the voxels with the largest gradients (float32 forward: eps 1e-2)
-    eps = 1e-2
-    for idx in np.argsort(-np.abs(gv).ravel())[:4]:
-        i = np.unravel_index(idx, V.shape)
-        vp, vm = V.copy(), V.copy()
-        vp[i] += eps
-        vm[i] -= eps
-        fd = (loss(vp, S) - loss(vm, S)) / (2 * eps)
-        assert abs(fd - gv[i]) <= 0.05 * abs(gv[i]) + 1e-3, (i, fd, gv[i])
-    for idx in np.argsort(-np.abs(gs).ravel())[:4]:
-        i = np.unravel_index(idx, S.shape)
-        sp, sm = S.copy(), S.copy()
-        sp[i] += eps
-        sm[i] -= eps
-        fd = (loss(V, sp) - loss(V, sm)) / (2 * eps)
-        assert abs(fd - gs[i]) <= 0.05 * abs(gs[i]) + 1e-3, (i, fd, gs[i])
+    check_central_differences(lambda v: loss(v, S), V, gv)
+    check_central_differences(lambda s: loss(V, s), S, gs)
+
+
+def check_central_differences(f, x, grad, count=4, eps=1e-2):
+    """`grad` against central differences of `f` at the `count` entries of `x` with the largest
+    gradients (the forward is float32, hence eps 1e-2 and 5 %)."""
+    for idx in np.argsort(-np.abs(grad).ravel())[:count]:
+        i = np.unravel_index(idx, x.shape)
+        xp, xm = x.copy(), x.copy()
+        xp[i] += eps
+        xm[i] -= eps
+        fd = (f(xp) - f(xm)) / (2 * eps)
+        assert abs(fd - grad[i]) <= 0.05 * abs(grad[i]) + 1e-3, (i, fd, grad[i])
 
 
 def test_bad_arguments_are_value_errors_naming_them(frame):
@@ -248,13 +246,8 @@ def test_torch_wrapper_when_installed():
     np.testing.assert_allclose(v.grad.numpy(), gv, rtol=1e-6, atol=1e-6)
     np.testing.assert_allclose(s.grad.numpy(), gs, rtol=1e-6, atol=1e-6)
     # gradcheck-style: autograd's gradient against central differences at a few voxels
-    eps = 1e-2
-    for idx in np.argsort(-np.abs(gv).ravel())[:3]:
-        i = np.unravel_index(idx, V.shape)
-        vp, vm = V.copy(), V.copy()
-        vp[i] += eps
-        vm[i] -= eps
-        f = lambda x: float((Project.apply(torch.tensor(x), torch.tensor(S), grid, cam)[0] * torch.tensor(G)).sum()
-                            + (Project.apply(torch.tensor(x), torch.tensor(S), grid, cam)[1] * torch.tensor(GS)).sum())
-        fd = (f(vp) - f(vm)) / (2 * eps)
-        assert abs(fd - v.grad.numpy()[i]) <= 0.05 * abs(v.grad.numpy()[i]) + 1e-3
+    def loss(x):
+        d, q = Project.apply(torch.tensor(x), torch.tensor(S), grid, cam)
+        return float((d * torch.tensor(G)).sum() + (q * torch.tensor(GS)).sum())
+
+    check_central_differences(loss, V, v.grad.numpy(), count=3)
