@@ -251,3 +251,32 @@ def test_torch_wrapper_when_installed():
         return float((d * torch.tensor(G)).sum() + (q * torch.tensor(GS)).sum())
 
     check_central_differences(loss, V, v.grad.numpy(), count=3)
+
+
+def test_device_work_releases_the_gil(frame):
+    """Another Python thread keeps running while a call works on the device (with the GIL held
+    it could not take a single step until the call returned)."""
+    import threading
+    import time
+
+    cloud = cssc.Cloud.from_ply(str(frame / "points.ply"))
+    cams = [cssc.Camera.from_json(str(frame / "cam.json"))] * 20
+    cssc.splat(cloud, cams)  # warm-up
+    ticks, done = [], threading.Event()
+
+    def count():
+        while not done.is_set():
+            ticks.append(time.perf_counter())
+            time.sleep(0.001)
+
+    th = threading.Thread(target=count)
+    th.start()
+    time.sleep(0.01)
+    t0 = time.perf_counter()
+    cssc.splat(cloud, cams)
+    t1 = time.perf_counter()
+    done.set()
+    th.join()
+    inside = [t for t in ticks if t0 + 0.1 * (t1 - t0) < t < t0 + 0.8 * (t1 - t0)]
+    assert t1 - t0 > 0.02, "the call is too short to tell"
+    assert len(inside) >= 3, f"{len(inside)} steps of the other thread during a {1e3 * (t1 - t0):.0f} ms call"
