@@ -9,11 +9,7 @@ fn main() {
         eprint!("{}", cssc::gpu::launch::profile_table());
     }
     if let Err(e) = r {
-        // after a GPU fault (out of memory, device loss) other errors are its consequences
-        let msg = cssc::gpu::GpuContext::shared_fault()
-            .unwrap_or_else(|| format!("{e:#}"))
-            .replace('\n', " ");
-        eprintln!("error: {msg}");
+        eprintln!("error: {}", cssc::gpu::fault::error_line(&e));
         std::process::exit(1);
     }
 }

@@ -172,7 +172,8 @@ fn splat_maps_chain_into_backprojection_on_the_gpu() {
     assert!(count > 1000);
     assert_eq!(via_gpu.len(), want.len());
     assert_eq!(via_gpu.labels, want.labels);
-    // Growing a resident cloud: the new points as a GpuCloud of their own buffer.
-    let grown = GpuCloud::from_buffer(ctx(), std::sync::Arc::new(pts), count).unwrap();
+    // Growing a resident cloud: the new points appended to an empty one, GPU copies only.
+    let mut grown = GpuCloud::upload_packed(ctx(), &[], GpuCloud::chunk_capacity(ctx())).unwrap();
+    grown.append(ctx(), &pts, count).unwrap();
     assert_eq!(grown.len(), count);
 }

@@ -35,10 +35,7 @@ create_exception!(
 fn guarded<T>(f: impl FnOnce() -> anyhow::Result<T>) -> PyResult<T> {
     match std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)) {
         Ok(Ok(v)) => Ok(v),
-        Ok(Err(e)) => {
-            let msg = GpuContext::shared_fault().unwrap_or_else(|| format!("{e:#}"));
-            Err(Error::new_err(msg.replace('\n', " ")))
-        }
+        Ok(Err(e)) => Err(Error::new_err(cssc::gpu::fault::error_line(&e))),
         Err(p) => {
             let what = p
                 .downcast_ref::<String>()

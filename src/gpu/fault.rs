@@ -125,6 +125,14 @@ pub fn env_bytes(var: &str) -> Result<Option<u64>> {
     }
 }
 
+/// The one line an error of a command is reported as: the shared context's GPU fault when
+/// there is one (the error is then its consequence), else the error's chain, on one line.
+pub fn error_line(e: &anyhow::Error) -> String {
+    GpuContext::shared_fault()
+        .unwrap_or_else(|| format!("{e:#}"))
+        .replace('\n', " ")
+}
+
 impl GpuContext {
     /// The fault the device reported, as an error (sticky; see the module docs).
     pub fn check(&self) -> Result<()> {

@@ -325,12 +325,11 @@ impl GpuContext {
             entries: &entries,
         });
         if rec.pass.is_none() {
-            let timed = self.timestamps.as_ref().filter(|_| profiling());
             let pass = rec
                 .encoder(&self.device)
                 .begin_compute_pass(&wgpu::ComputePassDescriptor {
                     label: None,
-                    timestamp_writes: timed.map(|t| t.writes()),
+                    timestamp_writes: self.timestamps.as_ref().map(|t| t.writes()),
                 })
                 .forget_lifetime();
             rec.pass = Some(pass);
@@ -350,7 +349,7 @@ impl GpuContext {
             self.poll_wait()?;
             let host = t0.map_or(0.0, |t| t.elapsed().as_secs_f64() * 1e3);
             let device = match &self.timestamps {
-                Some(t) => Some(t.read_ms(&self.device)?),
+                Some(t) => Some(t.read_ms(self)?),
                 None => None,
             };
             let key = format!("{shader}::{entry}");

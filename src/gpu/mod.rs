@@ -222,16 +222,14 @@ impl GpuContext {
 
     /// Block until all submitted work is done.
     fn poll_wait(&self) -> Result<()> {
-        self.device
-            .poll(wgpu::PollType::Wait {
-                submission_index: None,
-                timeout: None,
-            })
-            .map_err(|e| match self.faults.first() {
-                Some(f) => anyhow!("{f}"),
-                None => anyhow!("GPU wait failed: {e}"),
-            })?;
-        self.check()
+        let polled = self.device.poll(wgpu::PollType::Wait {
+            submission_index: None,
+            timeout: None,
+        });
+        // a recorded fault explains a failed wait better than the wait's own error
+        self.check()?;
+        polled.map_err(|e| anyhow!("GPU wait failed: {e}"))?;
+        Ok(())
     }
 
     /// Human-readable report for `cssc info`.

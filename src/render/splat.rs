@@ -191,22 +191,6 @@ impl GpuCloud {
         })
     }
 
-    /// A cloud already on the GPU: `len` packed points in one buffer (at most one chunk).
-    pub fn from_buffer(ctx: &GpuContext, buffer: Arc<GpuBuffer>, len: usize) -> Result<Self> {
-        if len > Self::chunk_capacity(ctx) {
-            bail!(
-                "{len} points exceed one chunk of {}",
-                Self::chunk_capacity(ctx)
-            );
-        }
-        let chunks = if len == 0 {
-            Vec::new()
-        } else {
-            vec![(buffer, len as u32, 0)]
-        };
-        Ok(Self { chunks, len })
-    }
-
     /// Append `count` packed points of `new` (GPU copies only): into the last chunk while it
     /// has room, else as a new chunk, so a growing cloud is never limited by one binding.
     pub fn append(&mut self, ctx: &GpuContext, new: &wgpu::Buffer, count: usize) -> Result<()> {
