@@ -326,9 +326,8 @@ fn gpu_out_of_memory_is_one_line_and_leaves_no_output() {
     );
     assert!(!err.contains("panicked"), "{err}");
     assert!(!out.join("completed.ply").exists());
-    let left: Vec<_> = std::fs::read_dir(dir.path())
-        .unwrap()
-        .map(|e| e.unwrap().file_name().into_string().unwrap())
+    let left: Vec<_> = common::names(dir.path())
+        .into_iter()
         .filter(|n| n.starts_with("out") || n.starts_with(".out"))
         .collect();
     assert!(left.is_empty() || left == ["out"], "{left:?}");

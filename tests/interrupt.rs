@@ -3,10 +3,9 @@
 //! finishes the work (the dataset and the benchmark resume).
 
 mod common;
-use common::{cssc, s};
+use common::{cssc, interrupt_when, s};
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
 
 fn start(args: &[&str]) -> Child {
     Command::new(env!("CARGO_BIN_EXE_cssc"))
@@ -17,31 +16,9 @@ fn start(args: &[&str]) -> Child {
         .unwrap()
 }
 
-/// Wait until `ready()` (or the child ended), then send `signal` and reap the child.
-fn interrupt_when(mut child: Child, signal: &str, ready: impl Fn() -> bool) -> bool {
-    let t = Instant::now();
-    while !ready() {
-        if child.try_wait().unwrap().is_some() {
-            return false;
-        }
-        assert!(t.elapsed() < Duration::from_secs(300), "never got ready");
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    let st = Command::new("kill")
-        .args([signal, &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(st.success());
-    let st = child.wait().unwrap();
-    assert!(!st.success(), "the interrupted command reported success");
-    true
-}
-
 fn hidden_partials(dir: &Path) -> Vec<String> {
-    std::fs::read_dir(dir)
-        .unwrap()
-        .filter_map(|e| e.ok())
-        .map(|e| e.file_name().to_string_lossy().to_string())
+    common::names(dir)
+        .into_iter()
         .filter(|n| n.contains(".partial"))
         .collect()
 }
@@ -57,7 +34,8 @@ fn interrupted_complete_leaves_nothing_in_place_and_the_next_run_cleans_up() {
     for signal in ["-INT", "-TERM"] {
         let child = start(&args);
         // interrupt once the run has begun writing (its working folder exists)
-        let hit = interrupt_when(child, signal, || !hidden_partials(dir.path()).is_empty());
+        let hit =
+            interrupt_when(child, signal, || !hidden_partials(dir.path()).is_empty()).is_some();
         assert!(
             hit,
             "{signal}: the run ended before it could be interrupted"
@@ -95,7 +73,7 @@ fn interrupted_dataset_and_benchmark_keep_whole_results_and_resume() {
         s(&data),
     ];
     let first = data.join("scene_0000/scene.json");
-    assert!(interrupt_when(start(&ds), "-TERM", || first.is_file()));
+    assert!(interrupt_when(start(&ds), "-TERM", || first.is_file()).is_some());
     // every scene folder in place is complete
     for e in std::fs::read_dir(&data).unwrap().filter_map(|e| e.ok()) {
         let n = e.file_name().to_string_lossy().to_string();
@@ -124,7 +102,7 @@ fn interrupted_dataset_and_benchmark_keep_whole_results_and_resume() {
     std::fs::remove_dir_all(out.join("scenes")).unwrap();
     let mut resume = bm.to_vec();
     resume.push("--resume");
-    assert!(interrupt_when(start(&resume), "-INT", || done.is_file()));
+    assert!(interrupt_when(start(&resume), "-INT", || done.is_file()).is_some());
     assert_eq!(std::fs::read(out.join("table1.csv")).unwrap(), table);
     let (ok, _, err) = cssc(&resume);
     assert!(ok, "{err}");

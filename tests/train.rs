@@ -273,7 +273,6 @@ fn stages_train_resume_exactly_and_complete_without_labels() {
 /// and weights file, exits non-zero naming the step, and `--resume` continues from there.
 fn interrupted_training_checkpoints_and_resumes(data: &Path, w: &Path) {
     use std::process::{Command, Stdio};
-    use std::time::{Duration, Instant};
     let steps_done = || -> usize {
         std::fs::read_to_string(w.join("train_seg/train.csv"))
             .map_or(0, |t| t.lines().count().saturating_sub(1))
@@ -299,29 +298,15 @@ fn interrupted_training_checkpoints_and_resumes(data: &Path, w: &Path) {
             args.push("--resume");
         }
         let before = steps_done();
-        let mut child = Command::new(env!("CARGO_BIN_EXE_cssc"))
+        let child = Command::new(env!("CARGO_BIN_EXE_cssc"))
             .args(&args)
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
             .unwrap();
-        let t = Instant::now();
-        while steps_done() < before + 1 {
-            assert!(child.try_wait().unwrap().is_none(), "train ended early");
-            assert!(t.elapsed() < Duration::from_secs(300), "no step logged");
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let kill = Command::new("kill")
-            .args([signal, &child.id().to_string()])
-            .status()
-            .unwrap();
-        assert!(kill.success());
-        let out = child.wait_with_output().unwrap();
+        let out = interrupt_when(child, signal, || steps_done() > before)
+            .unwrap_or_else(|| panic!("{signal}: train ended before its first step"));
         let err = String::from_utf8_lossy(&out.stderr);
-        assert!(
-            !out.status.success(),
-            "{signal}: an interrupted run reported success"
-        );
         let state = read_json(&w.join("train_seg/state.json"));
         let step = state["step"].as_u64().unwrap() as usize;
         assert!(step > before, "{signal}: no checkpoint past step {before}");

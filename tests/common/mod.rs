@@ -1,5 +1,5 @@
-//! Shared test helpers: the GPU context, the `cssc` binary, the demo room's input files,
-//! relative errors, the crate's seeded generator, random clouds, cameras.
+//! Shared test helpers: the GPU context, the `cssc` binary, interrupting it, the demo room's
+//! input files, relative errors, the crate's seeded generator, random clouds, cameras.
 #![allow(dead_code)]
 
 use cssc::camera::{Camera, Intrinsics};
@@ -9,7 +9,8 @@ use cssc::gpu::GpuContext;
 pub use cssc::rng::Rng;
 use cssc::scene::analytic;
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Child, Command, Output};
+use std::time::{Duration, Instant};
 
 /// The process-wide GPU context (lavapipe in CI).
 pub fn ctx() -> &'static GpuContext {
@@ -193,4 +194,38 @@ pub fn agreement(a: &cssc::render::ViewMaps, b: &cssc::render::ViewMaps) -> f64 
         eprintln!("agreement {same}/{}", covered.len());
     }
     same as f64 / covered.len() as f64
+}
+
+/// Wait until `ready()`, then send `signal` (`-INT`, `-TERM`) and reap the child, which must not
+/// report success; what it wrote to pipes it was given comes back. `None` if it ended before
+/// it was ready.
+pub fn interrupt_when(mut child: Child, signal: &str, ready: impl Fn() -> bool) -> Option<Output> {
+    let t = Instant::now();
+    while !ready() {
+        if child.try_wait().unwrap().is_some() {
+            return None;
+        }
+        assert!(t.elapsed() < Duration::from_secs(300), "never got ready");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let st = Command::new("kill")
+        .args([signal, &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        !out.status.success(),
+        "the interrupted command reported success"
+    );
+    Some(out)
+}
+
+/// The names of the entries of `dir`.
+pub fn names(dir: &Path) -> Vec<String> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().to_string())
+        .collect()
 }
