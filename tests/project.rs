@@ -472,3 +472,88 @@ fn tape_op_matches_forward_and_backward() {
     assert!(ev < 1e-5 && es < 1e-5, "dV {ev}, dS {es}");
     assert!(bv.iter().any(|&x| x != 0.0) && bs.iter().any(|&x| x != 0.0));
 }
+
+/// The volumes the method produces: exact zeros and ones (the classical volume), vanishing and
+/// nearly-opaque probabilities (a net's sigmoid), so rays stop on their first voxel, cross long
+/// transparent runs and divide by tiny `V` in the backward's suffix form. Every voxel's gradient
+/// agrees with the f64 reference, and two runs agree bit for bit (fixed-point sums).
+#[test]
+fn backward_is_exact_and_reproducible_on_hard_volumes() {
+    let g = grid();
+    let mut rng = Rng::new(5);
+    let n = g.voxels();
+    let v: Vec<f32> = (0..n)
+        .map(|_| match rng.below(6) {
+            0 => 0.0,
+            1 => 1e-6,
+            2 => 1e-3,
+            3 => rng.range(0.0, 1.0),
+            _ => 1.0,
+        })
+        .collect();
+    let s: Vec<f32> = (0..n * C).map(|_| rng.range(-4.0, 4.0)).collect();
+    let vol = volume(&g, &v, &s);
+    let cams = vec![camera(40, 30), camera(33, 17)];
+    let gd: Vec<Vec<f32>> = cams
+        .iter()
+        .map(|c| (0..c.pixels()).map(|_| rng.range(-1.0, 1.0)).collect())
+        .collect();
+    let gs: Vec<Vec<f32>> = cams
+        .iter()
+        .map(|c| (0..c.pixels() * C).map(|_| rng.range(-1.0, 1.0)).collect())
+        .collect();
+    let (gv, gsg) = backward(ctx(), &vol, &cams, 6.0, &gd, Some(&gs)).unwrap();
+    let (av, asg) = project_cpu::backward(&vol, &cams, 6.0, &gd, Some(&gs));
+    for (name, got, want) in [("dL/dV", &gv, &av), ("dL/ds", &gsg, &asg)] {
+        let scale = want.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        assert!(scale > 0.1, "{name}: the rays must reach the volume");
+        for (i, (a, b)) in got.iter().zip(want.iter()).enumerate() {
+            assert!(
+                (*a as f64 - b).abs() <= 1e-5 * scale + 1e-4 * b.abs(),
+                "{name}[{i}]: GPU {a} reference {b} (largest {scale})"
+            );
+        }
+    }
+    let (gv2, gsg2) = backward(ctx(), &vol, &cams, 6.0, &gd, Some(&gs)).unwrap();
+    assert_eq!(
+        gv.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+        gv2.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+    );
+    assert_eq!(
+        gsg.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+        gsg2.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+    );
+}
+
+/// The backward keeps no per-ray history, so rays longer than the old 256-voxel limit work.
+#[test]
+fn backward_walks_long_rays() {
+    let g = Grid {
+        origin: [-6.0, 0.0, -6.0],
+        voxel_size: 0.05,
+        dims: [240, 8, 240],
+    };
+    let n = g.voxels();
+    let mut rng = Rng::new(9);
+    let v: Vec<f32> = (0..n).map(|_| rng.range(0.995, 1.0)).collect();
+    let s: Vec<f32> = (0..n * C).map(|_| rng.range(-1.0, 1.0)).collect();
+    let vol = volume(&g, &v, &s);
+    let cam = Camera::look_at(
+        Vec3::new(-5.87, 0.21, -5.93),
+        Vec3::new(6.0, 0.23, 1.7),
+        Vec3::Y,
+        Intrinsics::centred(16, 4, 30.0),
+    )
+    .unwrap();
+    let gd = vec![vec![1.0; cam.pixels()]];
+    let (gv, _) = backward(ctx(), &vol, &[cam], 20.0, &gd, None).unwrap();
+    let (av, _) = project_cpu::backward(&vol, &[cam], 20.0, &gd, None);
+    let steps = project_cpu::walk(
+        &vol,
+        project_cpu::pixel_ray(&cam, 8, 2).0,
+        project_cpu::pixel_ray(&cam, 8, 2).1,
+    )
+    .len();
+    assert!(steps > 300, "the ray crosses {steps} voxels");
+    assert!(rel_l2(&gv, &av) < 1e-4, "rel L2 {}", rel_l2(&gv, &av));
+}

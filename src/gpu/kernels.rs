@@ -18,6 +18,10 @@ pub const SHADERS: &[(&str, &str)] = &[
     ),
     ("knn", include_str!("../../shaders/knn.wgsl")),
     ("project", include_str!("../../shaders/project.wgsl")),
+    (
+        "project_backward",
+        include_str!("../../shaders/project_backward.wgsl"),
+    ),
     ("voxelize", include_str!("../../shaders/voxelize.wgsl")),
     ("tsdf", include_str!("../../shaders/tsdf.wgsl")),
     ("inpaint", include_str!("../../shaders/inpaint.wgsl")),
@@ -51,10 +55,16 @@ pub const SHADERS: &[(&str, &str)] = &[
 
 /// Declarations shared by kernel families: a line `//#include NAME` in a family is replaced by
 /// the file's text.
-pub const INCLUDES: &[(&str, &str)] = &[(
-    "pinhole",
-    include_str!("../../shaders/include/pinhole.wgsl"),
-)];
+pub const INCLUDES: &[(&str, &str)] = &[
+    (
+        "pinhole",
+        include_str!("../../shaders/include/pinhole.wgsl"),
+    ),
+    (
+        "raywalk",
+        include_str!("../../shaders/include/raywalk.wgsl"),
+    ),
+];
 
 /// `src` with its `//#include NAME` lines expanded.
 fn expand(name: &str, src: &'static str) -> Cow<'static, str> {
@@ -236,7 +246,8 @@ pub fn entry_bindings(src: &str, entry: &str) -> Vec<u32> {
 
 /// naga capabilities the kernels are written against.
 pub fn naga_capabilities() -> naga::valid::Capabilities {
-    naga::valid::Capabilities::SHADER_INT64 | naga::valid::Capabilities::SHADER_INT64_ATOMIC_MIN_MAX
+    use naga::valid::Capabilities as C;
+    C::SHADER_INT64 | C::SHADER_INT64_ATOMIC_MIN_MAX | C::SHADER_INT64_ATOMIC_ALL_OPS | C::FLOAT64
 }
 
 /// Parse and validate one WGSL source with naga; `Err` carries naga's report.

@@ -28,6 +28,12 @@ use std::sync::OnceLock;
 pub const REQUIRED_FEATURES: wgpu::Features =
     wgpu::Features::SHADER_INT64.union(wgpu::Features::SHADER_INT64_ATOMIC_MIN_MAX);
 
+/// Features of the projection layer's backward pass (`shaders/project_backward.wgsl`: f64
+/// prefix sums, 64-bit fixed-point atomic adds), requested where the adapter has them
+/// (lavapipe and the desktop Vulkan drivers do); without them only that pass is refused.
+pub const BACKWARD_FEATURES: wgpu::Features =
+    wgpu::Features::SHADER_F64.union(wgpu::Features::SHADER_INT64_ATOMIC_ALL_OPS);
+
 /// Sizes a context is held to below the adapter's own limits (see [`fault`]).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Caps {
@@ -163,11 +169,10 @@ impl GpuContext {
             );
         }
         let timed = launch::profiling() && have.contains(wgpu::Features::TIMESTAMP_QUERY);
-        let features = if timed {
-            REQUIRED_FEATURES | wgpu::Features::TIMESTAMP_QUERY
-        } else {
-            REQUIRED_FEATURES
-        };
+        let mut features = REQUIRED_FEATURES | (have & BACKWARD_FEATURES);
+        if timed {
+            features |= wgpu::Features::TIMESTAMP_QUERY;
+        }
         let limits = adapter.limits();
         let (device, queue) = adapter
             .request_device(&wgpu::DeviceDescriptor {

@@ -1,23 +1,24 @@
-//! The differentiable projection layer on the GPU (`shaders/project.wgsl`), forward and
-//! backward, batched over cameras.
+//! The differentiable projection layer on the GPU (`shaders/project.wgsl` forward,
+//! `shaders/project_backward.wgsl` backward), batched over cameras.
 //!
-//! How it works: the volume's softmax is taken once per call; then one invocation per pixel
-//! (four pixels each) walks its ray through the grid (Amanatides-Woo) and composites depth and
-//! class probabilities. The backward pass walks the ray again, keeps voxel, entry depth and
-//! transmittance, and runs the reverse recursion of SPEC.md's closed forms in O(N) per ray,
-//! adding into dL/dV and dL/ds with compare-exchange float atomics (race-free; the order of
-//! additions, hence the last bits, may vary between runs). Cameras are grouped so that no output
-//! exceeds a storage binding.
+//! How it works: the volume is packed once per call into one row of vec4s per voxel, `(V,
+//! softmax(s), 0..)`, so a ray step reads one contiguous row; then one invocation per pixel
+//! (four pixels each) walks its ray through the grid (Amanatides-Woo, in registers) and
+//! composites depth and class probabilities. The backward pass needs no per-ray history: a
+//! first walk sums the ray's loss terms, a second the prefix, and each voxel's gradient is the
+//! remaining suffix over its `V` (SPEC.md's closed forms; f64 sums). Gradients are summed in
+//! 64-bit fixed point (integer atomics), so they are bit-for-bit reproducible; a last pass per
+//! voxel turns them into f32 and applies the softmax's backward. Cameras are grouped so that no
+//! output exceeds a storage binding.
 
 use super::Grid;
 use crate::camera::{Camera, GpuPinhole};
-use crate::gpu::{at, Bind, GpuBuffer, GpuContext, Groups};
+use crate::gpu::{at, Bind, Buffered, GpuBuffer, GpuContext, Groups};
 use anyhow::{bail, Result};
 use bytemuck::Zeroable;
 use std::sync::Arc;
 
-/// Longest ray the kernel can walk (voxels), and most classes.
-pub const MAX_STEPS: u32 = 256;
+/// Most classes.
 pub const MAX_C: usize = 16;
 const CAMS_PER_GROUP: usize = 256;
 const PIXEL_BLOCK: u32 = 64 * 4;
@@ -61,18 +62,6 @@ impl Volume<'_> {
         }
         Ok(())
     }
-
-    /// The backward pass keeps each ray's voxels: X+Y+Z must stay within [`MAX_STEPS`].
-    fn validate_backward(&self) -> Result<()> {
-        let steps: u32 = self.grid.dims.iter().sum();
-        if steps > MAX_STEPS {
-            bail!(
-                "grid {:?} is too large for the layer's backward pass (X+Y+Z must be at most {MAX_STEPS})",
-                self.grid.dims
-            );
-        }
-        Ok(())
-    }
 }
 
 /// Depth (H,W) and class probabilities (H,W,C) of one camera.
@@ -95,6 +84,9 @@ struct Params {
     num_cameras: u32,
     total_pixels: u32,
     has_seg_grad: u32,
+    reach: f32,
+    rays_total: u32,
+    _pad: [u32; 2],
 }
 
 #[repr(C)]
@@ -162,36 +154,45 @@ fn prepare(grid: &Grid, channels: usize, cameras: &[Camera], far: f32) -> Prepar
             num_cameras: cameras.len() as u32,
             total_pixels: offset,
             has_seg_grad: 0,
+            reach: 0.0,
+            rays_total: 0,
+            _pad: [0; 2],
         },
         cams: block,
         pixels: offset,
     }
 }
 
-/// Softmax of the logits `s` (X,Y,Z,C) per voxel, on the GPU.
-fn softmax(
+/// Vec4s per voxel row of the packed volume: `(V, softmax(s), 0..)`.
+fn row_len(channels: usize) -> usize {
+    (channels + 4) / 4
+}
+
+/// The packed volume (rows of `(V, softmax(s), 0..)`, see [`row_len`]) on the GPU.
+fn pack(
     ctx: &GpuContext,
     grid: &Grid,
     channels: usize,
+    v: &impl crate::gpu::Buffered,
     s: &impl crate::gpu::Buffered,
 ) -> Result<GpuBuffer> {
-    let sigma = ctx.scratch((grid.voxels() * channels * 4) as u64);
+    let rows = ctx.scratch((grid.voxels() * row_len(channels) * 16) as u64);
     ctx.dispatch(
         "project",
-        "softmax_volume",
+        "pack_volume",
         &prepare(grid, channels, &[], 6.0).params,
-        &[at(3, s), at(4, &sigma)],
+        &[at(2, v), at(3, s), at(4, &rows)],
         crate::gpu::groups(grid.voxels()),
     )?;
-    Ok(sigma)
+    Ok(rows)
 }
 
-/// A volume resident on the GPU: empty probabilities and the per-voxel softmax of the logits.
+/// A volume resident on the GPU, packed: per voxel the empty probability and the softmax of
+/// the logits.
 pub struct GpuVolume {
     pub grid: Grid,
     pub channels: usize,
-    v: GpuBuffer,
-    sigma: GpuBuffer,
+    rows: GpuBuffer,
 }
 
 impl GpuVolume {
@@ -208,7 +209,7 @@ impl GpuVolume {
     }
 
     /// A volume already on the GPU: `v` (X,Y,Z) and logits `s` (X,Y,Z,C) on `grid`; takes
-    /// the softmax once.
+    /// the softmax once (into the packed rows).
     pub fn from_buffers(
         ctx: &GpuContext,
         grid: &Grid,
@@ -224,12 +225,11 @@ impl GpuVolume {
         if v.size() < n || s.size() < n * channels as u64 {
             bail!("volume buffers are smaller than grid {:?} needs", grid.dims);
         }
-        let sigma = softmax(ctx, grid, channels, &s)?;
+        let rows = pack(ctx, grid, channels, &v, &s)?;
         Ok(GpuVolume {
             grid: *grid,
             channels,
-            v,
-            sigma,
+            rows,
         })
     }
 }
@@ -237,11 +237,15 @@ impl GpuVolume {
 impl GpuVolume {
     /// Host copies of `V` (X,Y,Z) and the per-voxel class probabilities (X,Y,Z,C).
     pub fn read(&self, ctx: &GpuContext) -> Result<(Vec<f32>, Vec<f32>)> {
-        let n = self.grid.voxels();
-        Ok((
-            ctx.read(&self.v, n)?,
-            ctx.read(&self.sigma, n * self.channels)?,
-        ))
+        let (n, c) = (self.grid.voxels(), self.channels);
+        let r = 4 * row_len(c);
+        let rows: Vec<f32> = ctx.read(&self.rows, n * r)?;
+        let v = rows.iter().step_by(r).copied().collect();
+        let sigma = rows
+            .chunks_exact(r)
+            .flat_map(|w| w[1..=c].to_vec())
+            .collect();
+        Ok((v, sigma))
     }
 
     /// Label per voxel: empty where `V >= 0.5`, else the most probable non-empty class.
@@ -326,10 +330,9 @@ pub fn project(
             &prep.params,
             &[
                 Bind::data(1, &prep.cams),
-                at(2, &vol.v),
                 at(5, &depth),
                 at(6, &seg),
-                at(11, &vol.sigma),
+                at(11, &vol.rows),
             ],
             Groups::Spill(prep.pixels.div_ceil(PIXEL_BLOCK) as u64),
         )?;
@@ -364,7 +367,6 @@ pub fn backward(
     grad_seg: Option<&[Vec<f32>]>,
 ) -> Result<(Vec<f32>, Vec<f32>)> {
     vol.validate()?;
-    vol.validate_backward()?;
     let c = vol.channels;
     if grad_depth.len() != cameras.len() || grad_seg.is_some_and(|g| g.len() != cameras.len()) {
         bail!("one gradient map per camera is needed");
@@ -390,35 +392,125 @@ pub fn backward(
         }
     }
     let gvol = GpuVolume::upload(ctx, vol)?;
-    let gv = ctx.zeroed(vol.v.len() as u64 * 4);
-    let gs = ctx.zeroed(vol.s.len() as u64 * 4);
+    let seg = grad_seg.is_some();
+    let mut parts = Vec::new();
     for (first, count, _) in groups(ctx, cameras, c)? {
-        let cams = &cameras[first..first + count];
-        let mut prep = prepare(vol.grid, c, cams, far);
-        prep.params.has_seg_grad = grad_seg.is_some() as u32;
-        let gd: Vec<f32> = grad_depth[first..first + count].concat();
-        let gsd: Vec<f32> = grad_seg.map_or(vec![0.0; 4], |g| g[first..first + count].concat());
-        let gdb = ctx.upload(&gd);
-        let gsb = ctx.upload(&gsd);
+        let mut prep = prepare(vol.grid, c, &cameras[first..first + count], far);
+        prep.params.has_seg_grad = seg as u32;
+        let gd = ctx.upload(&grad_depth[first..first + count].concat());
+        let gsd = ctx.upload(&grad_seg.map_or(vec![0.0; 4], |g| g[first..first + count].concat()));
+        parts.push((prep, gd, gsd));
+    }
+    let gv = ctx.scratch(vol.v.len() as u64 * 4);
+    let gs = ctx.scratch(vol.s.len() as u64 * 4);
+    let parts: Vec<_> = parts
+        .iter()
+        .map(|(p, d, s)| (p, d.gpu_buffer(), s.gpu_buffer()))
+        .collect();
+    record_backward(ctx, &gvol, cameras, far, seg, &parts, &gv, &gs)?;
+    let grad_v = ctx.read(&gv, vol.v.len())?;
+    let grad_s = ctx.read(&gs, vol.s.len())?;
+    Ok((grad_v, grad_s))
+}
+
+/// No `|d_k - A_k|` of a ray exceeds this: the far plane or the camera depth of the grid's
+/// farthest corner, whichever is larger (the fixed-point scale's bound).
+fn reach(grid: &Grid, cameras: &[Camera], far: f32) -> f32 {
+    let lo = glam::Vec3::from(grid.origin);
+    let size = glam::Vec3::from(grid.dims.map(|d| d as f32)) * grid.voxel_size;
+    let mut r = far;
+    for cam in cameras {
+        let from_world = cam.world_from_camera.inverse();
+        for k in 0..8 {
+            let corner =
+                lo + size * glam::Vec3::new((k & 1) as f32, (k >> 1 & 1) as f32, (k >> 2) as f32);
+            r = r.max(from_world.transform_point3(corner).z.abs());
+        }
+    }
+    r * 1.01
+}
+
+/// Record the backward pass of one gradient: `parts` are the dispatch groups (parameters with
+/// `has_seg_grad` set, depth and seg gradients), `gv` (X,Y,Z) and `gs` (X,Y,Z,C) receive dL/dV
+/// and dL/ds.
+#[allow(clippy::too_many_arguments)]
+fn record_backward(
+    ctx: &GpuContext,
+    vol: &GpuVolume,
+    cameras: &[Camera],
+    far: f32,
+    seg: bool,
+    parts: &[(&Prepared, &wgpu::Buffer, &wgpu::Buffer)],
+    gv: &impl crate::gpu::Buffered,
+    gs: &impl crate::gpu::Buffered,
+) -> Result<()> {
+    let missing = crate::gpu::BACKWARD_FEATURES - ctx.features;
+    if !missing.is_empty() {
+        bail!(
+            "the projection layer's backward pass needs {missing:?}, which adapter {:?} lacks",
+            ctx.info.name
+        );
+    }
+    let (n, c) = (vol.grid.voxels() as u64, vol.channels as u64);
+    if n * c * 8 > ctx.max_binding() {
+        bail!(
+            "grid {:?} x {c} classes is too large for the layer's backward pass (its sums need {} MiB in one binding)",
+            vol.grid.dims,
+            (n * c * 8) >> 20
+        );
+    }
+    let bounds = ctx.zeroed(8);
+    let acc_v = ctx.zeroed(n * 8);
+    let acc_w = ctx.zeroed(if seg { n * c * 8 } else { 8 });
+    let reach = reach(&vol.grid, cameras, far);
+    let rays_total: u32 = parts.iter().map(|p| p.0.pixels).sum();
+    let params = |prep: &Prepared| Params {
+        reach,
+        rays_total,
+        has_seg_grad: seg as u32,
+        ..prep.params
+    };
+    for (prep, gd, gsd) in parts {
         ctx.dispatch(
-            "project",
+            "project_backward",
+            "bound",
+            &params(prep),
+            &[at(3, *gd), at(4, *gsd), at(7, &bounds)],
+            crate::gpu::groups((prep.pixels as usize).div_ceil(64)),
+        )?;
+    }
+    for (prep, gd, gsd) in parts {
+        ctx.dispatch(
+            "project_backward",
             "backward",
-            &prep.params,
+            &params(prep),
             &[
                 Bind::data(1, &prep.cams),
-                at(2, &gvol.v),
-                at(7, &gdb),
-                at(8, &gsb),
-                at(9, &gv),
-                at(10, &gs),
-                at(11, &gvol.sigma),
+                at(2, &vol.rows),
+                at(3, *gd),
+                at(4, *gsd),
+                at(5, &acc_v),
+                at(6, &acc_w),
+                at(7, &bounds),
             ],
             Groups::Spill(prep.pixels.div_ceil(PIXEL_BLOCK) as u64),
         )?;
     }
-    let grad_v = ctx.read(&gv, vol.v.len())?;
-    let grad_s = ctx.read(&gs, vol.s.len())?;
-    Ok((grad_v, grad_s))
+    let fin = params(&prepare(&vol.grid, vol.channels, &[], far));
+    ctx.dispatch(
+        "project_backward",
+        "finish",
+        &fin,
+        &[
+            at(2, &vol.rows),
+            at(5, &acc_v),
+            at(6, &acc_w),
+            at(7, &bounds),
+            at(8, gv),
+            at(9, gs),
+        ],
+        crate::gpu::groups(n as usize),
+    )
 }
 
 /// Which output of the layer a tape node carries.
@@ -453,12 +545,6 @@ pub fn project_on_tape(
             s.shape
         );
     }
-    if grid.dims.iter().sum::<u32>() > MAX_STEPS {
-        bail!(
-            "grid {:?} is too large for the layer's backward pass",
-            grid.dims
-        );
-    }
     let Some(first) = cameras.first() else {
         bail!("no camera to project into");
     };
@@ -476,7 +562,11 @@ pub fn project_on_tape(
     }
     let (k, h, w) = (cameras.len(), first.height as usize, first.width as usize);
     let prep = prepare(grid, c, cameras, far);
-    let sigma = Arc::new(softmax(ctx, grid, c, &**s)?);
+    let vol = Arc::new(GpuVolume {
+        grid: *grid,
+        channels: c,
+        rows: pack(ctx, grid, c, &**v, &**s)?,
+    });
     let depth = Tensor::empty(ctx, &[k, 1, h, w])?;
     let seg = Tensor::empty(ctx, &[k, h * w, c])?;
     let spill = Groups::Spill(prep.pixels.div_ceil(PIXEL_BLOCK) as u64);
@@ -486,47 +576,32 @@ pub fn project_on_tape(
         &prep.params,
         &[
             Bind::data(1, &prep.cams),
-            at(2, &**v),
             at(5, &depth),
             at(6, &seg),
-            at(11, &*sigma),
+            at(11, &vol.rows),
         ],
         spill,
     )?;
     let record = |out: Tensor, which: Output| {
-        let (v_in, sigma, vshape, sshape) =
-            (v.arc(), sigma.clone(), v.shape.clone(), s.shape.clone());
-        let mut prep = prepare(grid, c, cameras, far);
-        prep.params.has_seg_grad = (which == Output::Seg) as u32;
+        let (vol, vshape, sshape) = (vol.clone(), v.shape.clone(), s.shape.clone());
+        let cameras = cameras.to_vec();
+        let prep = prepare(grid, c, &cameras, far);
         let pixels = prep.pixels as usize;
         t.record(&[v, s], out, move |ctx, g| {
-            let gv = Tensor::zeros(ctx, &vshape)?;
-            let gs = Tensor::zeros(ctx, &sshape)?;
-            let zero;
-            let (gd, gsd): (&Tensor, &Tensor) = match which {
-                Output::Depth => {
-                    zero = Tensor::zeros(ctx, &[1])?;
-                    (g, &zero)
-                }
-                Output::Seg => {
-                    zero = Tensor::zeros(ctx, &[pixels])?;
-                    (&zero, g)
-                }
-            };
-            ctx.dispatch(
-                "project",
-                "backward",
-                &prep.params,
-                &[
-                    Bind::data(1, &prep.cams),
-                    at(2, &*v_in),
-                    at(7, gd),
-                    at(8, gsd),
-                    at(9, &gv),
-                    at(10, &gs),
-                    at(11, &*sigma),
-                ],
-                Groups::Spill(prep.pixels.div_ceil(PIXEL_BLOCK) as u64),
+            let gv = Tensor::empty(ctx, &vshape)?;
+            let gs = Tensor::empty(ctx, &sshape)?;
+            let seg = which == Output::Seg;
+            let zero = Tensor::zeros(ctx, &[if seg { pixels } else { 1 }])?;
+            let (gd, gsd) = if seg { (&zero, g) } else { (g, &zero) };
+            record_backward(
+                ctx,
+                &vol,
+                &cameras,
+                far,
+                seg,
+                &[(&prep, gd.gpu_buffer(), gsd.gpu_buffer())],
+                &gv,
+                &gs,
             )?;
             Ok(vec![Some(gv), Some(gs)])
         })

@@ -1,0 +1,133 @@
+// The projection layer's rays and their walk through the grid, shared by its forward
+// (project.wgsl) and backward (project_backward.wgsl) families. The including family declares
+// `params` (origin, voxel, dims, num_cameras) and `cams` (array of Cam) and includes pinhole
+// first. One ray per pixel centre, scaled so that t is camera z; Amanatides-Woo over the voxels
+// crossed with non-zero length, all in registers: the axis to step is chosen with selects and
+// the voxel's linear index is carried along, so a step is a few vector operations.
+
+struct Cam {
+    cam: Pinhole,       // world_from_camera: rotation | position
+    offset: u32,        // first pixel of this camera in the outputs
+    _p0: u32,
+    _p1: u32,
+    _p2: u32,
+}
+
+struct Ray {
+    origin: vec3<f32>,
+    dir: vec3<f32>,
+}
+
+fn camera_of(p: u32) -> u32 {
+    var lo = 0u;
+    var hi = params.num_cameras - 1u;
+    while (lo < hi) {
+        let mid = (lo + hi + 1u) / 2u;
+        if (cams[mid].offset <= p) {
+            lo = mid;
+        } else {
+            hi = mid - 1u;
+        }
+    }
+    return lo;
+}
+
+fn pixel_ray(p: u32) -> Ray {
+    let c = cams[camera_of(p)];
+    let local = p - c.offset;
+    let d = pinhole_pixel_dir(c.cam, local % c.cam.width, local / c.cam.width);
+    return Ray(vec3<f32>(c.cam.m0.w, c.cam.m1.w, c.cam.m2.w), pinhole_rotate(c.cam, d));
+}
+
+struct Walk {
+    cell: vec3<i32>,
+    step: vec3<i32>,
+    t_max: vec3<f32>,
+    t_delta: vec3<f32>,
+    dindex: vec3<i32>,  // change of the linear index for a step along each axis
+    index: i32,         // linear index of `cell`
+    t: f32,             // camera z where the ray enters `cell`
+    alive: bool,
+}
+
+fn walk_start(r: Ray) -> Walk {
+    var w: Walk;
+    w.alive = false;
+    let lo = params.origin;
+    let hi = params.origin + vec3<f32>(params.dims) * params.voxel;
+    let inv = 1.0 / r.dir;
+    let ta = (lo - r.origin) * inv;
+    let tb = (hi - r.origin) * inv;
+    let tn = min(ta, tb);
+    let tf = max(ta, tb);
+    let t_enter = max(max(tn.x, tn.y), max(tn.z, 0.0));
+    let t_exit = min(tf.x, min(tf.y, tf.z));
+    if (!(t_enter < t_exit)) {
+        return w;
+    }
+    let p = r.origin + r.dir * t_enter;
+    let dims = vec3<i32>(params.dims);
+    w.cell = clamp(vec3<i32>(floor((p - lo) / params.voxel)), vec3<i32>(0), dims - vec3<i32>(1));
+    w.t = t_enter;
+    for (var a = 0; a < 3; a++) {
+        if (r.dir[a] > 0.0) {
+            w.step[a] = 1;
+            w.t_max[a] = (lo[a] + f32(w.cell[a] + 1) * params.voxel - r.origin[a]) * inv[a];
+            w.t_delta[a] = params.voxel * inv[a];
+        } else if (r.dir[a] < 0.0) {
+            w.step[a] = -1;
+            w.t_max[a] = (lo[a] + f32(w.cell[a]) * params.voxel - r.origin[a]) * inv[a];
+            w.t_delta[a] = -params.voxel * inv[a];
+        } else {
+            w.step[a] = 0;
+            w.t_max[a] = 3.4e38;
+            w.t_delta[a] = 3.4e38;
+        }
+    }
+    let stride = vec3<i32>(dims.y * dims.z, dims.z, 1);
+    w.dindex = w.step * stride;
+    w.index = dot(w.cell, stride);
+    w.alive = true;
+    return w;
+}
+
+// Move past the current voxel (ties go to x, then y, as in the CPU reference); false once the
+// ray has left the grid.
+fn walk_next(w: ptr<function, Walk>) -> bool {
+    let tm = (*w).t_max;
+    let sy = tm.y < tm.x;
+    let m = select(tm.x, tm.y, sy);
+    let sz = tm.z < m;
+    let axis = vec3<bool>(!sy && !sz, sy && !sz, sz);
+    (*w).t = select(m, tm.z, sz);
+    (*w).cell += select(vec3<i32>(0), (*w).step, axis);
+    (*w).t_max += select(vec3<f32>(0.0), (*w).t_delta, axis);
+    (*w).index += dot(select(vec3<i32>(0), (*w).dindex, axis), vec3<i32>(1));
+    return all((*w).cell >= vec3<i32>(0)) && all((*w).cell < vec3<i32>(params.dims));
+}
+
+// Whether the current voxel has a non-zero length along the ray (a ray grazing an edge or
+// starting on a face touches voxels it does not cross; those do not count).
+fn walk_crosses(w: Walk) -> bool {
+    return min(w.t_max.x, min(w.t_max.y, w.t_max.z)) > w.t;
+}
+
+// The first voxel from the current one on that the ray crosses; false if it leaves first.
+fn walk_to_crossing(w: ptr<function, Walk>) -> bool {
+    var inside = true;
+    loop {
+        if (walk_crosses(*w)) {
+            break;
+        }
+        if (!walk_next(w)) {
+            inside = false;
+            break;
+        }
+    }
+    return inside;
+}
+
+// Vec4s per voxel row of the packed volume: (V, sigma_0 .. sigma_{C-1}, zero padding).
+fn row_len() -> u32 {
+    return (params.channels + 4u) / 4u;
+}

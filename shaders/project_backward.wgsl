@@ -1,0 +1,242 @@
+// The projection layer's backward pass (forward: project.wgsl; host side:
+// src/volume/project.rs; f64 reference: src/volume/project_cpu.rs). For L = sum G D + sum GS . S
+// per pixel, with f_k = G d_k + GS . sigma_k (what voxel k would add per unit of P_k) and
+// F = sum_k P_k f_k + T G far (the ray's L):
+//   dL/dV_k = R_k / V_k - T_k f_k,   R_k = F - sum_{j<=k} P_j f_j   (T_k G far - T_k f_k at the
+//             ray's last voxel, where R_k / V_k would divide by a vanishing V_k)
+//   dL/ds_v = sigma_v * (W_v - sigma_v . W_v),   W_v = sum over rays of P_k GS
+// so a ray needs no stored history: one walk accumulates F, a second walk the prefix, in f64
+// (R_k is a difference of two sums of the whole ray; with T_{k+1} >= T_STOP, V_k >= T_STOP and
+// the quotient keeps f32 accuracy). The softmax's backward runs once per voxel (finish).
+//
+// No float atomics: sums are 64-bit fixed point (integer adds are associative, so results
+// are bit-for-bit reproducible), scaled by a power of two chosen from the largest |G| and |GS|
+// (bound) so that no voxel's sum can overflow. (Summing a subgroup's terms first where its
+// rays stand on one voxel, or walking its rays in step voxel by voxel, measured slower on
+// lavapipe: the shuffles cost more than the atomics they save.)
+//
+//   bound    - per pixel: max |G| and max |GS| into two words (float bits, atomicMax).
+//   backward - per pixel: the two walks and the fixed-point sums of dL/dV and W.
+//   finish   - per voxel: dL/dV and dL/ds as f32.
+
+
+const RPI: u32 = 4u; // rays per invocation
+const T_STOP: f32 = 1e-7;
+
+struct Params {
+    origin: vec3<f32>,
+    voxel: f32,
+    dims: vec3<u32>,
+    channels: u32,
+    far: f32,
+    num_cameras: u32,
+    total_pixels: u32,
+    has_seg_grad: u32,
+    reach: f32,         // no |d_k - A_k| exceeds this (m)
+    rays_total: u32,    // rays of every dispatch adding into the sums
+    _p0: u32,
+    _p1: u32,
+}
+
+//#include pinhole
+
+@group(0) @binding(0) var<uniform> params: Params;
+@group(0) @binding(1) var<uniform> cams: array<Cam, 256>;
+@group(0) @binding(2) var<storage, read> rows: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> grad_depth: array<f32>;
+@group(0) @binding(4) var<storage, read> grad_seg: array<f32>;
+@group(0) @binding(5) var<storage, read_write> acc_v: array<atomic<i64>>;
+@group(0) @binding(6) var<storage, read_write> acc_w: array<atomic<i64>>;
+@group(0) @binding(7) var<storage, read_write> bounds: array<atomic<u32>, 2>;
+@group(0) @binding(8) var<storage, read_write> grad_v: array<f32>;
+@group(0) @binding(9) var<storage, read_write> grad_s: array<f32>;
+
+//#include raywalk
+
+const BOUND_SPAN: u32 = 64u; // pixels per invocation of `bound`
+
+@compute @workgroup_size(64)
+fn bound(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let first = (gid.x + gid.y * 65535u * 64u) * BOUND_SPAN;
+    if (first >= params.total_pixels) {
+        return;
+    }
+    let c = params.channels;
+    var g = 0.0;
+    var s = 0.0;
+    for (var p = first; p < min(first + BOUND_SPAN, params.total_pixels); p++) {
+        g = max(g, abs(grad_depth[p]));
+        if (params.has_seg_grad == 1u) {
+            for (var k = 0u; k < c; k++) {
+                s = max(s, abs(grad_seg[p * c + k]));
+            }
+        }
+    }
+    // Non-negative floats order like their bit patterns.
+    atomicMax(&bounds[0], bitcast<u32>(g));
+    atomicMax(&bounds[1], bitcast<u32>(s));
+}
+
+// The fixed-point scale, a power of two: no voxel's sum of |terms| exceeds 2^62 of it.
+fn fixed_scale() -> f32 {
+    let gm = bitcast<f32>(atomicLoad(&bounds[0]));
+    let sm = bitcast<f32>(atomicLoad(&bounds[1]));
+    // |dL/dV_k| <= |G| reach + 2 max|GS|; |P_k GS| <= max|GS|; one term per ray and voxel.
+    let b = (gm * params.reach + 2.0 * sm) * f32(params.rays_total);
+    if (!(b > 0.0)) {
+        return 1.0;
+    }
+    return ldexp(1.0, clamp(62 - i32(ceil(log2(b))), -120, 120));
+}
+
+fn pixel_index(wid: vec3<u32>, lid: u32, r: u32) -> u32 {
+    return (wid.x + wid.y * 65535u) * 64u * RPI + r * 64u + lid;
+}
+
+fn to_fixed(x: f32, scale: f32) -> i64 {
+    return i64(x * scale);
+}
+
+@compute @workgroup_size(64)
+fn backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let r4 = row_len();
+    let c = params.channels;
+    let seg = params.has_seg_grad == 1u;
+    let scale = fixed_scale();
+    for (var r = 0u; r < RPI; r++) {
+        let p = pixel_index(wid, lid, r);
+        var w: Walk;
+        w.alive = false;
+        var g = 0.0;
+        // GS laid out like a row: element 0 (V's slot) stays 0.
+        var g0 = vec4<f32>(0.0);
+        var g1 = vec4<f32>(0.0);
+        var g2 = vec4<f32>(0.0);
+        var g3 = vec4<f32>(0.0);
+        var g4 = vec4<f32>(0.0);
+        if (p < params.total_pixels) {
+            w = walk_start(pixel_ray(p));
+            g = grad_depth[p];
+            if (seg) {
+                for (var k = 0u; k < c; k++) {
+                    let q = k + 1u;
+                    let x = grad_seg[p * c + k];
+                    switch (q / 4u) {
+                        case 0u: { g0[q % 4u] = x; }
+                        case 1u: { g1[q % 4u] = x; }
+                        case 2u: { g2[q % 4u] = x; }
+                        case 3u: { g3[q % 4u] = x; }
+                        default: { g4[q % 4u] = x; }
+                    }
+                }
+            }
+        }
+        let gfar = f64(g) * f64(params.far);
+        // First walk: F.
+        var total = f64(0.0);
+        var trans = 1.0;
+        var w1 = w;
+        if (w1.alive) {
+            loop {
+                if (walk_crosses(w1)) {
+                    let base = u32(w1.index) * r4;
+                    let r0 = rows[base];
+                    let empty = r0.x;
+                    if (empty < 1.0) {
+                        var f = f64(g) * f64(w1.t) + f64(dot(g0, r0));
+                        if (r4 > 1u) { f += f64(dot(g1, rows[base + 1u])); }
+                        if (r4 > 2u) { f += f64(dot(g2, rows[base + 2u])); }
+                        if (r4 > 3u) { f += f64(dot(g3, rows[base + 3u])); }
+                        if (r4 > 4u) { f += f64(dot(g4, rows[base + 4u])); }
+                        total += f64((1.0 - empty) * trans) * f;
+                        trans *= empty;
+                    }
+                }
+                if (trans < T_STOP || !walk_next(&w1)) {
+                    break;
+                }
+            }
+        }
+        total += f64(trans) * gfar;
+        // Second walk: the prefix and the terms.
+        var prefix = f64(0.0);
+        trans = 1.0;
+        var walking = w.alive && walk_to_crossing(&w);
+        loop {
+            if (!walking) {
+                break;
+            }
+            let v = u32(w.index);
+            let base = v * r4;
+            let r0 = rows[base];
+            let empty = r0.x;
+            var f = f64(g) * f64(w.t) + f64(dot(g0, r0));
+            if (r4 > 1u) { f += f64(dot(g1, rows[base + 1u])); }
+            if (r4 > 2u) { f += f64(dot(g2, rows[base + 2u])); }
+            if (r4 > 3u) { f += f64(dot(g3, rows[base + 3u])); }
+            if (r4 > 4u) { f += f64(dot(g4, rows[base + 4u])); }
+            let pk = (1.0 - empty) * trans;
+            if (empty < 1.0) {
+                prefix += f64(pk) * f;
+            }
+            let next = trans * empty;
+            let last = next < T_STOP;
+            var suffix: f64;
+            if (last) {
+                suffix = f64(trans) * gfar;
+            } else {
+                suffix = (total - prefix) / f64(empty);
+            }
+            let dv = f32(suffix - f64(trans) * f);
+            atomicAdd(&acc_v[v], to_fixed(dv, scale));
+            if (seg && pk != 0.0) {
+                for (var k = 0u; k < c; k++) {
+                    let q = k + 1u;
+                    var x: f32;
+                    switch (q / 4u) {
+                        case 0u: { x = g0[q % 4u]; }
+                        case 1u: { x = g1[q % 4u]; }
+                        case 2u: { x = g2[q % 4u]; }
+                        case 3u: { x = g3[q % 4u]; }
+                        default: { x = g4[q % 4u]; }
+                    }
+                    if (x != 0.0) {
+                        atomicAdd(&acc_w[v * c + k], to_fixed(pk * x, scale));
+                    }
+                }
+            }
+            trans = next;
+            walking = !last && walk_next(&w) && walk_to_crossing(&w);
+        }
+    }
+}
+
+@compute @workgroup_size(64)
+fn finish(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let n = params.dims.x * params.dims.y * params.dims.z;
+    let i = gid.x + gid.y * 65535u * 64u;
+    if (i >= n) {
+        return;
+    }
+    let inv = 1.0 / f64(fixed_scale());
+    grad_v[i] = f32(f64(atomicLoad(&acc_v[i])) * inv);
+    let c = params.channels;
+    let r4 = row_len();
+    if (params.has_seg_grad == 0u) {
+        for (var k = 0u; k < c; k++) {
+            grad_s[i * c + k] = 0.0;
+        }
+        return;
+    }
+    var dot_sw = 0.0;
+    for (var k = 0u; k < c; k++) {
+        let q = k + 1u;
+        let sigma = rows[i * r4 + q / 4u][q % 4u];
+        dot_sw += sigma * f32(f64(atomicLoad(&acc_w[i * c + k])) * inv);
+    }
+    for (var k = 0u; k < c; k++) {
+        let q = k + 1u;
+        let sigma = rows[i * r4 + q / 4u][q % 4u];
+        grad_s[i * c + k] = sigma * (f32(f64(atomicLoad(&acc_w[i * c + k])) * inv) - dot_sw);
+    }
+}
