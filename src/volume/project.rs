@@ -452,11 +452,12 @@ fn record_backward(
         );
     }
     let (n, c) = (vol.grid.voxels() as u64, vol.channels as u64);
-    if n * c * 8 > ctx.max_binding() {
+    let need = n * if seg { c } else { 1 } * 8;
+    if need > ctx.max_binding() {
         bail!(
             "grid {:?} x {c} classes is too large for the layer's backward pass (its sums need {} MiB in one binding)",
             vol.grid.dims,
-            (n * c * 8) >> 20
+            need >> 20
         );
     }
     let bounds = ctx.zeroed(8);
