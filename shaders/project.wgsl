@@ -10,26 +10,6 @@
 //   forward     - per pixel of every camera: D and S, composited into vec4 registers; fully
 //                 transparent voxels (V = 1) add nothing and are stepped over.
 
-const RPI: u32 = 4u; // rays per invocation
-// A ray stops once its transmittance falls below this (what lies behind changes D and S by
-// less than T_STOP * far).
-const T_STOP: f32 = 1e-7;
-
-struct Params {
-    origin: vec3<f32>,
-    voxel: f32,
-    dims: vec3<u32>,
-    channels: u32,
-    far: f32,
-    num_cameras: u32,
-    total_pixels: u32,
-    has_seg_grad: u32,
-    reach: f32,
-    rays_total: u32,
-    _p0: u32,
-    _p1: u32,
-}
-
 //#include pinhole
 
 @group(0) @binding(0) var<uniform> params: Params;
@@ -81,10 +61,6 @@ fn pack_volume(@builtin(global_invocation_id) gid: vec3<u32>) {
             row_value(i, q + 3u, m, sum),
         );
     }
-}
-
-fn pixel_index(wid: vec3<u32>, lid: u32, r: u32) -> u32 {
-    return (wid.x + wid.y * 65535u) * 64u * RPI + r * 64u + lid;
 }
 
 // Classes 4j-1 .. 4j+2 of pixel p from the accumulated row chunk j (its element 0 is V's slot).

@@ -19,25 +19,6 @@
 //   backward - per pixel: the two walks and the fixed-point sums of dL/dV and W.
 //   finish   - per voxel: dL/dV and dL/ds as f32.
 
-
-const RPI: u32 = 4u; // rays per invocation
-const T_STOP: f32 = 1e-7;
-
-struct Params {
-    origin: vec3<f32>,
-    voxel: f32,
-    dims: vec3<u32>,
-    channels: u32,
-    far: f32,
-    num_cameras: u32,
-    total_pixels: u32,
-    has_seg_grad: u32,
-    reach: f32,         // no |d_k - A_k| exceeds this (m)
-    rays_total: u32,    // rays of every dispatch adding into the sums
-    _p0: u32,
-    _p1: u32,
-}
-
 //#include pinhole
 
 @group(0) @binding(0) var<uniform> params: Params;
@@ -87,10 +68,6 @@ fn fixed_scale() -> f32 {
         return 1.0;
     }
     return ldexp(1.0, clamp(62 - i32(ceil(log2(b))), -120, 120));
-}
-
-fn pixel_index(wid: vec3<u32>, lid: u32, r: u32) -> u32 {
-    return (wid.x + wid.y * 65535u) * 64u * RPI + r * 64u + lid;
 }
 
 fn to_fixed(x: f32, scale: f32) -> i64 {

@@ -1,9 +1,35 @@
 // The projection layer's rays and their walk through the grid, shared by its forward
 // (project.wgsl) and backward (project_backward.wgsl) families. The including family declares
-// `params` (origin, voxel, dims, num_cameras) and `cams` (array of Cam) and includes pinhole
-// first. One ray per pixel centre, scaled so that t is camera z; Amanatides-Woo over the voxels
+// `params` (of type Params) and `cams` (array of Cam) and includes pinhole first. One ray per pixel centre, scaled so that t is camera z; Amanatides-Woo over the voxels
 // crossed with non-zero length, all in registers: the axis to step is chosen with selects and
 // the voxel's linear index is carried along, so a step is a few vector operations.
+
+const RPI: u32 = 4u; // rays per invocation
+// A ray stops once its transmittance falls below this (what lies behind changes D and S by
+// less than T_STOP * far).
+const T_STOP: f32 = 1e-7;
+
+// The layer's parameter block (host side: volume::project::Params).
+struct Params {
+    origin: vec3<f32>,
+    voxel: f32,
+    dims: vec3<u32>,
+    channels: u32,
+    far: f32,
+    num_cameras: u32,
+    total_pixels: u32,
+    has_seg_grad: u32,
+    reach: f32,         // backward: no |d_k - A_k| exceeds this (m)
+    rays_total: u32,    // backward: rays of every dispatch adding into the sums
+    _p0: u32,
+    _p1: u32,
+}
+
+// Pixel of ray r (of RPI) of invocation lid in workgroup wid: a subgroup's lanes are
+// neighbouring pixels of one row.
+fn pixel_index(wid: vec3<u32>, lid: u32, r: u32) -> u32 {
+    return (wid.x + wid.y * 65535u) * 64u * RPI + r * 64u + lid;
+}
 
 struct Cam {
     cam: Pinhole,       // world_from_camera: rotation | position
