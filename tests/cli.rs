@@ -306,6 +306,8 @@ fn bench_prints_spec_rows() {
     assert!(r["ms"].as_f64().unwrap() > 0.0);
     assert!(r["rel_err"].as_f64().unwrap() < 1e-6);
     assert!(r.get("gflops").is_some());
+    // lavapipe has timestamp queries: the kernel's device time of one more run
+    assert!(r["device_ms"].as_f64().unwrap() > 0.0, "{r}");
     let (ok, _, err) = cssc(&["bench", "--filter", "no-such-kernel"]);
     assert!(!ok && err.contains("no benchmark matches"), "{err}");
 }
@@ -357,4 +359,49 @@ fn profile_table_has_device_times_per_kernel() {
         outs.push(std::fs::read(out.join("depth.png")).unwrap());
     }
     assert_eq!(outs[0], outs[1]);
+}
+
+/// report.json gives each step's device time per stage (and their sum) under `CSSC_PROFILE`
+/// only; the completed cloud is the same either way.
+#[test]
+fn profiled_completion_reports_device_time_per_stage() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = common::write_demo_input(dir.path());
+    let mut clouds = Vec::new();
+    for profile in [false, true] {
+        let out = dir.path().join(format!("c{profile}"));
+        let mut args = vec!["complete"];
+        args.extend(input.args());
+        args.extend(["-o", s(&out), "--stages", "classical", "--max-views", "2"]);
+        let env: &[(&str, &str)] = if profile {
+            &[("CSSC_PROFILE", "1")]
+        } else {
+            &[]
+        };
+        let (ok, _, err) = common::cssc_env(&args, env);
+        assert!(ok, "{err}");
+        let r: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+        let step = &r["steps"][0];
+        if profile {
+            for stage in ["splat", "project", "inpaint", "area"] {
+                let (host, dev) = (
+                    step["ms"][stage].as_f64().unwrap(),
+                    step["device_ms"][stage].as_f64().unwrap(),
+                );
+                assert!(dev > 0.0 && dev <= host * 1.05 + 0.05, "{stage}: {step}");
+            }
+            assert!(
+                r["stage_device_ms"]["project"].as_f64().unwrap() > 0.0,
+                "{r}"
+            );
+        } else {
+            assert!(
+                step.get("device_ms").is_none() && r["stage_device_ms"].is_null(),
+                "{r}"
+            );
+        }
+        clouds.push(std::fs::read(out.join("completed.ply")).unwrap());
+    }
+    assert_eq!(clouds[0], clouds[1]);
 }

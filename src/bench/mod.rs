@@ -1,6 +1,8 @@
 //! `cssc bench`: shader-level microbenchmarks. Every row times one kernel pass on the GPU
 //! (median of several runs, after a warm-up that also compiles the pipeline) and gives the
-//! relative L2 error of its output against the CPU reference on the same inputs.
+//! relative L2 error of its output against the CPU reference on the same inputs. Kernel rows
+//! also give the device time of one more run (timestamp queries around each dispatch, see
+//! [`timing`]).
 //!
 //! Each kernel family's module registers its rows as a [`Suite`] (a function giving rows to a
 //! callback); this module holds only what the suites share, and `cssc bench` runs the list.
@@ -17,6 +19,9 @@ pub struct Row {
     pub kernel: String,
     pub pass: String,
     pub ms: f64,
+    /// Device time of the row's kernels in one run (timestamp queries), where measured: the
+    /// host time `ms` less recording, submission, transfers and waits.
+    pub device_ms: Option<f64>,
     /// Floating-point rate where the kernel is arithmetic.
     pub gflops: Option<f64>,
     /// Relative L2 error against the CPU reference on the same inputs; `None` for whole
@@ -28,11 +33,12 @@ pub struct Row {
 
 impl Row {
     /// A row of a kernel that is not arithmetic (no GFLOP/s), checked against its reference.
-    pub fn checked(kernel: &str, pass: &str, ms: f64, rel_err: f64, work: String) -> Row {
+    pub fn checked(kernel: &str, pass: &str, t: Timing, rel_err: f64, work: String) -> Row {
         Row {
             kernel: kernel.into(),
             pass: pass.into(),
-            ms,
+            ms: t.ms,
+            device_ms: t.device_ms,
             gflops: None,
             rel_err: Some(rel_err),
             work,
@@ -40,7 +46,7 @@ impl Row {
     }
 
     pub fn to_json(&self) -> serde_json::Value {
-        json!({"kernel": self.kernel, "pass": self.pass, "ms": self.ms, "gflops": self.gflops, "rel_err": self.rel_err, "work": self.work})
+        json!({"kernel": self.kernel, "pass": self.pass, "ms": self.ms, "device_ms": self.device_ms, "gflops": self.gflops, "rel_err": self.rel_err, "work": self.work})
     }
 }
 
@@ -68,6 +74,23 @@ pub fn median_ms<T>(runs: usize, mut f: impl FnMut() -> Result<T>) -> Result<f64
     }
     t.sort_by(f64::total_cmp);
     Ok(t[runs / 2])
+}
+
+/// Host and device time of one benchmark case.
+#[derive(Clone, Copy, Debug)]
+pub struct Timing {
+    /// Median host milliseconds ([`median_ms`]).
+    pub ms: f64,
+    /// Device milliseconds of the kernels of one more run, each dispatch timed alone by
+    /// timestamp queries ([`crate::gpu::launch::device_ms_of`]); `None` without them.
+    pub device_ms: Option<f64>,
+}
+
+/// [`median_ms`] of `f`, then its kernels' device time in one more run.
+pub fn timing<T>(runs: usize, mut f: impl FnMut() -> Result<T>) -> Result<Timing> {
+    let ms = median_ms(runs, &mut f)?;
+    let device_ms = crate::gpu::launch::device_ms_of(|| f().map(drop))?;
+    Ok(Timing { ms, device_ms })
 }
 
 /// A module's rows: `(ctx, filter, runs, emit)` gives every row whose kernel name contains

@@ -1,7 +1,7 @@
 //! Bench rows of the pipeline's kernels (splat, back-projection, nearest neighbours,
 //! voxelization, projection) on inputs from the analytic room, so rows are reproducible.
 
-use super::{median_ms, rel_l2, Row};
+use super::{rel_l2, timing, Row};
 use crate::camera::{action_intrinsics, Camera, Intrinsics, SceneFrame};
 use crate::cloud::PointCloud;
 use crate::eval::knn;
@@ -87,7 +87,7 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
         if !want(kernel) {
             continue;
         }
-        let ms = median_ms(runs, || splat::splat(ctx, &g, &cams, &fp)?.hole_area(ctx))?;
+        let t = timing(runs, || splat::splat(ctx, &g, &cams, &fp)?.hole_area(ctx))?;
         let err = maps_err(
             &splat::splat(ctx, &g, &cams, &fp)?.read_maps(ctx)?,
             &splat_cpu::splat(&inp.cloud, &cams, &fp),
@@ -95,7 +95,7 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
         emit(Row::checked(
             kernel,
             "forward",
-            ms,
+            t,
             err,
             format!("{n} points x {} views", cams.len()),
         ));
@@ -109,7 +109,7 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
             label: Some(&l),
             mask: None,
         };
-        let ms = median_ms(runs, || backproject(ctx, &rgbd, &inp.input))?;
+        let t = timing(runs, || backproject(ctx, &rgbd, &inp.input))?;
         let gp = backproject(ctx, &rgbd, &inp.input)?;
         let err = rel_l2(
             gp.positions.iter().flatten().map(|&v| v as f64),
@@ -118,18 +118,18 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
         emit(Row::checked(
             "backproject_640x480",
             "forward",
-            ms,
+            t,
             err,
             "307200 pixels".to_string(),
         ));
     }
     if want("knn_grid_200k") {
         let room = BoxScene::demo_room();
-        let t = room.sample_surface(200_000, 1).positions;
+        let targets = room.sample_surface(200_000, 1).positions;
         let q = room.sample_surface(200_000, 2).positions;
-        let ms = median_ms(runs, || knn::nearest_gpu(ctx, &t, &q))?;
-        let gd = knn::nearest_gpu(ctx, &t, &q)?;
-        let cd = knn_cpu::nearest(&t, &q)?;
+        let t = timing(runs, || knn::nearest_gpu(ctx, &targets, &q))?;
+        let gd = knn::nearest_gpu(ctx, &targets, &q)?;
+        let cd = knn_cpu::nearest(&targets, &q)?;
         let err = rel_l2(
             gd.d2.iter().map(|&v| v as f64),
             cd.d2.iter().map(|&v| v as f64),
@@ -137,14 +137,14 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
         emit(Row::checked(
             "knn_grid_200k",
             "forward",
-            ms,
+            t,
             err,
             "200000 x 200000 points".to_string(),
         ));
     }
     let (grid, v, s) = room_volume(&inp.cloud);
     if want("voxelize_60x36x60") {
-        let ms = median_ms(runs, || voxelize::voxelize(ctx, &inp.cloud, &grid))?;
+        let t = timing(runs, || voxelize::voxelize(ctx, &inp.cloud, &grid))?;
         let a = voxelize::voxelize(ctx, &inp.cloud, &grid)?;
         let b = voxelize_cpu::voxelize(&inp.cloud, &grid);
         let err = rel_l2(
@@ -154,7 +154,7 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
         emit(Row::checked(
             "voxelize_60x36x60",
             "forward",
-            ms,
+            t,
             err,
             format!("{n} points"),
         ));
@@ -173,7 +173,7 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
             continue;
         }
         let rays: usize = cams.iter().map(|c| c.pixels()).sum();
-        let ms = median_ms(runs, || project::forward(ctx, &vol, &cams, 6.0))?;
+        let t = timing(runs, || project::forward(ctx, &vol, &cams, 6.0))?;
         let g = project::forward(ctx, &vol, &cams, 6.0)?;
         let c = project_cpu::forward(&vol, &cams, 6.0);
         let err = rel_l2(
@@ -183,7 +183,7 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
         emit(Row::checked(
             kernel,
             "forward",
-            ms,
+            t,
             err,
             format!("{rays} rays"),
         ));
@@ -192,7 +192,7 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
             .iter()
             .map(|c| vec![0.1; c.pixels() * crate::labels::CHANNELS])
             .collect();
-        let ms = median_ms(runs, || {
+        let t = timing(runs, || {
             project::backward(ctx, &vol, &cams, 6.0, &gd, Some(&gs))
         })?;
         let (gv, gsg) = project::backward(ctx, &vol, &cams, 6.0, &gd, Some(&gs))?;
@@ -204,7 +204,7 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
         emit(Row::checked(
             kernel,
             "backward",
-            ms,
+            t,
             err,
             format!("{rays} rays"),
         ));

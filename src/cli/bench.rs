@@ -32,8 +32,8 @@ pub fn run(a: BenchArgs) -> Result<()> {
     let ctx = GpuContext::shared()?;
     if !a.json {
         println!("adapter: {} ({:?})", ctx.info.name, ctx.info.backend);
-        println!("| kernel | pass | ms | GFLOP/s | rel_err | work |");
-        println!("|---|---|---|---|---|---|");
+        println!("| kernel | pass | ms | device ms | GFLOP/s | rel_err | work |");
+        println!("|---|---|---|---|---|---|---|");
     }
     let mut count = 0;
     for suite in SUITES {
@@ -44,8 +44,9 @@ pub fn run(a: BenchArgs) -> Result<()> {
             } else {
                 let gf = r.gflops.map_or("-".to_string(), |g| format!("{g:.2}"));
                 let err = r.rel_err.map_or("-".to_string(), |e| format!("{e:.2e}"));
+                let dev = r.device_ms.map_or("-".to_string(), |d| format!("{d:.2}"));
                 println!(
-                    "| {} | {} | {:.2} | {gf} | {err} | {} |",
+                    "| {} | {} | {:.2} | {dev} | {gf} | {err} | {} |",
                     r.kernel, r.pass, r.ms, r.work
                 );
             }

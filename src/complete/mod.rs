@@ -112,7 +112,7 @@ pub struct StageTimes {
 }
 
 impl StageTimes {
-    fn add(&mut self, o: &StageTimes) {
+    pub(crate) fn add(&mut self, o: &StageTimes) {
         self.splat += o.splat;
         self.project += o.project;
         self.inpaint += o.inpaint;
@@ -140,6 +140,9 @@ pub struct StepRecord {
     pub area_ratio: f64,
     pub rewards: Option<Rewards>,
     pub ms: StageTimes,
+    /// Device time per stage (timestamp queries), only under `CSSC_PROFILE`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub device_ms: Option<StageTimes>,
 }
 
 /// Everything one run produced.
@@ -163,6 +166,24 @@ pub struct Completion {
 
 fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
+}
+
+/// The start of a timed stage: host clock and, under `CSSC_PROFILE`, the device clock.
+struct Lap(Instant, Option<f64>);
+
+impl Lap {
+    fn start() -> Lap {
+        Lap(Instant::now(), crate::gpu::launch::device_clock_ms())
+    }
+
+    /// Host and device milliseconds since the start (device 0 when not measured).
+    fn end(&self) -> (f64, f64) {
+        let dev = match (self.1, crate::gpu::launch::device_clock_ms()) {
+            (Some(a), Some(b)) => b - a,
+            _ => 0.0,
+        };
+        (ms(self.0), dev)
+    }
 }
 
 /// The step-view cameras of the scene frame of `p0` seen from `input` (action poses, step
@@ -361,7 +382,8 @@ impl<'a> Run<'a> {
         self.used.push(view);
         let vcam = &self.step_cams[view];
         let mut times = StageTimes::default();
-        let t = Instant::now();
+        let mut dev = StageTimes::default();
+        let t = Lap::start();
         let sp = self.cloud.splat(ctx, std::slice::from_ref(vcam))?;
         let (depth, attr, offset) = sp
             .buffers(0)
@@ -372,13 +394,13 @@ impl<'a> Run<'a> {
             offset,
         };
         let holes_in_view = sp.hole_counts(ctx)?[0];
-        times.splat = ms(t);
-        let t = Instant::now();
+        (times.splat, dev.splat) = t.end();
+        let t = Lap::start();
         let guide = project::project(ctx, &self.vc, std::slice::from_ref(vcam), cfg.far)?;
         let (gd, gs, goff) = guide.buffers(0);
         ctx.wait()?;
-        times.project = ms(t);
-        let t = Instant::now();
+        (times.project, dev.project) = t.end();
+        let t = Lap::start();
         let sv = StepView {
             cam: vcam,
             splat,
@@ -395,11 +417,11 @@ impl<'a> Run<'a> {
         let f = inp.depth(ctx, &sv, f)?;
         let f = inp.color(ctx, &sv, f)?;
         ctx.wait()?;
-        times.inpaint = ms(t);
-        let t = Instant::now();
+        (times.inpaint, dev.inpaint) = t.end();
+        let t = Lap::start();
         let (new_pts, added) = backproject_buffers(ctx, &f.depth, &f.attr, Some(&f.mask), vcam)?;
-        times.backproject = ms(t);
-        let t = Instant::now();
+        (times.backproject, dev.backproject) = t.end();
+        let t = Lap::start();
         let gt = self.opts.ground_truth;
         let new_cloud = match gt {
             Some(_) if added > 0 => {
@@ -409,12 +431,12 @@ impl<'a> Run<'a> {
         };
         self.cloud.merge(ctx, &new_pts, added)?;
         ctx.wait()?;
-        times.merge = ms(t);
-        let t = Instant::now();
+        (times.merge, dev.merge) = t.end();
+        let t = Lap::start();
         let prev_area = self.area;
         self.holes = self.cloud.splat(ctx, &self.area_cams)?.hole_counts(ctx)?;
         self.area = self.holes.iter().sum();
-        times.area = ms(t);
+        (times.area, dev.area) = t.end();
         let ratio = self.area as f64 / self.area0 as f64;
         // Host copies of this step's maps, only for the rewards and the report.
         let rewards = if self.opts.keep_images || gt.is_some() {
@@ -449,6 +471,7 @@ impl<'a> Run<'a> {
             area_ratio: ratio,
             rewards,
             ms: times,
+            device_ms: crate::gpu::launch::device_clock_ms().map(|_| dev),
         })
     }
 

@@ -210,7 +210,22 @@ pub fn json_of(c: &Completion) -> serde_json::Value {
         "stop_reason": c.stop_reason,
         "setup_ms": c.setup_ms.iter().map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
         "stage_ms": c.totals,
+        "stage_device_ms": device_totals(&c.steps),
     })
+}
+
+/// Device time per stage summed over the steps (`CSSC_PROFILE` runs only, else null).
+fn device_totals(steps: &[crate::complete::StepRecord]) -> Option<crate::complete::StageTimes> {
+    if steps.is_empty() {
+        return None;
+    }
+    steps.iter().map(|s| s.device_ms.clone()).try_fold(
+        crate::complete::StageTimes::default(),
+        |mut acc, d| {
+            acc.add(&d?);
+            Some(acc)
+        },
+    )
 }
 
 /// One row per step, six tiles per row, each tile at half the step resolution.

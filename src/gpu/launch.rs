@@ -17,6 +17,7 @@
 use super::pool::{GpuBuffer, Usage};
 use super::GpuContext;
 use anyhow::{bail, Result};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Invocations per workgroup of the 1-D kernels (`@workgroup_size(64)` in the shaders).
 pub const WG: u32 = 64;
@@ -33,7 +34,38 @@ const FLUSH_EVERY: usize = 256;
 /// goes.
 pub fn profiling() -> bool {
     static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *ON.get_or_init(|| std::env::var_os("CSSC_PROFILE").is_some())
+    *ON.get_or_init(|| std::env::var_os("CSSC_PROFILE").is_some()) || SCOPED.load(Ordering::SeqCst)
+}
+
+/// Device milliseconds of every dispatch profiled so far (a clock to difference around a stage);
+/// `None` unless profiling with timestamp queries.
+pub fn device_clock_ms() -> Option<f64> {
+    if !profiling() {
+        return None;
+    }
+    let p = PROFILE.lock().unwrap();
+    p.values().map(|r| r.2).sum::<Option<f64>>()
+}
+
+/// Set while [`device_ms_of`] runs its closure.
+static SCOPED: AtomicBool = AtomicBool::new(false);
+
+/// Device milliseconds of the kernels `f` dispatches: `f` runs in profiling mode (each dispatch
+/// alone, timed by timestamp queries) and the device times of its dispatches are summed; `None`
+/// where the adapter has no timestamp queries. For benchmarks: dispatches of other threads
+/// during `f` are timed with it, and the `CSSC_PROFILE` table is left as it was.
+pub fn device_ms_of(f: impl FnOnce() -> Result<()>) -> Result<Option<f64>> {
+    let before = std::mem::take(&mut *PROFILE.lock().unwrap());
+    SCOPED.store(true, Ordering::SeqCst);
+    let run = f();
+    SCOPED.store(false, Ordering::SeqCst);
+    let mine = std::mem::replace(&mut *PROFILE.lock().unwrap(), before);
+    run?;
+    Ok(mine
+        .values()
+        .map(|r| r.2)
+        .sum::<Option<f64>>()
+        .filter(|_| !mine.is_empty()))
 }
 
 /// Per kernel: calls, host ms, device ms (None without timestamp queries).
@@ -329,7 +361,11 @@ impl GpuContext {
                 .encoder(&self.device)
                 .begin_compute_pass(&wgpu::ComputePassDescriptor {
                     label: None,
-                    timestamp_writes: self.timestamps.as_ref().map(|t| t.writes()),
+                    timestamp_writes: self
+                        .timestamps
+                        .as_ref()
+                        .filter(|_| profiling())
+                        .map(|t| t.writes()),
                 })
                 .forget_lifetime();
             rec.pass = Some(pass);

@@ -168,7 +168,9 @@ impl GpuContext {
                 REQUIRED_FEATURES - have
             );
         }
-        let timed = launch::profiling() && have.contains(wgpu::Features::TIMESTAMP_QUERY);
+        // Timestamp queries are only written while profiling (CSSC_PROFILE, or a
+        // launch::device_ms_of scope); having the feature costs nothing otherwise.
+        let timed = have.contains(wgpu::Features::TIMESTAMP_QUERY);
         let mut features = REQUIRED_FEATURES | (have & BACKWARD_FEATURES);
         if timed {
             features |= wgpu::Features::TIMESTAMP_QUERY;

@@ -201,6 +201,7 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
                     kernel: kernel.clone(),
                     pass: pass.into(),
                     ms,
+                    device_ms: None,
                     gflops: Some(gf),
                     rel_err: None,
                     work: work.clone(),
@@ -226,6 +227,7 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
             kernel: "net_step_tiny".into(),
             pass: "forward".into(),
             ms,
+            device_ms: None,
             gflops: Some(flops / ms / 1e6),
             rel_err: None,
             work: "label, depth and color inpainting at 320x240 (one completion step)".into(),
@@ -269,6 +271,7 @@ fn train_step_unet16(ctx: &GpuContext, runs: usize) -> Result<Row> {
         kernel: "train_step_unet16_120x160".into(),
         pass: "forward_backward".into(),
         ms,
+        device_ms: None,
         gflops: Some(flops / ms / 1e6),
         rel_err: None,
         work: format!(

@@ -4,7 +4,7 @@
 use super::conv::{self, ConvSpec};
 use super::conv_cpu;
 use super::tensor::Tensor;
-use crate::bench::{median_ms, rel_l2, Row};
+use crate::bench::{rel_l2, timing, Row, Timing};
 use crate::gpu::GpuContext;
 use crate::rng::Rng;
 use anyhow::Result;
@@ -69,16 +69,17 @@ pub fn conv_rows(
         let dy = Tensor::from_slice(ctx, &ys, &gv)?;
         let flops = s.flops(n, oe);
         let work = format!("{:?} -> {:?}", xs, ys);
-        let row = |pass: &str, ms: f64, err: f64| Row {
+        let row = |pass: &str, t: Timing, err: f64| Row {
             kernel: name.into(),
             pass: pass.into(),
-            ms,
-            gflops: Some(flops / ms / 1e6),
+            ms: t.ms,
+            device_ms: t.device_ms,
+            gflops: Some(flops / t.ms / 1e6),
             rel_err: Some(err),
             work: work.clone(),
         };
 
-        let ms = median_ms(runs, || {
+        let t = timing(runs, || {
             let y = conv::forward(ctx, &s, &x, &w, Some(&b))?;
             ctx.wait()?;
             Ok(y)
@@ -86,18 +87,18 @@ pub fn conv_rows(
         let y = conv::forward(ctx, &s, &x, &w, Some(&b))?.read(ctx)?;
         emit(row(
             "forward",
-            ms,
+            t,
             rel32(&y, &conv_cpu::forward(&s, n, ie, &xv, &wv, Some(&bv))),
         ));
 
         let dx = Tensor::empty(ctx, &xs)?;
-        let ms = median_ms(runs, || {
+        let t = timing(runs, || {
             conv::backward_data(ctx, &s, &dy, &w, &dx, false)?;
             ctx.wait()
         })?;
         emit(row(
             "backward_data",
-            ms,
+            t,
             rel32(
                 &dx.read(ctx)?,
                 &conv_cpu::backward_data(&s, n, ie, &gv, &wv),
@@ -106,14 +107,14 @@ pub fn conv_rows(
 
         let dw = Tensor::empty(ctx, &s.weight_shape())?;
         let db = Tensor::empty(ctx, &[s.out_ch])?;
-        let ms = median_ms(runs, || {
+        let t = timing(runs, || {
             conv::backward_weight(ctx, &s, &x, &dy, &dw, Some(&db), false)?;
             ctx.wait()
         })?;
         let (cw, cb) = conv_cpu::backward_weight(&s, n, ie, &xv, &gv);
         let mut g = dw.read(ctx)?;
         g.extend(db.read(ctx)?);
-        emit(row("backward_weight", ms, rel32(&g, &[cw, cb].concat())));
+        emit(row("backward_weight", t, rel32(&g, &[cw, cb].concat())));
     }
     Ok(())
 }
@@ -153,7 +154,7 @@ pub fn other_rows(
             "[{n}, 4, {h}, {w}] + mask -> [{n}, 64, {}, {}]",
             oe[1], oe[2]
         );
-        let ms = median_ms(runs, || {
+        let t = timing(runs, || {
             let r = pconv::forward(ctx, &s, &x, &m, &wt, Some(&bt))?;
             ctx.wait()?;
             Ok(r)
@@ -163,8 +164,9 @@ pub fn other_rows(
         emit(Row {
             kernel: name.into(),
             pass: "forward".into(),
-            ms,
-            gflops: Some(flops / ms / 1e6),
+            ms: t.ms,
+            device_ms: t.device_ms,
+            gflops: Some(flops / t.ms / 1e6),
             rel_err: Some(rel32(&y.read(ctx)?, &cy)),
             work: work.clone(),
         });
@@ -172,7 +174,7 @@ pub fn other_rows(
             Tensor::zeros(ctx, &s.weight_shape())?,
             Tensor::zeros(ctx, &[64])?,
         );
-        let ms = median_ms(runs, || {
+        let t = timing(runs, || {
             let r = pconv::backward(ctx, &s, &x, &m, &cache, &wt, &dy, &dw, Some(&db), true)?;
             ctx.wait()?;
             Ok(r)
@@ -188,8 +190,9 @@ pub fn other_rows(
         emit(Row {
             kernel: name.into(),
             pass: "backward".into(),
-            ms,
-            gflops: Some(2.0 * flops / ms / 1e6),
+            ms: t.ms,
+            device_ms: t.device_ms,
+            gflops: Some(2.0 * flops / t.ms / 1e6),
             rel_err: Some(rel32(&got, &[cdx, cdw, cdb].concat())),
             work,
         });
@@ -218,7 +221,7 @@ pub fn other_rows(
         let g = Tensor::from_slice(ctx, &[n, h, w, 2], &gv)?;
         let dy = Tensor::from_slice(ctx, &[n, c, h, w], &dv)?;
         let work = format!("[{n}, {c}, {h}, {w}] sampled at {h}x{w}");
-        let ms = median_ms(runs, || {
+        let t = timing(runs, || {
             let y = grid_sample::forward(ctx, &x, &g)?;
             ctx.wait()?;
             Ok(y)
@@ -228,11 +231,11 @@ pub fn other_rows(
         emit(Row::checked(
             name,
             "forward",
-            ms,
+            t,
             rel32(&y, &cy),
             work.clone(),
         ));
-        let ms = median_ms(runs, || {
+        let t = timing(runs, || {
             let r = grid_sample::backward(ctx, &x, &g, &dy)?;
             ctx.wait()?;
             Ok(r)
@@ -242,7 +245,7 @@ pub fn other_rows(
             grid_sample_cpu::backward(&f64s(&xv), &f64s(&gv), &f64s(&dv), n, c, h, w, h, w);
         let got = [dx.read(ctx)?, dg.read(ctx)?].concat();
         let err = rel32(&got, &[cdx, cdg].concat());
-        emit(Row::checked(name, "backward", ms, err, work));
+        emit(Row::checked(name, "backward", t, err, work));
     }
     if "fma_peak".contains(filter) {
         emit(fma_peak(ctx, runs)?);
@@ -266,7 +269,7 @@ fn fma_peak(ctx: &GpuContext, runs: usize) -> Result<Row> {
         )?;
         ctx.wait()
     };
-    let ms = median_ms(runs, run)?;
+    let t = timing(runs, run)?;
     let got = y.read(ctx)?;
     let w = [0.999f64, 0.998, 0.997, 0.996];
     let want: Vec<f64> = (0..n)
@@ -288,8 +291,9 @@ fn fma_peak(ctx: &GpuContext, runs: usize) -> Result<Row> {
     Ok(Row {
         kernel: "fma_peak".into(),
         pass: "forward".into(),
-        ms,
-        gflops: Some(n as f64 * iters as f64 * 64.0 / ms / 1e6),
+        ms: t.ms,
+        device_ms: t.device_ms,
+        gflops: Some(n as f64 * iters as f64 * 64.0 / t.ms / 1e6),
         rel_err: Some(rel32(&got, &want)),
         work: format!("{n} invocations x {iters} x 32 multiply-adds"),
     })
