@@ -8,6 +8,7 @@
 //! - [`mesh`]: triangle meshes and their loaders (OBJ, glTF), below the rasteriser and scenes.
 //! - [`cloud`]: the colored, labeled point cloud every stage exchanges.
 //! - [`camera`]: pinhole cameras (OpenCV axes) and the 20-view action space.
+//! - [`agent`]: the view-planning agent (A3C actor-critic, DQN baseline) and its MDP over [`complete`].
 //! - [`complete`]: the method's scheduler (plan, splat, project, inpaint, back-project, merge), stages, planners, rewards.
 //! - [`batch`]: `cssc batch` manifests, shards and per-scene result folders.
 //! - [`eval`]: the seed's metrics (chamfer, completeness/accuracy, voxel IoU) and nearest neighbours.
@@ -44,6 +45,7 @@ pub fn set_quiet(quiet: bool) {
     QUIET.store(quiet, std::sync::atomic::Ordering::Relaxed);
 }
 
+pub mod agent;
 pub mod atomic;
 pub mod batch;
 pub mod bench;

@@ -16,6 +16,15 @@ impl Rng {
         Rng(seed.wrapping_mul(0x9E3779B97F4A7C15) | 1)
     }
 
+    /// The generator's state (for a checkpoint); [`Rng::from_state`] continues from it.
+    pub fn state(&self) -> u64 {
+        self.0
+    }
+
+    pub fn from_state(state: u64) -> Self {
+        Rng(if state == 0 { 1 } else { state })
+    }
+
     pub fn next_u64(&mut self) -> u64 {
         self.0 ^= self.0 << 13;
         self.0 ^= self.0 >> 7;

@@ -2,7 +2,7 @@
 //! end: render the input, complete, evaluate against ground truth).
 
 use super::rgbd::{Frame, RgbdArgs};
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use cssc::complete::{
     self, config::Config, report, spec::Spec, stages::Stages, GroundTruth, Input, SceneCase,
     StepRecord,
@@ -11,9 +11,8 @@ use cssc::eval::{self, Backend};
 use cssc::formats::png::LabelImage;
 use cssc::formats::{ply, png};
 use cssc::gpu::GpuContext;
-use cssc::render::ViewMaps;
 use cssc::scene::analytic::{self, BoxScene};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
 #[derive(clap::Args)]
@@ -130,35 +129,6 @@ fn print_step(r: &StepRecord) {
     );
 }
 
-fn load_gt(dir: &Path, cfg: &Config) -> Result<GroundTruth> {
-    let cloud = ply::read(&dir.join("gt.ply"))?;
-    let mut views = Vec::new();
-    for k in 1..=20 {
-        let p = |s: &str| dir.join("views").join(format!("c{k:02}_{s}.png"));
-        let rgb = png::read_rgb(&p("rgb"))?;
-        let depth = png::read_depth(&p("depth"), 1000.0)?;
-        let label = png::read_label(&p("label"))?;
-        if (depth.width, depth.height) != (cfg.step.width, cfg.step.height) {
-            bail!(
-                "{}: is {}x{}, the step views are {}x{}",
-                p("depth").display(),
-                depth.width,
-                depth.height,
-                cfg.step.width,
-                cfg.step.height
-            );
-        }
-        views.push(ViewMaps {
-            width: depth.width,
-            height: depth.height,
-            depth: depth.data,
-            rgb: rgb.data,
-            label: label.data,
-        });
-    }
-    Ok(GroundTruth { cloud, views })
-}
-
 fn print_times(c: &complete::Completion) {
     eprintln!("time per stage (ms):");
     for (k, v) in &c.setup_ms {
@@ -186,7 +156,11 @@ pub fn run(a: CompleteArgs) -> Result<()> {
         label,
         camera,
     } = a.input.load()?;
-    let gt = a.gt_dir.as_deref().map(|d| load_gt(d, &cfg)).transpose()?;
+    let gt = a
+        .gt_dir
+        .as_deref()
+        .map(|d| GroundTruth::load(d, &cfg))
+        .transpose()?;
     let staging = report::Staging::new(&a.out)?;
     let input = Input { rgb, depth, camera };
     let c = a.run.complete(ctx, &cfg, &input, label, gt.as_ref())?;

@@ -1,5 +1,6 @@
 //! Command definitions (clap) and dispatch; one module per command family.
 
+mod agent;
 mod batch;
 mod bench;
 mod benchmark;

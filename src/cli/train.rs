@@ -16,42 +16,57 @@ use std::path::{Path, PathBuf};
 
 #[derive(clap::Args)]
 pub struct TrainArgs {
-    /// seg, volume, inpaint-label, inpaint-depth, inpaint-rgb, joint; or `eval` for the
-    /// per-stage table of the test split.
-    stage: String,
+    /// seg, volume, inpaint-label, inpaint-depth, inpaint-rgb, joint, agent; or `eval` for
+    /// the per-stage table of the test split.
+    pub(super) stage: String,
     /// A `cssc dataset` folder (built at this --config's view resolution).
     #[arg(long)]
-    data: PathBuf,
+    pub(super) data: PathBuf,
     /// Weights folder: trained nets are written here, fixed ones read from here.
     #[arg(short, long, default_value = "weights/tiny")]
-    out: PathBuf,
+    pub(super) out: PathBuf,
     #[arg(long, default_value = "tiny")]
-    config: String,
+    pub(super) config: String,
     /// Total steps (a resumed run continues to this count).
     #[arg(long)]
-    steps: Option<u64>,
+    pub(super) steps: Option<u64>,
     /// Continue the run in OUT/train_<stage>/ where it stopped.
     #[arg(long)]
-    resume: bool,
+    pub(super) resume: bool,
     #[arg(long, default_value_t = 0)]
-    seed: u64,
+    pub(super) seed: u64,
     /// Crops (scenes for the volume) per step.
     #[arg(long)]
-    batch: Option<usize>,
+    pub(super) batch: Option<usize>,
     #[arg(long)]
-    lr: Option<f32>,
+    pub(super) lr: Option<f32>,
     /// Validate every N steps.
     #[arg(long, default_value_t = 100)]
-    val_every: u64,
+    pub(super) val_every: u64,
     /// Checkpoint every N steps.
     #[arg(long, default_value_t = 100)]
-    ckpt_every: u64,
+    pub(super) ckpt_every: u64,
     /// eval: also run `cssc complete` end to end on this many test scenes.
     #[arg(long, default_value_t = 0)]
-    end_to_end: usize,
+    pub(super) end_to_end: usize,
     /// Plain output, no progress bars.
     #[arg(long)]
-    no_progress: bool,
+    pub(super) no_progress: bool,
+    /// agent: a3c or dqn.
+    #[arg(long, default_value = "a3c")]
+    pub(super) algo: String,
+    /// agent: full (R_total), no-hole (without R_hole) or no-3d (without R_pcacc); a3c only.
+    #[arg(long, default_value = "full")]
+    pub(super) reward: String,
+    /// agent: episodes to train (a resumed run continues to this count).
+    #[arg(long, default_value_t = 600)]
+    pub(super) episodes: u64,
+    /// agent: A3C's local workers.
+    #[arg(long, default_value_t = 3)]
+    pub(super) workers: usize,
+    /// agent: the stages of the environment, classical or learned.
+    #[arg(long, default_value = "classical")]
+    pub(super) stages: String,
 }
 
 /// Steps, batch and learning rate a stage trains with unless told.
@@ -190,6 +205,9 @@ pub fn run(a: TrainArgs) -> Result<()> {
         cssc::atomic::write(&p, serde_json::to_string_pretty(&t.to_json())?.as_bytes())?;
         println!("table in {}", p.display());
         return Ok(());
+    }
+    if a.stage == "agent" {
+        return super::agent::run(ctx, &a, &ds, size);
     }
     let kind = StageKind::by_name(&a.stage)?;
     let (steps, batch, lr) = defaults(kind);

@@ -49,6 +49,39 @@ pub struct GroundTruth {
     pub views: Vec<ViewMaps>,
 }
 
+impl GroundTruth {
+    /// `--gt-dir GT`: `GT/gt.ply` and `GT/views/cNN_{rgb,depth,label}.png` at the step
+    /// resolution (SPEC.md).
+    pub fn load(dir: &std::path::Path, cfg: &Config) -> Result<GroundTruth> {
+        let cloud = crate::formats::ply::read(&dir.join("gt.ply"))?;
+        let mut views = Vec::new();
+        for k in 1..=20 {
+            let p = |s: &str| dir.join("views").join(format!("c{k:02}_{s}.png"));
+            let rgb = crate::formats::png::read_rgb(&p("rgb"))?;
+            let depth = crate::formats::png::read_depth(&p("depth"), 1000.0)?;
+            let label = crate::formats::png::read_label(&p("label"))?;
+            if (depth.width, depth.height) != (cfg.step.width, cfg.step.height) {
+                bail!(
+                    "{}: is {}x{}, the step views are {}x{}",
+                    p("depth").display(),
+                    depth.width,
+                    depth.height,
+                    cfg.step.width,
+                    cfg.step.height
+                );
+            }
+            views.push(ViewMaps {
+                width: depth.width,
+                height: depth.height,
+                depth: depth.data,
+                rgb: rgb.data,
+                label: label.data,
+            });
+        }
+        Ok(GroundTruth { cloud, views })
+    }
+}
+
 /// A scene with exact ground truth as one completion case: the input view (6 m far plane, its
 /// exact labels), `P0`, and the ground truth for the rewards and the metrics.
 pub struct SceneCase {
@@ -224,6 +257,7 @@ impl Resident {
 }
 
 /// How one run goes: sizes, view budget, ground truth for the rewards, whether to keep images.
+#[derive(Clone, Copy)]
 pub struct RunOptions<'a> {
     pub config: &'a Config,
     pub max_views: usize,
@@ -231,17 +265,27 @@ pub struct RunOptions<'a> {
     pub keep_images: bool,
 }
 
-/// The state of one run between steps.
-struct Run<'a> {
-    ctx: &'a GpuContext,
-    stages: &'a Stages,
-    opts: &'a RunOptions<'a>,
+/// The per-scene work before the first step (segment, back-project `P0`, the scene frame and
+/// action views, `Vc`): what every episode of the agent's environment on a scene reuses.
+pub struct Prepared {
+    p0: PointCloud,
     step_cams: Vec<Camera>,
     area_cams: Vec<Camera>,
     vc: GpuVolume,
-    cloud: Resident,
-    input_points: usize,
     ignored_far_pixels: usize,
+    setup_ms: Vec<(String, f64)>,
+}
+
+/// The state of one run between steps (public for the agent's environment, which steps it
+/// view by view).
+pub struct Run<'a> {
+    ctx: &'a GpuContext,
+    stages: &'a Stages,
+    opts: RunOptions<'a>,
+    prep: &'a Prepared,
+    cloud: Resident,
+    /// The splat of `P_i` at the 20 action views (what the planner sees).
+    area_splat: splat::SplatResult,
     holes: Vec<u64>,
     area0: u64,
     area: u64,
@@ -261,91 +305,96 @@ pub fn complete(
     opts: &RunOptions,
     mut progress: impl FnMut(&StepRecord),
 ) -> Result<Completion> {
-    let mut run = Run::setup(ctx, input, stages, opts)?;
+    let prep = prepare(ctx, input, stages, opts.config)?;
+    let mut run = Run::begin(ctx, stages, &prep, *opts)?;
     let stop_reason = loop {
         if let Some(reason) = run.stop_test() {
             break reason;
         }
-        let state = PlanState {
-            holes: &run.holes,
-            used: &run.used,
-            step: run.used.len(),
-        };
-        let Some(view) = planner.next(&state) else {
+        let Some(view) = planner.next(&run.state())? else {
             break "the planner has no view left".to_string();
         };
         let rec = run.step(view)?;
         progress(&rec);
-        let done = planner.done(&rec);
-        run.steps.push(rec);
-        if let Some(reason) = done {
+        if let Some(reason) = planner.done(&rec) {
             break reason;
         }
     };
     run.finish(stop_reason, planner.name())
 }
 
+/// Segment, back-project `P0`, the scene frame and action views, `Vc`.
+pub fn prepare(ctx: &GpuContext, input: &Input, stages: &Stages, cfg: &Config) -> Result<Prepared> {
+    let cam = &input.camera;
+    let mut setup_ms = Vec::new();
+    let mut timed = |name: &str, t: Instant| setup_ms.push((name.to_string(), ms(t)));
+    let t = Instant::now();
+    let labels = stages.segmenter.segment(&input.rgb, &input.depth)?;
+    timed("segment", t);
+    let t = Instant::now();
+    // Depths beyond the far plane (the seed's 6 m frustum) are treated as missing.
+    let mut depth = input.depth.clone();
+    let beyond = depth
+        .data
+        .iter_mut()
+        .filter(|d| **d > cfg.far)
+        .map(|d| *d = 0.0)
+        .count();
+    let rgbd = RgbdInput {
+        depth: &depth,
+        rgb: Some(&input.rgb),
+        label: Some(&labels),
+        mask: None,
+    };
+    let p0 = backproject(ctx, &rgbd, cam)?;
+    timed("backproject input", t);
+    if p0.is_empty() && beyond > 0 {
+        bail!(
+            "every depth lies beyond the {} m far plane: nothing to complete",
+            cfg.far
+        );
+    }
+    if p0.is_empty() {
+        bail!("the depth image has no valid pixel: nothing to complete");
+    }
+    let (step_cams, area_cams) = views(cfg, &p0, cam)?;
+    let t = Instant::now();
+    let grid = stages::volume_grid(cfg, &p0, cam)?;
+    let vc = stages.volume.complete(ctx, &p0, &depth, cam, &grid)?;
+    ctx.wait()?;
+    timed("complete volume", t);
+    Ok(Prepared {
+        p0,
+        step_cams,
+        area_cams,
+        vc,
+        ignored_far_pixels: beyond,
+        setup_ms,
+    })
+}
+
 impl<'a> Run<'a> {
-    /// Segment, back-project `P0`, the scene frame and action views, `Vc`, `Area(P0)`.
-    fn setup(
+    /// A run from `prep`: `P0` uploaded, `Area(P0)` measured.
+    pub fn begin(
         ctx: &'a GpuContext,
-        input: &Input,
         stages: &'a Stages,
-        opts: &'a RunOptions<'a>,
+        prep: &'a Prepared,
+        opts: RunOptions<'a>,
     ) -> Result<Self> {
-        let (cfg, cam) = (opts.config, &input.camera);
-        let mut setup_ms = Vec::new();
-        let mut timed = |name: &str, t: Instant| setup_ms.push((name.to_string(), ms(t)));
+        let cloud = Resident(GpuCloud::upload(ctx, &prep.p0)?);
         let t = Instant::now();
-        let labels = stages.segmenter.segment(&input.rgb, &input.depth)?;
-        timed("segment", t);
-        let t = Instant::now();
-        // Depths beyond the far plane (the seed's 6 m frustum) are treated as missing.
-        let mut depth = input.depth.clone();
-        let beyond = depth
-            .data
-            .iter_mut()
-            .filter(|d| **d > cfg.far)
-            .map(|d| *d = 0.0)
-            .count();
-        let rgbd = RgbdInput {
-            depth: &depth,
-            rgb: Some(&input.rgb),
-            label: Some(&labels),
-            mask: None,
-        };
-        let p0 = backproject(ctx, &rgbd, cam)?;
-        timed("backproject input", t);
-        if p0.is_empty() && beyond > 0 {
-            bail!(
-                "every depth lies beyond the {} m far plane: nothing to complete",
-                cfg.far
-            );
-        }
-        if p0.is_empty() {
-            bail!("the depth image has no valid pixel: nothing to complete");
-        }
-        let (step_cams, area_cams) = views(cfg, &p0, cam)?;
-        let t = Instant::now();
-        let grid = stages::volume_grid(cfg, &p0, cam)?;
-        let vc = stages.volume.complete(ctx, &p0, &depth, cam, &grid)?;
-        ctx.wait()?;
-        timed("complete volume", t);
-        let cloud = Resident(GpuCloud::upload(ctx, &p0)?);
-        let t = Instant::now();
-        let holes = cloud.splat(ctx, &area_cams)?.hole_counts(ctx)?;
-        timed("area of P0", t);
+        let area_splat = cloud.splat(ctx, &prep.area_cams)?;
+        let holes = area_splat.hole_counts(ctx)?;
+        let mut setup_ms = prep.setup_ms.clone();
+        setup_ms.push(("area of P0".into(), ms(t)));
         let area0 = holes.iter().sum();
         Ok(Run {
             ctx,
             stages,
             opts,
-            step_cams,
-            area_cams,
-            vc,
+            prep,
             cloud,
-            input_points: p0.len(),
-            ignored_far_pixels: beyond,
+            area_splat,
             holes,
             area0,
             area: area0,
@@ -357,8 +406,27 @@ impl<'a> Run<'a> {
         })
     }
 
+    /// What the planner sees now.
+    pub fn state(&self) -> PlanState<'_> {
+        PlanState {
+            holes: &self.holes,
+            used: &self.used,
+            step: self.used.len(),
+            area: Some((self.ctx, &self.area_splat)),
+        }
+    }
+
+    pub fn ctx(&self) -> &'a GpuContext {
+        self.ctx
+    }
+
+    /// `Area(P_i)`, `Area(P_0)`.
+    pub fn areas(&self) -> (u64, u64) {
+        (self.area, self.area0)
+    }
+
     /// Why the run stops before planning another step, if it does.
-    fn stop_test(&self) -> Option<String> {
+    pub fn stop_test(&self) -> Option<String> {
         let cfg = self.opts.config;
         let budget = self.opts.max_views.min(NUM_ACTIONS);
         if self.area0 == 0 {
@@ -376,11 +444,12 @@ impl<'a> Run<'a> {
     }
 
     /// One step at action view `view`: splat -> project -> inpaint -> back-project -> merge
-    /// -> `Area(P_i)` -> rewards; the host waits after each stage to time it.
-    fn step(&mut self, view: usize) -> Result<StepRecord> {
+    /// -> `Area(P_i)` -> rewards; the host waits after each stage to time it. The record is
+    /// kept for the report and returned.
+    pub fn step(&mut self, view: usize) -> Result<StepRecord> {
         let (ctx, cfg) = (self.ctx, self.opts.config);
         self.used.push(view);
-        let vcam = &self.step_cams[view];
+        let vcam = &self.prep.step_cams[view];
         let mut times = StageTimes::default();
         let mut dev = StageTimes::default();
         let t = Lap::start();
@@ -396,7 +465,7 @@ impl<'a> Run<'a> {
         let holes_in_view = sp.hole_counts(ctx)?[0];
         (times.splat, dev.splat) = t.end();
         let t = Lap::start();
-        let guide = project::project(ctx, &self.vc, std::slice::from_ref(vcam), cfg.far)?;
+        let guide = project::project(ctx, &self.prep.vc, std::slice::from_ref(vcam), cfg.far)?;
         let (gd, gs, goff) = guide.buffers(0);
         ctx.wait()?;
         (times.project, dev.project) = t.end();
@@ -410,7 +479,7 @@ impl<'a> Run<'a> {
                 offset: goff as u64,
             },
             far: cfg.far,
-            voxel: self.vc.grid.voxel_size,
+            voxel: self.prep.vc.grid.voxel_size,
         };
         let inp = &self.stages.inpainter;
         let f = inp.label(ctx, &sv)?;
@@ -434,7 +503,8 @@ impl<'a> Run<'a> {
         (times.merge, dev.merge) = t.end();
         let t = Lap::start();
         let prev_area = self.area;
-        self.holes = self.cloud.splat(ctx, &self.area_cams)?.hole_counts(ctx)?;
+        self.area_splat = self.cloud.splat(ctx, &self.prep.area_cams)?;
+        self.holes = self.area_splat.hole_counts(ctx)?;
         self.area = self.holes.iter().sum();
         (times.area, dev.area) = t.end();
         let ratio = self.area as f64 / self.area0 as f64;
@@ -462,7 +532,7 @@ impl<'a> Run<'a> {
             None
         };
         self.totals.add(&times);
-        Ok(StepRecord {
+        let rec = StepRecord {
             step: self.steps.len() + 1,
             view,
             holes_in_view,
@@ -472,7 +542,9 @@ impl<'a> Run<'a> {
             rewards,
             ms: times,
             device_ms: crate::gpu::launch::device_clock_ms().map(|_| dev),
-        })
+        };
+        self.steps.push(rec.clone());
+        Ok(rec)
     }
 
     /// The step's rewards against ground truth: an unfilled hole counts as empty.
@@ -506,15 +578,15 @@ impl<'a> Run<'a> {
         })
     }
 
-    fn finish(self, stop_reason: String, planner: String) -> Result<Completion> {
+    pub fn finish(self, stop_reason: String, planner: String) -> Result<Completion> {
         let packed: Vec<[u32; 4]> = self.cloud.0.read(self.ctx)?;
         let mut cloud = PointCloud::from_packed(&packed);
         cloud.has_labels = true;
         let s = self.stages;
         Ok(Completion {
             cloud,
-            input_points: self.input_points,
-            ignored_far_pixels: self.ignored_far_pixels,
+            input_points: self.prep.p0.len(),
+            ignored_far_pixels: self.prep.ignored_far_pixels,
             area0: self.area0,
             steps: self.steps,
             images: self.images,
@@ -532,7 +604,7 @@ impl<'a> Run<'a> {
                 ),
             ],
             config: self.opts.config.clone(),
-            action_cameras: self.step_cams,
+            action_cameras: self.prep.step_cams.clone(),
         })
     }
 }

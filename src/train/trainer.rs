@@ -80,7 +80,8 @@ pub struct Summary {
     pub last_loss: f64,
 }
 
-fn interrupt_flag() -> Arc<AtomicBool> {
+/// Set by SIGINT / SIGTERM (one handler for the process; every training loop polls it).
+pub(crate) fn interrupt_flag() -> Arc<AtomicBool> {
     static FLAG: std::sync::OnceLock<Arc<AtomicBool>> = std::sync::OnceLock::new();
     FLAG.get_or_init(|| {
         let f = Arc::new(AtomicBool::new(false));

@@ -1,0 +1,188 @@
+//! `cssc train agent --algo a3c|dqn --data DIR -o WEIGHTS_DIR [--episodes N] [--reward R]
+//! [--resume]`: the view-planning agent on the train split's scenes, its weights file and
+//! manifest entry.
+
+use super::train::TrainArgs;
+use anyhow::{bail, Result};
+use cssc::agent::env::CompletionEnv;
+use cssc::agent::global::HostParams;
+use cssc::agent::log::AgentState;
+use cssc::agent::{a3c, dqn, Algo, Variant};
+use cssc::complete::config::Config;
+use cssc::complete::learned::{Choice, Weights};
+use cssc::gpu::GpuContext;
+use cssc::nets::planner_net::{PlannerConfig, PlannerNet};
+use cssc::nets::Size;
+use cssc::nn::checkpoint;
+use cssc::train::data::{Dataset, Split};
+use serde_json::json;
+use std::path::PathBuf;
+
+pub fn run(ctx: &GpuContext, a: &TrainArgs, ds: &Dataset, size: Size) -> Result<()> {
+    let variant = Variant::new(&a.algo, &a.reward)?;
+    let cfg = Config::by_name(size.name())?;
+    let choice = Choice::by_name(&a.stages)?;
+    let weights = Weights {
+        dir: a.out.clone(),
+        size,
+    };
+    let train: Vec<PathBuf> = ds
+        .split(Split::Train)
+        .into_iter()
+        .map(|i| ds.scenes[i].dir.clone())
+        .collect();
+    if train.is_empty() {
+        bail!("{}: no scene in the train split", ds.root.display());
+    }
+    let net_cfg = PlannerConfig::new(size);
+    if net_cfg.resolution != cfg.area_size as usize {
+        bail!(
+            "the {} planner net takes {0}x{0} views but the config's action views are {1}x{1}",
+            net_cfg.resolution,
+            cfg.area_size
+        );
+    }
+    let name = variant.weights_name();
+    let dir = a.out.join(format!("train_{name}"));
+    cssc::atomic::ensure_dir(&dir)?;
+    let command = std::iter::once("cssc".to_string())
+        .chain(std::env::args().skip(1))
+        .collect::<Vec<_>>()
+        .join(" ");
+    // the weights file is written from the host parameters through a net on this device
+    let out_net = PlannerNet::new(ctx, net_cfg.clone(), variant.algo == Algo::Dqn, a.seed)?;
+    let path = weights.path(name);
+    let mut save = |p: &HostParams, s: &AgentState| -> Result<()> {
+        p.write(ctx, &out_net)?;
+        let (ep, steps) = (s.episodes.to_string(), s.env_steps.to_string());
+        let seed = a.seed.to_string();
+        let mut meta = size.meta(name).to_vec();
+        meta.extend([
+            ("stage", "agent"),
+            ("episodes", ep.as_str()),
+            ("env_steps", steps.as_str()),
+            ("seed", seed.as_str()),
+        ]);
+        checkpoint::save(ctx, &path, &out_net, &meta, None)
+    };
+    let env = |w: usize, workers: usize| -> Result<CompletionEnv> {
+        // each worker plays its own share of the scenes (and caches only those)
+        let mine: Vec<PathBuf> = train.iter().skip(w).step_by(workers).cloned().collect();
+        CompletionEnv::new(
+            cfg.clone(),
+            choice,
+            weights.clone(),
+            variant,
+            if mine.is_empty() { train.clone() } else { mine },
+            cfg.max_views,
+        )
+    };
+    eprintln!(
+        "training {} ({}) on {} train scenes of {}, environment: {} stages, config {}",
+        variant.planner_name(),
+        name,
+        train.len(),
+        ds.root.display(),
+        a.stages,
+        size.name()
+    );
+    let (state, interrupted) = match variant.algo {
+        Algo::A3c => {
+            let mut o = a3c::Options::new(
+                dir.clone(),
+                variant.planner_name(),
+                size.name(),
+                a.episodes,
+                a.seed,
+            );
+            o.workers = a.workers.max(1);
+            o.resume = a.resume;
+            o.progress = !a.no_progress;
+            if let Some(lr) = a.lr {
+                o.lr = lr;
+            }
+            let workers = o.workers;
+            let s = a3c::train(|w| env(w, workers), &net_cfg, &o, &mut save)?;
+            (s.state, s.interrupted)
+        }
+        Algo::Dqn => {
+            let mut o = dqn::Options::new(dir.clone(), size.name(), a.episodes, a.seed);
+            o.resume = a.resume;
+            o.progress = !a.no_progress;
+            if let Some(lr) = a.lr {
+                o.lr = lr;
+            }
+            if let Some(b) = a.batch {
+                o.batch = b;
+            }
+            let s = dqn::train(env(0, 1)?, &net_cfg, &o, &mut save)?;
+            (s.state, s.interrupted)
+        }
+    };
+    manifest(ctx, a, ds, name, &command, &state)?;
+    if interrupted {
+        bail!(
+            "interrupted at episode {} of {}: checkpoint written; `--resume` continues",
+            state.episodes,
+            a.episodes
+        );
+    }
+    println!(
+        "{}: {} episodes, {} env steps in {:.0} s ({:.2} episodes/s, {:.2} env steps/s, {:.3} s per env step), smoothed return {:.3}, views {:.2}; weights in {}",
+        variant.planner_name(),
+        state.episodes,
+        state.env_steps,
+        state.seconds,
+        state.episodes as f64 / state.seconds.max(1e-9),
+        state.env_steps as f64 / state.seconds.max(1e-9),
+        state.env_seconds / state.env_steps.max(1) as f64,
+        state.returns.last().map_or(0.0, |r| r.1),
+        state.views.last().map_or(0.0, |r| r.1),
+        path.display()
+    );
+    Ok(())
+}
+
+fn manifest(
+    ctx: &GpuContext,
+    a: &TrainArgs,
+    ds: &Dataset,
+    name: &str,
+    command: &str,
+    s: &AgentState,
+) -> Result<()> {
+    let path = a.out.join("manifest.json");
+    let mut m: serde_json::Value = match std::fs::read(&path) {
+        Ok(b) => serde_json::from_slice(&b)?,
+        Err(_) => json!({}),
+    };
+    let dataset_seed = std::fs::read(ds.root.join("dataset.json"))
+        .ok()
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+        .map(|v| v["seed"].clone())
+        .unwrap_or(serde_json::Value::Null);
+    m[name] = json!({
+        "file": format!("{name}.safetensors"),
+        "stage": "agent",
+        "algo": s.algo,
+        "command": command,
+        "dataset": {
+            "path": ds.root.display().to_string(),
+            "seed": dataset_seed,
+            "scenes": ds.scenes.len(),
+            "train": ds.split(Split::Train).len(),
+        },
+        "environment_stages": a.stages,
+        "seed": a.seed,
+        "episodes": s.episodes,
+        "env_steps": s.env_steps,
+        "updates": s.updates,
+        "wall_seconds": s.seconds,
+        "env_seconds_per_step": s.env_seconds / s.env_steps.max(1) as f64,
+        "device": format!("{} ({:?})", ctx.info.name, ctx.info.backend),
+        "final_smoothed_return": s.returns.last().map(|r| r.1),
+        "final_smoothed_views": s.views.last().map(|r| r.1),
+        "commit": env!("CSSC_COMMIT"),
+    });
+    cssc::atomic::write(&path, serde_json::to_string_pretty(&m)?.as_bytes())
+}
