@@ -167,7 +167,8 @@ def complete(
     """The method on one frame, the same run as ``cssc complete``: ``(cloud, report)``.
 
     `config` is ``"tiny"`` or ``"paper"`` (None: tiny on a CPU adapter, else paper), `planner`
-    one of u5, u10, u20, greedy (default) or random, `stages` ``"learned"`` or ``"classical"``
+    one of a3c, a3c-no-hole, a3c-no-3d, dqn, u5, u10, u20, greedy or random (None: a3c where its
+    weights are in the weights folder, else greedy, as ``cssc complete``), `stages` ``"learned"`` or ``"classical"``
     (None: learned where the weights are present), `weights` a weights folder. Without `label`
     the segmentation net labels the input. `progress(step)` is called after every step with the
     step's record (a dict, as in ``report["steps"]``). The report is ``report.json``'s content."""
@@ -188,7 +189,7 @@ def complete(
         camera,
         label,
         config,
-        planner or "greedy",
+        planner or "auto",
         None if max_views is None else int(max_views),
         int(seed),
         stages,

@@ -508,7 +508,7 @@ fn time_splat_in_rust(
 /// The method on one frame: (completed cloud, report JSON). `progress(step_json)` is called
 /// after every step.
 #[pyfunction]
-#[pyo3(signature = (rgb, depth, camera, label=None, config=None, planner="greedy".to_string(), max_views=None, seed=0, stages=None, weights=None, progress=None))]
+#[pyo3(signature = (rgb, depth, camera, label=None, config=None, planner="auto".to_string(), max_views=None, seed=0, stages=None, weights=None, progress=None))]
 #[allow(clippy::too_many_arguments)]
 fn complete(
     py: Python<'_>,

@@ -3,7 +3,7 @@
 //!
 //! How it works: one environment, one device. Each step takes the greedy view of the online
 //! net (or, with probability epsilon, a random unused one; epsilon falls linearly from 1 to
-//! 0.1 over the first half of the episodes), stores the transition, and once the replay holds
+//! 0.1 over the first `eps_episodes` episodes), stores the transition, and once the replay holds
 //! `warmup` of them, updates the online net on a random batch: smooth-L1 between `Q(s, a)` and
 //! `r + 0.9 max_a' Q_target(s', a')` over the views still unused in `s'` (just `r` at the end).
 //! The target net copies the online net every `target_every` updates. Checkpoints fall between
@@ -43,8 +43,9 @@ pub struct Options {
     pub target_every: u64,
     pub eps_start: f64,
     pub eps_end: f64,
-    /// Share of the episodes over which epsilon falls.
-    pub eps_share: f64,
+    /// Episodes over which epsilon falls (fixed, so that a run's course does not depend on its
+    /// target length and a resumed run with a new `--episodes` continues the same schedule).
+    pub eps_episodes: u64,
     pub max_norm: f32,
     pub episodes: u64,
     pub seed: u64,
@@ -66,7 +67,7 @@ impl Options {
             target_every: 50,
             eps_start: 1.0,
             eps_end: 0.1,
-            eps_share: 0.5,
+            eps_episodes: 100,
             max_norm: 10.0,
             episodes,
             seed,
@@ -81,13 +82,13 @@ impl Options {
     fn settings(&self) -> serde_json::Value {
         serde_json::json!({"lr": self.lr, "batch": self.batch, "replay": self.replay,
             "warmup": self.warmup, "target_every": self.target_every, "eps_start": self.eps_start,
-            "eps_end": self.eps_end, "eps_share": self.eps_share, "max_norm": self.max_norm,
+            "eps_end": self.eps_end, "eps_episodes": self.eps_episodes, "max_norm": self.max_norm,
             "discount": DELTA, "target_episodes": self.episodes, "ckpt_every_episodes": self.ckpt_every})
     }
 
     /// Epsilon at episode `e`.
     pub fn epsilon(&self, e: u64) -> f64 {
-        let span = (self.episodes as f64 * self.eps_share).max(1.0);
+        let span = self.eps_episodes.max(1) as f64;
         let f = (e as f64 / span).min(1.0);
         self.eps_start + (self.eps_end - self.eps_start) * f
     }

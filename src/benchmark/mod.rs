@@ -195,15 +195,25 @@ pub struct Setup<'a> {
     pub ctx: &'a GpuContext,
     pub config: Config,
     pub weights: Weights,
+    /// The stages of the planner rows (`u5` ... `a3c`, `*-no-label` but `classical-no-label`):
+    /// learned (the seed's) or classical.
+    pub planner_stages: Choice,
 }
 
 impl Setup<'_> {
     /// Why `row` cannot run in this build, if it cannot.
     pub fn missing(&self, row: &Row) -> Option<String> {
-        if row.kind != RowKind::Input && planner::by_name(row.planner, 0).is_err() {
+        if row.kind != RowKind::Input
+            && planner::by_name(row.planner, 0).is_err()
+            && planner::agent_weights(row.planner).is_none()
+        {
             return Some(format!("no {:?} planner in this build", row.planner));
         }
-        let need: Vec<&str> = match (row.kind, row.labels) {
+        let kind = match (row.kind, self.planner_stages) {
+            (RowKind::Learned, Choice::Classical) => RowKind::Classical,
+            (k, _) => k,
+        };
+        let mut need: Vec<&str> = match (kind, row.labels) {
             (RowKind::Input, _) => vec![],
             (RowKind::VolumeOnly, _) => vec!["volume"],
             (RowKind::Classical, true) => vec![],
@@ -221,6 +231,7 @@ impl Setup<'_> {
                 ]
             }
         };
+        need.extend(planner::agent_weights(row.planner));
         let absent: Vec<&str> = need
             .into_iter()
             .filter(|n| !self.weights.path(n).is_file())
@@ -251,7 +262,7 @@ impl Setup<'_> {
                 learned::stages(self.ctx, Some(Choice::Classical), &self.weights, labels)?
             }
             RowKind::Learned => {
-                learned::stages(self.ctx, Some(Choice::Learned), &self.weights, labels)?
+                learned::stages(self.ctx, Some(self.planner_stages), &self.weights, labels)?
             }
         })
     }
@@ -323,7 +334,7 @@ pub fn run_row(
         RowKind::Input => (inp.p0.clone(), 0, "the input alone".into(), vec![]),
         _ => {
             let stages = s.stages(row, inp)?;
-            let mut plan = planner::by_name(row.planner, 0)?;
+            let mut plan = planner::load(s.ctx, row.planner, 0, &s.weights)?;
             let c = complete::complete(
                 s.ctx,
                 &Input {

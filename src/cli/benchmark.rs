@@ -5,7 +5,7 @@ use anyhow::{bail, Result};
 use cssc::benchmark::{self, Setup};
 use cssc::camera::Camera;
 use cssc::complete::config::Config;
-use cssc::complete::learned::Weights;
+use cssc::complete::learned::{Choice, Weights};
 use cssc::formats::ply;
 use cssc::gpu::GpuContext;
 use cssc::nets::Size;
@@ -39,6 +39,10 @@ pub struct BenchmarkArgs {
     /// Weights folder of the learned rows (default: the shipped weights/<config>).
     #[arg(long)]
     weights: Option<PathBuf>,
+    /// Stages of the planner rows (u5 ... a3c and the learned *-no-label rows): learned or
+    /// classical.
+    #[arg(long, default_value = "learned")]
+    planner_stages: String,
     /// Print the rows and exit.
     #[arg(long)]
     list_rows: bool,
@@ -82,6 +86,7 @@ pub fn run(a: BenchmarkArgs) -> Result<()> {
         ctx,
         config,
         weights,
+        planner_stages: Choice::by_name(&a.planner_stages)?,
     };
     for r in &rows {
         if let Some(why) = setup.missing(r) {

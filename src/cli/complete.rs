@@ -35,8 +35,9 @@ pub struct RunArgs {
     /// tiny or paper (default: tiny on a CPU adapter, else paper).
     #[arg(long)]
     config: Option<String>,
-    /// u5, u10, u20, greedy or random.
-    #[arg(long, default_value = "greedy")]
+    /// a3c, a3c-no-hole, a3c-no-3d, dqn, u5, u10, u20, greedy or random (default: a3c where
+    /// its weights are in the weights folder, else greedy).
+    #[arg(long, default_value = "auto")]
     planner: String,
     /// View budget (default: the config's).
     #[arg(long)]
@@ -197,7 +198,9 @@ pub fn demo(a: DemoArgs) -> Result<()> {
     let staging = report::Staging::replacing_previous(&a.out)?;
     eprintln!(
         "adapter: {} | config {} | planner {} | scene scenes/demo_room.json",
-        ctx.info.name, cfg.name, a.run.planner
+        ctx.info.name,
+        cfg.name,
+        a.run.spec().planner_name(&cfg)?
     );
     let SceneCase {
         input,

@@ -17,7 +17,8 @@ use std::path::PathBuf;
 pub struct Spec {
     /// `tiny` or `paper`; `None`: tiny on a CPU adapter, else paper.
     pub config: Option<String>,
-    /// u5, u10, u20, greedy or random.
+    /// a3c, a3c-no-hole, a3c-no-3d, dqn, u5, u10, u20, greedy, random, or `auto`: `a3c` where
+    /// its weights are in the weights folder, else `greedy`.
     pub planner: String,
     /// Seed of the random planner.
     pub seed: u64,
@@ -48,6 +49,25 @@ impl Spec {
         Config::named_or_for(self.config.as_deref(), ctx.is_cpu())
     }
 
+    /// The weights folder this run reads.
+    pub fn weights(&self, cfg: &Config) -> Result<Weights> {
+        let size = Size::by_name(cfg.name)?;
+        Ok(Weights::in_dir_or_shipped(self.weights.as_deref(), size))
+    }
+
+    /// The planner this run uses (`auto` resolved).
+    pub fn planner_name(&self, cfg: &Config) -> Result<String> {
+        if self.planner != "auto" {
+            return Ok(self.planner.clone());
+        }
+        let a3c = planner::agent_weights("a3c").expect("a3c is an agent");
+        Ok(if self.weights(cfg)?.path(a3c).is_file() {
+            "a3c".into()
+        } else {
+            "greedy".into()
+        })
+    }
+
     /// The stages this run uses (`labels`: a given label image, else the segmentation net).
     pub fn stages(
         &self,
@@ -55,8 +75,7 @@ impl Spec {
         cfg: &Config,
         labels: Option<LabelImage>,
     ) -> Result<Stages> {
-        let size = Size::by_name(cfg.name)?;
-        let w = Weights::in_dir_or_shipped(self.weights.as_deref(), size);
+        let w = self.weights(cfg)?;
         let choice = self.stages.as_deref().map(Choice::by_name).transpose()?;
         learned::stages(ctx, choice, &w, labels)
     }
@@ -78,7 +97,12 @@ impl Spec {
         if max_views == 0 {
             bail!("--max-views must be at least 1");
         }
-        let mut plan = planner::by_name(&self.planner, self.seed)?;
+        let mut plan = planner::load(
+            ctx,
+            &self.planner_name(cfg)?,
+            self.seed,
+            &self.weights(cfg)?,
+        )?;
         let stages = self.stages(ctx, cfg, labels)?;
         announce(&stages);
         super::complete(
