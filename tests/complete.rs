@@ -146,7 +146,7 @@ fn complete_cli_writes_results_or_nothing() {
         ),
         ([&good[..], &["--max-views", "0"]].concat(), "max-views"),
         (
-            [&good[..], &["--planner", "dqn"]].concat(),
+            [&good[..], &["--planner", "ppo"]].concat(),
             "unknown planner",
         ),
     ] {

@@ -353,7 +353,9 @@ fn chunked_completion_is_byte_identical() {
         let out = dir.path().join(format!("run{}", outs.len()));
         let mut args = vec!["complete"];
         args.extend(input.args());
+        // greedy: the agent's input (20 views x 16 channels at 64^2, 5 MiB) is one tensor
         args.extend(["-o", s(&out), "--stages", "classical", "--max-views", "3"]);
+        args.extend(["--planner", "greedy"]);
         let env: Vec<(&str, &str)> = cap.map(|c| ("CSSC_MAX_BINDING", c)).into_iter().collect();
         let (ok, _, err) = common::cssc_env(&args, &env);
         assert!(ok, "{err}");

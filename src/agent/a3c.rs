@@ -212,7 +212,8 @@ fn lead(
         }
         None => {
             let g = Global::new(init, o.lr, o.max_norm);
-            let snaps = vec![Arc::new(g.params.clone()); n];
+            let first = Arc::new(g.params.clone());
+            let snaps = (0..n).map(|_| first.clone()).collect();
             let state = AgentState {
                 algo: "a3c".into(),
                 variant: o.variant.clone(),
@@ -267,7 +268,7 @@ fn lead(
         rounds += 1;
         interrupted = stop.swap(false, Ordering::SeqCst);
         let end = state.episodes >= o.episodes;
-        if rounds % o.ckpt_every.max(1) == 0 || end || interrupted {
+        if rounds.is_multiple_of(o.ckpt_every.max(1)) || end || interrupted {
             write_checkpoint(o, &global, &snaps, &workers, &state)?;
             save(&global.params, &state)?;
         }

@@ -190,7 +190,7 @@ pub fn train<E: Environment>(
             if replay.len() >= o.warmup.max(o.batch) {
                 parts[0] = update(ctx, &online, &target, &mut adam, &replay, o.batch, &mut rng)?;
                 state.updates += 1;
-                if state.updates % o.target_every.max(1) == 0 {
+                if state.updates.is_multiple_of(o.target_every.max(1)) {
                     HostParams::read(ctx, &online)?.write(ctx, &target)?;
                 }
             }
@@ -218,7 +218,7 @@ pub fn train<E: Environment>(
         }
         interrupted = stop.swap(false, Ordering::SeqCst);
         let end = state.episodes >= o.episodes;
-        if state.episodes % o.ckpt_every.max(1) == 0 || end || interrupted {
+        if state.episodes.is_multiple_of(o.ckpt_every.max(1)) || end || interrupted {
             let ctx = env.ctx();
             write_checkpoint(ctx, o, &online, &target, &adam, &replay, &rng, &state)?;
             save(&HostParams::read(ctx, &online)?, &state)?;

@@ -135,13 +135,13 @@ impl Global {
         };
         self.adam.t += 1;
         let f64s = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
-        for k in 0..grads.len() {
+        for (k, grad) in grads.iter().enumerate() {
             let (mut p, mut m, mut v) = (
                 f64s(&self.params.values[k]),
                 f64s(&self.m.values[k]),
                 f64s(&self.v.values[k]),
             );
-            let g = f64s(&grads[k]);
+            let g = f64s(grad);
             optim_cpu::adam_step(&self.adam, self.adam.t, clip, &mut p, &g, &mut m, &mut v);
             for (dst, src) in [
                 (&mut self.params.values[k], p),

@@ -130,33 +130,6 @@ impl Variant {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn variants_by_name_and_reward() {
-        for v in Variant::ALL {
-            assert_eq!(Variant::by_planner(v.planner_name()), Some(v));
-        }
-        assert!(Variant::new("dqn", "no-hole").is_err());
-        assert!(Variant::by_planner("greedy").is_none());
-        let r = Rewards {
-            acc: -0.4,
-            hole: -0.5,
-            pcacc: 0.75,
-            total: 0.0,
-        };
-        let full = Variant::new("a3c", "full").unwrap().reward(&r);
-        assert!((full - (0.05 * -0.4 - 0.25 + 0.1 * -0.5)).abs() < 1e-12);
-        assert!((full - crate::complete::reward::total(r.acc, r.pcacc, r.hole)).abs() < 1e-12);
-        let no_hole = Variant::new("a3c", "no-hole").unwrap().reward(&r);
-        assert!((no_hole - (0.05 * -0.4 - 0.25)).abs() < 1e-12);
-        let dqn = Variant::new("dqn", "full").unwrap().reward(&r);
-        assert!((dqn - (0.05 * -0.4 + 0.1 * -0.5)).abs() < 1e-12);
-    }
-}
-
 /// The progress bar over episodes (`None` when progress is not shown).
 pub(crate) fn log_bar(
     show: bool,
@@ -188,4 +161,31 @@ pub(crate) fn bar_message(s: &log::AgentState, parts: [f64; 3]) -> String {
         parts[1],
         parts[2]
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn variants_by_name_and_reward() {
+        for v in Variant::ALL {
+            assert_eq!(Variant::by_planner(v.planner_name()), Some(v));
+        }
+        assert!(Variant::new("dqn", "no-hole").is_err());
+        assert!(Variant::by_planner("greedy").is_none());
+        let r = Rewards {
+            acc: -0.4,
+            hole: -0.5,
+            pcacc: 0.75,
+            total: 0.0,
+        };
+        let full = Variant::new("a3c", "full").unwrap().reward(&r);
+        assert!((full - (0.05 * -0.4 - 0.25 + 0.1 * -0.5)).abs() < 1e-12);
+        assert!((full - crate::complete::reward::total(r.acc, r.pcacc, r.hole)).abs() < 1e-12);
+        let no_hole = Variant::new("a3c", "no-hole").unwrap().reward(&r);
+        assert!((no_hole - (0.05 * -0.4 - 0.25)).abs() < 1e-12);
+        let dqn = Variant::new("dqn", "full").unwrap().reward(&r);
+        assert!((dqn - (0.05 * -0.4 + 0.1 * -0.5)).abs() < 1e-12);
+    }
 }
