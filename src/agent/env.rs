@@ -104,7 +104,6 @@ pub trait Environment {
 
 /// One scene's work, done once.
 struct Cached {
-    input: Input,
     stages: Stages,
     prep: Prepared,
     gt: GroundTruth,
@@ -160,7 +159,6 @@ impl CompletionEnv {
         let prep = complete::prepare(ctx, &input, &stages, &self.cfg)?;
         let gt = GroundTruth::load(dir, &self.cfg)?;
         Ok(Cached {
-            input,
             stages,
             prep,
             gt,
@@ -190,7 +188,6 @@ impl Environment for CompletionEnv {
         }
         let this = &*self;
         let c = &this.cache[&k];
-        let _ = &c.input;
         let run = Run::begin(
             &this.ctx,
             &c.stages,
