@@ -158,11 +158,7 @@ impl CompletionEnv {
         };
         let prep = complete::prepare(ctx, &input, &stages, &self.cfg)?;
         let gt = GroundTruth::load(dir, &self.cfg)?;
-        Ok(Cached {
-            stages,
-            prep,
-            gt,
-        })
+        Ok(Cached { stages, prep, gt })
     }
 }
 
