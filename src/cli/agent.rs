@@ -45,10 +45,7 @@ pub fn run(ctx: &GpuContext, a: &TrainArgs, ds: &Dataset, size: Size) -> Result<
     let name = variant.weights_name();
     let dir = a.out.join(format!("train_{name}"));
     cssc::atomic::ensure_dir(&dir)?;
-    let command = std::iter::once("cssc".to_string())
-        .chain(std::env::args().skip(1))
-        .collect::<Vec<_>>()
-        .join(" ");
+    let command = super::train::command_line();
     // the weights file is written from the host parameters through a net on this device
     let out_net = PlannerNet::new(ctx, net_cfg.clone(), variant.algo == Algo::Dqn, a.seed)?;
     let path = weights.path(name);
@@ -152,15 +149,7 @@ fn manifest(
     s: &AgentState,
 ) -> Result<()> {
     let path = a.out.join("manifest.json");
-    let mut m: serde_json::Value = match std::fs::read(&path) {
-        Ok(b) => serde_json::from_slice(&b)?,
-        Err(_) => json!({}),
-    };
-    let dataset_seed = std::fs::read(ds.root.join("dataset.json"))
-        .ok()
-        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
-        .map(|v| v["seed"].clone())
-        .unwrap_or(serde_json::Value::Null);
+    let (mut m, dataset_seed) = super::train::manifest_and_dataset_seed(&a.out, ds)?;
     m[name] = json!({
         "file": format!("{name}.safetensors"),
         "stage": "agent",

@@ -118,6 +118,32 @@ fn prepare(ctx: &GpuContext, ds: &Dataset, out: &Path, guide: bool, show: bool) 
     Ok(())
 }
 
+/// This process's command line as the manifest records it.
+pub(super) fn command_line() -> String {
+    std::iter::once("cssc".to_string())
+        .chain(std::env::args().skip(1))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// `WEIGHTS/manifest.json` as it is (empty where there is none yet), and the seed the dataset
+/// was generated with (null where `dataset.json` does not say).
+pub(super) fn manifest_and_dataset_seed(
+    out: &Path,
+    ds: &Dataset,
+) -> Result<(serde_json::Value, serde_json::Value)> {
+    let m = match std::fs::read(out.join("manifest.json")) {
+        Ok(b) => serde_json::from_slice(&b)?,
+        Err(_) => json!({}),
+    };
+    let seed = std::fs::read(ds.root.join("dataset.json"))
+        .ok()
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+        .map(|v| v["seed"].clone())
+        .unwrap_or(serde_json::Value::Null);
+    Ok((m, seed))
+}
+
 fn update_manifest(
     ctx: &GpuContext,
     o: &Options,
@@ -126,15 +152,7 @@ fn update_manifest(
     s: &Summary,
 ) -> Result<()> {
     let path = o.out.join("manifest.json");
-    let mut m: serde_json::Value = match std::fs::read(&path) {
-        Ok(b) => serde_json::from_slice(&b)?,
-        Err(_) => json!({}),
-    };
-    let dataset_seed = std::fs::read(ds.root.join("dataset.json"))
-        .ok()
-        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
-        .map(|v| v["seed"].clone())
-        .unwrap_or(serde_json::Value::Null);
+    let (mut m, dataset_seed) = manifest_and_dataset_seed(&o.out, ds)?;
     for net in nets {
         m[*net] = json!({
             "file": format!("{net}.safetensors"),
@@ -226,10 +244,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         val_every: a.val_every.max(1),
         ckpt_every: a.ckpt_every.max(1),
         progress: show,
-        command: std::iter::once("cssc".to_string())
-            .chain(std::env::args().skip(1))
-            .collect::<Vec<_>>()
-            .join(" "),
+        command: command_line(),
     };
     cssc::atomic::ensure_dir(&o.out)?;
     let guide = !matches!(kind, StageKind::Seg | StageKind::Volume);
