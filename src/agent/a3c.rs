@@ -16,7 +16,7 @@
 
 use super::env::{Environment, Episode, Obs};
 use super::global::{self, Global, HostParams};
-use super::log::{AgentState, Finished};
+use super::log::{AgentState, Finished, Summary};
 use super::planner::{self, forward};
 use crate::complete::reward::DELTA;
 use crate::nets::planner_net::{PlannerConfig, PlannerNet};
@@ -117,13 +117,6 @@ enum Msg {
     Ready(usize, HostParams),
     Done(usize, Box<Segment>),
     Failed(usize, String),
-}
-
-/// What a run ends with.
-pub struct Summary {
-    pub state: AgentState,
-    pub params: HostParams,
-    pub interrupted: bool,
 }
 
 /// Train an actor-critic with `o.workers` workers, worker `w` on `make_env(w)`; `save` gets
@@ -320,6 +313,8 @@ fn worker<E: Environment>(
         for &a in &actions {
             ep.step(a).context("replaying the checkpoint's episode")?;
         }
+        // the current state; after a segment it is the next segment's first
+        let mut obs = ep.obs()?;
         loop {
             let params = match rx.recv() {
                 Ok(Cmd::Segment(p)) => p,
@@ -331,7 +326,6 @@ fn worker<E: Environment>(
             let (mut acts, mut rewards) = (Vec::new(), Vec::new());
             let mut reason = None;
             let mut env_seconds = 0.0;
-            let mut obs = ep.obs()?;
             for _ in 0..o.t_max {
                 let (sc, _) = planner::scores(ctx, &net, &obs)?;
                 let a = planner::sample(&planner::policy(&sc, &obs.used), rng.uniform_f64());

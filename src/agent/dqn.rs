@@ -12,7 +12,7 @@
 
 use super::env::{Environment, Episode, Obs};
 use super::global::HostParams;
-use super::log::{AgentState, Finished};
+use super::log::{AgentState, Finished, Summary};
 use super::planner::{self, forward};
 use crate::complete::reward::DELTA;
 use crate::gpu::GpuContext;
@@ -101,12 +101,6 @@ struct Transition {
     r: f32,
     next: Obs,
     done: bool,
-}
-
-pub struct Summary {
-    pub state: AgentState,
-    pub params: HostParams,
-    pub interrupted: bool,
 }
 
 /// Train the Q-network on `env`; `save` gets the online net's parameters at every checkpoint.
@@ -285,6 +279,16 @@ fn update(
     Ok(l.read(ctx)?[0] as f64)
 }
 
+/// The metadata of both nets' checkpoint files: which net, its size, and the episode that
+/// ties them to the replay file.
+fn net_meta<'a>(o: &'a Options, episode: &'a str) -> [(&'static str, &'a str); 3] {
+    [
+        ("net", "agent_dqn"),
+        ("size", o.size.as_str()),
+        ("episode", episode),
+    ]
+}
+
 fn paths(dir: &Path) -> [PathBuf; 3] {
     [
         dir.join("dqn.resume.safetensors"),
@@ -306,11 +310,7 @@ fn write_checkpoint(
 ) -> Result<()> {
     let [p_on, p_tg, p_rp] = paths(&o.dir);
     let ep = state.episodes.to_string();
-    let meta = [
-        ("net", "agent_dqn"),
-        ("size", o.size.as_str()),
-        ("episode", ep.as_str()),
-    ];
+    let meta = net_meta(o, &ep);
     checkpoint::save(ctx, &p_on, online, &meta, Some(adam))?;
     checkpoint::save(ctx, &p_tg, target, &meta, None)?;
     // the replay: each distinct state's maps once, transitions by index
@@ -389,11 +389,7 @@ fn load_checkpoint(
         );
     }
     let ep = get("episode")?;
-    let expect = [
-        ("net", "agent_dqn"),
-        ("size", o.size.as_str()),
-        ("episode", ep.as_str()),
-    ];
+    let expect = net_meta(o, &ep);
     checkpoint::load(ctx, &p_on, online, &expect, Some(adam))?;
     checkpoint::load(ctx, &p_tg, target, &expect, None)?;
     let w: u32 = get("width")?.parse()?;

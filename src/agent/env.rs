@@ -224,9 +224,6 @@ impl<'e> Episode<'e> for CompletionEpisode<'e> {
     }
 
     fn step(&mut self, view: usize) -> Result<Outcome> {
-        if self.run.state().used.contains(&view) {
-            bail!("view c{} is used already", view + 1);
-        }
         let rec = self.run.step(view)?;
         let r = rec
             .rewards

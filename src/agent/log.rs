@@ -21,6 +21,14 @@ pub struct Finished {
     pub reason: String,
 }
 
+/// What a training run (A3C or DQN) ends with.
+pub struct Summary {
+    pub state: AgentState,
+    /// The trained (global / online) net's parameters.
+    pub params: super::global::HostParams,
+    pub interrupted: bool,
+}
+
 /// The counters and curves of a run (`state.json`).
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct AgentState {

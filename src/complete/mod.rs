@@ -448,6 +448,12 @@ impl<'a> Run<'a> {
     /// kept for the report and returned.
     pub fn step(&mut self, view: usize) -> Result<StepRecord> {
         let (ctx, cfg) = (self.ctx, self.opts.config);
+        if view >= NUM_ACTIONS {
+            bail!("there is no action view c{}", view + 1);
+        }
+        if self.used.contains(&view) {
+            bail!("view c{} is used already", view + 1);
+        }
         self.used.push(view);
         let vcam = &self.prep.step_cams[view];
         let mut times = StageTimes::default();
