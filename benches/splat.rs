@@ -1,6 +1,7 @@
 //! Splatting benchmark: ~300k back-projected points of the analytic room into the 20 action views
 //! at 224x224 plus one 640x480 view, GPU and CPU reference in the same run. Criterion reports
-//! points per second; a closing line gives the GPU/CPU ratio from medians of the same run.
+//! points per second; a closing line gives the GPU/CPU ratio from medians of the same run (the
+//! z-buffered splat with its hole area, with its maps read back, and the hole counts alone).
 
 use criterion::{criterion_group, Criterion, Throughput};
 use cssc::camera::{action_intrinsics, Intrinsics, SceneFrame};
@@ -70,6 +71,9 @@ fn bench(c: &mut Criterion) {
                     .unwrap()
             })
         });
+        g.bench_function(format!("gpu_{name}_hole_counts"), |b| {
+            b.iter(|| splat::hole_counts(ctx, &gcloud, &cams, &fp).unwrap())
+        });
         g.bench_function(format!("gpu_{name}_maps"), |b| {
             b.iter(|| {
                 splat::splat(ctx, &gcloud, &cams, &fp)
@@ -105,11 +109,12 @@ fn bench(c: &mut Criterion) {
             },
             9,
         );
+        let counts = median(|| splat::hole_counts(ctx, &gcloud, &cams, &fp).unwrap(), 9);
         let cpu = median(|| splat_cpu::splat(&cloud, &cams, &fp), 5);
         let mpts = |t: f64| cloud.len() as f64 / t / 1e6;
         println!(
-            "splat {name}: GPU {:.2} ms ({:.1} Mpts/s), GPU+maps {:.2} ms, CPU reference {:.2} ms ({:.1} Mpts/s); GPU/CPU speed ratio {:.2}x (with maps {:.2}x)",
-            gpu * 1e3, mpts(gpu), gpu_maps * 1e3, cpu * 1e3, mpts(cpu), cpu / gpu, cpu / gpu_maps
+            "splat {name}: GPU {:.2} ms ({:.1} Mpts/s), GPU+maps {:.2} ms, GPU hole counts only {:.2} ms, CPU reference {:.2} ms ({:.1} Mpts/s); GPU/CPU speed ratio {:.2}x (with maps {:.2}x, counts only {:.2}x)",
+            gpu * 1e3, mpts(gpu), gpu_maps * 1e3, counts * 1e3, cpu * 1e3, mpts(cpu), cpu / gpu, cpu / gpu_maps, cpu / counts
         );
     }
 }

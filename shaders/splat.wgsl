@@ -8,6 +8,10 @@
 //             point wins and a depth tie goes to the lower index. Zeroed buffer = empty.
 //   resolve - per pixel: depth and hole from the winning key; color/label when the winner lies
 //             in the current chunk; per-camera hole count (first chunk only).
+// and, where only hole counts are wanted (`Area(P)`), instead of splat and resolve:
+//   cover       - per point, per camera: mark the footprint's pixels covered (plain stores,
+//                 no depth test: cheaper than the 64-bit atomic max).
+//   count_holes - per pixel: unmarked pixels summed per band.
 //
 // llvmpipe pays about a microsecond per workgroup, so each invocation handles several points
 // (PPI, lane-contiguous: point = block + r * 64 + lane) and resolve workgroups cover 1024
@@ -51,6 +55,7 @@ struct Cam {
 @group(0) @binding(6) var<storage, read_write> out_depth: array<f32>;
 @group(0) @binding(7) var<storage, read_write> out_attr: array<u32>;
 @group(0) @binding(8) var<storage, read_write> holes: array<atomic<u32>>;
+@group(0) @binding(9) var<storage, read_write> covered: array<atomic<u32>>;
 
 fn is_finite(v: f32) -> bool {
     return (bitcast<u32>(v) & 0x7f800000u) != 0x7f800000u;
@@ -80,81 +85,139 @@ fn count(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
     }
 }
 
-@compute @workgroup_size(64)
-fn splat(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+// The pixels point p covers in band k: columns i0..=i1, rows j0..=j1 (band rows counted from
+// the camera's first row), its camera depth z; ok = false where it covers none.
+struct Rect {
+    i0: i32,
+    i1: i32,
+    j0: i32,
+    j1: i32,
+    z: f32,
+    ok: bool,
+}
+
+// Density-adaptive world radius of a point (0 for the fixed square).
+fn point_radius(p: vec3<f32>) -> f32 {
+    if (params.mode == 1u) {
+        let n = max(atomicLoad(&counts[cell_hash(p)]), 1u);
+        return min(params.radius_scale * params.cell / sqrt(f32(n)), params.cell);
+    }
+    return 0.0;
+}
+
+fn footprint(c: Cam, p: vec3<f32>, radius: f32) -> Rect {
+    var r: Rect;
+    r.ok = false;
+    let q = pinhole_apply(c.cam, p);
+    let z = q.z;
+    if (!(z > 0.0) || !is_finite(z)) {
+        return r;
+    }
+    let uv = pinhole_project(c.cam, q);
+    let u = uv.x;
+    let v = uv.y;
+    var hx = 0.0;
+    var hy = 0.0;
+    if (params.mode == 1u) {
+        hx = min((c.cam.fx * radius) / z, params.max_half_px);
+        hy = min((c.cam.fy * radius) / z, params.max_half_px);
+    } else {
+        hx = f32(params.size);
+        hy = hx;
+    }
+    let w = f32(c.cam.width);
+    let top = f32(c.row0);
+    let bottom = f32(c.row0 + c.rows);
+    // Reject far-off points before converting to integers.
+    if (!(u > -hx - 1.0 && u < w + hx + 1.0 && v > top - hy - 1.0 && v < bottom + hy + 1.0)) {
+        return r;
+    }
+    let iu = i32(floor(u));
+    let iv = i32(floor(v));
+    if (params.mode == 1u) {
+        r.i0 = min(i32(ceil(u - hx - 0.5)), iu);
+        r.i1 = max(i32(floor(u + hx - 0.5)), iu);
+        r.j0 = min(i32(ceil(v - hy - 0.5)), iv);
+        r.j1 = max(i32(floor(v + hy - 0.5)), iv);
+    } else {
+        let s = i32(params.size);
+        r.i0 = iu - (s - 1) / 2;
+        r.i1 = r.i0 + s - 1;
+        r.j0 = iv - (s - 1) / 2;
+        r.j1 = r.j0 + s - 1;
+    }
+    r.i0 = max(r.i0, 0);
+    r.i1 = min(r.i1, i32(c.cam.width) - 1);
+    r.j0 = max(r.j0, i32(c.row0));
+    r.j1 = min(r.j1, i32(c.row0 + c.rows) - 1);
+    r.z = z;
+    r.ok = true;
+    return r;
+}
+
+// This invocation's PPI points: positions, radii, and which exist and are finite.
+struct Block {
+    pos: array<vec3<f32>, PPI>,
+    rad: array<f32, PPI>,
+    live: array<bool, PPI>,
+}
+
+fn load_block(wid: vec3<u32>, lid: u32) -> Block {
+    var b: Block;
     for (var r = 0u; r < PPI; r++) {
         let i = wid.x * 64u * PPI + r * 64u + lid;
-        if (i >= params.num_points) {
-            return;
+        b.live[r] = false;
+        if (i < params.num_points) {
+            let p = point_pos(i);
+            if (is_finite(p.x) && is_finite(p.y) && is_finite(p.z)) {
+                b.live[r] = true;
+                b.pos[r] = p;
+                b.rad[r] = point_radius(p);
+            }
         }
-        splat_point(i);
+    }
+    return b;
+}
+
+// Bands are the outer loop (in splat and cover), so a band is read once per PPI points and its
+// index stays uniform.
+@compute @workgroup_size(64)
+fn splat(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let b = load_block(wid, lid);
+    for (var k = 0u; k < params.num_cameras; k++) {
+        let c = cams[k];
+        for (var r = 0u; r < PPI; r++) {
+            let f = footprint(c, b.pos[r], b.rad[r]);
+            if (b.live[r] && f.ok) {
+                let index = params.base_index + wid.x * 64u * PPI + r * 64u + lid;
+                let key = ~((u64(bitcast<u32>(f.z)) << 32u) | u64(index));
+                for (var jj = f.j0; jj <= f.j1; jj++) {
+                    let row = c.offset + u32(jj - i32(c.row0)) * c.cam.width;
+                    for (var ii = f.i0; ii <= f.i1; ii++) {
+                        atomicMax(&zbuf[row + u32(ii)], key);
+                    }
+                }
+            }
+        }
     }
 }
 
-fn splat_point(i: u32) {
-    let p = point_pos(i);
-    if (!(is_finite(p.x) && is_finite(p.y) && is_finite(p.z))) {
-        return;
-    }
-    var radius = 0.0;
-    if (params.mode == 1u) {
-        let n = max(atomicLoad(&counts[cell_hash(p)]), 1u);
-        radius = min(params.radius_scale * params.cell / sqrt(f32(n)), params.cell);
-    }
-    let index = params.base_index + i;
+// Coverage only, for hole counts (`count_holes`): every footprint pixel is marked with a
+// relaxed store of 1 (all writers store the same value), no depth test.
+@compute @workgroup_size(64)
+fn cover(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let b = load_block(wid, lid);
     for (var k = 0u; k < params.num_cameras; k++) {
         let c = cams[k];
-        let q = pinhole_apply(c.cam, p);
-        let z = q.z;
-        if (!(z > 0.0) || !is_finite(z)) {
-            continue;
-        }
-        let uv = pinhole_project(c.cam, q);
-        let u = uv.x;
-        let v = uv.y;
-        var hx = 0.0;
-        var hy = 0.0;
-        if (params.mode == 1u) {
-            hx = min((c.cam.fx * radius) / z, params.max_half_px);
-            hy = min((c.cam.fy * radius) / z, params.max_half_px);
-        } else {
-            hx = f32(params.size);
-            hy = hx;
-        }
-        let w = f32(c.cam.width);
-        let top = f32(c.row0);
-        let bottom = f32(c.row0 + c.rows);
-        // Reject far-off points before converting to integers.
-        if (!(u > -hx - 1.0 && u < w + hx + 1.0 && v > top - hy - 1.0 && v < bottom + hy + 1.0)) {
-            continue;
-        }
-        let iu = i32(floor(u));
-        let iv = i32(floor(v));
-        var i0 = iu;
-        var i1 = iu;
-        var j0 = iv;
-        var j1 = iv;
-        if (params.mode == 1u) {
-            i0 = min(i32(ceil(u - hx - 0.5)), iu);
-            i1 = max(i32(floor(u + hx - 0.5)), iu);
-            j0 = min(i32(ceil(v - hy - 0.5)), iv);
-            j1 = max(i32(floor(v + hy - 0.5)), iv);
-        } else {
-            let s = i32(params.size);
-            i0 = iu - (s - 1) / 2;
-            i1 = i0 + s - 1;
-            j0 = iv - (s - 1) / 2;
-            j1 = j0 + s - 1;
-        }
-        i0 = max(i0, 0);
-        i1 = min(i1, i32(c.cam.width) - 1);
-        j0 = max(j0, i32(c.row0));
-        j1 = min(j1, i32(c.row0 + c.rows) - 1);
-        let key = ~((u64(bitcast<u32>(z)) << 32u) | u64(index));
-        for (var jj = j0; jj <= j1; jj++) {
-            let row = c.offset + u32(jj - i32(c.row0)) * c.cam.width;
-            for (var ii = i0; ii <= i1; ii++) {
-                atomicMax(&zbuf[row + u32(ii)], key);
+        for (var r = 0u; r < PPI; r++) {
+            let f = footprint(c, b.pos[r], b.rad[r]);
+            if (b.live[r] && f.ok) {
+                for (var jj = f.j0; jj <= f.j1; jj++) {
+                    let row = c.offset + u32(jj - i32(c.row0)) * c.cam.width;
+                    for (var ii = f.i0; ii <= f.i1; ii++) {
+                        atomicStore(&covered[row + u32(ii)], 1u);
+                    }
+                }
             }
         }
     }
@@ -210,6 +273,33 @@ fn resolve(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
     }
     workgroupBarrier();
     if (lid == 0u && params.first_chunk == 1u) {
+        let n = atomicLoad(&wg_holes);
+        if (n > 0u) {
+            atomicAdd(&holes[b], n);
+        }
+    }
+}
+
+// Hole pixels per band from the marks of `cover` (same workgroups as resolve).
+@compute @workgroup_size(64)
+fn count_holes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let start = wid.x * 64u * RESOLVE_PPI;
+    let b = band_of(start);
+    let c = cams[b];
+    var holes_here = 0u;
+    for (var r = 0u; r < RESOLVE_PPI; r++) {
+        let local = start - c.offset + r * 64u + lid;
+        if (local < c.cam.width * c.rows) {
+            if (atomicLoad(&covered[c.offset + local]) == 0u) {
+                holes_here++;
+            }
+        }
+    }
+    if (holes_here > 0u) {
+        atomicAdd(&wg_holes, holes_here);
+    }
+    workgroupBarrier();
+    if (lid == 0u) {
         let n = atomicLoad(&wg_holes);
         if (n > 0u) {
             atomicAdd(&holes[b], n);

@@ -174,3 +174,59 @@ fn batched_action_views_report_hole_area() {
     }
     assert_eq!(r.hole_area(ctx()).unwrap(), counts.iter().sum::<u64>());
 }
+
+#[test]
+fn hole_counts_alone_equal_the_splats() {
+    let mut rng = Rng::new(31);
+    let mut cloud = random_cloud(&mut rng, 20_000);
+    // Points the footprints must skip: non-finite, behind the camera, far off to the side.
+    for p in [
+        [f32::NAN, 0.0, 2.0],
+        [0.0, f32::INFINITY, 2.0],
+        [0.0, 0.0, -1.0],
+        [1e6, 0.0, 1.0],
+    ] {
+        cloud.push(p, [9, 9, 9], 2);
+    }
+    let cams = vec![
+        origin_camera(),
+        small_camera(Vec3::new(1.0, 0.5, -1.0), 160, 120),
+        small_camera(Vec3::new(-2.0, -0.3, 0.0), 97, 61),
+    ];
+    let whole = GpuCloud::upload(ctx(), &cloud).unwrap();
+    let chunked = GpuCloud::upload_packed(ctx(), &cloud.packed(), 3008).unwrap();
+    let empty = GpuCloud::upload(ctx(), &PointCloud::default()).unwrap();
+    for fp in footprints() {
+        let reference = splat::splat(ctx(), &whole, &cams, &fp)
+            .unwrap()
+            .hole_counts(ctx())
+            .unwrap();
+        let partly = |(&h, c): (&u64, &cssc::camera::Camera)| h > 0 && h < c.pixels() as u64;
+        assert!(
+            reference.iter().zip(&cams).any(partly),
+            "{fp:?}: {reference:?}"
+        );
+        let cpu: Vec<u64> = splat_cpu::splat(&cloud, &cams, &fp)
+            .iter()
+            .map(|m| m.hole_count())
+            .collect();
+        let counts = splat::hole_counts(ctx(), &whole, &cams, &fp).unwrap();
+        assert_eq!(counts, reference, "{fp:?}");
+        for (k, (&g, &c)) in counts.iter().zip(&cpu).enumerate() {
+            // Exact up to float rounding of the projection at pixel borders.
+            let px = cams[k].pixels() as f64;
+            assert!(
+                (g as f64 - c as f64).abs() <= 1e-3 * px,
+                "{fp:?} camera {k}: {g} vs {c}"
+            );
+        }
+        // Chunks of points and bands of rows (640x480 in 7 bands) give the same counts.
+        let banded = splat::hole_counts_with_limit(ctx(), &chunked, &cams, &fp, 50_000).unwrap();
+        assert_eq!(banded, reference, "{fp:?} chunked and banded");
+        let none = splat::hole_counts(ctx(), &empty, &cams, &fp).unwrap();
+        assert_eq!(
+            none,
+            cams.iter().map(|c| c.pixels() as u64).collect::<Vec<_>>()
+        );
+    }
+}

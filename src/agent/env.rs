@@ -194,6 +194,7 @@ impl Environment for CompletionEnv {
                 ground_truth: Some(&c.gt),
                 keep_images: false,
             },
+            true,
         )?;
         Ok(CompletionEpisode {
             run,

@@ -140,6 +140,10 @@ impl Planner for AgentPlanner<'_> {
         self.variant.planner_name().into()
     }
 
+    fn needs_maps(&self) -> bool {
+        true
+    }
+
     fn next(&mut self, s: &PlanState) -> Result<Option<usize>> {
         let (ctx, area) = s
             .area

@@ -88,16 +88,29 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
             continue;
         }
         let t = timing(runs, || splat::splat(ctx, &g, &cams, &fp)?.hole_area(ctx))?;
-        let err = maps_err(
-            &splat::splat(ctx, &g, &cams, &fp)?.read_maps(ctx)?,
-            &splat_cpu::splat(&inp.cloud, &cams, &fp),
-        );
+        let cpu = splat_cpu::splat(&inp.cloud, &cams, &fp);
+        let err = maps_err(&splat::splat(ctx, &g, &cams, &fp)?.read_maps(ctx)?, &cpu);
         emit(Row::checked(
             kernel,
             "forward",
             t,
             err,
             format!("{n} points x {} views", cams.len()),
+        ));
+        // Hole counts alone (`Area(P)`): coverage marks instead of the z-buffer.
+        let t = timing(runs, || splat::hole_counts(ctx, &g, &cams, &fp))?;
+        let counts = splat::hole_counts(ctx, &g, &cams, &fp)?;
+        let err = rel_l2(
+            counts.iter().map(|&h| h as f64),
+            cpu.iter()
+                .map(|m| m.depth.iter().filter(|&&d| d == 0.0).count() as f64),
+        );
+        emit(Row::checked(
+            kernel,
+            "holes",
+            t,
+            err,
+            format!("{n} points x {} views, counts only", cams.len()),
         ));
     }
     if want("backproject_640x480") {

@@ -250,6 +250,28 @@ impl Resident {
         splat::splat(ctx, &self.0, cams, &Footprint::default())
     }
 
+    /// The hole counts of [`Self::splat`] without its maps.
+    fn hole_counts(&self, ctx: &GpuContext, cams: &[Camera]) -> Result<Vec<u64>> {
+        splat::hole_counts(ctx, &self.0, cams, &Footprint::default())
+    }
+
+    /// `Area(P)` at `cams`: the splat with its maps where `maps` (the agents' input), else the
+    /// counts alone.
+    fn area(
+        &self,
+        ctx: &GpuContext,
+        cams: &[Camera],
+        maps: bool,
+    ) -> Result<(Option<splat::SplatResult>, Vec<u64>)> {
+        if maps {
+            let sp = self.splat(ctx, cams)?;
+            let holes = sp.hole_counts(ctx)?;
+            Ok((Some(sp), holes))
+        } else {
+            Ok((None, self.hole_counts(ctx, cams)?))
+        }
+    }
+
     /// `P_i = P_{i-1} + P~_i`: append `count` packed points of `new` (GPU copies only).
     fn merge(&mut self, ctx: &GpuContext, new: &GpuBuffer, count: usize) -> Result<()> {
         self.0.append(ctx, new, count)
@@ -284,8 +306,9 @@ pub struct Run<'a> {
     opts: RunOptions<'a>,
     prep: &'a Prepared,
     cloud: Resident,
-    /// The splat of `P_i` at the 20 action views (what the planner sees).
-    area_splat: splat::SplatResult,
+    /// The splat of `P_i` at the 20 action views (what an agent sees), kept where the run was
+    /// begun with `area_maps`; otherwise only its hole counts are made.
+    area_splat: Option<splat::SplatResult>,
     holes: Vec<u64>,
     area0: u64,
     area: u64,
@@ -306,7 +329,7 @@ pub fn complete(
     mut progress: impl FnMut(&StepRecord),
 ) -> Result<Completion> {
     let prep = prepare(ctx, input, stages, opts.config)?;
-    let mut run = Run::begin(ctx, stages, &prep, *opts)?;
+    let mut run = Run::begin(ctx, stages, &prep, *opts, planner.needs_maps())?;
     let stop_reason = loop {
         if let Some(reason) = run.stop_test() {
             break reason;
@@ -374,17 +397,19 @@ pub fn prepare(ctx: &GpuContext, input: &Input, stages: &Stages, cfg: &Config) -
 }
 
 impl<'a> Run<'a> {
-    /// A run from `prep`: `P0` uploaded, `Area(P0)` measured.
+    /// A run from `prep`: `P0` uploaded, `Area(P0)` measured. With `area_maps` every step
+    /// keeps the splat of the action views (the agents' input, [`PlanState::area`]), else it
+    /// counts their holes only (far cheaper).
     pub fn begin(
         ctx: &'a GpuContext,
         stages: &'a Stages,
         prep: &'a Prepared,
         opts: RunOptions<'a>,
+        area_maps: bool,
     ) -> Result<Self> {
         let cloud = Resident(GpuCloud::upload(ctx, &prep.p0)?);
         let t = Instant::now();
-        let area_splat = cloud.splat(ctx, &prep.area_cams)?;
-        let holes = area_splat.hole_counts(ctx)?;
+        let (area_splat, holes) = cloud.area(ctx, &prep.area_cams, area_maps)?;
         let mut setup_ms = prep.setup_ms.clone();
         setup_ms.push(("area of P0".into(), ms(t)));
         let area0 = holes.iter().sum();
@@ -412,7 +437,7 @@ impl<'a> Run<'a> {
             holes: &self.holes,
             used: &self.used,
             step: self.used.len(),
-            area: Some((self.ctx, &self.area_splat)),
+            area: self.area_splat.as_ref().map(|sp| (self.ctx, sp)),
         }
     }
 
@@ -509,8 +534,8 @@ impl<'a> Run<'a> {
         (times.merge, dev.merge) = t.end();
         let t = Lap::start();
         let prev_area = self.area;
-        self.area_splat = self.cloud.splat(ctx, &self.prep.area_cams)?;
-        self.holes = self.area_splat.hole_counts(ctx)?;
+        let maps = self.area_splat.is_some();
+        (self.area_splat, self.holes) = self.cloud.area(ctx, &self.prep.area_cams, maps)?;
         self.area = self.holes.iter().sum();
         (times.area, dev.area) = t.end();
         let ratio = self.area as f64 / self.area0 as f64;

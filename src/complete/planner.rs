@@ -23,6 +23,11 @@ pub trait Planner {
     fn name(&self) -> String;
     /// The next view (0-based, c1 = 0), or `None` when the planner has nothing left.
     fn next(&mut self, s: &PlanState) -> Result<Option<usize>>;
+    /// Whether `next` reads [`PlanState::area`]; where it does not, a run only counts the
+    /// action views' holes and `area` is `None`.
+    fn needs_maps(&self) -> bool {
+        false
+    }
     /// After a step: why the planner stops here, if it does.
     fn done(&mut self, _last: &super::StepRecord) -> Option<String> {
         None

@@ -316,9 +316,100 @@ pub fn splat(
     cameras: &[Camera],
     fp: &Footprint,
 ) -> Result<SplatResult> {
-    let max_px_binding = (ctx.max_binding() / 8).min(u32::MAX as u64) as u32;
+    splat_with_limit(ctx, cloud, cameras, fp, pixel_limit(ctx, 8))
+}
+
+/// Pixels of one group's buffers: a binding of `bytes_per_pixel` each, and a resolve dispatch.
+fn pixel_limit(ctx: &GpuContext, bytes_per_pixel: u64) -> u32 {
+    let max_px_binding = (ctx.max_binding() / bytes_per_pixel).min(u32::MAX as u64) as u32;
     let max_px_dispatch = ctx.limits.max_compute_workgroups_per_dimension * 64;
-    splat_with_limit(ctx, cloud, cameras, fp, max_px_binding.min(max_px_dispatch))
+    max_px_binding.min(max_px_dispatch)
+}
+
+/// What every pass over a cloud shares: the per-chunk parameters (without bands) and the
+/// density counts of the adaptive footprint (counted here; a dummy buffer otherwise).
+struct PointPasses {
+    base: Params,
+    chunk_params: Vec<Params>,
+    counts: GpuBuffer,
+}
+
+impl PointPasses {
+    fn new(ctx: &GpuContext, cloud: &GpuCloud, cameras: &[Camera], fp: &Footprint) -> Result<Self> {
+        for (i, c) in cameras.iter().enumerate() {
+            c.validate(&format!("camera {i}"))?;
+        }
+        if let Footprint::Adaptive(Adaptive {
+            cell,
+            radius_scale,
+            max_half_px,
+        }) = *fp
+        {
+            if !(cell > 0.0 && cell.is_finite() && radius_scale >= 0.0 && max_half_px >= 0.0) {
+                bail!("adaptive footprint needs a positive cell size and non-negative scales");
+            }
+        }
+        let base = Params::new(fp, cloud.len);
+        let counts = ctx.zeroed(if fp.is_adaptive() {
+            4 * (base.hash_mask as u64 + 1)
+        } else {
+            16
+        });
+        let chunk_params: Vec<Params> = cloud
+            .chunks
+            .iter()
+            .enumerate()
+            .map(|(k, (_, n, b))| Params {
+                num_points: *n,
+                base_index: *b,
+                first_chunk: (k == 0) as u32,
+                ..base
+            })
+            .collect();
+        if fp.is_adaptive() {
+            for ((buf, n, _), p) in cloud.chunks.iter().zip(&chunk_params) {
+                ctx.dispatch(
+                    "splat",
+                    "count",
+                    p,
+                    &[at(2, buf), at(4, &counts)],
+                    point_groups(*n),
+                )?;
+            }
+        }
+        Ok(PointPasses {
+            base,
+            chunk_params,
+            counts,
+        })
+    }
+
+    /// The chunks' parameters for a group of `bands` bands.
+    fn for_group(&self, bands: usize) -> Vec<Params> {
+        self.chunk_params
+            .iter()
+            .map(|p| Params {
+                num_cameras: bands as u32,
+                ..*p
+            })
+            .collect()
+    }
+}
+
+fn point_groups(n: u32) -> Groups {
+    Groups::Spill(n.div_ceil(POINT_BLOCK) as u64)
+}
+
+/// A group's bands as the shader's camera block, and the group's pixel count.
+fn band_block(bands: &[Band], cameras: &[Camera]) -> (Vec<CamBand>, u32) {
+    let last = bands.last().expect("groups are never empty");
+    let pixels =
+        last.offset + (last.rows * cameras[last.camera].width).next_multiple_of(RESOLVE_BLOCK);
+    let mut block = vec![CamBand::zeroed(); MAX_BANDS];
+    for (dst, b) in block.iter_mut().zip(bands) {
+        *dst = CamBand::new(&cameras[b.camera], b.row0, b.rows, b.offset);
+    }
+    (block, pixels)
 }
 
 /// [`splat`] with an explicit pixel limit per z-buffer (tests use small ones to force splitting).
@@ -329,76 +420,20 @@ pub fn splat_with_limit(
     fp: &Footprint,
     max_pixels: u32,
 ) -> Result<SplatResult> {
-    for (i, c) in cameras.iter().enumerate() {
-        c.validate(&format!("camera {i}"))?;
-    }
-    if let Footprint::Adaptive(Adaptive {
-        cell,
-        radius_scale,
-        max_half_px,
-    }) = *fp
-    {
-        if !(cell > 0.0 && cell.is_finite() && radius_scale >= 0.0 && max_half_px >= 0.0) {
-            bail!("adaptive footprint needs a positive cell size and non-negative scales");
-        }
-    }
+    let passes = PointPasses::new(ctx, cloud, cameras, fp)?;
     let plans = if cameras.is_empty() {
         Vec::new()
     } else {
         plan_groups(cameras, max_pixels)?
     };
-    let base = Params::new(fp, cloud.len);
-    let counts = ctx.zeroed(if fp.is_adaptive() {
-        4 * (base.hash_mask as u64 + 1)
-    } else {
-        16
-    });
-    let chunk_params: Vec<Params> = cloud
-        .chunks
-        .iter()
-        .enumerate()
-        .map(|(k, (_, n, b))| Params {
-            num_points: *n,
-            base_index: *b,
-            first_chunk: (k == 0) as u32,
-            ..base
-        })
-        .collect();
-    let point_groups = |n: u32| Groups::Spill(n.div_ceil(POINT_BLOCK) as u64);
-    if fp.is_adaptive() {
-        for ((buf, n, _), p) in cloud.chunks.iter().zip(&chunk_params) {
-            ctx.dispatch(
-                "splat",
-                "count",
-                p,
-                &[at(2, buf), at(4, &counts)],
-                point_groups(*n),
-            )?;
-        }
-    }
-
     let mut out_groups = Vec::new();
     for bands in plans {
-        let last = bands.last().expect("groups are never empty");
-        let pixels =
-            last.offset + (last.rows * cameras[last.camera].width).next_multiple_of(RESOLVE_BLOCK);
-        let cam_data: Vec<CamBand> = bands
-            .iter()
-            .map(|b| CamBand::new(&cameras[b.camera], b.row0, b.rows, b.offset))
-            .collect();
-        let mut cam_block = vec![CamBand::zeroed(); MAX_BANDS];
-        cam_block[..cam_data.len()].copy_from_slice(&cam_data);
+        let (cam_block, pixels) = band_block(&bands, cameras);
         let zbuf = ctx.zeroed(pixels as u64 * 8);
         let depth = ctx.zeroed(pixels as u64 * 4);
         let attr = ctx.zeroed(pixels as u64 * 4);
         let holes = ctx.zeroed(bands.len() as u64 * 4);
-        let params: Vec<Params> = chunk_params
-            .iter()
-            .map(|p| Params {
-                num_cameras: bands.len() as u32,
-                ..*p
-            })
-            .collect();
+        let params = passes.for_group(bands.len());
         for ((buf, n, _), p) in cloud.chunks.iter().zip(&params) {
             ctx.dispatch(
                 "splat",
@@ -408,7 +443,7 @@ pub fn splat_with_limit(
                     Bind::data(1, &cam_block),
                     at(2, buf),
                     at(3, &zbuf),
-                    at(4, &counts),
+                    at(4, &passes.counts),
                 ],
                 point_groups(*n),
             )?;
@@ -418,7 +453,7 @@ pub fn splat_with_limit(
         let empty_params = Params {
             num_cameras: bands.len() as u32,
             first_chunk: 1,
-            ..base
+            ..passes.base
         };
         let resolves: Vec<(&wgpu::Buffer, &Params)> = if cloud.chunks.is_empty() {
             vec![(&empty, &empty_params)]
@@ -458,6 +493,75 @@ pub fn splat_with_limit(
         cameras: cameras.to_vec(),
         groups: out_groups,
     })
+}
+
+/// Hole pixels per camera of `cloud` splatted with `fp`, without the maps: the same footprints
+/// as [`splat`] only mark pixels covered (no depth test, no z-buffer, no resolve), so the counts
+/// equal [`SplatResult::hole_counts`] at a fraction of the cost. `Area(P)` where no one looks
+/// at the maps.
+pub fn hole_counts(
+    ctx: &GpuContext,
+    cloud: &GpuCloud,
+    cameras: &[Camera],
+    fp: &Footprint,
+) -> Result<Vec<u64>> {
+    hole_counts_with_limit(ctx, cloud, cameras, fp, pixel_limit(ctx, 4))
+}
+
+/// [`hole_counts`] with an explicit pixel limit per coverage buffer (tests force splitting).
+pub fn hole_counts_with_limit(
+    ctx: &GpuContext,
+    cloud: &GpuCloud,
+    cameras: &[Camera],
+    fp: &Footprint,
+    max_pixels: u32,
+) -> Result<Vec<u64>> {
+    let passes = PointPasses::new(ctx, cloud, cameras, fp)?;
+    let plans = if cameras.is_empty() {
+        Vec::new()
+    } else {
+        plan_groups(cameras, max_pixels)?
+    };
+    let mut groups = Vec::new();
+    for bands in plans {
+        let (cam_block, pixels) = band_block(&bands, cameras);
+        let covered = ctx.zeroed(pixels as u64 * 4);
+        let holes = ctx.zeroed(bands.len() as u64 * 4);
+        let params = passes.for_group(bands.len());
+        for ((buf, n, _), p) in cloud.chunks.iter().zip(&params) {
+            ctx.dispatch(
+                "splat",
+                "cover",
+                p,
+                &[
+                    Bind::data(1, &cam_block),
+                    at(2, buf),
+                    at(4, &passes.counts),
+                    at(9, &covered),
+                ],
+                point_groups(*n),
+            )?;
+        }
+        ctx.dispatch(
+            "splat",
+            "count_holes",
+            &Params {
+                num_cameras: bands.len() as u32,
+                ..passes.base
+            },
+            &[Bind::data(1, &cam_block), at(8, &holes), at(9, &covered)],
+            Groups::Spill((pixels / RESOLVE_BLOCK) as u64),
+        )?;
+        groups.push((bands, holes));
+    }
+    let mut out = vec![0u64; cameras.len()];
+    for (bands, holes) in groups {
+        let h: Vec<u32> = ctx.read(&holes, bands.len())?;
+        for (b, n) in bands.iter().zip(h) {
+            out[b.camera] += n as u64;
+        }
+    }
+    Ok(out)
 }
 
 impl SplatResult {
