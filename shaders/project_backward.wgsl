@@ -70,8 +70,50 @@ fn fixed_scale() -> f32 {
     return ldexp(1.0, clamp(62 - i32(ceil(log2(b))), -120, 120));
 }
 
+// i64(x * scale) (truncated toward zero) from the float's bits: exponent and mantissa as i32,
+// then one 64-bit shift. The same value as the conversion, but made of operations that stay in
+// vector lanes (AVX2 has no vector float -> int64 conversion, so lavapipe would run that one
+// lane at a time, a dozen times per voxel step).
 fn to_fixed(x: f32, scale: f32) -> i64 {
-    return i64(x * scale);
+    let b = bitcast<u32>(x * scale);
+    let field = (b >> 23u) & 0xffu;
+    let e = i32(field) - 150; // |y| = m 2^e
+    let m = i64((b & 0x7fffffu) | 0x800000u);
+    var r = i64(0);
+    if (field != 0u) {
+        if (e >= 0) {
+            // The scale keeps |y| below 2^62 (e <= 39); the clamp only keeps the shift defined.
+            r = m << u32(min(e, 40));
+        } else if (e > -24) {
+            r = m >> u32(-e);
+        }
+    }
+    return select(r, -r, (b >> 31u) != 0u);
+}
+
+// GS of pixel p laid out like row chunk j: element e is class 4j + e - 1 (element 0 of chunk 0
+// is V's slot and stays 0, as do the slots past the last class).
+fn load_chunk(p: u32, j: u32) -> vec4<f32> {
+    let c = params.channels;
+    var g = vec4<f32>(0.0);
+    for (var e = 0u; e < 4u; e++) {
+        let q = 4u * j + e;
+        if (q >= 1u && q <= c) {
+            g[e] = grad_seg[p * c + q - 1u];
+        }
+    }
+    return g;
+}
+
+// W of voxel v += P_k GS for the classes of row chunk j (fixed point; zero terms skipped).
+fn add_chunk(v: u32, j: u32, g: vec4<f32>, pk: f32, scale: f32) {
+    let c = params.channels;
+    for (var e = 0u; e < 4u; e++) {
+        let q = 4u * j + e;
+        if (q >= 1u && q <= c && g[e] != 0.0) {
+            atomicAdd(&acc_w[v * c + q - 1u], to_fixed(pk * g[e], scale));
+        }
+    }
 }
 
 @compute @workgroup_size(64)
@@ -95,17 +137,11 @@ fn backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_ind
             w = walk_start(pixel_ray(p));
             g = grad_depth[p];
             if (seg) {
-                for (var k = 0u; k < c; k++) {
-                    let q = k + 1u;
-                    let x = grad_seg[p * c + k];
-                    switch (q / 4u) {
-                        case 0u: { g0[q % 4u] = x; }
-                        case 1u: { g1[q % 4u] = x; }
-                        case 2u: { g2[q % 4u] = x; }
-                        case 3u: { g3[q % 4u] = x; }
-                        default: { g4[q % 4u] = x; }
-                    }
-                }
+                g0 = load_chunk(p, 0u);
+                g1 = load_chunk(p, 1u);
+                g2 = load_chunk(p, 2u);
+                g3 = load_chunk(p, 3u);
+                g4 = load_chunk(p, 4u);
             }
         }
         let gfar = f64(g) * f64(params.far);
@@ -167,20 +203,11 @@ fn backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_ind
             let dv = f32(suffix - f64(trans) * f);
             atomicAdd(&acc_v[v], to_fixed(dv, scale));
             if (seg && pk != 0.0) {
-                for (var k = 0u; k < c; k++) {
-                    let q = k + 1u;
-                    var x: f32;
-                    switch (q / 4u) {
-                        case 0u: { x = g0[q % 4u]; }
-                        case 1u: { x = g1[q % 4u]; }
-                        case 2u: { x = g2[q % 4u]; }
-                        case 3u: { x = g3[q % 4u]; }
-                        default: { x = g4[q % 4u]; }
-                    }
-                    if (x != 0.0) {
-                        atomicAdd(&acc_w[v * c + k], to_fixed(pk * x, scale));
-                    }
-                }
+                add_chunk(v, 0u, g0, pk, scale);
+                if (r4 > 1u) { add_chunk(v, 1u, g1, pk, scale); }
+                if (r4 > 2u) { add_chunk(v, 2u, g2, pk, scale); }
+                if (r4 > 3u) { add_chunk(v, 3u, g3, pk, scale); }
+                if (r4 > 4u) { add_chunk(v, 4u, g4, pk, scale); }
             }
             trans = next;
             walking = !last && walk_next(&w) && walk_to_crossing(&w);
