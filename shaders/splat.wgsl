@@ -155,6 +155,28 @@ fn footprint(c: Cam, p: vec3<f32>, radius: f32) -> Rect {
     return r;
 }
 
+// A footprint's pixels are visited in one flat loop (row by row), so SIMD lanes with footprints
+// of different shapes wait for the largest area, not for the tallest times the widest.
+fn footprint_pixels(f: Rect) -> i32 {
+    if (f.i1 < f.i0 || f.j1 < f.j0) {
+        return 0;
+    }
+    return (f.i1 - f.i0 + 1) * (f.j1 - f.j0 + 1);
+}
+
+// (buffer index, column) of the footprint's first pixel, and of the pixel after `px`.
+fn first_pixel(c: Cam, f: Rect) -> vec2<u32> {
+    let row = c.offset + u32(f.j0 - i32(c.row0)) * c.cam.width;
+    return vec2<u32>(row + u32(f.i0), u32(f.i0));
+}
+
+fn next_pixel(c: Cam, f: Rect, px: vec2<u32>) -> vec2<u32> {
+    if (px.y < u32(f.i1)) {
+        return px + vec2<u32>(1u);
+    }
+    return vec2<u32>(px.x + c.cam.width - u32(f.i1 - f.i0), u32(f.i0));
+}
+
 // This invocation's PPI points: positions, radii, and which exist and are finite.
 struct Block {
     pos: array<vec3<f32>, PPI>,
@@ -191,11 +213,10 @@ fn splat(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
             if (b.live[r] && f.ok) {
                 let index = params.base_index + wid.x * 64u * PPI + r * 64u + lid;
                 let key = ~((u64(bitcast<u32>(f.z)) << 32u) | u64(index));
-                for (var jj = f.j0; jj <= f.j1; jj++) {
-                    let row = c.offset + u32(jj - i32(c.row0)) * c.cam.width;
-                    for (var ii = f.i0; ii <= f.i1; ii++) {
-                        atomicMax(&zbuf[row + u32(ii)], key);
-                    }
+                var px = first_pixel(c, f);
+                for (var q = footprint_pixels(f); q > 0; q--) {
+                    atomicMax(&zbuf[px.x], key);
+                    px = next_pixel(c, f, px);
                 }
             }
         }
@@ -212,11 +233,10 @@ fn cover(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
         for (var r = 0u; r < PPI; r++) {
             let f = footprint(c, b.pos[r], b.rad[r]);
             if (b.live[r] && f.ok) {
-                for (var jj = f.j0; jj <= f.j1; jj++) {
-                    let row = c.offset + u32(jj - i32(c.row0)) * c.cam.width;
-                    for (var ii = f.i0; ii <= f.i1; ii++) {
-                        atomicStore(&covered[row + u32(ii)], 1u);
-                    }
+                var px = first_pixel(c, f);
+                for (var q = footprint_pixels(f); q > 0; q--) {
+                    atomicStore(&covered[px.x], 1u);
+                    px = next_pixel(c, f, px);
                 }
             }
         }
