@@ -7,8 +7,13 @@
 //
 //   pack_volume - per voxel: the row (V, softmax(s), 0 ...) of vec4s, so a ray step reads one
 //                 contiguous row (softmax once per voxel, shared by every ray and camera).
+//   pack_bricks - per brick of BRICK^3 voxels: 1 where every voxel is fully transparent (V = 1),
+//                 and after the flags one word: whether any brick is (a volume net's output
+//                 never is exactly 1; such volumes run `forward` without the brick test).
 //   forward     - per pixel of every camera: D and S, composited into vec4 registers; fully
 //                 transparent voxels (V = 1) add nothing and are stepped over.
+//   forward_bricked - the same, and inside a clear brick the walk steps on without reading
+//                 rows (what a ray crosses there adds nothing).
 
 //#include pinhole
 
@@ -20,6 +25,8 @@
 @group(0) @binding(5) var<storage, read_write> out_depth: array<f32>;
 @group(0) @binding(6) var<storage, read_write> out_seg: array<f32>;
 @group(0) @binding(11) var<storage, read> rows: array<vec4<f32>>;
+@group(0) @binding(12) var<storage, read_write> bricks_out: array<atomic<u32>>;
+@group(0) @binding(13) var<storage, read> bricks: array<u32>;
 
 //#include raywalk
 
@@ -63,6 +70,45 @@ fn pack_volume(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
 }
 
+const BRICK: u32 = 4u;
+
+fn brick_dims() -> vec3<u32> {
+    return (params.dims + vec3<u32>(BRICK - 1u)) / BRICK;
+}
+
+fn brick_index(cell: vec3<u32>) -> u32 {
+    let b = cell / BRICK;
+    let bd = brick_dims();
+    return (b.x * bd.y + b.y) * bd.z + b.z;
+}
+
+@compute @workgroup_size(64)
+fn pack_bricks(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let bd = brick_dims();
+    let i = gid.x + gid.y * 65535u * 64u;
+    if (i >= bd.x * bd.y * bd.z) {
+        return;
+    }
+    let b = vec3<u32>(i / (bd.y * bd.z), (i / bd.z) % bd.y, i % bd.z);
+    let lo = b * BRICK;
+    let hi = min(lo + vec3<u32>(BRICK), params.dims);
+    var clear = 1u;
+    for (var x = lo.x; x < hi.x; x++) {
+        for (var y = lo.y; y < hi.y; y++) {
+            for (var z = lo.z; z < hi.z; z++) {
+                if (vol_v[(x * params.dims.y + y) * params.dims.z + z] != 1.0) {
+                    clear = 0u;
+                }
+            }
+        }
+    }
+    atomicStore(&bricks_out[i], clear);
+    // The word after the flags: whether any brick is clear (else the forward never looks).
+    if (clear == 1u) {
+        atomicOr(&bricks_out[bd.x * bd.y * bd.z], 1u);
+    }
+}
+
 // Classes 4j-1 .. 4j+2 of pixel p from the accumulated row chunk j (its element 0 is V's slot).
 fn store_chunk(p: u32, j: u32, a: vec4<f32>) {
     let c = params.channels;
@@ -76,6 +122,20 @@ fn store_chunk(p: u32, j: u32, a: vec4<f32>) {
 
 @compute @workgroup_size(64)
 fn forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    project_rays(wid, lid, false);
+}
+
+// The same with clear bricks stepped through (for volumes that have some: the host reads the
+// flag once per volume; the plain loop above pays nothing for them).
+@compute @workgroup_size(64)
+fn forward_bricked(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    project_rays(wid, lid, true);
+}
+
+fn project_rays(wid: vec3<u32>, lid: u32, any_clear: bool) {
     let r4 = row_len();
     for (var r = 0u; r < RPI; r++) {
         let p = pixel_index(wid, lid, r);
@@ -91,7 +151,35 @@ fn forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
         var trans = 1.0;
         var w = walk_start(pixel_ray(p));
         if (w.alive) {
+            var brick = 0xffffffffu;
+            var clear = false;
             loop {
+                if (any_clear) {
+                    let bi = brick_index(vec3<u32>(w.cell));
+                    if (bi != brick) {
+                        brick = bi;
+                        clear = bricks[bi] == 1u;
+                    }
+                }
+                if (clear) {
+                    // A transparent brick: step through it without reading rows (what the
+                    // ray crosses there adds nothing).
+                    let b = w.cell / vec3<i32>(i32(BRICK));
+                    var inside = true;
+                    loop {
+                        if (!walk_next(&w)) {
+                            inside = false;
+                            break;
+                        }
+                        if (any(w.cell / vec3<i32>(i32(BRICK)) != b)) {
+                            break;
+                        }
+                    }
+                    if (!inside) {
+                        break;
+                    }
+                    continue;
+                }
                 if (walk_crosses(w)) {
                     let base = u32(w.index) * r4;
                     let r0 = rows[base];

@@ -191,6 +191,53 @@ fn gpu_forward_matches_independent_f64() {
 }
 
 #[test]
+fn transparent_bricks_are_stepped_through_exactly() {
+    // A mostly empty room (V = 1, as the classical volume leaves free and unseen space) on a
+    // grid that is no multiple of the 4-voxel bricks, with a few surfaces and a haze: the
+    // forward steps through the clear bricks without reading them and must still match.
+    let g = Grid {
+        origin: [-2.0, 0.0, -2.0],
+        voxel_size: 0.2,
+        dims: [21, 11, 19],
+    };
+    let mut rng = Rng::new(57);
+    let (_, s) = random_volume(&mut rng, &g);
+    let [nx, ny, nz] = g.dims.map(|d| d as usize);
+    let mut v = vec![1.0f32; g.voxels()];
+    for x in 0..nx {
+        for y in 0..ny {
+            for z in 0..nz {
+                let i = (x * ny + y) * nz + z;
+                if z == nz - 2 || y == 0 || (x == 9 && y > 3) {
+                    v[i] = 0.05; // a back wall, the floor, a thin panel
+                } else if (12..15).contains(&x) && (4..7).contains(&y) && z < 8 {
+                    v[i] = 0.93; // haze
+                } else if rng.uniform() < 0.003 {
+                    v[i] = rng.range(0.0, 0.5); // specks
+                }
+            }
+        }
+    }
+    let vol = volume(&g, &v, &s);
+    let cam = camera(96, 72);
+    let gpu = forward(ctx(), &vol, &[cam], 6.0).unwrap().remove(0);
+    let cpu = project_cpu::forward(&vol, &[cam], 6.0).remove(0);
+    let close = (0..cam.pixels())
+        .filter(|&p| {
+            (gpu.depth[p] - cpu.depth[p]).abs() < 1e-4
+                && (0..C).all(|q| (gpu.seg[p * C + q] - cpu.seg[p * C + q]).abs() < 1e-4)
+        })
+        .count();
+    assert!(
+        close as f64 >= 0.999 * cam.pixels() as f64,
+        "{close} of {} pixels agree",
+        cam.pixels()
+    );
+    let hit = gpu.depth.iter().filter(|&&d| d < 5.9).count();
+    assert!(hit > cam.pixels() / 2, "{hit} rays reach a surface");
+}
+
+#[test]
 fn backward_matches_finite_differences_and_gpu() {
     let g = Grid {
         origin: [-1.0, 0.0, -1.0],

@@ -168,23 +168,45 @@ fn row_len(channels: usize) -> usize {
     (channels + 4) / 4
 }
 
-/// The packed volume (rows of `(V, softmax(s), 0..)`, see [`row_len`]) on the GPU.
+/// Voxels per brick edge (the shader's `BRICK`).
+const BRICK: u32 = 4;
+
+fn brick_count(grid: &Grid) -> usize {
+    grid.dims
+        .iter()
+        .map(|d| d.div_ceil(BRICK) as usize)
+        .product()
+}
+
+/// The packed volume on the GPU: rows of `(V, softmax(s), 0..)` (see [`row_len`]) and per brick
+/// of 4^3 voxels a flag, 1 where all its voxels are fully transparent (the forward steps through
+/// those without reading rows), then one word: 1 if any brick is.
 fn pack(
     ctx: &GpuContext,
     grid: &Grid,
     channels: usize,
     v: &impl crate::gpu::Buffered,
     s: &impl crate::gpu::Buffered,
-) -> Result<GpuBuffer> {
+) -> Result<(GpuBuffer, GpuBuffer)> {
     let rows = ctx.scratch((grid.voxels() * row_len(channels) * 16) as u64);
+    let params = prepare(grid, channels, &[], 6.0).params;
     ctx.dispatch(
         "project",
         "pack_volume",
-        &prepare(grid, channels, &[], 6.0).params,
+        &params,
         &[at(2, v), at(3, s), at(4, &rows)],
         crate::gpu::groups(grid.voxels()),
     )?;
-    Ok(rows)
+    let n_bricks = brick_count(grid);
+    let bricks = ctx.zeroed((n_bricks + 1) as u64 * 4);
+    ctx.dispatch(
+        "project",
+        "pack_bricks",
+        &params,
+        &[at(2, v), at(12, &bricks)],
+        crate::gpu::groups(n_bricks),
+    )?;
+    Ok((rows, bricks))
 }
 
 /// A volume resident on the GPU, packed: per voxel the empty probability and the softmax of
@@ -193,6 +215,9 @@ pub struct GpuVolume {
     pub grid: Grid,
     pub channels: usize,
     rows: GpuBuffer,
+    bricks: GpuBuffer,
+    /// Whether some brick is clear (read back once): the forward then steps through those.
+    any_clear: bool,
 }
 
 impl GpuVolume {
@@ -225,11 +250,15 @@ impl GpuVolume {
         if v.size() < n || s.size() < n * channels as u64 {
             bail!("volume buffers are smaller than grid {:?} needs", grid.dims);
         }
-        let rows = pack(ctx, grid, channels, &v, &s)?;
+        let (rows, bricks) = pack(ctx, grid, channels, &v, &s)?;
+        let n_bricks = brick_count(grid);
+        let any_clear = ctx.read_at::<u32>(&bricks, n_bricks, 1)?[0] != 0;
         Ok(GpuVolume {
             grid: *grid,
             channels,
             rows,
+            bricks,
+            any_clear,
         })
     }
 }
@@ -324,15 +353,21 @@ pub fn project(
         let prep = prepare(&vol.grid, c, cams, far);
         let depth = ctx.scratch(prep.pixels as u64 * 4);
         let seg = ctx.scratch(prep.pixels as u64 * 4 * c as u64);
+        let entry = if vol.any_clear {
+            "forward_bricked"
+        } else {
+            "forward"
+        };
         ctx.dispatch(
             "project",
-            "forward",
+            entry,
             &prep.params,
             &[
                 Bind::data(1, &prep.cams),
                 at(5, &depth),
                 at(6, &seg),
                 at(11, &vol.rows),
+                at(13, &vol.bricks),
             ],
             Groups::Spill(prep.pixels.div_ceil(PIXEL_BLOCK) as u64),
         )?;
@@ -563,10 +598,14 @@ pub fn project_on_tape(
     }
     let (k, h, w) = (cameras.len(), first.height as usize, first.width as usize);
     let prep = prepare(grid, c, cameras, far);
+    let (rows, bricks) = pack(ctx, grid, c, &**v, &**s)?;
+    // No read-back here (a training step must not wait): a net's volume has no clear brick.
     let vol = Arc::new(GpuVolume {
         grid: *grid,
         channels: c,
-        rows: pack(ctx, grid, c, &**v, &**s)?,
+        rows,
+        bricks,
+        any_clear: false,
     });
     let depth = Tensor::empty(ctx, &[k, 1, h, w])?;
     let seg = Tensor::empty(ctx, &[k, h * w, c])?;
@@ -580,6 +619,7 @@ pub fn project_on_tape(
             at(5, &depth),
             at(6, &seg),
             at(11, &vol.rows),
+            at(13, &vol.bricks),
         ],
         spill,
     )?;
