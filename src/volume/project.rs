@@ -178,45 +178,15 @@ fn brick_count(grid: &Grid) -> usize {
         .product()
 }
 
-/// The packed volume on the GPU: rows of `(V, softmax(s), 0..)` (see [`row_len`]) and per brick
-/// of 4^3 voxels a flag, 1 where all its voxels are fully transparent (the forward steps through
-/// those without reading rows), then one word: 1 if any brick is.
-fn pack(
-    ctx: &GpuContext,
-    grid: &Grid,
-    channels: usize,
-    v: &impl crate::gpu::Buffered,
-    s: &impl crate::gpu::Buffered,
-) -> Result<(GpuBuffer, GpuBuffer)> {
-    let rows = ctx.scratch((grid.voxels() * row_len(channels) * 16) as u64);
-    let params = prepare(grid, channels, &[], 6.0).params;
-    ctx.dispatch(
-        "project",
-        "pack_volume",
-        &params,
-        &[at(2, v), at(3, s), at(4, &rows)],
-        crate::gpu::groups(grid.voxels()),
-    )?;
-    let n_bricks = brick_count(grid);
-    let bricks = ctx.zeroed((n_bricks + 1) as u64 * 4);
-    ctx.dispatch(
-        "project",
-        "pack_bricks",
-        &params,
-        &[at(2, v), at(12, &bricks)],
-        crate::gpu::groups(n_bricks),
-    )?;
-    Ok((rows, bricks))
-}
-
 /// A volume resident on the GPU, packed: per voxel the empty probability and the softmax of
 /// the logits.
 pub struct GpuVolume {
     pub grid: Grid,
     pub channels: usize,
     rows: GpuBuffer,
+    /// Clear-brick flags (see [`GpuVolume::pack`]).
     bricks: GpuBuffer,
-    /// Whether some brick is clear (read back once): the forward then steps through those.
+    /// Whether some brick is clear: the forward then steps through those.
     any_clear: bool,
 }
 
@@ -234,7 +204,7 @@ impl GpuVolume {
     }
 
     /// A volume already on the GPU: `v` (X,Y,Z) and logits `s` (X,Y,Z,C) on `grid`; takes
-    /// the softmax once (into the packed rows).
+    /// the softmax once (into the packed rows) and flags its clear bricks for the forward.
     pub fn from_buffers(
         ctx: &GpuContext,
         grid: &Grid,
@@ -250,14 +220,51 @@ impl GpuVolume {
         if v.size() < n || s.size() < n * channels as u64 {
             bail!("volume buffers are smaller than grid {:?} needs", grid.dims);
         }
-        let (rows, bricks) = pack(ctx, grid, channels, &v, &s)?;
-        let n_bricks = brick_count(grid);
-        let any_clear = ctx.read_at::<u32>(&bricks, n_bricks, 1)?[0] != 0;
+        Self::pack(ctx, grid, channels, &v, &s, true)
+    }
+
+    /// The packed volume: rows of `(V, softmax(s), 0..)` (see [`row_len`]); with `bricks`, per
+    /// brick of 4^3 voxels a flag, 1 where all its voxels are fully transparent, then one word,
+    /// 1 if any brick is, read back once (a host wait) to choose the forward's entry point.
+    /// Without `bricks` (the backward, which walks every voxel, and the tape op, whose training
+    /// step must not wait) a placeholder the plain forward binds but never reads.
+    fn pack(
+        ctx: &GpuContext,
+        grid: &Grid,
+        channels: usize,
+        v: &impl crate::gpu::Buffered,
+        s: &impl crate::gpu::Buffered,
+        bricks: bool,
+    ) -> Result<Self> {
+        let rows = ctx.scratch((grid.voxels() * row_len(channels) * 16) as u64);
+        let params = prepare(grid, channels, &[], 6.0).params;
+        ctx.dispatch(
+            "project",
+            "pack_volume",
+            &params,
+            &[at(2, v), at(3, s), at(4, &rows)],
+            crate::gpu::groups(grid.voxels()),
+        )?;
+        let (flags, any_clear) = if bricks {
+            let n_bricks = brick_count(grid);
+            let flags = ctx.zeroed((n_bricks + 1) as u64 * 4);
+            ctx.dispatch(
+                "project",
+                "pack_bricks",
+                &params,
+                &[at(2, v), at(12, &flags)],
+                crate::gpu::groups(n_bricks),
+            )?;
+            let any_clear = ctx.read_at::<u32>(&flags, n_bricks, 1)?[0] != 0;
+            (flags, any_clear)
+        } else {
+            (ctx.zeroed(4), false)
+        };
         Ok(GpuVolume {
             grid: *grid,
             channels,
             rows,
-            bricks,
+            bricks: flags,
             any_clear,
         })
     }
@@ -426,7 +433,15 @@ pub fn backward(
             }
         }
     }
-    let gvol = GpuVolume::upload(ctx, vol)?;
+    // The backward walks every voxel: no brick flags (and no read-back) needed.
+    let gvol = GpuVolume::pack(
+        ctx,
+        vol.grid,
+        c,
+        &ctx.upload(vol.v),
+        &ctx.upload(vol.s),
+        false,
+    )?;
     let seg = grad_seg.is_some();
     let mut parts = Vec::new();
     for (first, count, _) in groups(ctx, cameras, c)? {
@@ -598,15 +613,7 @@ pub fn project_on_tape(
     }
     let (k, h, w) = (cameras.len(), first.height as usize, first.width as usize);
     let prep = prepare(grid, c, cameras, far);
-    let (rows, bricks) = pack(ctx, grid, c, &**v, &**s)?;
-    // No read-back here (a training step must not wait): a net's volume has no clear brick.
-    let vol = Arc::new(GpuVolume {
-        grid: *grid,
-        channels: c,
-        rows,
-        bricks,
-        any_clear: false,
-    });
+    let vol = Arc::new(GpuVolume::pack(ctx, grid, c, &**v, &**s, false)?);
     let depth = Tensor::empty(ctx, &[k, 1, h, w])?;
     let seg = Tensor::empty(ctx, &[k, h * w, c])?;
     let spill = Groups::Spill(prep.pixels.div_ceil(PIXEL_BLOCK) as u64);
