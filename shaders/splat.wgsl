@@ -245,6 +245,21 @@ fn cover(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
 
 var<workgroup> wg_holes: atomic<u32>;
 
+// Band b's hole count += the workgroup's `n`s (one atomic per workgroup). Called by every
+// invocation in uniform control flow (it holds a barrier).
+fn add_band_holes(b: u32, lid: u32, n: u32) {
+    if (n > 0u) {
+        atomicAdd(&wg_holes, n);
+    }
+    workgroupBarrier();
+    if (lid == 0u) {
+        let t = atomicLoad(&wg_holes);
+        if (t > 0u) {
+            atomicAdd(&holes[b], t);
+        }
+    }
+}
+
 // The band whose pixels start at or before `px` (bands are sorted by offset).
 fn band_of(px: u32) -> u32 {
     var lo = 0u;
@@ -288,15 +303,8 @@ fn resolve(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
             }
         }
     }
-    if (params.first_chunk == 1u && holes_here > 0u) {
-        atomicAdd(&wg_holes, holes_here);
-    }
-    workgroupBarrier();
-    if (lid == 0u && params.first_chunk == 1u) {
-        let n = atomicLoad(&wg_holes);
-        if (n > 0u) {
-            atomicAdd(&holes[b], n);
-        }
+    if (params.first_chunk == 1u) {
+        add_band_holes(b, lid, holes_here);
     }
 }
 
@@ -315,14 +323,5 @@ fn count_holes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_
             }
         }
     }
-    if (holes_here > 0u) {
-        atomicAdd(&wg_holes, holes_here);
-    }
-    workgroupBarrier();
-    if (lid == 0u) {
-        let n = atomicLoad(&wg_holes);
-        if (n > 0u) {
-            atomicAdd(&holes[b], n);
-        }
-    }
+    add_band_holes(b, lid, holes_here);
 }

@@ -272,8 +272,11 @@ pub struct SplatResult {
 }
 
 /// Cut cameras into row bands packed into groups of at most `max_pixels` (bands padded to
-/// [`RESOLVE_BLOCK`] pixels).
+/// [`RESOLVE_BLOCK`] pixels); no groups for no cameras.
 fn plan_groups(cameras: &[Camera], max_pixels: u32) -> Result<Vec<Vec<Band>>> {
+    if cameras.is_empty() {
+        return Ok(Vec::new());
+    }
     let max_pixels = max_pixels / RESOLVE_BLOCK * RESOLVE_BLOCK;
     if max_pixels < 2 * RESOLVE_BLOCK {
         bail!("z-buffer limit of {max_pixels} pixels is too small to splat into");
@@ -421,11 +424,7 @@ pub fn splat_with_limit(
     max_pixels: u32,
 ) -> Result<SplatResult> {
     let passes = PointPasses::new(ctx, cloud, cameras, fp)?;
-    let plans = if cameras.is_empty() {
-        Vec::new()
-    } else {
-        plan_groups(cameras, max_pixels)?
-    };
+    let plans = plan_groups(cameras, max_pixels)?;
     let mut out_groups = Vec::new();
     for bands in plans {
         let (cam_block, pixels) = band_block(&bands, cameras);
@@ -517,11 +516,7 @@ pub fn hole_counts_with_limit(
     max_pixels: u32,
 ) -> Result<Vec<u64>> {
     let passes = PointPasses::new(ctx, cloud, cameras, fp)?;
-    let plans = if cameras.is_empty() {
-        Vec::new()
-    } else {
-        plan_groups(cameras, max_pixels)?
-    };
+    let plans = plan_groups(cameras, max_pixels)?;
     let mut groups = Vec::new();
     for bands in plans {
         let (cam_block, pixels) = band_block(&bands, cameras);
