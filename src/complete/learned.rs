@@ -21,7 +21,7 @@ use crate::nets::inpaint::{InpaintConfig, InpaintNet, DEPTH_INPUTS, LABEL_INPUTS
 use crate::nets::inpaint_rgb::{RgbConfig, RgbNet, RGB_GUIDE};
 use crate::nets::inputs::{self, View, DEPTH_SCALE};
 use crate::nets::seg::{SegConfig, SegNet};
-use crate::nets::volume::{VolumeConfig, VolumeNet};
+use crate::nets::volume::{evidence_codes, evidence_planes, VolumeConfig, VolumeNet, EVIDENCE};
 use crate::nets::Size;
 use crate::nn::checkpoint;
 use crate::nn::module::{Forward, Module};
@@ -297,6 +297,13 @@ impl LearnedVolume {
         Ok((grid, t))
     }
 
+    /// The net's evidence codes ([`crate::nets::volume::evidence_codes`]) of `p0` on the
+    /// output grid of `grid` (the input grid of [`Self::input`]).
+    pub fn evidence(ctx: &GpuContext, p0: &PointCloud, grid: &Grid) -> Result<Vec<u8>> {
+        let v = voxelize::voxelize(ctx, p0, &grid.downsampled(4)?)?;
+        Ok(evidence_codes(&v.occupancy, &v.labels))
+    }
+
     /// SSCNet's ground truth on the output grid of `grid`: the labels of `gt` voxelized at
     /// the input resolution, blocks of 4^3 by SSCNet's rule.
     pub fn ground_truth(ctx: &GpuContext, gt: &PointCloud, grid: &Grid) -> Result<Vec<u8>> {
@@ -305,12 +312,32 @@ impl LearnedVolume {
         Ok(coarse.iter().map(|&l| l as u8).collect())
     }
 
-    /// Logits (C, X/4, Y/4, Z/4) of a flipped TSDF.
-    pub fn logits(&self, ctx: &GpuContext, tsdf: &[f32]) -> Result<Vec<f32>> {
-        let d = self.net.config.input;
-        let x = Var::constant(Tensor::from_slice(ctx, &[1, 1, d[0], d[1], d[2]], tsdf)?);
-        self.net.forward(&Tape::inference(ctx), &x)?.read(ctx)
+    /// Logits (C, X/4, Y/4, Z/4) of a flipped TSDF and the evidence codes of `P0`.
+    pub fn logits(&self, ctx: &GpuContext, tsdf: &[f32], evidence: &[u8]) -> Result<Vec<f32>> {
+        let (x, e) = volume_inputs(ctx, &self.net.config, 1, tsdf, evidence)?;
+        self.net.forward(&Tape::inference(ctx), &x, &e)?.read(ctx)
     }
+}
+
+/// The volume net's two inputs for a batch of `n`: flipped TSDFs and evidence codes, one
+/// scene after the other.
+pub fn volume_inputs(
+    ctx: &GpuContext,
+    c: &VolumeConfig,
+    n: usize,
+    tsdf: &[f32],
+    evidence: &[u8],
+) -> Result<(Var, Var)> {
+    let [x, y, z] = c.input;
+    let [a, b, d] = c.output();
+    let planes: Vec<f32> = evidence
+        .chunks(a * b * d)
+        .flat_map(evidence_planes)
+        .collect();
+    Ok((
+        Var::constant(Tensor::from_slice(ctx, &[n, 1, x, y, z], tsdf)?),
+        Var::constant(Tensor::from_slice(ctx, &[n, EVIDENCE, a, b, d], &planes)?),
+    ))
 }
 
 /// `Vc` on the GPU from the volume net's logits (C, X, Y, Z) on `grid` (module docs).
@@ -357,7 +384,8 @@ impl VolumeCompleter for LearnedVolume {
         _grid: &Grid,
     ) -> Result<GpuVolume> {
         let (grid, t) = Self::input(&self.net.config, ctx, p0, depth, cam)?;
-        let z = self.logits(ctx, &t)?;
+        let e = Self::evidence(ctx, p0, &grid)?;
+        let z = self.logits(ctx, &t, &e)?;
         volume_from_logits(ctx, &grid.downsampled(4)?, &z)
     }
 }

@@ -10,7 +10,7 @@ use super::inpaint::{InpaintConfig, InpaintNet, DEPTH_INPUTS, LABEL_INPUTS};
 use super::inpaint_rgb::{RgbConfig, RgbNet, RGB_GUIDE};
 use super::planner_net::{PlannerConfig, PlannerNet};
 use super::seg::{SegConfig, SegNet};
-use super::volume::{VolumeConfig, VolumeNet};
+use super::volume::{VolumeConfig, VolumeNet, EVIDENCE};
 use super::Size;
 use crate::bench::{median_ms, Row};
 use crate::gpu::GpuContext;
@@ -80,9 +80,13 @@ fn case(ctx: &GpuContext, name: &str, size: Size) -> Result<Case> {
         "volume" => {
             let c = VolumeConfig::new(size);
             let [x, y, z] = c.input;
-            let inputs = vec![random(ctx, &mut rng, &[1, 1, x, y, z])?];
+            let [a, b, d] = c.output();
+            let inputs = vec![
+                random(ctx, &mut rng, &[1, 1, x, y, z])?,
+                random(ctx, &mut rng, &[1, EVIDENCE, a, b, d])?,
+            ];
             Case::new(VolumeNet::new(ctx, c, 1)?, inputs, |m, t, v| {
-                m.forward(t, &v[0])
+                m.forward(t, &v[0], &v[1])
             })
         }
         "inpaint_label" | "inpaint_depth" => {

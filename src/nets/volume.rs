@@ -1,6 +1,12 @@
 //! The volume completion network (SSCNet, Song et al. 2017): the flipped TSDF of the input
 //! depth in, 12-class logits (0 = empty) at a quarter of its resolution out.
 //!
+//! The seed maps "P's volumetric occupancy grid V" to `Vc`, and `P0` carries labels (from the
+//! label image or the segmentation net), so besides SSCNet's TSDF the net sees that labelled
+//! occupancy as [`EVIDENCE`] planes at its output resolution (see [`evidence_planes`]),
+//! joined to the features after the pooling (as two-stream SSC nets join 2-D semantics,
+//! Garbade et al. 2019). Without them a depth-only net has to guess every class from shape.
+//!
 //! SSCNet's layer list: a 7x7x7 stride-2 convolution; a residual block to the second width
 //! (1x1x1 projection on the skip); 2x2x2 max pooling; two residual blocks at the third width;
 //! two residual blocks of dilation-2 3x3x3 convolutions; the outputs of the last three blocks
@@ -17,6 +23,44 @@ use crate::nn::module::{Forward, Init, Item, Module};
 use crate::nn::ops::{activation, add, cat, max_pool, Window};
 use crate::nn::tape::{Tape, Var};
 use anyhow::{bail, Result};
+
+/// Planes of the labelled-occupancy input: plane 0 = the voxel holds points of `P0`, plane
+/// `c` (1..) = they are labelled `c`.
+pub const EVIDENCE: usize = CHANNELS;
+
+/// The code of a voxel without points in [`evidence_codes`].
+pub const NO_POINTS: u8 = 255;
+
+/// One code per voxel of a voxelization of `P0` (occupancy and majority label per voxel) on
+/// the net's output grid: [`NO_POINTS`], or the points' label (0 = unlabelled).
+pub fn evidence_codes(occupancy: &[f32], labels: &[f32]) -> Vec<u8> {
+    occupancy
+        .iter()
+        .zip(labels)
+        .map(|(&o, &l)| {
+            if o > 0.0 {
+                (l as usize).min(EVIDENCE - 1) as u8
+            } else {
+                NO_POINTS
+            }
+        })
+        .collect()
+}
+
+/// The evidence planes (C, X, Y, Z) of [`evidence_codes`].
+pub fn evidence_planes(codes: &[u8]) -> Vec<f32> {
+    let n = codes.len();
+    let mut e = vec![0.0; EVIDENCE * n];
+    for (i, &c) in codes.iter().enumerate() {
+        if c != NO_POINTS {
+            e[i] = 1.0;
+            if c > 0 {
+                e[c as usize * n + i] = 1.0;
+            }
+        }
+    }
+    e
+}
 
 /// Sizes of the volume network.
 #[derive(Clone, Debug, PartialEq)]
@@ -132,7 +176,7 @@ impl VolumeNet {
                 relu,
             )?,
             res1: Residual::new(&init.sub("res1"), c1, c2, 1)?,
-            res2: Residual::new(&init.sub("res2"), c2, c3, 1)?,
+            res2: Residual::new(&init.sub("res2"), c2 + EVIDENCE, c3, 1)?,
             res3: Residual::new(&init.sub("res3"), c3, c3, 1)?,
             dil1: Residual::new(&init.sub("dil1"), c3, c3, 2)?,
             dil2: Residual::new(&init.sub("dil2"), c3, c3, 2)?,
@@ -164,9 +208,10 @@ impl Module for VolumeNet {
     }
 }
 
-impl Forward for VolumeNet {
-    /// (N, 1, X, Y, Z) flipped TSDF to (N, 12, X/4, Y/4, Z/4) logits.
-    fn forward(&self, t: &Tape, x: &Var) -> Result<Var> {
+impl VolumeNet {
+    /// (N, 1, X, Y, Z) flipped TSDF and (N, [`EVIDENCE`], X/4, Y/4, Z/4) labelled occupancy
+    /// to (N, 12, X/4, Y/4, Z/4) logits.
+    pub fn forward(&self, t: &Tape, x: &Var, evidence: &Var) -> Result<Var> {
         let d = &self.config.input;
         if x.shape.len() != 5 || x.shape[1] != 1 || x.shape[2..] != d[..] {
             bail!(
@@ -177,8 +222,23 @@ impl Forward for VolumeNet {
                 x.shape
             );
         }
+        let o = self.config.output();
+        if evidence.shape.len() != 5
+            || evidence.shape[0] != x.shape[0]
+            || evidence.shape[1] != EVIDENCE
+            || evidence.shape[2..] != o[..]
+        {
+            bail!(
+                "the volume net's evidence is (N, {EVIDENCE}, {}, {}, {}), got {:?}",
+                o[0],
+                o[1],
+                o[2],
+                evidence.shape
+            );
+        }
         let h = self.res1.forward(t, &self.conv1.forward(t, x)?)?;
         let h = max_pool(t, &h, &Window::cube(2, 2, 0))?;
+        let h = cat(t, &[&h, evidence])?;
         let a = self.res3.forward(t, &self.res2.forward(t, &h)?)?;
         let b = self.dil1.forward(t, &a)?;
         let c = self.dil2.forward(t, &b)?;

@@ -4,8 +4,9 @@
 //! How it works: a scene's split is a hash of its folder name (1 in 10 test, 1 in 10
 //! validation, the rest train), so it never depends on how many scenes there are or on a
 //! training seed. [`Dataset::prepare`] writes, per scene and size, under `DIR/cache/<size>/`:
-//! `volume.safetensors` (the flipped TSDF of the noisy input depth on SSCNet's box and the
-//! SSCNet ground truth of `gt.ply` at a quarter of its resolution) and one
+//! `volume.safetensors` (the flipped TSDF of the noisy input depth on SSCNet's box, the
+//! labelled occupancy of `P0` and the SSCNet ground truth of `gt.ply`, both at a quarter of its
+//! resolution) and one
 //! `views/aNN.safetensors` per view sampled around `v0` (the splat of `P0`, back-projected
 //! from the noisy input with its given labels, and the ground-truth maps with the share of
 //! pixels whose surface lies inside the input's frustum, which is all the completion is
@@ -33,6 +34,10 @@ use glam::Vec3;
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{sync_channel, Receiver};
 use std::thread::JoinHandle;
+
+/// The version of the per-scene caches (the content of their `complete` marker); caches of
+/// another version are rebuilt. 2: `volume.safetensors` holds the evidence codes.
+const CACHE_VERSION: &[u8] = b"2";
 
 /// Views sampled around `v0` per scene.
 pub const VIEWS: usize = 20;
@@ -89,6 +94,9 @@ pub struct VolumeSample {
     pub tsdf: Vec<f32>,
     /// SSCNet labels at a quarter of the grid's resolution.
     pub labels: Vec<u8>,
+    /// The labelled occupancy of `P0` at that resolution
+    /// ([`crate::nets::volume::evidence_codes`]).
+    pub evidence: Vec<u8>,
 }
 
 /// Ground-truth maps of a view.
@@ -206,10 +214,11 @@ impl Dataset {
     pub fn prepare(&self, ctx: &GpuContext, mut progress: impl FnMut(usize, usize)) -> Result<()> {
         for i in 0..self.scenes.len() {
             let c = self.cache(i);
-            if !c.join("complete").is_file() {
+            let done = std::fs::read(c.join("complete")).ok();
+            if done.as_deref() != Some(CACHE_VERSION) {
                 self.prepare_scene(ctx, i)
                     .with_context(|| format!("caching {}", self.scenes[i].name))?;
-                crate::atomic::write(&c.join("complete"), b"")?;
+                crate::atomic::write(&c.join("complete"), CACHE_VERSION)?;
             }
             progress(i + 1, self.scenes.len());
         }
@@ -226,12 +235,14 @@ impl Dataset {
             LearnedVolume::input(&self.volume, ctx, &inp.p0, &inp.depth, &inp.camera)?;
         let gt = ply::read(&s.dir.join("gt.ply"))?;
         let labels = LearnedVolume::ground_truth(ctx, &gt, &grid)?;
+        let evidence = LearnedVolume::evidence(ctx, &inp.p0, &grid)?;
         let d = self.volume.input;
         store::write(
             &out.join("volume.safetensors"),
             &[
                 ("tsdf", d.to_vec(), Array::F32(&tsdf)),
                 ("labels", d.map(|x| x / 4).to_vec(), Array::U8(&labels)),
+                ("evidence", d.map(|x| x / 4).to_vec(), Array::U8(&evidence)),
             ],
             &[("grid", serde_json::to_string(&grid)?)],
         )?;
@@ -299,7 +310,7 @@ impl Dataset {
         let out = self.cache(i).join("guide");
         crate::atomic::ensure_dir(&out)?;
         let v = self.volume_sample(i)?;
-        let z = vol.logits(ctx, &v.tsdf)?;
+        let z = vol.logits(ctx, &v.tsdf, &v.evidence)?;
         let gv = crate::complete::learned::volume_from_logits(ctx, &v.grid.downsampled(4)?, &z)?;
         let cams = cams_around(&self.scenes[i].dir)?;
         let maps = project(ctx, &gv, &cams, self.far)?.read(ctx)?;
@@ -333,6 +344,7 @@ impl Dataset {
             grid,
             tsdf: f.f32("tsdf")?.1,
             labels: f.u8("labels")?.1,
+            evidence: f.u8("evidence")?.1,
         })
     }
 

@@ -172,6 +172,9 @@ fn score_method(
     Ok(row)
 }
 
+/// End-to-end runs per scene in the table.
+const E2E_RUNS: usize = 6;
+
 fn end_to_end(
     ctx: &GpuContext,
     ds: &Dataset,
@@ -242,7 +245,7 @@ pub fn run(
     };
     let has_joint = joint.missing().len() <= 1; // joint does not train seg
     let methods = 2 + has_joint as usize;
-    let n = test.len() * methods + 4 * e2e.min(test.len());
+    let n = test.len() * methods + E2E_RUNS * e2e.min(test.len());
     let bar = super::bar(n as u64, "evaluating", show);
     let mut tick = || {
         if let Some(b) = &bar {
@@ -308,10 +311,31 @@ pub fn run(
             }
             s
         };
+        // one stage swapped, to see which of them decides the end-to-end result
+        let learned_volume_only = |l: Option<crate::formats::png::LabelImage>| -> Stages {
+            let mut s = learned(l);
+            s.inpainter = Box::new(crate::complete::stages::GuidedInpaint::default());
+            s
+        };
+        let learned_inpaint_only = |l: Option<crate::formats::png::LabelImage>| -> Stages {
+            let mut s = learned(l);
+            s.volume = Box::new(ObservedVolume::default());
+            s
+        };
         type MakeStages<'a> = &'a dyn Fn(Option<crate::formats::png::LabelImage>) -> Stages;
-        let runs: [(&str, MakeStages, bool); 4] = [
+        let runs: [(&str, MakeStages, bool); E2E_RUNS] = [
             ("classical, given labels", &classical_seg, true),
             ("learned, given labels", &learned, true),
+            (
+                "learned volume, classical inpainting, given labels",
+                &learned_volume_only,
+                true,
+            ),
+            (
+                "classical volume, learned inpainting, given labels",
+                &learned_inpaint_only,
+                true,
+            ),
             ("classical, labels from the seg net", &classical_seg, false),
             ("learned, labels from the seg net", &learned, false),
         ];

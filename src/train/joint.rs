@@ -18,6 +18,7 @@ use super::stages::{rng_for, Common, Planes, VolumeStage, IGNORE};
 use super::trainer::Stage;
 use super::StageKind;
 use crate::camera::Camera;
+use crate::complete::learned::volume_inputs;
 use crate::complete::learned::{depth_net, label_net, rgb_net, Weights};
 use crate::gpu::GpuContext;
 use crate::labels::CHANNELS;
@@ -25,7 +26,7 @@ use crate::nets::inpaint::InpaintNet;
 use crate::nets::inpaint_rgb::RgbNet;
 use crate::nets::inputs::{View, DEPTH_SCALE};
 use crate::nets::volume::{VolumeConfig, VolumeNet};
-use crate::nn::module::{Forward, Module};
+use crate::nn::module::Module;
 use crate::nn::ops;
 use crate::nn::tape::{Tape, Var};
 use crate::nn::Tensor;
@@ -51,6 +52,7 @@ pub struct JointStage {
 pub struct JointBatch {
     grid: Grid,
     tsdf: Planes,
+    evidence: Vec<u8>,
     vol_labels: Planes,
     cams: Vec<Camera>,
     views: Vec<View>,
@@ -89,10 +91,11 @@ impl JointStage {
         t: &Tape,
         grid: &Grid,
         tsdf: &Var,
+        evidence: &Var,
         cams: &[Camera],
     ) -> Result<(Var, Var, Var)> {
         let ctx = t.ctx();
-        let z = self.volume.forward(t, tsdf)?;
+        let z = self.volume.forward(t, tsdf, evidence)?;
         let coarse = grid.downsampled(4)?;
         let n = coarse.voxels();
         let p = ops::softmax(t, &z, 1)?;
@@ -154,6 +157,7 @@ impl Stage for JointStage {
             Ok(JointBatch {
                 grid: vs.grid,
                 tsdf,
+                evidence: vs.evidence,
                 vol_labels,
                 cams,
                 views,
@@ -164,7 +168,8 @@ impl Stage for JointStage {
 
     fn loss(&self, t: &Tape, b: &JointBatch) -> Result<(Var, Vec<(&'static str, Var)>)> {
         let ctx = t.ctx();
-        let (dc, sc, z) = self.guidance(t, &b.grid, &b.tsdf.var(ctx)?, &b.cams)?;
+        let (x, e) = volume_inputs(ctx, &self.volume.config, 1, &b.tsdf.data, &b.evidence)?;
+        let (dc, sc, z) = self.guidance(t, &b.grid, &x, &e, &b.cams)?;
         let vw = Tensor::from_slice(ctx, &[CHANNELS], &self.vol_weights)?;
         let vol_ce = ops::cross_entropy(t, &z, &b.vol_labels.tensor(ctx)?, &vw, IGNORE)?;
         // the views' planes with Dc, Sc of this step (the mask needs Dc's values)

@@ -8,11 +8,12 @@ use super::data::{class_weights, fnv, Dataset, Split, Target, VIEWS};
 use super::metrics::Confusion;
 use super::trainer::Stage;
 use super::StageKind;
+use crate::complete::learned::volume_inputs;
 use crate::gpu::GpuContext;
 use crate::labels::CHANNELS;
 use crate::nets::inputs::{self, View};
 use crate::nets::seg::{SegConfig, SegNet};
-use crate::nets::volume::{VolumeConfig, VolumeNet};
+use crate::nets::volume::{VolumeConfig, VolumeNet, NO_POINTS};
 use crate::nets::Size;
 use crate::nn::module::{Forward, Module};
 use crate::nn::ops;
@@ -253,8 +254,14 @@ pub struct VolumeStage {
 
 pub struct VolumeBatch {
     tsdf: Planes,
+    evidence: Vec<u8>,
     labels: Planes,
 }
+
+/// Share of the occupied voxels whose label the volume net's training hides from it (it
+/// keeps their occupancy), so that it also learns classes from shape, as it must where the
+/// segmentation net labelled the input wrongly.
+pub const EVIDENCE_LABEL_DROPOUT: f32 = 0.25;
 
 impl VolumeStage {
     pub fn new(ctx: &GpuContext, c: Common, seed: u64) -> Result<Self> {
@@ -321,6 +328,7 @@ impl Stage for VolumeStage {
             let o = c.ds.volume.output();
             let mut tsdf = Planes::new(&[c.batch, 1, d[0], d[1], d[2]]);
             let mut labels = Planes::new(&[c.batch, o[0], o[1], o[2]]);
+            let mut evidence = Vec::new();
             for slot in 0..c.batch {
                 let mut rng = rng_for(seed, step, slot as u64);
                 let i = c.train[rng.below(c.train.len() as u64) as usize];
@@ -329,14 +337,32 @@ impl Stage for VolumeStage {
                 labels
                     .data
                     .extend(Self::sampled_labels(&v.labels, &mut rng));
+                evidence.extend(v.evidence.iter().map(|&e| {
+                    if e != NO_POINTS && rng.uniform() < EVIDENCE_LABEL_DROPOUT {
+                        0
+                    } else {
+                        e
+                    }
+                }));
             }
-            Ok(VolumeBatch { tsdf, labels })
+            Ok(VolumeBatch {
+                tsdf,
+                evidence,
+                labels,
+            })
         })
     }
 
     fn loss(&self, t: &Tape, b: &VolumeBatch) -> Result<(Var, Vec<(&'static str, Var)>)> {
         let ctx = t.ctx();
-        let z = self.net.forward(t, &b.tsdf.var(ctx)?)?;
+        let (x, e) = volume_inputs(
+            ctx,
+            &self.net.config,
+            b.tsdf.shape[0],
+            &b.tsdf.data,
+            &b.evidence,
+        )?;
+        let z = self.net.forward(t, &x, &e)?;
         let w = Tensor::from_slice(ctx, &[CHANNELS], &self.weights)?;
         let ce = ops::cross_entropy(t, &z, &b.labels.tensor(ctx)?, &w, IGNORE)?;
         Ok((ce.clone(), vec![("ce", ce)]))
@@ -359,11 +385,10 @@ pub fn volume_confusion(
     scenes: &[usize],
 ) -> Result<Confusion> {
     let mut conf = Confusion::default();
-    let d = net.config.input;
     for &i in scenes {
         let v = ds.volume_sample(i)?;
-        let x = Var::constant(Tensor::from_slice(ctx, &[1, 1, d[0], d[1], d[2]], &v.tsdf)?);
-        let z = net.forward(&Tape::inference(ctx), &x)?.read(ctx)?;
+        let (x, e) = volume_inputs(ctx, &net.config, 1, &v.tsdf, &v.evidence)?;
+        let z = net.forward(&Tape::inference(ctx), &x, &e)?.read(ctx)?;
         let pred = inputs::argmax_planes(&z, CHANNELS, 0);
         for (t, p) in v.labels.iter().zip(pred) {
             conf.add(*t, p);
