@@ -10,7 +10,9 @@ use cssc::nets::inpaint::{InpaintConfig, InpaintNet};
 use cssc::nets::inpaint_rgb::{RgbConfig, RgbNet};
 use cssc::nets::planner_net::{PlannerConfig, PlannerNet};
 use cssc::nets::seg::{SegConfig, SegNet};
-use cssc::nets::volume::{VolumeConfig, VolumeNet};
+use cssc::nets::volume::{
+    evidence_codes, evidence_planes, VolumeConfig, VolumeNet, EVIDENCE, NO_POINTS,
+};
 use cssc::nets::Size;
 use cssc::nn::module::{Forward, Module};
 use cssc::nn::tape::{Tape, Var};
@@ -190,8 +192,10 @@ fn volume_net_gradients() {
     perturb(&net, &mut rng);
     let [x, y, z] = c.input;
     let tsdf = random(&mut rng, &[1, 1, x, y, z], -1.0, 1.0);
-    gradient_check("volume", &net, &[tsdf], &[true], &|t, v| {
-        net.forward(t, &v[0]).unwrap()
+    let [a, b, d] = c.output();
+    let evidence = random(&mut rng, &[1, EVIDENCE, a, b, d], 0.0, 1.0);
+    gradient_check("volume", &net, &[tsdf, evidence], &[true, true], &|t, v| {
+        net.forward(t, &v[0], &v[1]).unwrap()
     });
 }
 
@@ -302,11 +306,29 @@ fn tiny_sizes_give_the_method_shapes_and_checkpoints_round_trip() {
     let vc = VolumeConfig::new(Size::Tiny);
     let vnet = VolumeNet::new(ctx, vc.clone(), 1).unwrap();
     let [a, b, c] = vc.input;
+    let tsdf = Var::constant(Tensor::full(ctx, &[1, 1, a, b, c], 1.0).unwrap());
+    let ev = |shape: &[usize]| Var::constant(Tensor::full(ctx, shape, 0.0).unwrap());
+    let t = Tape::inference(ctx);
     let y = vnet
-        .forward(
-            &Tape::inference(ctx),
-            &Var::constant(Tensor::full(ctx, &[1, 1, a, b, c], 1.0).unwrap()),
-        )
+        .forward(&t, &tsdf, &ev(&[1, EVIDENCE, a / 4, b / 4, c / 4]))
         .unwrap();
     assert_eq!(y.shape, vec![1, CHANNELS, a / 4, b / 4, c / 4]);
+    // evidence on another grid is refused with both shapes named
+    let e = vnet
+        .forward(&t, &tsdf, &ev(&[1, EVIDENCE, a / 2, b / 2, c / 2]))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("evidence is (N, 12, 30, 18, 30)"), "{e}");
+}
+
+#[test]
+fn volume_evidence_marks_occupied_voxels_and_their_labels() {
+    // three voxels: empty, occupied with label 3, occupied without a label
+    let codes = evidence_codes(&[0.0, 1.0, 2.0], &[5.0, 3.0, 0.0]);
+    assert_eq!(codes, vec![NO_POINTS, 3, 0]);
+    let p = evidence_planes(&codes);
+    assert_eq!(p.len(), EVIDENCE * 3);
+    assert_eq!(&p[0..3], &[0.0, 1.0, 1.0], "plane 0: occupancy");
+    assert_eq!(&p[9..12], &[0.0, 1.0, 0.0], "plane 3: the label");
+    assert_eq!(p.iter().sum::<f32>(), 3.0, "nothing else set");
 }
