@@ -4,11 +4,14 @@
 use anyhow::{bail, Context, Result};
 use cssc::complete::learned::{LearnedVolume, Weights};
 use cssc::gpu::GpuContext;
+use cssc::nets::volume::{VolumeConfig, VolumeNet};
 use cssc::nets::Size;
+use cssc::nn::checkpoint;
+use cssc::nn::module::Module;
 use cssc::train::data::{fnv, Dataset, Split};
 use cssc::train::inpaint::InpaintStage;
 use cssc::train::joint::JointStage;
-use cssc::train::stages::{Common, SegStage, VolumeStage};
+use cssc::train::stages::{calibrate_empty, Calibration, Common, SegStage, VolumeStage};
 use cssc::train::trainer::{self, Options, Stage, Summary};
 use cssc::train::{bar, eval, StageKind};
 use serde_json::json;
@@ -150,6 +153,7 @@ fn update_manifest(
     ds: &Dataset,
     nets: &[&str],
     s: &Summary,
+    calibration: Option<Calibration>,
 ) -> Result<()> {
     let path = o.out.join("manifest.json");
     let (mut m, dataset_seed) = manifest_and_dataset_seed(&o.out, ds)?;
@@ -174,14 +178,55 @@ fn update_manifest(
             "final_validation": s.state.val.last().map(|v| v.1.iter().cloned().collect::<std::collections::BTreeMap<_, _>>()),
             "commit": env!("CSSC_COMMIT"),
         });
+        if let (Some(c), &"volume") = (calibration, net) {
+            m[*net]["empty_logit_calibration"] = json!({
+                "shift": c.shift,
+                "val_miou_before": c.miou.0,
+                "val_miou_after": c.miou.1,
+            });
+        }
     }
     cssc::atomic::write(&path, serde_json::to_string_pretty(&m)?.as_bytes())
+}
+
+/// Shift the empty logit of the trained `OUT/volume.safetensors` by the validation split's
+/// best shift ([`calibrate_empty`]); the resume checkpoint keeps the trained value, so a later
+/// `--resume` continues the run unchanged and calibrates its own result again.
+fn calibrate_volume(ctx: &GpuContext, o: &Options, ds: &Dataset) -> Result<Calibration> {
+    let path = o.out.join(format!("{}.safetensors", VolumeNet::NAME));
+    let net = VolumeNet::new(ctx, VolumeConfig::new(o.size), 0)?;
+    let meta = checkpoint::load(ctx, &path, &net, &[], None)?;
+    net.set_training(false);
+    // a file calibrated before (a resume that had no step left) goes back to its trained value
+    if let Some(old) = meta.get("empty_logit_shift") {
+        net.shift_empty_logit(ctx, -old.parse::<f32>()?)?;
+    }
+    let c = calibrate_empty(ctx, &net, ds, &ds.split(Split::Val))?;
+    net.shift_empty_logit(ctx, c.shift)?;
+    let shift = c.shift.to_string();
+    let mut meta: Vec<(&str, &str)> = meta
+        .iter()
+        .filter(|(k, _)| !["format", "empty_logit_shift"].contains(&k.as_str()))
+        .map(|(k, v)| (k.as_str(), v.as_str()))
+        .collect();
+    meta.push(("empty_logit_shift", shift.as_str()));
+    checkpoint::save(ctx, &path, &net, &meta, None)?;
+    println!(
+        "volume: empty logit shifted by {} (validation mIoU {:.4} -> {:.4})",
+        c.shift, c.miou.0, c.miou.1
+    );
+    Ok(c)
 }
 
 fn run_stage<S: Stage>(ctx: &GpuContext, st: &S, o: &Options, ds: &Dataset) -> Result<()> {
     let s = trainer::train(ctx, st, o)?;
     let nets: Vec<&str> = st.nets().iter().map(|n| n.0).collect();
-    update_manifest(ctx, o, ds, &nets, &s)?;
+    let calibration = if nets.contains(&VolumeNet::NAME) && !s.interrupted {
+        Some(calibrate_volume(ctx, o, ds)?)
+    } else {
+        None
+    };
+    update_manifest(ctx, o, ds, &nets, &s, calibration)?;
     if s.interrupted {
         bail!(
             "interrupted at step {} of {}: checkpoint written; `--resume` continues",

@@ -209,6 +209,14 @@ impl Module for VolumeNet {
 }
 
 impl VolumeNet {
+    /// Add `shift` to the empty class's logit (the classifier's bias of class 0).
+    pub fn shift_empty_logit(&self, ctx: &GpuContext, shift: f32) -> Result<()> {
+        let b = self.classify.b.as_ref().expect("the classifier has a bias");
+        let mut v = b.value.read(ctx)?;
+        v[0] += shift;
+        b.value.write(ctx, &v)
+    }
+
     /// (N, 1, X, Y, Z) flipped TSDF and (N, [`EVIDENCE`], X/4, Y/4, Z/4) labelled occupancy
     /// to (N, 12, X/4, Y/4, Z/4) logits.
     pub fn forward(&self, t: &Tape, x: &Var, evidence: &Var) -> Result<Var> {

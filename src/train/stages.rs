@@ -397,6 +397,63 @@ pub fn volume_confusion(
     Ok(conf)
 }
 
+/// The calibration of the empty class (see [`calibrate_empty`]).
+#[derive(Clone, Copy, Debug)]
+pub struct Calibration {
+    /// Added to the empty logit.
+    pub shift: f32,
+    /// Mean IoU before and after.
+    pub miou: (f64, f64),
+}
+
+/// The shift of the volume net's empty logit (a multiple of 0.25 in -4..8) that gives the
+/// best mean voxel IoU on `scenes` (the validation split). SSCNet's loss sees about twice as
+/// many empty voxels as occupied ones of the many more there are, so the trained net calls too
+/// much space occupied; one scalar per net corrects that, as the validation split measures it.
+pub fn calibrate_empty(
+    ctx: &GpuContext,
+    net: &VolumeNet,
+    ds: &Dataset,
+    scenes: &[usize],
+) -> Result<Calibration> {
+    let mut samples = Vec::new();
+    for &i in scenes {
+        let v = ds.volume_sample(i)?;
+        let (x, e) = volume_inputs(ctx, &net.config, 1, &v.tsdf, &v.evidence)?;
+        let z = net.forward(&Tape::inference(ctx), &x, &e)?.read(ctx)?;
+        samples.push((v.labels, z));
+    }
+    let miou = |shift: f32| {
+        let mut conf = Confusion::default();
+        for (labels, z) in &samples {
+            let n = labels.len();
+            for (j, &t) in labels.iter().enumerate() {
+                let mut best = (0, z[j] + shift);
+                for c in 1..CHANNELS {
+                    if z[c * n + j] > best.1 {
+                        best = (c, z[c * n + j]);
+                    }
+                }
+                conf.add(t, best.0 as u8);
+            }
+        }
+        conf.mean_iou()
+    };
+    let before = miou(0.0);
+    let (mut shift, mut after) = (0.0, before);
+    for k in -16..=32 {
+        let s = k as f32 * 0.25;
+        let m = miou(s);
+        if m > after {
+            (shift, after) = (s, m);
+        }
+    }
+    Ok(Calibration {
+        shift,
+        miou: (before, after),
+    })
+}
+
 /// Occupied-against-empty IoU of a confusion matrix.
 pub fn completion_iou(c: &Confusion) -> f64 {
     let (mut tp, mut fp, mut fneg) = (0u64, 0u64, 0u64);
