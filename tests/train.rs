@@ -99,6 +99,33 @@ fn stages_train_resume_exactly_and_complete_without_labels() {
         .unwrap();
     assert!(loss.is_finite() && loss > 0.0);
 
+    // the empty logit of the shipped file is shifted by the validation split's best shift,
+    // the resume checkpoint keeps the trained value, a resume with no step left does not
+    // shift it twice
+    let cal = read_json(&w.join("manifest.json"))["volume"]["empty_logit_calibration"].clone();
+    let shift = cal["shift"].as_f64().unwrap() as f32;
+    assert!(
+        cal["val_miou_after"].as_f64().unwrap() >= cal["val_miou_before"].as_f64().unwrap(),
+        "{cal}"
+    );
+    let bias0 = |p: &Path| -> f32 {
+        let t = tensors(p);
+        let b = &t
+            .iter()
+            .find(|(n, _)| n == "classify.bias")
+            .expect("classify.bias")
+            .1;
+        f32::from_le_bytes(b[..4].try_into().unwrap())
+    };
+    let shipped = bias0(&w.join("volume.safetensors"));
+    let trained = bias0(&w.join("train_volume/volume.resume.safetensors"));
+    assert!(
+        (shipped - trained - shift).abs() < 1e-5,
+        "{shipped} {trained} {shift}"
+    );
+    train(&data, &w, "volume", &["--steps", "2", "--resume"]);
+    assert_eq!(bias0(&w.join("volume.safetensors")), shipped);
+
     // resume: 4 steps at once == 2 steps, stop, resume to 4
     train(
         &data,
