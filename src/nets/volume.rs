@@ -5,7 +5,8 @@
 //! label image or the segmentation net), so besides SSCNet's TSDF the net sees that labelled
 //! occupancy as [`EVIDENCE`] planes at its output resolution (see [`evidence_planes`]),
 //! joined to the features after the pooling (as two-stream SSC nets join 2-D semantics,
-//! Garbade et al. 2019). Without them a depth-only net has to guess every class from shape.
+//! Garbade et al. 2019), and added to the logits as a fixed prior ([`EVIDENCE_PRIOR`]).
+//! Without them a depth-only net has to guess every class from shape.
 //!
 //! SSCNet's layer list: a 7x7x7 stride-2 convolution; a residual block to the second width
 //! (1x1x1 projection on the skip); 2x2x2 max pooling; two residual blocks at the third width;
@@ -20,13 +21,20 @@ use crate::nn::conv::ConvSpec;
 use crate::nn::elementwise::Activation;
 use crate::nn::layers::{Conv, ConvBlock};
 use crate::nn::module::{Forward, Init, Item, Module};
-use crate::nn::ops::{activation, add, cat, max_pool, Window};
+use crate::nn::ops::{activation, add, cat, max_pool, mul, Window};
 use crate::nn::tape::{Tape, Var};
+use crate::nn::Tensor;
 use anyhow::{bail, Result};
 
 /// Planes of the labelled-occupancy input: plane 0 = the voxel holds points of `P0`, plane
 /// `c` (1..) = they are labelled `c`.
 pub const EVIDENCE: usize = CHANNELS;
+
+/// The logit the evidence adds, before the net's own: `EVIDENCE_PRIOR` to class `c` where
+/// the voxel holds points labelled `c`, to the empty class where it holds none. The net so
+/// starts from the observed volume and learns what to change (what the input cannot see, and
+/// labels the segmentation got wrong).
+pub const EVIDENCE_PRIOR: f32 = 4.0;
 
 /// The code of a voxel without points in [`evidence_codes`].
 pub const NO_POINTS: u8 = 255;
@@ -254,6 +262,22 @@ impl VolumeNet {
         for l in &self.head {
             h = l.forward(t, &h)?;
         }
-        self.classify.forward(t, &h)
+        let z = self.classify.forward(t, &h)?;
+        // the prior: evidence * w + b per class (module docs)
+        let ctx = t.ctx();
+        let k = EVIDENCE_PRIOR;
+        let per_class = |v: Vec<f32>| -> Result<Var> {
+            Ok(Var::constant(Tensor::from_slice(
+                ctx,
+                &[1, EVIDENCE, 1, 1, 1],
+                &v,
+            )?))
+        };
+        let mut w = vec![k; EVIDENCE];
+        w[0] = -k;
+        let mut b = vec![0.0; EVIDENCE];
+        b[0] = k;
+        let prior = add(t, &mul(t, evidence, &per_class(w)?)?, &per_class(b)?)?;
+        add(t, &z, &prior)
     }
 }
