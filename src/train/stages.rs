@@ -384,17 +384,43 @@ pub fn volume_confusion(
     ds: &Dataset,
     scenes: &[usize],
 ) -> Result<Confusion> {
+    Ok(confusion_shifted(&scene_logits(ctx, net, ds, scenes)?, 0.0))
+}
+
+/// SSCNet's ground truth and the volume net's logits of each scene.
+fn scene_logits(
+    ctx: &GpuContext,
+    net: &VolumeNet,
+    ds: &Dataset,
+    scenes: &[usize],
+) -> Result<Vec<(Vec<u8>, Vec<f32>)>> {
+    scenes
+        .iter()
+        .map(|&i| {
+            let v = ds.volume_sample(i)?;
+            let (x, e) = volume_inputs(ctx, &net.config, 1, &v.tsdf, &v.evidence)?;
+            let z = net.forward(&Tape::inference(ctx), &x, &e)?.read(ctx)?;
+            Ok((v.labels, z))
+        })
+        .collect()
+}
+
+/// The confusion of arg-max classes with `shift` added to the empty logit (first best wins).
+fn confusion_shifted(samples: &[(Vec<u8>, Vec<f32>)], shift: f32) -> Confusion {
     let mut conf = Confusion::default();
-    for &i in scenes {
-        let v = ds.volume_sample(i)?;
-        let (x, e) = volume_inputs(ctx, &net.config, 1, &v.tsdf, &v.evidence)?;
-        let z = net.forward(&Tape::inference(ctx), &x, &e)?.read(ctx)?;
-        let pred = inputs::argmax_planes(&z, CHANNELS, 0);
-        for (t, p) in v.labels.iter().zip(pred) {
-            conf.add(*t, p);
+    for (labels, z) in samples {
+        let n = labels.len();
+        for (j, &t) in labels.iter().enumerate() {
+            let mut best = (0, z[j] + shift);
+            for c in 1..CHANNELS {
+                if z[c * n + j] > best.1 {
+                    best = (c, z[c * n + j]);
+                }
+            }
+            conf.add(t, best.0 as u8);
         }
     }
-    Ok(conf)
+    conf
 }
 
 /// The calibration of the empty class (see [`calibrate_empty`]).
@@ -416,29 +442,8 @@ pub fn calibrate_empty(
     ds: &Dataset,
     scenes: &[usize],
 ) -> Result<Calibration> {
-    let mut samples = Vec::new();
-    for &i in scenes {
-        let v = ds.volume_sample(i)?;
-        let (x, e) = volume_inputs(ctx, &net.config, 1, &v.tsdf, &v.evidence)?;
-        let z = net.forward(&Tape::inference(ctx), &x, &e)?.read(ctx)?;
-        samples.push((v.labels, z));
-    }
-    let miou = |shift: f32| {
-        let mut conf = Confusion::default();
-        for (labels, z) in &samples {
-            let n = labels.len();
-            for (j, &t) in labels.iter().enumerate() {
-                let mut best = (0, z[j] + shift);
-                for c in 1..CHANNELS {
-                    if z[c * n + j] > best.1 {
-                        best = (c, z[c * n + j]);
-                    }
-                }
-                conf.add(t, best.0 as u8);
-            }
-        }
-        conf.mean_iou()
-    };
+    let samples = scene_logits(ctx, net, ds, scenes)?;
+    let miou = |shift: f32| confusion_shifted(&samples, shift).mean_iou();
     let before = miou(0.0);
     let (mut shift, mut after) = (0.0, before);
     for k in -16..=32 {
