@@ -405,19 +405,15 @@ fn scene_logits(
         .collect()
 }
 
-/// The confusion of arg-max classes with `shift` added to the empty logit (first best wins).
+/// The confusion of arg-max classes ([`inputs::argmax_planes`]) with `shift` added to the
+/// empty logit.
 fn confusion_shifted(samples: &[(Vec<u8>, Vec<f32>)], shift: f32) -> Confusion {
     let mut conf = Confusion::default();
     for (labels, z) in samples {
-        let n = labels.len();
-        for (j, &t) in labels.iter().enumerate() {
-            let mut best = (0, z[j] + shift);
-            for c in 1..CHANNELS {
-                if z[c * n + j] > best.1 {
-                    best = (c, z[c * n + j]);
-                }
-            }
-            conf.add(t, best.0 as u8);
+        let mut z = z.clone();
+        z[..labels.len()].iter_mut().for_each(|v| *v += shift);
+        for (t, p) in labels.iter().zip(inputs::argmax_planes(&z, CHANNELS, 0)) {
+            conf.add(*t, p);
         }
     }
     conf
