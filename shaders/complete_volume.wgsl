@@ -6,6 +6,8 @@
 //     lowest layer (the floor)   -> occupied, floor
 //     below an observed wall     -> occupied, wall (walls continue down behind furniture)
 //     otherwise                  -> V = unknown_v, logits of class 0 (no surface evidence)
+// With `relabel` set, an occupied voxel (observed or prior) whose `classes` entry is not 0 takes
+// that class instead (the learned volume's labels on this grid: src/complete/fuse.rs).
 
 struct Params {
     dims: vec3<u32>,
@@ -14,6 +16,7 @@ struct Params {
     free_v: f32,
     unknown_v: f32,
     logit: f32,
+    relabel: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
@@ -22,12 +25,17 @@ struct Params {
 @group(0) @binding(3) var<storage, read> tsdf: array<f32>;
 @group(0) @binding(4) var<storage, read_write> out_v: array<f32>;
 @group(0) @binding(5) var<storage, read_write> out_s: array<f32>;
+@group(0) @binding(6) var<storage, read> classes: array<u32>;
 
 const FLOOR: u32 = 2u;
 const WALL: u32 = 3u;
 
-fn assign(v: u32, empty: f32, label: u32) {
+fn assign(v: u32, empty: f32, own: u32) {
     out_v[v] = empty;
+    var label = own;
+    if (params.relabel != 0u && empty < 0.5 && classes[v] != 0u) {
+        label = classes[v];
+    }
     for (var k = 0u; k < params.channels; k++) {
         out_s[v * params.channels + k] = select(0.0, params.logit, k == label);
     }

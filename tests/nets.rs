@@ -5,8 +5,9 @@
 
 mod common;
 use common::*;
+use cssc::complete::learned::{depth_net, label_net};
 use cssc::labels::CHANNELS;
-use cssc::nets::inpaint::{InpaintConfig, InpaintNet};
+use cssc::nets::inpaint::{InpaintConfig, InpaintNet, Prior, LABEL_PRIOR};
 use cssc::nets::inpaint_rgb::{RgbConfig, RgbNet};
 use cssc::nets::planner_net::{PlannerConfig, PlannerNet};
 use cssc::nets::seg::{SegConfig, SegNet};
@@ -202,8 +203,13 @@ fn volume_net_gradients() {
 #[test]
 fn label_and_depth_inpainting_net_gradients() {
     let mut rng = Rng::new(3);
-    for (name, cin, cout) in [("inpaint_label", 30, CHANNELS), ("inpaint_depth", 19, 1)] {
-        let net = InpaintNet::new(ctx(), InpaintConfig::new(Size::Toy, cin, cout), 3).unwrap();
+    // the method's nets, with their priors
+    for (name, cin) in [("inpaint_label", 30), ("inpaint_depth", 18)] {
+        let net = if name == "inpaint_label" {
+            label_net(ctx(), Size::Toy, 3).unwrap()
+        } else {
+            depth_net(ctx(), Size::Toy, 3).unwrap()
+        };
         perturb(&net, &mut rng);
         let x = random(&mut rng, &[2, cin, 16, 16], -1.0, 1.0);
         let m = mask(&mut rng, 2, 16, 16);
@@ -331,4 +337,62 @@ fn volume_evidence_marks_occupied_voxels_and_their_labels() {
     assert_eq!(&p[0..3], &[0.0, 1.0, 1.0], "plane 0: occupancy");
     assert_eq!(&p[9..12], &[0.0, 1.0, 0.0], "plane 3: the label");
     assert_eq!(p.iter().sum::<f32>(), 3.0, "nothing else set");
+}
+
+#[test]
+fn inpainting_priors_add_the_guided_answer_to_the_nets_own() {
+    // the same parameters with and without the prior: the difference is the prior alone
+    let mut rng = Rng::new(8);
+    let (h, w) = (16, 16);
+    let n = h * w;
+    let x = random(&mut rng, &[1, 30, h, w], 0.0, 1.0);
+    let m = mask(&mut rng, 1, h, w);
+    let plain = InpaintNet::new(ctx(), InpaintConfig::new(Size::Toy, 30, CHANNELS), 9).unwrap();
+    let label = label_net(ctx(), Size::Toy, 9).unwrap();
+    assert_eq!(label.config.prior, Prior::Labels { sc: CHANNELS + 4 });
+    let run = |net: &InpaintNet, x: &Arc<Tensor>, m: &Arc<Tensor>| {
+        let t = Tape::inference(ctx());
+        let v = net
+            .forward(&t, &Var::shared(x.clone()), &Var::shared(m.clone()))
+            .unwrap();
+        v.read(ctx()).unwrap()
+    };
+    let xs = x.read(ctx()).unwrap();
+    let (a, b) = (run(&plain, &x, &m), run(&label, &x, &m));
+    for c in 0..CHANNELS {
+        for p in 0..n {
+            let sc = xs[(CHANNELS + 4 + c) * n + p];
+            let d = b[c * n + p] - a[c * n + p];
+            assert!(
+                (d - LABEL_PRIOR * sc).abs() < 1e-4,
+                "class {c} pixel {p}: {d} vs {sc}"
+            );
+        }
+    }
+    // depth: the known depth at known pixels, Dc at guided holes, nothing at other holes
+    let x = random(&mut rng, &[1, 18, h, w], 0.0, 1.0);
+    let mut xs = x.read(ctx()).unwrap();
+    let ms = m.read(ctx()).unwrap();
+    for p in 0..n {
+        xs[17 * n + p] = (p % 3 == 0) as u8 as f32; // holes
+        if xs[17 * n + p] == 1.0 {
+            xs[p] = 0.0;
+        }
+    }
+    let x = tensor(&[1, 18, h, w], &xs);
+    let plain = InpaintNet::new(ctx(), InpaintConfig::new(Size::Toy, 18, 1), 9).unwrap();
+    let depth = depth_net(ctx(), Size::Toy, 9).unwrap();
+    let (a, b) = (run(&plain, &x, &m), run(&depth, &x, &m));
+    for p in 0..n {
+        let hole = xs[17 * n + p] == 1.0;
+        let want = if !hole {
+            xs[p]
+        } else if ms[p] > 0.5 {
+            xs[4 * n + p]
+        } else {
+            0.0
+        };
+        let d = b[p] - a[p];
+        assert!((d - want).abs() < 1e-4, "pixel {p}: {d} vs {want}");
+    }
 }

@@ -146,3 +146,77 @@ fn tsdf_missing_depth_and_grid_placement() {
     assert!((g.origin[2] - (3.0 - 4.8)).abs() < 1e-5);
     assert!((g.origin[1] + 0.01).abs() < 1e-6);
 }
+
+#[test]
+fn fused_volume_keeps_the_observed_geometry_and_takes_the_nets_classes() {
+    use cssc::complete::config::Config;
+    use cssc::complete::fuse::fuse;
+    use cssc::complete::stages::{volume_grid, ObservedVolume, VolumeCompleter, CHANNELS};
+    use cssc::render::backproject::{backproject, RgbdInput};
+    let (cam, m) = cssc::scene::analytic::demo_view(6.0);
+    let (depth, rgb, label) = (m.depth_image(), m.rgb_image(), m.label_image());
+    let p0 = backproject(
+        ctx(),
+        &RgbdInput {
+            depth: &depth,
+            rgb: Some(&rgb),
+            label: Some(&label),
+            mask: None,
+        },
+        &cam,
+    )
+    .unwrap();
+    let fine = volume_grid(&Config::tiny(), &p0, &cam).unwrap();
+    // a coarse box over the fine grid's lower half in x
+    let coarse = Grid {
+        origin: fine.origin,
+        voxel_size: fine.voxel_size * 4.0,
+        dims: [fine.dims[0] / 8, fine.dims[1] / 4 + 1, fine.dims[2] / 4 + 1],
+    };
+    let obs = ObservedVolume::default()
+        .complete(ctx(), &p0, &depth, &cam, &fine)
+        .unwrap();
+    let (v0, _) = obs.read(ctx()).unwrap();
+    let l0 = obs.labels(ctx()).unwrap();
+    let present: Vec<u8> = (1..CHANNELS as u8).filter(|c| l0.contains(c)).collect();
+    let absent = (1..CHANNELS as u8).find(|c| !l0.contains(c)).unwrap();
+    assert!(present.len() >= 2, "{present:?}");
+    // the net calls its whole box a class the observed volume has (the rarer one)
+    let class = *present.last().unwrap();
+    let nc = coarse.voxels();
+    let planes = |c: u8| {
+        let mut z = vec![0.0f32; CHANNELS * nc];
+        z[c as usize * nc..(c as usize + 1) * nc]
+            .iter_mut()
+            .for_each(|v| *v = 5.0);
+        z
+    };
+    let logits = planes(class);
+    let fused = fuse(ctx(), &coarse, &logits, &fine, &p0, &depth, &cam).unwrap();
+    let (v1, _) = fused.read(ctx()).unwrap();
+    let l1 = fused.labels(ctx()).unwrap();
+    assert_eq!(v0, v1, "the geometry (V) is the observed volume's");
+    let (mut relabelled, mut kept) = (0, 0);
+    for x in 0..fine.dims[0] {
+        for y in 0..fine.dims[1] {
+            for z in 0..fine.dims[2] {
+                let i = fine.index(x, y, z);
+                if l0[i] == 0 {
+                    assert_eq!(l1[i], 0, "a transparent voxel stays empty");
+                } else if x < coarse.dims[0] * 4 {
+                    assert_eq!(l1[i], class, "inside the net's box: its class");
+                    relabelled += 1;
+                } else {
+                    assert_eq!(l1[i], l0[i], "outside the net's box: its own label");
+                    kept += 1;
+                }
+            }
+        }
+    }
+    assert!(relabelled > 100 && kept > 100, "{relabelled} {kept}");
+    // a class the input has nowhere, or empty everywhere: the observed volume's labels
+    for c in [absent, 0] {
+        let same = fuse(ctx(), &coarse, &planes(c), &fine, &p0, &depth, &cam).unwrap();
+        assert_eq!(same.labels(ctx()).unwrap(), l0, "class {c}");
+    }
+}

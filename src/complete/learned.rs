@@ -9,7 +9,13 @@
 //! TSDF on SSCNet's box in front of the camera (4.8 x 2.88 x 4.8 m) and gives `Vc` at a
 //! quarter of its resolution; `V` is the softmax's empty probability, `S` the logits with the
 //! empty class suppressed, so that `Sc` is the distribution over the classes of surfaces.
-//! The label net's probabilities are kept between the label, depth and color calls of a step.
+//! Where the pipeline's grid is finer than that output (`tiny`: 5 cm against 16 cm), the net
+//! labels the observed volume on the fine grid instead ([`super::fuse`]).
+//! The label and depth nets add their priors ([`crate::nets::inpaint::Prior`]): `Sc`'s class
+//! to the label logits, `Dc` (and the known depth) to the depth, so each starts from the
+//! volume-guided fill and learns what to change; a hole pixel is filled where the label net's
+//! best class is not empty. The label net's probabilities are kept between the label, depth
+//! and color calls of a step.
 
 use super::stages::{Filled, GivenLabels, Inpainter, Segmenter, Stages, StepView, VolumeCompleter};
 use crate::camera::Camera;
@@ -17,7 +23,7 @@ use crate::cloud::{pack_attr, unpack_attr, PointCloud};
 use crate::formats::png::{DepthImage, LabelImage, RgbImage};
 use crate::gpu::GpuContext;
 use crate::labels::CHANNELS;
-use crate::nets::inpaint::{InpaintConfig, InpaintNet, DEPTH_INPUTS, LABEL_INPUTS};
+use crate::nets::inpaint::{InpaintConfig, InpaintNet, Prior, DEPTH_INPUTS, LABEL_INPUTS};
 use crate::nets::inpaint_rgb::{RgbConfig, RgbNet, RGB_GUIDE};
 use crate::nets::inputs::{self, View, DEPTH_SCALE};
 use crate::nets::seg::{SegConfig, SegNet};
@@ -35,6 +41,9 @@ use std::path::{Path, PathBuf};
 
 /// SSCNet's box edge along x and z (m).
 pub const SSCNET_EXTENT: f32 = 4.8;
+/// Added to `Dc` at guided holes, in voxels of `Vc` (as [`super::stages::GuidedInpaint`]'s
+/// default: a ray enters a surface voxel before it reaches the surface inside it).
+const GUIDED_DEPTH_OFFSET: f32 = 0.5;
 /// The logit given to the empty class in `S` (suppressed).
 const EMPTY_LOGIT: f32 = -30.0;
 
@@ -106,12 +115,21 @@ impl Weights {
 
 /// The label net at a size.
 pub fn label_net(ctx: &GpuContext, size: Size, seed: u64) -> Result<InpaintNet> {
-    InpaintNet::new(ctx, InpaintConfig::new(size, LABEL_INPUTS, CHANNELS), seed)
+    let c = InpaintConfig::new(size, LABEL_INPUTS, CHANNELS).with_prior(Prior::Labels {
+        sc: CHANNELS + 4, // after the splat's labels, color and depth
+    });
+    InpaintNet::new(ctx, c, seed)
 }
 
 /// The depth net at a size.
 pub fn depth_net(ctx: &GpuContext, size: Size, seed: u64) -> Result<InpaintNet> {
-    InpaintNet::new(ctx, InpaintConfig::new(size, DEPTH_INPUTS, 1), seed)
+    // depth, color (3), Dc, label probabilities, holes
+    let c = InpaintConfig::new(size, DEPTH_INPUTS, 1).with_prior(Prior::Depth {
+        depth: 0,
+        dc: 4,
+        holes: DEPTH_INPUTS - 1,
+    });
+    InpaintNet::new(ctx, c, seed)
 }
 
 /// The color net at a size.
@@ -231,6 +249,40 @@ impl LearnedSeg {
     }
 }
 
+/// The least share of the image a class must win to stay in the segmentation (else its
+/// pixels take their best remaining class), chosen on validation rooms (README).
+pub const MIN_CLASS_SHARE: f64 = 0.03;
+
+/// Per pixel the best non-empty class of `p` (C planes) among the classes that win at least
+/// `share` of the pixels. A class the net calls on a few stray pixels is mostly one the
+/// scene lacks, and in the mean IoU such a class counts as a zero.
+pub fn common_classes(p: &[f32], share: f64) -> Vec<u8> {
+    let n = p.len() / CHANNELS;
+    let lab = inputs::argmax_planes(p, CHANNELS, 1);
+    let mut count = [0usize; CHANNELS];
+    for &l in &lab {
+        count[l as usize] += 1;
+    }
+    let keep: Vec<bool> = (0..CHANNELS)
+        .map(|c| c > 0 && count[c] as f64 >= share * n as f64)
+        .collect();
+    if !keep.iter().any(|&k| k) {
+        return lab;
+    }
+    lab.iter()
+        .enumerate()
+        .map(|(i, &l)| {
+            if keep[l as usize] {
+                return l;
+            }
+            (1..CHANNELS)
+                .filter(|&c| keep[c])
+                .max_by(|&a, &b| p[a * n + i].total_cmp(&p[b * n + i]))
+                .unwrap_or(l as usize) as u8
+        })
+        .collect()
+}
+
 impl Segmenter for LearnedSeg {
     fn name(&self) -> String {
         format!(
@@ -251,7 +303,7 @@ impl Segmenter for LearnedSeg {
             );
         }
         let (p, nw, nh) = self.probabilities(ctx, rgb, depth)?;
-        let lab = inputs::argmax_planes(&p, CHANNELS, 1);
+        let lab = common_classes(&p, MIN_CLASS_SHARE);
         let (w, h) = (rgb.width as usize, rgb.height as usize);
         let data = (0..w * h)
             .map(|i| lab[((i / w) * nh / h) * nw + (i % w) * nw / w])
@@ -381,12 +433,18 @@ impl VolumeCompleter for LearnedVolume {
         p0: &PointCloud,
         depth: &DepthImage,
         cam: &Camera,
-        _grid: &Grid,
+        grid: &Grid,
     ) -> Result<GpuVolume> {
-        let (grid, t) = Self::input(&self.net.config, ctx, p0, depth, cam)?;
-        let e = Self::evidence(ctx, p0, &grid)?;
+        let (input, t) = Self::input(&self.net.config, ctx, p0, depth, cam)?;
+        let e = Self::evidence(ctx, p0, &input)?;
         let z = self.logits(ctx, &t, &e)?;
-        volume_from_logits(ctx, &grid.downsampled(4)?, &z)
+        let out = input.downsampled(4)?;
+        // a pipeline grid finer than the net's output: the net labels the observed volume
+        if grid.voxel_size < out.voxel_size * 0.99 {
+            super::fuse::fuse(ctx, &out, &z, grid, p0, depth, cam)
+        } else {
+            volume_from_logits(ctx, &out, &z)
+        }
     }
 }
 
@@ -489,6 +547,35 @@ impl LearnedInpaint {
     }
 }
 
+/// Per pixel the label net's most probable class among empty and the classes the view
+/// already shows (its known pixels' labels; `Sc`'s class where `Vc` shows a surface). In the
+/// mean IoU a class that a few filled points bring and the scene lacks counts as a zero: on
+/// validation rooms the net's stray classes (a window, a bed) cost more than its corrections.
+fn best_shown_class(view: &View, p: &[f32]) -> Vec<u8> {
+    let n = view.pixels();
+    let mut shown = [false; CHANNELS];
+    shown[0] = true;
+    for i in 0..n {
+        if !view.is_hole(i) {
+            shown[(view.label[i] as usize).min(CHANNELS - 1)] = true;
+        } else if view.guided(i) {
+            let sc = &view.sc[i * CHANNELS..(i + 1) * CHANNELS];
+            shown[(1..CHANNELS).fold(1, |b, c| if sc[c] > sc[b] { c } else { b })] = true;
+        }
+    }
+    (0..n)
+        .map(|i| {
+            (0..CHANNELS).filter(|&c| shown[c]).fold(0, |b, c| {
+                if p[c * n + i] > p[b * n + i] {
+                    c
+                } else {
+                    b
+                }
+            }) as u8
+        })
+        .collect()
+}
+
 impl Inpainter for LearnedInpaint {
     fn name(&self) -> String {
         "partial-conv U-Nets (labels, depth) and appearance-flow color net".into()
@@ -497,8 +584,8 @@ impl Inpainter for LearnedInpaint {
     fn label(&self, ctx: &GpuContext, v: &StepView) -> Result<Filled> {
         let view = read_view(ctx, v)?;
         let p = self.label_probs(ctx, &view)?;
-        let lab = inputs::argmax_planes(&p, CHANNELS, 0);
         let n = view.pixels();
+        let lab = best_shown_class(&view, &p);
         let fill: Vec<u32> = (0..n)
             .map(|i| (view.is_hole(i) && lab[i] != 0) as u32)
             .collect();
@@ -516,13 +603,25 @@ impl Inpainter for LearnedInpaint {
     fn depth(&self, ctx: &GpuContext, v: &StepView, f: Filled) -> Result<Filled> {
         let st = self.state()?;
         let (view, p) = &*st;
-        let d = self.depth_map(ctx, view, p)?;
         let n = view.pixels();
         let mut mask: Vec<u32> = ctx.read(&f.mask, n)?;
+        // the net only where a pixel to fill has no guidance
+        let d = if (0..n).any(|i| mask[i] == 1 && !view.guided(i)) {
+            self.depth_map(ctx, view, p)?
+        } else {
+            vec![0.0; n]
+        };
         let depth: Vec<f32> = (0..n)
             .map(|i| {
-                if mask[i] == 1 && d[i] > 0.1 && d[i] < v.far {
+                // where `Vc` shows a surface its depth, as the rule-based fill has it (the
+                // net's residual there cost more C_0.02 than it gained: README)
+                let d = if view.guided(i) {
+                    view.dc[i] + GUIDED_DEPTH_OFFSET * v.voxel
+                } else {
                     d[i]
+                };
+                if mask[i] == 1 && d > 0.1 && d < v.far {
+                    d
                 } else {
                     mask[i] = 0;
                     0.0
@@ -553,5 +652,55 @@ impl Inpainter for LearnedInpaint {
             attr: ctx.upload(&out),
             mask: f.mask,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rare_classes_give_way_to_the_next_best_common_one() {
+        // 10 pixels: class 2 wins 8, class 4 one, class 6 one (whose next best is 5, which
+        // wins nowhere, then 2)
+        let n = 10;
+        let mut p = vec![0.0; CHANNELS * n];
+        for i in 0..n {
+            p[2 * n + i] = 0.6;
+        }
+        p[4 * n + 3] = 0.9;
+        p[6 * n + 7] = 0.9;
+        p[5 * n + 7] = 0.8;
+        let l = common_classes(&p, 0.0);
+        assert_eq!((l[3], l[7], l[0]), (4, 6, 2));
+        let l = common_classes(&p, 0.15);
+        assert_eq!(l, vec![2; n], "4 and 6 win 10% each; 5 is not kept either");
+    }
+
+    #[test]
+    fn fills_take_the_best_class_the_view_shows() {
+        // pixel 0 known (label 2); pixel 1 a hole where Vc shows class 3; pixel 2 an
+        // unguided hole; the net prefers class 5 (shown nowhere) at both holes
+        let mut sc = vec![0.0; 3 * CHANNELS];
+        sc[CHANNELS + 3] = 1.0;
+        let view = View {
+            width: 3,
+            height: 1,
+            depth: vec![2.0, 0.0, 0.0],
+            rgb: vec![[0; 3]; 3],
+            label: vec![2, 0, 0],
+            dc: vec![6.0, 2.5, 6.0],
+            sc,
+            far: 6.0,
+        };
+        let n = 3;
+        let mut p = vec![0.0; CHANNELS * n];
+        for i in 0..n {
+            p[5 * n + i] = 0.5;
+        }
+        p[3 * n + 1] = 0.3; // pixel 1: then Sc's class
+        p[2 * n + 2] = 0.1; // pixel 2: then the known label, over empty (0.05)
+        p[2] = 0.05;
+        assert_eq!(best_shown_class(&view, &p), vec![0, 3, 2]);
     }
 }

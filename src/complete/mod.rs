@@ -11,6 +11,7 @@
 //! the GPU after each stage so that the reported time per stage is that stage's.
 
 pub mod config;
+pub mod fuse;
 pub mod learned;
 pub mod planner;
 pub mod report;

@@ -89,6 +89,61 @@ struct VolParams {
     free_v: f32,
     unknown_v: f32,
     logit: f32,
+    relabel: u32,
+    _pad: [u32; 3],
+}
+
+impl ObservedVolume {
+    /// The volume of the module docs from `P0` voxelized on `grid`; with `classes` (one per
+    /// voxel, 0 = keep), occupied voxels take those classes instead of their own.
+    pub fn complete_voxels(
+        &self,
+        ctx: &GpuContext,
+        vox: &voxelize::Voxels,
+        depth: &DepthImage,
+        cam: &Camera,
+        grid: &Grid,
+        classes: Option<&[u32]>,
+    ) -> Result<GpuVolume> {
+        let n = grid.voxels();
+        if classes.is_some_and(|c| c.len() != n) {
+            bail!(
+                "relabelling classes for {} of {n} voxels",
+                classes.map_or(0, |c| c.len())
+            );
+        }
+        let occ = ctx.upload(&vox.occupancy);
+        let lab = ctx.upload(&vox.labels);
+        let cls = ctx.upload(classes.unwrap_or(&[0]));
+        let t = tsdf::encode_gpu(ctx, depth, cam, grid, 1)?;
+        let v = ctx.zeroed(n as u64 * 4);
+        let s = ctx.zeroed((n * CHANNELS) as u64 * 4);
+        let p = VolParams {
+            dims: grid.dims,
+            channels: CHANNELS as u32,
+            occupied_v: self.occupied_v,
+            free_v: self.free_v,
+            unknown_v: self.unknown_v,
+            logit: 8.0,
+            relabel: classes.is_some() as u32,
+            _pad: [0; 3],
+        };
+        ctx.dispatch(
+            "complete_volume",
+            "complete_columns",
+            &p,
+            &[
+                at(1, &occ),
+                at(2, &lab),
+                at(3, &t),
+                at(4, &v),
+                at(5, &s),
+                at(6, &cls),
+            ],
+            groups((grid.dims[0] * grid.dims[2]) as usize),
+        )?;
+        GpuVolume::from_buffers(ctx, grid, CHANNELS, v, s)
+    }
 }
 
 impl VolumeCompleter for ObservedVolume {
@@ -105,28 +160,7 @@ impl VolumeCompleter for ObservedVolume {
         grid: &Grid,
     ) -> Result<GpuVolume> {
         let vox = voxelize::voxelize(ctx, p0, grid)?;
-        let n = grid.voxels();
-        let occ = ctx.upload(&vox.occupancy);
-        let lab = ctx.upload(&vox.labels);
-        let t = tsdf::encode_gpu(ctx, depth, cam, grid, 1)?;
-        let v = ctx.zeroed(n as u64 * 4);
-        let s = ctx.zeroed((n * CHANNELS) as u64 * 4);
-        let p = VolParams {
-            dims: grid.dims,
-            channels: CHANNELS as u32,
-            occupied_v: self.occupied_v,
-            free_v: self.free_v,
-            unknown_v: self.unknown_v,
-            logit: 8.0,
-        };
-        ctx.dispatch(
-            "complete_volume",
-            "complete_columns",
-            &p,
-            &[at(1, &occ), at(2, &lab), at(3, &t), at(4, &v), at(5, &s)],
-            groups((grid.dims[0] * grid.dims[2]) as usize),
-        )?;
-        GpuVolume::from_buffers(ctx, grid, CHANNELS, v, s)
+        self.complete_voxels(ctx, &vox, depth, cam, grid, None)
     }
 }
 

@@ -17,7 +17,7 @@ use crate::nn::elementwise::maximum;
 use crate::nn::elementwise::Activation;
 use crate::nn::layers::{BatchNorm, PartialConv};
 use crate::nn::module::{Init, Item, Module};
-use crate::nn::ops::{activation, cat, upsample};
+use crate::nn::ops::{activation, add, cat, mul, scaled, split_channels, upsample};
 use crate::nn::tape::{Tape, Var};
 use anyhow::{bail, Result};
 
@@ -41,7 +41,32 @@ pub struct InpaintConfig {
     pub last_kernel: usize,
     /// Input resolution (width, height) the config is meant for.
     pub resolution: (usize, usize),
+    /// What the output adds to the net's own (see [`Prior`]).
+    pub prior: Prior,
 }
+
+/// A fixed term added to the net's output, so that the net starts from the volume-guided
+/// answer and learns what to change (as the volume net starts from the observed volume).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Prior {
+    None,
+    /// Label logits: [`LABEL_PRIOR`] times the projected `Sc` (input channels `sc ..
+    /// sc + CHANNELS`): where `Vc` shows a surface its class leads, as the non-learned
+    /// inpainting labels it.
+    Labels {
+        sc: usize,
+    },
+    /// Depth: the input's depth at known pixels and `Dc` at holes the mask marks valid (where
+    /// `Vc` shows a surface), from input channels `depth`, `dc` and `holes`; 0 elsewhere.
+    Depth {
+        depth: usize,
+        dc: usize,
+        holes: usize,
+    },
+}
+
+/// The label prior's logit per unit of `Sc`.
+pub const LABEL_PRIOR: f32 = 4.0;
 
 impl InpaintConfig {
     /// `tiny` keeps Liu et al.'s shape at a CPU's budget: 3x3 kernels throughout and a 1x1 last
@@ -65,7 +90,12 @@ impl InpaintConfig {
             kernels,
             last_kernel,
             resolution,
+            prior: Prior::None,
         }
+    }
+
+    pub fn with_prior(self, prior: Prior) -> Self {
+        InpaintConfig { prior, ..self }
     }
 
     /// Inputs must be multiples of this.
@@ -187,7 +217,32 @@ impl InpaintNet {
             let either = maximum(t.ctx(), &up_m, skip_m)?;
             (h, m) = self.dec[l].forward(t, &cat(t, &[&up, skip])?, &Var::constant(either))?;
         }
-        Ok(h)
+        self.add_prior(t, h, x, mask)
+    }
+
+    /// The output plus the config's [`Prior`] of input `x` and validity `mask`.
+    fn add_prior(&self, t: &Tape, h: Var, x: &Var, mask: &Var) -> Result<Var> {
+        let c = self.config.in_ch;
+        let channel = |k: usize| -> Result<Var> {
+            let widths: Vec<usize> = [k, 1, c - k - 1].into_iter().filter(|&w| w > 0).collect();
+            let parts = split_channels(t, x, &widths)?;
+            Ok(parts[usize::from(k > 0)].clone())
+        };
+        match self.config.prior {
+            Prior::None => Ok(h),
+            Prior::Labels { sc } => {
+                let n = crate::labels::CHANNELS;
+                let widths: Vec<usize> =
+                    [sc, n, c - sc - n].into_iter().filter(|&w| w > 0).collect();
+                let parts = split_channels(t, x, &widths)?;
+                let s = &parts[usize::from(sc > 0)];
+                add(t, &h, &scaled(t, s, LABEL_PRIOR)?)
+            }
+            Prior::Depth { depth, dc, holes } => {
+                let guided = mul(t, &mul(t, mask, &channel(holes)?)?, &channel(dc)?)?;
+                add(t, &h, &add(t, &channel(depth)?, &guided)?)
+            }
+        }
     }
 }
 

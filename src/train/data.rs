@@ -19,6 +19,7 @@ use super::store::{self, Array, Stored};
 use crate::camera::Camera;
 use crate::complete::config::Config;
 use crate::complete::learned::LearnedVolume;
+use crate::complete::stages::VolumeCompleter;
 use crate::formats::{ply, png};
 use crate::gpu::GpuContext;
 use crate::labels::CHANNELS;
@@ -294,9 +295,12 @@ impl Dataset {
         tag: &str,
         mut progress: impl FnMut(usize, usize),
     ) -> Result<()> {
+        // the guidance is `Vc` as the pipeline projects it (fused, the net relabelling with
+        // the classes the observed volume has; before: the net's output grid)
+        let tag = format!("pipeline grid, shown classes {tag}");
         for i in 0..self.scenes.len() {
             let marker = self.cache(i).join("guide/tag");
-            if std::fs::read_to_string(&marker).ok().as_deref() != Some(tag) {
+            if std::fs::read_to_string(&marker).ok().as_deref() != Some(tag.as_str()) {
                 self.prepare_scene_guide(ctx, i, vol)
                     .with_context(|| format!("guidance of {}", self.scenes[i].name))?;
                 crate::atomic::write(&marker, tag.as_bytes())?;
@@ -309,9 +313,11 @@ impl Dataset {
     fn prepare_scene_guide(&self, ctx: &GpuContext, i: usize, vol: &LearnedVolume) -> Result<()> {
         let out = self.cache(i).join("guide");
         crate::atomic::ensure_dir(&out)?;
-        let v = self.volume_sample(i)?;
-        let z = vol.logits(ctx, &v.tsdf, &v.evidence)?;
-        let gv = crate::complete::learned::volume_from_logits(ctx, &v.grid.downsampled(4)?, &z)?;
+        // `Vc` as `cssc complete` has it: on the config's grid (fused where that is finer)
+        let inp = SceneInput::read(ctx, &self.scenes[i].dir, self.far)?;
+        let cfg = Config::by_name(self.size.name())?;
+        let grid = crate::complete::stages::volume_grid(&cfg, &inp.p0, &inp.camera)?;
+        let gv = vol.complete(ctx, &inp.p0, &inp.depth, &inp.camera, &grid)?;
         let cams = cams_around(&self.scenes[i].dir)?;
         let maps = project(ctx, &gv, &cams, self.far)?.read(ctx)?;
         let (w, h) = self.view;
