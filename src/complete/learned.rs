@@ -269,18 +269,8 @@ pub fn common_classes(p: &[f32], share: f64) -> Vec<u8> {
     if !keep.iter().any(|&k| k) {
         return lab;
     }
-    lab.iter()
-        .enumerate()
-        .map(|(i, &l)| {
-            if keep[l as usize] {
-                return l;
-            }
-            (1..CHANNELS)
-                .filter(|&c| keep[c])
-                .max_by(|&a, &b| p[a * n + i].total_cmp(&p[b * n + i]))
-                .unwrap_or(l as usize) as u8
-        })
-        .collect()
+    // a pixel whose best class is kept keeps it (the same arg-max, restricted)
+    inputs::argmax_planes_among(p, &keep)
 }
 
 impl Segmenter for LearnedSeg {

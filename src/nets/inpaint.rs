@@ -223,24 +223,24 @@ impl InpaintNet {
     /// The output plus the config's [`Prior`] of input `x` and validity `mask`.
     fn add_prior(&self, t: &Tape, h: Var, x: &Var, mask: &Var) -> Result<Var> {
         let c = self.config.in_ch;
-        let channel = |k: usize| -> Result<Var> {
-            let widths: Vec<usize> = [k, 1, c - k - 1].into_iter().filter(|&w| w > 0).collect();
+        // input channels `k .. k + len`
+        let slice = |k: usize, len: usize| -> Result<Var> {
+            let widths: Vec<usize> = [k, len, c - k - len]
+                .into_iter()
+                .filter(|&w| w > 0)
+                .collect();
             let parts = split_channels(t, x, &widths)?;
             Ok(parts[usize::from(k > 0)].clone())
         };
         match self.config.prior {
             Prior::None => Ok(h),
             Prior::Labels { sc } => {
-                let n = crate::labels::CHANNELS;
-                let widths: Vec<usize> =
-                    [sc, n, c - sc - n].into_iter().filter(|&w| w > 0).collect();
-                let parts = split_channels(t, x, &widths)?;
-                let s = &parts[usize::from(sc > 0)];
-                add(t, &h, &scaled(t, s, LABEL_PRIOR)?)
+                let s = slice(sc, crate::labels::CHANNELS)?;
+                add(t, &h, &scaled(t, &s, LABEL_PRIOR)?)
             }
             Prior::Depth { depth, dc, holes } => {
-                let guided = mul(t, &mul(t, mask, &channel(holes)?)?, &channel(dc)?)?;
-                add(t, &h, &add(t, &channel(depth)?, &guided)?)
+                let guided = mul(t, &mul(t, mask, &slice(holes, 1)?)?, &slice(dc, 1)?)?;
+                add(t, &h, &add(t, &slice(depth, 1)?, &guided)?)
             }
         }
     }

@@ -224,10 +224,19 @@ pub fn softmax_planes(logits: &[f32], c: usize) -> Vec<f32> {
 
 /// Arg-max class per pixel of C planes, over classes `from..C`.
 pub fn argmax_planes(planes: &[f32], c: usize, from: usize) -> Vec<u8> {
+    let allowed: Vec<bool> = (0..c).map(|k| k >= from).collect();
+    argmax_planes_among(planes, &allowed)
+}
+
+/// Arg-max class per pixel of `allowed.len()` planes, over the classes `allowed` marks (the
+/// last of equal ones; 0 where none is allowed).
+pub fn argmax_planes_among(planes: &[f32], allowed: &[bool]) -> Vec<u8> {
+    let c = allowed.len();
     let n = planes.len() / c;
     (0..n)
         .map(|i| {
-            (from..c)
+            (0..c)
+                .filter(|&k| allowed[k])
                 .max_by(|&a, &b| planes[a * n + i].total_cmp(&planes[b * n + i]))
                 .unwrap_or(0) as u8
         })

@@ -147,10 +147,7 @@ fn cams_around(dir: &Path) -> Result<Vec<Camera>> {
 impl Dataset {
     /// The built scenes of `root` (those with `scene.json`), for nets of `size`.
     pub fn open(root: &Path, size: Size) -> Result<Self> {
-        let cfg = match size {
-            Size::Paper => Config::paper(),
-            _ => Config::tiny(),
-        };
+        let cfg = Self::config_for(size);
         let mut scenes = Vec::new();
         for (name, dir) in crate::scene::dataset::built_scenes(root)? {
             let meta: serde_json::Value =
@@ -194,6 +191,19 @@ impl Dataset {
             volume: VolumeConfig::new(size),
             far: cfg.far,
         })
+    }
+
+    /// The completion config the dataset's views and volumes are made for: `paper`'s for
+    /// paper nets, `tiny`'s otherwise.
+    pub fn config(&self) -> Config {
+        Self::config_for(self.size)
+    }
+
+    fn config_for(size: Size) -> Config {
+        match size {
+            Size::Paper => Config::paper(),
+            _ => Config::tiny(),
+        }
     }
 
     /// Indices of the scenes of a split.
@@ -315,8 +325,7 @@ impl Dataset {
         crate::atomic::ensure_dir(&out)?;
         // `Vc` as `cssc complete` has it: on the config's grid (fused where that is finer)
         let inp = SceneInput::read(ctx, &self.scenes[i].dir, self.far)?;
-        let cfg = Config::by_name(self.size.name())?;
-        let grid = crate::complete::stages::volume_grid(&cfg, &inp.p0, &inp.camera)?;
+        let grid = crate::complete::stages::volume_grid(&self.config(), &inp.p0, &inp.camera)?;
         let gv = vol.complete(ctx, &inp.p0, &inp.depth, &inp.camera, &grid)?;
         let cams = cams_around(&self.scenes[i].dir)?;
         let maps = project(ctx, &gv, &cams, self.far)?.read(ctx)?;

@@ -16,7 +16,6 @@ use super::data::{Dataset, SceneInput, Split, VIEWS};
 use super::metrics::{ColorErrors, Confusion, Errors};
 use super::stages::{completion_iou, seg_confusion};
 use crate::cloud::unpack_attr;
-use crate::complete::config::Config;
 use crate::complete::learned::{LearnedInpaint, LearnedSeg, LearnedVolume, Weights};
 use crate::complete::stages::{
     Filled, GivenLabels, GuideView, Inpainter, MapsView, ObservedVolume, Stages, StepView,
@@ -76,7 +75,7 @@ fn score_method(
     };
     let (w, h) = ds.view;
     let n = w * h;
-    let cfg = Config::by_name(ds.size.name()).unwrap_or_else(|_| Config::tiny());
+    let cfg = ds.config();
     for &i in scenes {
         let inp = SceneInput::read(ctx, &ds.scenes[i].dir, ds.far)?;
         let vs = ds.volume_sample(i)?;
@@ -184,7 +183,7 @@ fn end_to_end(
     given_labels: bool,
     progress: &mut dyn FnMut(),
 ) -> Result<EndToEnd> {
-    let cfg = Config::by_name(ds.size.name())?;
+    let cfg = ds.config();
     let (mut cd, mut c2, mut miou, mut k) = (0.0, 0.0, 0.0, 0);
     for &i in scenes {
         let inp = SceneInput::read(ctx, &ds.scenes[i].dir, f32::INFINITY)?;
