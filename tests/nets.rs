@@ -7,7 +7,9 @@ mod common;
 use common::*;
 use cssc::complete::learned::{depth_net, label_net};
 use cssc::labels::CHANNELS;
-use cssc::nets::inpaint::{InpaintConfig, InpaintNet, Prior, LABEL_PRIOR};
+use cssc::nets::inpaint::{
+    InpaintConfig, InpaintNet, Prior, DEPTH_INPUTS, LABEL_INPUTS, LABEL_PRIOR,
+};
 use cssc::nets::inpaint_rgb::{RgbConfig, RgbNet};
 use cssc::nets::planner_net::{PlannerConfig, PlannerNet};
 use cssc::nets::seg::{SegConfig, SegNet};
@@ -204,7 +206,10 @@ fn volume_net_gradients() {
 fn label_and_depth_inpainting_net_gradients() {
     let mut rng = Rng::new(3);
     // the method's nets, with their priors
-    for (name, cin) in [("inpaint_label", 30), ("inpaint_depth", 18)] {
+    for (name, cin) in [
+        ("inpaint_label", LABEL_INPUTS),
+        ("inpaint_depth", DEPTH_INPUTS),
+    ] {
         let net = if name == "inpaint_label" {
             label_net(ctx(), Size::Toy, 3).unwrap()
         } else {
@@ -369,30 +374,36 @@ fn inpainting_priors_add_the_guided_answer_to_the_nets_own() {
             );
         }
     }
-    // depth: the known depth at known pixels, Dc at guided holes, nothing at other holes
-    let x = random(&mut rng, &[1, 18, h, w], 0.0, 1.0);
+    // depth: the known depth at known pixels, Dc at guided holes, the rule's fill (channel
+    // 5, zero but at unguided holes) at the other holes; nothing of its own when fresh
+    let c = DEPTH_INPUTS;
+    let x = random(&mut rng, &[1, c, h, w], 0.0, 1.0);
     let mut xs = x.read(ctx()).unwrap();
     let ms = m.read(ctx()).unwrap();
     for p in 0..n {
-        xs[17 * n + p] = (p % 3 == 0) as u8 as f32; // holes
-        if xs[17 * n + p] == 1.0 {
+        let hole = p % 3 == 0;
+        xs[(c - 1) * n + p] = hole as u8 as f32;
+        if hole {
             xs[p] = 0.0;
         }
+        if !hole || ms[p] > 0.5 {
+            xs[5 * n + p] = 0.0;
+        }
     }
-    let x = tensor(&[1, 18, h, w], &xs);
-    let plain = InpaintNet::new(ctx(), InpaintConfig::new(Size::Toy, 18, 1), 9).unwrap();
+    let x = tensor(&[1, c, h, w], &xs);
+    // a fresh depth net's last level is zero: it gives its prior exactly
     let depth = depth_net(ctx(), Size::Toy, 9).unwrap();
-    let (a, b) = (run(&plain, &x, &m), run(&depth, &x, &m));
+    let b = run(&depth, &x, &m);
     for p in 0..n {
-        let hole = xs[17 * n + p] == 1.0;
+        let hole = xs[(c - 1) * n + p] == 1.0;
         let want = if !hole {
             xs[p]
         } else if ms[p] > 0.5 {
             xs[4 * n + p]
         } else {
-            0.0
+            xs[5 * n + p]
         };
-        let d = b[p] - a[p];
+        let d = b[p];
         assert!((d - want).abs() < 1e-4, "pixel {p}: {d} vs {want}");
     }
 }

@@ -207,10 +207,10 @@ fn stages_train_resume_exactly_and_complete_without_labels() {
     .unwrap();
     let batch = st.batches(1)(0).unwrap();
     let nets = st.nets();
-    // the trainer's clipping (global gradient norm 5) at a quarter of its learning rate: Adam's
-    // first steps at the full 2e-3 overshoot on a single batch (3.0 -> 21.2 here)
+    // the trainer's clipping (global gradient norm 5) at a tenth of its learning rate: Adam's
+    // first steps at the full 2e-3 overshoot on a single batch (3.0 -> 21.2 once here)
     let mut adam = Adam {
-        lr: 5e-4,
+        lr: 2e-4,
         max_norm: 5.0,
         ..Default::default()
     };

@@ -12,9 +12,10 @@
 //! Where the pipeline's grid is finer than that output (`tiny`: 5 cm against 16 cm), the net
 //! labels the observed volume on the fine grid instead ([`super::fuse`]).
 //! The label and depth nets add their priors ([`crate::nets::inpaint::Prior`]): `Sc`'s class
-//! to the label logits, `Dc` (and the known depth) to the depth, so each starts from the
-//! volume-guided fill and learns what to change; a hole pixel is filled where the label net's
-//! best class is not empty. The label net's probabilities are kept between the label, depth
+//! to the label logits, `Dc` (and the known depth, and the rule's multi-scale fill at holes
+//! `Vc` does not guide) to the depth, so each starts from the volume-guided fill and learns
+//! what to change; a hole pixel is filled where the label net's best class is not empty, and
+//! at guided holes the depth net may move `Dc` by at most [`GUIDED_REFINE`] voxels. The label net's probabilities are kept between the label, depth
 //! and color calls of a step.
 
 use super::stages::{Filled, GivenLabels, Inpainter, Segmenter, Stages, StepView, VolumeCompleter};
@@ -44,6 +45,13 @@ pub const SSCNET_EXTENT: f32 = 4.8;
 /// Added to `Dc` at guided holes, in voxels of `Vc` (as [`super::stages::GuidedInpaint`]'s
 /// default: a ray enters a surface voxel before it reaches the surface inside it).
 const GUIDED_DEPTH_OFFSET: f32 = 0.5;
+/// How far (in voxels of `Vc`) the depth net may move a guided hole's depth from `Dc` plus
+/// [`GUIDED_DEPTH_OFFSET`]. Chosen on the validation rooms (C_0.02 with given labels, limits
+/// 0 / 0.15 / 0.25 / 0.35 / 0.5: 80.04 / 80.14 / 80.19 / 80.17 / 80.04).
+const GUIDED_REFINE: f32 = 0.25;
+/// The label net's empty probability above which a guided hole stays open (validation rooms,
+/// README: 0.5, i.e. "empty is the best class", lost C_0.02 to the rule; 0.9 lost label IoU).
+const FILL_EMPTY_MAX: f32 = 0.7;
 /// The logit given to the empty class in `S` (suppressed).
 const EMPTY_LOGIT: f32 = -30.0;
 
@@ -123,13 +131,22 @@ pub fn label_net(ctx: &GpuContext, size: Size, seed: u64) -> Result<InpaintNet> 
 
 /// The depth net at a size.
 pub fn depth_net(ctx: &GpuContext, size: Size, seed: u64) -> Result<InpaintNet> {
-    // depth, color (3), Dc, label probabilities, holes
+    // depth, color (3), Dc, the rule's fill, label probabilities, holes
     let c = InpaintConfig::new(size, DEPTH_INPUTS, 1).with_prior(Prior::Depth {
         depth: 0,
         dc: 4,
+        fill: 5,
         holes: DEPTH_INPUTS - 1,
     });
-    InpaintNet::new(ctx, c, seed)
+    let net = InpaintNet::new(ctx, c, seed)?;
+    // the last level starts at zero, so that a fresh net gives its prior (the rule's depth)
+    // and learns the residual from there
+    for p in net.params() {
+        if p.name.starts_with("dec.0.") {
+            p.value.write(ctx, &vec![0.0; p.value.numel()])?;
+        }
+    }
+    Ok(net)
 }
 
 /// The color net at a size.
@@ -537,14 +554,16 @@ impl LearnedInpaint {
     }
 }
 
-/// Per pixel the label net's most probable class among empty and the classes the view
-/// already shows (its known pixels' labels; `Sc`'s class where `Vc` shows a surface). In the
-/// mean IoU a class that a few filled points bring and the scene lacks counts as a zero: on
-/// validation rooms the net's stray classes (a window, a bed) cost more than its corrections.
-fn best_shown_class(view: &View, p: &[f32]) -> Vec<u8> {
+/// Per pixel the class a fill takes: 0 (no fill) but at holes where `Vc` shows a surface and
+/// the label net's empty probability is at most [`FILL_EMPTY_MAX`]; there the net's most
+/// probable class among those the view already shows (its known pixels' labels; `Sc`'s class
+/// where `Vc` shows a surface). In the mean IoU a class that a few filled points bring and the
+/// scene lacks counts as a zero: on validation rooms the net's stray classes (a window, a bed)
+/// cost more than its corrections. Holes `Vc` does not guide stay open, as the rule leaves them:
+/// the net's fills there cost C_0.02 and cd_l1 on the validation rooms (README).
+fn fill_classes(view: &View, p: &[f32]) -> Vec<u8> {
     let n = view.pixels();
     let mut shown = [false; CHANNELS];
-    shown[0] = true;
     for i in 0..n {
         if !view.is_hole(i) {
             shown[(view.label[i] as usize).min(CHANNELS - 1)] = true;
@@ -553,15 +572,19 @@ fn best_shown_class(view: &View, p: &[f32]) -> Vec<u8> {
             shown[(1..CHANNELS).fold(1, |b, c| if sc[c] > sc[b] { c } else { b })] = true;
         }
     }
+    shown[0] = false;
     (0..n)
         .map(|i| {
-            (0..CHANNELS).filter(|&c| shown[c]).fold(0, |b, c| {
-                if p[c * n + i] > p[b * n + i] {
-                    c
-                } else {
-                    b
-                }
-            }) as u8
+            if !(view.is_hole(i) && view.guided(i)) || p[i] > FILL_EMPTY_MAX {
+                return 0;
+            }
+            (1..CHANNELS)
+                .filter(|&c| shown[c])
+                .fold(None, |b: Option<usize>, c| match b {
+                    Some(b) if p[b * n + i] >= p[c * n + i] => Some(b),
+                    _ => Some(c),
+                })
+                .unwrap_or(0) as u8
         })
         .collect()
 }
@@ -575,10 +598,8 @@ impl Inpainter for LearnedInpaint {
         let view = read_view(ctx, v)?;
         let p = self.label_probs(ctx, &view)?;
         let n = view.pixels();
-        let lab = best_shown_class(&view, &p);
-        let fill: Vec<u32> = (0..n)
-            .map(|i| (view.is_hole(i) && lab[i] != 0) as u32)
-            .collect();
+        let lab = fill_classes(&view, &p);
+        let fill: Vec<u32> = lab.iter().map(|&c| (c != 0) as u32).collect();
         let attr: Vec<u32> = (0..n)
             .map(|i| pack_attr([0; 3], if fill[i] == 1 { lab[i] } else { 0 }))
             .collect();
@@ -595,18 +616,18 @@ impl Inpainter for LearnedInpaint {
         let (view, p) = &*st;
         let n = view.pixels();
         let mut mask: Vec<u32> = ctx.read(&f.mask, n)?;
-        // the net only where a pixel to fill has no guidance
-        let d = if (0..n).any(|i| mask[i] == 1 && !view.guided(i)) {
+        let d = if mask.contains(&1) {
             self.depth_map(ctx, view, p)?
         } else {
             vec![0.0; n]
         };
         let depth: Vec<f32> = (0..n)
             .map(|i| {
-                // where `Vc` shows a surface its depth, as the rule-based fill has it (the
-                // net's residual there cost more C_0.02 than it gained: README)
                 let d = if view.guided(i) {
-                    view.dc[i] + GUIDED_DEPTH_OFFSET * v.voxel
+                    // where `Vc` shows a surface, the rule's depth moved by at most
+                    // GUIDED_REFINE voxels (README: a free residual there cost C_0.02)
+                    let base = view.dc[i] + GUIDED_DEPTH_OFFSET * v.voxel;
+                    base + (d[i] - base).clamp(-GUIDED_REFINE * v.voxel, GUIDED_REFINE * v.voxel)
                 } else {
                     d[i]
                 };
@@ -669,28 +690,32 @@ mod tests {
 
     #[test]
     fn fills_take_the_best_class_the_view_shows() {
-        // pixel 0 known (label 2); pixel 1 a hole where Vc shows class 3; pixel 2 an
-        // unguided hole; the net prefers class 5 (shown nowhere) at both holes
-        let mut sc = vec![0.0; 3 * CHANNELS];
-        sc[CHANNELS + 3] = 1.0;
+        // pixel 0 known (label 2); pixels 1, 3, 4 holes where Vc shows class 3; pixel 2 an
+        // unguided hole; the net prefers class 5 (shown nowhere) at pixels 1 and 2
+        let n = 5;
+        let mut sc = vec![0.0; n * CHANNELS];
+        for i in [1, 3, 4] {
+            sc[i * CHANNELS + 3] = 1.0;
+        }
         let view = View {
-            width: 3,
+            width: n,
             height: 1,
-            depth: vec![2.0, 0.0, 0.0],
-            rgb: vec![[0; 3]; 3],
-            label: vec![2, 0, 0],
-            dc: vec![6.0, 2.5, 6.0],
+            depth: vec![2.0, 0.0, 0.0, 0.0, 0.0],
+            rgb: vec![[0; 3]; n],
+            label: vec![2, 0, 0, 0, 0],
+            dc: vec![6.0, 2.5, 6.0, 2.5, 2.5],
             sc,
             far: 6.0,
         };
-        let n = 3;
         let mut p = vec![0.0; CHANNELS * n];
-        for i in 0..n {
-            p[5 * n + i] = 0.5;
-        }
+        p[5 * n + 1] = 0.5;
         p[3 * n + 1] = 0.3; // pixel 1: then Sc's class
-        p[2 * n + 2] = 0.1; // pixel 2: then the known label, over empty (0.05)
-        p[2] = 0.05;
-        assert_eq!(best_shown_class(&view, &p), vec![0, 3, 2]);
+        p[5 * n + 2] = 0.9; // pixel 2: unguided, never filled
+        p[3] = 0.8; // pixel 3: empty above FILL_EMPTY_MAX
+        p[2 * n + 3] = 0.2;
+        p[4] = 0.6; // pixel 4: empty is the best class but below FILL_EMPTY_MAX
+        p[2 * n + 4] = 0.3; // the known label, over Sc's class
+        p[3 * n + 4] = 0.1;
+        assert_eq!(fill_classes(&view, &p), vec![0, 3, 0, 0, 2]);
     }
 }

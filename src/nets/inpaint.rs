@@ -24,9 +24,9 @@ use anyhow::{bail, Result};
 /// Input channels of the label inpainting: the splat's labels (one-hot), color, depth, the
 /// projected `Sc` and `Dc`, and the hole mask.
 pub const LABEL_INPUTS: usize = crate::labels::CHANNELS + 3 + 1 + crate::labels::CHANNELS + 1 + 1;
-/// Input channels of the depth inpainting: depth, color, `Dc`, the inpainted label
-/// probabilities and the hole mask.
-pub const DEPTH_INPUTS: usize = 1 + 3 + 1 + crate::labels::CHANNELS + 1;
+/// Input channels of the depth inpainting: depth, color, `Dc`, the rule-based fill at
+/// unguided holes, the inpainted label probabilities and the hole mask.
+pub const DEPTH_INPUTS: usize = super::inputs::DEPTH_PRE + crate::labels::CHANNELS + 1;
 
 /// Sizes of one partial-convolution U-Net.
 #[derive(Clone, Debug, PartialEq)]
@@ -56,11 +56,14 @@ pub enum Prior {
     Labels {
         sc: usize,
     },
-    /// Depth: the input's depth at known pixels and `Dc` at holes the mask marks valid (where
-    /// `Vc` shows a surface), from input channels `depth`, `dc` and `holes`; 0 elsewhere.
+    /// Depth: the input's depth at known pixels, `Dc` at holes the mask marks valid (where
+    /// `Vc` shows a surface) and the rule-based fill of known depth at the other holes
+    /// (already 0 elsewhere in its plane), from input channels `depth`, `dc`, `fill` and
+    /// `holes`.
     Depth {
         depth: usize,
         dc: usize,
+        fill: usize,
         holes: usize,
     },
 }
@@ -238,9 +241,15 @@ impl InpaintNet {
                 let s = slice(sc, crate::labels::CHANNELS)?;
                 add(t, &h, &scaled(t, &s, LABEL_PRIOR)?)
             }
-            Prior::Depth { depth, dc, holes } => {
+            Prior::Depth {
+                depth,
+                dc,
+                fill,
+                holes,
+            } => {
                 let guided = mul(t, &mul(t, mask, &slice(holes, 1)?)?, &slice(dc, 1)?)?;
-                add(t, &h, &add(t, &slice(depth, 1)?, &guided)?)
+                let known_and_fill = add(t, &slice(depth, 1)?, &slice(fill, 1)?)?;
+                add(t, &h, &add(t, &known_and_fill, &guided)?)
             }
         }
     }

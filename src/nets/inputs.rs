@@ -12,6 +12,9 @@ use crate::labels::CHANNELS;
 /// Net depth units per meter.
 pub const DEPTH_SCALE: f32 = 0.25;
 
+/// Planes of [`View::depth_pre`].
+pub const DEPTH_PRE: usize = 6;
+
 /// One view's maps at one resolution, row-major: the splat of the current cloud (depth 0 =
 /// hole, color, label) and the projection of `Vc` (`dc` depth, `sc` class probabilities
 /// per pixel, [`CHANNELS`] each).
@@ -97,6 +100,55 @@ impl View {
         x.extend(self.dc.iter().map(|d| d.min(self.far) * DEPTH_SCALE));
     }
 
+    /// Depth (m) of the rule-based fill of a hole pixel from known depths, the CPU port of
+    /// `gather_depth` in `shaders/inpaint.wgsl` (and its test oracle): the mean of the known
+    /// pixels on a 5x5 pattern of stride r / 2 around `(x, y)`, the first of r = 2, 4, 8, 16
+    /// with any; `None` without one.
+    pub fn rule_fill_at(&self, x: usize, y: usize) -> Option<f32> {
+        let (w, h) = (self.width as i64, self.height as i64);
+        let mut r = 2;
+        while r <= 16 {
+            let s = r / 2;
+            let (mut sum, mut n) = (0.0f32, 0.0f32);
+            for dy in -2..=2i64 {
+                for dx in -2..=2i64 {
+                    let (qx, qy) = (x as i64 + dx * s, y as i64 + dy * s);
+                    if qx >= 0 && qy >= 0 && qx < w && qy < h {
+                        let d = self.depth[(qy * w + qx) as usize];
+                        if d > 0.0 {
+                            sum += d;
+                            n += 1.0;
+                        }
+                    }
+                }
+            }
+            if n > 0.0 {
+                return Some(sum / n);
+            }
+            r *= 2;
+        }
+        None
+    }
+
+    /// The depth net's fill plane (m times [`DEPTH_SCALE`]): [`Self::rule_fill_at`] at holes
+    /// where `Vc` shows no surface, 0 elsewhere (and where the rule has no depth).
+    pub fn fill_plane(&self) -> Vec<f32> {
+        let mut x = Vec::with_capacity(self.pixels());
+        self.push_fill(&mut x);
+        x
+    }
+
+    fn push_fill(&self, x: &mut Vec<f32>) {
+        let w = self.width;
+        x.extend((0..self.pixels()).map(|i| {
+            if self.is_hole(i) && !self.guided(i) {
+                self.rule_fill_at(i % w, i / w).unwrap_or(0.0) * DEPTH_SCALE
+            } else {
+                0.0
+            }
+        }));
+    }
+
     fn push_holes(&self, x: &mut Vec<f32>) {
         x.extend((0..self.pixels()).map(|i| self.is_hole(i) as u8 as f32));
     }
@@ -150,12 +202,14 @@ impl View {
         [self.depth_pre(), s_hat.to_vec(), self.holes()].concat()
     }
 
-    /// The depth inpainting's first channels: depth, color, `Dc`.
+    /// The depth inpainting's first [`DEPTH_PRE`] channels: depth, color, `Dc`, the rule's
+    /// fill at unguided holes ([`Self::fill_plane`]).
     pub fn depth_pre(&self) -> Vec<f32> {
-        let mut x = Vec::with_capacity(5 * self.pixels());
+        let mut x = Vec::with_capacity(DEPTH_PRE * self.pixels());
         self.push_depth(&mut x);
         self.push_color(&mut x, true);
         self.push_dc(&mut x);
+        self.push_fill(&mut x);
         x
     }
 

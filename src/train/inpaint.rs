@@ -5,7 +5,9 @@
 //! Losses, over the holes of the splat of `P0` at views around `v0`: the label net's weighted
 //! cross-entropy against what each hole should show ([`Target::fill_label`]: the surface's
 //! label inside the input's frustum, else empty); the depth net's partial-conv losses (L1 at
-//! known pixels x1, at holes with a surface x6, total variation 0.1 over those holes); the
+//! known pixels x1, at holes with a surface x6, total variation 0.1 over those holes; where
+//! `Vc` shows a surface, only holes whose target lies within [`SAME_SURFACE`] of `Dc`: the
+//! completion refines `Dc` there, it does not replace it); the
 //! color net's L1 (known x1, holes x6), the flow-sampling L1 of the warped known colors in the
 //! holes, and total variation 0.1. No perceptual or style loss: no pretrained VGG is at hand.
 
@@ -19,7 +21,7 @@ use crate::gpu::GpuContext;
 use crate::labels::CHANNELS;
 use crate::nets::inpaint::{InpaintNet, LABEL_INPUTS};
 use crate::nets::inpaint_rgb::RgbNet;
-use crate::nets::inputs::{self, View, DEPTH_SCALE};
+use crate::nets::inputs::{self, View, DEPTH_PRE, DEPTH_SCALE};
 use crate::nn::module::Module;
 use crate::nn::ops::{self, Pointwise};
 use crate::nn::tape::{Tape, Var};
@@ -35,6 +37,9 @@ pub struct InpaintBatch {
     pub holes: Planes,
     /// Holes whose pixel shows a surface inside the input's frustum.
     pub fill: Planes,
+    /// The holes of `fill` the depth loss judges: those where `Vc` shows no surface, and
+    /// those where it shows the target's surface (within [`SAME_SURFACE`] of `Dc`).
+    pub depth_fill: Planes,
     /// [`Target::fill_label`] at holes, [`IGNORE`] at known pixels.
     pub labels: Planes,
     pub depth_pre: Planes,
@@ -53,8 +58,9 @@ impl InpaintBatch {
             known: p(1),
             holes: p(1),
             fill: p(1),
+            depth_fill: p(1),
             labels: Planes::new(&[n, h, w]),
-            depth_pre: p(5),
+            depth_pre: p(DEPTH_PRE),
             dc: p(1),
             color: p(3),
             target_depth: p(1),
@@ -72,6 +78,12 @@ impl InpaintBatch {
         self.fill
             .data
             .extend((0..n).map(|i| (v.is_hole(i) && gt.fill_label(i) != 0) as u8 as f32));
+        self.depth_fill.data.extend((0..n).map(|i| {
+            let judged = v.is_hole(i)
+                && gt.fill_label(i) != 0
+                && (!v.guided(i) || (gt.depth[i] - v.dc[i]).abs() <= SAME_SURFACE);
+            judged as u8 as f32
+        }));
         self.labels.data.extend((0..n).map(|i| {
             if v.is_hole(i) {
                 gt.fill_label(i) as f32
@@ -129,11 +141,18 @@ pub fn label_loss(t: &Tape, z: &Var, b: &InpaintBatch, weights: &[f32]) -> Resul
     ops::cross_entropy(t, z, &b.labels.tensor(t.ctx())?, &w, IGNORE)
 }
 
-/// Depth losses: (total, valid L1, hole L1, total variation).
+/// How far (m) a hole's target depth may lie from `Dc` for the depth loss to count it where
+/// `Vc` shows a surface: farther, the target is another surface (a chair in front of the
+/// wall `Vc` shows), which the completion keeps `Dc` for and the loss would teach the net to
+/// move towards.
+pub const SAME_SURFACE: f32 = 0.1;
+
+/// Depth losses: (total, valid L1, hole L1, total variation); the holes are
+/// [`InpaintBatch::depth_fill`].
 pub fn depth_loss(t: &Tape, out: &Var, b: &InpaintBatch) -> Result<[Var; 4]> {
     let ctx = t.ctx();
     let target = b.target_depth.tensor(ctx)?;
-    let fill = b.fill.tensor(ctx)?;
+    let fill = b.depth_fill.tensor(ctx)?;
     let valid = ops::pointwise(t, Pointwise::L1, out, &target, &b.known.tensor(ctx)?)?;
     let hole = ops::pointwise(t, Pointwise::L1, out, &target, &fill)?;
     let tv = ops::tv(t, out, &fill)?;

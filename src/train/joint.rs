@@ -179,6 +179,7 @@ impl Stage for JointStage {
         let mut planes = InpaintBatch::new(b.views.len(), h, w);
         let mut pre = Planes::new(&[b.views.len(), 16, h, w]);
         let mut color = Planes::new(&[b.views.len(), 4, h, w]);
+        let mut fill = Planes::new(&[b.views.len(), 1, h, w]);
         for (j, (v, gt)) in b.views.iter().zip(&b.targets).enumerate() {
             let mut v = v.clone();
             v.dc = dcv[j * n..(j + 1) * n].to_vec();
@@ -186,6 +187,7 @@ impl Stage for JointStage {
             pre.data.extend(v.label_pre());
             color.data.extend(v.depth_plane());
             color.data.extend(v.color_planes());
+            fill.data.extend(v.fill_plane());
         }
         let dcs = ops::scaled(t, &dc, DEPTH_SCALE)?;
         let holes = planes.holes.var(ctx)?;
@@ -194,7 +196,10 @@ impl Stage for JointStage {
         let zl = self.label.forward(t, &label_x, &mask)?;
         let l_ce = label_loss(t, &zl, &planes, &self.label_weights)?;
         let s_hat = ops::softmax(t, &zl, 1)?;
-        let depth_x = ops::cat(t, &[&color.var(ctx)?, &dcs, &s_hat, &holes])?;
+        let depth_x = ops::cat(
+            t,
+            &[&color.var(ctx)?, &dcs, &fill.var(ctx)?, &s_hat, &holes],
+        )?;
         let [d_total, ..] = depth_loss(t, &self.depth.forward(t, &depth_x, &mask)?, &planes)?;
         let guide = ops::cat(t, &[&dcs, &s_hat, &holes])?;
         let out = self
