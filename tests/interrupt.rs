@@ -8,12 +8,19 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 
 fn start(args: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_cssc"))
-        .args(args)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap()
+    use std::os::unix::process::CommandExt;
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_cssc"));
+    cmd.args(args).stdout(Stdio::null()).stderr(Stdio::null());
+    // a shell that starts the suite in the background (`cargo test &`) leaves SIGINT ignored,
+    // which the command would inherit: give it the default action, as in a terminal
+    // SAFETY: only an async-signal-safe call between fork and exec
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::signal(libc::SIGINT, libc::SIG_DFL);
+            Ok(())
+        });
+    }
+    cmd.spawn().unwrap()
 }
 
 fn hidden_partials(dir: &Path) -> Vec<String> {

@@ -14,8 +14,9 @@
 //! The label and depth nets add their priors ([`crate::nets::inpaint::Prior`]): `Sc`'s class
 //! to the label logits, `Dc` (and the known depth, and the rule's multi-scale fill at holes
 //! `Vc` does not guide) to the depth, so each starts from the volume-guided fill and learns
-//! what to change; a hole pixel is filled where the label net's best class is not empty, and
-//! at guided holes the depth net may move `Dc` by at most [`GUIDED_REFINE`] voxels. The label net's probabilities are kept between the label, depth
+//! what to change. Only holes where `Vc` shows a surface are filled, and only where the label
+//! net gives empty at most [`FILL_EMPTY_MAX`]; the depth net may move their `Dc` by at most
+//! [`GUIDED_REFINE`] voxels. The label net's probabilities are kept between the label, depth
 //! and color calls of a step.
 
 use super::stages::{Filled, GivenLabels, Inpainter, Segmenter, Stages, StepView, VolumeCompleter};

@@ -10,7 +10,8 @@
 //! else empty); depth and color at the holes that show such a surface, the label pass's
 //! choice of pixels replaced by exactly those so that each pass is judged on the same pixels
 //! whatever the one before it chose; a pixel a pass leaves unfilled counts as depth 0 or
-//! black (SPEC.md's convention for `R_acc`).
+//! black (SPEC.md's convention for `R_acc`). Depth is also given apart for the holes where the
+//! method's `Vc` shows no surface (`L1.unguid`), where no `Dc` guides either method.
 
 use super::data::{Dataset, SceneInput, Split, VIEWS};
 use super::metrics::{ColorErrors, Confusion, Errors};
@@ -39,6 +40,8 @@ pub struct MethodRow {
     pub volume: Confusion,
     pub labels: Confusion,
     pub depth: Errors,
+    /// `depth` at the holes where the method's `Vc` shows no surface (the rest take `Dc`).
+    pub depth_unguided: Errors,
     pub color: ColorErrors,
 }
 
@@ -142,9 +145,13 @@ fn score_method(
             let f = inpainter.depth(ctx, &sv, judged_only(f))?;
             let mask: Vec<u32> = ctx.read(&f.mask, n)?;
             let depth: Vec<f32> = ctx.read(&f.depth, n)?;
+            let dc: Vec<f32> = ctx.read_at(pd, po as usize, n)?;
             for p in (0..n).filter(|&p| fill[p] == 1) {
                 let d = if mask[p] == 1 { depth[p] } else { 0.0 };
                 row.depth.add(d, s.gt.depth[p]);
+                if dc[p] >= ds.far * 0.999 {
+                    row.depth_unguided.add(d, s.gt.depth[p]);
+                }
             }
             let f = inpainter.color(ctx, &sv, judged_only(f))?;
             let mask: Vec<u32> = ctx.read(&f.mask, n)?;
@@ -370,12 +377,13 @@ impl EvalTable {
         }
         s += "\nTable 5 form (inpainting in the holes; volume: SSCNet voxel IoU)\n";
         s += &format!(
-            "{:<22} {:>8} {:>8} {:>9} {:>9} {:>8} {:>7} {:>6} {:>8} {:>8}\n",
+            "{:<22} {:>8} {:>8} {:>9} {:>9} {:>9} {:>8} {:>7} {:>6} {:>8} {:>8}\n",
             "method",
             "lab.acc",
             "lab.IoU",
             "depth.L1",
             "depth.RMS",
+            "L1.unguid",
             "rgb.L1",
             "PSNR",
             "SSIM",
@@ -384,12 +392,13 @@ impl EvalTable {
         );
         for r in &self.rows {
             s += &format!(
-                "{:<22} {:>8.1} {:>8.1} {:>9.3} {:>9.3} {:>8.3} {:>7.2} {:>6.3} {:>8} {:>8}\n",
+                "{:<22} {:>8.1} {:>8.1} {:>9.3} {:>9.3} {:>9.3} {:>8.3} {:>7.2} {:>6.3} {:>8} {:>8}\n",
                 r.name,
                 100.0 * r.labels.accuracy(),
                 100.0 * r.labels.mean_iou(),
                 r.depth.l1(),
                 r.depth.rmse(),
+                r.depth_unguided.l1(),
                 r.color.err.l1(),
                 r.color.err.psnr(),
                 r.color.ssim(),
@@ -437,6 +446,8 @@ impl EvalTable {
                 "label_iou": (0..CHANNELS).map(|c| r.labels.iou(c)).collect::<Vec<_>>(),
                 "depth_l1_m": r.depth.l1(),
                 "depth_rmse_m": r.depth.rmse(),
+                "depth_l1_unguided_m": r.depth_unguided.l1(),
+                "depth_unguided_share": r.depth_unguided.n as f64 / r.depth.n.max(1) as f64,
                 "rgb_l1": r.color.err.l1(),
                 "rgb_psnr": r.color.err.psnr(),
                 "rgb_ssim": r.color.ssim(),
