@@ -145,7 +145,7 @@ fn score_method(
             let f = inpainter.depth(ctx, &sv, judged_only(f))?;
             let mask: Vec<u32> = ctx.read(&f.mask, n)?;
             let depth: Vec<f32> = ctx.read(&f.depth, n)?;
-            let dc: Vec<f32> = ctx.read_at(pd, po as usize, n)?;
+            let dc: Vec<f32> = ctx.read_at(pd, po, n)?;
             for p in (0..n).filter(|&p| fill[p] == 1) {
                 let d = if mask[p] == 1 { depth[p] } else { 0.0 };
                 row.depth.add(d, s.gt.depth[p]);
