@@ -12,6 +12,12 @@ use crate::labels::CHANNELS;
 /// Net depth units per meter.
 pub const DEPTH_SCALE: f32 = 0.25;
 
+/// Whether a projected depth `dc` shows a surface: nearer than the far plane `far`, where a
+/// ray that hits nothing ends.
+pub fn shows_surface(dc: f32, far: f32) -> bool {
+    dc < far * 0.999
+}
+
 /// Planes of [`View::depth_pre`].
 pub const DEPTH_PRE: usize = 6;
 
@@ -62,7 +68,7 @@ impl View {
 
     /// Whether `Vc` shows a surface at pixel `i`.
     pub fn guided(&self, i: usize) -> bool {
-        self.dc[i] < self.far * 0.999
+        shows_surface(self.dc[i], self.far)
     }
 
     /// The crop `(x0, y0, w, h)`, mirrored left-right when `flip`.

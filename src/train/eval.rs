@@ -27,6 +27,7 @@ use crate::eval::{self as metrics_eval, Backend};
 use crate::formats::ply;
 use crate::gpu::GpuContext;
 use crate::labels::{CHANNELS, NAMES, NUM_CLASSES};
+use crate::nets::inputs;
 use crate::render::splat::{splat, Footprint, GpuCloud};
 use crate::volume::project::project;
 use anyhow::Result;
@@ -149,7 +150,7 @@ fn score_method(
             for p in (0..n).filter(|&p| fill[p] == 1) {
                 let d = if mask[p] == 1 { depth[p] } else { 0.0 };
                 row.depth.add(d, s.gt.depth[p]);
-                if dc[p] >= ds.far * 0.999 {
+                if !inputs::shows_surface(dc[p], ds.far) {
                     row.depth_unguided.add(d, s.gt.depth[p]);
                 }
             }

@@ -22,7 +22,7 @@ use crate::complete::learned::volume_inputs;
 use crate::complete::learned::{depth_net, label_net, rgb_net, Weights};
 use crate::gpu::GpuContext;
 use crate::labels::CHANNELS;
-use crate::nets::inpaint::InpaintNet;
+use crate::nets::inpaint::{InpaintNet, LABEL_INPUTS};
 use crate::nets::inpaint_rgb::RgbNet;
 use crate::nets::inputs::{View, DEPTH_SCALE};
 use crate::nets::volume::{VolumeConfig, VolumeNet};
@@ -177,29 +177,28 @@ impl Stage for JointStage {
         let (h, w) = (b.views[0].height, b.views[0].width);
         let n = h * w;
         let mut planes = InpaintBatch::new(b.views.len(), h, w);
-        let mut pre = Planes::new(&[b.views.len(), 16, h, w]);
-        let mut color = Planes::new(&[b.views.len(), 4, h, w]);
-        let mut fill = Planes::new(&[b.views.len(), 1, h, w]);
         for (j, (v, gt)) in b.views.iter().zip(&b.targets).enumerate() {
             let mut v = v.clone();
             v.dc = dcv[j * n..(j + 1) * n].to_vec();
             planes.push(&v, gt);
-            pre.data.extend(v.label_pre());
-            color.data.extend(v.depth_plane());
-            color.data.extend(v.color_planes());
-            fill.data.extend(v.fill_plane());
         }
+        // the nets' inputs with this step's `Dc, Sc` from the tape in place of the planes'
+        // constants: the label input's splat planes (`View::label_pre`, labels, color,
+        // depth), the depth input's depth and color and its rule fill (`View::depth_pre`)
+        let pre = ops::split_channels(
+            t,
+            &planes.label_x.var(ctx)?,
+            &[CHANNELS + 4, LABEL_INPUTS - CHANNELS - 4],
+        )?;
+        let dp = ops::split_channels(t, &planes.depth_pre.var(ctx)?, &[4, 1, 1])?;
         let dcs = ops::scaled(t, &dc, DEPTH_SCALE)?;
         let holes = planes.holes.var(ctx)?;
         let mask = planes.mask.var(ctx)?;
-        let label_x = ops::cat(t, &[&pre.var(ctx)?, &sc, &dcs, &holes])?;
+        let label_x = ops::cat(t, &[&pre[0], &sc, &dcs, &holes])?;
         let zl = self.label.forward(t, &label_x, &mask)?;
         let l_ce = label_loss(t, &zl, &planes, &self.label_weights)?;
         let s_hat = ops::softmax(t, &zl, 1)?;
-        let depth_x = ops::cat(
-            t,
-            &[&color.var(ctx)?, &dcs, &fill.var(ctx)?, &s_hat, &holes],
-        )?;
+        let depth_x = ops::cat(t, &[&dp[0], &dcs, &dp[2], &s_hat, &holes])?;
         let [d_total, ..] = depth_loss(t, &self.depth.forward(t, &depth_x, &mask)?, &planes)?;
         let guide = ops::cat(t, &[&dcs, &s_hat, &holes])?;
         let out = self
