@@ -27,81 +27,97 @@ struct Params {
 @group(0) @binding(2) var<storage, read> b: array<f32>;
 @group(0) @binding(3) var<storage, read_write> y: array<f32>;
 
-fn index(gid: vec3<u32>) -> u32 {
-    return gid.x + gid.y * 65535u * 64u;
+// Elements per invocation, lane-contiguous (element = group's first + r * 64 + lane):
+// llvmpipe pays about a microsecond per workgroup, as much as a few thousand elements cost.
+const EPI: u32 = 16u;
+
+fn index(wid: vec3<u32>, lid: u32, r: u32) -> u32 {
+    return (wid.x + wid.y * 65535u) * 64u * EPI + r * 64u + lid;
 }
 
 @compute @workgroup_size(64)
-fn act_forward(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = index(gid);
-    if i >= p.count {
-        return;
+fn act_forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    for (var r = 0u; r < EPI; r++) {
+        let i = index(wid, lid, r);
+        if i >= p.count {
+            return;
+        }
+        let x = a[i];
+        var v = x;
+        switch p.op {
+            case 0u: { v = max(x, 0.0); }
+            case 1u: { v = select(p.alpha * x, x, x > 0.0); }
+            case 2u: { v = 1.0 / (1.0 + exp(-x)); }
+            case 3u: { v = tanh(x); }
+            default: {}
+        }
+        y[i] = v;
     }
-    let x = a[i];
-    var v = x;
-    switch p.op {
-        case 0u: { v = max(x, 0.0); }
-        case 1u: { v = select(p.alpha * x, x, x > 0.0); }
-        case 2u: { v = 1.0 / (1.0 + exp(-x)); }
-        case 3u: { v = tanh(x); }
-        default: {}
-    }
-    y[i] = v;
 }
 
 // a = x (ReLU, LeakyReLU) or y (sigmoid, tanh), b = dy
 @compute @workgroup_size(64)
-fn act_backward(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = index(gid);
-    if i >= p.count {
-        return;
+fn act_backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    for (var r = 0u; r < EPI; r++) {
+        let i = index(wid, lid, r);
+        if i >= p.count {
+            return;
+        }
+        let s = a[i];
+        var d = 1.0;
+        switch p.op {
+            case 0u: { d = select(0.0, 1.0, s > 0.0); }
+            case 1u: { d = select(p.alpha, 1.0, s > 0.0); }
+            case 2u: { d = s * (1.0 - s); }
+            case 3u: { d = 1.0 - s * s; }
+            default: {}
+        }
+        y[i] = b[i] * d;
     }
-    let s = a[i];
-    var d = 1.0;
-    switch p.op {
-        case 0u: { d = select(0.0, 1.0, s > 0.0); }
-        case 1u: { d = select(p.alpha, 1.0, s > 0.0); }
-        case 2u: { d = s * (1.0 - s); }
-        case 3u: { d = 1.0 - s * s; }
-        default: {}
-    }
-    y[i] = b[i] * d;
 }
 
 @compute @workgroup_size(64)
-fn axpy(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = index(gid);
-    if i >= p.count {
-        return;
+fn axpy(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    for (var r = 0u; r < EPI; r++) {
+        let i = index(wid, lid, r);
+        if i >= p.count {
+            return;
+        }
+        y[i] += p.alpha * a[i];
     }
-    y[i] += p.alpha * a[i];
 }
 
 @compute @workgroup_size(64)
-fn scale(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = index(gid);
-    if i >= p.count {
-        return;
+fn scale(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    for (var r = 0u; r < EPI; r++) {
+        let i = index(wid, lid, r);
+        if i >= p.count {
+            return;
+        }
+        y[i] *= p.alpha;
     }
-    y[i] *= p.alpha;
 }
 
 @compute @workgroup_size(64)
-fn fill(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = index(gid);
-    if i >= p.count {
-        return;
+fn fill(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    for (var r = 0u; r < EPI; r++) {
+        let i = index(wid, lid, r);
+        if i >= p.count {
+            return;
+        }
+        y[i] = p.alpha;
     }
-    y[i] = p.alpha;
 }
 
 @compute @workgroup_size(64)
-fn fill_scaled(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = index(gid);
-    if i >= p.count {
-        return;
+fn fill_scaled(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    for (var r = 0u; r < EPI; r++) {
+        let i = index(wid, lid, r);
+        if i >= p.count {
+            return;
+        }
+        y[i] = p.alpha * b[0];
     }
-    y[i] = p.alpha * b[0];
 }
 
 // The mask passes run on a grid (x: positions, y: channel, z: batch item), each invocation
@@ -128,10 +144,12 @@ fn masked(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) 
 
 // y = max(a, b) elementwise (masks: either valid)
 @compute @workgroup_size(64)
-fn maximum(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = index(gid);
-    if i >= p.count {
-        return;
+fn maximum(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    for (var r = 0u; r < EPI; r++) {
+        let i = index(wid, lid, r);
+        if i >= p.count {
+            return;
+        }
+        y[i] = max(a[i], b[i]);
     }
-    y[i] = max(a[i], b[i]);
 }

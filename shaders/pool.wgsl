@@ -198,22 +198,32 @@ fn avg_backward(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
 }
 
-// Nearest up-sampling by factors (kd, kh, kw), per input element (grid: x = ix, y = iz * ih +
-// iy, z = nc): forward writes its block of outputs, backward sums it.
+// Nearest up-sampling by factors (kd, kh, kw), per input element (grid: x = ix, y = a block
+// of UP_ROWS rows iz * ih + iy, z = nc): forward writes its block of outputs, backward sums
+// it. (Per output element instead, lanes reading their inputs, measured 3x slower.) (A row per workgroup left coarse levels, 40 columns wide, paying llvmpipe's cost per
+// workgroup more than their work.)
+const UP_ROWS: u32 = 8u;
+
 @compute @workgroup_size(64)
 fn up_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
     if gid.x >= p.iw {
         return;
     }
-    let iy = wg.y % p.ih;
-    let iz = wg.y / p.ih;
-    let v = a[((wg.z * p.id + iz) * p.ih + iy) * p.iw + gid.x];
     let obase = wg.z * p.od * p.oh * p.ow;
-    for (var dz = 0u; dz < p.kd; dz++) {
-        for (var dy = 0u; dy < p.kh; dy++) {
-            let row = obase + ((iz * p.kd + dz) * p.oh + iy * p.kh + dy) * p.ow + gid.x * p.kw;
-            for (var dx = 0u; dx < p.kw; dx++) {
-                y[row + dx] = v;
+    for (var r = 0u; r < UP_ROWS; r++) {
+        let rowi = wg.y * UP_ROWS + r;
+        if rowi >= p.id * p.ih {
+            return;
+        }
+        let iy = rowi % p.ih;
+        let iz = rowi / p.ih;
+        let v = a[((wg.z * p.id + iz) * p.ih + iy) * p.iw + gid.x];
+        for (var dz = 0u; dz < p.kd; dz++) {
+            for (var dy = 0u; dy < p.kh; dy++) {
+                let row = obase + ((iz * p.kd + dz) * p.oh + iy * p.kh + dy) * p.ow + gid.x * p.kw;
+                for (var dx = 0u; dx < p.kw; dx++) {
+                    y[row + dx] = v;
+                }
             }
         }
     }
@@ -225,20 +235,26 @@ fn up_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup
     if gid.x >= p.iw {
         return;
     }
-    let iy = wg.y % p.ih;
-    let iz = wg.y / p.ih;
-    let i = ((wg.z * p.id + iz) * p.ih + iy) * p.iw + gid.x;
     let obase = wg.z * p.od * p.oh * p.ow;
-    var s = 0.0;
-    for (var dz = 0u; dz < p.kd; dz++) {
-        for (var dy = 0u; dy < p.kh; dy++) {
-            let row = obase + ((iz * p.kd + dz) * p.oh + iy * p.kh + dy) * p.ow + gid.x * p.kw;
-            for (var dx = 0u; dx < p.kw; dx++) {
-                s += a[row + dx];
+    for (var r = 0u; r < UP_ROWS; r++) {
+        let rowi = wg.y * UP_ROWS + r;
+        if rowi >= p.id * p.ih {
+            return;
+        }
+        let iy = rowi % p.ih;
+        let iz = rowi / p.ih;
+        let i = ((wg.z * p.id + iz) * p.ih + iy) * p.iw + gid.x;
+        var s = 0.0;
+        for (var dz = 0u; dz < p.kd; dz++) {
+            for (var dy = 0u; dy < p.kh; dy++) {
+                let row = obase + ((iz * p.kd + dz) * p.oh + iy * p.kh + dy) * p.ow + gid.x * p.kw;
+                for (var dx = 0u; dx < p.kw; dx++) {
+                    s += a[row + dx];
+                }
             }
         }
+        y[i] = s;
     }
-    y[i] = s;
 }
 
 // i over outputs (n, e); a = x with rows n*V + v of `plane` elements

@@ -93,6 +93,47 @@ fn rand(rng: &mut Rng, shape: &[usize]) -> (Vec<usize>, Vec<f32>) {
     (shape.to_vec(), rng.fill(shape.iter().product(), -1.0, 1.0))
 }
 
+/// The kernel's merged dimensions address the same elements as the full ones.
+#[test]
+fn broadcast_collapse_keeps_offsets() {
+    use cssc::nn::broadcast::{broadcast_shape, collapse, strides};
+    let offset = |i: usize, dims: &[usize], st: &[usize]| {
+        let (mut rest, mut o) = (i, 0);
+        for k in (0..dims.len()).rev() {
+            o += (rest % dims[k]) * st[k];
+            rest /= dims[k];
+        }
+        o
+    };
+    for (a, b, rank) in [
+        (vec![2, 3, 4], vec![2, 3, 4], 1),
+        (vec![1, 12, 5, 6], vec![1, 12, 5, 6], 1),
+        (vec![2, 3, 4, 5], vec![1, 3, 1, 1], 3),
+        (vec![2, 3, 4, 5], vec![3, 4, 1], 3),
+        (vec![2, 3, 4, 5], vec![1], 1),
+        (vec![3, 1, 5], vec![4, 1], 3),
+        (vec![1], vec![1], 1),
+    ] {
+        let out = broadcast_shape(&a, &b).unwrap();
+        let (sa, sb) = (strides(&a, &out), strides(&b, &out));
+        let (d, ca, cb) = collapse(&out, &sa, &sb);
+        assert_eq!(d.len(), rank, "{a:?} {b:?} -> {d:?}");
+        assert_eq!(d.iter().product::<usize>(), out.iter().product::<usize>());
+        for i in 0..out.iter().product() {
+            assert_eq!(
+                offset(i, &d, &ca),
+                offset(i, &out, &sa),
+                "{a:?} {b:?} a at {i}"
+            );
+            assert_eq!(
+                offset(i, &d, &cb),
+                offset(i, &out, &sb),
+                "{a:?} {b:?} b at {i}"
+            );
+        }
+    }
+}
+
 #[test]
 fn broadcasting_arithmetic() {
     let mut rng = Rng::new(1);
@@ -102,6 +143,9 @@ fn broadcasting_arithmetic() {
         (vec![2, 3, 4, 5], vec![1, 3, 1, 1]),
         (vec![3, 1, 5], vec![4, 1]),
         (vec![1, 4], vec![3, 1]),
+        (vec![1, 3, 4, 5], vec![1, 3, 4, 5]),
+        (vec![2, 3, 4, 5], vec![3, 4, 1]),
+        (vec![2, 1, 4], vec![2, 3, 4]),
     ] {
         for op in [BinOp::Add, BinOp::Sub, BinOp::Mul] {
             let inputs = [rand(&mut rng, &sa), rand(&mut rng, &sb)];

@@ -213,6 +213,22 @@ pub fn groups(n: usize) -> Groups {
     Groups::Spill((n as u64).div_ceil(WG as u64).max(1))
 }
 
+/// Positions each invocation of a per-plane pass takes at least (it strides over the plane):
+/// llvmpipe pays about a microsecond per workgroup, what a few thousand elements cost.
+pub const PLANE_PER_INVOCATION: usize = 16;
+
+/// The grid of a per-plane pass: `plane` positions along x (each invocation striding over
+/// them, at most 256 workgroups), channel along y, batch item along z.
+pub fn plane_groups(plane: usize, channels: u32, batch: u32) -> Groups {
+    Groups::Grid([
+        plane
+            .div_ceil(WG as usize * PLANE_PER_INVOCATION)
+            .clamp(1, 256) as u32,
+        channels,
+        batch,
+    ])
+}
+
 impl Groups {
     fn grid(self) -> Result<[u32; 3]> {
         match self {

@@ -66,11 +66,7 @@ fn params(x: &Tensor, act: Option<Activation>, training: bool) -> Result<Params>
 /// The grid of the per-element passes: positions along x (each invocation striding over the
 /// plane), channel along y, batch item along z.
 fn plane_grid(p: &Params) -> Groups {
-    Groups::Grid([
-        (p.plane as usize).div_ceil(64).clamp(1, 256) as u32,
-        p.c,
-        p.n,
-    ])
+    crate::gpu::plane_groups(p.plane as usize, p.c, p.n)
 }
 
 fn moment_grid(p: &Params) -> Groups {

@@ -247,8 +247,78 @@ pub fn other_rows(
         let err = rel32(&got, &[cdx, cdg].concat());
         emit(Row::checked(name, "backward", t, err, work));
     }
+    elementwise_rows(ctx, filter, runs, emit)?;
     if "fma_peak".contains(filter) {
         emit(fma_peak(ctx, runs)?);
+    }
+    Ok(())
+}
+
+/// The memory-bound ops a learned completion step runs around its convolutions, at the
+/// `tiny` step view (320x240): a same-shape add (the label net's prior), a mask broadcast
+/// over 64 channels (general broadcasting) and the partial convolution's mask multiply, each
+/// with its GB/s moved (read + written) in the work column.
+fn elementwise_rows(
+    ctx: &GpuContext,
+    filter: &str,
+    runs: usize,
+    emit: &mut dyn FnMut(Row),
+) -> Result<()> {
+    use super::broadcast::{self, BinOp};
+    use super::{broadcast_cpu, elementwise};
+    let (h, w) = (240, 320);
+    let cases: [(&str, Vec<usize>, Vec<usize>); 3] = [
+        ("add_12x240x320", vec![1, 12, h, w], vec![1, 12, h, w]),
+        (
+            "mul_64x240x320_by_1x240x320",
+            vec![1, 64, h, w],
+            vec![1, 1, h, w],
+        ),
+        ("mask_mul_64x240x320", vec![1, 64, h, w], vec![1, 1, h, w]),
+    ];
+    for (i, (name, sa, sb)) in cases.into_iter().enumerate() {
+        if !name.contains(filter) {
+            continue;
+        }
+        let mut rng = Rng::new(11 + i as u64);
+        let av = rng.fill(sa.iter().product(), -1.0, 1.0);
+        let bv = rng.fill(sb.iter().product(), -1.0, 1.0);
+        let (a, b) = (
+            Tensor::from_slice(ctx, &sa, &av)?,
+            Tensor::from_slice(ctx, &sb, &bv)?,
+        );
+        let mask = name.starts_with("mask");
+        let op = if name.starts_with("add") {
+            BinOp::Add
+        } else {
+            BinOp::Mul
+        };
+        let run = || -> Result<Tensor> {
+            if mask {
+                elementwise::mul_mask(ctx, &a, &b)
+            } else {
+                broadcast::binary(ctx, op, &a, &b)
+            }
+        };
+        let t = timing(runs, || {
+            let y = run()?;
+            ctx.wait()?;
+            Ok(y)
+        })?;
+        let f64s = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<_>>();
+        let (cy, _) = broadcast_cpu::binary(op, &f64s(&av), &sa, &f64s(&bv), &sb);
+        let bytes = 4.0 * (2 * av.len() + bv.len()) as f64;
+        let pass = if mask { "mul_mask" } else { "binary" };
+        emit(Row::checked(
+            name,
+            pass,
+            t,
+            rel32(&run()?.read(ctx)?, &cy),
+            format!(
+                "{sa:?} {op:?} {sb:?}: {:.1} GB/s",
+                bytes / (t.device_ms.unwrap_or(t.ms) * 1e6)
+            ),
+        ));
     }
     Ok(())
 }

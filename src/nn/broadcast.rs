@@ -92,25 +92,52 @@ fn pack(v: &[usize]) -> [u32; MAX_RANK] {
     o
 }
 
+/// The output dimensions and both operands' strides with dimensions of size 1 dropped and
+/// neighbours merged where both operands step through them as one (same shapes: one
+/// dimension). The kernel finds an element's operands by a division per dimension, which
+/// lavapipe runs lane by lane, so fewer dimensions is most of its time.
+pub fn collapse(out: &[usize], sa: &[usize], sb: &[usize]) -> (Vec<usize>, Vec<usize>, Vec<usize>) {
+    let (mut d, mut a, mut b): (Vec<usize>, Vec<usize>, Vec<usize>) = (vec![], vec![], vec![]);
+    for k in (0..out.len()).filter(|&k| out[k] > 1) {
+        if let Some(l) = d.len().checked_sub(1) {
+            if a[l] == sa[k] * out[k] && b[l] == sb[k] * out[k] {
+                d[l] *= out[k];
+                a[l] = sa[k];
+                b[l] = sb[k];
+                continue;
+            }
+        }
+        d.push(out[k]);
+        a.push(sa[k]);
+        b.push(sb[k]);
+    }
+    if d.is_empty() {
+        (vec![1], vec![0], vec![0])
+    } else {
+        (d, a, b)
+    }
+}
+
 /// `a op b` with broadcasting.
 pub fn binary(ctx: &GpuContext, op: BinOp, a: &Tensor, b: &Tensor) -> Result<Tensor> {
     let out = broadcast_shape(&a.shape, &b.shape)?;
     let y = Tensor::empty(ctx, &out)?;
+    let (dims, sa, sb) = collapse(&out, &strides(&a.shape, &out), &strides(&b.shape, &out));
     let p = Params {
         count: y.numel() as u32,
-        rank: out.len() as u32,
+        rank: dims.len() as u32,
         op: op.code(),
         inner: 0,
-        dims: pack(&out),
-        sa: pack(&strides(&a.shape, &out)),
-        sb: pack(&strides(&b.shape, &out)),
+        dims: pack(&dims),
+        sa: pack(&sa),
+        sb: pack(&sb),
     };
     ctx.dispatch(
         "broadcast",
         "binary",
         &p,
         &[at(1, a), at(2, b), at(3, &y)],
-        groups(y.numel()),
+        super::elementwise::per_invocation(y.numel()),
     )?;
     Ok(y)
 }

@@ -73,8 +73,16 @@ fn run(
         entry,
         &p,
         &[at(1, a), at(2, b), at(3, y)],
-        groups(p.count as usize),
+        per_invocation(p.count as usize),
     )
+}
+
+/// Elements per invocation of the element-wise kernels (`EPI` in the shader).
+pub const EPI: usize = 16;
+
+/// Workgroups for `n` elements at [`EPI`] per invocation.
+pub fn per_invocation(n: usize) -> Groups {
+    groups(n.div_ceil(EPI))
 }
 
 fn same(a: &Tensor, b: &Tensor, what: &str) -> Result<()> {
@@ -144,11 +152,7 @@ fn run_masked(
         "masked",
         &p,
         &[at(1, x), at(2, m), at(3, y)],
-        Groups::Grid([
-            (p.plane as usize).div_ceil(64).clamp(1, 256) as u32,
-            p.channels,
-            p.batch,
-        ]),
+        crate::gpu::plane_groups(p.plane as usize, p.channels, p.batch),
     )
 }
 
@@ -184,7 +188,13 @@ pub fn scale(ctx: &GpuContext, y: &Tensor, alpha: f32) -> Result<()> {
         alpha,
         ..Default::default()
     };
-    ctx.dispatch("elementwise", "scale", &p, &[at(3, y)], groups(y.numel()))
+    ctx.dispatch(
+        "elementwise",
+        "scale",
+        &p,
+        &[at(3, y)],
+        per_invocation(y.numel()),
+    )
 }
 
 /// `y = value` everywhere.
@@ -194,7 +204,13 @@ pub fn fill(ctx: &GpuContext, y: &Tensor, value: f32) -> Result<()> {
         alpha: value,
         ..Default::default()
     };
-    ctx.dispatch("elementwise", "fill", &p, &[at(3, y)], groups(y.numel()))
+    ctx.dispatch(
+        "elementwise",
+        "fill",
+        &p,
+        &[at(3, y)],
+        per_invocation(y.numel()),
+    )
 }
 
 /// `y = alpha * s[0]` everywhere, for a one-element `s` (a loss's gradient spread out).

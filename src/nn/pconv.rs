@@ -79,8 +79,7 @@ fn params(s: &ConvSpec, x: &Tensor, m: &Tensor) -> Result<Params> {
 /// The grid of the per-channel passes: output positions along x (each invocation striding),
 /// channel along y, batch item along z.
 fn plane_grid(p: &Params) -> Groups {
-    let po = (p.oh * p.ow) as usize;
-    Groups::Grid([po.div_ceil(64).clamp(1, 256) as u32, p.c, p.n])
+    crate::gpu::plane_groups((p.oh * p.ow) as usize, p.c, p.n)
 }
 
 /// (output, cache with the new mask).

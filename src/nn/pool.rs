@@ -87,6 +87,15 @@ fn row_grid(e: [usize; 3], nc: usize) -> Result<Groups> {
     ]))
 }
 
+/// Rows per workgroup of the up-sampling passes (`UP_ROWS` in the shader).
+const UP_ROWS: usize = 8;
+
+/// The up-sampling passes' grid over the input extent `e` of `nc` planes: x along W, y
+/// blocks of [`UP_ROWS`] (D, H) rows, z the planes.
+fn up_grid(e: [usize; 3], nc: usize) -> Result<Groups> {
+    row_grid([1, (e[0] * e[1]).div_ceil(UP_ROWS), e[2]], nc)
+}
+
 fn params(x_shape: (usize, usize, [usize; 3]), o: [usize; 3], w: &Window, count: usize) -> Params {
     let (n, c, i) = x_shape;
     Params {
@@ -217,7 +226,7 @@ pub fn upsample_forward(ctx: &GpuContext, x: &Tensor, factor: [usize; 3]) -> Res
         "up_forward",
         &p,
         &[at(1, x), at(3, &y)],
-        row_grid(i, n * c)?,
+        up_grid(i, n * c)?,
     )?;
     Ok(y)
 }
@@ -243,7 +252,7 @@ pub fn upsample_backward(ctx: &GpuContext, dy: &Tensor, factor: [usize; 3]) -> R
         "up_backward",
         &p,
         &[at(1, dy), at(3, &dx)],
-        row_grid(i, n * c)?,
+        up_grid(i, n * c)?,
     )?;
     Ok(dx)
 }
