@@ -57,7 +57,7 @@ fn benchmark_tables_agree_with_eval_and_resume() {
         "-o",
         s(&out),
         "--rows",
-        "input,classical,u5,a3c-no-3d",
+        "input,classical,u5,a3c-no-hole",
     ];
     let (ok, stdout, err) = cssc(&args);
     assert!(ok, "{err}");
@@ -67,7 +67,7 @@ fn benchmark_tables_agree_with_eval_and_resume() {
     let text = std::fs::read_to_string(out.join("table1.csv")).unwrap();
     assert_eq!(text.lines().next().unwrap(), header);
     let names: Vec<&str> = t1.iter().map(|r| r.0.as_str()).collect();
-    assert_eq!(names, ["input", "classical", "u5", "a3c-no-3d"]);
+    assert_eq!(names, ["input", "classical", "u5", "a3c-no-hole"]);
     // no weights of that ablation are shipped: listed, empty, with the reason in the Markdown.
     assert!(
         t1[3].1[1..].iter().all(|(_, v)| v.is_empty()),
@@ -76,7 +76,7 @@ fn benchmark_tables_agree_with_eval_and_resume() {
     );
     let md = std::fs::read_to_string(out.join("table1.md")).unwrap();
     assert!(
-        md.contains("| a3c-no-3d |") && md.contains("missing: no agent_a3c_no_3d weights"),
+        md.contains("| a3c-no-hole |") && md.contains("missing: no agent_a3c_no_hole weights"),
         "{md}"
     );
     let get = |row: &str, col: &str| -> f64 {
@@ -126,7 +126,7 @@ fn benchmark_tables_agree_with_eval_and_resume() {
     assert_eq!((w, h), (8 * 160, 3 * (120 + 12)));
     assert!(out.join("table_stages.md").is_file());
     let summary = read_json(&out.join("benchmark.json"));
-    assert_eq!(summary["rows"][3]["row"], "a3c-no-3d");
+    assert_eq!(summary["rows"][3]["row"], "a3c-no-hole");
     assert!(summary["rows"][3]["missing"].is_string());
     // A second run refuses the folder, --resume redoes nothing.
     let (ok, _, err) = cssc(&args);

@@ -21,10 +21,18 @@ use std::path::PathBuf;
 pub fn run(ctx: &GpuContext, a: &TrainArgs, ds: &Dataset, size: Size) -> Result<()> {
     let variant = Variant::new(&a.algo, &a.reward)?;
     let cfg = Config::by_name(size.name())?;
-    let choice = Choice::by_name(&a.stages)?;
     let weights = Weights {
         dir: a.out.clone(),
         size,
+    };
+    let choice = match &a.stages {
+        Some(s) => Choice::by_name(s)?,
+        None if weights.missing().is_empty() => Choice::Learned,
+        None => Choice::Classical,
+    };
+    let stages_name = match choice {
+        Choice::Learned => "learned",
+        Choice::Classical => "classical",
     };
     let train: Vec<PathBuf> = ds
         .split(Split::Train)
@@ -80,7 +88,7 @@ pub fn run(ctx: &GpuContext, a: &TrainArgs, ds: &Dataset, size: Size) -> Result<
         name,
         train.len(),
         ds.root.display(),
-        a.stages,
+        stages_name,
         size.name()
     );
     let (state, interrupted) = match variant.algo {
@@ -116,7 +124,7 @@ pub fn run(ctx: &GpuContext, a: &TrainArgs, ds: &Dataset, size: Size) -> Result<
             (s.state, s.interrupted)
         }
     };
-    manifest(ctx, a, ds, name, &command, &state)?;
+    manifest(ctx, a, ds, (name, stages_name), &command, &state)?;
     if interrupted {
         bail!(
             "interrupted at episode {} of {}: checkpoint written; `--resume` continues",
@@ -144,7 +152,7 @@ fn manifest(
     ctx: &GpuContext,
     a: &TrainArgs,
     ds: &Dataset,
-    name: &str,
+    (name, stages_name): (&str, &str),
     command: &str,
     s: &AgentState,
 ) -> Result<()> {
@@ -161,7 +169,7 @@ fn manifest(
             "scenes": ds.scenes.len(),
             "train": ds.split(Split::Train).len(),
         },
-        "environment_stages": a.stages,
+        "environment_stages": stages_name,
         "seed": a.seed,
         "episodes": s.episodes,
         "env_steps": s.env_steps,

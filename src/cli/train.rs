@@ -67,9 +67,10 @@ pub struct TrainArgs {
     /// agent: A3C's local workers.
     #[arg(long, default_value_t = 3)]
     pub(super) workers: usize,
-    /// agent: the stages of the environment, classical or learned.
-    #[arg(long, default_value = "classical")]
-    pub(super) stages: String,
+    /// agent: the stages of the environment, classical or learned (default: learned where
+    /// every stage's weights file is in --out, else classical, as `cssc complete` chooses).
+    #[arg(long)]
+    pub(super) stages: Option<String>,
 }
 
 /// Steps, batch and learning rate a stage trains with unless told.
