@@ -200,8 +200,9 @@ fn avg_backward(@builtin(global_invocation_id) gid: vec3<u32>) {
 
 // Nearest up-sampling by factors (kd, kh, kw), per input element (grid: x = ix, y = a block
 // of UP_ROWS rows iz * ih + iy, z = nc): forward writes its block of outputs, backward sums
-// it. (Per output element instead, lanes reading their inputs, measured 3x slower.) (A row per workgroup left coarse levels, 40 columns wide, paying llvmpipe's cost per
-// workgroup more than their work.)
+// it. A workgroup takes UP_ROWS rows: one row each left coarse levels (40 columns wide)
+// paying llvmpipe's cost per workgroup more than their work. Per output element instead,
+// lanes reading their inputs, measured 3x slower (the reads become gathers).
 const UP_ROWS: u32 = 8u;
 
 @compute @workgroup_size(64)

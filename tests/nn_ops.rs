@@ -97,14 +97,7 @@ fn rand(rng: &mut Rng, shape: &[usize]) -> (Vec<usize>, Vec<f32>) {
 #[test]
 fn broadcast_collapse_keeps_offsets() {
     use cssc::nn::broadcast::{broadcast_shape, collapse, strides};
-    let offset = |i: usize, dims: &[usize], st: &[usize]| {
-        let (mut rest, mut o) = (i, 0);
-        for k in (0..dims.len()).rev() {
-            o += (rest % dims[k]) * st[k];
-            rest /= dims[k];
-        }
-        o
-    };
+    use cssc::nn::broadcast_cpu::offset;
     for (a, b, rank) in [
         (vec![2, 3, 4], vec![2, 3, 4], 1),
         (vec![1, 12, 5, 6], vec![1, 12, 5, 6], 1),

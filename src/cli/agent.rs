@@ -25,15 +25,8 @@ pub fn run(ctx: &GpuContext, a: &TrainArgs, ds: &Dataset, size: Size) -> Result<
         dir: a.out.clone(),
         size,
     };
-    let choice = match &a.stages {
-        Some(s) => Choice::by_name(s)?,
-        None if weights.missing().is_empty() => Choice::Learned,
-        None => Choice::Classical,
-    };
-    let stages_name = match choice {
-        Choice::Learned => "learned",
-        Choice::Classical => "classical",
-    };
+    let given = a.stages.as_deref().map(Choice::by_name).transpose()?;
+    let choice = Choice::resolve(given, &weights);
     let train: Vec<PathBuf> = ds
         .split(Split::Train)
         .into_iter()
@@ -88,7 +81,7 @@ pub fn run(ctx: &GpuContext, a: &TrainArgs, ds: &Dataset, size: Size) -> Result<
         name,
         train.len(),
         ds.root.display(),
-        stages_name,
+        choice.name(),
         size.name()
     );
     let (state, interrupted) = match variant.algo {
@@ -124,7 +117,7 @@ pub fn run(ctx: &GpuContext, a: &TrainArgs, ds: &Dataset, size: Size) -> Result<
             (s.state, s.interrupted)
         }
     };
-    manifest(ctx, a, ds, (name, stages_name), &command, &state)?;
+    manifest(ctx, a, ds, name, choice, &command, &state)?;
     if interrupted {
         bail!(
             "interrupted at episode {} of {}: checkpoint written; `--resume` continues",
@@ -152,7 +145,8 @@ fn manifest(
     ctx: &GpuContext,
     a: &TrainArgs,
     ds: &Dataset,
-    (name, stages_name): (&str, &str),
+    name: &str,
+    choice: Choice,
     command: &str,
     s: &AgentState,
 ) -> Result<()> {
@@ -169,7 +163,7 @@ fn manifest(
             "scenes": ds.scenes.len(),
             "train": ds.split(Split::Train).len(),
         },
-        "environment_stages": stages_name,
+        "environment_stages": choice.name(),
         "seed": a.seed,
         "episodes": s.episodes,
         "env_steps": s.env_steps,

@@ -176,6 +176,24 @@ impl Choice {
             _ => bail!("unknown --stages {s:?}: use learned or classical"),
         }
     }
+
+    /// The name `by_name` reads.
+    pub fn name(self) -> &'static str {
+        match self {
+            Choice::Learned => "learned",
+            Choice::Classical => "classical",
+        }
+    }
+
+    /// `choice`, or by default learned where every weights file of `w` is there, else
+    /// classical.
+    pub fn resolve(choice: Option<Choice>, w: &Weights) -> Choice {
+        choice.unwrap_or(if w.missing().is_empty() {
+            Choice::Learned
+        } else {
+            Choice::Classical
+        })
+    }
 }
 
 /// The stages of a run: `choice` (default: learned where every weights file is there, else
@@ -188,11 +206,7 @@ pub fn stages(
     labels: Option<LabelImage>,
 ) -> Result<Stages> {
     let missing = w.missing();
-    let choice = choice.unwrap_or(if missing.is_empty() {
-        Choice::Learned
-    } else {
-        Choice::Classical
-    });
+    let choice = Choice::resolve(choice, w);
     let from = Some(w.dir.display().to_string());
     let segmenter = |labels: Option<LabelImage>| -> Result<Box<dyn Segmenter>> {
         Ok(match labels {

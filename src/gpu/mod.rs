@@ -18,7 +18,7 @@ pub mod launch;
 pub mod pool;
 pub mod timestamps;
 
-pub use launch::{at, groups, plane_groups, Bind, Buffered, Groups, PLANE_PER_INVOCATION, WG};
+pub use launch::{at, groups, plane_groups, Bind, Buffered, Groups, WG};
 pub use pool::{GpuBuffer, Usage};
 
 use anyhow::{anyhow, bail, Result};

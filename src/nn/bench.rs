@@ -40,6 +40,10 @@ pub fn conv_shapes() -> Vec<(&'static str, ConvSpec, usize, [usize; 3])> {
     ]
 }
 
+fn f64s(v: &[f32]) -> Vec<f64> {
+    v.iter().map(|&x| x as f64).collect()
+}
+
 fn rel32(a: &[f32], b: &[f64]) -> f64 {
     rel_l2(a.iter().map(|&v| v as f64), b.iter().copied())
 }
@@ -128,7 +132,6 @@ pub fn other_rows(
     emit: &mut dyn FnMut(Row),
 ) -> Result<()> {
     use super::{grid_sample, grid_sample_cpu, pconv, pconv_cpu};
-    let f64s = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<_>>();
     let name = "pconv2d_7x7s2_4to64_224x224";
     if name.contains(filter) {
         // the first layer of a partial-conv inpainting U-Net on an RGB-D view with holes
@@ -305,7 +308,6 @@ fn elementwise_rows(
             ctx.wait()?;
             Ok(y)
         })?;
-        let f64s = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<_>>();
         let (cy, _) = broadcast_cpu::binary(op, &f64s(&av), &sa, &f64s(&bv), &sb);
         let bytes = 4.0 * (2 * av.len() + bv.len()) as f64;
         let pass = if mask { "mul_mask" } else { "binary" };

@@ -3,7 +3,9 @@
 
 use super::broadcast::{broadcast_shape, strides, BinOp};
 
-fn offset(i: usize, out: &[usize], st: &[usize]) -> usize {
+/// The element of an operand with strides `st` that output position `i` (row-major over
+/// `out`) reads.
+pub fn offset(i: usize, out: &[usize], st: &[usize]) -> usize {
     let (mut rest, mut o) = (i, 0);
     for k in (0..out.len()).rev() {
         o += (rest % out[k]) * st[k];
