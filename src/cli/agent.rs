@@ -26,7 +26,7 @@ pub fn run(ctx: &GpuContext, a: &TrainArgs, ds: &Dataset, size: Size) -> Result<
         size,
     };
     let given = a.stages.as_deref().map(Choice::by_name).transpose()?;
-    let choice = Choice::resolve(given, &weights);
+    let choice = Choice::resolve(given, &weights.missing());
     let train: Vec<PathBuf> = ds
         .split(Split::Train)
         .into_iter()

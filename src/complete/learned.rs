@@ -185,10 +185,10 @@ impl Choice {
         }
     }
 
-    /// `choice`, or by default learned where every weights file of `w` is there, else
-    /// classical.
-    pub fn resolve(choice: Option<Choice>, w: &Weights) -> Choice {
-        choice.unwrap_or(if w.missing().is_empty() {
+    /// `choice`, or by default learned where no weights file is `missing`
+    /// ([`Weights::missing`]), else classical.
+    pub fn resolve(choice: Option<Choice>, missing: &[&str]) -> Choice {
+        choice.unwrap_or(if missing.is_empty() {
             Choice::Learned
         } else {
             Choice::Classical
@@ -206,7 +206,7 @@ pub fn stages(
     labels: Option<LabelImage>,
 ) -> Result<Stages> {
     let missing = w.missing();
-    let choice = Choice::resolve(choice, w);
+    let choice = Choice::resolve(choice, &missing);
     let from = Some(w.dir.display().to_string());
     let segmenter = |labels: Option<LabelImage>| -> Result<Box<dyn Segmenter>> {
         Ok(match labels {
