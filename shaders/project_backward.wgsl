@@ -5,9 +5,11 @@
 //   dL/dV_k = R_k / V_k - T_k f_k,   R_k = F - sum_{j<=k} P_j f_j   (T_k G far - T_k f_k at the
 //             ray's last voxel, where R_k / V_k would divide by a vanishing V_k)
 //   dL/ds_v = sigma_v * (W_v - sigma_v . W_v),   W_v = sum over rays of P_k GS
-// so a ray needs no stored history: one walk accumulates F, a second walk the prefix, in f64
-// (R_k is a difference of two sums of the whole ray; with T_{k+1} >= T_STOP, V_k >= T_STOP and
-// the quotient keeps f32 accuracy). The softmax's backward runs once per voxel (finish).
+// `backward` walks each ray back to front, where R_k / V_k = T_k Q_{k+1} follows from a
+// recursion (at `backward`) in f32; `backward_long`, for grids whose rays outgrow the back walk's
+// history of steps, sums F in one walk and the prefix in a second, in f64 (R_k is a difference
+// of two sums of the whole ray; with T_{k+1} >= T_STOP, V_k >= T_STOP and the quotient keeps
+// f32 accuracy). The softmax's backward runs once per voxel (finish).
 //
 // No float atomics: sums are 64-bit fixed point (integer adds are associative, so results
 // are bit-for-bit reproducible), scaled by a power of two chosen from the largest |G| and |GS|
@@ -15,9 +17,12 @@
 // rays stand on one voxel, or walking its rays in step voxel by voxel, measured slower on
 // lavapipe: the shuffles cost more than the atomics they save.)
 //
-//   bound    - per pixel: max |G| and max |GS| into two words (float bits, atomicMax).
-//   backward - per pixel: the two walks and the fixed-point sums of dL/dV and W.
-//   finish   - per voxel: dL/dV and dL/ds as f32.
+//   bound         - per pixel: max |G| and max |GS| into two words (float bits, atomicMax).
+//   backward      - per 4 neighbouring pixels: light walks to the rays' ends side by side
+//                   (W's terms, summed across the rays that share a voxel), the walks back
+//                   (dL/dV), into the fixed-point sums.
+//   backward_long - the same sums from the two forward walks.
+//   finish        - per voxel: dL/dV and dL/ds as f32.
 
 //#include pinhole
 
@@ -105,46 +110,310 @@ fn load_chunk(p: u32, j: u32) -> vec4<f32> {
     return g;
 }
 
-// W of voxel v += P_k GS for the classes of row chunk j (fixed point; zero terms skipped).
-fn add_chunk(v: u32, j: u32, g: vec4<f32>, pk: f32, scale: f32) {
+// W of voxel v += x, the terms (P_k GS, or several rays' summed) of the classes of row chunk
+// j (fixed point; zero terms skipped).
+fn add_chunk(v: u32, j: u32, x: vec4<f32>, scale: f32) {
     let c = params.channels;
     for (var e = 0u; e < 4u; e++) {
         let q = 4u * j + e;
-        if (q >= 1u && q <= c && g[e] != 0.0) {
-            atomicAdd(&acc_w[v * c + q - 1u], to_fixed(pk * g[e], scale));
+        if (q >= 1u && q <= c && x[e] != 0.0) {
+            atomicAdd(&acc_w[v * c + q - 1u], to_fixed(x[e], scale));
         }
     }
 }
 
+// Voxels a ray's history holds (the host runs `backward_long` for grids whose rays can visit
+// more: no ray visits more than dims.x + dims.y + dims.z - 2).
+const HIST_WORDS: u32 = 64u;
+const HIST_VOXELS: u32 = HIST_WORDS * 8u;
+
+// f_k of the voxel whose row starts at `base` (its first vec4 r0), entered at camera z `t`.
+fn loss_term(base: u32, r0: vec4<f32>, t: f32, d: Grad) -> f32 {
+    let r4 = row_len();
+    var f = d.g * t + dot(d.c0, r0);
+    if (r4 > 1u) { f += dot(d.c1, rows[base + 1u]); }
+    if (r4 > 2u) { f += dot(d.c2, rows[base + 2u]); }
+    if (r4 > 3u) { f += dot(d.c3, rows[base + 3u]); }
+    if (r4 > 4u) { f += dot(d.c4, rows[base + 4u]); }
+    return f;
+}
+
+// The same summed in f64 (backward_long).
+fn loss_term64(base: u32, r0: vec4<f32>, t: f32, d: Grad) -> f64 {
+    let r4 = row_len();
+    var f = f64(d.g) * f64(t) + f64(dot(d.c0, r0));
+    if (r4 > 1u) { f += f64(dot(d.c1, rows[base + 1u])); }
+    if (r4 > 2u) { f += f64(dot(d.c2, rows[base + 2u])); }
+    if (r4 > 3u) { f += f64(dot(d.c3, rows[base + 3u])); }
+    if (r4 > 4u) { f += f64(dot(d.c4, rows[base + 4u])); }
+    return f;
+}
+
+// A ray's light walk to its end (V only): its walk, T, and the history of steps it writes
+// (nibble i = axis of the step into voxel i | 4 if the ray crosses voxel i).
+struct Light {
+    w: Walk,
+    trans: f32,
+    t_last: f32, // T entering the last voxel that changed T
+    t0: f32,     // where the ray enters the grid
+    n: u32,      // voxels visited
+    word: u32,   // the history word being filled
+    live: bool,
+}
+
+fn light_start(p: u32) -> Light {
+    var l: Light;
+    l.live = false;
+    l.trans = 1.0;
+    l.t_last = 1.0;
+    l.n = 0u;
+    l.word = 0u;
+    if (p < params.total_pixels) {
+        l.w = walk_start(pixel_ray(p));
+        l.live = l.w.alive;
+        l.t0 = l.w.t;
+    }
+    return l;
+}
+
+// Record the current voxel (crossed or not, its V) and step on: the forward's products and
+// stop test, so the walk ends where the forward's does.
+fn light_step(l: ptr<function, Light>, hist: ptr<function, array<u32, HIST_WORDS>>,
+              empty: f32) {
+    var nib = (*l).w.axis;
+    if (walk_crosses((*l).w)) {
+        nib |= 4u;
+        if (empty < 1.0) {
+            (*l).t_last = (*l).trans;
+            (*l).trans *= empty;
+        }
+    }
+    let n = (*l).n;
+    (*l).word |= nib << (4u * (n % 8u));
+    if (n % 8u == 7u) {
+        (*hist)[n / 8u] = (*l).word;
+        (*l).word = 0u;
+    }
+    (*l).n = n + 1u;
+    if ((*l).trans < T_STOP || n + 1u == HIST_VOXELS) {
+        (*l).live = false;
+    } else {
+        var w = (*l).w;
+        if (walk_next(&w)) {
+            (*l).w = w;
+        } else {
+            (*l).live = false;
+        }
+    }
+    if (!(*l).live && (*l).n % 8u != 0u) {
+        (*hist)[(*l).n / 8u] = (*l).word;
+    }
+}
+
+// The whole light walk of one ray.
+fn light_walk(l: ptr<function, Light>, hist: ptr<function, array<u32, HIST_WORDS>>) {
+    loop {
+        if (!(*l).live) {
+            break;
+        }
+        light_step(l, hist, crossed_v(*l, true));
+    }
+}
+
+// GS of pixel p laid out like a row (load_chunk), all chunks.
+struct Grad {
+    g: f32,
+    c0: vec4<f32>,
+    c1: vec4<f32>,
+    c2: vec4<f32>,
+    c3: vec4<f32>,
+    c4: vec4<f32>,
+}
+
+fn grad_of(p: u32, seg: bool) -> Grad {
+    var d: Grad;
+    if (p < params.total_pixels) {
+        d.g = grad_depth[p];
+        if (seg) {
+            d.c0 = load_chunk(p, 0u);
+            d.c1 = load_chunk(p, 1u);
+            d.c2 = load_chunk(p, 2u);
+            d.c3 = load_chunk(p, 3u);
+            d.c4 = load_chunk(p, 4u);
+        }
+    }
+    return d;
+}
+
+// W of voxel v += the sum over the bundle's rays of P GS (p: each ray's P).
+fn add_w(v: u32, a: Grad, b: Grad, c: Grad, d: Grad, p: vec4<f32>, scale: f32) {
+    let r4 = row_len();
+    add_chunk(v, 0u, p.x * a.c0 + p.y * b.c0 + p.z * c.c0 + p.w * d.c0, scale);
+    if (r4 > 1u) {
+        add_chunk(v, 1u, p.x * a.c1 + p.y * b.c1 + p.z * c.c1 + p.w * d.c1, scale);
+    }
+    if (r4 > 2u) {
+        add_chunk(v, 2u, p.x * a.c2 + p.y * b.c2 + p.z * c.c2 + p.w * d.c2, scale);
+    }
+    if (r4 > 3u) {
+        add_chunk(v, 3u, p.x * a.c3 + p.y * b.c3 + p.z * c.c3 + p.w * d.c3, scale);
+    }
+    if (r4 > 4u) {
+        add_chunk(v, 4u, p.x * a.c4 + p.y * b.c4 + p.z * c.c4 + p.w * d.c4, scale);
+    }
+}
+
+// Whether the ray is live and stands in voxel `v` (it steps on this round).
+fn at_voxel(l: Light, v: u32) -> bool {
+    return l.live && u32(l.w.index) == v;
+}
+
+// V of the ray's voxel where it crosses it (1 where it only touches it: adds nothing).
+fn crossed_v(l: Light, here: bool) -> f32 {
+    var e = 1.0;
+    if (here && walk_crosses(l.w)) {
+        e = rows[u32(l.w.index) * row_len()].x;
+    }
+    return e;
+}
+
+// The nearest voxel so far: where a ray enters it, and its index.
+struct Nearest {
+    t: f32,
+    v: u32,
+}
+
+// The nearer of a ray's voxel and the best so far (ties to the earlier ray).
+fn nearer(l: Light, best: Nearest) -> Nearest {
+    if (l.live && l.w.t < best.t) {
+        return Nearest(l.w.t, u32(l.w.index));
+    }
+    return best;
+}
+
+// The walk back from a light walk's end: dL/dV_k = T_k (Q_{k+1} - f_k) into the sums.
+fn walk_back_ray(l: Light, hist: ptr<function, array<u32, HIST_WORDS>>, d: Grad, scale: f32) {
+    let r4 = row_len();
+    let n = l.n;
+    if (n == 0u) {
+        return;
+    }
+    var w = l.w;
+    var q = d.g * params.far;
+    var t_after = l.trans;
+    var last = true;
+    var i = n;
+    var word = (*hist)[(n - 1u) / 8u];
+    loop {
+        i -= 1u;
+        if (i % 8u == 7u) {
+            word = (*hist)[i / 8u];
+        }
+        let nib = (word >> (4u * (i % 8u))) & 15u;
+        let a = nib & 3u;
+        if ((nib & 4u) != 0u) {
+            // The entry depth: the walk's own t at the last voxel visited, where the ray
+            // enters the grid at voxel 0, else the stepped axis's t_max less its delta.
+            let t = select(select(w.t_max[a] - w.t_delta[a], l.t0, i == 0u), w.t, i + 1u == n);
+            let v = u32(w.index);
+            let base = v * r4;
+            let r0 = rows[base];
+            let empty = r0.x;
+            let f = loss_term(base, r0, t, d);
+            var tk = t_after;
+            if (empty < 1.0) {
+                tk = select(t_after / empty, l.t_last, last);
+                last = false;
+            }
+            atomicAdd(&acc_v[v], to_fixed(tk * (q - f), scale));
+            q = (1.0 - empty) * f + empty * q;
+            t_after = tk;
+        }
+        if (i == 0u) {
+            break;
+        }
+        walk_back(&w, a);
+    }
+}
+
+// Per 4 neighbouring pixels of a row, the rays' light walks side by side in the order of
+// depth, then each ray's walk back, in f32. With Q_k the ray's loss behind the entry of voxel
+// k per unit of T_k (Q = G far past the last voxel, Q_k = (1 - V_k) f_k + V_k Q_{k+1}, a
+// convex combination: no cancellation), dL/dV_k = T_k (Q_{k+1} - f_k), the suffix form above
+// without F. The light walks read only V (the forward's products and stop test) and keep the
+// axis of each step and whether the ray crosses the voxel; the walk back undoes those steps
+// exactly, reads the rows, and gets T_k = T_{k+1} / V_k (at the last voxel that changed T, its
+// T from the light walk: no division by a vanishing V). W's terms P_k GS are added during
+// the light walks, one voxel per round: the nearest ray's, with the terms of every ray of the
+// four that stands in it summed first (one fixed-point add per class for them all), and
+// those rays step on. (Neighbouring rays cross mostly the same voxels: per-class adds are
+// what the backward spends most on.)
 @compute @workgroup_size(64)
 fn backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let seg = params.has_seg_grad == 1u;
+    let scale = fixed_scale();
+    let p = (wid.x + wid.y * 65535u) * 64u * RPI + RPI * lid;
+    if (p >= params.total_pixels) {
+        return;
+    }
+    var l0 = light_start(p);
+    var l1 = light_start(p + 1u);
+    var l2 = light_start(p + 2u);
+    var l3 = light_start(p + 3u);
+    let d0 = grad_of(p, seg);
+    let d1 = grad_of(p + 1u, seg);
+    let d2 = grad_of(p + 2u, seg);
+    let d3 = grad_of(p + 3u, seg);
+    var h0: array<u32, HIST_WORDS>;
+    var h1: array<u32, HIST_WORDS>;
+    var h2: array<u32, HIST_WORDS>;
+    var h3: array<u32, HIST_WORDS>;
+    // Without class gradients (no W) each ray walks out alone; with them, side by side.
+    if (!seg) {
+        light_walk(&l0, &h0);
+        light_walk(&l1, &h1);
+        light_walk(&l2, &h2);
+        light_walk(&l3, &h3);
+    }
+    loop {
+        if (!(l0.live || l1.live || l2.live || l3.live)) {
+            break;
+        }
+        let v = nearer(l3, nearer(l2, nearer(l1, nearer(l0, Nearest(3.4e38, 0u))))).v;
+        let m = vec4<bool>(at_voxel(l0, v), at_voxel(l1, v), at_voxel(l2, v), at_voxel(l3, v));
+        let e = vec4<f32>(crossed_v(l0, m.x), crossed_v(l1, m.y), crossed_v(l2, m.z),
+                          crossed_v(l3, m.w));
+        let pk = (vec4<f32>(1.0) - e) * vec4<f32>(l0.trans, l1.trans, l2.trans, l3.trans);
+        if (any(pk != vec4<f32>(0.0))) {
+            add_w(v, d0, d1, d2, d3, pk, scale);
+        }
+        if (m.x) { light_step(&l0, &h0, e.x); }
+        if (m.y) { light_step(&l1, &h1, e.y); }
+        if (m.z) { light_step(&l2, &h2, e.z); }
+        if (m.w) { light_step(&l3, &h3, e.w); }
+    }
+    walk_back_ray(l0, &h0, d0, scale);
+    walk_back_ray(l1, &h1, d1, scale);
+    walk_back_ray(l2, &h2, d2, scale);
+    walk_back_ray(l3, &h3, d3, scale);
+}
+
+// The two-walk form for grids whose rays could outgrow the history: one walk sums F, a second
+// the prefix, in f64 (R_k = F - prefix is a difference of two sums of the whole ray).
+@compute @workgroup_size(64)
+fn backward_long(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let r4 = row_len();
-    let c = params.channels;
     let seg = params.has_seg_grad == 1u;
     let scale = fixed_scale();
     for (var r = 0u; r < RPI; r++) {
         let p = pixel_index(wid, lid, r);
         var w: Walk;
         w.alive = false;
-        var g = 0.0;
-        // GS laid out like a row: element 0 (V's slot) stays 0.
-        var g0 = vec4<f32>(0.0);
-        var g1 = vec4<f32>(0.0);
-        var g2 = vec4<f32>(0.0);
-        var g3 = vec4<f32>(0.0);
-        var g4 = vec4<f32>(0.0);
         if (p < params.total_pixels) {
             w = walk_start(pixel_ray(p));
-            g = grad_depth[p];
-            if (seg) {
-                g0 = load_chunk(p, 0u);
-                g1 = load_chunk(p, 1u);
-                g2 = load_chunk(p, 2u);
-                g3 = load_chunk(p, 3u);
-                g4 = load_chunk(p, 4u);
-            }
         }
-        let gfar = f64(g) * f64(params.far);
+        let d = grad_of(p, seg);
+        let gfar = f64(d.g) * f64(params.far);
         // First walk: F.
         var total = f64(0.0);
         var trans = 1.0;
@@ -156,11 +425,7 @@ fn backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_ind
                     let r0 = rows[base];
                     let empty = r0.x;
                     if (empty < 1.0) {
-                        var f = f64(g) * f64(w1.t) + f64(dot(g0, r0));
-                        if (r4 > 1u) { f += f64(dot(g1, rows[base + 1u])); }
-                        if (r4 > 2u) { f += f64(dot(g2, rows[base + 2u])); }
-                        if (r4 > 3u) { f += f64(dot(g3, rows[base + 3u])); }
-                        if (r4 > 4u) { f += f64(dot(g4, rows[base + 4u])); }
+                        let f = loss_term64(base, r0, w1.t, d);
                         total += f64((1.0 - empty) * trans) * f;
                         trans *= empty;
                     }
@@ -183,11 +448,7 @@ fn backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_ind
             let base = v * r4;
             let r0 = rows[base];
             let empty = r0.x;
-            var f = f64(g) * f64(w.t) + f64(dot(g0, r0));
-            if (r4 > 1u) { f += f64(dot(g1, rows[base + 1u])); }
-            if (r4 > 2u) { f += f64(dot(g2, rows[base + 2u])); }
-            if (r4 > 3u) { f += f64(dot(g3, rows[base + 3u])); }
-            if (r4 > 4u) { f += f64(dot(g4, rows[base + 4u])); }
+            let f = loss_term64(base, r0, w.t, d);
             let pk = (1.0 - empty) * trans;
             if (empty < 1.0) {
                 prefix += f64(pk) * f;
@@ -203,11 +464,11 @@ fn backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_ind
             let dv = f32(suffix - f64(trans) * f);
             atomicAdd(&acc_v[v], to_fixed(dv, scale));
             if (seg && pk != 0.0) {
-                add_chunk(v, 0u, g0, pk, scale);
-                if (r4 > 1u) { add_chunk(v, 1u, g1, pk, scale); }
-                if (r4 > 2u) { add_chunk(v, 2u, g2, pk, scale); }
-                if (r4 > 3u) { add_chunk(v, 3u, g3, pk, scale); }
-                if (r4 > 4u) { add_chunk(v, 4u, g4, pk, scale); }
+                add_chunk(v, 0u, pk * d.c0, scale);
+                if (r4 > 1u) { add_chunk(v, 1u, pk * d.c1, scale); }
+                if (r4 > 2u) { add_chunk(v, 2u, pk * d.c2, scale); }
+                if (r4 > 3u) { add_chunk(v, 3u, pk * d.c3, scale); }
+                if (r4 > 4u) { add_chunk(v, 4u, pk * d.c4, scale); }
             }
             trans = next;
             walking = !last && walk_next(&w) && walk_to_crossing(&w);

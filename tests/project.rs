@@ -572,13 +572,21 @@ fn backward_is_exact_and_reproducible_on_hard_volumes() {
     );
 }
 
-/// The backward keeps no per-ray history, so rays longer than the old 256-voxel limit work.
+/// Rays of hundreds of voxels: the kernel's per-ray history of steps (512 voxels) holds those
+/// of a 240 x 8 x 240 grid (over 300 voxels here), and grids whose rays could visit more than
+/// it holds (300 x 8 x 300: up to 606 voxels) take the two-walk kernel.
 #[test]
 fn backward_walks_long_rays() {
+    for dims in [[240, 8, 240], [300, 8, 300]] {
+        long_ray(dims);
+    }
+}
+
+fn long_ray(dims: [u32; 3]) {
     let g = Grid {
         origin: [-6.0, 0.0, -6.0],
         voxel_size: 0.05,
-        dims: [240, 8, 240],
+        dims,
     };
     let n = g.voxels();
     let mut rng = Rng::new(9);
@@ -593,8 +601,11 @@ fn backward_walks_long_rays() {
     )
     .unwrap();
     let gd = vec![vec![1.0; cam.pixels()]];
-    let (gv, _) = backward(ctx(), &vol, &[cam], 20.0, &gd, None).unwrap();
-    let (av, _) = project_cpu::backward(&vol, &[cam], 20.0, &gd, None);
+    let gs = vec![(0..cam.pixels() * C)
+        .map(|_| rng.range(-1.0, 1.0))
+        .collect()];
+    let (gv, gsg) = backward(ctx(), &vol, &[cam], 20.0, &gd, Some(&gs)).unwrap();
+    let (av, asg) = project_cpu::backward(&vol, &[cam], 20.0, &gd, Some(&gs));
     let steps = project_cpu::walk(
         &vol,
         project_cpu::pixel_ray(&cam, 8, 2).0,
@@ -602,5 +613,14 @@ fn backward_walks_long_rays() {
     )
     .len();
     assert!(steps > 300, "the ray crosses {steps} voxels");
-    assert!(rel_l2(&gv, &av) < 1e-4, "rel L2 {}", rel_l2(&gv, &av));
+    assert!(
+        rel_l2(&gv, &av) < 1e-4,
+        "{dims:?}: dL/dV rel L2 {}",
+        rel_l2(&gv, &av)
+    );
+    assert!(
+        rel_l2(&gsg, &asg) < 1e-4,
+        "{dims:?}: dL/ds rel L2 {}",
+        rel_l2(&gsg, &asg)
+    );
 }

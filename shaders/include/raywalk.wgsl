@@ -73,6 +73,7 @@ struct Walk {
     dindex: vec3<i32>,  // change of the linear index for a step along each axis
     index: i32,         // linear index of `cell`
     t: f32,             // camera z where the ray enters `cell`
+    axis: u32,          // the axis of the last step (0, 1, 2; the forward never reads it)
     alive: bool,
 }
 
@@ -113,6 +114,7 @@ fn walk_start(r: Ray) -> Walk {
     let stride = vec3<i32>(dims.y * dims.z, dims.z, 1);
     w.dindex = w.step * stride;
     w.index = dot(w.cell, stride);
+    w.axis = 0u;
     w.alive = true;
     return w;
 }
@@ -125,6 +127,7 @@ fn walk_next(w: ptr<function, Walk>) -> bool {
     let m = select(tm.x, tm.y, sy);
     let sz = tm.z < m;
     let axis = vec3<bool>(!sy && !sz, sy && !sz, sz);
+    (*w).axis = select(select(0u, 1u, sy), 2u, sz);
     (*w).t = select(m, tm.z, sz);
     (*w).cell += select(vec3<i32>(0), (*w).step, axis);
     (*w).t_max += select(vec3<f32>(0.0), (*w).t_delta, axis);
@@ -136,6 +139,14 @@ fn walk_next(w: ptr<function, Walk>) -> bool {
 // starting on a face touches voxels it does not cross; those do not count).
 fn walk_crosses(w: Walk) -> bool {
     return min(w.t_max.x, min(w.t_max.y, w.t_max.z)) > w.t;
+}
+
+// Undo the step along `axis` (the backward's reverse walk; t is left to the caller).
+fn walk_back(w: ptr<function, Walk>, axis: u32) {
+    let m = vec3<u32>(0u, 1u, 2u) == vec3<u32>(axis);
+    (*w).cell -= select(vec3<i32>(0), (*w).step, m);
+    (*w).t_max -= select(vec3<f32>(0.0), (*w).t_delta, m);
+    (*w).index -= dot(select(vec3<i32>(0), (*w).dindex, m), vec3<i32>(1));
 }
 
 // The first voxel from the current one on that the ray crosses; false if it leaves first.

@@ -221,6 +221,18 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
             err,
             format!("{rays} rays"),
         ));
+        // The depth output's gradient alone (the tape's depth node): dL/dV without the
+        // per-class sums.
+        let t = timing(runs, || project::backward(ctx, &vol, &cams, 6.0, &gd, None))?;
+        let (gv, _) = project::backward(ctx, &vol, &cams, 6.0, &gd, None)?;
+        let (cv, _) = project_cpu::backward(&vol, &cams, 6.0, &gd, None);
+        emit(Row::checked(
+            kernel,
+            "backward_depth",
+            t,
+            rel_l2(gv.iter().map(|&x| x as f64), cv.iter().copied()),
+            format!("{rays} rays"),
+        ));
     }
     Ok(())
 }

@@ -4,9 +4,13 @@
 //! How it works: the volume is packed once per call into one row of vec4s per voxel, `(V,
 //! softmax(s), 0..)`, so a ray step reads one contiguous row; then one invocation per pixel
 //! (four pixels each) walks its ray through the grid (Amanatides-Woo, in registers) and
-//! composites depth and class probabilities. The backward pass needs no per-ray history: a
-//! first walk sums the ray's loss terms, a second the prefix, and each voxel's gradient is the
-//! remaining suffix over its `V` (SPEC.md's closed forms; f64 sums). Gradients are summed in
+//! composites depth and class probabilities. The backward pass walks each ray to its end
+//! reading only `V` and keeping the axis of every step (4 bits a voxel), then back, where each
+//! voxel's gradient (SPEC.md's closed forms: the remaining suffix over its `V`) follows from a
+//! back-to-front recursion in f32; grids whose rays could outgrow that history use two forward
+//! walks instead (the ray's whole sum, then the prefix; f64). An invocation walks 4
+//! neighbouring rays out side by side and sums their class terms where they stand in one voxel
+//! before adding (those per-class adds were most of the backward's time). Gradients are summed in
 //! 64-bit fixed point (integer atomics), so they are bit-for-bit reproducible; a last pass per
 //! voxel turns them into f32 and applies the softmax's backward. Cameras are grouped so that no
 //! output exceeds a storage binding.
@@ -22,6 +26,9 @@ use std::sync::Arc;
 pub const MAX_C: usize = 16;
 const CAMS_PER_GROUP: usize = 256;
 const PIXEL_BLOCK: u32 = 64 * 4;
+/// Voxels of one ray the backward kernel's history holds (`HIST_VOXELS` in
+/// `project_backward.wgsl`); no ray visits more than `dims.x + dims.y + dims.z - 2`.
+const HIST_VOXELS: usize = 512;
 
 /// A volume for the layer: empty probabilities `v` (X,Y,Z) and logits `s` (X,Y,Z,C).
 #[derive(Clone, Copy)]
@@ -530,10 +537,18 @@ fn record_backward(
             crate::gpu::groups((prep.pixels as usize).div_ceil(64)),
         )?;
     }
+    // Rays of most grids fit the kernel's per-ray history of steps; longer ones take the
+    // two-walk form.
+    let d = vol.grid.dims;
+    let entry = if (d[0] + d[1] + d[2]) as usize <= HIST_VOXELS + 2 {
+        "backward"
+    } else {
+        "backward_long"
+    };
     for (prep, gd, gsd) in parts {
         ctx.dispatch(
             "project_backward",
-            "backward",
+            entry,
             &params(prep),
             &[
                 Bind::data(1, &prep.cams),
