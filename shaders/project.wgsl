@@ -5,8 +5,9 @@
 // where the ray enters voxel k.
 //   P_k = (1 - V_k) prod_{j<k} V_j,  D = sum_k P_k d_k + prod_k V_k * far,  S = sum_k P_k softmax(s_k)
 //
-//   pack_volume - per voxel: the row (V, softmax(s), 0 ...) of vec4s, so a ray step reads one
-//                 contiguous row (softmax once per voxel, shared by every ray and camera).
+//   pack_volume - per voxel: the packed row (V, softmax(s) in 16-bit fixed point; raywalk's
+//                 row_vec4s), so a ray step reads one short contiguous row (the softmax once per
+//                 voxel, shared by every ray and camera).
 //   pack_bricks - per brick of BRICK^3 voxels: 1 where every voxel is fully transparent (V = 1),
 //                 and after the flags one word: whether any brick is (a volume net's output
 //                 never is exactly 1; such volumes run `forward` without the brick test).
@@ -21,25 +22,47 @@
 @group(0) @binding(1) var<uniform> cams: array<Cam, 256>;
 @group(0) @binding(2) var<storage, read> vol_v: array<f32>;
 @group(0) @binding(3) var<storage, read> vol_s: array<f32>;
-@group(0) @binding(4) var<storage, read_write> rows_out: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read_write> rows_out: array<vec4<u32>>;
 @group(0) @binding(5) var<storage, read_write> out_depth: array<f32>;
 @group(0) @binding(6) var<storage, read_write> out_seg: array<f32>;
-@group(0) @binding(11) var<storage, read> rows: array<vec4<f32>>;
+@group(0) @binding(11) var<storage, read> rows: array<vec4<u32>>;
 @group(0) @binding(12) var<storage, read_write> bricks_out: array<atomic<u32>>;
 @group(0) @binding(13) var<storage, read> bricks: array<u32>;
 
 //#include raywalk
 
-// Element q of voxel i's row: V, then the class probabilities, then zeros.
-fn row_value(i: u32, q: u32, m: f32, sum: f32) -> f32 {
+// Class k's probability in 16-bit fixed point (units of 1/65535, unpack2x16unorm's),
+// rounded to nearest; while `fix` (65535 minus the rounded row's sum) is above zero, one unit
+// more for each class rounded down (below zero: one less for each rounded up), so that a
+// row's probabilities sum to exactly 1 and each stays within one unit of sigma_k (the
+// remainders x - round(x) sum to `fix` and lie in [-1/2, 1/2], so at least 2 |fix| classes
+// were rounded the way that needs undoing). Zero past the last class.
+fn class_unit(i: u32, k: u32, m: f32, scale: f32, fix: ptr<function, i32>) -> u32 {
     let c = params.channels;
-    if (q == 0u) {
-        return vol_v[i];
+    if (k >= c) {
+        return 0u;
     }
-    if (q <= c) {
-        return exp(vol_s[i * c + q - 1u] - m) / sum;
+    let x = exp(vol_s[i * c + k] - m) * scale;
+    var u = i32(min(round(x), 65535.0));
+    if (*fix > 0 && f32(u) < x) {
+        u += 1;
+        *fix -= 1;
+    } else if (*fix < 0 && f32(u) > x) {
+        u -= 1;
+        *fix += 1;
     }
-    return 0.0;
+    return u32(u);
+}
+
+// Word w of voxel i's packed row (raywalk's row_vec4s): V's bits, then two classes a word.
+fn row_word(i: u32, w: u32, m: f32, scale: f32, fix: ptr<function, i32>) -> u32 {
+    if (w == 0u) {
+        return bitcast<u32>(vol_v[i]);
+    }
+    let k = 2u * (w - 1u);
+    let lo = class_unit(i, k, m, scale, fix);
+    let hi = class_unit(i, k + 1u, m, scale, fix);
+    return lo | (hi << 16u);
 }
 
 @compute @workgroup_size(64)
@@ -58,15 +81,20 @@ fn pack_volume(@builtin(global_invocation_id) gid: vec3<u32>) {
     for (var k = 0u; k < c; k++) {
         sum += exp(vol_s[i * c + k] - m);
     }
-    let r4 = row_len();
-    for (var j = 0u; j < r4; j++) {
-        let q = 4u * j;
-        rows_out[i * r4 + j] = vec4<f32>(
-            row_value(i, q, m, sum),
-            row_value(i, q + 1u, m, sum),
-            row_value(i, q + 2u, m, sum),
-            row_value(i, q + 3u, m, sum),
-        );
+    let scale = 65535.0 / sum;
+    var total = 0;
+    for (var k = 0u; k < c; k++) {
+        total += i32(min(round(exp(vol_s[i * c + k] - m) * scale), 65535.0));
+    }
+    var fix = 65535 - total;
+    let n4 = row_vec4s();
+    for (var j = 0u; j < n4; j++) {
+        let w = 4u * j;
+        let x = row_word(i, w, m, scale, &fix);
+        let y = row_word(i, w + 1u, m, scale, &fix);
+        let z = row_word(i, w + 2u, m, scale, &fix);
+        let q = row_word(i, w + 3u, m, scale, &fix);
+        rows_out[i * n4 + j] = vec4<u32>(x, y, z, q);
     }
 }
 
@@ -181,24 +209,25 @@ fn project_rays(wid: vec3<u32>, lid: u32, any_clear: bool) {
                     continue;
                 }
                 if (walk_crosses(w)) {
-                    let base = u32(w.index) * r4;
-                    let r0 = rows[base];
-                    let empty = r0.x;
+                    let v = u32(w.index);
+                    let head = row_head(v);
+                    let empty = bitcast<f32>(head.x);
                     if (empty < 1.0) {
                         let pk = (1.0 - empty) * trans;
+                        let row = row_unpack(v, head);
                         depth += pk * w.t;
-                        a0 += pk * r0;
+                        a0 += pk * row.c0;
                         if (r4 > 1u) {
-                            a1 += pk * rows[base + 1u];
+                            a1 += pk * row.c1;
                         }
                         if (r4 > 2u) {
-                            a2 += pk * rows[base + 2u];
+                            a2 += pk * row.c2;
                         }
                         if (r4 > 3u) {
-                            a3 += pk * rows[base + 3u];
+                            a3 += pk * row.c3;
                         }
                         if (r4 > 4u) {
-                            a4 += pk * rows[base + 4u];
+                            a4 += pk * row.c4;
                         }
                         trans *= empty;
                     }

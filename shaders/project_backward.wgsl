@@ -28,7 +28,7 @@
 
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<uniform> cams: array<Cam, 256>;
-@group(0) @binding(2) var<storage, read> rows: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> rows: array<vec4<u32>>;
 @group(0) @binding(3) var<storage, read> grad_depth: array<f32>;
 @group(0) @binding(4) var<storage, read> grad_seg: array<f32>;
 @group(0) @binding(5) var<storage, read_write> acc_v: array<atomic<i64>>;
@@ -36,6 +36,7 @@
 @group(0) @binding(7) var<storage, read_write> bounds: array<atomic<u32>, 2>;
 @group(0) @binding(8) var<storage, read_write> grad_v: array<f32>;
 @group(0) @binding(9) var<storage, read_write> grad_s: array<f32>;
+@group(0) @binding(10) var<storage, read> vol_s: array<f32>;
 
 //#include raywalk
 
@@ -127,25 +128,25 @@ fn add_chunk(v: u32, j: u32, x: vec4<f32>, scale: f32) {
 const HIST_WORDS: u32 = 64u;
 const HIST_VOXELS: u32 = HIST_WORDS * 8u;
 
-// f_k of the voxel whose row starts at `base` (its first vec4 r0), entered at camera z `t`.
-fn loss_term(base: u32, r0: vec4<f32>, t: f32, d: Grad) -> f32 {
+// f_k of a voxel whose logical row is `r`, entered at camera z `t`.
+fn loss_term(r: Row, t: f32, d: Grad) -> f32 {
     let r4 = row_len();
-    var f = d.g * t + dot(d.c0, r0);
-    if (r4 > 1u) { f += dot(d.c1, rows[base + 1u]); }
-    if (r4 > 2u) { f += dot(d.c2, rows[base + 2u]); }
-    if (r4 > 3u) { f += dot(d.c3, rows[base + 3u]); }
-    if (r4 > 4u) { f += dot(d.c4, rows[base + 4u]); }
+    var f = d.g * t + dot(d.c0, r.c0);
+    if (r4 > 1u) { f += dot(d.c1, r.c1); }
+    if (r4 > 2u) { f += dot(d.c2, r.c2); }
+    if (r4 > 3u) { f += dot(d.c3, r.c3); }
+    if (r4 > 4u) { f += dot(d.c4, r.c4); }
     return f;
 }
 
 // The same summed in f64 (backward_long).
-fn loss_term64(base: u32, r0: vec4<f32>, t: f32, d: Grad) -> f64 {
+fn loss_term64(r: Row, t: f32, d: Grad) -> f64 {
     let r4 = row_len();
-    var f = f64(d.g) * f64(t) + f64(dot(d.c0, r0));
-    if (r4 > 1u) { f += f64(dot(d.c1, rows[base + 1u])); }
-    if (r4 > 2u) { f += f64(dot(d.c2, rows[base + 2u])); }
-    if (r4 > 3u) { f += f64(dot(d.c3, rows[base + 3u])); }
-    if (r4 > 4u) { f += f64(dot(d.c4, rows[base + 4u])); }
+    var f = f64(d.g) * f64(t) + f64(dot(d.c0, r.c0));
+    if (r4 > 1u) { f += f64(dot(d.c1, r.c1)); }
+    if (r4 > 2u) { f += f64(dot(d.c2, r.c2)); }
+    if (r4 > 3u) { f += f64(dot(d.c3, r.c3)); }
+    if (r4 > 4u) { f += f64(dot(d.c4, r.c4)); }
     return f;
 }
 
@@ -272,7 +273,7 @@ fn at_voxel(l: Light, v: u32) -> bool {
 fn crossed_v(l: Light, here: bool) -> f32 {
     var e = 1.0;
     if (here && walk_crosses(l.w)) {
-        e = rows[u32(l.w.index) * row_len()].x;
+        e = row_v(u32(l.w.index));
     }
     return e;
 }
@@ -293,7 +294,6 @@ fn nearer(l: Light, best: Nearest) -> Nearest {
 
 // The walk back from a light walk's end: dL/dV_k = T_k (Q_{k+1} - f_k) into the sums.
 fn walk_back_ray(l: Light, hist: ptr<function, array<u32, HIST_WORDS>>, d: Grad, scale: f32) {
-    let r4 = row_len();
     let n = l.n;
     if (n == 0u) {
         return;
@@ -316,10 +316,9 @@ fn walk_back_ray(l: Light, hist: ptr<function, array<u32, HIST_WORDS>>, d: Grad,
             // enters the grid at voxel 0, else the stepped axis's t_max less its delta.
             let t = select(select(w.t_max[a] - w.t_delta[a], l.t0, i == 0u), w.t, i + 1u == n);
             let v = u32(w.index);
-            let base = v * r4;
-            let r0 = rows[base];
-            let empty = r0.x;
-            let f = loss_term(base, r0, t, d);
+            let head = row_head(v);
+            let empty = bitcast<f32>(head.x);
+            let f = loss_term(row_unpack(v, head), t, d);
             var tk = t_after;
             if (empty < 1.0) {
                 tk = select(t_after / empty, l.t_last, last);
@@ -421,11 +420,11 @@ fn backward_long(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocatio
         if (w1.alive) {
             loop {
                 if (walk_crosses(w1)) {
-                    let base = u32(w1.index) * r4;
-                    let r0 = rows[base];
-                    let empty = r0.x;
+                    let v = u32(w1.index);
+                    let head = row_head(v);
+                    let empty = bitcast<f32>(head.x);
                     if (empty < 1.0) {
-                        let f = loss_term64(base, r0, w1.t, d);
+                        let f = loss_term64(row_unpack(v, head), w1.t, d);
                         total += f64((1.0 - empty) * trans) * f;
                         trans *= empty;
                     }
@@ -445,10 +444,9 @@ fn backward_long(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocatio
                 break;
             }
             let v = u32(w.index);
-            let base = v * r4;
-            let r0 = rows[base];
-            let empty = r0.x;
-            let f = loss_term64(base, r0, w.t, d);
+            let head = row_head(v);
+            let empty = bitcast<f32>(head.x);
+            let f = loss_term64(row_unpack(v, head), w.t, d);
             let pk = (1.0 - empty) * trans;
             if (empty < 1.0) {
                 prefix += f64(pk) * f;
@@ -486,22 +484,29 @@ fn finish(@builtin(global_invocation_id) gid: vec3<u32>) {
     let inv = 1.0 / f64(fixed_scale());
     grad_v[i] = f32(f64(atomicLoad(&acc_v[i])) * inv);
     let c = params.channels;
-    let r4 = row_len();
     if (params.has_seg_grad == 0u) {
         for (var k = 0u; k < c; k++) {
             grad_s[i * c + k] = 0.0;
         }
         return;
     }
+    // The softmax's Jacobian at the f32 probabilities of the logits (not the rows' 16-bit
+    // ones: W does not depend on sigma, so dL/ds stays exact to the f64 reference).
+    var m = -3.4e38;
+    for (var k = 0u; k < c; k++) {
+        m = max(m, vol_s[i * c + k]);
+    }
+    var z = 0.0;
+    for (var k = 0u; k < c; k++) {
+        z += exp(vol_s[i * c + k] - m);
+    }
     var dot_sw = 0.0;
     for (var k = 0u; k < c; k++) {
-        let q = k + 1u;
-        let sigma = rows[i * r4 + q / 4u][q % 4u];
+        let sigma = exp(vol_s[i * c + k] - m) / z;
         dot_sw += sigma * f32(f64(atomicLoad(&acc_w[i * c + k])) * inv);
     }
     for (var k = 0u; k < c; k++) {
-        let q = k + 1u;
-        let sigma = rows[i * r4 + q / 4u][q % 4u];
+        let sigma = exp(vol_s[i * c + k] - m) / z;
         grad_s[i * c + k] = sigma * (f32(f64(atomicLoad(&acc_w[i * c + k])) * inv) - dot_sw);
     }
 }

@@ -191,6 +191,94 @@ fn gpu_forward_matches_independent_f64() {
 }
 
 #[test]
+fn packed_rows_hold_every_class_count() {
+    // The packed rows keep two classes a word in 16-bit fixed point: odd counts leave half a
+    // word, 16 classes take a third vec4. Each count's probabilities read back within one unit
+    // (1/65535) of the f64 softmax and summing to 1, and the forward and backward match the
+    // f64 reference.
+    let g = Grid {
+        origin: [-1.0, 0.0, -1.0],
+        voxel_size: 0.2,
+        dims: [10, 8, 10],
+    };
+    let cam = Camera::look_at(
+        Vec3::new(0.4, 1.2, 2.6),
+        Vec3::new(0.0, 0.7, 0.0),
+        Vec3::Y,
+        Intrinsics::centred(24, 20, 22.0),
+    )
+    .unwrap();
+    let mut rng = Rng::new(77);
+    for c in [1usize, 2, 3, 7, 16] {
+        let n = g.voxels();
+        let v: Vec<f32> = (0..n).map(|_| rng.range(0.3, 1.0)).collect();
+        let s: Vec<f32> = (0..n * c).map(|_| rng.range(-4.0, 4.0)).collect();
+        let vol = Volume {
+            grid: &g,
+            v: &v,
+            s: &s,
+            channels: c,
+        };
+        let (rv, sigma) = cssc::volume::project::GpuVolume::upload(ctx(), &vol)
+            .unwrap()
+            .read(ctx())
+            .unwrap();
+        assert_eq!(rv, v, "{c} classes: V is stored exactly");
+        for i in 0..n {
+            let row = &s[i * c..(i + 1) * c];
+            let m = row.iter().fold(f64::MIN, |a, &x| a.max(x as f64));
+            let z: f64 = row.iter().map(|&x| (x as f64 - m).exp()).sum();
+            for k in 0..c {
+                let want = (row[k] as f64 - m).exp() / z;
+                let got = sigma[i * c + k] as f64;
+                assert!(
+                    (got - want).abs() <= 1.05 / 65535.0,
+                    "{c} classes, voxel {i}: {got} vs {want}"
+                );
+            }
+            let units: f64 = sigma[i * c..(i + 1) * c]
+                .iter()
+                .map(|&x| (x as f64 * 65535.0).round())
+                .sum();
+            assert_eq!(units, 65535.0, "{c} classes, voxel {i}: the row sums to 1");
+        }
+        let gpu = forward(ctx(), &vol, &[cam], 6.0).unwrap().remove(0);
+        let cpu = project_cpu::forward(&vol, &[cam], 6.0).remove(0);
+        for p in 0..cam.pixels() {
+            assert!(
+                (gpu.depth[p] - cpu.depth[p]).abs() < 1e-4,
+                "{c} classes: depth at {p}"
+            );
+            for k in 0..c {
+                let (a, b) = (gpu.seg[p * c + k], cpu.seg[p * c + k]);
+                assert!(
+                    (a - b).abs() < 1e-4,
+                    "{c} classes: seg at {p}.{k}: {a} vs {b}"
+                );
+            }
+        }
+        let gd: Vec<f32> = (0..cam.pixels()).map(|_| rng.range(-1.0, 1.0)).collect();
+        let gs: Vec<f32> = (0..cam.pixels() * c)
+            .map(|_| rng.range(-1.0, 1.0))
+            .collect();
+        let gds = std::slice::from_ref(&gd);
+        let gss = std::slice::from_ref(&gs);
+        let (gv, gsg) = backward(ctx(), &vol, &[cam], 6.0, gds, Some(gss)).unwrap();
+        let (cv, csg) = project_cpu::backward(&vol, &[cam], 6.0, gds, Some(gss));
+        assert!(
+            rel_l2(&gv, &cv) < 1e-3,
+            "{c} classes: dL/dV rel L2 {}",
+            rel_l2(&gv, &cv)
+        );
+        assert!(
+            rel_l2(&gsg, &csg) < 1e-3,
+            "{c} classes: dL/ds rel L2 {}",
+            rel_l2(&gsg, &csg)
+        );
+    }
+}
+
+#[test]
 fn transparent_bricks_are_stepped_through_exactly() {
     // A mostly empty room (V = 1, as the classical volume leaves free and unseen space) on a
     // grid that is no multiple of the 4-voxel bricks, with a few surfaces and a haze: the

@@ -164,7 +164,63 @@ fn walk_to_crossing(w: ptr<function, Walk>) -> bool {
     return inside;
 }
 
-// Vec4s per voxel row of the packed volume: (V, sigma_0 .. sigma_{C-1}, zero padding).
+// The packed volume (pack_volume in project.wgsl): per voxel row_vec4s() vec4<u32>s of words,
+// V's f32 bits, then the class probabilities as 16-bit fixed point two to a word (the lower
+// half first; unpack2x16unorm), zero past the last class. A ray step reads half the words a
+// row of f32 would take (lavapipe pays per load, lane by lane). Read as the logical row
+// (V, sigma_0 .. sigma_{C-1}, 0 ..) of row_len() vec4s. The including family declares `rows`.
 fn row_len() -> u32 {
     return (params.channels + 4u) / 4u;
+}
+
+fn row_vec4s() -> u32 {
+    let words = 1u + (params.channels + 1u) / 2u;
+    return (words + 3u) / 4u;
+}
+
+// Voxel v's first vec4 of words (V, sigma_0..5).
+fn row_head(v: u32) -> vec4<u32> {
+    return rows[v * row_vec4s()];
+}
+
+// V of voxel v.
+fn row_v(v: u32) -> f32 {
+    return bitcast<f32>(rows[v * row_vec4s()].x);
+}
+
+// The logical row (row_len() vec4s; chunk j holds elements 4j .. 4j+3: V, then the classes).
+struct Row {
+    c0: vec4<f32>,
+    c1: vec4<f32>,
+    c2: vec4<f32>,
+    c3: vec4<f32>,
+    c4: vec4<f32>,
+}
+
+// Voxel v's logical row from its first vec4 `h` (row_head) and the rest of its words.
+fn row_unpack(v: u32, h: vec4<u32>) -> Row {
+    let n4 = row_vec4s();
+    var w1 = vec4<u32>(0u);
+    var w2 = vec4<u32>(0u);
+    if (n4 > 1u) {
+        w1 = rows[v * n4 + 1u];
+    }
+    if (n4 > 2u) {
+        w2 = rows[v * n4 + 2u];
+    }
+    let s01 = unpack2x16unorm(h.y);
+    let s23 = unpack2x16unorm(h.z);
+    let s45 = unpack2x16unorm(h.w);
+    let s67 = unpack2x16unorm(w1.x);
+    let s89 = unpack2x16unorm(w1.y);
+    let s1011 = unpack2x16unorm(w1.z);
+    let s1213 = unpack2x16unorm(w1.w);
+    let s1415 = unpack2x16unorm(w2.x);
+    var r: Row;
+    r.c0 = vec4<f32>(bitcast<f32>(h.x), s01.x, s01.y, s23.x);
+    r.c1 = vec4<f32>(s23.y, s45.x, s45.y, s67.x);
+    r.c2 = vec4<f32>(s67.y, s89.x, s89.y, s1011.x);
+    r.c3 = vec4<f32>(s1011.y, s1213.x, s1213.y, s1415.x);
+    r.c4 = vec4<f32>(s1415.y, 0.0, 0.0, 0.0);
+    return r;
 }

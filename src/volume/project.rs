@@ -1,8 +1,10 @@
 //! The differentiable projection layer on the GPU (`shaders/project.wgsl` forward,
 //! `shaders/project_backward.wgsl` backward), batched over cameras.
 //!
-//! How it works: the volume is packed once per call into one row of vec4s per voxel, `(V,
-//! softmax(s), 0..)`, so a ray step reads one contiguous row; then one invocation per pixel
+//! How it works: the volume is packed once per call into one short row per voxel, `V` and
+//! `softmax(s)` in 16-bit fixed point (each probability within 1/65535 of its f32 value, the
+//! row's summing to exactly 1), so a ray step reads one contiguous row of two vec4s at 12
+//! classes (lavapipe loads lane by lane: half the loads of an f32 row); then one invocation per pixel
 //! (four pixels each) walks its ray through the grid (Amanatides-Woo, in registers) and
 //! composites depth and class probabilities. The backward pass walks each ray to its end
 //! reading only `V` and keeping the axis of every step (4 bits a voxel), then back, where each
@@ -170,9 +172,11 @@ fn prepare(grid: &Grid, channels: usize, cameras: &[Camera], far: f32) -> Prepar
     }
 }
 
-/// Vec4s per voxel row of the packed volume: `(V, softmax(s), 0..)`.
-fn row_len(channels: usize) -> usize {
-    (channels + 4) / 4
+/// Words (u32) per voxel row of the packed volume, padded to whole vec4s: `V`'s f32 bits, then
+/// `softmax(s)` in 16-bit fixed point (units of 1/65535, two to a word, the lower half first,
+/// zero past the last class; raywalk.wgsl's `row_vec4s`).
+fn row_words(channels: usize) -> usize {
+    (1 + channels.div_ceil(2)).div_ceil(4) * 4
 }
 
 /// Voxels per brick edge (the shader's `BRICK`).
@@ -230,7 +234,7 @@ impl GpuVolume {
         Self::pack(ctx, grid, channels, &v, &s, true)
     }
 
-    /// The packed volume: rows of `(V, softmax(s), 0..)` (see [`row_len`]); with `bricks`, per
+    /// The packed volume: rows of `V` and `softmax(s)` (see [`row_words`]); with `bricks`, per
     /// brick of 4^3 voxels a flag, 1 where all its voxels are fully transparent, then one word,
     /// 1 if any brick is, read back once (a host wait) to choose the forward's entry point.
     /// Without `bricks` (the backward, which walks every voxel, and the tape op, whose training
@@ -243,7 +247,7 @@ impl GpuVolume {
         s: &impl crate::gpu::Buffered,
         bricks: bool,
     ) -> Result<Self> {
-        let rows = ctx.scratch((grid.voxels() * row_len(channels) * 16) as u64);
+        let rows = ctx.scratch((grid.voxels() * row_words(channels) * 4) as u64);
         let params = prepare(grid, channels, &[], 6.0).params;
         ctx.dispatch(
             "project",
@@ -281,12 +285,14 @@ impl GpuVolume {
     /// Host copies of `V` (X,Y,Z) and the per-voxel class probabilities (X,Y,Z,C).
     pub fn read(&self, ctx: &GpuContext) -> Result<(Vec<f32>, Vec<f32>)> {
         let (n, c) = (self.grid.voxels(), self.channels);
-        let r = 4 * row_len(c);
-        let rows: Vec<f32> = ctx.read(&self.rows, n * r)?;
-        let v = rows.iter().step_by(r).copied().collect();
+        let r = row_words(c);
+        let rows: Vec<u32> = ctx.read(&self.rows, n * r)?;
+        let v = rows.iter().step_by(r).map(|&w| f32::from_bits(w)).collect();
         let sigma = rows
             .chunks_exact(r)
-            .flat_map(|w| w[1..=c].to_vec())
+            .flat_map(|w| {
+                (0..c).map(move |k| ((w[1 + k / 2] >> (16 * (k % 2))) & 0xffff) as f32 / 65535.0)
+            })
             .collect();
         Ok((v, sigma))
     }
@@ -441,14 +447,8 @@ pub fn backward(
         }
     }
     // The backward walks every voxel: no brick flags (and no read-back) needed.
-    let gvol = GpuVolume::pack(
-        ctx,
-        vol.grid,
-        c,
-        &ctx.upload(vol.v),
-        &ctx.upload(vol.s),
-        false,
-    )?;
+    let logits = ctx.upload(vol.s);
+    let gvol = GpuVolume::pack(ctx, vol.grid, c, &ctx.upload(vol.v), &logits, false)?;
     let seg = grad_seg.is_some();
     let mut parts = Vec::new();
     for (first, count, _) in groups(ctx, cameras, c)? {
@@ -464,7 +464,7 @@ pub fn backward(
         .iter()
         .map(|(p, d, s)| (p, d.gpu_buffer(), s.gpu_buffer()))
         .collect();
-    record_backward(ctx, &gvol, cameras, far, seg, &parts, &gv, &gs)?;
+    record_backward(ctx, &gvol, &logits, cameras, far, seg, &parts, &gv, &gs)?;
     let grad_v = ctx.read(&gv, vol.v.len())?;
     let grad_s = ctx.read(&gs, vol.s.len())?;
     Ok((grad_v, grad_s))
@@ -489,11 +489,13 @@ fn reach(grid: &Grid, cameras: &[Camera], far: f32) -> f32 {
 
 /// Record the backward pass of one gradient: `parts` are the dispatch groups (parameters with
 /// `has_seg_grad` set, depth and seg gradients), `gv` (X,Y,Z) and `gs` (X,Y,Z,C) receive dL/dV
-/// and dL/ds.
+/// and dL/ds. `logits` are the volume's `s` (X,Y,Z,C), from which `finish` takes the softmax's
+/// Jacobian in f32 (the rows hold 16-bit probabilities).
 #[allow(clippy::too_many_arguments)]
 fn record_backward(
     ctx: &GpuContext,
     vol: &GpuVolume,
+    logits: &impl crate::gpu::Buffered,
     cameras: &[Camera],
     far: f32,
     seg: bool,
@@ -574,6 +576,7 @@ fn record_backward(
             at(7, &bounds),
             at(8, gv),
             at(9, gs),
+            at(10, logits),
         ],
         crate::gpu::groups(n as usize),
     )
@@ -646,7 +649,8 @@ pub fn project_on_tape(
         spill,
     )?;
     let record = |out: Tensor, which: Output| {
-        let (vol, vshape, sshape) = (vol.clone(), v.shape.clone(), s.shape.clone());
+        let (vol, logits) = (vol.clone(), s.clone());
+        let (vshape, sshape) = (v.shape.clone(), s.shape.clone());
         let cameras = cameras.to_vec();
         let prep = prepare(grid, c, &cameras, far);
         let pixels = prep.pixels as usize;
@@ -659,6 +663,7 @@ pub fn project_on_tape(
             record_backward(
                 ctx,
                 &vol,
+                &*logits,
                 &cameras,
                 far,
                 seg,
