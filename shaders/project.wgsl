@@ -37,12 +37,11 @@
 // row's probabilities sum to exactly 1 and each stays within one unit of sigma_k (the
 // remainders x - round(x) sum to `fix` and lie in [-1/2, 1/2], so at least 2 |fix| classes
 // were rounded the way that needs undoing). Zero past the last class.
-fn class_unit(i: u32, k: u32, m: f32, scale: f32, fix: ptr<function, i32>) -> u32 {
-    let c = params.channels;
-    if (k >= c) {
+fn class_unit(i: u32, k: u32, sm: Softmax, fix: ptr<function, i32>) -> u32 {
+    if (k >= params.channels) {
         return 0u;
     }
-    let x = exp(vol_s[i * c + k] - m) * scale;
+    let x = class_units(i, k, sm);
     var u = i32(min(round(x), 65535.0));
     if (*fix > 0 && f32(u) < x) {
         u += 1;
@@ -54,14 +53,19 @@ fn class_unit(i: u32, k: u32, m: f32, scale: f32, fix: ptr<function, i32>) -> u3
     return u32(u);
 }
 
+// sigma_k of voxel i in units of 1/65535, before rounding.
+fn class_units(i: u32, k: u32, sm: Softmax) -> f32 {
+    return softmax_exp(i, k, sm) * (65535.0 / sm.z);
+}
+
 // Word w of voxel i's packed row (raywalk's row_vec4s): V's bits, then two classes a word.
-fn row_word(i: u32, w: u32, m: f32, scale: f32, fix: ptr<function, i32>) -> u32 {
+fn row_word(i: u32, w: u32, sm: Softmax, fix: ptr<function, i32>) -> u32 {
     if (w == 0u) {
         return bitcast<u32>(vol_v[i]);
     }
     let k = 2u * (w - 1u);
-    let lo = class_unit(i, k, m, scale, fix);
-    let hi = class_unit(i, k + 1u, m, scale, fix);
+    let lo = class_unit(i, k, sm, fix);
+    let hi = class_unit(i, k + 1u, sm, fix);
     return lo | (hi << 16u);
 }
 
@@ -72,28 +76,19 @@ fn pack_volume(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (i >= n) {
         return;
     }
-    let c = params.channels;
-    var m = -3.4e38;
-    for (var k = 0u; k < c; k++) {
-        m = max(m, vol_s[i * c + k]);
-    }
-    var sum = 0.0;
-    for (var k = 0u; k < c; k++) {
-        sum += exp(vol_s[i * c + k] - m);
-    }
-    let scale = 65535.0 / sum;
+    let sm = softmax_of(i);
     var total = 0;
-    for (var k = 0u; k < c; k++) {
-        total += i32(min(round(exp(vol_s[i * c + k] - m) * scale), 65535.0));
+    for (var k = 0u; k < params.channels; k++) {
+        total += i32(min(round(class_units(i, k, sm)), 65535.0));
     }
     var fix = 65535 - total;
     let n4 = row_vec4s();
     for (var j = 0u; j < n4; j++) {
         let w = 4u * j;
-        let x = row_word(i, w, m, scale, &fix);
-        let y = row_word(i, w + 1u, m, scale, &fix);
-        let z = row_word(i, w + 2u, m, scale, &fix);
-        let q = row_word(i, w + 3u, m, scale, &fix);
+        let x = row_word(i, w, sm, &fix);
+        let y = row_word(i, w + 1u, sm, &fix);
+        let z = row_word(i, w + 2u, sm, &fix);
+        let q = row_word(i, w + 3u, sm, &fix);
         rows_out[i * n4 + j] = vec4<u32>(x, y, z, q);
     }
 }

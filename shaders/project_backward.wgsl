@@ -492,21 +492,14 @@ fn finish(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     // The softmax's Jacobian at the f32 probabilities of the logits (not the rows' 16-bit
     // ones: W does not depend on sigma, so dL/ds stays exact to the f64 reference).
-    var m = -3.4e38;
-    for (var k = 0u; k < c; k++) {
-        m = max(m, vol_s[i * c + k]);
-    }
-    var z = 0.0;
-    for (var k = 0u; k < c; k++) {
-        z += exp(vol_s[i * c + k] - m);
-    }
+    let sm = softmax_of(i);
     var dot_sw = 0.0;
     for (var k = 0u; k < c; k++) {
-        let sigma = exp(vol_s[i * c + k] - m) / z;
+        let sigma = softmax_exp(i, k, sm) / sm.z;
         dot_sw += sigma * f32(f64(atomicLoad(&acc_w[i * c + k])) * inv);
     }
     for (var k = 0u; k < c; k++) {
-        let sigma = exp(vol_s[i * c + k] - m) / z;
+        let sigma = softmax_exp(i, k, sm) / sm.z;
         grad_s[i * c + k] = sigma * (f32(f64(atomicLoad(&acc_w[i * c + k])) * inv) - dot_sw);
     }
 }

@@ -224,12 +224,10 @@ fn packed_rows_hold_every_class_count() {
             .read(ctx())
             .unwrap();
         assert_eq!(rv, v, "{c} classes: V is stored exactly");
+        let exact = project_cpu::sigma_volume(&vol);
         for i in 0..n {
-            let row = &s[i * c..(i + 1) * c];
-            let m = row.iter().fold(f64::MIN, |a, &x| a.max(x as f64));
-            let z: f64 = row.iter().map(|&x| (x as f64 - m).exp()).sum();
             for k in 0..c {
-                let want = (row[k] as f64 - m).exp() / z;
+                let want = exact[i * c + k];
                 let got = sigma[i * c + k] as f64;
                 assert!(
                     (got - want).abs() <= 1.05 / 65535.0,

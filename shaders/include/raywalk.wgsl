@@ -185,7 +185,7 @@ fn row_head(v: u32) -> vec4<u32> {
 
 // V of voxel v.
 fn row_v(v: u32) -> f32 {
-    return bitcast<f32>(rows[v * row_vec4s()].x);
+    return bitcast<f32>(row_head(v).x);
 }
 
 // The logical row (row_len() vec4s; chunk j holds elements 4j .. 4j+3: V, then the classes).
@@ -223,4 +223,29 @@ fn row_unpack(v: u32, h: vec4<u32>) -> Row {
     r.c3 = vec4<f32>(s1011.y, s1213.x, s1213.y, s1415.x);
     r.c4 = vec4<f32>(s1415.y, 0.0, 0.0, 0.0);
     return r;
+}
+
+// Voxel i's softmax over its logits `vol_s` (X,Y,Z,C; declared by the including family, as
+// pack_volume and the backward's finish read them): the largest logit `m` and
+// `z = sum_k exp(s_k - m)`, so that sigma_k = softmax_exp(i, k, sm) / z.
+struct Softmax {
+    m: f32,
+    z: f32,
+}
+
+fn softmax_of(i: u32) -> Softmax {
+    let c = params.channels;
+    var sm = Softmax(-3.4e38, 0.0);
+    for (var k = 0u; k < c; k++) {
+        sm.m = max(sm.m, vol_s[i * c + k]);
+    }
+    for (var k = 0u; k < c; k++) {
+        sm.z += softmax_exp(i, k, sm);
+    }
+    return sm;
+}
+
+// exp(s_k - m) of voxel i's class k.
+fn softmax_exp(i: u32, k: u32, sm: Softmax) -> f32 {
+    return exp(vol_s[i * params.channels + k] - sm.m);
 }

@@ -88,7 +88,8 @@ fn softmax(s: &[f32]) -> Vec<f64> {
     e.iter().map(|v| v / sum).collect()
 }
 
-fn sigma_volume(vol: &Volume) -> Vec<f64> {
+/// Per voxel the softmax of its logits in f64, (X,Y,Z,C) like `vol.s`.
+pub fn sigma_volume(vol: &Volume) -> Vec<f64> {
     vol.s
         .par_chunks(vol.channels)
         .flat_map_iter(softmax)
