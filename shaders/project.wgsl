@@ -31,44 +31,13 @@
 
 //#include raywalk
 
-// Class k's probability in 16-bit fixed point (units of 1/65535, unpack2x16unorm's),
-// rounded to nearest; while `fix` (65535 minus the rounded row's sum) is above zero, one unit
-// more for each class rounded down (below zero: one less for each rounded up), so that a
-// row's probabilities sum to exactly 1 and each stays within one unit of sigma_k (the
-// remainders x - round(x) sum to `fix` and lie in [-1/2, 1/2], so at least 2 |fix| classes
-// were rounded the way that needs undoing). Zero past the last class.
-fn class_unit(i: u32, k: u32, sm: Softmax, fix: ptr<function, i32>) -> u32 {
-    if (k >= params.channels) {
-        return 0u;
-    }
-    let x = class_units(i, k, sm);
-    var u = i32(min(round(x), 65535.0));
-    if (*fix > 0 && f32(u) < x) {
-        u += 1;
-        *fix -= 1;
-    } else if (*fix < 0 && f32(u) > x) {
-        u -= 1;
-        *fix += 1;
-    }
-    return u32(u);
-}
-
-// sigma_k of voxel i in units of 1/65535, before rounding.
-fn class_units(i: u32, k: u32, sm: Softmax) -> f32 {
-    return softmax_exp(i, k, sm) * (65535.0 / sm.z);
-}
-
-// Word w of voxel i's packed row (raywalk's row_vec4s): V's bits, then two classes a word.
-fn row_word(i: u32, w: u32, sm: Softmax, fix: ptr<function, i32>) -> u32 {
-    if (w == 0u) {
-        return bitcast<u32>(vol_v[i]);
-    }
-    let k = 2u * (w - 1u);
-    let lo = class_unit(i, k, sm, fix);
-    let hi = class_unit(i, k + 1u, sm, fix);
-    return lo | (hi << 16u);
-}
-
+// Per voxel its packed row (raywalk's row_vec4s): V's bits, then the class probabilities in
+// 16-bit fixed point two to a word (units of 1/65535, unpack2x16unorm's), zero past the last
+// class. Each is rounded to nearest; while `fix` (65535 minus the rounded row's sum) is above
+// zero, one unit more for each class rounded down (below zero: one less for each rounded up),
+// so that a row's probabilities sum to exactly 1 and each stays within one unit of sigma_k
+// (the remainders x - round(x) sum to `fix` and lie in [-1/2, 1/2], so at least 2 |fix|
+// classes were rounded the way that needs undoing).
 @compute @workgroup_size(64)
 fn pack_volume(@builtin(global_invocation_id) gid: vec3<u32>) {
     let n = params.dims.x * params.dims.y * params.dims.z;
@@ -77,19 +46,32 @@ fn pack_volume(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let sm = softmax_of(i);
+    var x = sm.e;
+    let scale = 65535.0 / sm.z;
     var total = 0;
-    for (var k = 0u; k < params.channels; k++) {
-        total += i32(min(round(class_units(i, k, sm)), 65535.0));
+    for (var k = 0u; k < MAX_C; k++) {
+        x[k] *= scale;
+        total += i32(min(round(x[k]), 65535.0));
     }
     var fix = 65535 - total;
+    var w: array<u32, 12>;
+    w[0] = bitcast<u32>(vol_v[i]);
+    for (var k = 0u; k < MAX_C; k++) {
+        var u = i32(min(round(x[k]), 65535.0));
+        if (fix > 0 && f32(u) < x[k]) {
+            u += 1;
+            fix -= 1;
+        } else if (fix < 0 && f32(u) > x[k]) {
+            u -= 1;
+            fix += 1;
+        }
+        w[1u + k / 2u] |= u32(u) << (16u * (k % 2u));
+    }
     let n4 = row_vec4s();
-    for (var j = 0u; j < n4; j++) {
-        let w = 4u * j;
-        let x = row_word(i, w, sm, &fix);
-        let y = row_word(i, w + 1u, sm, &fix);
-        let z = row_word(i, w + 2u, sm, &fix);
-        let q = row_word(i, w + 3u, sm, &fix);
-        rows_out[i * n4 + j] = vec4<u32>(x, y, z, q);
+    for (var j = 0u; j < 3u; j++) {
+        if (j < n4) {
+            rows_out[i * n4 + j] = vec4<u32>(w[4u * j], w[4u * j + 1u], w[4u * j + 2u], w[4u * j + 3u]);
+        }
     }
 }
 

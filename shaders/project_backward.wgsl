@@ -493,13 +493,19 @@ fn finish(@builtin(global_invocation_id) gid: vec3<u32>) {
     // The softmax's Jacobian at the f32 probabilities of the logits (not the rows' 16-bit
     // ones: W does not depend on sigma, so dL/ds stays exact to the f64 reference).
     let sm = softmax_of(i);
+    var sigma: array<f32, MAX_C>;
+    var g: array<f32, MAX_C>;
     var dot_sw = 0.0;
-    for (var k = 0u; k < c; k++) {
-        let sigma = softmax_exp(i, k, sm) / sm.z;
-        dot_sw += sigma * f32(f64(atomicLoad(&acc_w[i * c + k])) * inv);
+    for (var k = 0u; k < MAX_C; k++) {
+        if (k < c) {
+            sigma[k] = sm.e[k] / sm.z;
+            g[k] = f32(f64(atomicLoad(&acc_w[i * c + k])) * inv);
+            dot_sw += sigma[k] * g[k];
+        }
     }
-    for (var k = 0u; k < c; k++) {
-        let sigma = softmax_exp(i, k, sm) / sm.z;
-        grad_s[i * c + k] = sigma * (f32(f64(atomicLoad(&acc_w[i * c + k])) * inv) - dot_sw);
+    for (var k = 0u; k < MAX_C; k++) {
+        if (k < c) {
+            grad_s[i * c + k] = sigma[k] * (g[k] - dot_sw);
+        }
     }
 }

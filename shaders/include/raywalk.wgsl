@@ -225,27 +225,32 @@ fn row_unpack(v: u32, h: vec4<u32>) -> Row {
     return r;
 }
 
+// The most classes a row holds (host side: volume::project::MAX_C). Per-class loops run to
+// this constant so that they unroll and their arrays stay in registers.
+const MAX_C: u32 = 16u;
+
 // Voxel i's softmax over its logits `vol_s` (X,Y,Z,C; declared by the including family, as
-// pack_volume and the backward's finish read them): the largest logit `m` and
-// `z = sum_k exp(s_k - m)`, so that sigma_k = softmax_exp(i, k, sm) / z.
+// pack_volume and the backward's finish read them), each logit read once and each exp taken
+// once: e_k = exp(s_k - max_j s_j) (zero past the last class) and z = sum_k e_k, so that
+// sigma_k = e_k / z.
 struct Softmax {
-    m: f32,
+    e: array<f32, MAX_C>,
     z: f32,
 }
 
 fn softmax_of(i: u32) -> Softmax {
     let c = params.channels;
-    var sm = Softmax(-3.4e38, 0.0);
-    for (var k = 0u; k < c; k++) {
-        sm.m = max(sm.m, vol_s[i * c + k]);
+    var sm: Softmax;
+    var m = -3.4e38;
+    for (var k = 0u; k < MAX_C; k++) {
+        if (k < c) {
+            sm.e[k] = vol_s[i * c + k];
+            m = max(m, sm.e[k]);
+        }
     }
-    for (var k = 0u; k < c; k++) {
-        sm.z += softmax_exp(i, k, sm);
+    for (var k = 0u; k < MAX_C; k++) {
+        sm.e[k] = select(0.0, exp(sm.e[k] - m), k < c);
+        sm.z += sm.e[k];
     }
     return sm;
-}
-
-// exp(s_k - m) of voxel i's class k.
-fn softmax_exp(i: u32, k: u32, sm: Softmax) -> f32 {
-    return exp(vol_s[i * params.channels + k] - sm.m);
 }
