@@ -73,14 +73,41 @@ pub struct Weights {
 }
 
 impl Weights {
-    /// The shipped weights of `size` (`weights/<size>` beside the crate).
+    /// The shipped weights of `size`: `<root>/<size>` of the first weights root that has that
+    /// folder among [`Weights::roots`] (the source tree's `weights` last); the source tree's
+    /// when none has.
     pub fn shipped(size: Size) -> Self {
-        Weights {
-            dir: Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("weights")
-                .join(size.name()),
-            size,
+        Weights::first_of(&Weights::roots(), size)
+    }
+
+    /// `<root>/<size>` of the first of `roots` that has it, else of the last root.
+    fn first_of(roots: &[PathBuf], size: Size) -> Self {
+        let dir = roots
+            .iter()
+            .map(|r| r.join(size.name()))
+            .find(|d| d.is_dir())
+            .or_else(|| roots.last().map(|r| r.join(size.name())))
+            .unwrap_or_default();
+        Weights { dir, size }
+    }
+
+    /// Where shipped weights are looked for, in order: `$CSSC_WEIGHTS` (a folder holding
+    /// `tiny/`, `paper/`), `weights/` beside the executable and `../share/cssc/weights` from it
+    /// (an installed or copied binary), then `weights/` of the source tree it was built from.
+    pub fn roots() -> Vec<PathBuf> {
+        let mut roots = Vec::new();
+        if let Some(d) = std::env::var_os("CSSC_WEIGHTS") {
+            roots.push(PathBuf::from(d));
         }
+        if let Some(bin) = std::env::current_exe()
+            .ok()
+            .and_then(|e| e.parent().map(Path::to_path_buf))
+        {
+            roots.push(bin.join("weights"));
+            roots.push(bin.join("../share/cssc/weights"));
+        }
+        roots.push(Path::new(env!("CARGO_MANIFEST_DIR")).join("weights"));
+        roots
     }
 
     /// The weights in `dir`, or the shipped ones.
@@ -684,6 +711,30 @@ impl Inpainter for LearnedInpaint {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn shipped_weights_are_the_first_root_that_has_the_size() {
+        let t = std::env::temp_dir().join(format!("cssc-roots-{}", std::process::id()));
+        let (a, b, c) = (t.join("a"), t.join("b"), t.join("c"));
+        std::fs::create_dir_all(b.join("tiny")).unwrap();
+        std::fs::create_dir_all(c.join("tiny")).unwrap();
+        std::fs::create_dir_all(c.join("paper")).unwrap();
+        let roots = [a.clone(), b.clone(), c.clone()];
+        assert_eq!(Weights::first_of(&roots, Size::Tiny).dir, b.join("tiny"));
+        assert_eq!(Weights::first_of(&roots, Size::Paper).dir, c.join("paper"));
+        // none has it: the last root's (the source tree's), so errors name that folder
+        assert_eq!(
+            Weights::first_of(&roots[..2], Size::Paper).dir,
+            b.join("paper")
+        );
+        // the source tree's weights are always the last root
+        let r = Weights::roots();
+        assert_eq!(
+            r.last().unwrap(),
+            &Path::new(env!("CARGO_MANIFEST_DIR")).join("weights")
+        );
+        std::fs::remove_dir_all(&t).unwrap();
+    }
 
     #[test]
     fn rare_classes_give_way_to_the_next_best_common_one() {
