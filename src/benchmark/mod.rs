@@ -198,6 +198,8 @@ pub struct Setup<'a> {
     /// The stages of the planner rows (`u5` ... `a3c`, `*-no-label` but `classical-no-label`):
     /// learned (the seed's) or classical.
     pub planner_stages: Choice,
+    /// Mixed with each scene's name into the random row's generator (`--seed`).
+    pub seed: u64,
 }
 
 impl Setup<'_> {
@@ -334,7 +336,10 @@ pub fn run_row(
         RowKind::Input => (inp.p0.clone(), 0, "the input alone".into(), vec![]),
         _ => {
             let stages = s.stages(row, inp)?;
-            let mut plan = planner::load(s.ctx, row.planner, 0, &s.weights)?;
+            // the random row draws its views per scene (a generator seeded by the scene's
+            // name and --seed: the same draw every run, a different one in each scene)
+            let seed = crate::train::data::fnv(scene.as_bytes()) ^ s.seed;
+            let mut plan = planner::load(s.ctx, row.planner, seed, &s.weights)?;
             let c = complete::complete(
                 s.ctx,
                 &Input {

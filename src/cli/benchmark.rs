@@ -43,6 +43,10 @@ pub struct BenchmarkArgs {
     /// classical.
     #[arg(long, default_value = "learned")]
     planner_stages: String,
+    /// The random row's draw: its views in each scene come from a generator seeded by the
+    /// scene's name and this.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
     /// Print the rows and exit.
     #[arg(long)]
     list_rows: bool,
@@ -87,6 +91,7 @@ pub fn run(a: BenchmarkArgs) -> Result<()> {
         config,
         weights,
         planner_stages: Choice::by_name(&a.planner_stages)?,
+        seed: a.seed,
     };
     for r in &rows {
         if let Some(why) = setup.missing(r) {
