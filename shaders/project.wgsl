@@ -25,7 +25,12 @@
 @group(0) @binding(4) var<storage, read_write> rows_out: array<vec4<u32>>;
 @group(0) @binding(5) var<storage, read_write> out_depth: array<f32>;
 @group(0) @binding(6) var<storage, read_write> out_seg: array<f32>;
-@group(0) @binding(11) var<storage, read> rows: array<vec4<u32>>;
+@group(0) @binding(11) var rows0: texture_3d<u32>;
+@group(0) @binding(14) var rows1: texture_3d<u32>;
+@group(0) @binding(15) var rows2: texture_3d<u32>;
+@group(0) @binding(7) var rows_out0: texture_storage_3d<rgba32uint, write>;
+@group(0) @binding(8) var rows_out1: texture_storage_3d<rgba32uint, write>;
+@group(0) @binding(9) var rows_out2: texture_storage_3d<rgba32uint, write>;
 @group(0) @binding(12) var<storage, read_write> bricks_out: array<atomic<u32>>;
 @group(0) @binding(13) var<storage, read> bricks: array<u32>;
 
@@ -72,6 +77,15 @@ fn pack_volume(@builtin(global_invocation_id) gid: vec3<u32>) {
         if (j < n4) {
             rows_out[i * n4 + j] = vec4<u32>(w[4u * j], w[4u * j + 1u], w[4u * j + 2u], w[4u * j + 3u]);
         }
+    }
+    let d = params.dims;
+    let t = vec3<u32>(i % d.z, (i / d.z) % d.y, i / (d.y * d.z));
+    textureStore(rows_out0, t, vec4<u32>(w[0], w[1], w[2], w[3]));
+    if (n4 > 1u) {
+        textureStore(rows_out1, t, vec4<u32>(w[4], w[5], w[6], w[7]));
+    }
+    if (n4 > 2u) {
+        textureStore(rows_out2, t, vec4<u32>(w[8], w[9], w[10], w[11]));
     }
 }
 
@@ -186,12 +200,11 @@ fn project_rays(wid: vec3<u32>, lid: u32, any_clear: bool) {
                     continue;
                 }
                 if (walk_crosses(w)) {
-                    let v = u32(w.index);
-                    let head = row_head(v);
+                    let head = row_head(w.cell);
                     let empty = bitcast<f32>(head.x);
                     if (empty < 1.0) {
                         let pk = (1.0 - empty) * trans;
-                        let row = row_unpack(v, head);
+                        let row = row_unpack(w.cell, head);
                         depth += pk * w.t;
                         a0 += pk * row.c0;
                         if (r4 > 1u) {

@@ -28,7 +28,9 @@
 
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<uniform> cams: array<Cam, 256>;
-@group(0) @binding(2) var<storage, read> rows: array<vec4<u32>>;
+@group(0) @binding(2) var rows0: texture_3d<u32>;
+@group(0) @binding(11) var rows1: texture_3d<u32>;
+@group(0) @binding(12) var rows2: texture_3d<u32>;
 @group(0) @binding(3) var<storage, read> grad_depth: array<f32>;
 @group(0) @binding(4) var<storage, read> grad_seg: array<f32>;
 @group(0) @binding(5) var<storage, read_write> acc_v: array<atomic<i64>>;
@@ -273,7 +275,7 @@ fn at_voxel(l: Light, v: u32) -> bool {
 fn crossed_v(l: Light, here: bool) -> f32 {
     var e = 1.0;
     if (here && walk_crosses(l.w)) {
-        e = row_v(u32(l.w.index));
+        e = row_v(l.w.cell);
     }
     return e;
 }
@@ -316,9 +318,9 @@ fn walk_back_ray(l: Light, hist: ptr<function, array<u32, HIST_WORDS>>, d: Grad,
             // enters the grid at voxel 0, else the stepped axis's t_max less its delta.
             let t = select(select(w.t_max[a] - w.t_delta[a], l.t0, i == 0u), w.t, i + 1u == n);
             let v = u32(w.index);
-            let head = row_head(v);
+            let head = row_head(w.cell);
             let empty = bitcast<f32>(head.x);
-            let f = loss_term(row_unpack(v, head), t, d);
+            let f = loss_term(row_unpack(w.cell, head), t, d);
             var tk = t_after;
             if (empty < 1.0) {
                 tk = select(t_after / empty, l.t_last, last);
@@ -421,10 +423,10 @@ fn backward_long(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocatio
             loop {
                 if (walk_crosses(w1)) {
                     let v = u32(w1.index);
-                    let head = row_head(v);
+                    let head = row_head(w1.cell);
                     let empty = bitcast<f32>(head.x);
                     if (empty < 1.0) {
-                        let f = loss_term64(row_unpack(v, head), w1.t, d);
+                        let f = loss_term64(row_unpack(w1.cell, head), w1.t, d);
                         total += f64((1.0 - empty) * trans) * f;
                         trans *= empty;
                     }
@@ -444,9 +446,9 @@ fn backward_long(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocatio
                 break;
             }
             let v = u32(w.index);
-            let head = row_head(v);
+            let head = row_head(w.cell);
             let empty = bitcast<f32>(head.x);
-            let f = loss_term64(row_unpack(v, head), w.t, d);
+            let f = loss_term64(row_unpack(w.cell, head), w.t, d);
             let pk = (1.0 - empty) * trans;
             if (empty < 1.0) {
                 prefix += f64(pk) * f;

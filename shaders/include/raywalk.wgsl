@@ -167,8 +167,12 @@ fn walk_to_crossing(w: ptr<function, Walk>) -> bool {
 // The packed volume (pack_volume in project.wgsl): per voxel row_vec4s() vec4<u32>s of words,
 // V's f32 bits, then the class probabilities as 16-bit fixed point two to a word (the lower
 // half first; unpack2x16unorm), zero past the last class. A ray step reads half the words a
-// row of f32 would take (lavapipe pays per load, lane by lane). Read as the logical row
-// (V, sigma_0 .. sigma_{C-1}, 0 ..) of row_len() vec4s. The including family declares `rows`.
+// row of f32 would take. Read as the logical row (V, sigma_0 .. sigma_{C-1}, 0 ..) of
+// row_len() vec4s. The rows are read from three 3D textures (rgba32uint, texel (z, y, x) of
+// voxel (x, y, z)): rows0 holds each voxel's first vec4, rows1 and rows2 the second and third
+// (1x1x1 placeholders where the row is shorter), declared by the including family. lavapipe
+// fetches a texel of every lane as one 16-byte load, where a storage buffer's vec4 costs a
+// bounds-checked scalar load per lane and word.
 fn row_len() -> u32 {
     return (params.channels + 4u) / 4u;
 }
@@ -178,14 +182,14 @@ fn row_vec4s() -> u32 {
     return (words + 3u) / 4u;
 }
 
-// Voxel v's first vec4 of words (V, sigma_0..5).
-fn row_head(v: u32) -> vec4<u32> {
-    return rows[v * row_vec4s()];
+// The first vec4 of words (V, sigma_0..5) of the voxel at `cell`.
+fn row_head(cell: vec3<i32>) -> vec4<u32> {
+    return textureLoad(rows0, cell.zyx, 0);
 }
 
-// V of voxel v.
-fn row_v(v: u32) -> f32 {
-    return bitcast<f32>(row_head(v).x);
+// V of the voxel at `cell`.
+fn row_v(cell: vec3<i32>) -> f32 {
+    return bitcast<f32>(row_head(cell).x);
 }
 
 // The logical row (row_len() vec4s; chunk j holds elements 4j .. 4j+3: V, then the classes).
@@ -197,16 +201,17 @@ struct Row {
     c4: vec4<f32>,
 }
 
-// Voxel v's logical row from its first vec4 `h` (row_head) and the rest of its words.
-fn row_unpack(v: u32, h: vec4<u32>) -> Row {
+// The logical row of the voxel at `cell` from its first vec4 `h` (row_head) and the rest of
+// its words.
+fn row_unpack(cell: vec3<i32>, h: vec4<u32>) -> Row {
     let n4 = row_vec4s();
     var w1 = vec4<u32>(0u);
     var w2 = vec4<u32>(0u);
     if (n4 > 1u) {
-        w1 = rows[v * n4 + 1u];
+        w1 = textureLoad(rows1, cell.zyx, 0);
     }
     if (n4 > 2u) {
-        w2 = rows[v * n4 + 2u];
+        w2 = textureLoad(rows2, cell.zyx, 0);
     }
     let s01 = unpack2x16unorm(h.y);
     let s23 = unpack2x16unorm(h.z);

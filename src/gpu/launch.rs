@@ -145,6 +145,7 @@ pub struct Bind<'a> {
 enum What<'a> {
     Buffer(&'a wgpu::Buffer, Option<(u64, u64)>),
     Data(&'a [u8]),
+    Texture(&'a wgpu::TextureView),
 }
 
 impl<'a> Bind<'a> {
@@ -160,6 +161,13 @@ impl<'a> Bind<'a> {
         Bind {
             slot,
             what: What::Buffer(buf, Some((offset, size))),
+        }
+    }
+    /// A texture (sampled or storage) at `slot`.
+    pub fn texture(slot: u32, view: &'a wgpu::TextureView) -> Self {
+        Bind {
+            slot,
+            what: What::Texture(view),
         }
     }
     /// Uniform data (e.g. an array of cameras) at `slot`, copied into the ring.
@@ -364,6 +372,12 @@ impl GpuContext {
                 entries.push(wgpu::BindGroupEntry {
                     binding: b.slot,
                     resource,
+                });
+            }
+            if let (What::Texture(view), true) = (&b.what, used.contains(&b.slot)) {
+                entries.push(wgpu::BindGroupEntry {
+                    binding: b.slot,
+                    resource: wgpu::BindingResource::TextureView(view),
                 });
             }
         }

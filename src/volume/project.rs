@@ -195,6 +195,10 @@ pub struct GpuVolume {
     pub grid: Grid,
     pub channels: usize,
     rows: GpuBuffer,
+    /// The same rows as three 3D textures (the kernels read these): texel (z, y, x) of rows0
+    /// holds voxel (x, y, z)'s first vec4 of words, rows1 and rows2 its second and third
+    /// (1x1x1 placeholders where the rows are shorter).
+    row_tex: [wgpu::TextureView; 3],
     /// Clear-brick flags (see [`GpuVolume::pack`]).
     bricks: GpuBuffer,
     /// Whether some brick is clear: the forward then steps through those.
@@ -248,12 +252,20 @@ impl GpuVolume {
         bricks: bool,
     ) -> Result<Self> {
         let rows = ctx.scratch((grid.voxels() * row_words(channels) * 4) as u64);
+        let row_tex = row_textures(ctx, grid, channels)?;
         let params = prepare(grid, channels, &[], 6.0).params;
         ctx.dispatch(
             "project",
             "pack_volume",
             &params,
-            &[at(2, v), at(3, s), at(4, &rows)],
+            &[
+                at(2, v),
+                at(3, s),
+                at(4, &rows),
+                Bind::texture(7, &row_tex[0]),
+                Bind::texture(8, &row_tex[1]),
+                Bind::texture(9, &row_tex[2]),
+            ],
             crate::gpu::groups(grid.voxels()),
         )?;
         let (flags, any_clear) = if bricks {
@@ -275,10 +287,52 @@ impl GpuVolume {
             grid: *grid,
             channels,
             rows,
+            row_tex,
             bricks: flags,
             any_clear,
         })
     }
+}
+
+/// The row textures of a volume (see [`GpuVolume`]): 3D rgba32uint, width Z, height Y,
+/// depth X; those past `row_words(channels)` 1x1x1.
+fn row_textures(ctx: &GpuContext, grid: &Grid, channels: usize) -> Result<[wgpu::TextureView; 3]> {
+    let [x, y, z] = grid.dims;
+    let max = ctx.limits.max_texture_dimension_3d;
+    if x.max(y).max(z) > max {
+        bail!(
+            "grid {:?}: the projection layer takes at most {max} voxels along an axis on this device",
+            grid.dims
+        );
+    }
+    let used = row_words(channels).div_ceil(4);
+    Ok(std::array::from_fn(|j| {
+        let size = if j < used {
+            wgpu::Extent3d {
+                width: z,
+                height: y,
+                depth_or_array_layers: x,
+            }
+        } else {
+            wgpu::Extent3d {
+                width: 1,
+                height: 1,
+                depth_or_array_layers: 1,
+            }
+        };
+        ctx.device
+            .create_texture(&wgpu::TextureDescriptor {
+                label: Some("project rows"),
+                size,
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D3,
+                format: wgpu::TextureFormat::Rgba32Uint,
+                usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::TEXTURE_BINDING,
+                view_formats: &[],
+            })
+            .create_view(&wgpu::TextureViewDescriptor::default())
+    }))
 }
 
 impl GpuVolume {
@@ -386,7 +440,9 @@ pub fn project(
                 Bind::data(1, &prep.cams),
                 at(5, &depth),
                 at(6, &seg),
-                at(11, &vol.rows),
+                Bind::texture(11, &vol.row_tex[0]),
+                Bind::texture(14, &vol.row_tex[1]),
+                Bind::texture(15, &vol.row_tex[2]),
                 at(13, &vol.bricks),
             ],
             Groups::Spill(prep.pixels.div_ceil(PIXEL_BLOCK) as u64),
@@ -554,7 +610,9 @@ fn record_backward(
             &params(prep),
             &[
                 Bind::data(1, &prep.cams),
-                at(2, &vol.rows),
+                Bind::texture(2, &vol.row_tex[0]),
+                Bind::texture(11, &vol.row_tex[1]),
+                Bind::texture(12, &vol.row_tex[2]),
                 at(3, *gd),
                 at(4, *gsd),
                 at(5, &acc_v),
@@ -570,7 +628,6 @@ fn record_backward(
         "finish",
         &fin,
         &[
-            at(2, &vol.rows),
             at(5, &acc_v),
             at(6, &acc_w),
             at(7, &bounds),
@@ -643,7 +700,9 @@ pub fn project_on_tape(
             Bind::data(1, &prep.cams),
             at(5, &depth),
             at(6, &seg),
-            at(11, &vol.rows),
+            Bind::texture(11, &vol.row_tex[0]),
+            Bind::texture(14, &vol.row_tex[1]),
+            Bind::texture(15, &vol.row_tex[2]),
             at(13, &vol.bricks),
         ],
         spill,
