@@ -507,6 +507,30 @@ fn bad_volumes_are_refused() {
         6.0
     )
     .is_err());
+    // A grid longer along an axis than the device's 3D textures hold is refused, naming it.
+    let max = ctx().limits.max_texture_dimension_3d;
+    let long = Grid {
+        origin: [0.0; 3],
+        voxel_size: 0.01,
+        dims: [max + 1, 1, 1],
+    };
+    let (lv, ls) = (vec![0.5; long.voxels()], vec![0.0; long.voxels()]);
+    let e = forward(
+        ctx(),
+        &Volume {
+            grid: &long,
+            v: &lv,
+            s: &ls,
+            channels: 1,
+        },
+        &[cam],
+        6.0,
+    )
+    .unwrap_err();
+    assert!(
+        format!("{e:#}").contains(&format!("at most {max} voxels")),
+        "{e:#}"
+    );
     // A camera looking away sees only the far plane (handled, not refused).
     let away = Camera::look_at(
         Vec3::new(0.0, 1.0, 5.0),
