@@ -22,7 +22,6 @@
 @group(0) @binding(1) var<uniform> cams: array<Cam, 256>;
 @group(0) @binding(2) var<storage, read> vol_v: array<f32>;
 @group(0) @binding(3) var<storage, read> vol_s: array<f32>;
-@group(0) @binding(4) var<storage, read_write> rows_out: array<vec4<u32>>;
 @group(0) @binding(5) var<storage, read_write> out_depth: array<f32>;
 @group(0) @binding(6) var<storage, read_write> out_seg: array<f32>;
 @group(0) @binding(11) var rows0: texture_3d<u32>;
@@ -36,7 +35,7 @@
 
 //#include raywalk
 
-// Per voxel its packed row (raywalk's row_vec4s): V's bits, then the class probabilities in
+// Per voxel its packed row (raywalk's row_vec4s, into the row textures rows_out0..2): V's bits, then the class probabilities in
 // 16-bit fixed point two to a word (units of 1/65535, unpack2x16unorm's), zero past the last
 // class. Each is rounded to nearest; while `fix` (65535 minus the rounded row's sum) is above
 // zero, one unit more for each class rounded down (below zero: one less for each rounded up),
@@ -73,11 +72,6 @@ fn pack_volume(@builtin(global_invocation_id) gid: vec3<u32>) {
         w[1u + k / 2u] |= u32(u) << (16u * (k % 2u));
     }
     let n4 = row_vec4s();
-    for (var j = 0u; j < 3u; j++) {
-        if (j < n4) {
-            rows_out[i * n4 + j] = vec4<u32>(w[4u * j], w[4u * j + 1u], w[4u * j + 2u], w[4u * j + 3u]);
-        }
-    }
     let d = params.dims;
     let t = vec3<u32>(i % d.z, (i / d.z) % d.y, i / (d.y * d.z));
     textureStore(rows_out0, t, vec4<u32>(w[0], w[1], w[2], w[3]));

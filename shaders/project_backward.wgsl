@@ -422,7 +422,6 @@ fn backward_long(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocatio
         if (w1.alive) {
             loop {
                 if (walk_crosses(w1)) {
-                    let v = u32(w1.index);
                     let head = row_head(w1.cell);
                     let empty = bitcast<f32>(head.x);
                     if (empty < 1.0) {

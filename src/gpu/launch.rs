@@ -449,6 +449,25 @@ impl GpuContext {
             .copy_buffer_to_buffer(src, src_offset, dst, dst_offset, bytes);
     }
 
+    /// Record a copy of all of 2D/3D `tex` (mip 0) into `dst`, `bytes_per_row` apart (a
+    /// multiple of `wgpu::COPY_BYTES_PER_ROW_ALIGNMENT`), one image of `height` rows per layer.
+    pub fn copy_texture(&self, tex: &wgpu::Texture, dst: &wgpu::Buffer, bytes_per_row: u32) {
+        let size = tex.size();
+        let mut rec = self.recorder.lock().unwrap();
+        rec.encoder(&self.device).copy_texture_to_buffer(
+            tex.as_image_copy(),
+            wgpu::TexelCopyBufferInfo {
+                buffer: dst,
+                layout: wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(bytes_per_row),
+                    rows_per_image: Some(size.height),
+                },
+            },
+            size,
+        );
+    }
+
     /// Record zeroing all of `buf`.
     pub fn clear(&self, buf: &wgpu::Buffer) {
         let mut rec = self.recorder.lock().unwrap();

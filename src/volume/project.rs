@@ -3,8 +3,9 @@
 //!
 //! How it works: the volume is packed once per call into one short row per voxel, `V` and
 //! `softmax(s)` in 16-bit fixed point (each probability within 1/65535 of its f32 value, the
-//! row's summing to exactly 1), so a ray step reads one contiguous row of two vec4s at 12
-//! classes (lavapipe loads lane by lane: half the loads of an f32 row); then one invocation per pixel
+//! row's summing to exactly 1), two vec4s at 12 classes, kept in 3D textures (one per vec4 of
+//! the row; lavapipe fetches a texel per lane in one load, a storage buffer's vec4 word by word
+//! and lane by lane), so a ray step reads one short row; then one invocation per pixel
 //! (four pixels each) walks its ray through the grid (Amanatides-Woo, in registers) and
 //! composites depth and class probabilities. The backward pass walks each ray to its end
 //! reading only `V` and keeping the axis of every step (4 bits a voxel), then back, where each
@@ -194,11 +195,10 @@ fn brick_count(grid: &Grid) -> usize {
 pub struct GpuVolume {
     pub grid: Grid,
     pub channels: usize,
-    rows: GpuBuffer,
-    /// The same rows as three 3D textures (the kernels read these): texel (z, y, x) of rows0
-    /// holds voxel (x, y, z)'s first vec4 of words, rows1 and rows2 its second and third
-    /// (1x1x1 placeholders where the rows are shorter).
-    row_tex: [wgpu::TextureView; 3],
+    /// The rows as three 3D textures: texel (z, y, x) of the first holds voxel (x, y, z)'s
+    /// first vec4 of words, the second and third its second and third (1x1x1 placeholders
+    /// where the rows are shorter); with their views, which the kernels bind.
+    row_tex: [(wgpu::Texture, wgpu::TextureView); 3],
     /// Clear-brick flags (see [`GpuVolume::pack`]).
     bricks: GpuBuffer,
     /// Whether some brick is clear: the forward then steps through those.
@@ -251,7 +251,6 @@ impl GpuVolume {
         s: &impl crate::gpu::Buffered,
         bricks: bool,
     ) -> Result<Self> {
-        let rows = ctx.scratch((grid.voxels() * row_words(channels) * 4) as u64);
         let row_tex = row_textures(ctx, grid, channels)?;
         let params = prepare(grid, channels, &[], 6.0).params;
         ctx.dispatch(
@@ -261,10 +260,9 @@ impl GpuVolume {
             &[
                 at(2, v),
                 at(3, s),
-                at(4, &rows),
-                Bind::texture(7, &row_tex[0]),
-                Bind::texture(8, &row_tex[1]),
-                Bind::texture(9, &row_tex[2]),
+                Bind::texture(7, &row_tex[0].1),
+                Bind::texture(8, &row_tex[1].1),
+                Bind::texture(9, &row_tex[2].1),
             ],
             crate::gpu::groups(grid.voxels()),
         )?;
@@ -286,7 +284,6 @@ impl GpuVolume {
         Ok(GpuVolume {
             grid: *grid,
             channels,
-            rows,
             row_tex,
             bricks: flags,
             any_clear,
@@ -296,7 +293,11 @@ impl GpuVolume {
 
 /// The row textures of a volume (see [`GpuVolume`]): 3D rgba32uint, width Z, height Y,
 /// depth X; those past `row_words(channels)` 1x1x1.
-fn row_textures(ctx: &GpuContext, grid: &Grid, channels: usize) -> Result<[wgpu::TextureView; 3]> {
+fn row_textures(
+    ctx: &GpuContext,
+    grid: &Grid,
+    channels: usize,
+) -> Result<[(wgpu::Texture, wgpu::TextureView); 3]> {
     let [x, y, z] = grid.dims;
     let max = ctx.limits.max_texture_dimension_3d;
     if x.max(y).max(z) > max {
@@ -320,18 +321,20 @@ fn row_textures(ctx: &GpuContext, grid: &Grid, channels: usize) -> Result<[wgpu:
                 depth_or_array_layers: 1,
             }
         };
-        ctx.device
-            .create_texture(&wgpu::TextureDescriptor {
-                label: Some("project rows"),
-                size,
-                mip_level_count: 1,
-                sample_count: 1,
-                dimension: wgpu::TextureDimension::D3,
-                format: wgpu::TextureFormat::Rgba32Uint,
-                usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::TEXTURE_BINDING,
-                view_formats: &[],
-            })
-            .create_view(&wgpu::TextureViewDescriptor::default())
+        let tex = ctx.device.create_texture(&wgpu::TextureDescriptor {
+            label: Some("project rows"),
+            size,
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D3,
+            format: wgpu::TextureFormat::Rgba32Uint,
+            usage: wgpu::TextureUsages::STORAGE_BINDING
+                | wgpu::TextureUsages::TEXTURE_BINDING
+                | wgpu::TextureUsages::COPY_SRC,
+            view_formats: &[],
+        });
+        let view = tex.create_view(&wgpu::TextureViewDescriptor::default());
+        (tex, view)
     }))
 }
 
@@ -340,7 +343,22 @@ impl GpuVolume {
     pub fn read(&self, ctx: &GpuContext) -> Result<(Vec<f32>, Vec<f32>)> {
         let (n, c) = (self.grid.voxels(), self.channels);
         let r = row_words(c);
-        let rows: Vec<u32> = ctx.read(&self.rows, n * r)?;
+        // Each used texture copied out (rows padded to the copy alignment), its texels put
+        // back in voxel order as words 4j .. 4j+3 of the rows.
+        let [x, y, z] = self.grid.dims.map(|d| d as usize);
+        let pitch = (z * 16).next_multiple_of(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT as usize);
+        let mut rows = vec![0u32; n * r];
+        for (j, (tex, _)) in self.row_tex.iter().take(r / 4).enumerate() {
+            let buf = ctx.scratch((pitch * y * x) as u64);
+            ctx.copy_texture(tex, &buf, pitch as u32);
+            let padded: Vec<u32> = ctx.read(&buf, pitch / 4 * y * x)?;
+            for (line, texels) in padded.chunks_exact(pitch / 4).enumerate() {
+                for (k, t) in texels[..z * 4].chunks_exact(4).enumerate() {
+                    let i = line * z + k;
+                    rows[i * r + 4 * j..i * r + 4 * j + 4].copy_from_slice(t);
+                }
+            }
+        }
         let v = rows.iter().step_by(r).map(|&w| f32::from_bits(w)).collect();
         let sigma = rows
             .chunks_exact(r)
@@ -440,9 +458,9 @@ pub fn project(
                 Bind::data(1, &prep.cams),
                 at(5, &depth),
                 at(6, &seg),
-                Bind::texture(11, &vol.row_tex[0]),
-                Bind::texture(14, &vol.row_tex[1]),
-                Bind::texture(15, &vol.row_tex[2]),
+                Bind::texture(11, &vol.row_tex[0].1),
+                Bind::texture(14, &vol.row_tex[1].1),
+                Bind::texture(15, &vol.row_tex[2].1),
                 at(13, &vol.bricks),
             ],
             Groups::Spill(prep.pixels.div_ceil(PIXEL_BLOCK) as u64),
@@ -610,9 +628,9 @@ fn record_backward(
             &params(prep),
             &[
                 Bind::data(1, &prep.cams),
-                Bind::texture(2, &vol.row_tex[0]),
-                Bind::texture(11, &vol.row_tex[1]),
-                Bind::texture(12, &vol.row_tex[2]),
+                Bind::texture(2, &vol.row_tex[0].1),
+                Bind::texture(11, &vol.row_tex[1].1),
+                Bind::texture(12, &vol.row_tex[2].1),
                 at(3, *gd),
                 at(4, *gsd),
                 at(5, &acc_v),
@@ -700,9 +718,9 @@ pub fn project_on_tape(
             Bind::data(1, &prep.cams),
             at(5, &depth),
             at(6, &seg),
-            Bind::texture(11, &vol.row_tex[0]),
-            Bind::texture(14, &vol.row_tex[1]),
-            Bind::texture(15, &vol.row_tex[2]),
+            Bind::texture(11, &vol.row_tex[0].1),
+            Bind::texture(14, &vol.row_tex[1].1),
+            Bind::texture(15, &vol.row_tex[2].1),
             at(13, &vol.bricks),
         ],
         spill,
