@@ -124,7 +124,7 @@ fn pack_bricks(@builtin(global_invocation_id) gid: vec3<u32>) {
 
 // Classes 4j-1 .. 4j+2 of pixel p from the accumulated row chunk j (its element 0 is V's slot).
 fn store_chunk(p: u32, j: u32, a: vec4<f32>) {
-    let c = params.channels;
+    let c = CLASSES;
     for (var e = 0u; e < 4u; e++) {
         let q = 4u * j + e;
         if (q >= 1u && q <= c) {

@@ -50,7 +50,7 @@ fn bound(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (first >= params.total_pixels) {
         return;
     }
-    let c = params.channels;
+    let c = CLASSES;
     var g = 0.0;
     var s = 0.0;
     for (var p = first; p < min(first + BOUND_SPAN, params.total_pixels); p++) {
@@ -102,7 +102,7 @@ fn to_fixed(x: f32, scale: f32) -> i64 {
 // GS of pixel p laid out like row chunk j: element e is class 4j + e - 1 (element 0 of chunk 0
 // is V's slot and stays 0, as do the slots past the last class).
 fn load_chunk(p: u32, j: u32) -> vec4<f32> {
-    let c = params.channels;
+    let c = CLASSES;
     var g = vec4<f32>(0.0);
     for (var e = 0u; e < 4u; e++) {
         let q = 4u * j + e;
@@ -116,7 +116,7 @@ fn load_chunk(p: u32, j: u32) -> vec4<f32> {
 // W of voxel v += x, the terms (P_k GS, or several rays' summed) of the classes of row chunk
 // j (fixed point; zero terms skipped).
 fn add_chunk(v: u32, j: u32, x: vec4<f32>, scale: f32) {
-    let c = params.channels;
+    let c = CLASSES;
     for (var e = 0u; e < 4u; e++) {
         let q = 4u * j + e;
         if (q >= 1u && q <= c && x[e] != 0.0) {
@@ -484,7 +484,7 @@ fn finish(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let inv = 1.0 / f64(fixed_scale());
     grad_v[i] = f32(f64(atomicLoad(&acc_v[i])) * inv);
-    let c = params.channels;
+    let c = CLASSES;
     if (params.has_seg_grad == 0u) {
         for (var k = 0u; k < c; k++) {
             grad_s[i * c + k] = 0.0;

@@ -9,12 +9,18 @@ const RPI: u32 = 4u; // rays per invocation
 // less than T_STOP * far).
 const T_STOP: f32 = 1e-7;
 
+// The number of classes C, a pipeline constant: the host builds every projection kernel for
+// the C it is given, so the per-class loops and the row's length below are constants to the
+// driver's compiler (their branches vanish; on lavapipe the forward runs 15% fewer
+// instructions than with C read from the parameter block).
+override CLASSES: u32;
+
 // The layer's parameter block (host side: volume::project::Params).
 struct Params {
     origin: vec3<f32>,
     voxel: f32,
     dims: vec3<u32>,
-    channels: u32,
+    _p2: u32,
     far: f32,
     num_cameras: u32,
     total_pixels: u32,
@@ -174,11 +180,11 @@ fn walk_to_crossing(w: ptr<function, Walk>) -> bool {
 // fetches a texel of every lane as one 16-byte load, where a storage buffer's vec4 costs a
 // bounds-checked scalar load per lane and word.
 fn row_len() -> u32 {
-    return (params.channels + 4u) / 4u;
+    return (CLASSES + 4u) / 4u;
 }
 
 fn row_vec4s() -> u32 {
-    let words = 1u + (params.channels + 1u) / 2u;
+    let words = 1u + (CLASSES + 1u) / 2u;
     return (words + 3u) / 4u;
 }
 
@@ -244,7 +250,7 @@ struct Softmax {
 }
 
 fn softmax_of(i: u32) -> Softmax {
-    let c = params.channels;
+    let c = CLASSES;
     var sm: Softmax;
     var m = -3.4e38;
     for (var k = 0u; k < MAX_C; k++) {

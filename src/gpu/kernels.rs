@@ -141,21 +141,32 @@ pub fn all_sources() -> Vec<(&'static str, Cow<'static, str>)> {
 /// (kernel family, entry point)
 type Entry = (&'static str, &'static str);
 
+/// Values of a family's pipeline-overridable constants (WGSL `override` declarations) by name:
+/// a pipeline is specialised on them when it is built (naga folds them into the code the
+/// driver compiles, so loops over them unroll and branches on them vanish).
+pub type Constants<'a> = &'a [(&'static str, u32)];
+
+/// A pipeline's cache key: its entry and the values of its constants.
+type PipelineKey = (&'static str, &'static str, Vec<(&'static str, u32)>);
+
 #[derive(Default)]
 pub(crate) struct KernelCache {
     modules: Mutex<HashMap<&'static str, Arc<wgpu::ShaderModule>>>,
-    pipelines: Mutex<HashMap<(&'static str, &'static str), Arc<wgpu::ComputePipeline>>>,
+    pipelines: Mutex<HashMap<PipelineKey, Arc<wgpu::ComputePipeline>>>,
     bindings: Mutex<HashMap<Entry, Arc<Vec<u32>>>>,
 }
 
 impl GpuContext {
-    /// The compute pipeline for `entry` in kernel family `shader`, built once.
+    /// The compute pipeline for `entry` in kernel family `shader` with its pipeline constants
+    /// set to `constants`, built once per set of values.
     pub fn pipeline(
         &self,
         shader: &'static str,
         entry: &'static str,
+        constants: Constants,
     ) -> Arc<wgpu::ComputePipeline> {
-        if let Some(p) = self.kernels.pipelines.lock().unwrap().get(&(shader, entry)) {
+        let key = (shader, entry, constants.to_vec());
+        if let Some(p) = self.kernels.pipelines.lock().unwrap().get(&key) {
             return p.clone();
         }
         let module = {
@@ -183,13 +194,17 @@ impl GpuContext {
                 })
                 .clone()
         };
+        let values: Vec<(&str, f64)> = constants.iter().map(|&(n, v)| (n, v as f64)).collect();
         let pipeline = Arc::new(self.device.create_compute_pipeline(
             &wgpu::ComputePipelineDescriptor {
                 label: Some(entry),
                 layout: None,
                 module: &module,
                 entry_point: Some(entry),
-                compilation_options: Default::default(),
+                compilation_options: wgpu::PipelineCompilationOptions {
+                    constants: &values,
+                    ..Default::default()
+                },
                 cache: None,
             },
         ));
@@ -197,7 +212,7 @@ impl GpuContext {
             .pipelines
             .lock()
             .unwrap()
-            .insert((shader, entry), pipeline.clone());
+            .insert(key, pipeline.clone());
         pipeline
     }
 }

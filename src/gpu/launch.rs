@@ -322,6 +322,20 @@ impl GpuContext {
         binds: &[Bind],
         groups: Groups,
     ) -> Result<()> {
+        self.dispatch_with(shader, entry, &[], params, binds, groups)
+    }
+
+    /// [`dispatch`](Self::dispatch) of the pipeline specialised on `constants` (the family's
+    /// WGSL `override` values).
+    pub fn dispatch_with<P: bytemuck::Pod>(
+        &self,
+        shader: &'static str,
+        entry: &'static str,
+        constants: super::kernels::Constants,
+        params: &P,
+        binds: &[Bind],
+        groups: Groups,
+    ) -> Result<()> {
         self.check()?;
         let grid = groups
             .grid()
@@ -333,7 +347,7 @@ impl GpuContext {
             let _ = self.wait();
             std::time::Instant::now()
         });
-        let pipe = self.pipeline(shader, entry);
+        let pipe = self.pipeline(shader, entry, constants);
         let used = self.bindings_used(shader, entry);
         let mut rec = self.recorder.lock().unwrap();
         // ring slots first (they may start a new ring buffer), then the bind group

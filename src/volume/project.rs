@@ -89,7 +89,7 @@ struct Params {
     origin: [f32; 3],
     voxel: f32,
     dims: [u32; 3],
-    channels: u32,
+    _p2: u32,
     far: f32,
     num_cameras: u32,
     total_pixels: u32,
@@ -143,7 +143,23 @@ struct Prepared {
     pixels: u32,
 }
 
-fn prepare(grid: &Grid, channels: usize, cameras: &[Camera], far: f32) -> Prepared {
+/// Record entry point `entry` of projection family `shader` built for `classes` classes (the
+/// kernels' pipeline constant CLASSES: every per-class loop and row length is a constant to the
+/// driver's compiler; one pipeline per class count in use).
+fn launch<P: bytemuck::Pod>(
+    ctx: &GpuContext,
+    classes: usize,
+    shader: &'static str,
+    entry: &'static str,
+    params: &P,
+    binds: &[Bind],
+    groups: Groups,
+) -> Result<()> {
+    let constants = [("CLASSES", classes as u32)];
+    ctx.dispatch_with(shader, entry, &constants, params, binds, groups)
+}
+
+fn prepare(grid: &Grid, cameras: &[Camera], far: f32) -> Prepared {
     let mut block = vec![Cam::zeroed(); CAMS_PER_GROUP];
     let mut offset = 0u32;
     for (k, c) in cameras.iter().enumerate() {
@@ -159,7 +175,7 @@ fn prepare(grid: &Grid, channels: usize, cameras: &[Camera], far: f32) -> Prepar
             origin: grid.origin,
             voxel: grid.voxel_size,
             dims: grid.dims,
-            channels: channels as u32,
+            _p2: 0,
             far,
             num_cameras: cameras.len() as u32,
             total_pixels: offset,
@@ -252,8 +268,10 @@ impl GpuVolume {
         bricks: bool,
     ) -> Result<Self> {
         let row_tex = row_textures(ctx, grid, channels)?;
-        let params = prepare(grid, channels, &[], 6.0).params;
-        ctx.dispatch(
+        let params = prepare(grid, &[], 6.0).params;
+        launch(
+            ctx,
+            channels,
             "project",
             "pack_volume",
             &params,
@@ -269,7 +287,9 @@ impl GpuVolume {
         let (flags, any_clear) = if bricks {
             let n_bricks = brick_count(grid);
             let flags = ctx.zeroed((n_bricks + 1) as u64 * 4);
-            ctx.dispatch(
+            launch(
+                ctx,
+                channels,
                 "project",
                 "pack_bricks",
                 &params,
@@ -442,7 +462,7 @@ pub fn project(
     let mut groups_out = Vec::new();
     for (first, count, _) in groups(ctx, cameras, c)? {
         let cams = &cameras[first..first + count];
-        let prep = prepare(&vol.grid, c, cams, far);
+        let prep = prepare(&vol.grid, cams, far);
         let depth = ctx.scratch(prep.pixels as u64 * 4);
         let seg = ctx.scratch(prep.pixels as u64 * 4 * c as u64);
         let entry = if vol.any_clear {
@@ -450,7 +470,9 @@ pub fn project(
         } else {
             "forward"
         };
-        ctx.dispatch(
+        launch(
+            ctx,
+            c,
             "project",
             entry,
             &prep.params,
@@ -526,7 +548,7 @@ pub fn backward(
     let seg = grad_seg.is_some();
     let mut parts = Vec::new();
     for (first, count, _) in groups(ctx, cameras, c)? {
-        let mut prep = prepare(vol.grid, c, &cameras[first..first + count], far);
+        let mut prep = prepare(vol.grid, &cameras[first..first + count], far);
         prep.params.has_seg_grad = seg as u32;
         let gd = ctx.upload(&grad_depth[first..first + count].concat());
         let gsd = ctx.upload(&grad_seg.map_or(vec![0.0; 4], |g| g[first..first + count].concat()));
@@ -605,7 +627,9 @@ fn record_backward(
         ..prep.params
     };
     for (prep, gd, gsd) in parts {
-        ctx.dispatch(
+        launch(
+            ctx,
+            vol.channels,
             "project_backward",
             "bound",
             &params(prep),
@@ -622,7 +646,9 @@ fn record_backward(
         "backward_long"
     };
     for (prep, gd, gsd) in parts {
-        ctx.dispatch(
+        launch(
+            ctx,
+            vol.channels,
             "project_backward",
             entry,
             &params(prep),
@@ -640,8 +666,10 @@ fn record_backward(
             Groups::Spill(prep.pixels.div_ceil(PIXEL_BLOCK) as u64),
         )?;
     }
-    let fin = params(&prepare(&vol.grid, vol.channels, &[], far));
-    ctx.dispatch(
+    let fin = params(&prepare(&vol.grid, &[], far));
+    launch(
+        ctx,
+        vol.channels,
         "project_backward",
         "finish",
         &fin,
@@ -705,12 +733,14 @@ pub fn project_on_tape(
         );
     }
     let (k, h, w) = (cameras.len(), first.height as usize, first.width as usize);
-    let prep = prepare(grid, c, cameras, far);
+    let prep = prepare(grid, cameras, far);
     let vol = Arc::new(GpuVolume::pack(ctx, grid, c, &**v, &**s, false)?);
     let depth = Tensor::empty(ctx, &[k, 1, h, w])?;
     let seg = Tensor::empty(ctx, &[k, h * w, c])?;
     let spill = Groups::Spill(prep.pixels.div_ceil(PIXEL_BLOCK) as u64);
-    ctx.dispatch(
+    launch(
+        ctx,
+        c,
         "project",
         "forward",
         &prep.params,
@@ -729,7 +759,7 @@ pub fn project_on_tape(
         let (vol, logits) = (vol.clone(), s.clone());
         let (vshape, sshape) = (v.shape.clone(), s.shape.clone());
         let cameras = cameras.to_vec();
-        let prep = prepare(grid, c, &cameras, far);
+        let prep = prepare(grid, &cameras, far);
         let pixels = prep.pixels as usize;
         t.record(&[v, s], out, move |ctx, g| {
             let gv = Tensor::empty(ctx, &vshape)?;
