@@ -20,12 +20,18 @@
 const PPI: u32 = 8u;
 const RESOLVE_PPI: u32 = 16u;
 
+// The footprint, pipeline constants (the host builds a pipeline per footprint in use, so the
+// footprint's branches and the fixed square's loop bounds are constants to the driver):
+// FOOTPRINT 0 = a fixed square of SQUARE pixels a side, 1 = adaptive (density) footprint.
+override FOOTPRINT: u32;
+override SQUARE: u32;
+
 struct Params {
     num_points: u32,
     base_index: u32,
     num_cameras: u32,    // bands in this group
-    mode: u32,          // 0 = fixed square of `size` pixels, 1 = adaptive (density) footprint
-    size: u32,
+    _mode: u32,          // (FOOTPRINT)
+    _size: u32,          // (SQUARE)
     hash_mask: u32,
     inv_cell: f32,
     cell: f32,
@@ -98,7 +104,7 @@ struct Rect {
 
 // Density-adaptive world radius of a point (0 for the fixed square).
 fn point_radius(p: vec3<f32>) -> f32 {
-    if (params.mode == 1u) {
+    if (FOOTPRINT == 1u) {
         let n = max(atomicLoad(&counts[cell_hash(p)]), 1u);
         return min(params.radius_scale * params.cell / sqrt(f32(n)), params.cell);
     }
@@ -118,11 +124,11 @@ fn footprint(c: Cam, p: vec3<f32>, radius: f32) -> Rect {
     let v = uv.y;
     var hx = 0.0;
     var hy = 0.0;
-    if (params.mode == 1u) {
+    if (FOOTPRINT == 1u) {
         hx = min((c.cam.fx * radius) / z, params.max_half_px);
         hy = min((c.cam.fy * radius) / z, params.max_half_px);
     } else {
-        hx = f32(params.size);
+        hx = f32(SQUARE);
         hy = hx;
     }
     let w = f32(c.cam.width);
@@ -134,13 +140,13 @@ fn footprint(c: Cam, p: vec3<f32>, radius: f32) -> Rect {
     }
     let iu = i32(floor(u));
     let iv = i32(floor(v));
-    if (params.mode == 1u) {
+    if (FOOTPRINT == 1u) {
         r.i0 = min(i32(ceil(u - hx - 0.5)), iu);
         r.i1 = max(i32(floor(u + hx - 0.5)), iu);
         r.j0 = min(i32(ceil(v - hy - 0.5)), iv);
         r.j1 = max(i32(floor(v + hy - 0.5)), iv);
     } else {
-        let s = i32(params.size);
+        let s = i32(SQUARE);
         r.i0 = iu - (s - 1) / 2;
         r.i1 = r.i0 + s - 1;
         r.j0 = iv - (s - 1) / 2;

@@ -87,6 +87,12 @@ pub(crate) struct Params {
 }
 
 impl Params {
+    /// The kernels' pipeline constants: the footprint (`mode`: 0 fixed square of `size`
+    /// pixels, 1 adaptive), which the shader reads as FOOTPRINT and SQUARE.
+    pub(crate) fn constants(&self) -> [(&'static str, u32); 2] {
+        [("FOOTPRINT", self.mode), ("SQUARE", self.size)]
+    }
+
     pub(crate) fn new(fp: &Footprint, n_total: usize) -> Self {
         let hash_mask = hash_table_size(n_total) as u32 - 1;
         let mut p = Params {
@@ -371,9 +377,10 @@ impl PointPasses {
             .collect();
         if fp.is_adaptive() {
             for ((buf, n, _), p) in cloud.chunks.iter().zip(&chunk_params) {
-                ctx.dispatch(
+                ctx.dispatch_with(
                     "splat",
                     "count",
+                    &p.constants(),
                     p,
                     &[at(2, buf), at(4, &counts)],
                     point_groups(*n),
@@ -434,9 +441,10 @@ pub fn splat_with_limit(
         let holes = ctx.zeroed(bands.len() as u64 * 4);
         let params = passes.for_group(bands.len());
         for ((buf, n, _), p) in cloud.chunks.iter().zip(&params) {
-            ctx.dispatch(
+            ctx.dispatch_with(
                 "splat",
                 "splat",
+                &p.constants(),
                 p,
                 &[
                     Bind::data(1, &cam_block),
@@ -465,9 +473,10 @@ pub fn splat_with_limit(
                 .collect()
         };
         for (buf, p) in resolves {
-            ctx.dispatch(
+            ctx.dispatch_with(
                 "splat",
                 "resolve",
+                &p.constants(),
                 p,
                 &[
                     Bind::data(1, &cam_block),
@@ -524,9 +533,10 @@ pub fn hole_counts_with_limit(
         let holes = ctx.zeroed(bands.len() as u64 * 4);
         let params = passes.for_group(bands.len());
         for ((buf, n, _), p) in cloud.chunks.iter().zip(&params) {
-            ctx.dispatch(
+            ctx.dispatch_with(
                 "splat",
                 "cover",
+                &p.constants(),
                 p,
                 &[
                     Bind::data(1, &cam_block),
@@ -537,9 +547,10 @@ pub fn hole_counts_with_limit(
                 point_groups(*n),
             )?;
         }
-        ctx.dispatch(
+        ctx.dispatch_with(
             "splat",
             "count_holes",
+            &passes.base.constants(),
             &Params {
                 num_cameras: bands.len() as u32,
                 ..passes.base
