@@ -17,7 +17,7 @@
 // (PPI, lane-contiguous: point = block + r * 64 + lane) and resolve workgroups cover 1024
 // pixels of one band (bands start at multiples of 1024 in the group's buffers).
 
-const PPI: u32 = 8u;
+const PPI: u32 = 8u; // splat and cover spell out their 8 points
 const RESOLVE_PPI: u32 = 16u;
 
 // The footprint, pipeline constants (the host builds a pipeline per footprint in use, so the
@@ -207,45 +207,69 @@ fn load_block(wid: vec3<u32>, lid: u32) -> Block {
     return b;
 }
 
+// Point r of the invocation's block into band c's z-buffer: an atomic max of its key over its
+// footprint.
+fn splat_point(c: Cam, b: Block, r: u32, wid: vec3<u32>, lid: u32) {
+    let f = footprint(c, b.pos[r], b.rad[r]);
+    if (b.live[r] && f.ok) {
+        let index = params.base_index + wid.x * 64u * PPI + r * 64u + lid;
+        let key = ~((u64(bitcast<u32>(f.z)) << 32u) | u64(index));
+        var px = first_pixel(c, f);
+        for (var q = footprint_pixels(f); q > 0; q--) {
+            atomicMax(&zbuf[px.x], key);
+            px = next_pixel(c, f, px);
+        }
+    }
+}
+
+// Point r of the block marks its footprint's pixels of band c covered, with a relaxed store
+// of 1 (all writers store the same value), no depth test.
+fn cover_point(c: Cam, b: Block, r: u32) {
+    let f = footprint(c, b.pos[r], b.rad[r]);
+    if (b.live[r] && f.ok) {
+        var px = first_pixel(c, f);
+        for (var q = footprint_pixels(f); q > 0; q--) {
+            atomicStore(&covered[px.x], 1u);
+            px = next_pixel(c, f, px);
+        }
+    }
+}
+
 // Bands are the outer loop (in splat and cover), so a band is read once per PPI points and its
-// index stays uniform.
+// index stays uniform. The PPI points are spelled out, one call each with a constant r: a loop
+// over them is not unrolled (its body holds the footprint's loop), and indexing the block's
+// arrays with a loop counter made the driver copy them to memory on every pass and gather
+// from there per lane.
 @compute @workgroup_size(64)
 fn splat(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let b = load_block(wid, lid);
     for (var k = 0u; k < params.num_cameras; k++) {
         let c = cams[k];
-        for (var r = 0u; r < PPI; r++) {
-            let f = footprint(c, b.pos[r], b.rad[r]);
-            if (b.live[r] && f.ok) {
-                let index = params.base_index + wid.x * 64u * PPI + r * 64u + lid;
-                let key = ~((u64(bitcast<u32>(f.z)) << 32u) | u64(index));
-                var px = first_pixel(c, f);
-                for (var q = footprint_pixels(f); q > 0; q--) {
-                    atomicMax(&zbuf[px.x], key);
-                    px = next_pixel(c, f, px);
-                }
-            }
-        }
+        splat_point(c, b, 0u, wid, lid);
+        splat_point(c, b, 1u, wid, lid);
+        splat_point(c, b, 2u, wid, lid);
+        splat_point(c, b, 3u, wid, lid);
+        splat_point(c, b, 4u, wid, lid);
+        splat_point(c, b, 5u, wid, lid);
+        splat_point(c, b, 6u, wid, lid);
+        splat_point(c, b, 7u, wid, lid);
     }
 }
 
-// Coverage only, for hole counts (`count_holes`): every footprint pixel is marked with a
-// relaxed store of 1 (all writers store the same value), no depth test.
+// Coverage only, for hole counts (`count_holes`).
 @compute @workgroup_size(64)
 fn cover(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let b = load_block(wid, lid);
     for (var k = 0u; k < params.num_cameras; k++) {
         let c = cams[k];
-        for (var r = 0u; r < PPI; r++) {
-            let f = footprint(c, b.pos[r], b.rad[r]);
-            if (b.live[r] && f.ok) {
-                var px = first_pixel(c, f);
-                for (var q = footprint_pixels(f); q > 0; q--) {
-                    atomicStore(&covered[px.x], 1u);
-                    px = next_pixel(c, f, px);
-                }
-            }
-        }
+        cover_point(c, b, 0u);
+        cover_point(c, b, 1u);
+        cover_point(c, b, 2u);
+        cover_point(c, b, 3u);
+        cover_point(c, b, 4u);
+        cover_point(c, b, 5u);
+        cover_point(c, b, 6u);
+        cover_point(c, b, 7u);
     }
 }
 
