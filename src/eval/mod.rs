@@ -118,6 +118,14 @@ impl<'a> Backend<'a> {
             Backend::Gpu(ctx)
         }
     }
+
+    /// The nearest of `targets` to each of `queries`.
+    pub fn nearest(&self, targets: &[[f32; 3]], queries: &[[f32; 3]]) -> Result<knn::Nearest> {
+        match *self {
+            Backend::Gpu(ctx) => knn::nearest_gpu(ctx, targets, queries),
+            Backend::Cpu => knn_cpu::nearest(targets, queries),
+        }
+    }
 }
 
 /// Evaluate `pred` against `gt` (SPEC.md definitions), optionally inside `region`.
@@ -145,10 +153,7 @@ pub fn evaluate(
     if let Some(i) = pred.first_non_finite().or(gt.first_non_finite()) {
         bail!("point {i} has a non-finite coordinate");
     }
-    let near = |t: &PointCloud, q: &PointCloud| match nn {
-        Backend::Gpu(ctx) => knn::nearest_gpu(ctx, &t.positions, &q.positions),
-        Backend::Cpu => knn_cpu::nearest(&t.positions, &q.positions),
-    };
+    let near = |t: &PointCloud, q: &PointCloud| nn.nearest(&t.positions, &q.positions);
     let p_to_gt = near(&gt, &pred)?;
     let gt_to_p = near(&pred, &gt)?;
     let mean =
