@@ -2,7 +2,8 @@
 //!
 //! Each file in `shaders/` is one kernel family; [`SHADERS`] embeds them all so the binary needs
 //! no files at run time, and a test validates every one with naga. Pipelines use the layout naga
-//! derives from the entry point, are built on first use and then reused for the context's life.
+//! derives from the entry point, are built on first use (per set of values of the family's
+//! pipeline-overridable constants, [`Constants`]) and then reused for the context's life.
 
 use super::GpuContext;
 use std::borrow::Cow;
