@@ -465,28 +465,7 @@ pub fn project(
         let prep = prepare(&vol.grid, cams, far);
         let depth = ctx.scratch(prep.pixels as u64 * 4);
         let seg = ctx.scratch(prep.pixels as u64 * 4 * c as u64);
-        let entry = if vol.any_clear {
-            "forward_bricked"
-        } else {
-            "forward"
-        };
-        launch(
-            ctx,
-            c,
-            "project",
-            entry,
-            &prep.params,
-            &[
-                Bind::data(1, &prep.cams),
-                at(5, &depth),
-                at(6, &seg),
-                Bind::texture(11, &vol.row_tex[0].1),
-                Bind::texture(14, &vol.row_tex[1].1),
-                Bind::texture(15, &vol.row_tex[2].1),
-                at(13, &vol.bricks),
-            ],
-            Groups::Spill(prep.pixels.div_ceil(PIXEL_BLOCK) as u64),
-        )?;
+        record_forward(ctx, vol, &prep, &depth, &seg)?;
         groups_out.push((first, count, prep.pixels, depth, seg));
     }
     Ok(GpuProjection {
@@ -494,6 +473,40 @@ pub fn project(
         channels: c,
         groups: groups_out,
     })
+}
+
+/// Record the forward kernel of one dispatch group `prep` through `vol` into `depth` and `seg`
+/// (the bricked entry where the volume has clear bricks; a volume packed without brick flags,
+/// as the tape's, never has).
+fn record_forward(
+    ctx: &GpuContext,
+    vol: &GpuVolume,
+    prep: &Prepared,
+    depth: &impl Buffered,
+    seg: &impl Buffered,
+) -> Result<()> {
+    let entry = if vol.any_clear {
+        "forward_bricked"
+    } else {
+        "forward"
+    };
+    launch(
+        ctx,
+        vol.channels,
+        "project",
+        entry,
+        &prep.params,
+        &[
+            Bind::data(1, &prep.cams),
+            at(5, depth),
+            at(6, seg),
+            Bind::texture(11, &vol.row_tex[0].1),
+            Bind::texture(14, &vol.row_tex[1].1),
+            Bind::texture(15, &vol.row_tex[2].1),
+            at(13, &vol.bricks),
+        ],
+        Groups::Spill(prep.pixels.div_ceil(PIXEL_BLOCK) as u64),
+    )
 }
 
 /// Forward pass: depth and class probabilities for every camera; rays escape at `far`.
@@ -737,24 +750,7 @@ pub fn project_on_tape(
     let vol = Arc::new(GpuVolume::pack(ctx, grid, c, &**v, &**s, false)?);
     let depth = Tensor::empty(ctx, &[k, 1, h, w])?;
     let seg = Tensor::empty(ctx, &[k, h * w, c])?;
-    let spill = Groups::Spill(prep.pixels.div_ceil(PIXEL_BLOCK) as u64);
-    launch(
-        ctx,
-        c,
-        "project",
-        "forward",
-        &prep.params,
-        &[
-            Bind::data(1, &prep.cams),
-            at(5, &depth),
-            at(6, &seg),
-            Bind::texture(11, &vol.row_tex[0].1),
-            Bind::texture(14, &vol.row_tex[1].1),
-            Bind::texture(15, &vol.row_tex[2].1),
-            at(13, &vol.bricks),
-        ],
-        spill,
-    )?;
+    record_forward(ctx, &vol, &prep, &depth, &seg)?;
     let record = |out: Tensor, which: Output| {
         let (vol, logits) = (vol.clone(), s.clone());
         let (vshape, sshape) = (v.shape.clone(), s.shape.clone());
