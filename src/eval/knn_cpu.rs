@@ -49,9 +49,7 @@ fn morton_order(points: &[[f32; 3]]) -> Vec<u32> {
                 [hi[0].max(p[0]), hi[1].max(p[1]), hi[2].max(p[2])],
             )
         });
-    let scale = (0..3)
-        .map(|a| 1023.0 / (hi[a] - lo[a]).max(1e-12))
-        .collect::<Vec<_>>();
+    let scale: [f32; 3] = std::array::from_fn(|a| 1023.0 / (hi[a] - lo[a]).max(1e-12));
     let mut keyed: Vec<(u32, u32)> = points
         .par_iter()
         .enumerate()
