@@ -35,13 +35,13 @@
 
 //#include raywalk
 
-// Per voxel its packed row (raywalk's row_vec4s, into the row textures rows_out0..2): V's
-// bits, then the class probabilities in 16-bit fixed point two to a word (units of 1/65535,
-// unpack2x16unorm's), zero past the last class. Each is rounded to nearest; while `fix` (65535 minus the rounded row's sum) is above
-// zero, one unit more for each class rounded down (below zero: one less for each rounded up),
-// so that a row's probabilities sum to exactly 1 and each stays within one unit of sigma_k
-// (the remainders x - round(x) sum to `fix` and lie in [-1/2, 1/2], so at least 2 |fix|
-// classes were rounded the way that needs undoing).
+// Per voxel its packed row (raywalk's row_vec4s, into the row textures rows_out0..2): V's bits,
+// then the class probabilities in 16-bit fixed point two to a word (units of 1/65535,
+// unpack2x16unorm's), zero past the last class. Each is rounded to nearest; while `fix` (65535
+// minus the rounded row's sum) is above zero, one unit more for each class rounded down (below
+// zero: one less for each rounded up), so that a row's probabilities sum to exactly 1 and each
+// stays within one unit of sigma_k (the remainders x - round(x) sum to `fix` and lie in [-1/2,
+// 1/2], so at least 2 |fix| classes were rounded the way that needs undoing).
 @compute @workgroup_size(64)
 fn pack_volume(@builtin(global_invocation_id) gid: vec3<u32>) {
     let n = params.dims.x * params.dims.y * params.dims.z;
