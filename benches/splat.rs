@@ -9,7 +9,7 @@ use cssc::gpu::GpuContext;
 use cssc::render::backproject::RgbdInput;
 use cssc::render::backproject_cpu;
 use cssc::render::splat::{self, Footprint, GpuCloud};
-use cssc::render::splat_cpu;
+use cssc::render::{coverage, splat_cpu};
 use cssc::scene::analytic::{demo_input_camera, BoxScene};
 use std::time::Instant;
 
@@ -72,7 +72,7 @@ fn bench(c: &mut Criterion) {
             })
         });
         g.bench_function(format!("gpu_{name}_hole_counts"), |b| {
-            b.iter(|| splat::hole_counts(ctx, &gcloud, &cams, &fp).unwrap())
+            b.iter(|| coverage::hole_counts(ctx, &gcloud, &cams, &fp).unwrap())
         });
         g.bench_function(format!("gpu_{name}_maps"), |b| {
             b.iter(|| {
@@ -109,7 +109,10 @@ fn bench(c: &mut Criterion) {
             },
             9,
         );
-        let counts = median(|| splat::hole_counts(ctx, &gcloud, &cams, &fp).unwrap(), 9);
+        let counts = median(
+            || coverage::hole_counts(ctx, &gcloud, &cams, &fp).unwrap(),
+            9,
+        );
         let cpu = median(|| splat_cpu::splat(&cloud, &cams, &fp), 5);
         let mpts = |t: f64| cloud.len() as f64 / t / 1e6;
         println!(

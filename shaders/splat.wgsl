@@ -12,6 +12,11 @@
 //   cover       - per point, per camera: mark the footprint's pixels covered (plain stores,
 //                 no depth test: cheaper than the 64-bit atomic max).
 //   count_holes - per pixel: unmarked pixels summed per band.
+// and, for the hole counts of a growing cloud kept up to date (host: src/render/coverage.rs),
+//   cover_delta - per point: the number of footprints over each pixel (`covered` as counts),
+//                 changed by what the points appended since the last update add, and by the
+//                 old points whose density count changed (their old footprint out, the new in);
+//                 count_holes then counts the pixels that no footprint covers.
 //
 // llvmpipe pays about a microsecond per workgroup, so each invocation handles several points
 // (PPI, lane-contiguous: point = block + r * 64 + lane) and resolve workgroups cover 1024
@@ -38,7 +43,11 @@ struct Params {
     radius_scale: f32,
     max_half_px: f32,
     first_chunk: u32,
-    _pad: u32,
+    first: u32,          // the pass starts at this point of the chunk
+    old_points: u32,     // cover_delta: points below this global index were covered before
+    _p0: u32,
+    _p1: u32,
+    _p2: u32,
 }
 
 // One camera band: rows [row0, row0 + rows) of a camera, stored at `offset` in its buffers.
@@ -62,6 +71,7 @@ struct Cam {
 @group(0) @binding(7) var<storage, read_write> out_attr: array<u32>;
 @group(0) @binding(8) var<storage, read_write> holes: array<atomic<u32>>;
 @group(0) @binding(9) var<storage, read_write> covered: array<atomic<u32>>;
+@group(0) @binding(10) var<storage, read> counts_old: array<u32>;
 
 fn is_finite(v: f32) -> bool {
     return (bitcast<u32>(v) & 0x7f800000u) != 0x7f800000u;
@@ -73,6 +83,11 @@ fn cell_hash(p: vec3<f32>) -> u32 {
     return h & params.hash_mask;
 }
 
+// Index in the chunk of point r (of PPI) of invocation lid in workgroup wid.
+fn point_of(wid: vec3<u32>, lid: u32, r: u32) -> u32 {
+    return params.first + wid.x * 64u * PPI + r * 64u + lid;
+}
+
 fn point_pos(i: u32) -> vec3<f32> {
     return bitcast<vec3<f32>>(points[i].xyz);
 }
@@ -80,7 +95,7 @@ fn point_pos(i: u32) -> vec3<f32> {
 @compute @workgroup_size(64)
 fn count(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     for (var r = 0u; r < PPI; r++) {
-        let i = wid.x * 64u * PPI + r * 64u + lid;
+        let i = point_of(wid, lid, r);
         if (i >= params.num_points) {
             return;
         }
@@ -102,11 +117,17 @@ struct Rect {
     ok: bool,
 }
 
-// Density-adaptive world radius of a point (0 for the fixed square).
+// Density-adaptive world radius of a point whose cell holds n points (0 for the fixed square).
+fn radius_of(n: u32) -> f32 {
+    if (FOOTPRINT == 1u) {
+        return min(params.radius_scale * params.cell / sqrt(f32(max(n, 1u))), params.cell);
+    }
+    return 0.0;
+}
+
 fn point_radius(p: vec3<f32>) -> f32 {
     if (FOOTPRINT == 1u) {
-        let n = max(atomicLoad(&counts[cell_hash(p)]), 1u);
-        return min(params.radius_scale * params.cell / sqrt(f32(n)), params.cell);
+        return radius_of(atomicLoad(&counts[cell_hash(p)]));
     }
     return 0.0;
 }
@@ -193,7 +214,7 @@ struct Block {
 fn load_block(wid: vec3<u32>, lid: u32) -> Block {
     var b: Block;
     for (var r = 0u; r < PPI; r++) {
-        let i = wid.x * 64u * PPI + r * 64u + lid;
+        let i = point_of(wid, lid, r);
         b.live[r] = false;
         if (i < params.num_points) {
             let p = point_pos(i);
@@ -212,7 +233,7 @@ fn load_block(wid: vec3<u32>, lid: u32) -> Block {
 fn splat_point(c: Cam, b: Block, r: u32, wid: vec3<u32>, lid: u32) {
     let f = footprint(c, b.pos[r], b.rad[r]);
     if (b.live[r] && f.ok) {
-        let index = params.base_index + wid.x * 64u * PPI + r * 64u + lid;
+        let index = params.base_index + point_of(wid, lid, r);
         let key = ~((u64(bitcast<u32>(f.z)) << 32u) | u64(index));
         var px = first_pixel(c, f);
         for (var q = footprint_pixels(f); q > 0; q--) {
@@ -270,6 +291,95 @@ fn cover(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
         cover_point(c, b, 5u);
         cover_point(c, b, 6u);
         cover_point(c, b, 7u);
+    }
+}
+
+// Points of an invocation's block whose footprints change (cover_delta): a point appended
+// since the last update adds its footprint; an old point whose cell's density count changed
+// (adaptive footprint only) takes its old footprint (radius from counts_old) out and puts its
+// new one in.
+struct Delta {
+    pos: array<vec3<f32>, PPI>,
+    r_old: array<f32, PPI>,
+    r_new: array<f32, PPI>,
+    add: array<bool, PPI>,
+    remove: array<bool, PPI>,
+}
+
+fn load_delta(wid: vec3<u32>, lid: u32) -> Delta {
+    var d: Delta;
+    for (var r = 0u; r < PPI; r++) {
+        let i = point_of(wid, lid, r);
+        d.add[r] = false;
+        d.remove[r] = false;
+        if (i < params.num_points) {
+            let p = point_pos(i);
+            if (is_finite(p.x) && is_finite(p.y) && is_finite(p.z)) {
+                d.pos[r] = p;
+                if (params.base_index + i >= params.old_points) {
+                    d.add[r] = true;
+                    d.r_new[r] = point_radius(p);
+                } else if (FOOTPRINT == 1u) {
+                    let h = cell_hash(p);
+                    let ro = radius_of(counts_old[h]);
+                    let rn = radius_of(atomicLoad(&counts[h]));
+                    if (ro != rn) {
+                        d.remove[r] = true;
+                        d.add[r] = true;
+                        d.r_old[r] = ro;
+                        d.r_new[r] = rn;
+                    }
+                }
+            }
+        }
+    }
+    return d;
+}
+
+// The footprint (radius `radius`) of a point at p adds `delta` (1, or 2^32 - 1 to take one
+// away) to the counts of the pixels it covers in band c.
+fn cover_add(c: Cam, p: vec3<f32>, radius: f32, delta: u32) {
+    let f = footprint(c, p, radius);
+    if (f.ok) {
+        var px = first_pixel(c, f);
+        for (var q = footprint_pixels(f); q > 0; q--) {
+            atomicAdd(&covered[px.x], delta);
+            px = next_pixel(c, f, px);
+        }
+    }
+}
+
+fn cover_delta_point(c: Cam, d: Delta, r: u32) {
+    if (d.remove[r]) {
+        cover_add(c, d.pos[r], d.r_old[r], 0xffffffffu);
+    }
+    if (d.add[r]) {
+        cover_add(c, d.pos[r], d.r_new[r], 1u);
+    }
+}
+
+// Footprint counts of a growing cloud (see the top). Blocks without a change return at once,
+// so a pass over every point costs little where few changed.
+@compute @workgroup_size(64)
+fn cover_delta(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let d = load_delta(wid, lid);
+    var change = false;
+    for (var r = 0u; r < PPI; r++) {
+        change = change || d.add[r] || d.remove[r];
+    }
+    if (!change) {
+        return;
+    }
+    for (var k = 0u; k < params.num_cameras; k++) {
+        let c = cams[k];
+        cover_delta_point(c, d, 0u);
+        cover_delta_point(c, d, 1u);
+        cover_delta_point(c, d, 2u);
+        cover_delta_point(c, d, 3u);
+        cover_delta_point(c, d, 4u);
+        cover_delta_point(c, d, 5u);
+        cover_delta_point(c, d, 6u);
+        cover_delta_point(c, d, 7u);
     }
 }
 

@@ -6,7 +6,7 @@ use common::*;
 use cssc::camera::{action_intrinsics, SceneFrame};
 use cssc::cloud::PointCloud;
 use cssc::render::splat::{self, Footprint, GpuCloud};
-use cssc::render::splat_cpu;
+use cssc::render::{coverage, splat_cpu};
 use glam::Vec3;
 
 fn footprints() -> Vec<Footprint> {
@@ -210,7 +210,7 @@ fn hole_counts_alone_equal_the_splats() {
             .iter()
             .map(|m| m.hole_count())
             .collect();
-        let counts = splat::hole_counts(ctx(), &whole, &cams, &fp).unwrap();
+        let counts = coverage::hole_counts(ctx(), &whole, &cams, &fp).unwrap();
         assert_eq!(counts, reference, "{fp:?}");
         for (k, (&g, &c)) in counts.iter().zip(&cpu).enumerate() {
             // Exact up to float rounding of the projection at pixel borders.
@@ -221,12 +221,60 @@ fn hole_counts_alone_equal_the_splats() {
             );
         }
         // Chunks of points and bands of rows (640x480 in 7 bands) give the same counts.
-        let banded = splat::hole_counts_with_limit(ctx(), &chunked, &cams, &fp, 50_000).unwrap();
+        let banded = coverage::hole_counts_with_limit(ctx(), &chunked, &cams, &fp, 50_000).unwrap();
         assert_eq!(banded, reference, "{fp:?} chunked and banded");
-        let none = splat::hole_counts(ctx(), &empty, &cams, &fp).unwrap();
+        let none = coverage::hole_counts(ctx(), &empty, &cams, &fp).unwrap();
         assert_eq!(
             none,
             cams.iter().map(|c| c.pixels() as u64).collect::<Vec<_>>()
         );
+    }
+}
+
+/// The coverage of a growing cloud (`Area(P_i)` after each step's merge) equals covering the
+/// whole cloud at once after every append: appends that land in the cells of earlier points
+/// (their density counts and radii change), appends of nothing, appends that move the density
+/// table to another size, chunks filled and begun, and bands of rows.
+#[test]
+fn coverage_of_a_growing_cloud_equals_covering_it_whole() {
+    let mut rng = Rng::new(47);
+    let mut cloud = random_cloud(&mut rng, 14_000);
+    cloud.push([f32::NAN, 0.0, 2.0], [9, 9, 9], 2);
+    let cams = vec![
+        origin_camera(),
+        small_camera(Vec3::new(1.0, 0.5, -1.0), 160, 120),
+        small_camera(Vec3::new(-2.0, -0.3, 0.0), 97, 61),
+    ];
+    let packed = cloud.packed();
+    // Density tables of 8192, 16384, 16384 (nothing appended), then 32768 entries three times;
+    // 3500 points start as two chunks, the appends go into the second.
+    let sizes = [3500, 5000, 5000, 9000, 12000, packed.len()];
+    for fp in footprints() {
+        let mut grown = GpuCloud::upload_packed(ctx(), &packed[..sizes[0]], 3008).unwrap();
+        let mut cov = coverage::Coverage::with_limit(ctx(), &cams, &fp, 50_000).unwrap();
+        let mut prev: Option<(usize, Vec<u64>)> = None;
+        for &n in &sizes {
+            if n > grown.len() {
+                let new = ctx().upload(&packed[grown.len()..n]);
+                grown.append(ctx(), &new, n - grown.len()).unwrap();
+            }
+            let counts = cov.update(ctx(), &grown).unwrap();
+            assert_eq!(cov.points(), n);
+            let whole = GpuCloud::upload(ctx(), &PointCloud::from_packed(&packed[..n])).unwrap();
+            let reference = splat::splat(ctx(), &whole, &cams, &fp)
+                .unwrap()
+                .hole_counts(ctx())
+                .unwrap();
+            assert_eq!(counts, reference, "{fp:?} at {n} points");
+            if let Some((pn, p)) = &prev {
+                // Appended points change the counts; nothing appended changes nothing.
+                assert_eq!(p == &counts, n == *pn, "{fp:?} at {n} points");
+            }
+            prev = Some((n, counts));
+        }
+        assert_eq!(grown.num_chunks(), 2);
+        let small = GpuCloud::upload_packed(ctx(), &packed[..10], 3008).unwrap();
+        let err = cov.update(ctx(), &small).unwrap_err().to_string();
+        assert!(err.contains("growing cloud"), "{err}");
     }
 }

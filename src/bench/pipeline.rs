@@ -9,7 +9,7 @@ use crate::eval::knn_cpu;
 use crate::gpu::GpuContext;
 use crate::render::backproject::{backproject, RgbdInput};
 use crate::render::splat::{self, Footprint, GpuCloud};
-use crate::render::{splat_cpu, ViewMaps};
+use crate::render::{coverage, splat_cpu, ViewMaps};
 use crate::scene::analytic::{demo_cloud, demo_view, BoxScene};
 use crate::volume::{project, project_cpu, voxelize, voxelize_cpu, Grid};
 use anyhow::Result;
@@ -98,8 +98,8 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
             format!("{n} points x {} views", cams.len()),
         ));
         // Hole counts alone (`Area(P)`): coverage marks instead of the z-buffer.
-        let t = timing(runs, || splat::hole_counts(ctx, &g, &cams, &fp))?;
-        let counts = splat::hole_counts(ctx, &g, &cams, &fp)?;
+        let t = timing(runs, || coverage::hole_counts(ctx, &g, &cams, &fp))?;
+        let counts = coverage::hole_counts(ctx, &g, &cams, &fp)?;
         let err = rel_l2(
             counts.iter().map(|&h| h as f64),
             cpu.iter()

@@ -24,6 +24,7 @@ use crate::cloud::PointCloud;
 use crate::formats::png::{DepthImage, LabelImage, RgbImage};
 use crate::gpu::{GpuBuffer, GpuContext};
 use crate::render::backproject::{backproject, backproject_buffers, RgbdInput};
+use crate::render::coverage::Coverage;
 use crate::render::splat::{self, Footprint, GpuCloud};
 use crate::render::ViewMaps;
 use crate::scene::analytic::{self, BoxScene};
@@ -243,23 +244,30 @@ fn read_maps(ctx: &GpuContext, m: MapsView, cam: &Camera) -> Result<ViewMaps> {
     Ok(ViewMaps::from_packed(cam.width, cam.height, depth, &attr))
 }
 
-/// The cloud `P_i` resident on the GPU as packed points (in chunks of one binding each).
-struct Resident(GpuCloud);
+/// The cloud `P_i` resident on the GPU as packed points (in chunks of one binding each), and
+/// where only hole counts are wanted, its coverage of the action views, which each step
+/// updates with the points it merged instead of covering the whole cloud again.
+struct Resident {
+    cloud: GpuCloud,
+    coverage: Option<Coverage>,
+}
 
 impl Resident {
+    fn new(cloud: GpuCloud) -> Self {
+        Resident {
+            cloud,
+            coverage: None,
+        }
+    }
+
     fn splat(&self, ctx: &GpuContext, cams: &[Camera]) -> Result<splat::SplatResult> {
-        splat::splat(ctx, &self.0, cams, &Footprint::default())
+        splat::splat(ctx, &self.cloud, cams, &Footprint::default())
     }
 
-    /// The hole counts of [`Self::splat`] without its maps.
-    fn hole_counts(&self, ctx: &GpuContext, cams: &[Camera]) -> Result<Vec<u64>> {
-        splat::hole_counts(ctx, &self.0, cams, &Footprint::default())
-    }
-
-    /// `Area(P)` at `cams`: the splat with its maps where `maps` (the agents' input), else the
-    /// counts alone.
+    /// `Area(P)` at the action views `cams` (the same at every call): the splat with its maps
+    /// where `maps` (the agents' input), else the counts alone (the coverage, kept up to date).
     fn area(
-        &self,
+        &mut self,
         ctx: &GpuContext,
         cams: &[Camera],
         maps: bool,
@@ -269,13 +277,19 @@ impl Resident {
             let holes = sp.hole_counts(ctx)?;
             Ok((Some(sp), holes))
         } else {
-            Ok((None, self.hole_counts(ctx, cams)?))
+            let coverage = match &mut self.coverage {
+                Some(c) => c,
+                None => self
+                    .coverage
+                    .insert(Coverage::new(ctx, cams, &Footprint::default())?),
+            };
+            Ok((None, coverage.update(ctx, &self.cloud)?))
         }
     }
 
     /// `P_i = P_{i-1} + P~_i`: append `count` packed points of `new` (GPU copies only).
     fn merge(&mut self, ctx: &GpuContext, new: &GpuBuffer, count: usize) -> Result<()> {
-        self.0.append(ctx, new, count)
+        self.cloud.append(ctx, new, count)
     }
 }
 
@@ -408,7 +422,7 @@ impl<'a> Run<'a> {
         opts: RunOptions<'a>,
         area_maps: bool,
     ) -> Result<Self> {
-        let cloud = Resident(GpuCloud::upload(ctx, &prep.p0)?);
+        let mut cloud = Resident::new(GpuCloud::upload(ctx, &prep.p0)?);
         let t = Instant::now();
         let (area_splat, holes) = cloud.area(ctx, &prep.area_cams, area_maps)?;
         let mut setup_ms = prep.setup_ms.clone();
@@ -611,7 +625,7 @@ impl<'a> Run<'a> {
     }
 
     pub fn finish(self, stop_reason: String, planner: String) -> Result<Completion> {
-        let packed: Vec<[u32; 4]> = self.cloud.0.read(self.ctx)?;
+        let packed: Vec<[u32; 4]> = self.cloud.cloud.read(self.ctx)?;
         let mut cloud = PointCloud::from_packed(&packed);
         cloud.has_labels = true;
         let s = self.stages;

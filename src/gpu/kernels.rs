@@ -96,7 +96,9 @@ fn expand(name: &str, src: &'static str) -> Cow<'static, str> {
 /// 2.35 -> 2.08 G). Its indices are clamped by construction: a footprint is clipped to its
 /// band's columns and rows before any pixel is addressed, points are indexed below the chunk's
 /// count, cameras below the group's band count (at most the uniform array's 512), hash slots
-/// masked to the table; its loops run to the band count and to a clipped footprint's area.
+/// masked to the table (cover_delta reads the table from before an update only for points
+/// covered before it, and the host binds one of the same size there); its loops run to the band
+/// count and to a clipped footprint's area.
 const UNCHECKED: &[&str] = &["conv", "conv_ocb8", "conv_ocb4", "peak", "splat"];
 
 /// (name, family, replacements of constant declarations).

@@ -4,6 +4,7 @@
 
 pub mod backproject;
 pub mod backproject_cpu;
+pub mod coverage;
 pub mod raster;
 pub mod raster_cpu;
 pub mod splat;

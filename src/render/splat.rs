@@ -62,6 +62,20 @@ impl Footprint {
     pub fn is_adaptive(&self) -> bool {
         matches!(self, Footprint::Adaptive { .. })
     }
+
+    pub(crate) fn validate(&self) -> Result<()> {
+        if let Footprint::Adaptive(Adaptive {
+            cell,
+            radius_scale,
+            max_half_px,
+        }) = *self
+        {
+            if !(cell > 0.0 && cell.is_finite() && radius_scale >= 0.0 && max_half_px >= 0.0) {
+                bail!("adaptive footprint needs a positive cell size and non-negative scales");
+            }
+        }
+        Ok(())
+    }
 }
 
 /// Size of the density hash table for `n` points (power of two).
@@ -83,7 +97,11 @@ pub(crate) struct Params {
     pub radius_scale: f32,
     pub max_half_px: f32,
     pub first_chunk: u32,
-    pub _pad: u32,
+    /// The pass starts at this point of the chunk.
+    pub first: u32,
+    /// cover_delta: points below this global index were covered before.
+    pub old_points: u32,
+    pub _p: [u32; 3],
 }
 
 impl Params {
@@ -107,7 +125,9 @@ impl Params {
             radius_scale: 0.0,
             max_half_px: 0.0,
             first_chunk: 0,
-            _pad: 0,
+            first: 0,
+            old_points: 0,
+            _p: [0; 3],
         };
         match *fp {
             Footprint::Square(s) => p.size = s.max(1),
@@ -132,7 +152,7 @@ const MAX_BANDS: usize = 512;
 /// Points per splat/count workgroup (64 invocations x `PPI` in the shader).
 const POINT_BLOCK: u32 = 64 * 8;
 /// Pixels per resolve workgroup (64 x `RESOLVE_PPI`); bands start at multiples of it.
-const RESOLVE_BLOCK: u32 = 64 * 16;
+pub(super) const RESOLVE_BLOCK: u32 = 64 * 16;
 
 /// One band of camera rows as the shader sees it.
 #[repr(C)]
@@ -254,13 +274,19 @@ impl GpuCloud {
     pub fn num_chunks(&self) -> usize {
         self.chunks.len()
     }
+
+    /// The chunks: (buffer, points, global index of the first).
+    pub(super) fn chunks(&self) -> impl Iterator<Item = (&GpuBuffer, u32, u32)> {
+        self.chunks.iter().map(|(b, n, i)| (&**b, *n, *i))
+    }
 }
 
-struct Band {
-    camera: usize,
-    row0: u32,
-    rows: u32,
-    offset: u32,
+/// Rows [row0, row0 + rows) of a camera, at `offset` in its group's buffers.
+pub(super) struct Band {
+    pub camera: usize,
+    pub row0: u32,
+    pub rows: u32,
+    pub offset: u32,
 }
 
 struct Group {
@@ -279,7 +305,7 @@ pub struct SplatResult {
 
 /// Cut cameras into row bands packed into groups of at most `max_pixels` (bands padded to
 /// [`RESOLVE_BLOCK`] pixels); no groups for no cameras.
-fn plan_groups(cameras: &[Camera], max_pixels: u32) -> Result<Vec<Vec<Band>>> {
+pub(super) fn plan_groups(cameras: &[Camera], max_pixels: u32) -> Result<Vec<Vec<Band>>> {
     if cameras.is_empty() {
         return Ok(Vec::new());
     }
@@ -329,7 +355,7 @@ pub fn splat(
 }
 
 /// Pixels of one group's buffers: a binding of `bytes_per_pixel` each, and a resolve dispatch.
-fn pixel_limit(ctx: &GpuContext, bytes_per_pixel: u64) -> u32 {
+pub(super) fn pixel_limit(ctx: &GpuContext, bytes_per_pixel: u64) -> u32 {
     let max_px_binding = (ctx.max_binding() / bytes_per_pixel).min(u32::MAX as u64) as u32;
     let max_px_dispatch = ctx.limits.max_compute_workgroups_per_dimension * 64;
     max_px_binding.min(max_px_dispatch)
@@ -348,16 +374,7 @@ impl PointPasses {
         for (i, c) in cameras.iter().enumerate() {
             c.validate(&format!("camera {i}"))?;
         }
-        if let Footprint::Adaptive(Adaptive {
-            cell,
-            radius_scale,
-            max_half_px,
-        }) = *fp
-        {
-            if !(cell > 0.0 && cell.is_finite() && radius_scale >= 0.0 && max_half_px >= 0.0) {
-                bail!("adaptive footprint needs a positive cell size and non-negative scales");
-            }
-        }
+        fp.validate()?;
         let base = Params::new(fp, cloud.len);
         let counts = ctx.zeroed(if fp.is_adaptive() {
             4 * (base.hash_mask as u64 + 1)
@@ -406,12 +423,12 @@ impl PointPasses {
     }
 }
 
-fn point_groups(n: u32) -> Groups {
+pub(super) fn point_groups(n: u32) -> Groups {
     Groups::Spill(n.div_ceil(POINT_BLOCK) as u64)
 }
 
 /// A group's bands as the shader's camera block, and the group's pixel count.
-fn band_block(bands: &[Band], cameras: &[Camera]) -> (Vec<CamBand>, u32) {
+pub(super) fn band_block(bands: &[Band], cameras: &[Camera]) -> (Vec<CamBand>, u32) {
     let last = bands.last().expect("groups are never empty");
     let pixels =
         last.offset + (last.rows * cameras[last.camera].width).next_multiple_of(RESOLVE_BLOCK);
@@ -501,73 +518,6 @@ pub fn splat_with_limit(
         cameras: cameras.to_vec(),
         groups: out_groups,
     })
-}
-
-/// Hole pixels per camera of `cloud` splatted with `fp`, without the maps: the same footprints
-/// as [`splat`] only mark pixels covered (no depth test, no z-buffer, no resolve), so the counts
-/// equal [`SplatResult::hole_counts`] at a fraction of the cost. `Area(P)` where no one looks
-/// at the maps.
-pub fn hole_counts(
-    ctx: &GpuContext,
-    cloud: &GpuCloud,
-    cameras: &[Camera],
-    fp: &Footprint,
-) -> Result<Vec<u64>> {
-    hole_counts_with_limit(ctx, cloud, cameras, fp, pixel_limit(ctx, 4))
-}
-
-/// [`hole_counts`] with an explicit pixel limit per coverage buffer (tests force splitting).
-pub fn hole_counts_with_limit(
-    ctx: &GpuContext,
-    cloud: &GpuCloud,
-    cameras: &[Camera],
-    fp: &Footprint,
-    max_pixels: u32,
-) -> Result<Vec<u64>> {
-    let passes = PointPasses::new(ctx, cloud, cameras, fp)?;
-    let plans = plan_groups(cameras, max_pixels)?;
-    let mut groups = Vec::new();
-    for bands in plans {
-        let (cam_block, pixels) = band_block(&bands, cameras);
-        let covered = ctx.zeroed(pixels as u64 * 4);
-        let holes = ctx.zeroed(bands.len() as u64 * 4);
-        let params = passes.for_group(bands.len());
-        for ((buf, n, _), p) in cloud.chunks.iter().zip(&params) {
-            ctx.dispatch_with(
-                "splat",
-                "cover",
-                &p.constants(),
-                p,
-                &[
-                    Bind::data(1, &cam_block),
-                    at(2, buf),
-                    at(4, &passes.counts),
-                    at(9, &covered),
-                ],
-                point_groups(*n),
-            )?;
-        }
-        ctx.dispatch_with(
-            "splat",
-            "count_holes",
-            &passes.base.constants(),
-            &Params {
-                num_cameras: bands.len() as u32,
-                ..passes.base
-            },
-            &[Bind::data(1, &cam_block), at(8, &holes), at(9, &covered)],
-            Groups::Spill((pixels / RESOLVE_BLOCK) as u64),
-        )?;
-        groups.push((bands, holes));
-    }
-    let mut out = vec![0u64; cameras.len()];
-    for (bands, holes) in groups {
-        let h: Vec<u32> = ctx.read(&holes, bands.len())?;
-        for (b, n) in bands.iter().zip(h) {
-            out[b.camera] += n as u64;
-        }
-    }
-    Ok(out)
 }
 
 impl SplatResult {
