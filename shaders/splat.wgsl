@@ -8,21 +8,19 @@
 //             point wins and a depth tie goes to the lower index. Zeroed buffer = empty.
 //   resolve - per pixel: depth and hole from the winning key; color/label when the winner lies
 //             in the current chunk; per-camera hole count (first chunk only).
-// and, where only hole counts are wanted (`Area(P)`), instead of splat and resolve:
-//   cover       - per point, per camera: mark the footprint's pixels covered (plain stores,
-//                 no depth test: cheaper than the 64-bit atomic max).
-//   count_holes - per pixel: unmarked pixels summed per band.
-// and, for the hole counts of a growing cloud kept up to date (host: src/render/coverage.rs),
-//   cover_delta - per point: the number of footprints over each pixel (`covered` as counts),
-//                 changed by what the points appended since the last update add, and by the
-//                 old points whose density count changed (their old footprint out, the new in);
-//                 count_holes then counts the pixels that no footprint covers.
+// and, where only hole counts are wanted (`Area(P)`, of a cloud that grows step by step; host
+// side: src/render/coverage.rs), instead of splat and resolve:
+//   cover_delta - per point, per camera: the number of footprints over each pixel (`covered`),
+//                 changed by the points appended since the last update (their footprints in)
+//                 and by old points whose density count changed (old footprint out, new in);
+//                 no depth test, no 64-bit atomics.
+//   count_holes - per pixel: pixels no footprint covers, summed per band.
 //
 // llvmpipe pays about a microsecond per workgroup, so each invocation handles several points
 // (PPI, lane-contiguous: point = block + r * 64 + lane) and resolve workgroups cover 1024
 // pixels of one band (bands start at multiples of 1024 in the group's buffers).
 
-const PPI: u32 = 8u; // splat and cover spell out their 8 points
+const PPI: u32 = 8u; // splat and cover_delta spell out their 8 points
 const RESOLVE_PPI: u32 = 16u;
 
 // The footprint, pipeline constants (the host builds a pipeline per footprint in use, so the
@@ -243,20 +241,7 @@ fn splat_point(c: Cam, b: Block, r: u32, wid: vec3<u32>, lid: u32) {
     }
 }
 
-// Point r of the block marks its footprint's pixels of band c covered, with a relaxed store
-// of 1 (all writers store the same value), no depth test.
-fn cover_point(c: Cam, b: Block, r: u32) {
-    let f = footprint(c, b.pos[r], b.rad[r]);
-    if (b.live[r] && f.ok) {
-        var px = first_pixel(c, f);
-        for (var q = footprint_pixels(f); q > 0; q--) {
-            atomicStore(&covered[px.x], 1u);
-            px = next_pixel(c, f, px);
-        }
-    }
-}
-
-// Bands are the outer loop (in splat and cover), so a band is read once per PPI points and its
+// Bands are the outer loop (in splat and cover_delta), so a band is read once per PPI points and its
 // index stays uniform. The PPI points are spelled out, one call each with a constant r: a loop
 // over them is not unrolled (its body holds the footprint's loop), and indexing the block's
 // arrays with a loop counter made the driver copy them to memory on every pass and gather
@@ -274,23 +259,6 @@ fn splat(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
         splat_point(c, b, 5u, wid, lid);
         splat_point(c, b, 6u, wid, lid);
         splat_point(c, b, 7u, wid, lid);
-    }
-}
-
-// Coverage only, for hole counts (`count_holes`).
-@compute @workgroup_size(64)
-fn cover(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
-    let b = load_block(wid, lid);
-    for (var k = 0u; k < params.num_cameras; k++) {
-        let c = cams[k];
-        cover_point(c, b, 0u);
-        cover_point(c, b, 1u);
-        cover_point(c, b, 2u);
-        cover_point(c, b, 3u);
-        cover_point(c, b, 4u);
-        cover_point(c, b, 5u);
-        cover_point(c, b, 6u);
-        cover_point(c, b, 7u);
     }
 }
 
@@ -448,7 +416,8 @@ fn resolve(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
     }
 }
 
-// Hole pixels per band from the marks of `cover` (same workgroups as resolve).
+// Hole pixels per band: pixels whose footprint count (cover_delta) is zero (same workgroups as
+// resolve).
 @compute @workgroup_size(64)
 fn count_holes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let start = wid.x * 64u * RESOLVE_PPI;

@@ -216,11 +216,19 @@ pub fn demo(a: DemoArgs) -> Result<()> {
     ply::write(&d.join("gt.ply"), &gt.cloud)?;
     ply::write(&d.join("input.ply"), &p0)?;
     let c = a.run.complete(ctx, &cfg, &input, Some(labels), Some(&gt))?;
-    report::write(d, &c)?;
-    let before = eval::evaluate(&p0, &gt.cloud, None, Backend::fastest(ctx))
-        .context("evaluating the input")?;
-    let after = eval::evaluate(&c.cloud, &gt.cloud, None, Backend::fastest(ctx))
-        .context("evaluating the completion")?;
+    // The report's files and the two evaluations side by side (host work on both cores).
+    let (written, evaluated) = rayon::join(
+        || report::write(d, &c),
+        || -> Result<_> {
+            let before = eval::evaluate(&p0, &gt.cloud, None, Backend::fastest(ctx))
+                .context("evaluating the input")?;
+            let after = eval::evaluate(&c.cloud, &gt.cloud, None, Backend::fastest(ctx))
+                .context("evaluating the completion")?;
+            Ok((before, after))
+        },
+    );
+    written?;
+    let (before, after) = evaluated?;
     let table = format!(
         "input (back-projected, {} points):\n{}\ncompleted ({} points, {} views, {}):\n{}",
         before.pred_points,

@@ -12,6 +12,7 @@ use crate::labels;
 use crate::render::ViewMaps;
 use crate::volume::project::ProjMaps;
 use anyhow::{bail, Context, Result};
+use rayon::prelude::*;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 
@@ -166,29 +167,38 @@ fn tiles(c: &Completion, k: usize) -> Vec<Vec<[u8; 3]>> {
 
 /// Write every result of `c` into `dir` (see the module docs).
 pub fn write(dir: &Path, c: &Completion) -> Result<()> {
-    ply::write(&dir.join("completed.ply"), &c.cloud)?;
+    // Every file on its own (PNG encoding is most of the time): the steps' images, the montage
+    // and the cloud side by side.
     let (w, h) = (c.config.step.width, c.config.step.height);
-    for (k, im) in c.images.iter().enumerate() {
-        let n = k + 1;
-        let names = ["splat", "holes", "guide_depth", "guide_seg", "rgb", "label"];
-        for (name, data) in names.iter().zip(tiles(c, k)) {
-            png::write_rgb(
-                &dir.join(format!("step_{n:02}_{name}.png")),
-                &png::RgbImage {
-                    width: w,
-                    height: h,
-                    data,
-                },
-            )?;
+    let steps = || {
+        c.images.par_iter().enumerate().try_for_each(|(k, im)| {
+            let n = k + 1;
+            let names = ["splat", "holes", "guide_depth", "guide_seg", "rgb", "label"];
+            for (name, data) in names.iter().zip(tiles(c, k)) {
+                png::write_rgb(
+                    &dir.join(format!("step_{n:02}_{name}.png")),
+                    &png::RgbImage {
+                        width: w,
+                        height: h,
+                        data,
+                    },
+                )?;
+            }
+            png::write_depth(
+                &dir.join(format!("step_{n:02}_depth.png")),
+                &im.inpainted.depth_image(),
+            )
+        })
+    };
+    let montage = || {
+        if c.images.is_empty() {
+            return Ok(());
         }
-        png::write_depth(
-            &dir.join(format!("step_{n:02}_depth.png")),
-            &im.inpainted.depth_image(),
-        )?;
-    }
-    if !c.images.is_empty() {
-        write_montage(&dir.join("montage.png"), c)?;
-    }
+        write_montage(&dir.join("montage.png"), c)
+    };
+    let cloud = || ply::write(&dir.join("completed.ply"), &c.cloud);
+    let (a, (b, d)) = rayon::join(steps, || rayon::join(montage, cloud));
+    a.and(b).and(d)?;
     atomic::write(
         &dir.join("report.json"),
         serde_json::to_string_pretty(&json_of(c))?.as_bytes(),
