@@ -21,6 +21,8 @@ pub mod stages;
 
 use crate::camera::{action_intrinsics, Camera, SceneFrame, NUM_ACTIONS};
 use crate::cloud::PointCloud;
+use crate::eval::knn::Nearest;
+use crate::eval::{knn_cpu, Backend};
 use crate::formats::png::{DepthImage, LabelImage, RgbImage};
 use crate::gpu::{GpuBuffer, GpuContext};
 use crate::render::backproject::{backproject, backproject_buffers, RgbdInput};
@@ -35,6 +37,7 @@ use planner::{PlanState, Planner};
 use reward::Rewards;
 use serde::Serialize;
 use stages::{Filled, GuideView, MapsView, Stages, StepView};
+use std::sync::OnceLock;
 use std::time::Instant;
 
 /// The RGB-D input with its camera (labels come from the segmentation stage).
@@ -49,9 +52,35 @@ pub struct Input {
 pub struct GroundTruth {
     pub cloud: PointCloud,
     pub views: Vec<ViewMaps>,
+    /// The kd-tree over `cloud` for R_pcacc's nearest points on a CPU adapter, built at its
+    /// first use and queried at every step.
+    tree: OnceLock<knn_cpu::Tree>,
 }
 
 impl GroundTruth {
+    pub fn new(cloud: PointCloud, views: Vec<ViewMaps>) -> Self {
+        GroundTruth {
+            cloud,
+            views,
+            tree: OnceLock::new(),
+        }
+    }
+
+    /// The nearest ground-truth point to each of `queries`, by the faster backend on `ctx`
+    /// (eval::Backend::fastest; the kd-tree built once per ground truth).
+    pub fn nearest(&self, ctx: &GpuContext, queries: &[[f32; 3]]) -> Result<Nearest> {
+        match Backend::fastest(ctx) {
+            Backend::Cpu => {
+                if self.tree.get().is_none() {
+                    let tree = knn_cpu::Tree::new(&self.cloud.positions)?;
+                    let _ = self.tree.set(tree);
+                }
+                self.tree.get().expect("set above").nearest(queries)
+            }
+            gpu => gpu.nearest(&self.cloud.positions, queries),
+        }
+    }
+
     /// `--gt-dir GT`: `GT/gt.ply` and `GT/views/cNN_{rgb,depth,label}.png` at the step
     /// resolution (SPEC.md).
     pub fn load(dir: &std::path::Path, cfg: &Config) -> Result<GroundTruth> {
@@ -80,7 +109,7 @@ impl GroundTruth {
                 label: label.data,
             });
         }
-        Ok(GroundTruth { cloud, views })
+        Ok(GroundTruth::new(cloud, views))
     }
 }
 
@@ -122,10 +151,10 @@ impl SceneCase {
             &camera,
         )?;
         let (cams, _) = views(cfg, &p0, &camera)?;
-        let gt = GroundTruth {
-            cloud: analytic::ground_truth(scene, &camera, gt_points, gt_seed),
-            views: cams.iter().map(|c| scene.render(c, 10.0)).collect(),
-        };
+        let gt = GroundTruth::new(
+            analytic::ground_truth(scene, &camera, gt_points, gt_seed),
+            cams.iter().map(|c| scene.render(c, 10.0)).collect(),
+        );
         Ok(SceneCase {
             input,
             labels,
@@ -615,7 +644,7 @@ impl<'a> Run<'a> {
             filled.label[i] = 0;
         }
         let acc = reward::r_acc(&filled, &gt.views[view], &hole_mask);
-        let pcacc = reward::r_pcacc(self.ctx, new_cloud, &gt.cloud)?;
+        let pcacc = reward::r_pcacc(self.ctx, new_cloud, gt)?;
         Ok(Rewards {
             acc,
             hole,

@@ -5,8 +5,8 @@
 //! (1 at termination), `R_pcacc` = share of new points whose label equals their nearest
 //! ground-truth point's, `R_total = 0.05 R_acc + (R_pcacc - 1) + 0.1 R_hole`.
 
+use super::GroundTruth;
 use crate::cloud::PointCloud;
-use crate::eval::Backend;
 use crate::gpu::GpuContext;
 use crate::render::ViewMaps;
 use anyhow::Result;
@@ -58,19 +58,20 @@ pub fn r_hole(prev_area: u64, area: u64, area0: u64, terminal: bool) -> f64 {
 }
 
 /// `R_pcacc`: share of `new` points labeled like their nearest ground-truth point (1 when none;
-/// the nearest by the faster backend on `ctx`, as `cssc eval` takes it: the kd-tree on a CPU
-/// adapter, where the GPU grid rebuilt over the ground truth every step cost more than the
-/// queries of the step's new points).
-pub fn r_pcacc(ctx: &GpuContext, new: &PointCloud, gt: &PointCloud) -> Result<f64> {
-    if new.is_empty() || gt.is_empty() {
+/// the nearest by the faster backend on `ctx`, as `cssc eval` takes it: on a CPU adapter the
+/// ground truth's kd-tree, built at the first step and queried at each, where the GPU grid
+/// rebuilt over the ground truth every step cost more than the queries of the step's new
+/// points).
+pub fn r_pcacc(ctx: &GpuContext, new: &PointCloud, gt: &GroundTruth) -> Result<f64> {
+    if new.is_empty() || gt.cloud.is_empty() {
         return Ok(1.0);
     }
-    let near = Backend::fastest(ctx).nearest(&gt.positions, &new.positions)?;
+    let near = gt.nearest(ctx, &new.positions)?;
     let same = near
         .index
         .iter()
         .zip(&new.labels)
-        .filter(|(&g, &l)| gt.labels[g as usize] == l)
+        .filter(|(&g, &l)| gt.cloud.labels[g as usize] == l)
         .count();
     Ok(same as f64 / new.len() as f64)
 }

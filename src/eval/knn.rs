@@ -41,8 +41,12 @@ pub(super) fn check(targets: &[[f32; 3]], queries: &[[f32; 3]]) -> Result<()> {
     if targets.len() > u32::MAX as usize - 1 {
         bail!("too many target points ({})", targets.len());
     }
-    let finite = |p: &[f32; 3]| p.iter().all(|v| v.is_finite());
-    if !targets.par_iter().all(finite) || !queries.par_iter().all(finite) {
+    check_queries(targets)?;
+    check_queries(queries)
+}
+
+pub(super) fn check_queries(points: &[[f32; 3]]) -> Result<()> {
+    if !points.par_iter().all(|p| p.iter().all(|v| v.is_finite())) {
         bail!("nearest-neighbour search got non-finite coordinates");
     }
     Ok(())

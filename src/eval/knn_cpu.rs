@@ -6,36 +6,55 @@
 //! clouds come in scan or sampling order: uniform sampling over a mesh's faces puts consecutive
 //! points anywhere in the room); the results go back to the queries' own order.
 
-use super::knn::{check, Nearest};
+use super::knn::{check, check_queries, Nearest};
 use anyhow::Result;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rayon::prelude::*;
 
 /// CPU reference: kd-tree, queries in parallel in Morton order.
 pub fn nearest(targets: &[[f32; 3]], queries: &[[f32; 3]]) -> Result<Nearest> {
-    check(targets, queries)?;
-    let tree: ImmutableKdTree<f32, 3> = ImmutableKdTree::new_from_slice(targets)
-        .map_err(|e| anyhow::anyhow!("kd-tree construction failed: {e:?}"))?;
-    let order = morton_order(queries);
-    let res: Vec<(f32, u32)> = order
-        .par_iter()
-        .map(|&i| {
-            let n = tree
-                .query(&queries[i as usize])
-                .nearest_one::<SquaredEuclidean<f32>>()
-                .execute();
-            (n.distance, n.item)
-        })
-        .collect();
-    let mut out = Nearest {
-        d2: vec![0.0; queries.len()],
-        index: vec![0; queries.len()],
-    };
-    for (&i, &(d, t)) in order.iter().zip(&res) {
-        out.d2[i as usize] = d;
-        out.index[i as usize] = t;
+    Tree::new(targets)?.nearest(queries)
+}
+
+/// A kd-tree over fixed targets, for queries against them again and again (R_pcacc's ground
+/// truth at every step).
+pub struct Tree {
+    tree: ImmutableKdTree<f32, 3>,
+}
+
+impl Tree {
+    pub fn new(targets: &[[f32; 3]]) -> Result<Self> {
+        check(targets, &[])?;
+        let tree = ImmutableKdTree::new_from_slice(targets)
+            .map_err(|e| anyhow::anyhow!("kd-tree construction failed: {e:?}"))?;
+        Ok(Tree { tree })
     }
-    Ok(out)
+
+    /// The nearest target to each of `queries`.
+    pub fn nearest(&self, queries: &[[f32; 3]]) -> Result<Nearest> {
+        check_queries(queries)?;
+        let order = morton_order(queries);
+        let res: Vec<(f32, u32)> = order
+            .par_iter()
+            .map(|&i| {
+                let n = self
+                    .tree
+                    .query(&queries[i as usize])
+                    .nearest_one::<SquaredEuclidean<f32>>()
+                    .execute();
+                (n.distance, n.item)
+            })
+            .collect();
+        let mut out = Nearest {
+            d2: vec![0.0; queries.len()],
+            index: vec![0; queries.len()],
+        };
+        for (&i, &(d, t)) in order.iter().zip(&res) {
+            out.d2[i as usize] = d;
+            out.index[i as usize] = t;
+        }
+        Ok(out)
+    }
 }
 
 /// Indices of `points` sorted by the Morton code of their cell in a 2^10 grid over their

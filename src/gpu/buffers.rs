@@ -76,8 +76,20 @@ impl GpuContext {
 
     /// Copy `bytes` of `buffer` from `offset` back to the host (submits and waits).
     pub fn read_bytes_at(&self, buffer: &wgpu::Buffer, offset: u64, bytes: u64) -> Result<Vec<u8>> {
+        self.read_mapped(buffer, offset, bytes, |m| m.to_vec())
+    }
+
+    /// `f` of the `bytes` of `buffer` from `offset`, seen in a mapped staging copy (submits
+    /// and waits), so that the host copies them once, into what `f` makes of them.
+    fn read_mapped<R>(
+        &self,
+        buffer: &wgpu::Buffer,
+        offset: u64,
+        bytes: u64,
+        f: impl FnOnce(&[u8]) -> R,
+    ) -> Result<R> {
         if bytes == 0 {
-            return Ok(Vec::new());
+            return Ok(f(&[]));
         }
         let staging = self.buffer(bytes, Usage::Readback);
         self.copy(buffer, offset, &staging, 0, bytes.next_multiple_of(4));
@@ -93,12 +105,11 @@ impl GpuContext {
         rx.recv()
             .map_err(|_| anyhow!("GPU read-back was dropped"))?
             .map_err(|e| anyhow!("GPU read-back failed: {e}"))?;
-        let data = slice
+        let out = f(&slice
             .get_mapped_range()
-            .map_err(|e| anyhow!("GPU read-back failed: {e}"))?[..bytes as usize]
-            .to_vec();
+            .map_err(|e| anyhow!("GPU read-back failed: {e}"))?[..bytes as usize]);
         staging.unmap();
-        Ok(data)
+        Ok(out)
     }
 
     /// Copy the first `bytes` of `buffer` back to the host.
@@ -119,7 +130,8 @@ impl GpuContext {
         count: usize,
     ) -> Result<Vec<T>> {
         let size = std::mem::size_of::<T>();
-        let bytes = self.read_bytes_at(buffer, (first * size) as u64, (count * size) as u64)?;
-        Ok(bytemuck::pod_collect_to_vec(&bytes))
+        self.read_mapped(buffer, (first * size) as u64, (count * size) as u64, |m| {
+            bytemuck::pod_collect_to_vec(m)
+        })
     }
 }

@@ -430,10 +430,21 @@ impl GpuProjection {
         let c = self.channels;
         let mut out = Vec::with_capacity(self.cameras.len());
         for (first, count, pixels, depth, seg) in &self.groups {
+            let cams = &self.cameras[*first..first + count];
+            if let [cam] = cams {
+                // One camera: its maps are the group's first pixels, read as they are.
+                out.push(ProjMaps {
+                    width: cam.width,
+                    height: cam.height,
+                    depth: ctx.read(depth, cam.pixels())?,
+                    seg: ctx.read(seg, cam.pixels() * c)?,
+                });
+                continue;
+            }
             let d: Vec<f32> = ctx.read(depth, *pixels as usize)?;
             let s: Vec<f32> = ctx.read(seg, *pixels as usize * c)?;
             let mut off = 0;
-            for cam in &self.cameras[*first..first + count] {
+            for cam in cams {
                 let n = cam.pixels();
                 out.push(ProjMaps {
                     width: cam.width,
