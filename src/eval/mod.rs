@@ -12,6 +12,7 @@ use crate::cloud::PointCloud;
 use crate::gpu::GpuContext;
 use crate::labels::NUM_CLASSES;
 use anyhow::{bail, Result};
+use rayon::prelude::*;
 use serde_json::{json, Value};
 
 /// Distance thresholds r (meters) of completeness and accuracy.
@@ -153,9 +154,29 @@ pub fn evaluate(
     if let Some(i) = pred.first_non_finite().or(gt.first_non_finite()) {
         bail!("point {i} has a non-finite coordinate");
     }
+    // The two nearest-neighbour passes and the IoU at every cell size side by side (each
+    // has serial parts: tree construction, sorting cells).
     let near = |t: &PointCloud, q: &PointCloud| nn.nearest(&t.positions, &q.positions);
-    let p_to_gt = near(&gt, &pred)?;
-    let gt_to_p = near(&pred, &gt)?;
+    let labels = pred.has_labels && gt.has_labels;
+    let origin = region.map_or([0.0; 3], |r| r.min);
+    let ((p_to_gt, gt_to_p), iou) = rayon::join(
+        || rayon::join(|| near(&gt, &pred), || near(&pred, &gt)),
+        || {
+            EDGES
+                .par_iter()
+                .map(|&e| {
+                    iou::iou(
+                        (&pred.positions, &pred.labels),
+                        (&gt.positions, &gt.labels),
+                        origin,
+                        e,
+                        labels,
+                    )
+                })
+                .collect::<Result<Vec<_>>>()
+        },
+    );
+    let (p_to_gt, gt_to_p, iou) = (p_to_gt?, gt_to_p?, iou?);
     let mean =
         |v: &[f32], f: fn(f64) -> f64| v.iter().map(|&d| f(d as f64)).sum::<f64>() / v.len() as f64;
     let within = |v: &[f32], r: f64| {
@@ -163,20 +184,6 @@ pub fn evaluate(
     };
     let cd_l2sq = mean(&p_to_gt.d2, |d| d) + mean(&gt_to_p.d2, |d| d);
     let cd_l1 = mean(&p_to_gt.d2, f64::sqrt) + mean(&gt_to_p.d2, f64::sqrt);
-    let labels = pred.has_labels && gt.has_labels;
-    let origin = region.map_or([0.0; 3], |r| r.min);
-    let iou = EDGES
-        .iter()
-        .map(|&e| {
-            iou::iou(
-                (&pred.positions, &pred.labels),
-                (&gt.positions, &gt.labels),
-                origin,
-                e,
-                labels,
-            )
-        })
-        .collect::<Result<Vec<_>>>()?;
     Ok(Metrics {
         cd_l2sq,
         cd_l1,

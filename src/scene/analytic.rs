@@ -131,8 +131,8 @@ impl BoxScene {
     /// Nearest hit along `origin + t * dir` with `t > t_min`.
     pub fn first_hit(&self, origin: Vec3, dir: Vec3, t_min: f32) -> Option<Hit> {
         let mut best: Option<Hit> = None;
+        let inv = dir.recip();
         for (k, b) in self.boxes.iter().enumerate() {
-            let inv = dir.recip();
             let t0 = (b.min - origin) * inv;
             let t1 = (b.max - origin) * inv;
             let tn = t0.min(t1);
@@ -152,15 +152,14 @@ impl BoxScene {
             if best.is_some_and(|h| h.t <= t) {
                 continue;
             }
-            // The face is the axis whose slab bound equals t.
-            let axis = (0..3)
-                .min_by(|&a, &c| {
-                    (axis_t[a] - t)
-                        .abs()
-                        .partial_cmp(&(axis_t[c] - t).abs())
-                        .unwrap()
-                })
-                .unwrap();
+            // The face is the axis whose slab bound equals t (the first of equals).
+            let off = (axis_t - Vec3::splat(t)).abs();
+            let mut axis = 0;
+            for a in 1..3 {
+                if off[a] < off[axis] {
+                    axis = a;
+                }
+            }
             let mut n = Vec3::ZERO;
             // Entering: normal faces the ray; exiting (inside a room): normal faces inwards.
             n[axis] = if dir[axis] > 0.0 { -1.0 } else { 1.0 };
