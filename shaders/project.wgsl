@@ -15,6 +15,8 @@
 //                 transparent voxels (V = 1) add nothing and are stepped over.
 //   forward_bricked - the same, and inside a clear brick the walk steps on without reading
 //                 rows (what a ray crosses there adds nothing).
+//   preview     - per pixel of the outputs: the class a preview picture shows (for reports:
+//                 a word back per pixel instead of C probabilities).
 
 //#include pinhole
 
@@ -32,6 +34,7 @@
 @group(0) @binding(9) var rows_out2: texture_storage_3d<rgba32uint, write>;
 @group(0) @binding(12) var<storage, read_write> bricks_out: array<atomic<u32>>;
 @group(0) @binding(13) var<storage, read> bricks: array<u32>;
+@group(0) @binding(16) var<storage, read_write> out_preview: array<u32>;
 
 //#include raywalk
 
@@ -228,4 +231,32 @@ fn project_rays(wid: vec3<u32>, lid: u32, any_clear: bool) {
         store_chunk(p, 3u, a3);
         store_chunk(p, 4u, a4);
     }
+}
+
+// labels::PREVIEW_MIN_MASS, and the word for a black pixel.
+const PREVIEW_MIN_MASS: f32 = 0.5;
+const NO_PREVIEW: u32 = 0xffffffffu;
+
+// labels::probs_color's choice at pixel p of out_seg: the first most probable non-empty class
+// (1..C), where the non-empty classes' probabilities (summed in order, as the host does) reach
+// PREVIEW_MIN_MASS; NO_PREVIEW elsewhere.
+@compute @workgroup_size(64)
+fn preview(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let p = gid.x + gid.y * 65535u * 64u;
+    if (p >= params.total_pixels) {
+        return;
+    }
+    let c = CLASSES;
+    var mass = 0.0;
+    var best = 0u;
+    var top = bitcast<f32>(0xff800000u); // -inf
+    for (var k = 1u; k < c; k++) {
+        let x = out_seg[p * c + k];
+        mass += x;
+        if (x > top) {
+            top = x;
+            best = k;
+        }
+    }
+    out_preview[p] = select(best, NO_PREVIEW, mass < PREVIEW_MIN_MASS);
 }

@@ -454,6 +454,33 @@ fn batched_action_views_match_reference() {
         let (_, _, offset) = again.buffers(3);
         assert_eq!(offset, 3 * 32 * 32);
     }
+    // The previews (the class each pixel's picture shows, found on the GPU) are
+    // labels::probs_color's choice on the probabilities read back, black ones included.
+    let shown = cssc::volume::project::project(ctx(), &resident, &cams, 6.0)
+        .unwrap()
+        .read_previews(ctx())
+        .unwrap();
+    let (mut black, mut classes) = (0, std::collections::BTreeSet::new());
+    for (p, m) in shown.iter().zip(&gpu) {
+        assert_eq!(p.depth, m.depth);
+        for (&k, probs) in p.class.iter().zip(m.seg.chunks(C)) {
+            let want = cssc::labels::probs_color(probs);
+            let got = cssc::labels::PALETTE
+                .get(k as usize)
+                .copied()
+                .unwrap_or([0; 3]);
+            assert_eq!(got, want, "class {k} for {probs:?}");
+            if k == cssc::volume::project::Preview::NONE {
+                black += 1;
+            } else {
+                classes.insert(k);
+            }
+        }
+    }
+    assert!(
+        black > 0 && classes.len() > 3,
+        "{black} black, classes {classes:?}"
+    );
     let gd: Vec<Vec<f32>> = cams.iter().map(|c| vec![1.0; c.pixels()]).collect();
     let (gv, _) = backward(ctx(), &vol, &cams, 6.0, &gd, None).unwrap();
     let (av, _) = project_cpu::backward(&vol, &cams, 6.0, &gd, None);

@@ -30,7 +30,7 @@ use crate::render::coverage::Coverage;
 use crate::render::splat::{self, Footprint, GpuCloud};
 use crate::render::ViewMaps;
 use crate::scene::analytic::{self, BoxScene};
-use crate::volume::project::{self, GpuVolume, ProjMaps};
+use crate::volume::project::{self, GpuVolume, Preview};
 use anyhow::{anyhow, bail, Result};
 use config::Config;
 use planner::{PlanState, Planner};
@@ -189,7 +189,7 @@ impl StageTimes {
 /// A step's images, read back for the report.
 pub struct StepImages {
     pub splat: ViewMaps,
-    pub guidance: ProjMaps,
+    pub guidance: Preview,
     pub inpainted: ViewMaps,
 }
 
@@ -598,7 +598,7 @@ impl<'a> Run<'a> {
             if self.opts.keep_images {
                 self.images.push(StepImages {
                     splat: splat_maps,
-                    guidance: guide.read(ctx)?.remove(0),
+                    guidance: guide.read_previews(ctx)?.remove(0),
                     inpainted,
                 });
             }

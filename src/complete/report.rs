@@ -10,7 +10,7 @@ use crate::atomic;
 use crate::formats::{ply, png};
 use crate::labels;
 use crate::render::ViewMaps;
-use crate::volume::project::ProjMaps;
+use crate::volume::project::Preview;
 use anyhow::{bail, Context, Result};
 use rayon::prelude::*;
 use serde_json::json;
@@ -127,9 +127,15 @@ fn depth_gray(d: &[f32], far: f32) -> Vec<[u8; 3]> {
         .collect()
 }
 
-fn seg_colors(p: &ProjMaps) -> Vec<[u8; 3]> {
-    let c = p.seg.len() / p.depth.len().max(1);
-    p.seg.chunks(c.max(1)).map(labels::probs_color).collect()
+/// The guidance's preview colors (`labels::probs_color` of each pixel's probabilities).
+fn seg_colors(p: &Preview) -> Vec<[u8; 3]> {
+    p.class
+        .iter()
+        .map(|&k| match labels::PALETTE.get(k as usize) {
+            Some(c) if (k as usize) < labels::CHANNELS => *c,
+            _ => [0; 3],
+        })
+        .collect()
 }
 
 fn labels_rgb(m: &ViewMaps) -> Vec<[u8; 3]> {

@@ -83,6 +83,21 @@ pub struct ProjMaps {
     pub seg: Vec<f32>,
 }
 
+/// What a preview of one camera's projected maps shows: depth (H,W) and per pixel the class
+/// of [`GpuProjection::read_previews`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct Preview {
+    pub width: u32,
+    pub height: u32,
+    pub depth: Vec<f32>,
+    pub class: Vec<u32>,
+}
+
+impl Preview {
+    /// A black pixel (the non-empty classes hold too little probability).
+    pub const NONE: u32 = u32::MAX;
+}
+
 #[repr(C)]
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
 struct Params {
@@ -423,6 +438,41 @@ impl GpuProjection {
             .expect("camera index in range");
         let offset = self.cameras[g.0..k].iter().map(|c| c.pixels()).sum();
         (&g.3, &g.4, offset)
+    }
+
+    /// Per camera its depth and the class a preview shows at each pixel
+    /// (`labels::probs_color`'s choice, [`Preview::NONE`] for black), found on the GPU so that
+    /// a word per pixel comes back instead of the C probabilities.
+    pub fn read_previews(&self, ctx: &GpuContext) -> Result<Vec<Preview>> {
+        let mut out = Vec::with_capacity(self.cameras.len());
+        for (first, count, pixels, depth, seg) in &self.groups {
+            let classes = ctx.scratch(*pixels as u64 * 4);
+            let params = Params {
+                total_pixels: *pixels,
+                ..Params::zeroed()
+            };
+            launch(
+                ctx,
+                self.channels,
+                "project",
+                "preview",
+                &params,
+                &[at(6, seg), at(16, &classes)],
+                crate::gpu::groups(*pixels as usize),
+            )?;
+            let mut off = 0;
+            for cam in &self.cameras[*first..first + count] {
+                let n = cam.pixels();
+                out.push(Preview {
+                    width: cam.width,
+                    height: cam.height,
+                    depth: ctx.read_at(depth, off, n)?,
+                    class: ctx.read_at(&classes, off, n)?,
+                });
+                off += n;
+            }
+        }
+        Ok(out)
     }
 
     /// Read every camera's maps back.
