@@ -71,11 +71,14 @@ impl GroundTruth {
     pub fn nearest(&self, ctx: &GpuContext, queries: &[[f32; 3]]) -> Result<Nearest> {
         match Backend::fastest(ctx) {
             Backend::Cpu => {
-                if self.tree.get().is_none() {
-                    let tree = knn_cpu::Tree::new(&self.cloud.positions)?;
-                    let _ = self.tree.set(tree);
-                }
-                self.tree.get().expect("set above").nearest(queries)
+                let tree = match self.tree.get() {
+                    Some(t) => t,
+                    None => {
+                        let t = knn_cpu::Tree::new(&self.cloud.positions)?;
+                        self.tree.get_or_init(|| t)
+                    }
+                };
+                tree.nearest(queries)
             }
             gpu => gpu.nearest(&self.cloud.positions, queries),
         }
