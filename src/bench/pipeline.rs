@@ -201,9 +201,15 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
             format!("{rays} rays"),
         ));
         let gd: Vec<Vec<f32>> = cams.iter().map(|c| vec![1.0; c.pixels()]).collect();
+        // Class gradients that differ per class and pixel (a constant one would make every
+        // dL/ds exactly zero: sigma . (W - sigma . W) with W along the ones vector).
         let gs: Vec<Vec<f32>> = cams
             .iter()
-            .map(|c| vec![0.1; c.pixels() * crate::labels::CHANNELS])
+            .map(|c| {
+                (0..c.pixels() * crate::labels::CHANNELS)
+                    .map(|i| ((i * 2246822519) % 1000) as f32 / 5000.0 - 0.1)
+                    .collect()
+            })
             .collect();
         let t = timing(runs, || {
             project::backward(ctx, &vol, &cams, 6.0, &gd, Some(&gs))
