@@ -241,11 +241,11 @@ fn splat_point(c: Cam, b: Block, r: u32, wid: vec3<u32>, lid: u32) {
     }
 }
 
-// Bands are the outer loop (in splat and cover_delta), so a band is read once per PPI points and its
-// index stays uniform. The PPI points are spelled out, one call each with a constant r: a loop
-// over them is not unrolled (its body holds the footprint's loop), and indexing the block's
-// arrays with a loop counter made the driver copy them to memory on every pass and gather
-// from there per lane.
+// Bands are the outer loop (in splat and cover_delta), so a band is read once per PPI points
+// and its index stays uniform. The PPI points are spelled out, one call each with a constant r:
+// a loop over them is not unrolled (its body holds the footprint's loop), and indexing the
+// block's arrays with a loop counter made the driver copy them to memory on every pass and
+// gather from there per lane.
 @compute @workgroup_size(64)
 fn splat(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let b = load_block(wid, lid);
@@ -265,7 +265,8 @@ fn splat(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
 // Points of an invocation's block whose footprints change (cover_delta): a point appended
 // since the last update adds its footprint; an old point whose cell's density count changed
 // (adaptive footprint only) takes its old footprint (radius from counts_old) out and puts its
-// new one in.
+// new one in. (Not built on load_block: that computes every point's hash and new radius, and
+// a cover_delta built on it measured 10-20% slower in the demo's area stage.)
 struct Delta {
     pos: array<vec3<f32>, PPI>,
     r_old: array<f32, PPI>,

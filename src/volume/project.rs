@@ -460,14 +460,16 @@ impl GpuProjection {
                 &[at(6, seg), at(16, &classes)],
                 crate::gpu::groups(*pixels as usize),
             )?;
+            let d: Vec<f32> = ctx.read(depth, *pixels as usize)?;
+            let k: Vec<u32> = ctx.read(&classes, *pixels as usize)?;
             let mut off = 0;
             for cam in &self.cameras[*first..first + count] {
                 let n = cam.pixels();
                 out.push(Preview {
                     width: cam.width,
                     height: cam.height,
-                    depth: ctx.read_at(depth, off, n)?,
-                    class: ctx.read_at(&classes, off, n)?,
+                    depth: d[off..off + n].to_vec(),
+                    class: k[off..off + n].to_vec(),
                 });
                 off += n;
             }
