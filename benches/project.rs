@@ -71,16 +71,7 @@ fn main() {
             })
             .sum();
         let gd: Vec<Vec<f32>> = cams.iter().map(|c| vec![1.0; c.pixels()]).collect();
-        // Class gradients that differ per class and pixel (a constant one makes every dL/ds
-        // exactly zero), as in `cssc bench`.
-        let gs: Vec<Vec<f32>> = cams
-            .iter()
-            .map(|c| {
-                (0..c.pixels() * 12)
-                    .map(|i| ((i * 2246822519) % 1000) as f32 / 5000.0 - 0.1)
-                    .collect()
-            })
-            .collect();
+        let gs = cssc::bench::pipeline::class_gradients(cams, 12);
         let _ = project::forward(ctx, &vol, cams, 6.0).unwrap(); // compile + warm up
         let _ = project::backward(ctx, &vol, cams, 6.0, &gd, Some(&gs)).unwrap();
         let gf = median(5, || drop(project::forward(ctx, &vol, cams, 6.0).unwrap()));

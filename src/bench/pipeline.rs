@@ -61,6 +61,19 @@ pub fn room_volume(cloud: &PointCloud) -> (Grid, Vec<f32>, Vec<f32>) {
     (grid, v, s)
 }
 
+/// Class gradients for the projection backward's bench, per camera `pixels x channels` values
+/// in [-0.1, 0.1) that differ per class and pixel (a constant one would make every dL/ds
+/// exactly zero: sigma . (W - sigma . W) with W along the ones vector).
+pub fn class_gradients(cams: &[Camera], channels: usize) -> Vec<Vec<f32>> {
+    cams.iter()
+        .map(|c| {
+            (0..c.pixels() * channels)
+                .map(|i| ((i * 2246822519) % 1000) as f32 / 5000.0 - 0.1)
+                .collect()
+        })
+        .collect()
+}
+
 /// The rows whose kernel name contains `filter`, given to `emit` as each finishes.
 pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Row)) -> Result<()> {
     let want = |k: &str| k.contains(filter);
@@ -201,16 +214,7 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
             format!("{rays} rays"),
         ));
         let gd: Vec<Vec<f32>> = cams.iter().map(|c| vec![1.0; c.pixels()]).collect();
-        // Class gradients that differ per class and pixel (a constant one would make every
-        // dL/ds exactly zero: sigma . (W - sigma . W) with W along the ones vector).
-        let gs: Vec<Vec<f32>> = cams
-            .iter()
-            .map(|c| {
-                (0..c.pixels() * crate::labels::CHANNELS)
-                    .map(|i| ((i * 2246822519) % 1000) as f32 / 5000.0 - 0.1)
-                    .collect()
-            })
-            .collect();
+        let gs = class_gradients(&cams, crate::labels::CHANNELS);
         let t = timing(runs, || {
             project::backward(ctx, &vol, &cams, 6.0, &gd, Some(&gs))
         })?;
