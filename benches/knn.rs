@@ -34,7 +34,7 @@ fn bench(c: &mut Criterion) {
     });
     g.finish();
     let time = |f: &dyn Fn()| {
-        cssc::bench::median_ms(3, || {
+        cssc::gpu::bench::median_ms(3, || {
             f();
             Ok(())
         })

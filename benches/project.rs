@@ -11,7 +11,7 @@ use cssc::volume::{project, project_cpu};
 
 /// Median seconds of `n` runs (after a warm-up run).
 fn median(n: usize, mut f: impl FnMut()) -> f64 {
-    cssc::bench::median_ms(n, || {
+    cssc::gpu::bench::median_ms(n, || {
         f();
         Ok(())
     })

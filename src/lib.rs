@@ -9,11 +9,13 @@
 //! - [`cloud`]: the colored, labeled point cloud every stage exchanges.
 //! - [`camera`]: pinhole cameras (OpenCV axes) and the 20-view action space.
 //! - [`agent`]: the view-planning agent (A3C actor-critic, DQN baseline) and its MDP over [`complete`].
+//! - [`method`]: the method as users run it (the options of `cssc complete`, planners built by kind).
 //! - [`complete`]: the method's scheduler (plan, splat, project, inpaint, back-project, merge), stages, planners, rewards.
 //! - [`batch`]: `cssc batch` manifests, shards and per-scene result folders.
 //! - [`eval`]: the seed's metrics (chamfer, completeness/accuracy, voxel IoU) and nearest neighbours.
 //! - [`plot`]: a raster canvas with a pixel font for the pictures (curves, benchmark plots).
 //! - [`rng`]: the seeded random generator every module draws from.
+//! - [`runloop`]: the loop every training run shares (progress, interrupt, checkpoint cadence).
 //! - [`render`]: back-projection (image -> points) and z-buffered point splatting (points -> images).
 //! - [`benchmark`]: `cssc benchmark`, the seed's tables on a dataset split, with pictures.
 //! - [`bench`]: `cssc bench`, shader-level microbenchmarks against the CPU references.
@@ -45,6 +47,20 @@ pub fn set_quiet(quiet: bool) {
     QUIET.store(quiet, std::sync::atomic::Ordering::Relaxed);
 }
 
+/// A `--flag` choice by its name, as clap parses it, for the edges that are not clap (the
+/// Python binding): the same names, and the same list of them in the error.
+pub fn parse_choice<T: clap::ValueEnum>(what: &str, name: &str) -> anyhow::Result<T> {
+    T::from_str(name, false).map_err(|_| {
+        let names: Vec<String> = T::value_variants()
+            .iter()
+            .filter_map(T::to_possible_value)
+            .filter(|p| !p.is_hide_set())
+            .map(|p| p.get_name().to_string())
+            .collect();
+        anyhow::anyhow!("unknown {what} {name:?}: use {}", names.join(", "))
+    })
+}
+
 pub mod agent;
 pub mod atomic;
 pub mod batch;
@@ -58,11 +74,13 @@ pub mod formats;
 pub mod gpu;
 pub mod labels;
 pub mod mesh;
+pub mod method;
 pub mod nets;
 pub mod nn;
 pub mod plot;
 pub mod render;
 pub mod rng;
+pub mod runloop;
 pub mod scene;
 pub mod train;
 pub mod volume;

@@ -11,7 +11,7 @@ use cssc::agent::planner::{best, policy, sample, scores};
 use cssc::agent::{a3c, dqn};
 use cssc::gpu::GpuContext;
 use cssc::nets::planner_net::{PlannerConfig, PlannerNet};
-use cssc::nets::Size;
+use cssc::nets::{NetId, Size};
 use cssc::nn::checkpoint;
 use std::path::Path;
 
@@ -226,7 +226,7 @@ fn cssc_complete_plans_with_an_agent() {
     std::fs::create_dir_all(&w).unwrap();
     let ctx = common::ctx();
     let net = PlannerNet::new(ctx, PlannerConfig::new(Size::Tiny), false, 9).unwrap();
-    let meta = Size::Tiny.meta("agent_a3c");
+    let meta = Size::Tiny.meta(NetId::AgentA3c);
     checkpoint::save(ctx, &w.join("agent_a3c.safetensors"), &net, &meta, None).unwrap();
     let out = dir.join("out");
     let mut args = vec!["complete", "--config", "tiny", "--stages", "classical"];

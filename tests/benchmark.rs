@@ -151,7 +151,10 @@ fn benchmark_tables_agree_with_eval_and_resume() {
         "--rows",
         "u7",
     ]);
-    assert!(!ok && err.contains("unknown row \"u7\""), "{err}");
+    assert!(
+        !ok && err.contains("invalid value 'u7' for '--rows") && err.contains("a3c-no-label"),
+        "{err}"
+    );
 }
 
 #[test]

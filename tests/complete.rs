@@ -6,7 +6,8 @@
 mod common;
 use common::*;
 
-use cssc::complete::{self, config::Config, planner, stages::Stages, RunOptions, SceneCase};
+use cssc::complete::planner::PlannerKind;
+use cssc::complete::{self, config::Config, stages::Stages, RunOptions, SceneCase};
 use cssc::eval::{evaluate, Backend};
 use cssc::formats::{ply, png};
 use cssc::scene::analytic::{self, BoxScene};
@@ -21,7 +22,7 @@ fn heldout_room_gains_completeness_and_keeps_accuracy() {
         p0,
         gt,
     } = SceneCase::new(ctx(), &scene, camera, &cfg, 300_000, 11).unwrap();
-    let mut plan = planner::by_name("greedy", 0).unwrap();
+    let mut plan = PlannerKind::Greedy.rule(0).unwrap();
     let stages = Stages::classical(Some(labels));
     let mut seen = vec![];
     let c = complete::complete(
@@ -147,7 +148,7 @@ fn complete_cli_writes_results_or_nothing() {
         ([&good[..], &["--max-views", "0"]].concat(), "max-views"),
         (
             [&good[..], &["--planner", "ppo"]].concat(),
-            "unknown planner",
+            "invalid value 'ppo' for '--planner",
         ),
     ] {
         let mut a = vec![

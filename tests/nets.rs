@@ -5,8 +5,8 @@
 
 mod common;
 use common::*;
-use cssc::complete::learned::{depth_net, label_net};
 use cssc::labels::CHANNELS;
+use cssc::nets::inpaint::{depth_net, label_net};
 use cssc::nets::inpaint::{
     InpaintConfig, InpaintNet, Prior, DEPTH_INPUTS, LABEL_INPUTS, LABEL_PRIOR,
 };
@@ -16,6 +16,7 @@ use cssc::nets::seg::{SegConfig, SegNet};
 use cssc::nets::volume::{
     evidence_codes, evidence_planes, VolumeConfig, VolumeNet, EVIDENCE, NO_POINTS,
 };
+use cssc::nets::NetId;
 use cssc::nets::Size;
 use cssc::nn::module::{Forward, Module};
 use cssc::nn::tape::{Tape, Var};
@@ -207,10 +208,10 @@ fn label_and_depth_inpainting_net_gradients() {
     let mut rng = Rng::new(3);
     // the method's nets, with their priors
     for (name, cin) in [
-        ("inpaint_label", LABEL_INPUTS),
-        ("inpaint_depth", DEPTH_INPUTS),
+        (NetId::InpaintLabel, LABEL_INPUTS),
+        (NetId::InpaintDepth, DEPTH_INPUTS),
     ] {
-        let net = if name == "inpaint_label" {
+        let net = if name == NetId::InpaintLabel {
             label_net(ctx(), Size::Toy, 3).unwrap()
         } else {
             depth_net(ctx(), Size::Toy, 3).unwrap()
@@ -218,7 +219,7 @@ fn label_and_depth_inpainting_net_gradients() {
         perturb(&net, &mut rng);
         let x = random(&mut rng, &[2, cin, 16, 16], -1.0, 1.0);
         let m = mask(&mut rng, 2, 16, 16);
-        gradient_check(name, &net, &[x, m], &[true, false], &|t, v| {
+        gradient_check(name.file_stem(), &net, &[x, m], &[true, false], &|t, v| {
             net.forward(t, &v[0], &v[1]).unwrap()
         });
     }
@@ -289,7 +290,7 @@ fn tiny_sizes_give_the_method_shapes_and_checkpoints_round_trip() {
         .unwrap()
         .read(ctx)
         .unwrap();
-    let meta = Size::Tiny.meta(SegNet::NAME);
+    let meta = Size::Tiny.meta(NetId::Seg);
     checkpoint::save(ctx, &path, &seg, &meta, None).unwrap();
     let other = SegNet::new(ctx, SegConfig::new(Size::Tiny), 2).unwrap();
     checkpoint::load(ctx, &path, &other, &meta, None).unwrap();
@@ -301,7 +302,7 @@ fn tiny_sizes_give_the_method_shapes_and_checkpoints_round_trip() {
         .unwrap();
     assert_eq!(before, after);
     // another size or another net is refused, naming what does not match
-    let e = checkpoint::load(ctx, &path, &other, &Size::Paper.meta(SegNet::NAME), None)
+    let e = checkpoint::load(ctx, &path, &other, &Size::Paper.meta(NetId::Seg), None)
         .unwrap_err()
         .to_string();
     assert!(e.contains("size \"tiny\", expected size paper"), "{e}");

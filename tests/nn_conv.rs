@@ -156,7 +156,7 @@ fn packing_stays_inside_its_range_past_one_grid_row() {
     let sentinel = 1 << 20;
     let dst = ctx.scratch(((range + sentinel) * 4) as u64);
     ctx.write(&dst, 0, &vec![-7.0f32; range + sentinel]);
-    conv::pack_into(ctx, "conv", &src, pk, &dst, 0, segs).unwrap();
+    conv::pack_into(ctx, None, &src, pk, &dst, 0, segs).unwrap();
     let got: Vec<f32> = ctx.read(&dst, range + sentinel).unwrap();
     assert_eq!(&got[..data.len()], &data[..], "packed rows");
     assert!(

@@ -32,3 +32,37 @@ fn every_shader_file_is_embedded() {
         }
     }
 }
+
+/// Every kernel handle names an entry point its family (and each specialisation of it)
+/// declares, and every entry point of every family has its handle.
+#[test]
+fn kernel_handles_are_exactly_the_entry_points() {
+    use cssc::gpu::kernels::{self, ALL, VARIANTS};
+    let mut seen = std::collections::BTreeSet::new();
+    for k in ALL {
+        let sources = std::iter::once(k.family()).chain(
+            VARIANTS
+                .iter()
+                .filter(|v| v.family == k.family())
+                .map(|v| v.name),
+        );
+        for family in sources {
+            let entries = kernels::entry_points(&kernels::source(family));
+            assert!(
+                entries.iter().any(|e| e == k.entry()),
+                "{k}: {family} has no entry point {}",
+                k.entry()
+            );
+        }
+        seen.insert((k.family(), k.entry()));
+    }
+    for (family, src) in kernels::SHADERS {
+        for e in kernels::entry_points(&kernels::source(family)) {
+            assert!(
+                seen.iter().any(|(f, x)| f == family && *x == e),
+                "{family}::{e} has no handle (build.rs writes them from the sources)"
+            );
+        }
+        assert!(!src.is_empty());
+    }
+}

@@ -8,7 +8,7 @@
 mod common;
 use common::*;
 
-use cssc::complete::learned::Weights;
+use cssc::nets::weights::Weights;
 use cssc::nets::Size;
 use cssc::nn::optim::Adam;
 use cssc::nn::tape::Tape;

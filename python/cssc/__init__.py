@@ -189,7 +189,7 @@ def complete(
         camera,
         label,
         config,
-        planner or "auto",
+        planner,
         None if max_views is None else int(max_views),
         int(seed),
         stages,

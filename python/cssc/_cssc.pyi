@@ -73,7 +73,7 @@ def complete(
     camera: Camera,
     label: Optional[npt.NDArray[np.uint8]] = None,
     config: Optional[str] = None,
-    planner: str = "auto",
+    planner: Optional[str] = None,
     max_views: Optional[int] = None,
     seed: int = 0,
     stages: Optional[str] = None,

@@ -11,11 +11,13 @@
 
 use cssc::camera::Camera as RsCamera;
 use cssc::cloud::PointCloud;
-use cssc::complete::{spec::Spec, Input};
+use cssc::complete::Input;
 use cssc::eval::{self, Backend, Region};
 use cssc::formats::ply;
 use cssc::formats::png::{self, DepthImage, LabelImage, RgbImage};
 use cssc::gpu::GpuContext;
+use cssc::method::Spec;
+use cssc::parse_choice;
 use cssc::render::backproject::{backproject as rs_backproject, RgbdInput};
 use cssc::render::splat::{self as rs_splat, Footprint};
 use cssc::volume::{project as proj, Grid};
@@ -508,7 +510,7 @@ fn time_splat_in_rust(
 /// The method on one frame: (completed cloud, report JSON). `progress(step_json)` is called
 /// after every step.
 #[pyfunction]
-#[pyo3(signature = (rgb, depth, camera, label=None, config=None, planner="auto".to_string(), max_views=None, seed=0, stages=None, weights=None, progress=None))]
+#[pyo3(signature = (rgb, depth, camera, label=None, config=None, planner=None, max_views=None, seed=0, stages=None, weights=None, progress=None))]
 #[allow(clippy::too_many_arguments)]
 fn complete(
     py: Python<'_>,
@@ -517,7 +519,7 @@ fn complete(
     camera: &Camera,
     label: Option<PyReadonlyArrayDyn<'_, u8>>,
     config: Option<String>,
-    planner: String,
+    planner: Option<String>,
     max_views: Option<usize>,
     seed: u64,
     stages: Option<String>,
@@ -526,19 +528,21 @@ fn complete(
 ) -> PyResult<(Cloud, String)> {
     let (rgb, depth, label) = frame(&rgb, &depth, label.as_ref())?;
     let camera = camera.inner;
-    let spec = Spec {
-        config,
-        planner,
-        seed,
-        max_views,
-        stages,
-        weights,
-    };
+    let spec = guarded(|| {
+        Ok(Spec {
+            config: config.map(|s| parse_choice("config", &s)).transpose()?,
+            planner: planner.map(|s| parse_choice("planner", &s)).transpose()?,
+            seed,
+            max_views,
+            stages: stages.map(|s| parse_choice("stages", &s)).transpose()?,
+            weights,
+        })
+    })?;
     let mut callback_error: Option<PyErr> = None;
     let out = py.detach(|| {
         guarded(|| {
             let ctx = ctx()?;
-            let cfg = spec.config(ctx)?;
+            let cfg = spec.config(ctx);
             let input = Input { rgb, depth, camera };
             let c = spec.run(
                 ctx,

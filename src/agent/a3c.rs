@@ -15,21 +15,21 @@
 //! which the worker replays) resumes bit for bit.
 
 use super::env::{Environment, Episode, Obs};
-use super::global::{self, Global, HostParams};
+use super::global::{Global, HostParams};
 use super::log::{AgentState, Finished, Summary};
 use super::planner::{self, forward};
 use crate::complete::reward::DELTA;
+use crate::formats::tensors::{self, Stored};
 use crate::nets::planner_net::{PlannerConfig, PlannerNet};
 use crate::nn::loss::{self, Pointwise};
 use crate::nn::module::Module;
 use crate::nn::tape::{Tape, Var};
 use crate::nn::{broadcast, concat, elementwise, reduce, softmax, Tensor};
 use crate::rng::Rng;
-use crate::train::store::Stored;
+use crate::runloop;
 use anyhow::{anyhow, bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::Ordering;
 use std::sync::mpsc::{channel, Receiver, Sender};
 use std::sync::Arc;
 use std::time::Instant;
@@ -46,7 +46,7 @@ pub struct Options {
     /// Stop after the round in which this many episodes have finished (all workers).
     pub episodes: u64,
     pub seed: u64,
-    /// Checkpoint every this many rounds (and at the end, and on Ctrl-C).
+    /// Checkpoint every this many finished episodes (and at the end, and on Ctrl-C).
     pub ckpt_every: u64,
     pub resume: bool,
     /// `OUT/train_agent_<variant>/`.
@@ -67,7 +67,7 @@ impl Options {
             max_norm: 40.0,
             episodes,
             seed,
-            ckpt_every: 20,
+            ckpt_every: 30,
             resume: false,
             dir,
             variant: variant.into(),
@@ -79,7 +79,7 @@ impl Options {
     fn settings(&self) -> serde_json::Value {
         serde_json::json!({"workers": self.workers, "t_max": self.t_max, "lr": self.lr,
             "entropy": self.entropy, "value_coef": self.value_coef, "max_norm": self.max_norm,
-            "discount": DELTA, "target_episodes": self.episodes, "ckpt_every_rounds": self.ckpt_every})
+            "discount": DELTA, "target_episodes": self.episodes, "ckpt_every_episodes": self.ckpt_every})
     }
 }
 
@@ -182,23 +182,16 @@ fn lead(
     save: &mut dyn FnMut(&HostParams, &AgentState) -> Result<()>,
 ) -> Result<Summary> {
     let n = txs.len();
-    let recv = || -> Result<Msg> {
-        match mrx.recv() {
-            Ok(Msg::Failed(w, e)) => Err(anyhow!("A3C worker {w}: {e}")),
-            Ok(m) => Ok(m),
-            Err(_) => Err(anyhow!("the A3C workers stopped")),
-        }
-    };
     let mut init = None;
     for _ in 0..n {
-        if let Msg::Ready(w, p) = recv()? {
+        if let Msg::Ready(w, p) = recv(mrx)? {
             if w == 0 {
                 init = Some(p);
             }
         }
     }
     let init = init.expect("worker 0 reported its parameters");
-    let (mut global, mut snaps, mut workers, mut state) = match resumed {
+    let (global, snaps, mut workers, state) = match resumed {
         Some(c) => {
             let (g, snaps) = c.restore(&init, o)?;
             (g, snaps, c.workers, c.state)
@@ -224,59 +217,106 @@ fn lead(
             episode: None,
         },
     );
-    let stop = crate::train::trainer::interrupt_flag();
-    let bar = super::log_bar(o.progress, o.episodes, state.episodes, "a3c");
-    let started = Instant::now();
-    let base = state.seconds;
-    let mut rounds = 0u64;
-    let mut interrupted = false;
-    while state.episodes < o.episodes {
-        for (tx, p) in txs.iter().zip(&snaps) {
+    let mut lead = Lead {
+        o,
+        txs,
+        mrx,
+        save,
+        global,
+        snaps,
+        workers,
+        started: Instant::now(),
+        base: state.seconds,
+        state,
+        parts: [0.0; 3],
+    };
+    let interrupted = runloop::drive(
+        &mut lead,
+        &runloop::Cadence {
+            what: "a3c".into(),
+            target: o.episodes,
+            ckpt_every: o.ckpt_every,
+            progress: o.progress,
+        },
+    )?;
+    Ok(Summary {
+        params: lead.global.params,
+        state: lead.state,
+        interrupted,
+    })
+}
+
+/// The global side between rounds: what [`runloop::drive`] steps, a round at a time.
+struct Lead<'a> {
+    o: &'a Options,
+    txs: &'a [Sender<Cmd>],
+    mrx: &'a Receiver<Msg>,
+    save: &'a mut dyn FnMut(&HostParams, &AgentState) -> Result<()>,
+    global: Global,
+    /// The parameters each worker continues from.
+    snaps: Vec<Arc<HostParams>>,
+    workers: Vec<WorkerState>,
+    state: AgentState,
+    started: Instant,
+    base: f64,
+    /// The last segment's loss parts.
+    parts: [f64; 3],
+}
+
+fn recv(mrx: &Receiver<Msg>) -> Result<Msg> {
+    match mrx.recv() {
+        Ok(Msg::Failed(w, e)) => Err(anyhow!("A3C worker {w}: {e}")),
+        Ok(m) => Ok(m),
+        Err(_) => Err(anyhow!("the A3C workers stopped")),
+    }
+}
+
+impl runloop::Work for Lead<'_> {
+    fn position(&self) -> u64 {
+        self.state.episodes
+    }
+
+    /// One round: a segment from every worker, their gradients applied in worker order.
+    fn unit(&mut self, _: &runloop::Progress) -> Result<String> {
+        let n = self.txs.len();
+        for (tx, p) in self.txs.iter().zip(&self.snaps) {
             tx.send(Cmd::Segment(p.clone()))
                 .map_err(|_| anyhow!("an A3C worker stopped"))?;
         }
         let mut segs: Vec<Option<Box<Segment>>> = (0..n).map(|_| None).collect();
         for _ in 0..n {
-            if let Msg::Done(w, seg) = recv()? {
+            if let Msg::Done(w, seg) = recv(self.mrx)? {
                 segs[w] = Some(seg);
             }
         }
+        let state = &mut self.state;
         for (w, seg) in segs.into_iter().enumerate() {
             let seg = seg.expect("every worker answered");
-            global.apply(&seg.grads)?;
-            snaps[w] = Arc::new(global.params.clone());
+            self.global.apply(&seg.grads)?;
+            self.snaps[w] = Arc::new(self.global.params.clone());
             state.updates += 1;
             state.env_steps += seg.steps as u64;
             state.env_seconds += seg.env_seconds;
-            state.seconds = base + started.elapsed().as_secs_f64();
+            state.seconds = self.base + self.started.elapsed().as_secs_f64();
             if let Some(f) = &seg.finished {
-                state.record(&o.dir, f)?;
-                if let Some(b) = &bar {
-                    b.set_position(state.episodes);
-                    b.set_message(super::bar_message(&state, seg.parts));
-                }
+                state.record(&self.o.dir, f)?;
+                self.parts = seg.parts;
             }
-            workers[w] = seg.state;
+            self.workers[w] = seg.state;
         }
-        rounds += 1;
-        interrupted = stop.swap(false, Ordering::SeqCst);
-        let end = state.episodes >= o.episodes;
-        if rounds.is_multiple_of(o.ckpt_every.max(1)) || end || interrupted {
-            write_checkpoint(o, &global, &snaps, &workers, &state)?;
-            save(&global.params, &state)?;
-        }
-        if interrupted {
-            break;
-        }
+        Ok(super::bar_message(state, self.parts))
     }
-    if let Some(b) = bar {
-        b.finish_and_clear();
+
+    fn checkpoint(&mut self) -> Result<()> {
+        write_checkpoint(
+            self.o,
+            &self.global,
+            &self.snaps,
+            &self.workers,
+            &self.state,
+        )?;
+        (self.save)(&self.global.params, &self.state)
     }
-    Ok(Summary {
-        params: global.params,
-        state,
-        interrupted,
-    })
 }
 
 /// One worker: episodes in segments of `t_max` steps, a gradient per segment.
@@ -337,8 +377,8 @@ fn worker<E: Environment>(
                 rewards.push(out.reward);
                 actions.push(a);
                 ret += out.reward;
-                if out.done {
-                    reason = out.reason.or(Some("done".into()));
+                if let Some(stop) = out.stop {
+                    reason = Some(stop);
                     break;
                 }
                 let t = Instant::now();
@@ -496,7 +536,7 @@ fn write_checkpoint(
     for (w, s) in snaps.iter().enumerate() {
         sets.extend(s.arrays(&format!("worker{w}")));
     }
-    global::write(
+    tensors::write(
         &ckpt_path(&o.dir),
         &sets,
         &[
@@ -518,15 +558,18 @@ fn load_checkpoint(o: &Options) -> Result<Checkpoint> {
             .ok_or_else(|| anyhow!("{}: no {k} in the checkpoint", p.display()))
     };
     let state: AgentState = serde_json::from_str(&get("state")?)?;
-    if state.seed != o.seed || state.variant != o.variant || state.size != o.size {
-        bail!(
-            "{}: that run is {} at size {} with seed {}; resume it with the same --algo/--reward, --config and --seed",
-            p.display(),
-            state.variant,
-            state.size,
-            state.seed
-        );
-    }
+    let identity = |variant: &str, size: &str, seed: u64| {
+        [
+            ("--algo/--reward", variant.to_string()),
+            ("--config", size.to_string()),
+            ("--seed", seed.to_string()),
+        ]
+    };
+    runloop::same_run(
+        &p,
+        &identity(&state.variant, &state.size, state.seed),
+        &identity(&o.variant, &o.size, o.seed),
+    )?;
     let workers: Vec<WorkerState> = serde_json::from_str(&get("workers")?)?;
     if workers.len() != o.workers {
         bail!(

@@ -15,6 +15,8 @@ use super::global::HostParams;
 use super::log::{AgentState, Finished, Summary};
 use super::planner::{self, forward};
 use crate::complete::reward::DELTA;
+use crate::complete::StopReason;
+use crate::formats::tensors::{self, Array, Stored};
 use crate::gpu::GpuContext;
 use crate::nets::planner_net::{PlannerConfig, PlannerNet};
 use crate::nn::checkpoint;
@@ -25,11 +27,10 @@ use crate::nn::tape::Tape;
 use crate::nn::{concat, Tensor};
 use crate::render::ViewMaps;
 use crate::rng::Rng;
-use crate::train::store::{self, Array, Stored};
+use crate::runloop;
 use anyhow::{anyhow, bail, Context, Result};
 use std::collections::{HashMap, VecDeque};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -123,7 +124,7 @@ pub fn train<E: Environment>(
         max_norm: o.max_norm,
         ..Default::default()
     };
-    let (mut state, mut rng, mut replay) = if o.resume {
+    let (state, rng, replay) = if o.resume {
         load_checkpoint(env.ctx(), o, &online, &target, &mut adam)?
     } else {
         let _ = std::fs::remove_file(o.dir.join("episodes.csv"));
@@ -140,28 +141,78 @@ pub fn train<E: Environment>(
             VecDeque::new(),
         )
     };
-    let stop = crate::train::trainer::interrupt_flag();
-    let bar = super::log_bar(o.progress, o.episodes, state.episodes, "dqn");
-    let started = Instant::now();
-    let base = state.seconds;
-    let mut parts = [0.0; 3];
-    let mut interrupted = false;
-    while state.episodes < o.episodes {
+    let mut run = DqnRun {
+        env: &mut env,
+        o,
+        online: &online,
+        target: &target,
+        adam,
+        rng,
+        replay,
+        started: Instant::now(),
+        base: state.seconds,
+        state,
+        parts: [0.0; 3],
+        save: &mut save,
+    };
+    let interrupted = runloop::drive(
+        &mut run,
+        &runloop::Cadence {
+            what: "dqn".into(),
+            target: o.episodes,
+            ckpt_every: o.ckpt_every,
+            progress: o.progress,
+        },
+    )?;
+    let state = run.state;
+    Ok(Summary {
+        params: HostParams::read(env.ctx(), &online)?,
+        state,
+        interrupted,
+    })
+}
+
+/// A DQN run between episodes: what [`runloop::drive`] steps, an episode at a time.
+struct DqnRun<'a, E: Environment> {
+    env: &'a mut E,
+    o: &'a Options,
+    online: &'a PlannerNet,
+    target: &'a PlannerNet,
+    adam: Adam,
+    rng: Rng,
+    replay: VecDeque<Transition>,
+    state: AgentState,
+    started: Instant,
+    base: f64,
+    /// The last update's loss (then two unused parts, as A3C's bar shows three).
+    parts: [f64; 3],
+    save: &'a mut dyn FnMut(&HostParams, &AgentState) -> Result<()>,
+}
+
+impl<E: Environment> runloop::Work for DqnRun<'_, E> {
+    fn position(&self) -> u64 {
+        self.state.episodes
+    }
+
+    /// One episode, updating the online net after every step once the replay is warm.
+    fn unit(&mut self, _: &runloop::Progress) -> Result<String> {
+        let (o, online, target) = (self.o, self.online, self.target);
+        let (state, rng, replay) = (&mut self.state, &mut self.rng, &mut self.replay);
         let pick = rng.next_u64();
         let eps = o.epsilon(state.episodes);
-        let mut ep = env.begin(pick)?;
+        let mut ep = self.env.begin(pick)?;
         let ctx = ep.ctx();
         let mut obs = ep.obs()?;
         let (mut ret, mut views) = (0.0, 0);
         let reason = loop {
             let free = obs.free();
             if free.is_empty() {
-                break "no view left".to_string();
+                break StopReason::NoViewLeft;
             }
             let a = if rng.uniform_f64() < eps {
                 *rng.pick(&free)
             } else {
-                let (sc, _) = planner::scores(ctx, &online, &obs)?;
+                let (sc, _) = planner::scores(ctx, online, &obs)?;
                 planner::best(&sc, &obs.used).expect("a free view")
             };
             let t = Instant::now();
@@ -176,26 +227,26 @@ pub fn train<E: Environment>(
                 a,
                 r: out.reward as f32,
                 next: next.clone(),
-                done: out.done,
+                done: out.done(),
             });
             while replay.len() > o.replay {
                 replay.pop_front();
             }
             if replay.len() >= o.warmup.max(o.batch) {
-                parts[0] = update(ctx, &online, &target, &mut adam, &replay, o.batch, &mut rng)?;
+                self.parts[0] = update(ctx, online, target, &mut self.adam, replay, o.batch, rng)?;
                 state.updates += 1;
                 if state.updates.is_multiple_of(o.target_every.max(1)) {
-                    HostParams::read(ctx, &online)?.write(ctx, &target)?;
+                    HostParams::read(ctx, online)?.write(ctx, target)?;
                 }
             }
             obs = next;
-            if out.done {
-                break out.reason.unwrap_or_else(|| "done".into());
+            if let Some(stop) = out.stop {
+                break stop;
             }
         };
         let scene = ep.scene();
         drop(ep);
-        state.seconds = base + started.elapsed().as_secs_f64();
+        state.seconds = self.base + self.started.elapsed().as_secs_f64();
         state.record(
             &o.dir,
             &Finished {
@@ -206,29 +257,23 @@ pub fn train<E: Environment>(
                 reason,
             },
         )?;
-        if let Some(b) = &bar {
-            b.set_position(state.episodes);
-            b.set_message(super::bar_message(&state, parts));
-        }
-        interrupted = stop.swap(false, Ordering::SeqCst);
-        let end = state.episodes >= o.episodes;
-        if state.episodes.is_multiple_of(o.ckpt_every.max(1)) || end || interrupted {
-            let ctx = env.ctx();
-            write_checkpoint(ctx, o, &online, &target, &adam, &replay, &rng, &state)?;
-            save(&HostParams::read(ctx, &online)?, &state)?;
-        }
-        if interrupted {
-            break;
-        }
+        Ok(super::bar_message(state, self.parts))
     }
-    if let Some(b) = bar {
-        b.finish_and_clear();
+
+    fn checkpoint(&mut self) -> Result<()> {
+        let ctx = self.env.ctx();
+        write_checkpoint(
+            ctx,
+            self.o,
+            self.online,
+            self.target,
+            &self.adam,
+            &self.replay,
+            &self.rng,
+            &self.state,
+        )?;
+        (self.save)(&HostParams::read(ctx, self.online)?, &self.state)
     }
-    Ok(Summary {
-        params: HostParams::read(env.ctx(), &online)?,
-        state,
-        interrupted,
-    })
 }
 
 /// One update on a random batch of the replay; the loss.
@@ -344,7 +389,7 @@ fn write_checkpoint(
     }
     let px = (w * w) as usize;
     let nm = maps.len();
-    store::write(
+    tensors::write(
         &p_rp,
         &[
             ("transitions", vec![replay.len(), 5], Array::F32(&rows)),
@@ -380,14 +425,13 @@ fn load_checkpoint(
             .ok_or_else(|| anyhow!("{}: no {k}", p_rp.display()))
     };
     let state: AgentState = serde_json::from_str(&get("state")?)?;
-    if state.seed != o.seed || state.size != o.size {
-        bail!(
-            "{}: that run is at size {} with seed {}; resume it with the same --config and --seed",
-            p_rp.display(),
-            state.size,
-            state.seed
-        );
-    }
+    let identity =
+        |size: &str, seed: u64| [("--config", size.to_string()), ("--seed", seed.to_string())];
+    runloop::same_run(
+        &p_rp,
+        &identity(&state.size, state.seed),
+        &identity(&o.size, o.seed),
+    )?;
     let ep = get("episode")?;
     let expect = net_meta(o, &ep);
     checkpoint::load(ctx, &p_on, online, &expect, Some(adam))?;

@@ -11,12 +11,13 @@
 use super::Variant;
 use crate::camera::NUM_ACTIONS;
 use crate::complete::config::Config;
-use crate::complete::learned::{self, Choice, Weights};
-use crate::complete::stages::Stages;
-use crate::complete::{self, GroundTruth, Input, Prepared, Run, RunOptions};
+use crate::complete::learned;
+use crate::complete::stages::{StageChoice, Stages};
+use crate::complete::{self, GroundTruth, Input, Prepared, Run, RunOptions, StopReason};
 use crate::gpu::GpuContext;
 use crate::labels::CHANNELS;
 use crate::nets::inputs::DEPTH_SCALE;
+use crate::nets::weights::Weights;
 use crate::render::ViewMaps;
 use crate::scene::dataset::SceneInput;
 use anyhow::{bail, Result};
@@ -75,10 +76,14 @@ impl Obs {
 #[derive(Clone, Debug)]
 pub struct Outcome {
     pub reward: f64,
-    /// The episode is over (area test, budget, no view left).
-    pub done: bool,
-    /// Why it is over.
-    pub reason: Option<String>,
+    /// Why the episode is over (area test, budget, no view left), if it is.
+    pub stop: Option<StopReason>,
+}
+
+impl Outcome {
+    pub fn done(&self) -> bool {
+        self.stop.is_some()
+    }
 }
 
 /// One episode in progress.
@@ -113,7 +118,7 @@ struct Cached {
 pub struct CompletionEnv {
     ctx: GpuContext,
     cfg: Config,
-    choice: Choice,
+    choice: StageChoice,
     weights: Weights,
     variant: Variant,
     scenes: Vec<PathBuf>,
@@ -125,7 +130,7 @@ impl CompletionEnv {
     /// An environment on a device of its own over `scenes` (folders of `cssc dataset`).
     pub fn new(
         cfg: Config,
-        choice: Choice,
+        choice: StageChoice,
         weights: Weights,
         variant: Variant,
         scenes: Vec<PathBuf>,
@@ -229,13 +234,12 @@ impl<'e> Episode<'e> for CompletionEpisode<'e> {
         let r = rec
             .rewards
             .expect("the environment's runs have ground truth");
-        let reason = self.run.stop_test().or_else(|| {
-            (self.run.state().used.len() == NUM_ACTIONS).then(|| "no view left".to_string())
+        let stop = self.run.stop_test().or_else(|| {
+            (self.run.state().used.len() == NUM_ACTIONS).then_some(StopReason::NoViewLeft)
         });
         Ok(Outcome {
             reward: self.variant.reward(&r),
-            done: reason.is_some(),
-            reason,
+            stop,
         })
     }
 
@@ -310,11 +314,9 @@ impl<'e> Episode<'e> for FixtureEpisode<'e> {
         }
         self.used[view] = true;
         let n = self.used.iter().filter(|&&u| u).count();
-        let done = n >= self.env.length;
         Ok(Outcome {
             reward: (view == self.env.good) as u8 as f64,
-            done,
-            reason: done.then(|| format!("{n} steps")),
+            stop: (n >= self.env.length).then_some(StopReason::Budget(n)),
         })
     }
 

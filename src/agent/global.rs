@@ -5,13 +5,12 @@
 //! one step computes in f64 through the crate's Adam reference ([`optim_cpu::adam_step`]),
 //! with the global gradient norm clipped to `max_norm`.
 
+use crate::formats::tensors::{Array, Stored};
 use crate::gpu::GpuContext;
 use crate::nn::module::Module;
 use crate::nn::optim::Adam;
 use crate::nn::optim_cpu;
-use crate::train::store::{self, Array, Stored};
 use anyhow::{bail, Result};
-use std::path::Path;
 
 /// A net's parameter values, in the net's order.
 #[derive(Clone, Debug, PartialEq)]
@@ -55,12 +54,12 @@ impl HostParams {
     }
 
     /// Arrays named `prefix.<param>` for a file.
-    pub fn arrays<'a>(&'a self, prefix: &str) -> Vec<(String, Vec<usize>, &'a [f32])> {
+    pub fn arrays<'a>(&'a self, prefix: &str) -> Vec<(String, Vec<usize>, Array<'a>)> {
         self.names
             .iter()
             .zip(&self.shapes)
             .zip(&self.values)
-            .map(|((n, s), v)| (format!("{prefix}.{n}"), s.clone(), v.as_slice()))
+            .map(|((n, s), v)| (format!("{prefix}.{n}"), s.clone(), Array::F32(v)))
             .collect()
     }
 
@@ -153,17 +152,4 @@ impl Global {
         }
         Ok(())
     }
-}
-
-/// Write named host arrays and metadata to one file (atomically).
-pub fn write(
-    path: &Path,
-    sets: &[(String, Vec<usize>, &[f32])],
-    meta: &[(&str, String)],
-) -> Result<()> {
-    let arrays: Vec<(&str, Vec<usize>, Array)> = sets
-        .iter()
-        .map(|(n, s, v)| (n.as_str(), s.clone(), Array::F32(v)))
-        .collect();
-    store::write(path, &arrays, meta)
 }

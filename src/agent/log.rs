@@ -4,8 +4,6 @@
 //! and `curves.png` (left: the return smoothed over episodes; right: views per episode,
 //! smoothed).
 
-use crate::train::curves;
-use crate::train::trainer;
 use anyhow::Result;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
@@ -18,7 +16,7 @@ pub struct Finished {
     pub scene: String,
     pub views: usize,
     pub ret: f64,
-    pub reason: String,
+    pub reason: crate::complete::StopReason,
 }
 
 /// What a training run (A3C or DQN) ends with.
@@ -77,7 +75,7 @@ impl AgentState {
             f.scene,
             f.views,
             f.ret,
-            f.reason.replace('"', "'"),
+            f.reason.to_string().replace('"', "'"),
             self.env_steps,
             self.seconds
         )?;
@@ -116,20 +114,11 @@ impl AgentState {
             serde_json::to_string_pretty(&log)?.as_bytes(),
         )?;
         // the trainer's two-panel plot: return on the left, views per episode on the right
-        let plot = trainer::State {
-            stage: format!("agent {}", self.variant),
-            size: self.size.clone(),
-            seed: self.seed,
-            step: self.episodes,
-            seconds: self.seconds,
-            train: self.returns.clone(),
-            val: self
-                .views
-                .iter()
-                .map(|&(e, v)| (e, vec![("views".to_string(), v)]))
-                .collect(),
-            parts: vec![],
-        };
-        curves::plot(&dir.join("curves.png"), &plot)
+        let views: Vec<_> = self
+            .views
+            .iter()
+            .map(|&(e, v)| (e, vec![("views".to_string(), v)]))
+            .collect();
+        crate::plot::curves::plot(&dir.join("curves.png"), &self.returns, &views)
     }
 }

@@ -20,26 +20,32 @@ pub mod global;
 pub mod log;
 pub mod planner;
 
+use crate::complete::planner::PlannerKind;
 use crate::complete::reward::{Rewards, ALPHA, BETA, GAMMA};
+use crate::nets::NetId;
 use anyhow::{bail, Result};
 
-/// The learning algorithm.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// The learning algorithm (`--algo`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Algo {
+    /// The seed's actor-critic with n local workers.
     A3c,
+    /// The DQN baseline.
     Dqn,
 }
 
-/// Which reward the agent learns from: the seed's `R_total` or its ablations.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// Which reward the agent learns from: the seed's `R_total` or its ablations (`--reward`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum RewardKind {
     /// `R_total = a R_acc + b (R_pcacc - 1) + g R_hole`.
     Full,
     /// Without `R_hole`.
     NoHole,
     /// Without `R_pcacc` (the 3-D term).
+    #[value(name = "no-3d")]
     No3d,
-    /// `a R_acc + g R_hole` only: the seed's DQN baseline.
+    /// `a R_acc + g R_hole` only: the seed's DQN baseline (not a `--reward`).
+    #[value(skip)]
     AccHole,
 }
 
@@ -70,52 +76,41 @@ impl Variant {
         },
     ];
 
-    /// The variant `--algo` and `--reward` name (`full`, `no-hole`, `no-3d`; DQN takes only
-    /// its own reward).
-    pub fn new(algo: &str, reward: &str) -> Result<Variant> {
-        let reward = match reward {
-            "full" => RewardKind::Full,
-            "no-hole" => RewardKind::NoHole,
-            "no-3d" => RewardKind::No3d,
-            _ => bail!("unknown --reward {reward:?}: use full, no-hole or no-3d"),
-        };
-        match algo {
-            "a3c" => Ok(Variant {
-                algo: Algo::A3c,
-                reward,
-            }),
-            "dqn" if reward == RewardKind::Full => Ok(Variant {
-                algo: Algo::Dqn,
+    /// The variant `--algo` and `--reward` name (DQN takes only its own reward).
+    pub fn new(algo: Algo, reward: RewardKind) -> Result<Variant> {
+        match (algo, reward) {
+            (Algo::A3c, RewardKind::AccHole) => bail!("--reward is full, no-hole or no-3d"),
+            (Algo::A3c, reward) => Ok(Variant { algo, reward }),
+            (Algo::Dqn, RewardKind::Full) => Ok(Variant {
+                algo,
                 reward: RewardKind::AccHole,
             }),
-            "dqn" => bail!("the DQN baseline learns from R_acc and R_hole only (the seed's); --reward is for a3c"),
-            _ => bail!("unknown --algo {algo:?}: use a3c or dqn"),
+            (Algo::Dqn, _) => bail!(
+                "the DQN baseline learns from R_acc and R_hole only (the seed's); --reward is for a3c"
+            ),
         }
     }
 
-    /// The planner name of `cssc complete --planner` and of the benchmark rows.
-    pub fn planner_name(self) -> &'static str {
+    /// The planner this variant is (`cssc complete --planner`, the benchmark's rows).
+    pub fn kind(self) -> PlannerKind {
         match (self.algo, self.reward) {
-            (Algo::Dqn, _) => "dqn",
-            (Algo::A3c, RewardKind::NoHole) => "a3c-no-hole",
-            (Algo::A3c, RewardKind::No3d) => "a3c-no-3d",
-            (Algo::A3c, _) => "a3c",
+            (Algo::Dqn, _) => PlannerKind::Dqn,
+            (Algo::A3c, RewardKind::NoHole) => PlannerKind::A3cNoHole,
+            (Algo::A3c, RewardKind::No3d) => PlannerKind::A3cNo3d,
+            (Algo::A3c, _) => PlannerKind::A3c,
         }
     }
 
-    pub fn by_planner(name: &str) -> Option<Variant> {
-        let name = name.to_ascii_lowercase();
-        Variant::ALL.into_iter().find(|v| v.planner_name() == name)
+    /// The variant a learned planner is (`None` for the rules).
+    pub fn of(kind: PlannerKind) -> Option<Variant> {
+        Variant::ALL.into_iter().find(|v| v.kind() == kind)
     }
 
-    /// The weights file's name (`weights/<config>/<name>.safetensors`).
-    pub fn weights_name(self) -> &'static str {
-        match self.planner_name() {
-            "dqn" => "agent_dqn",
-            "a3c-no-hole" => "agent_a3c_no_hole",
-            "a3c-no-3d" => "agent_a3c_no_3d",
-            _ => "agent_a3c",
-        }
+    /// The weights file (`weights/<config>/<net>.safetensors`).
+    pub fn net(self) -> NetId {
+        self.kind()
+            .net()
+            .expect("every variant is a learned planner")
     }
 
     /// The reward of a step.
@@ -128,24 +123,6 @@ impl Variant {
             RewardKind::AccHole => acc + hole,
         }
     }
-}
-
-/// The progress bar over episodes (`None` when progress is not shown).
-pub(crate) fn log_bar(
-    show: bool,
-    episodes: u64,
-    at: u64,
-    what: &str,
-) -> Option<indicatif::ProgressBar> {
-    let b = crate::train::bar(episodes, what, show)?;
-    b.set_style(
-        indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {msg} ETA {eta}")
-            .expect("a valid template")
-            .progress_chars("=> "),
-    );
-    b.set_position(at);
-    b.reset_eta();
-    Some(b)
 }
 
 /// The bar's message: smoothed return and views, episodes/s and env steps/s, loss parts.
@@ -170,22 +147,28 @@ mod tests {
     #[test]
     fn variants_by_name_and_reward() {
         for v in Variant::ALL {
-            assert_eq!(Variant::by_planner(v.planner_name()), Some(v));
+            assert_eq!(Variant::of(v.kind()), Some(v));
         }
-        assert!(Variant::new("dqn", "no-hole").is_err());
-        assert!(Variant::by_planner("greedy").is_none());
+        assert!(Variant::new(Algo::Dqn, RewardKind::NoHole).is_err());
+        assert!(Variant::of(PlannerKind::Greedy).is_none());
         let r = Rewards {
             acc: -0.4,
             hole: -0.5,
             pcacc: 0.75,
             total: 0.0,
         };
-        let full = Variant::new("a3c", "full").unwrap().reward(&r);
+        let full = Variant::new(Algo::A3c, RewardKind::Full)
+            .unwrap()
+            .reward(&r);
         assert!((full - (0.05 * -0.4 - 0.25 + 0.1 * -0.5)).abs() < 1e-12);
         assert!((full - crate::complete::reward::total(r.acc, r.pcacc, r.hole)).abs() < 1e-12);
-        let no_hole = Variant::new("a3c", "no-hole").unwrap().reward(&r);
+        let no_hole = Variant::new(Algo::A3c, RewardKind::NoHole)
+            .unwrap()
+            .reward(&r);
         assert!((no_hole - (0.05 * -0.4 - 0.25)).abs() < 1e-12);
-        let dqn = Variant::new("dqn", "full").unwrap().reward(&r);
+        let dqn = Variant::new(Algo::Dqn, RewardKind::Full)
+            .unwrap()
+            .reward(&r);
         assert!((dqn - (0.05 * -0.4 + 0.1 * -0.5)).abs() < 1e-12);
     }
 }

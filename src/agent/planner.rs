@@ -5,14 +5,13 @@
 
 use super::env::Obs;
 use super::{Algo, Variant};
-use crate::complete::learned::Weights;
 use crate::complete::planner::{PlanState, Planner};
 use crate::gpu::GpuContext;
 use crate::nets::planner_net::{PlanOut, PlannerConfig, PlannerNet};
-use crate::nn::checkpoint;
+use crate::nets::weights::Weights;
 use crate::nn::tape::{Tape, Var};
 use crate::nn::Tensor;
-use anyhow::{anyhow, bail, Context, Result};
+use anyhow::{anyhow, bail, Result};
 
 /// The planner net's input tensors of `states`: views (N x 20, C, A, A) and used (N, 20).
 pub fn inputs(ctx: &GpuContext, states: &[&Obs]) -> Result<(Var, Tensor)> {
@@ -107,13 +106,13 @@ pub struct AgentPlanner<'c> {
 impl<'c> AgentPlanner<'c> {
     /// The agent `variant` from its file in `weights`.
     pub fn load(ctx: &'c GpuContext, variant: Variant, weights: &Weights) -> Result<Self> {
-        let name = variant.weights_name();
+        let name = variant.net();
         let path = weights.path(name);
         if !path.is_file() {
             bail!(
                 "{}: no weights for the {} planner (train them with `cssc train agent --algo {}`)",
                 path.display(),
-                variant.planner_name(),
+                variant.kind(),
                 match variant.algo {
                     Algo::A3c => "a3c",
                     Algo::Dqn => "dqn",
@@ -126,18 +125,14 @@ impl<'c> AgentPlanner<'c> {
             variant.algo == Algo::Dqn,
             0,
         )?;
-        checkpoint::load(ctx, &path, &net, &weights.size.meta(name), None)
-            .with_context(|| format!("loading {name}"))?;
-        net.set_training(false);
+        weights.load(ctx, name, &net)?;
         Ok(AgentPlanner { ctx, net, variant })
     }
 }
 
-use crate::nn::module::Module;
-
 impl Planner for AgentPlanner<'_> {
     fn name(&self) -> String {
-        self.variant.planner_name().into()
+        self.variant.kind().name().into()
     }
 
     fn needs_maps(&self) -> bool {

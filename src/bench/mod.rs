@@ -1,98 +1,22 @@
 //! `cssc bench`: shader-level microbenchmarks. Every row times one kernel pass on the GPU
 //! (median of several runs, after a warm-up that also compiles the pipeline) and gives the
 //! relative L2 error of its output against the CPU reference on the same inputs. Kernel rows
-//! also give the device time of one more run (timestamp queries around each dispatch, see
-//! [`timing`]).
+//! also give the device time of one more run (timestamp queries around each dispatch).
 //!
-//! Each kernel family's module registers its rows as a [`Suite`] (a function giving rows to a
-//! callback); this module holds only what the suites share, and `cssc bench` runs the list.
+//! Each kernel family's module builds its rows with [`crate::gpu::bench`] as a
+//! [`Suite`](crate::gpu::bench::Suite) (a function giving rows to a callback); the list of
+//! suites is registered here, at the top, so that no kernel family imports this module:
+//! [`pipeline`] (splat, back-projection, nearest neighbours, voxelization, projection), the
+//! NN engine's kernels, and the networks.
 
 pub mod pipeline;
 
-use anyhow::Result;
-use serde_json::json;
-use std::time::Instant;
+use crate::gpu::bench::Suite;
 
-/// One benchmark row (SPEC.md's `cssc bench --json` object).
-#[derive(Clone, Debug)]
-pub struct Row {
-    pub kernel: String,
-    pub pass: String,
-    pub ms: f64,
-    /// Device time of the row's kernels in one run (timestamp queries), where measured: the
-    /// host time `ms` less recording, submission, transfers and waits.
-    pub device_ms: Option<f64>,
-    /// Floating-point rate where the kernel is arithmetic.
-    pub gflops: Option<f64>,
-    /// Relative L2 error against the CPU reference on the same inputs; `None` for whole
-    /// networks (every op of them has its own reference, checked by the tests).
-    pub rel_err: Option<f64>,
-    /// What one run processes, for people (e.g. "300000 points").
-    pub work: String,
-}
-
-impl Row {
-    /// A row of a kernel that is not arithmetic (no GFLOP/s), checked against its reference.
-    pub fn checked(kernel: &str, pass: &str, t: Timing, rel_err: f64, work: String) -> Row {
-        Row {
-            kernel: kernel.into(),
-            pass: pass.into(),
-            ms: t.ms,
-            device_ms: t.device_ms,
-            gflops: None,
-            rel_err: Some(rel_err),
-            work,
-        }
-    }
-
-    pub fn to_json(&self) -> serde_json::Value {
-        json!({"kernel": self.kernel, "pass": self.pass, "ms": self.ms, "device_ms": self.device_ms, "gflops": self.gflops, "rel_err": self.rel_err, "work": self.work})
-    }
-}
-
-/// Relative L2 error of `a` against the reference `b`.
-pub fn rel_l2(a: impl Iterator<Item = f64>, b: impl Iterator<Item = f64>) -> f64 {
-    let (mut num, mut den) = (0.0, 0.0);
-    for (x, y) in a.zip(b) {
-        num += (x - y) * (x - y);
-        den += y * y;
-    }
-    if den == 0.0 {
-        num.sqrt()
-    } else {
-        (num / den).sqrt()
-    }
-}
-
-pub fn median_ms<T>(runs: usize, mut f: impl FnMut() -> Result<T>) -> Result<f64> {
-    f()?; // warm-up (pipeline compilation)
-    let mut t = Vec::with_capacity(runs);
-    for _ in 0..runs {
-        let s = Instant::now();
-        std::hint::black_box(f()?);
-        t.push(s.elapsed().as_secs_f64() * 1e3);
-    }
-    t.sort_by(f64::total_cmp);
-    Ok(t[runs / 2])
-}
-
-/// Host and device time of one benchmark case.
-#[derive(Clone, Copy, Debug)]
-pub struct Timing {
-    /// Median host milliseconds ([`median_ms`]).
-    pub ms: f64,
-    /// Device milliseconds of the kernels of one more run, each dispatch timed alone by
-    /// timestamp queries ([`crate::gpu::launch::device_ms_of`]); `None` without them.
-    pub device_ms: Option<f64>,
-}
-
-/// [`median_ms`] of `f`, then its kernels' device time in one more run.
-pub fn timing<T>(runs: usize, mut f: impl FnMut() -> Result<T>) -> Result<Timing> {
-    let ms = median_ms(runs, &mut f)?;
-    let device_ms = crate::gpu::launch::device_ms_of(|| f().map(drop))?;
-    Ok(Timing { ms, device_ms })
-}
-
-/// A module's rows: `(ctx, filter, runs, emit)` gives every row whose kernel name contains
-/// `filter` to `emit` as it finishes.
-pub type Suite = fn(&crate::gpu::GpuContext, &str, usize, &mut dyn FnMut(Row)) -> Result<()>;
+/// Every suite, in the order `cssc bench` prints its rows.
+pub const SUITES: &[Suite] = &[
+    pipeline::rows,
+    crate::nn::bench::conv_rows,
+    crate::nn::bench::other_rows,
+    crate::nets::bench::rows,
+];

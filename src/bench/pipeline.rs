@@ -1,11 +1,11 @@
 //! Bench rows of the pipeline's kernels (splat, back-projection, nearest neighbours,
 //! voxelization, projection) on inputs from the analytic room, so rows are reproducible.
 
-use super::{rel_l2, timing, Row};
 use crate::camera::{action_intrinsics, Camera, Intrinsics, SceneFrame};
 use crate::cloud::PointCloud;
 use crate::eval::knn;
 use crate::eval::knn_cpu;
+use crate::gpu::bench::{rel_l2, timing, Row};
 use crate::gpu::GpuContext;
 use crate::render::backproject::{backproject, RgbdInput};
 use crate::render::splat::{self, Footprint, GpuCloud};

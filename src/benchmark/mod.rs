@@ -15,12 +15,15 @@ pub mod pictures;
 pub mod tables;
 
 use crate::complete::config::Config;
-use crate::complete::learned::{self, Choice, LearnedVolume, Weights};
-use crate::complete::stages::{GivenLabels, GuidedInpaint, Stages};
-use crate::complete::{self, planner, Input, RunOptions};
+use crate::complete::learned::{self, LearnedVolume};
+use crate::complete::planner::PlannerKind;
+use crate::complete::stages::{GivenLabels, GuidedInpaint, StageChoice, Stages};
+use crate::complete::{self, Input, RunOptions};
 use crate::eval::{self, Backend, Metrics};
 use crate::formats::ply;
 use crate::gpu::GpuContext;
+use crate::nets::weights::Weights;
+use crate::nets::NetId;
 use crate::scene::dataset::SceneInput;
 use crate::{atomic, cloud::PointCloud};
 use anyhow::{bail, Context, Result};
@@ -47,7 +50,8 @@ pub enum RowKind {
 pub struct Row {
     pub name: &'static str,
     pub kind: RowKind,
-    pub planner: &'static str,
+    /// The planner of every row but `input`.
+    pub planner: Option<PlannerKind>,
     /// Whether the given label image is used (else the segmentation net labels the input).
     pub labels: bool,
     pub what: &'static str,
@@ -56,7 +60,7 @@ pub struct Row {
 const fn row(
     name: &'static str,
     kind: RowKind,
-    planner: &'static str,
+    planner: Option<PlannerKind>,
     labels: bool,
     what: &'static str,
 ) -> Row {
@@ -74,120 +78,119 @@ pub const ROWS: [Row; 15] = [
     row(
         "input",
         RowKind::Input,
-        "",
+        None,
         true,
         "the back-projected input P0",
     ),
     row(
         "volume-only",
         RowKind::VolumeOnly,
-        "greedy",
+        Some(PlannerKind::Greedy),
         true,
         "learned volume rendered at the greedy views, holes filled from Dc, Sc only",
     ),
     row(
         "classical",
         RowKind::Classical,
-        "greedy",
+        Some(PlannerKind::Greedy),
         true,
         "rule-based stages, greedy views",
     ),
     row(
         "u5",
         RowKind::Learned,
-        "u5",
+        Some(PlannerKind::U5),
         true,
         "learned stages, 5 uniform views",
     ),
     row(
         "u10",
         RowKind::Learned,
-        "u10",
+        Some(PlannerKind::U10),
         true,
         "learned stages, 10 uniform views",
     ),
     row(
         "u20",
         RowKind::Learned,
-        "u20",
+        Some(PlannerKind::U20),
         true,
         "learned stages, all 20 views",
     ),
     row(
         "random",
         RowKind::Learned,
-        "random",
+        Some(PlannerKind::Random),
         true,
         "learned stages, random views",
     ),
     row(
         "greedy",
         RowKind::Learned,
-        "greedy",
+        Some(PlannerKind::Greedy),
         true,
         "learned stages, most holes first",
     ),
     row(
         "dqn",
         RowKind::Learned,
-        "dqn",
+        Some(PlannerKind::Dqn),
         true,
         "learned stages, DQN agent",
     ),
     row(
         "a3c",
         RowKind::Learned,
-        "a3c",
+        Some(PlannerKind::A3c),
         true,
         "learned stages, A3C agent",
     ),
     row(
         "a3c-no-hole",
         RowKind::Learned,
-        "a3c-no-hole",
+        Some(PlannerKind::A3cNoHole),
         true,
         "A3C trained without R_hole",
     ),
     row(
         "a3c-no-3d",
         RowKind::Learned,
-        "a3c-no-3d",
+        Some(PlannerKind::A3cNo3d),
         true,
         "A3C trained without R_pcacc",
     ),
     row(
         "classical-no-label",
         RowKind::Classical,
-        "greedy",
+        Some(PlannerKind::Greedy),
         false,
         "rule-based stages, labels from the seg net",
     ),
     row(
         "greedy-no-label",
         RowKind::Learned,
-        "greedy",
+        Some(PlannerKind::Greedy),
         false,
         "learned stages, greedy, labels from the seg net",
     ),
     row(
         "a3c-no-label",
         RowKind::Learned,
-        "a3c",
+        Some(PlannerKind::A3c),
         false,
         "learned stages, A3C, labels from the seg net",
     ),
 ];
 
-pub fn row_by_name(name: &str) -> Result<Row> {
-    ROWS.iter()
-        .copied()
-        .find(|r| r.name == name)
-        .with_context(|| {
-            format!(
-                "unknown row {name:?}: use {}",
-                ROWS.iter().map(|r| r.name).collect::<Vec<_>>().join(", ")
-            )
-        })
+/// `--rows` takes the rows by name.
+impl clap::ValueEnum for Row {
+    fn value_variants<'a>() -> &'a [Self] {
+        &ROWS
+    }
+
+    fn to_possible_value(&self) -> Option<clap::builder::PossibleValue> {
+        Some(clap::builder::PossibleValue::new(self.name).help(self.what))
+    }
 }
 
 /// What the benchmark runs on and with.
@@ -197,46 +200,32 @@ pub struct Setup<'a> {
     pub weights: Weights,
     /// The stages of the planner rows (`u5` ... `a3c`, `*-no-label` but `classical-no-label`):
     /// learned (the seed's) or classical.
-    pub planner_stages: Choice,
+    pub planner_stages: StageChoice,
     /// Mixed with each scene's name into the random row's generator (`--seed`).
     pub seed: u64,
 }
 
 impl Setup<'_> {
-    /// Why `row` cannot run in this build, if it cannot.
+    /// Why `row` cannot run with these weights, if it cannot.
     pub fn missing(&self, row: &Row) -> Option<String> {
-        if row.kind != RowKind::Input
-            && planner::by_name(row.planner, 0).is_err()
-            && planner::agent_weights(row.planner).is_none()
-        {
-            return Some(format!("no {:?} planner in this build", row.planner));
-        }
         let kind = match (row.kind, self.planner_stages) {
-            (RowKind::Learned, Choice::Classical) => RowKind::Classical,
+            (RowKind::Learned, StageChoice::Classical) => RowKind::Classical,
             (k, _) => k,
         };
-        let mut need: Vec<&str> = match (kind, row.labels) {
-            (RowKind::Input, _) => vec![],
-            (RowKind::VolumeOnly, _) => vec!["volume"],
-            (RowKind::Classical, true) => vec![],
-            (RowKind::Classical, false) => vec!["seg"],
-            (RowKind::Learned, true) => {
-                vec!["volume", "inpaint_label", "inpaint_depth", "inpaint_rgb"]
-            }
-            (RowKind::Learned, false) => {
-                vec![
-                    "seg",
-                    "volume",
-                    "inpaint_label",
-                    "inpaint_depth",
-                    "inpaint_rgb",
-                ]
-            }
+        let inpainting = [NetId::InpaintLabel, NetId::InpaintDepth, NetId::InpaintRgb];
+        let mut need: Vec<NetId> = match kind {
+            RowKind::Input | RowKind::Classical => vec![],
+            RowKind::VolumeOnly => vec![NetId::Volume],
+            RowKind::Learned => [NetId::Volume].into_iter().chain(inpainting).collect(),
         };
-        need.extend(planner::agent_weights(row.planner));
+        if !row.labels && kind != RowKind::Input {
+            need.insert(0, NetId::Seg);
+        }
+        need.extend(row.planner.and_then(PlannerKind::net));
         let absent: Vec<&str> = need
             .into_iter()
-            .filter(|n| !self.weights.path(n).is_file())
+            .filter(|&n| !self.weights.has(n))
+            .map(NetId::file_stem)
             .collect();
         (!absent.is_empty()).then(|| {
             format!(
@@ -260,9 +249,12 @@ impl Setup<'_> {
                 }),
                 weights: Some(self.weights.dir.display().to_string()),
             },
-            RowKind::Classical => {
-                learned::stages(self.ctx, Some(Choice::Classical), &self.weights, labels)?
-            }
+            RowKind::Classical => learned::stages(
+                self.ctx,
+                Some(StageChoice::Classical),
+                &self.weights,
+                labels,
+            )?,
             RowKind::Learned => {
                 learned::stages(self.ctx, Some(self.planner_stages), &self.weights, labels)?
             }
@@ -339,7 +331,8 @@ pub fn run_row(
             // the random row draws its views per scene (a generator seeded by the scene's
             // name and --seed: the same draw every run, a different one in each scene)
             let seed = crate::train::data::fnv(scene.as_bytes()) ^ s.seed;
-            let mut plan = planner::load(s.ctx, row.planner, seed, &s.weights)?;
+            let kind = row.planner.expect("every row but the input has a planner");
+            let mut plan = crate::method::planner(s.ctx, kind, seed, &s.weights)?;
             let c = complete::complete(
                 s.ctx,
                 &Input {
@@ -358,7 +351,7 @@ pub fn run_row(
                 |_| {},
             )?;
             let chosen = c.steps.iter().map(|r| r.view + 1).collect();
-            (c.cloud, c.steps.len(), c.stop_reason, chosen)
+            (c.cloud, c.steps.len(), c.stop_reason.to_string(), chosen)
         }
     };
     let seconds = t.elapsed().as_secs_f64();
@@ -386,25 +379,6 @@ pub fn run_row(
         views,
         seconds,
     })
-}
-
-/// `--rows a,b,c` (default: every row).
-pub fn parse_rows(arg: Option<&str>) -> Result<Vec<Row>> {
-    match arg {
-        None => Ok(ROWS.to_vec()),
-        Some(list) => {
-            let rows: Vec<Row> = list
-                .split(',')
-                .map(str::trim)
-                .filter(|s| !s.is_empty())
-                .map(row_by_name)
-                .collect::<Result<_>>()?;
-            if rows.is_empty() {
-                bail!("--rows lists no row");
-            }
-            Ok(rows)
-        }
-    }
 }
 
 /// Which scenes of a dataset folder the benchmark runs on.
@@ -532,7 +506,7 @@ pub fn run(
     pictures::plot_views(&out.join("plot_views.png"), &sums)?;
     let summary = json!({
         "scenes": scenes.iter().map(|s| &s.0).collect::<Vec<_>>(),
-        "config": s.config.name,
+        "config": s.config.size.name(),
         "weights": s.weights.dir.display().to_string(),
         "rows": sums.iter().map(|r| json!({
             "row": r.row.name, "what": r.row.what, "missing": r.missing,

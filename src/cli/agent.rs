@@ -9,24 +9,24 @@ use cssc::agent::global::HostParams;
 use cssc::agent::log::AgentState;
 use cssc::agent::{a3c, dqn, Algo, Variant};
 use cssc::complete::config::Config;
-use cssc::complete::learned::{Choice, Weights};
+use cssc::complete::stages::StageChoice;
 use cssc::gpu::GpuContext;
 use cssc::nets::planner_net::{PlannerConfig, PlannerNet};
-use cssc::nets::Size;
+use cssc::nets::weights::Weights;
+use cssc::nets::{NetId, Size};
 use cssc::nn::checkpoint;
 use cssc::train::data::{Dataset, Split};
 use serde_json::json;
 use std::path::PathBuf;
 
 pub fn run(ctx: &GpuContext, a: &TrainArgs, ds: &Dataset, size: Size) -> Result<()> {
-    let variant = Variant::new(&a.algo, &a.reward)?;
-    let cfg = Config::by_name(size.name())?;
+    let variant = Variant::new(a.algo, a.reward)?;
+    let cfg = Config::of(size);
     let weights = Weights {
         dir: a.out.clone(),
         size,
     };
-    let given = a.stages.as_deref().map(Choice::by_name).transpose()?;
-    let choice = Choice::resolve(given, &weights.missing());
+    let choice = StageChoice::resolve(a.stages, &weights.missing());
     let train: Vec<PathBuf> = ds
         .split(Split::Train)
         .into_iter()
@@ -43,7 +43,7 @@ pub fn run(ctx: &GpuContext, a: &TrainArgs, ds: &Dataset, size: Size) -> Result<
             cfg.area_size
         );
     }
-    let name = variant.weights_name();
+    let name = variant.net();
     let dir = a.out.join(format!("train_{name}"));
     cssc::atomic::ensure_dir(&dir)?;
     let command = super::train::command_line();
@@ -77,7 +77,7 @@ pub fn run(ctx: &GpuContext, a: &TrainArgs, ds: &Dataset, size: Size) -> Result<
     };
     eprintln!(
         "training {} ({}) on {} train scenes of {}, environment: {} stages, config {}",
-        variant.planner_name(),
+        variant.kind().name(),
         name,
         train.len(),
         ds.root.display(),
@@ -88,7 +88,7 @@ pub fn run(ctx: &GpuContext, a: &TrainArgs, ds: &Dataset, size: Size) -> Result<
         Algo::A3c => {
             let mut o = a3c::Options::new(
                 dir.clone(),
-                variant.planner_name(),
+                variant.kind().name(),
                 size.name(),
                 a.episodes,
                 a.seed,
@@ -127,7 +127,7 @@ pub fn run(ctx: &GpuContext, a: &TrainArgs, ds: &Dataset, size: Size) -> Result<
     }
     println!(
         "{}: {} episodes, {} env steps in {:.0} s ({:.2} episodes/s, {:.2} env steps/s, {:.3} s per env step), smoothed return {:.3}, views {:.2}; weights in {}",
-        variant.planner_name(),
+        variant.kind().name(),
         state.episodes,
         state.env_steps,
         state.seconds,
@@ -145,15 +145,15 @@ fn manifest(
     ctx: &GpuContext,
     a: &TrainArgs,
     ds: &Dataset,
-    name: &str,
-    choice: Choice,
+    name: NetId,
+    choice: StageChoice,
     command: &str,
     s: &AgentState,
 ) -> Result<()> {
     let path = a.out.join("manifest.json");
     let (mut m, dataset_seed) = super::train::manifest_and_dataset_seed(&a.out, ds)?;
-    m[name] = json!({
-        "file": format!("{name}.safetensors"),
+    m[name.file_stem()] = json!({
+        "file": name.file_name(),
         "stage": "agent",
         "algo": s.algo,
         "command": command,

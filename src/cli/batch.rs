@@ -102,7 +102,7 @@ pub fn run(a: BatchArgs) -> Result<()> {
         .unwrap_or_default();
     let next = AtomicUsize::new(0);
     let results: Mutex<Vec<(String, Outcome)>> = Mutex::new(Vec::new());
-    let bar = cssc::train::bar(todo.len() as u64, &format!("shard {shard}"), true);
+    let bar = cssc::runloop::bar(todo.len() as u64, &format!("shard {shard}"), true);
     let say = |line: String| match &bar {
         Some(b) => b.suspend(|| eprintln!("{line}")),
         None => eprintln!("{line}"),

@@ -1,16 +1,7 @@
 //! `cssc bench`: shader-level microbenchmarks (see `cssc::bench`).
 
 use anyhow::{bail, Result};
-use cssc::bench::Suite;
 use cssc::gpu::GpuContext;
-
-/// Every module's rows, in the order they print.
-const SUITES: &[Suite] = &[
-    cssc::bench::pipeline::rows,
-    cssc::nn::bench::conv_rows,
-    cssc::nn::bench::other_rows,
-    cssc::nets::bench::rows,
-];
 
 #[derive(clap::Args)]
 pub struct BenchArgs {
@@ -36,7 +27,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         println!("|---|---|---|---|---|---|---|");
     }
     let mut count = 0;
-    for suite in SUITES {
+    for suite in cssc::bench::SUITES {
         suite(ctx, &a.filter, a.runs, &mut |r| {
             count += 1;
             if a.json {

@@ -2,12 +2,13 @@
 //! turntable strip of any cloud).
 
 use anyhow::{bail, Result};
-use cssc::benchmark::{self, Setup};
+use cssc::benchmark::{self, Row, Setup};
 use cssc::camera::Camera;
 use cssc::complete::config::Config;
-use cssc::complete::learned::{Choice, Weights};
+use cssc::complete::stages::StageChoice;
 use cssc::formats::ply;
 use cssc::gpu::GpuContext;
+use cssc::nets::weights::Weights;
 use cssc::nets::Size;
 use cssc::render::turntable;
 use std::path::PathBuf;
@@ -22,27 +23,26 @@ pub struct BenchmarkArgs {
     #[arg(short, long, required_unless_present = "list_rows")]
     out: Option<PathBuf>,
     /// Comma-separated rows (default: all; see --list-rows).
-    #[arg(long)]
-    rows: Option<String>,
+    #[arg(long, value_delimiter = ',', num_args = 1..)]
+    rows: Option<Vec<Row>>,
     /// Only the first N scenes.
     #[arg(long)]
     scenes: Option<usize>,
-    /// all (every scene of --data) or test (the test split `cssc train` keeps apart).
-    #[arg(long, default_value = "all")]
-    split: String,
+    /// Which scenes of --data.
+    #[arg(long, value_enum, default_value_t = Scenes::All)]
+    split: Scenes,
     /// Keep the finished (scene, row) pairs of a previous run in OUT and do the rest.
     #[arg(long)]
     resume: bool,
-    /// tiny or paper (default: tiny on a CPU adapter, else paper).
-    #[arg(long)]
-    config: Option<String>,
+    /// The sizes (default: tiny on a CPU adapter, else paper).
+    #[arg(long, value_enum)]
+    config: Option<Size>,
     /// Weights folder of the learned rows (default: the shipped weights/<config>).
     #[arg(long)]
     weights: Option<PathBuf>,
-    /// Stages of the planner rows (u5 ... a3c and the learned *-no-label rows): learned or
-    /// classical.
-    #[arg(long, default_value = "learned")]
-    planner_stages: String,
+    /// Stages of the planner rows (u5 ... a3c and the learned *-no-label rows).
+    #[arg(long, value_enum, default_value_t = StageChoice::Learned)]
+    planner_stages: StageChoice,
     /// The random row's draw: its views in each scene come from a generator seeded by the
     /// scene's name and this.
     #[arg(long, default_value_t = 0)]
@@ -50,6 +50,15 @@ pub struct BenchmarkArgs {
     /// Print the rows and exit.
     #[arg(long)]
     list_rows: bool,
+}
+
+/// `--split`: the scenes a benchmark runs on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum Scenes {
+    /// Every scene of --data.
+    All,
+    /// The test split `cssc train` keeps apart.
+    Test,
 }
 
 pub fn run(a: BenchmarkArgs) -> Result<()> {
@@ -62,12 +71,8 @@ pub fn run(a: BenchmarkArgs) -> Result<()> {
     let (Some(data), Some(out)) = (&a.data, &a.out) else {
         bail!("give --data DIR and -o OUT");
     };
-    let rows = benchmark::parse_rows(a.rows.as_deref())?;
-    let test_split = match a.split.as_str() {
-        "all" => false,
-        "test" => true,
-        s => bail!("--split {s:?}: use all or test"),
-    };
+    let rows = a.rows.clone().unwrap_or_else(|| benchmark::ROWS.to_vec());
+    let test_split = a.split == Scenes::Test;
     let non_empty = out.is_dir() && std::fs::read_dir(out).is_ok_and(|mut d| d.next().is_some());
     if non_empty && !a.resume {
         bail!(
@@ -76,8 +81,8 @@ pub fn run(a: BenchmarkArgs) -> Result<()> {
         );
     }
     let ctx = GpuContext::shared()?;
-    let config = Config::named_or_for(a.config.as_deref(), ctx.is_cpu())?;
-    let size = Size::by_name(config.name)?;
+    let config = Config::given_or_for(a.config, ctx.is_cpu());
+    let size = config.size;
     let weights = Weights::in_dir_or_shipped(a.weights.as_deref(), size);
     let mut scenes = benchmark::scenes_of(data, test_split, size)?;
     if let Some(n) = a.scenes {
@@ -90,7 +95,7 @@ pub fn run(a: BenchmarkArgs) -> Result<()> {
         ctx,
         config,
         weights,
-        planner_stages: Choice::by_name(&a.planner_stages)?,
+        planner_stages: a.planner_stages,
         seed: a.seed,
     };
     for r in &rows {
@@ -101,7 +106,7 @@ pub fn run(a: BenchmarkArgs) -> Result<()> {
     let t0 = Instant::now();
     let runnable = rows.iter().filter(|r| setup.missing(r).is_none()).count();
     use std::io::IsTerminal;
-    let bar = cssc::train::bar(
+    let bar = cssc::runloop::bar(
         (scenes.len() * runnable) as u64,
         "benchmark",
         std::io::stderr().is_terminal(),

@@ -3,14 +3,15 @@
 
 use super::rgbd::{Frame, RgbdArgs};
 use anyhow::{Context, Result};
-use cssc::complete::{
-    self, config::Config, report, spec::Spec, stages::Stages, GroundTruth, Input, SceneCase,
-    StepRecord,
-};
+use cssc::complete::planner::PlannerKind;
+use cssc::complete::stages::{StageChoice, Stages};
+use cssc::complete::{self, config::Config, report, GroundTruth, Input, SceneCase, StepRecord};
 use cssc::eval::{self, Backend};
 use cssc::formats::png::LabelImage;
 use cssc::formats::{ply, png};
 use cssc::gpu::GpuContext;
+use cssc::method::Spec;
+use cssc::nets::Size;
 use cssc::scene::analytic::{self, BoxScene};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -32,22 +33,22 @@ pub struct CompleteArgs {
 
 #[derive(clap::Args)]
 pub struct RunArgs {
-    /// tiny or paper (default: tiny on a CPU adapter, else paper).
-    #[arg(long)]
-    config: Option<String>,
-    /// a3c, a3c-no-hole, a3c-no-3d, dqn, u5, u10, u20, greedy or random (default: a3c where
-    /// its weights are in the weights folder, else greedy).
-    #[arg(long, default_value = "auto")]
-    planner: String,
+    /// The sizes (default: tiny on a CPU adapter, else paper).
+    #[arg(long, value_enum)]
+    config: Option<Size>,
+    /// The view planner (default: a3c where its weights are in the weights folder, else
+    /// greedy).
+    #[arg(long, value_enum)]
+    planner: Option<PlannerKind>,
     /// View budget (default: the config's).
     #[arg(long)]
     max_views: Option<usize>,
     /// Seed of the random planner.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// learned or classical (default: learned where every weights file is present).
-    #[arg(long)]
-    stages: Option<String>,
+    /// The stages (default: learned where every weights file is present).
+    #[arg(long, value_enum)]
+    stages: Option<StageChoice>,
     /// Weights folder of the learned stages (default: the shipped weights/<config>).
     #[arg(long)]
     weights: Option<PathBuf>,
@@ -56,20 +57,16 @@ pub struct RunArgs {
 impl RunArgs {
     /// These options as `cssc complete` arguments (what `cssc batch` hands its workers).
     pub(super) fn to_args(&self) -> Vec<String> {
-        let mut v = vec![
-            "--planner".to_string(),
-            self.planner.clone(),
-            "--seed".into(),
-            self.seed.to_string(),
-        ];
+        let mut v = vec!["--seed".to_string(), self.seed.to_string()];
         let mut opt = |flag: &str, x: Option<String>| {
             if let Some(x) = x {
                 v.extend([flag.to_string(), x]);
             }
         };
-        opt("--config", self.config.clone());
+        opt("--planner", self.planner.map(|p| p.name().into()));
+        opt("--config", self.config.map(|c| c.name().into()));
         opt("--max-views", self.max_views.map(|m| m.to_string()));
-        opt("--stages", self.stages.clone());
+        opt("--stages", self.stages.map(|s| s.name().into()));
         opt(
             "--weights",
             self.weights.as_ref().map(|w| w.display().to_string()),
@@ -80,11 +77,11 @@ impl RunArgs {
     /// These options as the library's run description.
     pub(super) fn spec(&self) -> Spec {
         Spec {
-            config: self.config.clone(),
-            planner: self.planner.clone(),
+            config: self.config,
+            planner: self.planner,
             seed: self.seed,
             max_views: self.max_views,
-            stages: self.stages.clone(),
+            stages: self.stages,
             weights: self.weights.clone(),
         }
     }
@@ -110,7 +107,7 @@ impl RunArgs {
             .run(ctx, cfg, input, labels, ground_truth, announce, print_step)
     }
 
-    fn config(&self, ctx: &GpuContext) -> Result<Config> {
+    fn config(&self, ctx: &GpuContext) -> Config {
         self.spec().config(ctx)
     }
 }
@@ -150,7 +147,7 @@ fn print_times(c: &complete::Completion) {
 
 pub fn run(a: CompleteArgs) -> Result<()> {
     let ctx = GpuContext::shared()?;
-    let cfg = a.run.config(ctx)?;
+    let cfg = a.run.config(ctx);
     let Frame {
         rgb,
         depth,
@@ -193,14 +190,14 @@ pub struct DemoArgs {
 pub fn demo(a: DemoArgs) -> Result<()> {
     let t0 = Instant::now();
     let ctx = GpuContext::shared()?;
-    let cfg = a.run.config(ctx)?;
+    let cfg = a.run.config(ctx);
     let (scene, camera) = BoxScene::from_json(analytic::DEMO_ROOM, "scenes/demo_room.json")?;
     let staging = report::Staging::replacing_previous(&a.out)?;
     eprintln!(
         "adapter: {} | config {} | planner {} | scene scenes/demo_room.json",
         ctx.info.name,
-        cfg.name,
-        a.run.spec().planner_name(&cfg)?
+        cfg.size,
+        a.run.spec().planner_kind(&cfg)
     );
     let SceneCase {
         input,

@@ -23,8 +23,8 @@ pub struct DatasetArgs {
     gt_points: usize,
     /// The views (action views and views around v0) at this config's step resolution (tiny:
     /// 320x240, paper: 640x480): what `cssc train` and `cssc complete --gt-dir` read.
-    #[arg(long, conflicts_with = "view_size")]
-    config: Option<String>,
+    #[arg(long, value_enum, conflicts_with = "view_size")]
+    config: Option<cssc::nets::Size>,
     /// Square view maps of this edge instead (the input camera's field of view).
     #[arg(long, default_value_t = 224)]
     view_size: u32,
@@ -55,8 +55,8 @@ pub fn run(a: DatasetArgs) -> Result<()> {
         scenes: a.scenes,
         seed: a.seed,
         gt_points: a.gt_points,
-        views: match &a.config {
-            Some(c) => Config::by_name(c)?.step,
+        views: match a.config {
+            Some(c) => Config::of(c).step,
             None => action_intrinsics(a.view_size),
         },
         depth_noise: a.depth_noise,

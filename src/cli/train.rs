@@ -2,34 +2,74 @@
 //! `cssc train eval --data DIR --weights DIR`: the per-stage table on the test split.
 
 use anyhow::{bail, Context, Result};
-use cssc::complete::learned::{LearnedVolume, Weights};
+use cssc::agent::{Algo, RewardKind};
+use cssc::complete::learned::LearnedVolume;
+use cssc::complete::stages::StageChoice;
 use cssc::gpu::GpuContext;
 use cssc::nets::volume::{VolumeConfig, VolumeNet};
-use cssc::nets::Size;
+use cssc::nets::weights::Weights;
+use cssc::nets::{NetId, Size};
 use cssc::nn::checkpoint;
 use cssc::nn::module::Module;
+use cssc::runloop::bar;
 use cssc::train::data::{fnv, Dataset, Split};
 use cssc::train::inpaint::InpaintStage;
 use cssc::train::joint::JointStage;
 use cssc::train::stages::{calibrate_empty, Calibration, Common, SegStage, VolumeStage};
 use cssc::train::trainer::{self, Options, Stage, Summary};
-use cssc::train::{bar, eval, StageKind};
+use cssc::train::{eval, StageKind};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 
+/// What `cssc train` trains: a stage's nets, the agent, or `eval` (the per-stage table).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub(super) enum Target {
+    /// The segmentation net.
+    Seg,
+    /// The volume net (SSCNet).
+    Volume,
+    /// The label inpainting net (seg and volume fixed).
+    InpaintLabel,
+    /// The depth inpainting net (the other three fixed).
+    InpaintDepth,
+    /// The color inpainting net (the other three fixed).
+    InpaintRgb,
+    /// The volume and inpainting nets together, through the projection layer.
+    Joint,
+    /// The view-planning agent (--algo).
+    Agent,
+    /// The per-stage table of the test split (learned against classical).
+    Eval,
+}
+
+impl Target {
+    /// The stage this trains, for the stages' nets.
+    fn stage(self) -> Option<StageKind> {
+        Some(match self {
+            Target::Seg => StageKind::Seg,
+            Target::Volume => StageKind::Volume,
+            Target::InpaintLabel => StageKind::InpaintLabel,
+            Target::InpaintDepth => StageKind::InpaintDepth,
+            Target::InpaintRgb => StageKind::InpaintRgb,
+            Target::Joint => StageKind::Joint,
+            Target::Agent | Target::Eval => return None,
+        })
+    }
+}
+
 #[derive(clap::Args)]
 pub struct TrainArgs {
-    /// seg, volume, inpaint-label, inpaint-depth, inpaint-rgb, joint, agent; or `eval` for
-    /// the per-stage table of the test split.
-    pub(super) stage: String,
+    #[arg(value_enum)]
+    pub(super) stage: Target,
     /// A `cssc dataset` folder (built at this --config's view resolution).
     #[arg(long)]
     pub(super) data: PathBuf,
     /// Weights folder: trained nets are written here, fixed ones read from here.
     #[arg(short, long, default_value = "weights/tiny")]
     pub(super) out: PathBuf,
-    #[arg(long, default_value = "tiny")]
-    pub(super) config: String,
+    /// The nets' size (`paper` wants a GPU).
+    #[arg(long, value_enum, default_value_t = Size::Tiny)]
+    pub(super) config: Size,
     /// Total steps (a resumed run continues to this count).
     #[arg(long)]
     pub(super) steps: Option<u64>,
@@ -55,22 +95,22 @@ pub struct TrainArgs {
     /// Plain output, no progress bars.
     #[arg(long)]
     pub(super) no_progress: bool,
-    /// agent: a3c or dqn.
-    #[arg(long, default_value = "a3c")]
-    pub(super) algo: String,
-    /// agent: full (R_total), no-hole (without R_hole) or no-3d (without R_pcacc); a3c only.
-    #[arg(long, default_value = "full")]
-    pub(super) reward: String,
+    /// agent: the learning algorithm.
+    #[arg(long, value_enum, default_value_t = Algo::A3c)]
+    pub(super) algo: Algo,
+    /// agent: the reward (R_total, or an ablation of it); a3c only.
+    #[arg(long, value_enum, default_value_t = RewardKind::Full)]
+    pub(super) reward: RewardKind,
     /// agent: episodes to train (a resumed run continues to this count).
     #[arg(long, default_value_t = 600)]
     pub(super) episodes: u64,
     /// agent: A3C's local workers.
     #[arg(long, default_value_t = 3)]
     pub(super) workers: usize,
-    /// agent: the stages of the environment, classical or learned (default: learned where
-    /// every stage's weights file is in --out, else classical, as `cssc complete` chooses).
-    #[arg(long)]
-    pub(super) stages: Option<String>,
+    /// agent: the stages of the environment (default: learned where every stage's weights
+    /// file is in --out, else classical, as `cssc complete` chooses).
+    #[arg(long, value_enum)]
+    pub(super) stages: Option<StageChoice>,
 }
 
 /// Steps, batch and learning rate a stage trains with unless told.
@@ -108,7 +148,7 @@ fn prepare(ctx: &GpuContext, ds: &Dataset, out: &Path, guide: bool, show: bool) 
             size: ds.size,
         };
         let vol = LearnedVolume::load(ctx, &w)?;
-        let tag = weights_tag(&w.path("volume"))?;
+        let tag = weights_tag(&w.path(NetId::Volume))?;
         let b = bar(ds.scenes.len() as u64, "projecting Vc", show);
         ds.prepare_guide(ctx, &vol, &tag, |k, _| {
             if let Some(b) = &b {
@@ -152,15 +192,16 @@ fn update_manifest(
     ctx: &GpuContext,
     o: &Options,
     ds: &Dataset,
-    nets: &[&str],
+    nets: &[NetId],
     s: &Summary,
     calibration: Option<Calibration>,
 ) -> Result<()> {
     let path = o.out.join("manifest.json");
     let (mut m, dataset_seed) = manifest_and_dataset_seed(&o.out, ds)?;
-    for net in nets {
-        m[*net] = json!({
-            "file": format!("{net}.safetensors"),
+    for &net in nets {
+        let key = net.file_stem();
+        m[key] = json!({
+            "file": net.file_name(),
             "stage": s.state.stage,
             "command": o.command,
             "dataset": {
@@ -179,8 +220,8 @@ fn update_manifest(
             "final_validation": s.state.val.last().map(|v| v.1.iter().cloned().collect::<std::collections::BTreeMap<_, _>>()),
             "commit": env!("CSSC_COMMIT"),
         });
-        if let (Some(c), &"volume") = (calibration, net) {
-            m[*net]["empty_logit_calibration"] = json!({
+        if let (Some(c), NetId::Volume) = (calibration, net) {
+            m[key]["empty_logit_calibration"] = json!({
                 "shift": c.shift,
                 "val_miou_before": c.miou.0,
                 "val_miou_after": c.miou.1,
@@ -194,7 +235,7 @@ fn update_manifest(
 /// best shift ([`calibrate_empty`]); the resume checkpoint keeps the trained value, so a later
 /// `--resume` continues the run unchanged and calibrates its own result again.
 fn calibrate_volume(ctx: &GpuContext, o: &Options, ds: &Dataset) -> Result<Calibration> {
-    let path = o.out.join(format!("{}.safetensors", VolumeNet::NAME));
+    let path = o.out.join(NetId::Volume.file_name());
     let net = VolumeNet::new(ctx, VolumeConfig::new(o.size), 0)?;
     let meta = checkpoint::load(ctx, &path, &net, &[], None)?;
     net.set_training(false);
@@ -221,8 +262,8 @@ fn calibrate_volume(ctx: &GpuContext, o: &Options, ds: &Dataset) -> Result<Calib
 
 fn run_stage<S: Stage>(ctx: &GpuContext, st: &S, o: &Options, ds: &Dataset) -> Result<()> {
     let s = trainer::train(ctx, st, o)?;
-    let nets: Vec<&str> = st.nets().iter().map(|n| n.0).collect();
-    let calibration = if nets.contains(&VolumeNet::NAME) && !s.interrupted {
+    let nets: Vec<NetId> = st.nets().iter().map(|n| n.0).collect();
+    let calibration = if nets.contains(&NetId::Volume) && !s.interrupted {
         Some(calibrate_volume(ctx, o, ds)?)
     } else {
         None
@@ -254,14 +295,11 @@ fn run_stage<S: Stage>(ctx: &GpuContext, st: &S, o: &Options, ds: &Dataset) -> R
 }
 
 pub fn run(a: TrainArgs) -> Result<()> {
-    let size = Size::by_name(&a.config)?;
-    if size == Size::Toy {
-        bail!("--config takes tiny or paper");
-    }
+    let size = a.config;
     let ctx = GpuContext::shared()?;
     let ds = Dataset::open(&a.data, size)?;
     let show = !a.no_progress;
-    if a.stage == "eval" {
+    if a.stage == Target::Eval {
         prepare(ctx, &ds, &a.out, true, show)?;
         let t = eval::run(ctx, &ds, &a.out, a.end_to_end, show)?;
         print!("{}", t.to_text());
@@ -270,10 +308,9 @@ pub fn run(a: TrainArgs) -> Result<()> {
         println!("table in {}", p.display());
         return Ok(());
     }
-    if a.stage == "agent" {
+    let Some(kind) = a.stage.stage() else {
         return super::agent::run(ctx, &a, &ds, size);
-    }
-    let kind = StageKind::by_name(&a.stage)?;
+    };
     let (steps, batch, lr) = defaults(kind);
     let o = Options {
         data: a.data.clone(),

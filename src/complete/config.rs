@@ -1,12 +1,13 @@
 //! The two sizes of the method: `paper` (the seed's resolutions) and `tiny` (CPUs and CI).
 
 use crate::camera::Intrinsics;
-use anyhow::{bail, Result};
+use crate::nets::Size;
 
 /// Sizes and thresholds of one completion run.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Config {
-    pub name: &'static str,
+    /// Which of the two (also the size of the nets and the weights folder it uses).
+    pub size: Size,
     /// Resolution of the step views (splat, project, inpaint, back-project).
     pub step: Intrinsics,
     /// Resolution of the 20 action views that measure `Area(P)`.
@@ -28,7 +29,7 @@ pub struct Config {
 impl Config {
     pub fn paper() -> Self {
         Config {
-            name: "paper",
+            size: Size::Paper,
             step: Intrinsics::default_input(),
             area_size: 224,
             volume_dims: [60, 36, 60],
@@ -45,7 +46,7 @@ impl Config {
     pub fn tiny() -> Self {
         let p = Self::paper();
         Config {
-            name: "tiny",
+            size: Size::Tiny,
             step: Intrinsics::centred(320, 240, p.step.fx / 2.0),
             area_size: 64,
             volume_dims: [96, 58, 96],
@@ -56,20 +57,24 @@ impl Config {
         }
     }
 
-    pub fn by_name(name: &str) -> Result<Self> {
-        match name {
-            "paper" => Ok(Self::paper()),
-            "tiny" => Ok(Self::tiny()),
-            _ => bail!("unknown config {name:?}: use tiny or paper"),
+    /// The config of `size` (`toy` nets run in `tiny`'s).
+    pub fn of(size: Size) -> Self {
+        match size {
+            Size::Paper => Self::paper(),
+            Size::Tiny => Self::tiny(),
+            Size::Toy => Config {
+                size,
+                ..Self::tiny()
+            },
         }
     }
 
-    /// The config `name`, or by default `tiny` on a CPU adapter (lavapipe) and `paper` on a GPU.
-    pub fn named_or_for(name: Option<&str>, cpu_adapter: bool) -> Result<Self> {
-        match name {
-            Some(n) => Self::by_name(n),
-            None if cpu_adapter => Ok(Self::tiny()),
-            None => Ok(Self::paper()),
+    /// The config `size`, or by default `tiny` on a CPU adapter (lavapipe) and `paper` on a GPU.
+    pub fn given_or_for(size: Option<Size>, cpu_adapter: bool) -> Self {
+        match size {
+            Some(s) => Self::of(s),
+            None if cpu_adapter => Self::tiny(),
+            None => Self::paper(),
         }
     }
 }

@@ -16,7 +16,6 @@ pub mod learned;
 pub mod planner;
 pub mod report;
 pub mod reward;
-pub mod spec;
 pub mod stages;
 
 use crate::camera::{action_intrinsics, Camera, SceneFrame, NUM_ACTIONS};
@@ -167,6 +166,54 @@ impl SceneCase {
     }
 }
 
+/// Why a run stopped (`report.json`'s `stop_reason` is its text, `stop` its code).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum StopReason {
+    /// `Area(P_0)` is zero: nothing to fill.
+    NoHoles,
+    /// `Area(P_i) / Area(P_0)` fell below this ratio (the seed's 7% test).
+    AreaBelow(f64),
+    /// This many views were used (`--max-views`, the config's budget, or all 20).
+    Budget(usize),
+    /// The planner had no view left to offer.
+    NoViewLeft,
+    /// The greedy planner's best view added no point, so no other view will.
+    NothingFilled,
+}
+
+impl StopReason {
+    /// A short machine-readable code.
+    pub fn code(self) -> &'static str {
+        match self {
+            StopReason::NoHoles => "no_holes",
+            StopReason::AreaBelow(_) => "area",
+            StopReason::Budget(_) => "budget",
+            StopReason::NoViewLeft => "no_view_left",
+            StopReason::NothingFilled => "nothing_filled",
+        }
+    }
+
+    /// Whether the seed's stop test (the hole area) ended the run.
+    pub fn by_area(self) -> bool {
+        matches!(self, StopReason::AreaBelow(_) | StopReason::NoHoles)
+    }
+}
+
+impl std::fmt::Display for StopReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        match self {
+            StopReason::NoHoles => write!(f, "the input leaves no hole in the action views"),
+            StopReason::AreaBelow(r) => write!(f, "hole area below {:.0}% of Area(P0)", r * 100.0),
+            StopReason::Budget(n) => write!(f, "view budget of {n} reached"),
+            StopReason::NoViewLeft => write!(f, "the planner has no view left"),
+            StopReason::NothingFilled => write!(
+                f,
+                "the greediest view could not be filled (no guidance there)"
+            ),
+        }
+    }
+}
+
 /// Milliseconds per stage.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct StageTimes {
@@ -221,7 +268,7 @@ pub struct Completion {
     pub area0: u64,
     pub steps: Vec<StepRecord>,
     pub images: Vec<StepImages>,
-    pub stop_reason: String,
+    pub stop_reason: StopReason,
     /// Time of the stages before the loop (segment, back-project, volume), ms.
     pub setup_ms: Vec<(String, f64)>,
     pub totals: StageTimes,
@@ -382,7 +429,7 @@ pub fn complete(
             break reason;
         }
         let Some(view) = planner.next(&run.state())? else {
-            break "the planner has no view left".to_string();
+            break StopReason::NoViewLeft;
         };
         let rec = run.step(view)?;
         progress(&rec);
@@ -498,18 +545,15 @@ impl<'a> Run<'a> {
     }
 
     /// Why the run stops before planning another step, if it does.
-    pub fn stop_test(&self) -> Option<String> {
+    pub fn stop_test(&self) -> Option<StopReason> {
         let cfg = self.opts.config;
         let budget = self.opts.max_views.min(NUM_ACTIONS);
         if self.area0 == 0 {
-            Some("the input leaves no hole in the action views".to_string())
+            Some(StopReason::NoHoles)
         } else if (self.area as f64) / (self.area0 as f64) < cfg.stop_ratio {
-            Some(format!(
-                "hole area below {:.0}% of Area(P0)",
-                cfg.stop_ratio * 100.0
-            ))
+            Some(StopReason::AreaBelow(cfg.stop_ratio))
         } else if self.used.len() >= budget {
-            Some(format!("view budget of {budget} reached"))
+            Some(StopReason::Budget(budget))
         } else {
             None
         }
@@ -656,7 +700,7 @@ impl<'a> Run<'a> {
         })
     }
 
-    pub fn finish(self, stop_reason: String, planner: String) -> Result<Completion> {
+    pub fn finish(self, stop_reason: StopReason, planner: String) -> Result<Completion> {
         let packed: Vec<[u32; 4]> = self.cloud.cloud.read(self.ctx)?;
         let mut cloud = PointCloud::from_packed(&packed);
         cloud.has_labels = true;

@@ -1,11 +1,108 @@
 //! View planners: which action view to inpaint next. Uniform `U5`/`U10`/`U20` (every 4th, 2nd,
 //! every view of c1..c20), greedy (the unused view with the most hole pixels in the current
 //! splat of all 20 views) and seeded random; the learned agents (`a3c`, `dqn`, in
-//! [`crate::agent`]) implement the same trait and are loaded by [`load`].
+//! [`crate::agent`]) implement the same trait. [`PlannerKind`] names every planner; the rules
+//! are built here ([`PlannerKind::rule`]), the agents above this module (`crate::method`), so
+//! that the scheduler knows nothing of how an agent was trained.
 
+use super::StopReason;
 use crate::gpu::GpuContext;
+use crate::nets::NetId;
 use crate::render::splat::SplatResult;
-use anyhow::{bail, Result};
+use anyhow::Result;
+
+/// Every planner (`--planner`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, clap::ValueEnum)]
+pub enum PlannerKind {
+    /// The A3C agent (the seed's planner).
+    #[value(name = "a3c")]
+    A3c,
+    /// A3C trained without `R_hole`.
+    #[value(name = "a3c-no-hole")]
+    A3cNoHole,
+    /// A3C trained without `R_pcacc`.
+    #[value(name = "a3c-no-3d")]
+    A3cNo3d,
+    /// The DQN baseline.
+    #[value(name = "dqn")]
+    Dqn,
+    /// Every 4th view of c1..c20.
+    #[value(name = "u5")]
+    U5,
+    /// Every 2nd view.
+    #[value(name = "u10")]
+    U10,
+    /// Every view in order.
+    #[value(name = "u20")]
+    U20,
+    /// The unused view with the most hole pixels.
+    #[value(name = "greedy")]
+    Greedy,
+    /// A seeded random unused view.
+    #[value(name = "random")]
+    Random,
+}
+
+impl PlannerKind {
+    pub const ALL: [PlannerKind; 9] = [
+        PlannerKind::A3c,
+        PlannerKind::A3cNoHole,
+        PlannerKind::A3cNo3d,
+        PlannerKind::Dqn,
+        PlannerKind::U5,
+        PlannerKind::U10,
+        PlannerKind::U20,
+        PlannerKind::Greedy,
+        PlannerKind::Random,
+    ];
+
+    /// The name `--planner` takes (and the benchmark's row of it).
+    pub fn name(self) -> &'static str {
+        match self {
+            PlannerKind::A3c => "a3c",
+            PlannerKind::A3cNoHole => "a3c-no-hole",
+            PlannerKind::A3cNo3d => "a3c-no-3d",
+            PlannerKind::Dqn => "dqn",
+            PlannerKind::U5 => "u5",
+            PlannerKind::U10 => "u10",
+            PlannerKind::U20 => "u20",
+            PlannerKind::Greedy => "greedy",
+            PlannerKind::Random => "random",
+        }
+    }
+
+    /// The weights file of a learned planner (`None` for the rules).
+    pub fn net(self) -> Option<NetId> {
+        match self {
+            PlannerKind::A3c => Some(NetId::AgentA3c),
+            PlannerKind::A3cNoHole => Some(NetId::AgentA3cNoHole),
+            PlannerKind::A3cNo3d => Some(NetId::AgentA3cNo3d),
+            PlannerKind::Dqn => Some(NetId::AgentDqn),
+            _ => None,
+        }
+    }
+
+    /// The rule-based planner of this kind (`None` for the learned ones); `seed` seeds
+    /// `random`.
+    pub fn rule(self, seed: u64) -> Option<Box<dyn Planner>> {
+        Some(match self {
+            PlannerKind::U5 => Box::new(Uniform { stride: 4 }),
+            PlannerKind::U10 => Box::new(Uniform { stride: 2 }),
+            PlannerKind::U20 => Box::new(Uniform { stride: 1 }),
+            PlannerKind::Greedy => Box::new(Greedy),
+            PlannerKind::Random => Box::new(Random {
+                rng: crate::rng::Rng::new(seed),
+            }),
+            _ => return None,
+        })
+    }
+}
+
+impl std::fmt::Display for PlannerKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
 
 /// What a planner sees before each step.
 pub struct PlanState<'a> {
@@ -29,7 +126,7 @@ pub trait Planner {
         false
     }
     /// After a step: why the planner stops here, if it does.
-    fn done(&mut self, _last: &super::StepRecord) -> Option<String> {
+    fn done(&mut self, _last: &super::StepRecord) -> Option<StopReason> {
         None
     }
 }
@@ -61,9 +158,8 @@ impl Planner for Greedy {
             .max_by(|&a, &b| s.holes[a].cmp(&s.holes[b]).then(b.cmp(&a))))
     }
     /// The greediest view adding nothing means no other view will (it has the most holes).
-    fn done(&mut self, last: &super::StepRecord) -> Option<String> {
-        (last.points_added == 0)
-            .then(|| "the greediest view could not be filled (no guidance there)".to_string())
+    fn done(&mut self, last: &super::StepRecord) -> Option<StopReason> {
+        (last.points_added == 0).then_some(StopReason::NothingFilled)
     }
 }
 
@@ -85,44 +181,6 @@ impl Planner for Random {
     }
 }
 
-/// Whether `name` is a learned planner (`a3c`, `a3c-no-hole`, `a3c-no-3d`, `dqn`), and its
-/// weights file's name.
-pub fn agent_weights(name: &str) -> Option<&'static str> {
-    crate::agent::Variant::by_planner(name).map(|v| v.weights_name())
-}
-
-/// A planner by name: the rules of [`by_name`], or a learned agent whose weights are read
-/// from `weights` (built for `ctx`).
-pub fn load<'c>(
-    ctx: &'c GpuContext,
-    name: &str,
-    seed: u64,
-    weights: &crate::complete::learned::Weights,
-) -> Result<Box<dyn Planner + 'c>> {
-    match crate::agent::Variant::by_planner(name) {
-        Some(v) => Ok(Box::new(crate::agent::planner::AgentPlanner::load(
-            ctx, v, weights,
-        )?)),
-        None => by_name(name, seed),
-    }
-}
-
-/// A rule-based planner by name: `u5`, `u10`, `u20`, `greedy`, `random`.
-pub fn by_name(name: &str, seed: u64) -> Result<Box<dyn Planner>> {
-    Ok(match name.to_ascii_lowercase().as_str() {
-        "u5" => Box::new(Uniform { stride: 4 }),
-        "u10" => Box::new(Uniform { stride: 2 }),
-        "u20" => Box::new(Uniform { stride: 1 }),
-        "greedy" => Box::new(Greedy),
-        "random" => Box::new(Random {
-            rng: crate::rng::Rng::new(seed),
-        }),
-        _ => bail!(
-            "unknown planner {name:?}: use a3c, a3c-no-hole, a3c-no-3d, dqn, u5, u10, u20, greedy or random"
-        ),
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -131,7 +189,7 @@ mod tests {
     fn planners_pick_as_the_seed_says() {
         let holes: Vec<u64> = (0..20).map(|i| (i * 7 % 20) as u64).collect();
         let mut used = vec![];
-        let mut u5 = by_name("u5", 0).unwrap();
+        let mut u5 = PlannerKind::U5.rule(0).unwrap();
         for _ in 0..5 {
             let v = u5
                 .next(&PlanState {
@@ -164,7 +222,7 @@ mod tests {
             .unwrap()
             .unwrap();
         assert_eq!(holes[g], 19);
-        let mut r = by_name("random", 3).unwrap();
+        let mut r = PlannerKind::Random.rule(3).unwrap();
         let mut seen = vec![];
         while let Some(v) = r
             .next(&PlanState {
@@ -179,6 +237,12 @@ mod tests {
         }
         seen.sort();
         assert_eq!(seen, (0..20).collect::<Vec<_>>());
-        assert!(by_name("dqn", 0).is_err());
+        assert!(PlannerKind::Dqn.rule(0).is_none());
+        // every kind is exactly one of the two, and `--planner` takes its name
+        for k in PlannerKind::ALL {
+            assert_ne!(k.rule(0).is_some(), k.net().is_some(), "{k}");
+            let parsed = <PlannerKind as clap::ValueEnum>::from_str(k.name(), false);
+            assert_eq!(parsed, Ok(k));
+        }
     }
 }

@@ -214,7 +214,7 @@ pub fn write(dir: &Path, c: &Completion) -> Result<()> {
 /// The content of `report.json` (SPEC.md).
 pub fn json_of(c: &Completion) -> serde_json::Value {
     json!({
-        "config": c.config.name,
+        "config": c.config.size.name(),
         "planner": c.planner,
         "stages": c.stage_names.iter().map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
         "input_points": c.input_points,
@@ -223,7 +223,8 @@ pub fn json_of(c: &Completion) -> serde_json::Value {
         "area0": c.area0,
         "chosen_views": c.steps.iter().map(|s| s.view + 1).collect::<Vec<_>>(),
         "steps": c.steps,
-        "stop_reason": c.stop_reason,
+        "stop_reason": c.stop_reason.to_string(),
+        "stop": c.stop_reason.code(),
         "setup_ms": c.setup_ms.iter().map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
         "stage_ms": c.totals,
         "stage_device_ms": device_totals(&c.steps),

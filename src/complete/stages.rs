@@ -14,6 +14,7 @@ use super::config::Config;
 use crate::camera::Camera;
 use crate::cloud::PointCloud;
 use crate::formats::png::{DepthImage, LabelImage, RgbImage};
+use crate::gpu::kernels::{self, Kernel};
 use crate::gpu::{at, groups, Bind, GpuBuffer, GpuContext};
 use crate::volume::project::GpuVolume;
 use crate::volume::{tsdf, voxelize, Grid};
@@ -129,8 +130,7 @@ impl ObservedVolume {
             _pad: [0; 3],
         };
         ctx.dispatch(
-            "complete_volume",
-            "complete_columns",
+            kernels::complete_volume::COMPLETE_COLUMNS,
             &p,
             &[
                 at(1, &occ),
@@ -270,23 +270,11 @@ impl GuidedInpaint {
 
     /// One entry of `shaders/inpaint.wgsl` over the view's pixels; the guidance must start
     /// at the first pixel of its buffers.
-    fn run(
-        &self,
-        ctx: &GpuContext,
-        v: &StepView,
-        entry: &'static str,
-        binds: &[Bind],
-    ) -> Result<()> {
+    fn run(&self, ctx: &GpuContext, v: &StepView, k: Kernel, binds: &[Bind]) -> Result<()> {
         if v.guide.offset != 0 {
             bail!("the inpainting kernels take guidance maps that start at pixel 0");
         }
-        ctx.dispatch(
-            "inpaint",
-            entry,
-            &self.params(v),
-            binds,
-            groups(v.cam.pixels()),
-        )
+        ctx.dispatch(k, &self.params(v), binds, groups(v.cam.pixels()))
     }
 
     fn copy(ctx: &GpuContext, b: &wgpu::Buffer, bytes: u64) -> GpuBuffer {
@@ -311,7 +299,7 @@ impl Inpainter for GuidedInpaint {
         self.run(
             ctx,
             v,
-            "label",
+            kernels::inpaint::LABEL,
             &[
                 Bind::buf(1, v.splat.depth),
                 Bind::buf(2, v.splat.attr),
@@ -325,24 +313,18 @@ impl Inpainter for GuidedInpaint {
     }
 
     fn depth(&self, ctx: &GpuContext, v: &StepView, f: Filled) -> Result<Filled> {
-        self.refine(ctx, v, "depth", f)
+        self.refine(ctx, v, kernels::inpaint::DEPTH, f)
     }
 
     fn color(&self, ctx: &GpuContext, v: &StepView, f: Filled) -> Result<Filled> {
-        self.refine(ctx, v, "color", f)
+        self.refine(ctx, v, kernels::inpaint::COLOR, f)
     }
 }
 
 impl GuidedInpaint {
-    /// One pass of `entry` from the maps so far (bound as inputs) into copies of them (the
+    /// One pass of kernel `k` from the maps so far (bound as inputs) into copies of them (the
     /// outputs, which keep what the pass does not change).
-    fn refine(
-        &self,
-        ctx: &GpuContext,
-        v: &StepView,
-        entry: &'static str,
-        f: Filled,
-    ) -> Result<Filled> {
+    fn refine(&self, ctx: &GpuContext, v: &StepView, k: Kernel, f: Filled) -> Result<Filled> {
         let bytes = v.cam.pixels() as u64 * 4;
         let out = Filled {
             depth: Self::copy(ctx, &f.depth, bytes),
@@ -352,7 +334,7 @@ impl GuidedInpaint {
         self.run(
             ctx,
             v,
-            entry,
+            k,
             &[
                 Bind::buf(1, v.splat.depth),
                 Bind::buf(2, v.splat.attr),
@@ -371,6 +353,42 @@ impl GuidedInpaint {
 }
 
 /// The stages one run uses.
+/// Which stages a run uses (`--stages`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum StageChoice {
+    /// The five nets (segmentation, volume, label, depth and color inpainting).
+    Learned,
+    /// The rules of this module (the segmentation net still labels an input without labels).
+    Classical,
+}
+
+impl StageChoice {
+    /// The name `--stages` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            StageChoice::Learned => "learned",
+            StageChoice::Classical => "classical",
+        }
+    }
+
+    /// `choice`, or by default learned where no weights file is `missing`
+    /// ([`crate::nets::weights::Weights::missing`]), else classical.
+    pub fn resolve(choice: Option<StageChoice>, missing: &[crate::nets::NetId]) -> StageChoice {
+        choice.unwrap_or(if missing.is_empty() {
+            StageChoice::Learned
+        } else {
+            StageChoice::Classical
+        })
+    }
+}
+
+impl std::fmt::Display for StageChoice {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// The stages of one run.
 pub struct Stages {
     pub segmenter: Box<dyn Segmenter>,
     pub volume: Box<dyn VolumeCompleter>,

@@ -8,6 +8,7 @@
 //! [`MAX_RINGS`] shells (far outliers) are answered by a kd-tree of that chunk. Results of the
 //! chunks combine by the smaller (distance, index).
 
+use crate::gpu::kernels;
 use crate::gpu::{at, GpuContext, Groups};
 use anyhow::{bail, Result};
 use rayon::prelude::*;
@@ -180,8 +181,7 @@ pub fn nearest_gpu_chunked(
             let qbuf = ctx.upload(qs);
             let rbuf = ctx.scratch(qs.len() as u64 * 8);
             ctx.dispatch(
-                "knn",
-                "query",
+                kernels::knn::QUERY,
                 &params,
                 &[at(1, &tbuf), at(2, &sbuf), at(3, &qbuf), at(4, &rbuf)],
                 Groups::Spill(qs.len().div_ceil(QUERY_BLOCK) as u64),

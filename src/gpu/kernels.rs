@@ -10,62 +10,52 @@ use std::borrow::Cow;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
-/// Every kernel family: (name, WGSL source).
-pub const SHADERS: &[(&str, &str)] = &[
-    ("splat", include_str!("../../shaders/splat.wgsl")),
-    (
-        "backproject",
-        include_str!("../../shaders/backproject.wgsl"),
-    ),
-    ("knn", include_str!("../../shaders/knn.wgsl")),
-    ("project", include_str!("../../shaders/project.wgsl")),
-    (
-        "project_backward",
-        include_str!("../../shaders/project_backward.wgsl"),
-    ),
-    ("voxelize", include_str!("../../shaders/voxelize.wgsl")),
-    ("tsdf", include_str!("../../shaders/tsdf.wgsl")),
-    ("inpaint", include_str!("../../shaders/inpaint.wgsl")),
-    (
-        "complete_volume",
-        include_str!("../../shaders/complete_volume.wgsl"),
-    ),
-    ("raster", include_str!("../../shaders/raster.wgsl")),
-    ("conv", include_str!("../../shaders/conv.wgsl")),
-    (
-        "elementwise",
-        include_str!("../../shaders/elementwise.wgsl"),
-    ),
-    ("reduce", include_str!("../../shaders/reduce.wgsl")),
-    ("pool", include_str!("../../shaders/pool.wgsl")),
-    ("batchnorm", include_str!("../../shaders/batchnorm.wgsl")),
-    ("linear", include_str!("../../shaders/linear.wgsl")),
-    ("loss", include_str!("../../shaders/loss.wgsl")),
-    (
-        "grid_sample",
-        include_str!("../../shaders/grid_sample.wgsl"),
-    ),
-    ("pconv", include_str!("../../shaders/pconv.wgsl")),
-    ("optim", include_str!("../../shaders/optim.wgsl")),
-    ("broadcast", include_str!("../../shaders/broadcast.wgsl")),
-    ("softmax", include_str!("../../shaders/softmax.wgsl")),
-    ("matmul", include_str!("../../shaders/matmul.wgsl")),
-    ("index", include_str!("../../shaders/index.wgsl")),
-    ("peak", include_str!("../../shaders/peak.wgsl")),
-];
+// The generated table (build.rs): `SHADERS`, `INCLUDES`, and per family a module of
+// [`Kernel`] handles, one per entry point (`kernels::splat::SPLAT`), and `ALL`.
+include!(concat!(env!("OUT_DIR"), "/kernels.rs"));
 
-/// Declarations shared by kernel families: a line `//#include NAME` in a family is replaced by
-/// the file's text.
-pub const INCLUDES: &[(&str, &str)] = &[
-    (
-        "pinhole",
-        include_str!("../../shaders/include/pinhole.wgsl"),
-    ),
-    (
-        "raywalk",
-        include_str!("../../shaders/include/raywalk.wgsl"),
-    ),
-];
+/// A kernel: an entry point of a family, or of a [`Specialisation`] of one. Handles are made only
+/// by the generated table, so every handle names an entry point that its family has (the tests
+/// check each against naga's view of the source).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Kernel {
+    family: &'static str,
+    entry: &'static str,
+}
+
+impl Kernel {
+    const fn new(family: &'static str, entry: &'static str) -> Kernel {
+        Kernel { family, entry }
+    }
+
+    /// The family (or specialisation) whose source holds it.
+    pub fn family(self) -> &'static str {
+        self.family
+    }
+
+    pub fn entry(self) -> &'static str {
+        self.entry
+    }
+
+    /// The same entry point in specialisation `s` of its family.
+    pub fn specialised(self, s: &'static Specialisation) -> Kernel {
+        assert_eq!(
+            s.family, self.family,
+            "{} specialises {}, not {}",
+            s.name, s.family, self.family
+        );
+        Kernel {
+            family: s.name,
+            entry: self.entry,
+        }
+    }
+}
+
+impl std::fmt::Display for Kernel {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(f, "{}::{}", self.family, self.entry)
+    }
+}
 
 /// `src` with its `//#include NAME` lines expanded.
 fn expand(name: &str, src: &'static str) -> Cow<'static, str> {
@@ -101,33 +91,48 @@ fn expand(name: &str, src: &'static str) -> Cow<'static, str> {
 /// count and to a clipped footprint's area.
 const UNCHECKED: &[&str] = &["conv", "conv_ocb8", "conv_ocb4", "peak", "splat"];
 
-/// (name, family, replacements of constant declarations).
-pub type Variant = (
-    &'static str,
-    &'static str,
-    &'static [(&'static str, &'static str)],
-);
-
-/// Specialisations of a family: (name, family, [(constant declaration in the family, the
-/// declaration that replaces it)]). They are validated like the families.
-pub const VARIANTS: &[Variant] = &[
-    ("conv_ocb8", "conv", &[(CONV_OCB, "const OCB: u32 = 8u;")]),
-    ("conv_ocb4", "conv", &[(CONV_OCB, "const OCB: u32 = 4u;")]),
-];
+/// A family with some of its constant declarations replaced (a WGSL `const` that sizes
+/// per-invocation arrays cannot be a pipeline `override`): same entry points, validated like
+/// the families.
+#[derive(Debug)]
+pub struct Specialisation {
+    pub name: &'static str,
+    pub family: &'static str,
+    /// (declaration in the family, the declaration that replaces it)
+    pub swaps: &'static [(&'static str, &'static str)],
+}
 
 const CONV_OCB: &str = "const OCB: u32 = 16u;";
+
+/// The convolutions with 8 output channels per invocation.
+pub const CONV_OCB8: Specialisation = Specialisation {
+    name: "conv_ocb8",
+    family: "conv",
+    swaps: &[(CONV_OCB, "const OCB: u32 = 8u;")],
+};
+
+/// The convolutions with 4 output channels per invocation.
+pub const CONV_OCB4: Specialisation = Specialisation {
+    name: "conv_ocb4",
+    family: "conv",
+    swaps: &[(CONV_OCB, "const OCB: u32 = 4u;")],
+};
+
+/// Every specialisation.
+pub const VARIANTS: &[&Specialisation] = &[&CONV_OCB8, &CONV_OCB4];
 
 /// Source of a kernel family or specialisation by name.
 pub fn source(name: &str) -> Cow<'static, str> {
     if let Some((_, s)) = SHADERS.iter().find(|(n, _)| *n == name) {
         return expand(name, s);
     }
-    let (_, family, swaps) = VARIANTS
+    let v = VARIANTS
         .iter()
-        .find(|(n, ..)| *n == name)
+        .find(|v| v.name == name)
         .unwrap_or_else(|| panic!("unknown kernel family {name}"));
+    let (family, name) = (v.family, v.name);
     let mut text = source(family).into_owned();
-    for (from, to) in *swaps {
+    for (from, to) in v.swaps {
         assert!(
             text.contains(from),
             "{name}: {family} no longer declares {from:?}"
@@ -142,13 +147,10 @@ pub fn all_sources() -> Vec<(&'static str, Cow<'static, str>)> {
     SHADERS
         .iter()
         .map(|(n, _)| *n)
-        .chain(VARIANTS.iter().map(|(n, ..)| *n))
+        .chain(VARIANTS.iter().map(|v| v.name))
         .map(|n| (n, source(n)))
         .collect()
 }
-
-/// (kernel family, entry point)
-type Entry = (&'static str, &'static str);
 
 /// Values of a family's pipeline-overridable constants (WGSL `override` declarations) by name:
 /// a pipeline is specialised on them when it is built (naga folds them into the code the
@@ -162,18 +164,14 @@ type PipelineKey = (&'static str, &'static str, Vec<(&'static str, u32)>);
 pub(crate) struct KernelCache {
     modules: Mutex<HashMap<&'static str, Arc<wgpu::ShaderModule>>>,
     pipelines: Mutex<HashMap<PipelineKey, Arc<wgpu::ComputePipeline>>>,
-    bindings: Mutex<HashMap<Entry, Arc<Vec<u32>>>>,
+    bindings: Mutex<HashMap<Kernel, Arc<Vec<u32>>>>,
 }
 
 impl GpuContext {
-    /// The compute pipeline for `entry` in kernel family `shader` with its pipeline constants
-    /// set to `constants`, built once per set of values.
-    pub fn pipeline(
-        &self,
-        shader: &'static str,
-        entry: &'static str,
-        constants: Constants,
-    ) -> Arc<wgpu::ComputePipeline> {
+    /// The compute pipeline of kernel `k` with its pipeline constants set to `constants`,
+    /// built once per set of values.
+    pub fn pipeline(&self, k: Kernel, constants: Constants) -> Arc<wgpu::ComputePipeline> {
+        let (shader, entry) = (k.family, k.entry);
         let key = (shader, entry, constants.to_vec());
         if let Some(p) = self.kernels.pipelines.lock().unwrap().get(&key) {
             return p.clone();
@@ -227,20 +225,27 @@ impl GpuContext {
 }
 
 impl GpuContext {
-    /// The group-0 bindings that `entry` of `shader` uses (its pipeline's layout holds exactly
-    /// these), from naga's analysis of the source.
-    pub fn bindings_used(&self, shader: &'static str, entry: &'static str) -> Arc<Vec<u32>> {
-        if let Some(b) = self.kernels.bindings.lock().unwrap().get(&(shader, entry)) {
+    /// The group-0 bindings that kernel `k` uses (its pipeline's layout holds exactly these),
+    /// from naga's analysis of the source.
+    pub fn bindings_used(&self, k: Kernel) -> Arc<Vec<u32>> {
+        if let Some(b) = self.kernels.bindings.lock().unwrap().get(&k) {
             return b.clone();
         }
-        let used = Arc::new(entry_bindings(&source(shader), entry));
+        let used = Arc::new(entry_bindings(&source(k.family), k.entry));
         self.kernels
             .bindings
             .lock()
             .unwrap()
-            .insert((shader, entry), used.clone());
+            .insert(k, used.clone());
         used
     }
+}
+
+/// The compute entry points of a WGSL source, by naga (empty if it does not validate).
+pub fn entry_points(src: &str) -> Vec<String> {
+    analyse("entry points", src).map_or(Vec::new(), |(m, _)| {
+        m.entry_points.iter().map(|e| e.name.clone()).collect()
+    })
 }
 
 /// Bindings of group 0 used by entry point `entry` of a WGSL source (empty if it is unknown).

@@ -2,7 +2,7 @@
 //! into the context's open command encoder, and submitted together when the host needs a
 //! result (a read-back, a wait, a host write) or the recording grows large.
 //!
-//! How it works: [`GpuContext::dispatch`] takes a kernel family and entry point, a parameter
+//! How it works: [`GpuContext::dispatch`] takes a [`Kernel`] handle, a parameter
 //! block and the storage bindings. The parameter block (and any other uniform data, such as
 //! camera arrays, passed with [`Bind::data`]) is appended to a uniform ring of the recording
 //! at the device's offset alignment; the bind group holds only the bindings the entry point
@@ -14,6 +14,7 @@
 //! Workgroup counts past the 65535-per-dimension limit spill into y ([`Groups::Spill`]);
 //! kernels that can get that many linearise their invocation index as `x + y * 65535 * 64`.
 
+use super::kernels::Kernel;
 use super::pool::{GpuBuffer, Usage};
 use super::GpuContext;
 use anyhow::{bail, Result};
@@ -312,34 +313,30 @@ impl GpuContext {
         Ok((k, offset, size))
     }
 
-    /// Record `entry` of kernel family `shader` with parameter block `params` at binding 0 and
-    /// `binds` at the others (those the entry point does not use are skipped).
+    /// Record kernel `k` with parameter block `params` at binding 0 and `binds` at the others
+    /// (those the entry point does not use are skipped).
     pub fn dispatch<P: bytemuck::Pod>(
         &self,
-        shader: &'static str,
-        entry: &'static str,
+        k: Kernel,
         params: &P,
         binds: &[Bind],
         groups: Groups,
     ) -> Result<()> {
-        self.dispatch_with(shader, entry, &[], params, binds, groups)
+        self.dispatch_with(k, &[], params, binds, groups)
     }
 
     /// [`dispatch`](Self::dispatch) of the pipeline specialised on `constants` (the family's
     /// WGSL `override` values).
     pub fn dispatch_with<P: bytemuck::Pod>(
         &self,
-        shader: &'static str,
-        entry: &'static str,
+        k: Kernel,
         constants: super::kernels::Constants,
         params: &P,
         binds: &[Bind],
         groups: Groups,
     ) -> Result<()> {
         self.check()?;
-        let grid = groups
-            .grid()
-            .map_err(|e| anyhow::anyhow!("{shader}::{entry}: {e}"))?;
+        let grid = groups.grid().map_err(|e| anyhow::anyhow!("{k}: {e}"))?;
         if grid.contains(&0) {
             return Ok(());
         }
@@ -347,8 +344,8 @@ impl GpuContext {
             let _ = self.wait();
             std::time::Instant::now()
         });
-        let pipe = self.pipeline(shader, entry, constants);
-        let used = self.bindings_used(shader, entry);
+        let pipe = self.pipeline(k, constants);
+        let used = self.bindings_used(k);
         let mut rec = self.recorder.lock().unwrap();
         // ring slots first (they may start a new ring buffer), then the bind group
         let mut slots = Vec::new();
@@ -396,7 +393,7 @@ impl GpuContext {
             }
         }
         let bg = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some(entry),
+            label: Some(k.entry()),
             layout: &pipe.get_bind_group_layout(0),
             entries: &entries,
         });
@@ -432,7 +429,7 @@ impl GpuContext {
                 Some(t) => Some(t.read_ms(self)?),
                 None => None,
             };
-            let key = format!("{shader}::{entry}");
+            let key = k.to_string();
             let mut p = PROFILE.lock().unwrap();
             let e = p.entry(key).or_insert((0, 0.0, None));
             e.0 += 1;

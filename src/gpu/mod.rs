@@ -11,6 +11,7 @@
 //! built once per context and reused. Buffers come from one pool ([`pool`], [`buffers`]) and
 //! every kernel launch goes through one recorder ([`launch`]).
 
+pub mod bench;
 pub mod buffers;
 pub mod fault;
 pub mod kernels;

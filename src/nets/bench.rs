@@ -12,7 +12,7 @@ use super::planner_net::{PlannerConfig, PlannerNet};
 use super::seg::{SegConfig, SegNet};
 use super::volume::{VolumeConfig, VolumeNet, EVIDENCE};
 use super::Size;
-use crate::bench::{median_ms, Row};
+use crate::gpu::bench::{median_ms, Row};
 use crate::gpu::GpuContext;
 use crate::labels::CHANNELS;
 use crate::nn::module::{Forward, Module};
@@ -181,7 +181,7 @@ const NETS: [&str; 6] = [
     "planner",
 ];
 
-/// The network rows whose name contains `filter` (a [`crate::bench::Suite`]).
+/// The network rows whose name contains `filter` (a [`crate::gpu::bench::Suite`]).
 pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Row)) -> Result<()> {
     for size in [Size::Tiny, Size::Paper] {
         for name in NETS {

@@ -262,3 +262,33 @@ impl Module for InpaintNet {
         }
     }
 }
+
+/// The label net at a size: labels inpainted from the splat, `Sc`'s class added as its prior.
+pub fn label_net(ctx: &GpuContext, size: Size, seed: u64) -> Result<InpaintNet> {
+    let c =
+        InpaintConfig::new(size, LABEL_INPUTS, crate::labels::CHANNELS).with_prior(Prior::Labels {
+            sc: crate::labels::CHANNELS + 4, // after the splat's labels, color and depth
+        });
+    InpaintNet::new(ctx, c, seed)
+}
+
+/// The depth net at a size: depth inpainted from the splat, `Dc`, the rule's fill and the label
+/// net's probabilities, starting from its prior.
+pub fn depth_net(ctx: &GpuContext, size: Size, seed: u64) -> Result<InpaintNet> {
+    // depth, color (3), Dc, the rule's fill, label probabilities, holes
+    let c = InpaintConfig::new(size, DEPTH_INPUTS, 1).with_prior(Prior::Depth {
+        depth: 0,
+        dc: 4,
+        fill: 5,
+        holes: DEPTH_INPUTS - 1,
+    });
+    let net = InpaintNet::new(ctx, c, seed)?;
+    // the last level starts at zero, so that a fresh net gives its prior (the rule's depth)
+    // and learns the residual from there
+    for p in net.params() {
+        if p.name.starts_with("dec.0.") {
+            p.value.write(ctx, &vec![0.0; p.value.numel()])?;
+        }
+    }
+    Ok(net)
+}

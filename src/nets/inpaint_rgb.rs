@@ -84,8 +84,6 @@ pub fn identity_grid(ctx: &GpuContext, n: usize, h: usize, w: usize) -> Result<T
 }
 
 impl RgbNet {
-    pub const NAME: &'static str = "inpaint_rgb";
-
     pub fn new(ctx: &GpuContext, config: RgbConfig, seed: u64) -> Result<Self> {
         let init = Init::new(ctx, seed);
         let [f0, f1, f2] = config.flow_widths;
@@ -166,4 +164,9 @@ impl Module for RgbNet {
         self.flow_head.visit(f);
         self.refine.visit(f);
     }
+}
+
+/// The color net at a size.
+pub fn rgb_net(ctx: &GpuContext, size: Size, seed: u64) -> Result<RgbNet> {
+    RgbNet::new(ctx, RgbConfig::new(size, RGB_GUIDE), seed)
 }

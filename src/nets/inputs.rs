@@ -7,7 +7,11 @@
 //! and at holes where the projected volume shows a surface (`Dc` nearer than the far plane),
 //! so that the guidance reaches the holes it can inform.
 
+use crate::gpu::GpuContext;
 use crate::labels::CHANNELS;
+use crate::nn::tape::Var;
+use crate::nn::Tensor;
+use anyhow::Result;
 
 /// Net depth units per meter.
 pub const DEPTH_SCALE: f32 = 0.25;
@@ -301,6 +305,12 @@ pub fn argmax_planes_among(planes: &[f32], allowed: &[bool]) -> Vec<u8> {
                 .unwrap_or(0) as u8
         })
         .collect()
+}
+
+/// One image's planes as a (1, C, H, W) constant.
+pub fn image(ctx: &GpuContext, data: &[f32], h: usize, w: usize) -> Result<Var> {
+    let c = data.len() / (h * w);
+    Ok(Var::constant(Tensor::from_slice(ctx, &[1, c, h, w], data)?))
 }
 
 #[cfg(test)]

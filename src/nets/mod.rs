@@ -20,13 +20,13 @@ pub mod inputs;
 pub mod planner_net;
 pub mod seg;
 pub mod volume;
+pub mod weights;
 
-use anyhow::{bail, Result};
-
-/// The sizes every network comes in.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+/// The sizes every network comes in (`--config tiny|paper`; `toy` is for the tests).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, clap::ValueEnum)]
 pub enum Size {
     /// A few channels at a few pixels: whole-network gradient checks.
+    #[value(skip)]
     Toy,
     /// What trains on a CPU in minutes (CI, lavapipe).
     Tiny,
@@ -35,6 +35,7 @@ pub enum Size {
 }
 
 impl Size {
+    /// The name `--config` takes, of the weights folder and in checkpoints.
     pub fn name(self) -> &'static str {
         match self {
             Size::Toy => "toy",
@@ -43,17 +44,64 @@ impl Size {
         }
     }
 
-    pub fn by_name(s: &str) -> Result<Size> {
-        match s {
-            "toy" => Ok(Size::Toy),
-            "tiny" => Ok(Size::Tiny),
-            "paper" => Ok(Size::Paper),
-            _ => bail!("unknown size {s:?}: use tiny or paper"),
+    /// Checkpoint metadata of `net` at this size.
+    pub fn meta(self, net: NetId) -> [(&'static str, &'static str); 2] {
+        [("net", net.file_stem()), ("size", self.name())]
+    }
+}
+
+impl std::fmt::Display for Size {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Every network file of the method (SPEC.md's "Weights"): `weights/<size>/<stem>.safetensors`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum NetId {
+    Seg,
+    Volume,
+    InpaintLabel,
+    InpaintDepth,
+    InpaintRgb,
+    AgentA3c,
+    AgentA3cNoHole,
+    AgentA3cNo3d,
+    AgentDqn,
+}
+
+impl NetId {
+    /// The five nets of the learned stages.
+    pub const STAGES: [NetId; 5] = [
+        NetId::Seg,
+        NetId::Volume,
+        NetId::InpaintLabel,
+        NetId::InpaintDepth,
+        NetId::InpaintRgb,
+    ];
+
+    /// The file's name without `.safetensors`, also the checkpoint's `net` metadata.
+    pub fn file_stem(self) -> &'static str {
+        match self {
+            NetId::Seg => "seg",
+            NetId::Volume => "volume",
+            NetId::InpaintLabel => "inpaint_label",
+            NetId::InpaintDepth => "inpaint_depth",
+            NetId::InpaintRgb => "inpaint_rgb",
+            NetId::AgentA3c => "agent_a3c",
+            NetId::AgentA3cNoHole => "agent_a3c_no_hole",
+            NetId::AgentA3cNo3d => "agent_a3c_no_3d",
+            NetId::AgentDqn => "agent_dqn",
         }
     }
 
-    /// Checkpoint metadata of net `net` at this size.
-    pub fn meta(self, net: &'static str) -> [(&'static str, &'static str); 2] {
-        [("net", net), ("size", self.name())]
+    pub fn file_name(self) -> String {
+        format!("{}.safetensors", self.file_stem())
+    }
+}
+
+impl std::fmt::Display for NetId {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str(self.file_stem())
     }
 }

@@ -162,8 +162,6 @@ pub struct SegNet {
 }
 
 impl SegNet {
-    pub const NAME: &'static str = "seg";
-
     pub fn new(ctx: &GpuContext, config: SegConfig, seed: u64) -> Result<Self> {
         let init = Init::new(ctx, seed);
         let [w0, w1, w2] = config.widths;

@@ -169,8 +169,6 @@ pub struct VolumeNet {
 }
 
 impl VolumeNet {
-    pub const NAME: &'static str = "volume";
-
     pub fn new(ctx: &GpuContext, config: VolumeConfig, seed: u64) -> Result<Self> {
         let init = Init::new(ctx, seed);
         let [c1, c2, c3] = config.widths;
@@ -280,4 +278,25 @@ impl VolumeNet {
         let prior = add(t, &mul(t, evidence, &per_class(w)?)?, &per_class(b)?)?;
         add(t, &z, &prior)
     }
+}
+
+/// The volume net's two inputs for a batch of `n`: flipped TSDFs and evidence codes, one
+/// scene after the other.
+pub fn volume_inputs(
+    ctx: &GpuContext,
+    c: &VolumeConfig,
+    n: usize,
+    tsdf: &[f32],
+    evidence: &[u8],
+) -> Result<(Var, Var)> {
+    let [x, y, z] = c.input;
+    let [a, b, d] = c.output();
+    let planes: Vec<f32> = evidence
+        .chunks(a * b * d)
+        .flat_map(evidence_planes)
+        .collect();
+    Ok((
+        Var::constant(Tensor::from_slice(ctx, &[n, 1, x, y, z], tsdf)?),
+        Var::constant(Tensor::from_slice(ctx, &[n, EVIDENCE, a, b, d], &planes)?),
+    ))
 }

@@ -4,6 +4,7 @@
 use super::elementwise::Activation;
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
+use crate::gpu::kernels;
 use crate::gpu::GpuContext;
 use crate::gpu::{at, Groups};
 use anyhow::{bail, Result};
@@ -103,8 +104,7 @@ pub fn forward(
     let part = Tensor::empty(ctx, &[2, c, p.chunks as usize])?;
     if training {
         ctx.dispatch(
-            "batchnorm",
-            "moments",
+            kernels::batchnorm::MOMENTS,
             &p,
             &[at(1, x), at(8, &part)],
             moment_grid(&p),
@@ -112,16 +112,14 @@ pub fn forward(
     }
     let stats = Tensor::empty(ctx, &[2 * c])?;
     ctx.dispatch(
-        "batchnorm",
-        "stats",
+        kernels::batchnorm::STATS,
         &p,
         &[at(5, &stats), at(6, running), at(8, &part)],
         channel_grid(&p),
     )?;
     let y = Tensor::empty(ctx, &x.shape)?;
     ctx.dispatch(
-        "batchnorm",
-        "normalize",
+        kernels::batchnorm::NORMALIZE,
         &p,
         &[
             at(1, x),
@@ -158,11 +156,15 @@ pub fn backward(
     let common = || vec![at(1, x), at(2, stats), at(3, gamma), at(4, beta), at(7, dy)];
     let mut binds = common();
     binds.push(at(8, &part));
-    ctx.dispatch("batchnorm", "grad_moments", &p, &binds, moment_grid(&p))?;
+    ctx.dispatch(
+        kernels::batchnorm::GRAD_MOMENTS,
+        &p,
+        &binds,
+        moment_grid(&p),
+    )?;
     let gsums = Tensor::empty(ctx, &[2 * c])?;
     ctx.dispatch(
-        "batchnorm",
-        "grad_stats",
+        kernels::batchnorm::GRAD_STATS,
         &p,
         &[at(5, &gsums), at(8, &part)],
         channel_grid(&p),
@@ -170,10 +172,9 @@ pub fn backward(
     let dx = Tensor::empty(ctx, &x.shape)?;
     let mut binds = common();
     binds.extend([at(5, &dx), at(9, &gsums)]);
-    ctx.dispatch("batchnorm", "backward", &p, &binds, plane_grid(&p))?;
+    ctx.dispatch(kernels::batchnorm::BACKWARD, &p, &binds, plane_grid(&p))?;
     ctx.dispatch(
-        "batchnorm",
-        "params",
+        kernels::batchnorm::PARAMS,
         &p,
         &[at(2, stats), at(9, &gsums), at(10, dgamma), at(11, dbeta)],
         channel_grid(&p),

@@ -4,7 +4,8 @@
 use super::conv::{self, ConvSpec};
 use super::conv_cpu;
 use super::tensor::Tensor;
-use crate::bench::{rel_l2, timing, Row, Timing};
+use crate::gpu::bench::{rel_l2, timing, Row, Timing};
+use crate::gpu::kernels;
 use crate::gpu::GpuContext;
 use crate::rng::Rng;
 use anyhow::Result;
@@ -48,7 +49,7 @@ fn rel32(a: &[f32], b: &[f64]) -> f64 {
     rel_l2(a.iter().map(|&v| v as f64), b.iter().copied())
 }
 
-/// The convolution rows whose name contains `filter` (a [`crate::bench::Suite`]).
+/// The convolution rows whose name contains `filter` (a [`crate::gpu::bench::Suite`]).
 pub fn conv_rows(
     ctx: &GpuContext,
     filter: &str,
@@ -124,7 +125,7 @@ pub fn conv_rows(
 }
 
 /// Partial convolution, grid sampling and the arithmetic ceiling rows whose name contains
-/// `filter` (a [`crate::bench::Suite`]).
+/// `filter` (a [`crate::gpu::bench::Suite`]).
 pub fn other_rows(
     ctx: &GpuContext,
     filter: &str,
@@ -333,8 +334,7 @@ fn fma_peak(ctx: &GpuContext, runs: usize) -> Result<Row> {
     let y = Tensor::empty(ctx, &[n])?;
     let run = || -> Result<()> {
         ctx.dispatch(
-            "peak",
-            "fma_peak",
+            kernels::peak::FMA_PEAK,
             &[iters, n as u32, 0, 0],
             &[at(1, &y)],
             Groups::Grid([(n / 64) as u32, 1, 1]),

@@ -7,6 +7,7 @@
 use super::reduce::{channel_sum, sum};
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
+use crate::gpu::kernels;
 use crate::gpu::{at, groups, GpuContext};
 use anyhow::{bail, Result};
 
@@ -133,8 +134,7 @@ pub fn binary(ctx: &GpuContext, op: BinOp, a: &Tensor, b: &Tensor) -> Result<Ten
         sb: pack(&sb),
     };
     ctx.dispatch(
-        "broadcast",
-        "binary",
+        kernels::broadcast::BINARY,
         &p,
         &[at(1, a), at(2, b), at(3, &y)],
         super::elementwise::per_invocation(y.numel()),
@@ -190,8 +190,7 @@ pub fn reduce_to(ctx: &GpuContext, g: &Tensor, shape: &[usize]) -> Result<Tensor
         sb: pack(&sb),
     };
     ctx.dispatch(
-        "broadcast",
-        "reduce_to",
+        kernels::broadcast::REDUCE_TO,
         &p,
         &[at(1, g), at(3, &out)],
         groups(n),

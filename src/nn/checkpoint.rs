@@ -8,10 +8,10 @@
 use super::module::{Item, Module};
 use super::optim::Adam;
 use super::tensor::Tensor;
-use crate::atomic;
+use crate::formats::tensors::{self, Array};
 use crate::gpu::GpuContext;
 use anyhow::{bail, Context, Result};
-use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use safetensors::tensor::{Dtype, SafeTensors};
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::Path;
 
@@ -34,17 +34,13 @@ pub fn save(
     meta: &[(&str, &str)],
     adam: Option<&Adam>,
 ) -> Result<()> {
-    let mut blobs: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
+    let mut blobs: Vec<(String, Vec<usize>, Vec<f32>)> = Vec::new();
     let mut seen = HashSet::new();
     let mut push = |name: String, t: &Tensor| -> Result<()> {
         if !seen.insert(name.clone()) {
             bail!("two tensors are both named {name:?}");
         }
-        blobs.push((
-            name,
-            t.shape.clone(),
-            bytemuck::cast_slice(&t.read(ctx)?).to_vec(),
-        ));
+        blobs.push((name, t.shape.clone(), t.read(ctx)?));
         Ok(())
     };
     for (name, t) in tensors(net) {
@@ -54,20 +50,16 @@ pub fn save(
         }
         push(name, t)?;
     }
-    let views: Vec<(String, TensorView)> = blobs
+    let arrays: Vec<(&str, Vec<usize>, Array)> = blobs
         .iter()
-        .map(|(n, s, b)| Ok((n.clone(), TensorView::new(Dtype::F32, s.clone(), b)?)))
-        .collect::<Result<_>>()?;
-    let mut md: HashMap<String, String> = meta
-        .iter()
-        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .map(|(n, s, v)| (n.as_str(), s.clone(), Array::F32(v)))
         .collect();
-    md.insert("format".into(), "cssc".into());
+    let mut md: Vec<(&str, String)> = meta.iter().map(|(k, v)| (*k, v.to_string())).collect();
+    md.push(("format", "cssc".into()));
     if let Some(a) = adam {
-        md.insert("adam_t".into(), a.t.to_string());
+        md.push(("adam_t", a.t.to_string()));
     }
-    let bytes = safetensors::serialize(views, &Some(md))?;
-    atomic::write(path, &bytes)
+    tensors::write(path, &arrays, &md)
 }
 
 /// The metadata of a checkpoint file.

@@ -11,6 +11,7 @@
 
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
+use crate::gpu::kernels::{self, Kernel, Specialisation};
 use crate::gpu::GpuContext;
 use crate::gpu::{at, groups, Bind, GpuBuffer, Groups, Usage};
 use anyhow::{bail, Result};
@@ -33,7 +34,8 @@ const SEG_BYTES: u64 = 65536;
 #[derive(Clone, Copy, Debug)]
 struct Blocking {
     ocb: usize,
-    family: &'static str,
+    /// The family's specialisation for `ocb` (none at 16, the family's own).
+    spec: Option<&'static Specialisation>,
 }
 
 impl Blocking {
@@ -41,19 +43,24 @@ impl Blocking {
         if c <= 4 {
             Blocking {
                 ocb: 4,
-                family: "conv_ocb4",
+                spec: Some(&kernels::CONV_OCB4),
             }
         } else if c <= 8 {
             Blocking {
                 ocb: 8,
-                family: "conv_ocb8",
+                spec: Some(&kernels::CONV_OCB8),
             }
         } else {
             Blocking {
                 ocb: 16,
-                family: "conv",
+                spec: None,
             }
         }
+    }
+
+    /// Kernel `k` of the convolution family at this blocking.
+    fn kernel(self, k: Kernel) -> Kernel {
+        self.spec.map_or(k, |s| k.specialised(s))
     }
 
     /// Rows of `ocb` floats in one segment.
@@ -335,7 +342,7 @@ fn pack(ctx: &GpuContext, bk: Blocking, src: &Tensor, pk: Pack, blocks: usize) -
     for seg0 in (0..total).step_by(per_buf) {
         let segs = per_buf.min(total - seg0);
         let buf = ctx.buffer(segs as u64 * SEG_BYTES, Usage::StorageUniform);
-        pack_into(ctx, bk.family, src, pk, &buf, seg0, segs)?;
+        pack_into(ctx, bk.spec, src, pk, &buf, seg0, segs)?;
         bufs.push(buf);
     }
     Ok(Packed {
@@ -345,12 +352,12 @@ fn pack(ctx: &GpuContext, bk: Blocking, src: &Tensor, pk: Pack, blocks: usize) -
     })
 }
 
-/// Pack segments `seg0 .. seg0 + segs` of `src` into the start of `dst` with kernel family
-/// `family`; nothing past `segs` segments of `dst` is written (`dst` is bound whole, so this
+/// Pack segments `seg0 .. seg0 + segs` of `src` into the start of `dst` with the family's
+/// specialisation `spec` (none: the 16-channel family itself); nothing past `segs` segments of `dst` is written (`dst` is bound whole, so this
 /// holds whatever the driver does about out-of-range stores).
 pub fn pack_into(
     ctx: &GpuContext,
-    family: &'static str,
+    spec: Option<&'static Specialisation>,
     src: &Tensor,
     pk: Pack,
     dst: &wgpu::Buffer,
@@ -369,9 +376,9 @@ pub fn pack_into(
         segs: segs as u32,
         ..pk
     };
+    let pack = spec.map_or(kernels::conv::PACK, |s| kernels::conv::PACK.specialised(s));
     ctx.dispatch(
-        family,
-        "pack",
+        pack,
         &p,
         // the whole buffer: the kernel itself keeps to its segments
         &[at(1, src), at(4, dst)],
@@ -448,8 +455,7 @@ pub fn forward(
             p.has_bias = (b.is_some() && part == 0) as u32;
             p.add = (part > 0) as u32;
             ctx.dispatch(
-                bk.family,
-                "forward",
+                bk.kernel(kernels::conv::FORWARD),
                 &p,
                 &[
                     at(1, x),
@@ -516,8 +522,7 @@ pub fn backward_data(
                         p.r_hi = ((part + 1) * per).min(s.out_ch) as u32;
                         p.add = (accumulate || part > 0) as u32;
                         ctx.dispatch(
-                            bk.family,
-                            "backward_data",
+                            bk.kernel(kernels::conv::BACKWARD_DATA),
                             &p,
                             &[at(1, dy), packed.segment(blk, part), at(4, dx)],
                             Groups::Grid([gx, 1, n as u32]),
@@ -595,8 +600,7 @@ pub fn backward_weight(
             q.j0 = (blk * bk.ocb) as u32;
             q.r_lo = chunk as u32;
             ctx.dispatch(
-                bk.family,
-                "backward_weight",
+                bk.kernel(kernels::conv::BACKWARD_WEIGHT),
                 &q,
                 &[at(1, x), packed.segment(blk, chunk), at(4, &partial)],
                 Groups::Grid([groups_x as u32, shares as u32, 1]),
@@ -604,16 +608,14 @@ pub fn backward_weight(
         }
     }
     ctx.dispatch(
-        bk.family,
-        "reduce_weight",
+        bk.kernel(kernels::conv::REDUCE_WEIGHT),
         &p,
         &[at(1, &partial), at(4, dw)],
         groups(s.out_ch * (lanes - 1)),
     )?;
     if let Some(db) = db {
         ctx.dispatch(
-            bk.family,
-            "reduce_bias",
+            bk.kernel(kernels::conv::REDUCE_BIAS),
             &p,
             &[at(1, &partial), at(4, db)],
             Groups::Grid([s.out_ch.div_ceil(64) as u32, 1, 1]),

@@ -3,6 +3,7 @@
 
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
+use crate::gpu::kernels::{self, Kernel};
 use crate::gpu::GpuContext;
 use crate::gpu::{at, groups, Groups};
 use anyhow::{bail, Result};
@@ -62,14 +63,13 @@ struct Params {
 
 fn run(
     ctx: &GpuContext,
-    entry: &'static str,
+    entry: Kernel,
     p: Params,
     a: &Tensor,
     b: &Tensor,
     y: &Tensor,
 ) -> Result<()> {
     ctx.dispatch(
-        "elementwise",
         entry,
         &p,
         &[at(1, a), at(2, b), at(3, y)],
@@ -106,7 +106,7 @@ fn act_params(f: Activation, x: &Tensor) -> Params {
 pub fn act_forward(ctx: &GpuContext, f: Activation, x: &Tensor) -> Result<Tensor> {
     let y = Tensor::empty(ctx, &x.shape)?;
     let p = act_params(f, x);
-    run(ctx, "act_forward", p, x, x, &y)?;
+    run(ctx, kernels::elementwise::ACT_FORWARD, p, x, x, &y)?;
     Ok(y)
 }
 
@@ -122,7 +122,7 @@ pub fn act_backward(
     let dx = Tensor::empty(ctx, &x.shape)?;
     let p = act_params(f, x);
     let s = if f.backward_from_output() { y } else { x };
-    run(ctx, "act_backward", p, s, dy, &dx)?;
+    run(ctx, kernels::elementwise::ACT_BACKWARD, p, s, dy, &dx)?;
     Ok(dx)
 }
 
@@ -148,8 +148,7 @@ fn run_masked(
     }
     let p = Params { op, ..p };
     ctx.dispatch(
-        "elementwise",
-        "masked",
+        kernels::elementwise::MASKED,
         &p,
         &[at(1, x), at(2, m), at(3, y)],
         crate::gpu::plane_groups(p.plane as usize, p.channels, p.batch),
@@ -164,7 +163,7 @@ pub fn maximum(ctx: &GpuContext, a: &Tensor, b: &Tensor) -> Result<Tensor> {
         count: a.numel() as u32,
         ..Default::default()
     };
-    run(ctx, "maximum", p, a, b, &y)?;
+    run(ctx, kernels::elementwise::MAXIMUM, p, a, b, &y)?;
     Ok(y)
 }
 
@@ -178,7 +177,7 @@ pub fn axpy(ctx: &GpuContext, alpha: f32, x: &Tensor, y: &Tensor) -> Result<()> 
         alpha,
         ..Default::default()
     };
-    run(ctx, "axpy", p, x, x, y)
+    run(ctx, kernels::elementwise::AXPY, p, x, x, y)
 }
 
 /// `y *= alpha`.
@@ -189,8 +188,7 @@ pub fn scale(ctx: &GpuContext, y: &Tensor, alpha: f32) -> Result<()> {
         ..Default::default()
     };
     ctx.dispatch(
-        "elementwise",
-        "scale",
+        kernels::elementwise::SCALE,
         &p,
         &[at(3, y)],
         per_invocation(y.numel()),
@@ -205,8 +203,7 @@ pub fn fill(ctx: &GpuContext, y: &Tensor, value: f32) -> Result<()> {
         ..Default::default()
     };
     ctx.dispatch(
-        "elementwise",
-        "fill",
+        kernels::elementwise::FILL,
         &p,
         &[at(3, y)],
         per_invocation(y.numel()),
@@ -220,7 +217,7 @@ pub fn fill_scaled(ctx: &GpuContext, y: &Tensor, s: &Tensor, alpha: f32) -> Resu
         alpha,
         ..Default::default()
     };
-    run(ctx, "fill_scaled", p, s, s, y)
+    run(ctx, kernels::elementwise::FILL_SCALED, p, s, s, y)
 }
 
 /// Mask parameters of `x` against a mask of 1 or C channels (N, 1 | C, ...).

@@ -4,6 +4,7 @@
 
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
+use crate::gpu::kernels;
 use crate::gpu::GpuContext;
 use crate::gpu::{at, groups};
 use anyhow::{bail, Result};
@@ -43,8 +44,7 @@ pub fn forward(ctx: &GpuContext, x: &Tensor, grid: &Tensor) -> Result<Tensor> {
     let p = params(x, grid)?;
     let y = Tensor::empty(ctx, &[x.shape[0], x.shape[1], grid.shape[1], grid.shape[2]])?;
     ctx.dispatch(
-        "grid_sample",
-        "forward",
+        kernels::grid_sample::FORWARD,
         &p,
         &[at(1, x), at(2, grid), at(4, &y)],
         groups(y.numel()),
@@ -66,15 +66,13 @@ pub fn backward(
     let dx = Tensor::zeros(ctx, &x.shape)?;
     let dgrid = Tensor::empty(ctx, &grid.shape)?;
     ctx.dispatch(
-        "grid_sample",
-        "backward_input",
+        kernels::grid_sample::BACKWARD_INPUT,
         &p,
         &[at(2, grid), at(3, dy), at(5, &dx)],
         groups(dy.numel()),
     )?;
     ctx.dispatch(
-        "grid_sample",
-        "backward_grid",
+        kernels::grid_sample::BACKWARD_GRID,
         &p,
         &[at(1, x), at(2, grid), at(3, dy), at(4, &dgrid)],
         groups(grid.numel() / 2),

@@ -4,6 +4,7 @@
 
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
+use crate::gpu::kernels;
 use crate::gpu::{at, groups, GpuContext};
 use anyhow::{bail, Result};
 
@@ -34,8 +35,7 @@ pub fn argmax(ctx: &GpuContext, x: &Tensor) -> Result<Tensor> {
     let p = rows(x)?;
     let out = Tensor::empty(ctx, &[p.rows as usize])?;
     ctx.dispatch(
-        "index",
-        "argmax",
+        kernels::index::ARGMAX,
         &p,
         &[at(1, x), at(2, x), at(3, &out)],
         groups(p.rows as usize),
@@ -57,8 +57,7 @@ pub fn gather(t: &Tape, x: &Var, idx: &Tensor) -> Result<Var> {
     let ctx = t.ctx();
     let out = Tensor::empty(ctx, &[p.rows as usize])?;
     ctx.dispatch(
-        "index",
-        "gather",
+        kernels::index::GATHER,
         &p,
         &[at(1, x), at(2, idx), at(3, &out)],
         groups(p.rows as usize),
@@ -67,8 +66,7 @@ pub fn gather(t: &Tape, x: &Var, idx: &Tensor) -> Result<Var> {
     Ok(t.record(&[x], out, move |ctx, dy| {
         let dx = Tensor::empty(ctx, &shape)?;
         ctx.dispatch(
-            "index",
-            "scatter",
+            kernels::index::SCATTER,
             &p,
             &[at(1, dy), at(2, &idx), at(3, &dx)],
             groups((p.rows * p.cols) as usize),

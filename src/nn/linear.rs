@@ -4,6 +4,7 @@
 use super::reduce::channel_sum;
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
+use crate::gpu::kernels;
 use crate::gpu::GpuContext;
 use crate::gpu::{at, groups};
 use anyhow::{bail, Result};
@@ -41,8 +42,7 @@ pub fn forward(ctx: &GpuContext, x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> 
     let y = Tensor::empty(ctx, &[x.shape[0], w.shape[0]])?;
     super::stats::count(2.0 * (x.numel() * w.shape[0]) as f64);
     ctx.dispatch(
-        "linear",
-        "forward",
+        kernels::linear::FORWARD,
         &p,
         &[at(1, x), at(2, w), at(3, b.unwrap_or(w)), at(4, &y)],
         groups(y.numel()),
@@ -66,15 +66,13 @@ pub fn backward(
     let dx = Tensor::empty(ctx, &x.shape)?;
     super::stats::count(4.0 * (x.numel() * w.shape[0]) as f64);
     ctx.dispatch(
-        "linear",
-        "backward_data",
+        kernels::linear::BACKWARD_DATA,
         &p,
         &[at(1, dy), at(2, w), at(4, &dx)],
         groups(dx.numel()),
     )?;
     ctx.dispatch(
-        "linear",
-        "backward_weight",
+        kernels::linear::BACKWARD_WEIGHT,
         &p,
         &[at(1, dy), at(2, x), at(4, dw)],
         groups(dw.numel()),

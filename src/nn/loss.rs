@@ -10,6 +10,7 @@ use super::reduce::sum;
 use super::softmax::{log_softmax, softmax};
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
+use crate::gpu::kernels::{self, Kernel};
 use crate::gpu::GpuContext;
 use crate::gpu::{at, groups, Groups};
 use anyhow::{bail, Result};
@@ -45,8 +46,7 @@ impl Loss {
     pub fn scalar(&self, ctx: &GpuContext) -> Result<Tensor> {
         let out = Tensor::empty(ctx, &[1])?;
         ctx.dispatch(
-            "loss",
-            "ratio",
+            kernels::loss::RATIO,
             &Params::default(),
             &[at(4, &out), at(5, &self.totals)],
             Groups::Grid([1, 1, 1]),
@@ -79,7 +79,7 @@ fn totals(ctx: &GpuContext, terms: &Tensor, norms: &Tensor) -> Result<Tensor> {
 /// invocations, `grad_shape` the prediction's.
 fn run(
     ctx: &GpuContext,
-    entries: (&'static str, &'static str),
+    entries: (Kernel, Kernel),
     p: &Params,
     inputs: [&Tensor; 3],
     grad_shape: &[usize],
@@ -89,7 +89,6 @@ fn run(
     let norms = Tensor::empty(ctx, &[count])?;
     let [a, b, w] = inputs;
     ctx.dispatch(
-        "loss",
         entries.0,
         p,
         &[at(1, a), at(2, b), at(3, w), at(4, &terms), at(6, &norms)],
@@ -98,7 +97,6 @@ fn run(
     let totals = totals(ctx, &terms, &norms)?;
     let grad = Tensor::empty(ctx, grad_shape)?;
     ctx.dispatch(
-        "loss",
         entries.1,
         p,
         &[at(1, a), at(2, b), at(3, w), at(4, &grad), at(5, &totals)],
@@ -140,7 +138,7 @@ pub fn cross_entropy_loss(
     };
     run(
         ctx,
-        ("ce_terms", "ce_backward"),
+        (kernels::loss::CE_TERMS, kernels::loss::CE_BACKWARD),
         &p,
         [z, labels, weights],
         &z.shape,
@@ -195,7 +193,7 @@ pub fn pointwise_loss(
     };
     run(
         ctx,
-        ("point_terms", "point_backward"),
+        (kernels::loss::POINT_TERMS, kernels::loss::POINT_BACKWARD),
         &p,
         [a, b, mask],
         &a.shape,
@@ -226,7 +224,13 @@ pub fn tv_loss(ctx: &GpuContext, x: &Tensor, mask: &Tensor) -> Result<Loss> {
         width: w as u32,
         ..Default::default()
     };
-    run(ctx, ("tv_terms", "tv_backward"), &p, [x, x, mask], &x.shape)
+    run(
+        ctx,
+        (kernels::loss::TV_TERMS, kernels::loss::TV_BACKWARD),
+        &p,
+        [x, x, mask],
+        &x.shape,
+    )
 }
 
 /// Cross-entropy on the tape (labels and weights are constants).

@@ -3,6 +3,7 @@
 
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
+use crate::gpu::kernels;
 use crate::gpu::{at, groups, GpuContext};
 use anyhow::{bail, Result};
 
@@ -48,8 +49,7 @@ pub fn bmm(ctx: &GpuContext, a: &Tensor, b: &Tensor, ta: bool, tb: bool) -> Resu
         _p: 0,
     };
     ctx.dispatch(
-        "matmul",
-        "bmm",
+        kernels::matmul::BMM,
         &p,
         &[at(1, a), at(2, b), at(3, &c)],
         groups(batch * m * n.div_ceil(4)),
@@ -102,8 +102,7 @@ pub fn transpose_last(ctx: &GpuContext, a: &Tensor) -> Result<Tensor> {
         ..Default::default()
     };
     ctx.dispatch(
-        "matmul",
-        "transpose",
+        kernels::matmul::TRANSPOSE,
         &p,
         &[at(1, a), at(2, a), at(3, &out)],
         groups(b * r * c),

@@ -5,6 +5,7 @@ use super::param::Param;
 use super::reduce::sum;
 use super::tape::Grads;
 use super::tensor::Tensor;
+use crate::gpu::kernels;
 use crate::gpu::GpuContext;
 use crate::gpu::{at, groups, Groups};
 use anyhow::{bail, Result};
@@ -105,8 +106,7 @@ impl Adam {
             ..Default::default()
         };
         ctx.dispatch(
-            "optim",
-            "clip_scale",
+            kernels::optim::CLIP_SCALE,
             &base,
             &[at(5, &clip)],
             Groups::Grid([1, 1, 1]),
@@ -125,8 +125,7 @@ impl Adam {
                 ..base
             };
             ctx.dispatch(
-                "optim",
-                "adam",
+                kernels::optim::ADAM,
                 &q,
                 &[at(1, &*p.value), at(2, g), at(3, m), at(4, v), at(5, &clip)],
                 groups(p.numel()),

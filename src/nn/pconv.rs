@@ -8,6 +8,7 @@ use super::elementwise::mul_mask;
 use super::reduce::channel_sum;
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
+use crate::gpu::kernels;
 use crate::gpu::GpuContext;
 use crate::gpu::{at, Groups};
 use anyhow::{bail, Result};
@@ -99,8 +100,7 @@ pub fn forward(
     let ratio = Tensor::empty(ctx, &[n, 1, oh, ow])?;
     let new_mask = Tensor::empty(ctx, &[n, 1, oh, ow])?;
     ctx.dispatch(
-        "pconv",
-        "mask_update",
+        kernels::pconv::MASK_UPDATE,
         &p,
         &[at(1, m), at(5, &ratio), at(6, &new_mask)],
         Groups::Grid([ow.div_ceil(64) as u32, oh as u32, n as u32]),
@@ -108,8 +108,7 @@ pub fn forward(
     p.has_bias = b.is_some() as u32;
     let y = Tensor::empty(ctx, &raw.shape)?;
     ctx.dispatch(
-        "pconv",
-        "finish",
+        kernels::pconv::FINISH,
         &p,
         &[
             at(1, &raw),
@@ -146,8 +145,7 @@ pub fn backward(
     let p = params(s, x, m)?;
     let draw = Tensor::empty(ctx, &dy.shape)?;
     ctx.dispatch(
-        "pconv",
-        "grad_raw",
+        kernels::pconv::GRAD_RAW,
         &p,
         &[
             at(1, dy),

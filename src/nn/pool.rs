@@ -3,6 +3,7 @@
 
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
+use crate::gpu::kernels;
 use crate::gpu::GpuContext;
 use crate::gpu::{at, groups, Groups};
 use anyhow::{bail, Result};
@@ -119,8 +120,7 @@ pub fn max_forward(ctx: &GpuContext, x: &Tensor, w: &Window) -> Result<(Tensor, 
     let arg = Tensor::empty(ctx, &y.shape)?;
     let p = params((n, c, i), o, w, y.numel());
     ctx.dispatch(
-        "pool",
-        "max_forward",
+        kernels::pool::MAX_FORWARD,
         &p,
         &[at(1, x), at(3, &y), at(4, &arg)],
         row_grid(o, n * c)?,
@@ -150,17 +150,11 @@ pub fn max_backward(
     let tiled =
         w.stride == w.kernel && w.pad == [0; 3] && (0..3).all(|a| o[a] * w.kernel[a] == i[a]);
     let (entry, grid) = if tiled {
-        ("max_backward_tiled", row_grid(o, n * c)?)
+        (kernels::pool::MAX_BACKWARD_TILED, row_grid(o, n * c)?)
     } else {
-        ("max_backward_gather", groups(dx.numel()))
+        (kernels::pool::MAX_BACKWARD_GATHER, groups(dx.numel()))
     };
-    ctx.dispatch(
-        "pool",
-        entry,
-        &p,
-        &[at(1, dy), at(2, arg), at(3, &dx)],
-        grid,
-    )?;
+    ctx.dispatch(entry, &p, &[at(1, dy), at(2, arg), at(3, &dx)], grid)?;
     Ok(dx)
 }
 
@@ -171,8 +165,7 @@ pub fn avg_forward(ctx: &GpuContext, x: &Tensor, w: &Window) -> Result<Tensor> {
     let y = Tensor::empty(ctx, &out_shape(x, o))?;
     let p = params((n, c, i), o, w, y.numel());
     ctx.dispatch(
-        "pool",
-        "avg_forward",
+        kernels::pool::AVG_FORWARD,
         &p,
         &[at(1, x), at(3, &y)],
         row_grid(o, n * c)?,
@@ -198,8 +191,7 @@ pub fn avg_backward(
     let p = params((n, c, i), o, w, dx.numel());
     // binding 2 (the arg-max of the max pool) is referenced by the shared gather but unread here
     ctx.dispatch(
-        "pool",
-        "avg_backward",
+        kernels::pool::AVG_BACKWARD,
         &p,
         &[at(1, dy), at(2, dy), at(3, &dx)],
         groups(dx.numel()),
@@ -222,8 +214,7 @@ pub fn upsample_forward(ctx: &GpuContext, x: &Tensor, factor: [usize; 3]) -> Res
     };
     let p = params((n, c, i), o, &w, y.numel());
     ctx.dispatch(
-        "pool",
-        "up_forward",
+        kernels::pool::UP_FORWARD,
         &p,
         &[at(1, x), at(3, &y)],
         up_grid(i, n * c)?,
@@ -248,8 +239,7 @@ pub fn upsample_backward(ctx: &GpuContext, dy: &Tensor, factor: [usize; 3]) -> R
     };
     let p = params((n, c, i), o, &w, dx.numel());
     ctx.dispatch(
-        "pool",
-        "up_backward",
+        kernels::pool::UP_BACKWARD,
         &p,
         &[at(1, dy), at(3, &dx)],
         up_grid(i, n * c)?,
@@ -277,8 +267,7 @@ pub fn view_max_forward(ctx: &GpuContext, x: &Tensor, views: usize) -> Result<(T
         ..Default::default()
     };
     ctx.dispatch(
-        "pool",
-        "view_max_forward",
+        kernels::pool::VIEW_MAX_FORWARD,
         &p,
         &[at(1, x), at(3, &y), at(4, &arg)],
         groups(y.numel()),
@@ -309,8 +298,7 @@ pub fn view_max_backward(
         ..Default::default()
     };
     ctx.dispatch(
-        "pool",
-        "view_max_backward",
+        kernels::pool::VIEW_MAX_BACKWARD,
         &p,
         &[at(1, dy), at(2, arg), at(3, &dx)],
         groups(dx.numel()),

@@ -4,6 +4,7 @@
 use super::elementwise::fill_scaled;
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
+use crate::gpu::kernels;
 use crate::gpu::GpuContext;
 use crate::gpu::{at, groups, Groups};
 use anyhow::{bail, Result};
@@ -62,15 +63,13 @@ pub fn channel_sum(
         add: add as u32,
     };
     ctx.dispatch(
-        "reduce",
-        "channel_partial",
+        kernels::reduce::CHANNEL_PARTIAL,
         &p,
         &[at(1, a), at(2, b.unwrap_or(a)), at(3, &part)],
         Groups::Grid([chunks.div_ceil(64) as u32, c as u32, 1]),
     )?;
     ctx.dispatch(
-        "reduce",
-        "finish",
+        kernels::reduce::FINISH,
         &p,
         &[at(1, &part), at(3, out)],
         Groups::Grid([c.div_ceil(64) as u32, 1, 1]),
@@ -107,15 +106,13 @@ pub fn sum(
         ..Default::default()
     };
     ctx.dispatch(
-        "reduce",
-        "sum_partial",
+        kernels::reduce::SUM_PARTIAL,
         &p,
         &[at(1, a), at(2, b.unwrap_or(a)), at(3, &part)],
         groups(chunks),
     )?;
     ctx.dispatch(
-        "reduce",
-        "finish",
+        kernels::reduce::FINISH,
         &p,
         &[at(1, &part), at(3, out)],
         Groups::Grid([1, 1, 1]),

@@ -3,6 +3,7 @@
 
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
+use crate::gpu::kernels::{self, Kernel};
 use crate::gpu::{at, groups, GpuContext};
 use anyhow::{bail, Result};
 
@@ -29,16 +30,9 @@ fn params(shape: &[usize], axis: usize) -> Result<Params> {
     })
 }
 
-fn run(
-    ctx: &GpuContext,
-    entry: &'static str,
-    p: &Params,
-    a: &Tensor,
-    b: &Tensor,
-) -> Result<Tensor> {
+fn run(ctx: &GpuContext, entry: Kernel, p: &Params, a: &Tensor, b: &Tensor) -> Result<Tensor> {
     let y = Tensor::empty(ctx, &a.shape)?;
     ctx.dispatch(
-        "softmax",
         entry,
         p,
         &[at(1, a), at(2, b), at(3, &y)],
@@ -50,7 +44,17 @@ fn run(
 /// Softmax of `x` along `axis`.
 pub fn forward(ctx: &GpuContext, x: &Tensor, axis: usize, log: bool) -> Result<Tensor> {
     let p = params(&x.shape, axis)?;
-    run(ctx, if log { "log_softmax" } else { "softmax" }, &p, x, x)
+    run(
+        ctx,
+        if log {
+            kernels::softmax::LOG_SOFTMAX
+        } else {
+            kernels::softmax::SOFTMAX
+        },
+        &p,
+        x,
+        x,
+    )
 }
 
 /// The input gradient given the output `y` and its gradient `dy`.
@@ -68,9 +72,9 @@ pub fn backward(
     run(
         ctx,
         if log {
-            "log_softmax_back"
+            kernels::softmax::LOG_SOFTMAX_BACK
         } else {
-            "softmax_back"
+            kernels::softmax::SOFTMAX_BACK
         },
         &p,
         y,

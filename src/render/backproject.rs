@@ -7,6 +7,7 @@
 use crate::camera::{Camera, GpuPinhole};
 use crate::cloud::{pack_attr, PointCloud};
 use crate::formats::png::{DepthImage, LabelImage, RgbImage};
+use crate::gpu::kernels;
 use crate::gpu::{at, Bind, GpuBuffer, GpuContext, Groups};
 use anyhow::{bail, Result};
 
@@ -165,11 +166,17 @@ fn backproject_band(
         at(5, &out),
     ];
     for (entry, wgs) in [
-        ("count_rows", crate::gpu::groups(cam.height as usize)),
-        ("scan_rows", Groups::Spill(1)),
-        ("emit_rows", crate::gpu::groups(cam.height as usize)),
+        (
+            kernels::backproject::COUNT_ROWS,
+            crate::gpu::groups(cam.height as usize),
+        ),
+        (kernels::backproject::SCAN_ROWS, Groups::Spill(1)),
+        (
+            kernels::backproject::EMIT_ROWS,
+            crate::gpu::groups(cam.height as usize),
+        ),
     ] {
-        ctx.dispatch("backproject", entry, &params, &binds, wgs)?;
+        ctx.dispatch(entry, &params, &binds, wgs)?;
     }
     // Only the total (the last row offset) comes back.
     let total = ctx.read_at::<u32>(&counts, cam.height as usize, 1)?[0] as usize;

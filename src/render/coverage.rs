@@ -18,6 +18,7 @@ use super::splat::{
     RESOLVE_BLOCK,
 };
 use crate::camera::Camera;
+use crate::gpu::kernels;
 use crate::gpu::{at, Bind, GpuBuffer, GpuContext, Groups};
 use anyhow::{bail, Result};
 
@@ -151,8 +152,7 @@ impl Coverage {
                         ..*base
                     };
                     ctx.dispatch_with(
-                        "splat",
-                        "count",
+                        kernels::splat::COUNT,
                         &p.constants(),
                         &p,
                         &[at(2, buf), at(4, &self.counts)],
@@ -177,8 +177,7 @@ impl Coverage {
                     ..*base
                 };
                 ctx.dispatch_with(
-                    "splat",
-                    "cover_delta",
+                    kernels::splat::COVER_DELTA,
                     &p.constants(),
                     &p,
                     &[
@@ -205,8 +204,7 @@ impl Coverage {
                 ..*base
             };
             ctx.dispatch_with(
-                "splat",
-                "count_holes",
+                kernels::splat::COUNT_HOLES,
                 &p.constants(),
                 &p,
                 &[Bind::data(1, &g.block), at(8, &holes), at(9, &g.covered)],

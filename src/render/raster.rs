@@ -6,6 +6,7 @@
 
 use super::ViewMaps;
 use crate::camera::{Camera, GpuPinhole};
+use crate::gpu::kernels;
 use crate::gpu::{at, GpuBuffer, GpuContext, Groups};
 use crate::mesh::Mesh;
 use anyhow::{bail, Result};
@@ -144,8 +145,7 @@ impl GpuMesh {
         for (k, c) in self.chunks.iter().enumerate() {
             // x: blocks of 256 triangles, y: bands of 16 image rows.
             ctx.dispatch(
-                "raster",
-                "raster",
+                kernels::raster::RASTER,
                 &params(c, k == 0),
                 &[at(1, &c.positions), at(2, &c.tris), at(3, &zbuf)],
                 Groups::Grid([c.num_tris.div_ceil(256), cam.height.div_ceil(16), 1]),
@@ -153,8 +153,7 @@ impl GpuMesh {
         }
         for (k, c) in self.chunks.iter().enumerate() {
             ctx.dispatch(
-                "raster",
-                "resolve",
+                kernels::raster::RESOLVE,
                 &params(c, k == 0),
                 &[
                     at(1, &c.positions),

@@ -17,6 +17,7 @@
 use super::ViewMaps;
 use crate::camera::{Camera, GpuPinhole};
 use crate::cloud::{unpack_attr, PointCloud};
+use crate::gpu::kernels;
 use crate::gpu::{at, Bind, GpuBuffer, GpuContext, Groups};
 use anyhow::{bail, Result};
 use bytemuck::Zeroable;
@@ -395,8 +396,7 @@ impl PointPasses {
         if fp.is_adaptive() {
             for ((buf, n, _), p) in cloud.chunks.iter().zip(&chunk_params) {
                 ctx.dispatch_with(
-                    "splat",
-                    "count",
+                    kernels::splat::COUNT,
                     &p.constants(),
                     p,
                     &[at(2, buf), at(4, &counts)],
@@ -459,8 +459,7 @@ pub fn splat_with_limit(
         let params = passes.for_group(bands.len());
         for ((buf, n, _), p) in cloud.chunks.iter().zip(&params) {
             ctx.dispatch_with(
-                "splat",
-                "splat",
+                kernels::splat::SPLAT,
                 &p.constants(),
                 p,
                 &[
@@ -491,8 +490,7 @@ pub fn splat_with_limit(
         };
         for (buf, p) in resolves {
             ctx.dispatch_with(
-                "splat",
-                "resolve",
+                kernels::splat::RESOLVE,
                 &p.constants(),
                 p,
                 &[

@@ -15,11 +15,11 @@
 //! weights rebuild them. Samples then read only these files; [`Loader`] builds batches on a
 //! thread of its own so that the device never waits on files.
 
-use super::store::{self, Array, Stored};
 use crate::camera::Camera;
 use crate::complete::config::Config;
 use crate::complete::learned::LearnedVolume;
 use crate::complete::stages::VolumeCompleter;
+use crate::formats::tensors::{self, Array, Stored};
 use crate::formats::{ply, png};
 use crate::gpu::GpuContext;
 use crate::labels::CHANNELS;
@@ -147,7 +147,7 @@ fn cams_around(dir: &Path) -> Result<Vec<Camera>> {
 impl Dataset {
     /// The built scenes of `root` (those with `scene.json`), for nets of `size`.
     pub fn open(root: &Path, size: Size) -> Result<Self> {
-        let cfg = Self::config_for(size);
+        let cfg = Config::of(size);
         let mut scenes = Vec::new();
         for (name, dir) in crate::scene::dataset::built_scenes(root)? {
             let meta: serde_json::Value =
@@ -196,14 +196,7 @@ impl Dataset {
     /// The completion config the dataset's views and volumes are made for: `paper`'s for
     /// paper nets, `tiny`'s otherwise.
     pub fn config(&self) -> Config {
-        Self::config_for(self.size)
-    }
-
-    fn config_for(size: Size) -> Config {
-        match size {
-            Size::Paper => Config::paper(),
-            _ => Config::tiny(),
-        }
+        Config::of(self.size)
     }
 
     /// Indices of the scenes of a split.
@@ -248,7 +241,7 @@ impl Dataset {
         let labels = LearnedVolume::ground_truth(ctx, &gt, &grid)?;
         let evidence = LearnedVolume::evidence(ctx, &inp.p0, &grid)?;
         let d = self.volume.input;
-        store::write(
+        tensors::write(
             &out.join("volume.safetensors"),
             &[
                 ("tsdf", d.to_vec(), Array::F32(&tsdf)),
@@ -271,7 +264,7 @@ impl Dataset {
             let glab = png::read_label(&stem.with_file_name(format!("a{:02}_label.png", k + 1)))?;
             let inside = inside_input(cam, &gd.data, &inp.camera);
             let hw = vec![h, w];
-            store::write(
+            tensors::write(
                 &out.join(format!("views/a{:02}.safetensors", k + 1)),
                 &[
                     ("splat_depth", hw.clone(), Array::F32(&sp.depth)),
@@ -336,7 +329,7 @@ impl Dataset {
                 .iter()
                 .map(|p| (p.clamp(0.0, 1.0) * 255.0).round() as u8)
                 .collect();
-            store::write(
+            tensors::write(
                 &out.join(format!("a{:02}.safetensors", k + 1)),
                 &[
                     ("dc", vec![h, w], Array::F32(&m.depth)),

@@ -17,17 +17,20 @@ use super::data::{Dataset, SceneInput, Split, VIEWS};
 use super::metrics::{ColorErrors, Confusion, Errors};
 use super::stages::{completion_iou, seg_confusion};
 use crate::cloud::unpack_attr;
-use crate::complete::learned::{LearnedInpaint, LearnedSeg, LearnedVolume, Weights};
+use crate::complete::learned::{LearnedInpaint, LearnedSeg, LearnedVolume};
+use crate::complete::planner::PlannerKind;
 use crate::complete::stages::{
     Filled, GivenLabels, GuideView, Inpainter, MapsView, ObservedVolume, Stages, StepView,
     VolumeCompleter,
 };
-use crate::complete::{self, planner, Input, RunOptions};
+use crate::complete::{self, Input, RunOptions};
 use crate::eval::{self as metrics_eval, Backend};
 use crate::formats::ply;
 use crate::gpu::GpuContext;
 use crate::labels::{CHANNELS, NAMES, NUM_CLASSES};
 use crate::nets::inputs;
+use crate::nets::weights::Weights;
+use crate::nets::NetId;
 use crate::render::splat::{splat, Footprint, GpuCloud};
 use crate::volume::project::project;
 use anyhow::Result;
@@ -196,7 +199,7 @@ fn end_to_end(
     for &i in scenes {
         let inp = SceneInput::read(ctx, &ds.scenes[i].dir, f32::INFINITY)?;
         let st = stages(given_labels.then(|| inp.label.clone()));
-        let mut plan = planner::by_name("greedy", 0)?;
+        let mut plan = PlannerKind::Greedy.rule(0).expect("greedy is a rule");
         let c = complete::complete(
             ctx,
             &Input {
@@ -253,13 +256,13 @@ pub fn run(
     let has_joint = joint.missing().len() <= 1; // joint does not train seg
     let methods = 2 + has_joint as usize;
     let n = test.len() * methods + E2E_RUNS * e2e.min(test.len());
-    let bar = super::bar(n as u64, "evaluating", show);
+    let bar = crate::runloop::bar(n as u64, "evaluating", show);
     let mut tick = || {
         if let Some(b) = &bar {
             b.inc(1)
         }
     };
-    let seg = if w.path("seg").is_file() {
+    let seg = if w.has(NetId::Seg) {
         let s = LearnedSeg::load(ctx, &w)?;
         let views: Vec<(usize, usize)> = test
             .iter()

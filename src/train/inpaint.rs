@@ -16,12 +16,15 @@ use super::metrics::{ColorErrors, Confusion, Errors};
 use super::stages::{rng_for, Common, Planes, IGNORE};
 use super::trainer::Stage;
 use super::StageKind;
-use crate::complete::learned::{depth_net, label_net, rgb_net, Weights};
 use crate::gpu::GpuContext;
 use crate::labels::CHANNELS;
+use crate::nets::inpaint::{depth_net, label_net};
 use crate::nets::inpaint::{InpaintNet, LABEL_INPUTS};
+use crate::nets::inpaint_rgb::rgb_net;
 use crate::nets::inpaint_rgb::RgbNet;
 use crate::nets::inputs::{self, View, DEPTH_PRE, DEPTH_SCALE};
+use crate::nets::weights::Weights;
+use crate::nets::NetId;
 use crate::nn::module::Module;
 use crate::nn::ops::{self, Pointwise};
 use crate::nn::tape::{Tape, Var};
@@ -189,7 +192,7 @@ impl InpaintStage {
         let size = c.ds.size;
         let label = label_net(ctx, size, seed)?;
         if kind != StageKind::InpaintLabel {
-            fixed.load(ctx, "inpaint_label", &label)?;
+            fixed.load(ctx, NetId::InpaintLabel, &label)?;
         }
         let (_, fill) = c.ds.class_counts()?;
         Ok(InpaintStage {
@@ -239,11 +242,11 @@ impl Stage for InpaintStage {
         self.kind
     }
 
-    fn nets(&self) -> Vec<(&'static str, &dyn Module)> {
+    fn nets(&self) -> Vec<(NetId, &dyn Module)> {
         match self.kind {
-            StageKind::InpaintLabel => vec![("inpaint_label", &self.label)],
-            StageKind::InpaintDepth => vec![("inpaint_depth", &self.depth)],
-            _ => vec![(RgbNet::NAME, &self.rgb)],
+            StageKind::InpaintLabel => vec![(NetId::InpaintLabel, &self.label)],
+            StageKind::InpaintDepth => vec![(NetId::InpaintDepth, &self.depth)],
+            _ => vec![(NetId::InpaintRgb, &self.rgb)],
         }
     }
 

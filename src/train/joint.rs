@@ -18,14 +18,17 @@ use super::stages::{rng_for, Common, Planes, VolumeStage, IGNORE};
 use super::trainer::Stage;
 use super::StageKind;
 use crate::camera::Camera;
-use crate::complete::learned::volume_inputs;
-use crate::complete::learned::{depth_net, label_net, rgb_net, Weights};
 use crate::gpu::GpuContext;
 use crate::labels::CHANNELS;
+use crate::nets::inpaint::{depth_net, label_net};
 use crate::nets::inpaint::{InpaintNet, LABEL_INPUTS};
+use crate::nets::inpaint_rgb::rgb_net;
 use crate::nets::inpaint_rgb::RgbNet;
 use crate::nets::inputs::{View, DEPTH_SCALE};
+use crate::nets::volume::volume_inputs;
 use crate::nets::volume::{VolumeConfig, VolumeNet};
+use crate::nets::weights::Weights;
+use crate::nets::NetId;
 use crate::nn::module::Module;
 use crate::nn::ops;
 use crate::nn::tape::{Tape, Var};
@@ -64,13 +67,13 @@ impl JointStage {
     pub fn new(ctx: &GpuContext, c: Common, fixed: &Weights) -> Result<Self> {
         let size = c.ds.size;
         let volume = VolumeNet::new(ctx, VolumeConfig::new(size), 0)?;
-        fixed.load(ctx, VolumeNet::NAME, &volume)?;
+        fixed.load(ctx, NetId::Volume, &volume)?;
         let label = label_net(ctx, size, 0)?;
-        fixed.load(ctx, "inpaint_label", &label)?;
+        fixed.load(ctx, NetId::InpaintLabel, &label)?;
         let depth = depth_net(ctx, size, 0)?;
-        fixed.load(ctx, "inpaint_depth", &depth)?;
+        fixed.load(ctx, NetId::InpaintDepth, &depth)?;
         let rgb = rgb_net(ctx, size, 0)?;
-        fixed.load(ctx, RgbNet::NAME, &rgb)?;
+        fixed.load(ctx, NetId::InpaintRgb, &rgb)?;
         let vol = VolumeStage::new(ctx, c.clone(), 0)?;
         let (_, fill) = c.ds.class_counts()?;
         Ok(JointStage {
@@ -124,12 +127,12 @@ impl Stage for JointStage {
         StageKind::Joint
     }
 
-    fn nets(&self) -> Vec<(&'static str, &dyn Module)> {
+    fn nets(&self) -> Vec<(NetId, &dyn Module)> {
         vec![
-            (VolumeNet::NAME, &self.volume),
-            ("inpaint_label", &self.label),
-            ("inpaint_depth", &self.depth),
-            (RgbNet::NAME, &self.rgb),
+            (NetId::Volume, &self.volume),
+            (NetId::InpaintLabel, &self.label),
+            (NetId::InpaintDepth, &self.depth),
+            (NetId::InpaintRgb, &self.rgb),
         ]
     }
 

@@ -7,36 +7,17 @@
 //! - [`stages`]: sampling shared by the stages; segmentation and volume.
 //! - [`inpaint`]: the label, depth and color stages and their losses.
 //! - [`joint`]: the volume and inpainting nets together, through the projection layer.
-//! - [`store`]: the cache files.
-//! - [`curves`]: loss curves as PNG.
 //! - [`trainer`]: the loop: progress, validation, logs and curves, checkpoints, resume.
 //! - [`metrics`]: the per-stage figures (mIoU, accuracy, L1, RMSE, PSNR, SSIM, voxel IoU).
 //! - [`eval`]: learned against classical on the test split, in the seed's Tables 5/6 form.
 
-pub mod curves;
 pub mod data;
 pub mod eval;
 pub mod inpaint;
 pub mod joint;
 pub mod metrics;
 pub mod stages;
-pub mod store;
 pub mod trainer;
-
-use anyhow::{bail, Result};
-
-/// A progress bar over `n` items named `what` (`None` when progress is not shown).
-pub fn bar(n: u64, what: &str, show: bool) -> Option<indicatif::ProgressBar> {
-    show.then(|| {
-        let b = indicatif::ProgressBar::new(n);
-        b.set_style(
-            indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} ETA {eta}")
-                .expect("a valid template"),
-        );
-        b.set_prefix(what.to_string());
-        b
-    })
-}
 
 /// What `cssc train` trains.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -67,16 +48,6 @@ impl StageKind {
             StageKind::InpaintDepth => "inpaint-depth",
             StageKind::InpaintRgb => "inpaint-rgb",
             StageKind::Joint => "joint",
-        }
-    }
-
-    pub fn by_name(s: &str) -> Result<Self> {
-        match StageKind::ALL.iter().find(|k| k.name() == s) {
-            Some(k) => Ok(*k),
-            None => bail!(
-                "unknown stage {s:?}: use one of {}",
-                StageKind::ALL.map(|k| k.name()).join(", ")
-            ),
         }
     }
 }

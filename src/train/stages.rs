@@ -8,13 +8,13 @@ use super::data::{class_weights, fnv, Dataset, Split, Target, VIEWS};
 use super::metrics::Confusion;
 use super::trainer::Stage;
 use super::StageKind;
-use crate::complete::learned::volume_inputs;
 use crate::gpu::GpuContext;
 use crate::labels::CHANNELS;
 use crate::nets::inputs::{self, View};
 use crate::nets::seg::{SegConfig, SegNet};
+use crate::nets::volume::volume_inputs;
 use crate::nets::volume::{VolumeConfig, VolumeNet, NO_POINTS};
-use crate::nets::Size;
+use crate::nets::{NetId, Size};
 use crate::nn::module::{Forward, Module};
 use crate::nn::ops;
 use crate::nn::tape::{Tape, Var};
@@ -173,8 +173,8 @@ impl Stage for SegStage {
         StageKind::Seg
     }
 
-    fn nets(&self) -> Vec<(&'static str, &dyn Module)> {
-        vec![(SegNet::NAME, &self.net)]
+    fn nets(&self) -> Vec<(NetId, &dyn Module)> {
+        vec![(NetId::Seg, &self.net)]
     }
 
     fn batches(&self, seed: u64) -> Box<dyn Fn(u64) -> Result<SegBatch> + Send> {
@@ -317,8 +317,8 @@ impl Stage for VolumeStage {
         StageKind::Volume
     }
 
-    fn nets(&self) -> Vec<(&'static str, &dyn Module)> {
-        vec![(VolumeNet::NAME, &self.net)]
+    fn nets(&self) -> Vec<(NetId, &dyn Module)> {
+        vec![(NetId::Volume, &self.net)]
     }
 
     fn batches(&self, seed: u64) -> Box<dyn Fn(u64) -> Result<VolumeBatch> + Send> {

@@ -9,20 +9,18 @@
 //! `<net>.safetensors` beside `train_<stage>/` are the same weights without the optimiser
 //! state, for inference.
 
-use super::curves;
 use super::StageKind;
 use crate::gpu::GpuContext;
-use crate::nets::Size;
+use crate::nets::{NetId, Size};
 use crate::nn::checkpoint;
 use crate::nn::module::Module;
 use crate::nn::optim::Adam;
 use crate::nn::tape::{Tape, Var};
+use crate::runloop;
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 use std::time::Instant;
 
 /// Options of one training run.
@@ -49,7 +47,7 @@ pub trait Stage {
     type Batch: Send + 'static;
     fn kind(&self) -> StageKind;
     /// The nets this stage trains, by weights file name.
-    fn nets(&self) -> Vec<(&'static str, &dyn Module)>;
+    fn nets(&self) -> Vec<(NetId, &dyn Module)>;
     /// What the loader thread runs: the batch of a step.
     fn batches(&self, seed: u64) -> Box<dyn Fn(u64) -> Result<Self::Batch> + Send>;
     /// The loss of a batch on the tape and its named parts.
@@ -80,20 +78,6 @@ pub struct Summary {
     pub last_loss: f64,
 }
 
-/// Set by SIGINT / SIGTERM (one handler for the process; every training loop polls it).
-pub(crate) fn interrupt_flag() -> Arc<AtomicBool> {
-    static FLAG: std::sync::OnceLock<Arc<AtomicBool>> = std::sync::OnceLock::new();
-    FLAG.get_or_init(|| {
-        let f = Arc::new(AtomicBool::new(false));
-        let g = f.clone();
-        // a second handler cannot be installed (tests run several trainings): then Ctrl-C
-        // keeps its default meaning
-        let _ = ctrlc::set_handler(move || g.store(true, Ordering::SeqCst));
-        f
-    })
-    .clone()
-}
-
 fn adam(lr: f32) -> Adam {
     Adam {
         lr,
@@ -110,24 +94,23 @@ pub fn train<S: Stage>(ctx: &GpuContext, stage: &S, o: &Options) -> Result<Summa
     let nets = stage.nets();
     let mut adams: Vec<Adam> = nets.iter().map(|_| adam(o.lr)).collect();
     let state_path = dir.join("state.json");
-    let mut state = if o.resume {
+    let identity =
+        |seed: u64, size: &str| [("--seed", seed.to_string()), ("--config", size.into())];
+    let state = if o.resume {
         let s: State = serde_json::from_slice(
             &std::fs::read(&state_path)
                 .with_context(|| format!("{}: nothing to resume", state_path.display()))?,
         )?;
-        if s.seed != o.seed || s.size != o.size.name() {
-            bail!(
-                "{}: that run used seed {} at size {}; resume it with the same --seed and --config",
-                state_path.display(),
-                s.seed,
-                s.size
-            );
-        }
-        for ((name, net), a) in nets.iter().zip(&mut adams) {
+        runloop::same_run(
+            &state_path,
+            &identity(s.seed, &s.size),
+            &identity(o.seed, o.size.name()),
+        )?;
+        for (&(name, net), a) in nets.iter().zip(&mut adams) {
             checkpoint::load(
                 ctx,
                 &resume_path(&dir, name),
-                *net,
+                net,
                 &o.size.meta(name),
                 Some(a),
             )?;
@@ -160,27 +143,79 @@ pub fn train<S: Stage>(ctx: &GpuContext, stage: &S, o: &Options) -> Result<Summa
     for (_, n) in &nets {
         n.set_training(true);
     }
-    let loader = super::data::Loader::spawn(state.step..o.steps, 3, stage.batches(o.seed));
-    let stop = interrupt_flag();
-    let bar = progress_bar(o, state.step, kind);
-    let mut csv = std::fs::OpenOptions::new()
+    let csv = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
         .open(dir.join("train.csv"))?;
-    let started = Instant::now();
-    let base_seconds = state.seconds;
-    let mut ema = state.train.last().map(|t| t.1);
-    let mut last = f64::NAN;
-    let mut interrupted = false;
-    while state.step < o.steps {
-        let batch = loader.next()?;
+    let mut run = StageRun {
+        ctx,
+        stage,
+        o,
+        loader: super::data::Loader::spawn(state.step..o.steps, 3, stage.batches(o.seed)),
+        started: Instant::now(),
+        first_step: state.step,
+        base_seconds: state.seconds,
+        ema: state.train.last().map(|t| t.1),
+        last: f64::NAN,
+        dir,
+        nets,
+        adams,
+        state,
+        csv,
+    };
+    let interrupted = runloop::drive(
+        &mut run,
+        &runloop::Cadence {
+            what: kind.name().into(),
+            target: o.steps,
+            ckpt_every: o.ckpt_every,
+            progress: o.progress,
+        },
+    )?;
+    Ok(Summary {
+        state: run.state,
+        interrupted,
+        last_loss: run.last,
+    })
+}
+
+/// A stage's run in progress: what [`runloop::drive`] steps.
+struct StageRun<'a, S: Stage> {
+    ctx: &'a GpuContext,
+    stage: &'a S,
+    o: &'a Options,
+    dir: PathBuf,
+    nets: Vec<(NetId, &'a dyn Module)>,
+    adams: Vec<Adam>,
+    state: State,
+    loader: super::data::Loader<S::Batch>,
+    csv: std::fs::File,
+    started: Instant,
+    first_step: u64,
+    base_seconds: f64,
+    /// The smoothed training loss.
+    ema: Option<f64>,
+    last: f64,
+}
+
+impl<S: Stage> runloop::Work for StageRun<'_, S> {
+    fn position(&self) -> u64 {
+        self.state.step
+    }
+
+    /// One optimiser step on the next batch; validation every `--val-every` steps.
+    fn unit(&mut self, out: &runloop::Progress) -> Result<String> {
+        let (ctx, o, kind) = (self.ctx, self.o, self.stage.kind());
+        let state = &mut self.state;
+        let batch = self.loader.next()?;
         let t = Tape::new(ctx);
-        let (loss, parts) = stage.loss(&t, &batch)?;
+        let (loss, parts) = self.stage.loss(&t, &batch)?;
         let grads = t.backward(&loss)?;
-        for ((_, net), a) in nets.iter().zip(&mut adams) {
+        for ((_, net), a) in self.nets.iter().zip(&mut self.adams) {
             a.step(ctx, &net.params(), &grads)?;
         }
-        last = loss.read(ctx)?[0] as f64;
+        let last = loss.read(ctx)?[0] as f64;
+        self.last = last;
         if !last.is_finite() {
             bail!(
                 "{}: the loss became {last} at step {}",
@@ -195,88 +230,62 @@ pub fn train<S: Stage>(ctx: &GpuContext, stage: &S, o: &Options) -> Result<Summa
         if state.parts.is_empty() {
             state.parts = parts.iter().map(|p| p.0.to_string()).collect();
             if state.step == 0 {
-                writeln!(csv, "step,loss,{},seconds", state.parts.join(","))?;
+                writeln!(self.csv, "step,loss,{},seconds", state.parts.join(","))?;
             }
         }
         state.step += 1;
-        state.seconds = base_seconds + started.elapsed().as_secs_f64();
-        let e = ema.map_or(last, |e| 0.95 * e + 0.05 * last);
-        ema = Some(e);
+        let elapsed = self.started.elapsed().as_secs_f64();
+        state.seconds = self.base_seconds + elapsed;
+        let e = self.ema.map_or(last, |e| 0.95 * e + 0.05 * last);
+        self.ema = Some(e);
         let row: Vec<String> = values.iter().map(|v| format!("{v:.6}")).collect();
         writeln!(
-            csv,
+            self.csv,
             "{},{last:.6},{},{:.2}",
             state.step,
             row.join(","),
             state.seconds
         )?;
-        if state.step % 10 == 0 || state.step == o.steps {
+        if state.step.is_multiple_of(10) || state.step == o.steps {
             state.train.push((state.step, e));
         }
-        if let Some(b) = &bar {
-            b.set_position(state.step);
-            b.set_message(format!("loss {e:.4}"));
-        }
-        interrupted = stop.swap(false, Ordering::SeqCst);
-        let end = state.step == o.steps;
-        if state.step % o.val_every == 0 || end {
-            for (_, n) in &nets {
+        if state.step.is_multiple_of(o.val_every) || state.step == o.steps {
+            for (_, n) in &self.nets {
                 n.set_training(false);
             }
-            let v = stage.validate(ctx)?;
-            for (_, n) in &nets {
+            let v = self.stage.validate(ctx)?;
+            for (_, n) in &self.nets {
                 n.set_training(true);
             }
-            log_val(&dir, &state, &v)?;
-            if let Some(b) = &bar {
-                b.println(format!(
-                    "step {}: val {}",
-                    state.step,
-                    v.iter()
-                        .map(|(k, x)| format!("{k} {x:.4}"))
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                ));
-            }
+            log_val(&self.dir, state, &v)?;
+            out.println(format!(
+                "step {}: val {}",
+                state.step,
+                v.iter()
+                    .map(|(k, x)| format!("{k} {x:.4}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ));
             state.val.push((state.step, v));
         }
-        if state.step % o.ckpt_every == 0 || end || interrupted {
-            checkpoint_all(ctx, o, &dir, &nets, &adams, &state)?;
-        }
-        if interrupted {
-            break;
-        }
+        let rate = (state.step - self.first_step) as f64 / elapsed.max(1e-9);
+        Ok(format!("loss {e:.4} | {rate:.2} steps/s"))
     }
-    if let Some(b) = &bar {
-        b.finish_and_clear();
-    }
-    Ok(Summary {
-        state,
-        interrupted,
-        last_loss: last,
-    })
-}
 
-fn resume_path(dir: &Path, net: &str) -> PathBuf {
-    dir.join(format!("{net}.resume.safetensors"))
-}
-
-fn progress_bar(o: &Options, at: u64, kind: StageKind) -> Option<indicatif::ProgressBar> {
-    if !o.progress {
-        return None;
-    }
-    let b = indicatif::ProgressBar::new(o.steps);
-    b.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{prefix} [{bar:30}] {pos}/{len} {msg} {per_sec} ETA {eta}",
+    fn checkpoint(&mut self) -> Result<()> {
+        checkpoint_all(
+            self.ctx,
+            self.o,
+            &self.dir,
+            &self.nets,
+            &self.adams,
+            &self.state,
         )
-        .expect("a valid template")
-        .progress_chars("=> "),
-    );
-    b.set_prefix(kind.name());
-    b.set_position(at);
-    b.reset_eta();
-    Some(b)
+    }
+}
+
+fn resume_path(dir: &Path, net: NetId) -> PathBuf {
+    dir.join(format!("{net}.resume.safetensors"))
 }
 
 fn log_val(dir: &Path, state: &State, v: &[(String, f64)]) -> Result<()> {
@@ -299,27 +308,21 @@ fn checkpoint_all(
     ctx: &GpuContext,
     o: &Options,
     dir: &Path,
-    nets: &[(&'static str, &dyn Module)],
+    nets: &[(NetId, &dyn Module)],
     adams: &[Adam],
     state: &State,
 ) -> Result<()> {
     let step = state.step.to_string();
     let seed = o.seed.to_string();
-    for ((name, net), a) in nets.iter().zip(adams) {
+    for (&(name, net), a) in nets.iter().zip(adams) {
         let mut meta = o.size.meta(name).to_vec();
         meta.extend([
             ("stage", state.stage.as_str()),
             ("step", step.as_str()),
             ("seed", seed.as_str()),
         ]);
-        checkpoint::save(ctx, &resume_path(dir, name), *net, &meta, Some(a))?;
-        checkpoint::save(
-            ctx,
-            &o.out.join(format!("{name}.safetensors")),
-            *net,
-            &meta,
-            None,
-        )?;
+        checkpoint::save(ctx, &resume_path(dir, name), net, &meta, Some(a))?;
+        checkpoint::save(ctx, &o.out.join(name.file_name()), net, &meta, None)?;
     }
     crate::atomic::write(
         &dir.join("state.json"),
@@ -337,5 +340,5 @@ fn checkpoint_all(
         &dir.join("log.json"),
         serde_json::to_string_pretty(&log)?.as_bytes(),
     )?;
-    curves::plot(&dir.join("curves.png"), state)
+    crate::plot::curves::plot(&dir.join("curves.png"), &state.train, &state.val)
 }

@@ -20,6 +20,7 @@
 
 use super::Grid;
 use crate::camera::{Camera, GpuPinhole};
+use crate::gpu::kernels::{self, Kernel};
 use crate::gpu::{at, Bind, Buffered, GpuBuffer, GpuContext, Groups};
 use anyhow::{bail, Result};
 use bytemuck::Zeroable;
@@ -158,20 +159,19 @@ struct Prepared {
     pixels: u32,
 }
 
-/// Record entry point `entry` of projection family `shader` built for `classes` classes (the
+/// Record projection kernel `k` built for `classes` classes (the
 /// kernels' pipeline constant CLASSES: every per-class loop and row length is a constant to the
 /// driver's compiler; one pipeline per class count in use).
 fn launch<P: bytemuck::Pod>(
     ctx: &GpuContext,
     classes: usize,
-    shader: &'static str,
-    entry: &'static str,
+    k: Kernel,
     params: &P,
     binds: &[Bind],
     groups: Groups,
 ) -> Result<()> {
     let constants = [("CLASSES", classes as u32)];
-    ctx.dispatch_with(shader, entry, &constants, params, binds, groups)
+    ctx.dispatch_with(k, &constants, params, binds, groups)
 }
 
 fn prepare(grid: &Grid, cameras: &[Camera], far: f32) -> Prepared {
@@ -287,8 +287,7 @@ impl GpuVolume {
         launch(
             ctx,
             channels,
-            "project",
-            "pack_volume",
+            kernels::project::PACK_VOLUME,
             &params,
             &[
                 at(2, v),
@@ -305,8 +304,7 @@ impl GpuVolume {
             launch(
                 ctx,
                 channels,
-                "project",
-                "pack_bricks",
+                kernels::project::PACK_BRICKS,
                 &params,
                 &[at(2, v), at(12, &flags)],
                 crate::gpu::groups(n_bricks),
@@ -454,8 +452,7 @@ impl GpuProjection {
             launch(
                 ctx,
                 self.channels,
-                "project",
-                "preview",
+                kernels::project::PREVIEW,
                 &params,
                 &[at(6, seg), at(16, &classes)],
                 crate::gpu::groups(*pixels as usize),
@@ -549,14 +546,13 @@ fn record_forward(
     seg: &impl Buffered,
 ) -> Result<()> {
     let entry = if vol.any_clear {
-        "forward_bricked"
+        kernels::project::FORWARD_BRICKED
     } else {
-        "forward"
+        kernels::project::FORWARD
     };
     launch(
         ctx,
         vol.channels,
-        "project",
         entry,
         &prep.params,
         &[
@@ -706,8 +702,7 @@ fn record_backward(
         launch(
             ctx,
             vol.channels,
-            "project_backward",
-            "bound",
+            kernels::project_backward::BOUND,
             &params(prep),
             &[at(3, *gd), at(4, *gsd), at(7, &bounds)],
             crate::gpu::groups((prep.pixels as usize).div_ceil(64)),
@@ -717,15 +712,14 @@ fn record_backward(
     // two-walk form.
     let d = vol.grid.dims;
     let entry = if (d[0] + d[1] + d[2]) as usize <= HIST_VOXELS + 2 {
-        "backward"
+        kernels::project_backward::BACKWARD
     } else {
-        "backward_long"
+        kernels::project_backward::BACKWARD_LONG
     };
     for (prep, gd, gsd) in parts {
         launch(
             ctx,
             vol.channels,
-            "project_backward",
             entry,
             &params(prep),
             &[
@@ -746,8 +740,7 @@ fn record_backward(
     launch(
         ctx,
         vol.channels,
-        "project_backward",
-        "finish",
+        kernels::project_backward::FINISH,
         &fin,
         &[
             at(5, &acc_v),

@@ -14,6 +14,7 @@ use super::Grid;
 use crate::camera::{Camera, GpuPinhole};
 use crate::cloud::PointCloud;
 use crate::formats::png::DepthImage;
+use crate::gpu::kernels::{self, Kernel};
 use crate::gpu::{at, groups, Bind, GpuBuffer, GpuContext};
 use anyhow::{bail, Result};
 use glam::Vec3;
@@ -136,34 +137,39 @@ pub fn encode_gpu(
     let dbuf = ctx.upload(&depth.data);
     let surface = ctx.zeroed(n * 4);
     let (a, b) = (ctx.scratch(n * 4), ctx.scratch(n * 4));
-    let run = |entry: &'static str, p: &Params, binds: &[Bind], count: u64| {
-        ctx.dispatch("tsdf", entry, p, binds, groups(count as usize))
+    let run = |entry: Kernel, p: &Params, binds: &[Bind], count: u64| {
+        ctx.dispatch(entry, p, binds, groups(count as usize))
     };
     run(
-        "mark_surface",
+        kernels::tsdf::MARK_SURFACE,
         &base,
         &[at(1, &dbuf), at(2, &surface)],
         cam.pixels() as u64,
     )?;
     // The x pass reads the marks (its `src` is unused), the others the previous pass.
     run(
-        "edt",
+        kernels::tsdf::EDT,
         &Params { axis: 0, ..base },
         &[at(5, &surface), at(3, &b), at(4, &a)],
         n,
     )?;
     run(
-        "edt",
+        kernels::tsdf::EDT,
         &Params { axis: 1, ..base },
         &[at(5, &surface), at(3, &a), at(4, &b)],
         n,
     )?;
     run(
-        "edt",
+        kernels::tsdf::EDT,
         &Params { axis: 2, ..base },
         &[at(5, &surface), at(3, &b), at(4, &a)],
         n,
     )?;
-    run("encode", &base, &[at(1, &dbuf), at(3, &a), at(4, &b)], n)?;
+    run(
+        kernels::tsdf::ENCODE,
+        &base,
+        &[at(1, &dbuf), at(3, &a), at(4, &b)],
+        n,
+    )?;
     Ok(b)
 }

@@ -5,6 +5,7 @@
 
 use super::Grid;
 use crate::cloud::PointCloud;
+use crate::gpu::kernels;
 use crate::gpu::{at, GpuContext, Groups};
 use crate::labels::NUM_CLASSES;
 use anyhow::{bail, Result};
@@ -96,8 +97,7 @@ pub fn voxelize_in_slabs(
                 ..params(grid)
             };
             ctx.dispatch(
-                "voxelize",
-                "histogram",
+                kernels::voxelize::HISTOGRAM,
                 &p,
                 &[at(1, buf), at(2, &hist)],
                 Groups::Spill(n.div_ceil(64 * 8) as u64),
@@ -109,8 +109,7 @@ pub fn voxelize_in_slabs(
             ..params(grid)
         };
         ctx.dispatch(
-            "voxelize",
-            "resolve",
+            kernels::voxelize::RESOLVE,
             &p,
             &[at(2, &hist), at(3, &occ), at(4, &lab)],
             crate::gpu::groups(nv as usize),
@@ -145,8 +144,7 @@ pub fn downsample_labels(
         ..params(grid)
     };
     ctx.dispatch(
-        "voxelize",
-        "downsample",
+        kernels::voxelize::DOWNSAMPLE,
         &p,
         &[at(5, &fine), at(6, &out)],
         crate::gpu::groups(coarse.voxels()),

@@ -1,6 +1,8 @@
 //! A small raster canvas for the project's pictures (loss curves, benchmark plots): lines,
 //! dots and text in a 3x5 pixel font (digits, letters, a few signs; no font files needed),
-//! written as PNG.
+//! written as PNG; [`curves`]: the training curves of `cssc train`.
+
+pub mod curves;
 
 use crate::formats::png;
 use anyhow::Result;

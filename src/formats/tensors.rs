@@ -1,5 +1,6 @@
-//! Cache files: named f32 / u8 arrays in one safetensors file with string metadata, written
-//! atomically (a crash leaves the previous file or none).
+//! Named f32 / u8 arrays in one safetensors file with string metadata: the one safetensors
+//! writer (checkpoints, training caches, agent states), written atomically (a crash leaves the
+//! previous file or none), and its reader.
 
 use crate::atomic;
 use anyhow::{bail, Context, Result};
@@ -15,9 +16,9 @@ pub enum Array<'a> {
 }
 
 /// Write `arrays` (name, shape, data) and `meta` to `path`.
-pub fn write(
+pub fn write<N: AsRef<str>>(
     path: &Path,
-    arrays: &[(&str, Vec<usize>, Array)],
+    arrays: &[(N, Vec<usize>, Array)],
     meta: &[(&str, String)],
 ) -> Result<()> {
     let views = arrays
@@ -28,7 +29,7 @@ pub fn write(
                 Array::U8(v) => (Dtype::U8, v),
             };
             Ok((
-                name.to_string(),
+                name.as_ref().to_string(),
                 TensorView::new(dtype, shape.clone(), bytes)?,
             ))
         })

@@ -3,8 +3,7 @@
 //! [0, 1], else each scaled to its own range), over steps, with the axis ranges written in a small digit
 //! font ([`crate::plot`]).
 
-use super::trainer::State;
-use crate::plot::{Canvas, COLORS};
+use super::{Canvas, COLORS};
 use anyhow::Result;
 use std::path::Path;
 
@@ -65,19 +64,21 @@ fn panel(c: &mut Canvas, x0: usize, series: &[Vec<(f64, f64)>], shared: bool) {
     }
 }
 
-/// Write the curves of a run's state.
-pub fn plot(path: &Path, s: &State) -> Result<()> {
+/// Figures by name at a step (a row of `val.csv`).
+pub type Figures = (u64, Vec<(String, f64)>);
+
+/// Write the curves of a run: `train` (step, smoothed loss) on the left, the figures of `val`
+/// on the right.
+pub fn plot(path: &Path, train: &[(u64, f64)], val: &[Figures]) -> Result<()> {
     let mut c = Canvas::new(2 * W, H);
-    let train: Vec<(f64, f64)> = s.train.iter().map(|&(k, v)| (k as f64, v)).collect();
+    let train: Vec<(f64, f64)> = train.iter().map(|&(k, v)| (k as f64, v)).collect();
     panel(&mut c, 0, &[train], true);
-    let names: Vec<&String> = s
-        .val
+    let names: Vec<&String> = val
         .first()
         .map_or(vec![], |v| v.1.iter().map(|x| &x.0).collect());
     let val: Vec<Vec<(f64, f64)>> = (0..names.len())
         .map(|k| {
-            s.val
-                .iter()
+            val.iter()
                 .filter_map(|(step, v)| v.get(k).map(|x| (*step as f64, x.1)))
                 .collect()
         })
