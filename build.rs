@@ -32,6 +32,90 @@ fn entries(src: &str) -> Vec<String> {
     out
 }
 
+/// A WGSL type's Rust mirror, size and alignment (WGSL's layout rules); `None` where the type is
+/// not one the structs of parameters use (then the struct gets no mirror).
+fn mirror(ty: &str) -> Option<(String, usize, usize)> {
+    let scalar = |t: &str| match t {
+        "u32" | "i32" | "f32" => Some(t.to_string()),
+        _ => None,
+    };
+    if let Some(t) = scalar(ty) {
+        return Some((t, 4, 4));
+    }
+    for (n, size, align) in [(2, 8, 8), (3, 12, 16), (4, 16, 16)] {
+        if let Some(t) = ty
+            .strip_prefix(&format!("vec{n}<"))
+            .and_then(|r| r.strip_suffix('>'))
+        {
+            return Some((format!("[{}; {n}]", scalar(t)?), size, align));
+        }
+    }
+    let inner = ty.strip_prefix("array<")?.strip_suffix('>')?;
+    let (elem, count) = inner.rsplit_once(',')?;
+    let count: usize = count.trim().trim_end_matches('u').parse().ok()?;
+    let (rust, size, align) = mirror(elem.trim())?;
+    // only elements whose size is their stride in every address space (vec4s)
+    (size == 16 && align == 16).then(|| (format!("[{rust}; {count}]"), 16 * count, 16))
+}
+
+/// `(name, fields)` of the WGSL structs of `src` whose fields all have mirrors: `(field, Rust
+/// type, offset)`, explicit padding included, and the struct's size.
+fn structs(src: &str) -> Vec<(String, Vec<(String, String)>)> {
+    let mut out = Vec::new();
+    let mut rest = src;
+    while let Some(i) = rest.find("\nstruct ") {
+        rest = &rest[i + 8..];
+        let Some(open) = rest.find('{') else { break };
+        let name = rest[..open].trim().to_string();
+        let Some(close) = rest.find("\n}") else { break };
+        let body = &rest[open + 1..close];
+        rest = &rest[close..];
+        let mut fields = Vec::new();
+        let (mut offset, mut align_max, mut ok) = (0usize, 4usize, true);
+        for line in body.lines() {
+            let line = line
+                .split("//")
+                .next()
+                .unwrap()
+                .trim()
+                .trim_end_matches(',');
+            if line.is_empty() {
+                continue;
+            }
+            let Some((field, ty)) = line.split_once(':') else {
+                ok = false;
+                break;
+            };
+            let Some((rust, size, align)) = mirror(ty.trim()) else {
+                ok = false;
+                break;
+            };
+            let at = offset.div_ceil(align) * align;
+            if at > offset {
+                fields.push((
+                    format!("_gap{offset}"),
+                    format!("[u32; {}]", (at - offset) / 4),
+                ));
+            }
+            fields.push((field.trim().to_string(), rust));
+            offset = at + size;
+            align_max = align_max.max(align);
+        }
+        if !ok || fields.is_empty() {
+            continue;
+        }
+        let size = offset.div_ceil(align_max) * align_max;
+        if size > offset {
+            fields.push((
+                format!("_tail{offset}"),
+                format!("[u32; {}]", (size - offset) / 4),
+            ));
+        }
+        out.push((name, fields));
+    }
+    out
+}
+
 /// `(stem, path)` of the `.wgsl` files of a folder, by name.
 fn wgsl_files(dir: &Path) -> Vec<(String, String)> {
     let mut v: Vec<(String, String)> = std::fs::read_dir(dir)
@@ -82,6 +166,20 @@ fn kernel_table() {
         )
         .unwrap();
         writeln!(out, "    use super::Kernel;").unwrap();
+        for (sname, fields) in structs(&src) {
+            writeln!(
+                out,
+                "    /// `struct {sname}` of the WGSL source, field for field (WGSL's layout).\n    \
+                 #[repr(C)]\n    \
+                 #[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]\n    \
+                 pub struct {sname} {{"
+            )
+            .unwrap();
+            for (f, t) in fields {
+                writeln!(out, "        pub {f}: {t},").unwrap();
+            }
+            writeln!(out, "    }}").unwrap();
+        }
         for e in entries(&src) {
             let c = e.to_ascii_uppercase();
             writeln!(

@@ -24,26 +24,13 @@ import open3d as o3d
 import cssc
 
 
-def look_at(eye, center):
-    z = center - eye
-    z /= np.linalg.norm(z)
-    x = np.cross(z, [0.0, 1.0, 0.0])
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    m = np.eye(4)
-    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = x, y, z, eye
-    return m
-
-
 def batch_cameras(center):
     cams = []
     for k in range(20):
         a = 2 * np.pi * k / 20
-        eye = np.array([center[0] + 2.5 * np.sin(a), 1.6, center[2] + 2.5 * np.cos(a)])
-        m = look_at(eye, center)
-        cams.append(cssc.Camera(224, 224, 180.0, 180.0, 112.0, 112.0, m.astype(np.float32)))
-    m = look_at(np.array([center[0], 1.6, center[2] + 2.5]), center)
-    cams.append(cssc.Camera(640, 480, 525.0, 525.0, 319.5, 239.5, m.astype(np.float32)))
+        eye = [center[0] + 2.5 * np.sin(a), 1.6, center[2] + 2.5 * np.cos(a)]
+        cams.append(cssc.Camera.look_at(eye, list(center), 224, 224, 180.0))
+    cams.append(cssc.Camera.look_at([center[0], 1.6, center[2] + 2.5], list(center), 640, 480, 525.0))
     return cams
 
 

@@ -7,7 +7,7 @@
 // dy for backward_weight) is first packed by `pack` into 64 KiB segments of rows of OCB values,
 // and one segment is bound as a uniform buffer: every lane reads the same address, which
 // llvmpipe turns into one broadcast load instead of a per-lane gather (storage loads are
-// gathered; measured 4x on the forward pass). No workgroup memory and no barriers.
+// gathered; docs/benchmarks.md). No workgroup memory and no barriers.
 //
 //   forward          y[n,o,p]  = b[o] + sum_{c,t} w[o,c,t] x[n,c,p*s + t*d - pad]
 //   backward_data    dx[n,c,q] = sum_{o,t} w[o,c,t] dy[n,o,(q + pad - t*d)/s]  (where divisible);

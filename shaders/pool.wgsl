@@ -202,7 +202,7 @@ fn avg_backward(@builtin(global_invocation_id) gid: vec3<u32>) {
 // of UP_ROWS rows iz * ih + iy, z = nc): forward writes its block of outputs, backward sums
 // it. A workgroup takes UP_ROWS rows: one row each left coarse levels (40 columns wide)
 // paying llvmpipe's cost per workgroup more than their work. Per output element instead,
-// lanes reading their inputs, measured 3x slower (the reads become gathers).
+// lanes reading their inputs, was slower (the reads become gathers; docs/benchmarks.md).
 const UP_ROWS: u32 = 8u;
 
 @compute @workgroup_size(64)

@@ -265,8 +265,8 @@ fn splat(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
 // Points of an invocation's block whose footprints change (cover_delta): a point appended
 // since the last update adds its footprint; an old point whose cell's density count changed
 // (adaptive footprint only) takes its old footprint (radius from counts_old) out and puts its
-// new one in. (Not built on load_block: that computes every point's hash and new radius, and
-// a cover_delta built on it measured 10-20% slower in the demo's area stage.)
+// new one in. (Not built on load_block: that computes every point's hash and new radius, which
+// made the demo's area stage slower; docs/benchmarks.md.)
 struct Delta {
     pos: array<vec3<f32>, PPI>,
     r_old: array<f32, PPI>,

@@ -12,7 +12,7 @@ pub const DEFAULT_HEIGHT: u32 = 480;
 pub const DEFAULT_F: f32 = 518.8579;
 
 /// Largest image side cssc reads or renders (8192 x 8192 is 67 M pixels, 1 GiB of points; a
-/// 4096 x 4096 input completes end to end on lavapipe, see the README).
+/// 4096 x 4096 input completes end to end on lavapipe, docs/inputs.md).
 pub const MAX_IMAGE_SIDE: u32 = 8192;
 
 /// A pinhole camera with its pose.

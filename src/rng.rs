@@ -4,7 +4,7 @@
 //!
 //! It is Marsaglia's xorshift64 (shifts 13, 7, 17) with the seed spread by the golden-ratio
 //! constant: the generator the ground-truth sampler has always used, kept so that published
-//! metrics (the demo's, the README's) stay reproducible. Its statistical weaknesses (low bits,
+//! metrics (the demo's, docs/benchmarks.md's) stay reproducible. Its statistical weaknesses (low bits,
 //! linearity) do not matter for these uses; draws take the high bits.
 
 /// xorshift64, seeded with `seed * 0x9E3779B97F4A7C15 | 1` (never zero).

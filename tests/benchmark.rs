@@ -123,7 +123,8 @@ fn benchmark_tables_agree_with_eval_and_resume() {
     let (w, h) = png_size(&out.join("plot_views.png"));
     assert!(w > 400 && h > 100);
     let (w, h) = png_size(&out.join("scenes/scene_0000/strip.png"));
-    assert_eq!((w, h), (8 * 160, 3 * (120 + 12)));
+    // the strip's title and the columns' azimuths, then per cloud a title band and its tiles
+    assert_eq!((w, h), (8 * 160, 2 * 16 + 3 * (16 + 120)));
     assert!(out.join("table_stages.md").is_file());
     let summary = read_json(&out.join("benchmark.json"));
     assert_eq!(summary["rows"][3]["row"], "a3c-no-hole");
@@ -183,11 +184,40 @@ fn view_writes_an_eight_tile_strip() {
     let strip = dir.join("strip.png");
     let (ok, stdout, err) = cssc(&["view", s(&cloud), "-o", s(&strip), "--tile", "64x48"]);
     assert!(ok, "{err}");
-    assert!(stdout.contains("5000 points from 8 azimuths"), "{stdout}");
-    assert_eq!(png_size(&strip), (8 * 64, 48));
+    assert!(
+        stdout.contains("1 clouds, 5000 points from 8 azimuths"),
+        "{stdout}"
+    );
+    // a band of column titles (the azimuths), then the row's title band and its tiles
+    assert_eq!(png_size(&strip), (8 * 64, 16 + 16 + 48));
     let img = image::open(&strip).unwrap().to_rgb8();
     let red = img.pixels().filter(|p| p.0 == [200, 10, 10]).count();
     assert!(red > 8 * 64 * 48 / 20, "the cloud covers {red} pixels");
+    let ink = |y0: u32, y1: u32| {
+        (y0..y1)
+            .flat_map(|y| (0..img.width()).map(move |x| (x, y)))
+            .filter(|&(x, y)| img.get_pixel(x, y).0 == [0, 0, 0])
+            .count()
+    };
+    assert!(ink(0, 16) > 8 * 20, "every column has its title");
+    assert!(ink(16, 32) > 20, "the row has its title");
+    // two clouds and a title: one row each, all from the same cameras
+    let (ok, stdout, err) = cssc(&[
+        "view",
+        s(&cloud),
+        s(&cloud),
+        "--title",
+        "twice",
+        "-o",
+        s(&strip),
+        "--tile",
+        "64x48",
+    ]);
+    assert!(
+        ok && stdout.contains("2 clouds, 10000 points"),
+        "{err}{stdout}"
+    );
+    assert_eq!(png_size(&strip), (8 * 64, 16 + 16 + 2 * (16 + 48)));
     let empty = dir.join("empty.ply");
     cssc::formats::ply::write(&empty, &cssc::cloud::PointCloud::default()).unwrap();
     let (ok, _, err) = cssc(&["view", s(&empty), "-o", s(&dir.join("e.png"))]);

@@ -217,6 +217,24 @@ fn demo_runs_end_to_end() {
     ] {
         assert!(out.join(f).exists(), "{f}");
     }
+    // The montage explains itself: a band of column titles, then per step a title band and
+    // six half-resolution tiles (tiny: 160x120), text in black.
+    let steps = read_json(&out.join("report.json"))["steps"]
+        .as_array()
+        .unwrap()
+        .len() as u32;
+    let m = image::open(out.join("montage.png")).unwrap().to_rgb8();
+    assert_eq!(m.dimensions(), (6 * 160, 16 + steps * (16 + 120)));
+    let ink = |y0: u32| {
+        (y0..y0 + 16)
+            .flat_map(|y| (0..m.width()).map(move |x| (x, y)))
+            .filter(|&(x, y)| m.get_pixel(x, y).0 == [0, 0, 0])
+            .count()
+    };
+    assert!(ink(0) > 6 * 30, "every column has a title");
+    for k in 0..steps {
+        assert!(ink(16 + k * (16 + 120)) > 100, "step {} has a title", k + 1);
+    }
     // A second run replaces the previous results.
     let (ok, _, err) = demo("1");
     assert!(ok, "{err}");

@@ -18,15 +18,8 @@ def ring_cameras(center, n=20, radius=2.5, height=1.6, size=224, f=180.0):
     cams = []
     for k in range(n):
         a = 2 * np.pi * k / n
-        eye = np.array([center[0] + radius * np.sin(a), height, center[2] + radius * np.cos(a)])
-        z = center - eye
-        z /= np.linalg.norm(z)
-        x = np.cross(z, [0.0, 1.0, 0.0])
-        x /= np.linalg.norm(x)
-        y = np.cross(z, x)
-        m = np.eye(4)
-        m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = x, y, z, eye
-        cams.append(cssc.Camera(size, size, f, f, size / 2, size / 2, m.astype(np.float32)))
+        eye = [center[0] + radius * np.sin(a), height, center[2] + radius * np.cos(a)]
+        cams.append(cssc.Camera.look_at(eye, list(center), size, size, f))
     return cams
 
 

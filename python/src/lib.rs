@@ -123,6 +123,32 @@ impl Camera {
         })
     }
 
+    /// A camera at `eye` looking at `target` (world Y up, OpenCV axes), `width` x `height`
+    /// pixels, principal point at the centre, focal length `f` in pixels (default: the
+    /// SSCNet/NYU camera's field of view at this width).
+    #[staticmethod]
+    #[pyo3(signature = (eye, target, width=640, height=480, f=None))]
+    fn look_at(
+        eye: [f32; 3],
+        target: [f32; 3],
+        width: u32,
+        height: u32,
+        f: Option<f32>,
+    ) -> PyResult<Self> {
+        guarded(|| {
+            let f = f.unwrap_or(cssc::camera::DEFAULT_F * width as f32 / 640.0);
+            let intr = cssc::camera::Intrinsics::centred(width, height, f);
+            Ok(Camera {
+                inner: RsCamera::look_at(
+                    glam::Vec3::from(eye),
+                    glam::Vec3::from(target),
+                    glam::Vec3::Y,
+                    intr,
+                )?,
+            })
+        })
+    }
+
     /// Write this camera as a JSON file.
     fn to_json(&self, path: PathBuf) -> PyResult<()> {
         guarded(|| self.inner.save(&path))

@@ -32,24 +32,11 @@ def run(*args):
     return r.stdout
 
 
-def look_at(eye, target, width=640, height=480, f=None):
-    eye, target = np.asarray(eye, np.float64), np.asarray(target, np.float64)
-    z = target - eye
-    z /= np.linalg.norm(z)
-    x = np.cross(z, [0.0, 1.0, 0.0])
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    m = np.eye(4)
-    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = x, y, z, eye
-    f = 518.8579 * width / 640.0 if f is None else f
-    return cssc.Camera(width, height, f, f, width / 2, height / 2, m.astype(np.float32))
-
-
 @pytest.fixture(scope="module")
 def frame(tmp_path_factory):
     """The demo room rendered at its input camera by `cssc render`, with 60k surface samples."""
     d = tmp_path_factory.mktemp("frame")
-    cam = look_at([0.3, 1.6, 3.1], [-0.2, 0.7, -1.0])
+    cam = cssc.Camera.look_at([0.3, 1.6, 3.1], [-0.2, 0.7, -1.0])
     cam.to_json(d / "cam.json")
     run("render", ROOT / "scenes/demo_room.json", "--camera", d / "cam.json", "-o", d, "--points", 60000)
     return d
@@ -96,7 +83,7 @@ def test_backproject_is_the_cli_cloud_byte_for_byte(frame, tmp_path):
 @pytest.mark.parametrize("point_size", [None, 1, 3])
 def test_splat_is_the_cli_splat(frame, tmp_path, point_size):
     cloud = cssc.Cloud.from_ply(str(frame / "points.ply"))
-    cams = [cssc.Camera.from_json(str(frame / "cam.json")), look_at([1.5, 1.4, 2.0], [0.0, 0.8, -1.0])]
+    cams = [cssc.Camera.from_json(str(frame / "cam.json")), cssc.Camera.look_at([1.5, 1.4, 2.0], [0.0, 0.8, -1.0])]
     maps = cssc.splat(cloud, cams, point_size=point_size)
     assert maps["rgb"].shape == (2, 480, 640, 3) and maps["depth"].dtype == np.float32
     for k, cam in enumerate(cams):
@@ -146,7 +133,7 @@ def small_volume(seed=0, c=12):
     grid = {"origin": [-1.0, -0.75, -1.0], "voxel_size": 0.25, "dims": [8, 6, 8]}
     V = rng.uniform(0.05, 0.9, size=(8, 6, 8)).astype(np.float32)
     S = rng.normal(size=(8, 6, 8, c)).astype(np.float32)
-    cam = look_at([0.4, 0.5, 3.0], [0.0, 0.0, 0.0], width=32, height=24, f=30.0)
+    cam = cssc.Camera.look_at([0.4, 0.5, 3.0], [0.0, 0.0, 0.0], width=32, height=24, f=30.0)
     return grid, V, S, cam
 
 

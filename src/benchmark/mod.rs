@@ -464,6 +464,7 @@ pub fn run(
                 pictures::scene_strip(
                     s.ctx,
                     &out.join("scenes").join(name).join("strip.png"),
+                    name,
                     &l.input.p0,
                     &completed,
                     main,

@@ -76,10 +76,12 @@ pub fn plot_views(path: &Path, rows: &[RowSummary]) -> Result<()> {
     c.save(path)
 }
 
-/// `strip.png` of one scene: input, completion (named `row`) and ground truth.
+/// `strip.png` of scene `scene`: input, completion (named `row`) and ground truth, titled.
+#[allow(clippy::too_many_arguments)]
 pub fn scene_strip(
     ctx: &GpuContext,
     path: &Path,
+    scene: &str,
     input: &PointCloud,
     completed: &PointCloud,
     row: &str,
@@ -91,6 +93,7 @@ pub fn scene_strip(
         ctx,
         &[input, completed, gt],
         &["input", row, "ground truth"],
+        Some(&format!("{scene}: input, {row} completion, ground truth")),
         &cams,
     )?;
     c.save(path)

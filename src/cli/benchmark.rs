@@ -148,11 +148,16 @@ pub fn run(a: BenchmarkArgs) -> Result<()> {
 
 #[derive(clap::Args)]
 pub struct ViewArgs {
-    /// Point cloud (PLY).
-    cloud: PathBuf,
-    /// Output PNG: 8 tiles side by side.
+    /// Point clouds (PLY), one row of the strip each, all seen from the same cameras (around
+    /// all of them).
+    #[arg(required = true, num_args = 1..)]
+    clouds: Vec<PathBuf>,
+    /// Output PNG: 8 tiles side by side per cloud, titled.
     #[arg(short, long)]
     out: PathBuf,
+    /// A title above the strip.
+    #[arg(long)]
+    title: Option<String>,
     /// Put azimuth 0 on this camera's side (e.g. the input camera.json).
     #[arg(long)]
     camera: Option<PathBuf>,
@@ -168,7 +173,11 @@ pub fn view(a: ViewArgs) -> Result<()> {
         .and_then(|(w, h)| Some((w.parse::<u32>().ok()?, h.parse::<u32>().ok()?)))
         .filter(|&(w, h)| (8..=2048).contains(&w) && (8..=2048).contains(&h))
         .ok_or_else(|| anyhow::anyhow!("--tile {:?}: expected WxH, 8..=2048 each", a.tile))?;
-    let cloud = ply::read(&a.cloud)?;
+    let clouds: Vec<_> = a
+        .clouds
+        .iter()
+        .map(|p| ply::read(p))
+        .collect::<Result<_>>()?;
     let front = a
         .camera
         .as_deref()
@@ -176,13 +185,34 @@ pub fn view(a: ViewArgs) -> Result<()> {
         .transpose()?
         .map(|c| c.position());
     let ctx = GpuContext::shared()?;
-    let cams = turntable::cameras(&cloud, front, w, h)
-        .map_err(|e| anyhow::anyhow!("{}: {e}", a.cloud.display()))?;
-    let strip = turntable::strip(ctx, &[&cloud], &[], &cams)?;
+    // the cameras look at all the clouds together
+    let all = cssc::cloud::PointCloud {
+        positions: clouds
+            .iter()
+            .flat_map(|c| c.positions.iter().copied())
+            .collect(),
+        ..Default::default()
+    };
+    let cams = turntable::cameras(&all, front, w, h).map_err(|e| {
+        let names: Vec<String> = a.clouds.iter().map(|p| p.display().to_string()).collect();
+        anyhow::anyhow!("{}: {e}", names.join(", "))
+    })?;
+    let names: Vec<String> = a
+        .clouds
+        .iter()
+        .map(|p| {
+            p.file_name()
+                .map_or(String::new(), |n| n.to_string_lossy().to_string())
+        })
+        .collect();
+    let refs: Vec<&cssc::cloud::PointCloud> = clouds.iter().collect();
+    let name_refs: Vec<&str> = names.iter().map(String::as_str).collect();
+    let strip = turntable::strip(ctx, &refs, &name_refs, a.title.as_deref(), &cams)?;
     strip.save(&a.out)?;
+    let points: usize = clouds.iter().map(|c| c.len()).sum();
     println!(
-        "{} points from {} azimuths in {}",
-        cloud.len(),
+        "{} clouds, {points} points from {} azimuths in {}",
+        clouds.len(),
         turntable::AZIMUTHS,
         a.out.display()
     );

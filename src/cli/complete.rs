@@ -7,7 +7,6 @@ use cssc::complete::planner::PlannerKind;
 use cssc::complete::stages::{StageChoice, Stages};
 use cssc::complete::{self, config::Config, report, GroundTruth, Input, SceneCase, StepRecord};
 use cssc::eval::{self, Backend};
-use cssc::formats::png::LabelImage;
 use cssc::formats::{ply, png};
 use cssc::gpu::GpuContext;
 use cssc::method::Spec;
@@ -86,30 +85,19 @@ impl RunArgs {
         }
     }
 
-    /// The method on `input` with these options' stages and planner, printing each step.
-    fn complete(
-        &self,
-        ctx: &GpuContext,
-        cfg: &Config,
-        input: &Input,
-        labels: Option<LabelImage>,
-        ground_truth: Option<&GroundTruth>,
-    ) -> Result<complete::Completion> {
-        let announce = |stages: &Stages| {
-            eprintln!(
-                "stages: {} | {} | {}",
-                stages.segmenter.name(),
-                stages.volume.name(),
-                stages.inpainter.name()
-            )
-        };
-        self.spec()
-            .run(ctx, cfg, input, labels, ground_truth, announce, print_step)
-    }
-
     fn config(&self, ctx: &GpuContext) -> Config {
         self.spec().config(ctx)
     }
+}
+
+/// The stages of a run, before its first step.
+fn print_stages(stages: &Stages) {
+    eprintln!(
+        "stages: {} | {} | {}",
+        stages.segmenter.name(),
+        stages.volume.name(),
+        stages.inpainter.name()
+    )
 }
 
 fn print_step(r: &StepRecord) {
@@ -161,7 +149,15 @@ pub fn run(a: CompleteArgs) -> Result<()> {
         .transpose()?;
     let staging = report::Staging::new(&a.out)?;
     let input = Input { rgb, depth, camera };
-    let c = a.run.complete(ctx, &cfg, &input, label, gt.as_ref())?;
+    let c = a.run.spec().run(
+        ctx,
+        &cfg,
+        &input,
+        label,
+        gt.as_ref(),
+        print_stages,
+        print_step,
+    )?;
     report::write(&staging.dir, &c)?;
     let out = staging.finish()?;
     eprintln!("stopped: {}", c.stop_reason);
@@ -212,7 +208,15 @@ pub fn demo(a: DemoArgs) -> Result<()> {
     camera.save(&d.join("camera.json"))?;
     ply::write(&d.join("gt.ply"), &gt.cloud)?;
     ply::write(&d.join("input.ply"), &p0)?;
-    let c = a.run.complete(ctx, &cfg, &input, Some(labels), Some(&gt))?;
+    let c = a.run.spec().run(
+        ctx,
+        &cfg,
+        &input,
+        Some(labels),
+        Some(&gt),
+        print_stages,
+        print_step,
+    )?;
     // The report's files and the two evaluations side by side (host work on both cores).
     let (written, evaluated) = rayon::join(
         || report::write(d, &c),

@@ -21,7 +21,7 @@ pub struct SplatArgs {
     #[arg(short, long)]
     out: PathBuf,
     /// Square footprint of N x N pixels per point; 1 = exactly pixel (floor(u), floor(v)).
-    /// Without it, points get a density-adaptive footprint (see README).
+    /// Without it, points get a density-adaptive footprint (docs/method.md).
     #[arg(long)]
     point_size: Option<u32>,
     /// World cell edge (m) of the adaptive footprint's density estimate.

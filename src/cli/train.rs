@@ -21,39 +21,34 @@ use cssc::train::{eval, StageKind};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 
-/// What `cssc train` trains: a stage's nets, the agent, or `eval` (the per-stage table).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+/// What `cssc train` trains: a stage's nets (by the stage's name), the agent, or `eval` (the
+/// per-stage table of the test split).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(super) enum Target {
-    /// The segmentation net.
-    Seg,
-    /// The volume net (SSCNet).
-    Volume,
-    /// The label inpainting net (seg and volume fixed).
-    InpaintLabel,
-    /// The depth inpainting net (the other three fixed).
-    InpaintDepth,
-    /// The color inpainting net (the other three fixed).
-    InpaintRgb,
-    /// The volume and inpainting nets together, through the projection layer.
-    Joint,
-    /// The view-planning agent (--algo).
+    Stage(StageKind),
     Agent,
-    /// The per-stage table of the test split (learned against classical).
     Eval,
 }
 
-impl Target {
-    /// The stage this trains, for the stages' nets.
-    fn stage(self) -> Option<StageKind> {
-        Some(match self {
-            Target::Seg => StageKind::Seg,
-            Target::Volume => StageKind::Volume,
-            Target::InpaintLabel => StageKind::InpaintLabel,
-            Target::InpaintDepth => StageKind::InpaintDepth,
-            Target::InpaintRgb => StageKind::InpaintRgb,
-            Target::Joint => StageKind::Joint,
-            Target::Agent | Target::Eval => return None,
+impl clap::ValueEnum for Target {
+    fn value_variants<'a>() -> &'a [Self] {
+        static ALL: std::sync::OnceLock<Vec<Target>> = std::sync::OnceLock::new();
+        ALL.get_or_init(|| {
+            StageKind::ALL
+                .into_iter()
+                .map(Target::Stage)
+                .chain([Target::Agent, Target::Eval])
+                .collect()
         })
+    }
+
+    fn to_possible_value(&self) -> Option<clap::builder::PossibleValue> {
+        let (name, help) = match self {
+            Target::Stage(k) => (k.name(), k.what()),
+            Target::Agent => ("agent", "the view-planning agent (--algo)"),
+            Target::Eval => ("eval", "the per-stage table of the test split"),
+        };
+        Some(clap::builder::PossibleValue::new(name).help(help))
     }
 }
 
@@ -299,17 +294,18 @@ pub fn run(a: TrainArgs) -> Result<()> {
     let ctx = GpuContext::shared()?;
     let ds = Dataset::open(&a.data, size)?;
     let show = !a.no_progress;
-    if a.stage == Target::Eval {
-        prepare(ctx, &ds, &a.out, true, show)?;
-        let t = eval::run(ctx, &ds, &a.out, a.end_to_end, show)?;
-        print!("{}", t.to_text());
-        let p = a.out.join("eval.json");
-        cssc::atomic::write(&p, serde_json::to_string_pretty(&t.to_json())?.as_bytes())?;
-        println!("table in {}", p.display());
-        return Ok(());
-    }
-    let Some(kind) = a.stage.stage() else {
-        return super::agent::run(ctx, &a, &ds, size);
+    let kind = match a.stage {
+        Target::Stage(k) => k,
+        Target::Agent => return super::agent::run(ctx, &a, &ds, size),
+        Target::Eval => {
+            prepare(ctx, &ds, &a.out, true, show)?;
+            let t = eval::run(ctx, &ds, &a.out, a.end_to_end, show)?;
+            print!("{}", t.to_text());
+            let p = a.out.join("eval.json");
+            cssc::atomic::write(&p, serde_json::to_string_pretty(&t.to_json())?.as_bytes())?;
+            println!("table in {}", p.display());
+            return Ok(());
+        }
     };
     let (steps, batch, lr) = defaults(kind);
     let o = Options {

@@ -9,6 +9,7 @@ use super::Completion;
 use crate::atomic;
 use crate::formats::{ply, png};
 use crate::labels;
+use crate::plot;
 use crate::render::ViewMaps;
 use crate::volume::project::Preview;
 use anyhow::{bail, Context, Result};
@@ -245,21 +246,50 @@ fn device_totals(steps: &[crate::complete::StepRecord]) -> Option<crate::complet
     )
 }
 
-/// One row per step, six tiles per row, each tile at half the step resolution.
+/// What each column of the montage shows (its title): the splat of the cloud so far, its
+/// holes, `Vc` projected (depth `Dc`, classes `Sc`), the inpainted color and labels.
+const COLUMNS: [&str; 6] = [
+    "SPLAT OF P(I-1)",
+    "HOLES",
+    "PROJECTED DC",
+    "PROJECTED SC",
+    "INPAINTED COLOR",
+    "INPAINTED LABELS",
+];
+
+/// One row per step, six tiles per row, each tile at half the step resolution, titled: the
+/// columns' maps, each step's view, holes and points ([`plot::tile_grid`]).
 fn write_montage(path: &Path, c: &Completion) -> Result<()> {
     let (w, h) = (c.config.step.width as usize, c.config.step.height as usize);
     let (tw, th) = (w / 2, h / 2);
-    let rows: Vec<Vec<Vec<[u8; 3]>>> = (0..c.images.len())
-        .map(|r| {
-            tiles(c, r)
+    let rows: Vec<(String, Vec<Vec<[u8; 3]>>)> = c
+        .steps
+        .iter()
+        .enumerate()
+        .take(c.images.len())
+        .map(|(r, step)| {
+            let half = tiles(c, r)
                 .iter()
                 .map(|data| {
                     (0..tw * th)
                         .map(|i| data[(i / tw) * 2 * w + (i % tw) * 2])
                         .collect()
                 })
-                .collect()
+                .collect();
+            (step_title(step), half)
         })
         .collect();
-    png::write_montage(path, &rows, tw, th)
+    plot::tile_grid(&COLUMNS, &rows, tw, th).save(path)
+}
+
+/// A step's row title: its view, the hole pixels it had, the points it added, the area after.
+fn step_title(s: &super::StepRecord) -> String {
+    format!(
+        "STEP {}: VIEW C{}, {} HOLE PIXELS, +{} POINTS, AREA {:.1}% OF AREA(P0)",
+        s.step,
+        s.view + 1,
+        s.holes_in_view,
+        s.points_added,
+        100.0 * s.area_ratio
+    )
 }

@@ -81,19 +81,6 @@ impl Default for ObservedVolume {
     }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct VolParams {
-    dims: [u32; 3],
-    channels: u32,
-    occupied_v: f32,
-    free_v: f32,
-    unknown_v: f32,
-    logit: f32,
-    relabel: u32,
-    _pad: [u32; 3],
-}
-
 impl ObservedVolume {
     /// The volume of the module docs from `P0` voxelized on `grid`; with `classes` (one per
     /// voxel, 0 = keep), occupied voxels take those classes instead of their own.
@@ -119,7 +106,7 @@ impl ObservedVolume {
         let t = tsdf::encode_gpu(ctx, depth, cam, grid, 1)?;
         let v = ctx.zeroed(n as u64 * 4);
         let s = ctx.zeroed((n * CHANNELS) as u64 * 4);
-        let p = VolParams {
+        let p = kernels::complete_volume::Params {
             dims: grid.dims,
             channels: CHANNELS as u32,
             occupied_v: self.occupied_v,
@@ -127,7 +114,7 @@ impl ObservedVolume {
             unknown_v: self.unknown_v,
             logit: 8.0,
             relabel: classes.is_some() as u32,
-            _pad: [0; 3],
+            ..Default::default()
         };
         ctx.dispatch(
             kernels::complete_volume::COMPLETE_COLUMNS,

@@ -9,6 +9,7 @@
 //! chunks combine by the smaller (distance, index).
 
 use crate::gpu::kernels;
+use crate::gpu::kernels::knn::Params;
 use crate::gpu::{at, GpuContext, Groups};
 use anyhow::{bail, Result};
 use rayon::prelude::*;
@@ -51,17 +52,6 @@ pub(super) fn check_queries(points: &[[f32; 3]]) -> Result<()> {
         bail!("nearest-neighbour search got non-finite coordinates");
     }
     Ok(())
-}
-
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    origin: [f32; 3],
-    cell: f32,
-    dims: [u32; 3],
-    num_queries: u32,
-    max_rings: u32,
-    _pad: [u32; 3],
 }
 
 /// A target chunk sorted by cell: points as `[x, y, z, original index]` bits, cell offsets.
@@ -176,7 +166,7 @@ pub fn nearest_gpu_chunked(
                 dims: grid.dims,
                 num_queries: qs.len() as u32,
                 max_rings: MAX_RINGS,
-                _pad: [0; 3],
+                ..Default::default()
             };
             let qbuf = ctx.upload(qs);
             let rbuf = ctx.scratch(qs.len() as u64 * 8);

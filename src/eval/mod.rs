@@ -107,11 +107,10 @@ pub enum Backend<'a> {
 }
 
 impl<'a> Backend<'a> {
-    /// The faster of the two on `ctx`: on a CPU adapter (lavapipe) the kd-tree reference (the
-    /// whole `cssc eval` of the demo's clouds: 0.42 s against 1.8 s through the GPU kernels; of
-    /// a 295k-point completion against 50 M ground-truth points 96 s against 826 s, where most
-    /// ground-truth points lie far from the prediction and scan all shells of the GPU grid),
-    /// else the GPU. Both give the same figures (tests/eval.rs).
+    /// The faster of the two on `ctx`: on a CPU adapter (lavapipe) the kd-tree reference
+    /// (several times faster there, most of all where ground-truth points lie far from the
+    /// prediction and scan every shell of the GPU grid; docs/benchmarks.md), else the GPU. Both
+    /// give the same figures (tests/eval.rs).
     pub fn fastest(ctx: &'a GpuContext) -> Self {
         if ctx.is_cpu() {
             Backend::Cpu

@@ -185,29 +185,6 @@ pub fn write_label_preview(path: &Path, img: &LabelImage) -> Result<()> {
     )
 }
 
-/// A montage of equal `tw`x`th` tiles (row-major RGB), one image row per entry of `rows`;
-/// missing tiles of short rows stay black.
-pub fn write_montage(path: &Path, rows: &[Vec<Vec<[u8; 3]>>], tw: usize, th: usize) -> Result<()> {
-    let cols = rows.iter().map(|r| r.len()).max().unwrap_or(0).max(1);
-    let (width, height) = (tw * cols, th * rows.len().max(1));
-    let mut data = vec![[0u8; 3]; width * height];
-    for (r, row) in rows.iter().enumerate() {
-        for (c, tile) in row.iter().enumerate() {
-            for (i, p) in tile.iter().take(tw * th).enumerate() {
-                data[(r * th + i / tw) * width + c * tw + i % tw] = *p;
-            }
-        }
-    }
-    write_rgb(
-        path,
-        &RgbImage {
-            width: width as u32,
-            height: height as u32,
-            data,
-        },
-    )
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

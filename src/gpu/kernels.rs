@@ -81,9 +81,8 @@ fn expand(name: &str, src: &'static str) -> Cow<'static, str> {
 
 /// Families compiled without wgpu's injected bounds checks and loop bounding: the NN kernels,
 /// whose inner loops are a few loads and multiply-adds each, so the checks cost a large share,
-/// and the splat, whose footprint loop is a few integer operations and a store per pixel
-/// (callgrind, `cssc bench` splat_20x224_adaptive: splat 2.60 -> 2.35 G instructions, cover
-/// 2.35 -> 2.08 G). Its indices are clamped by construction: a footprint is clipped to its
+/// and the splat, whose footprint loop is a few integer operations and a store per pixel (a
+/// tenth of its instructions were the checks; docs/benchmarks.md). Its indices are clamped by construction: a footprint is clipped to its
 /// band's columns and rows before any pixel is addressed, points are indexed below the chunk's
 /// count, cameras below the group's band count (at most the uniform array's 512), hash slots
 /// masked to the table (cover_delta reads the table from before an update only for points

@@ -5,26 +5,10 @@ use super::elementwise::Activation;
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
 use crate::gpu::kernels;
+use crate::gpu::kernels::batchnorm::Params;
 use crate::gpu::GpuContext;
 use crate::gpu::{at, Groups};
 use anyhow::{bail, Result};
-
-#[repr(C)]
-#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    n: u32,
-    c: u32,
-    plane: u32,
-    m: f32,
-    eps: f32,
-    momentum: f32,
-    training: u32,
-    act: u32,
-    alpha: f32,
-    chunk: u32,
-    chunks: u32,
-    _p: u32,
-}
 
 /// Positions summed by one invocation of the moment passes (over the whole batch).
 const CHUNK: usize = 2048;

@@ -11,6 +11,8 @@
 
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
+pub use crate::gpu::kernels::conv::Pack;
+use crate::gpu::kernels::conv::Params;
 use crate::gpu::kernels::{self, Kernel, Specialisation};
 use crate::gpu::GpuContext;
 use crate::gpu::{at, groups, Bind, GpuBuffer, Groups, Usage};
@@ -213,60 +215,6 @@ impl ConvSpec {
         }
         Ok(())
     }
-}
-
-#[repr(C)]
-#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    n: u32,
-    ic: u32,
-    oc: u32,
-    taps: u32,
-    id: u32,
-    ih: u32,
-    iw: u32,
-    has_bias: u32,
-    od: u32,
-    oh: u32,
-    ow: u32,
-    rows_per_chunk: u32,
-    kd: u32,
-    kh: u32,
-    kw: u32,
-    chunks: u32,
-    sd: u32,
-    sh: u32,
-    sw: u32,
-    accumulate: u32,
-    pd: u32,
-    ph: u32,
-    pw: u32,
-    phase: u32,
-    dd: u32,
-    dh: u32,
-    dw: u32,
-    half: u32,
-    j0: u32,
-    r_lo: u32,
-    r_hi: u32,
-    add: u32,
-}
-
-#[repr(C)]
-#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-pub struct Pack {
-    rows: u32,
-    rp: u32,
-    r0: u32,
-    s1: u32,
-    s0: u32,
-    sj: u32,
-    jn: u32,
-    parts: u32,
-    /// First segment (global) and segment count of the buffer being written.
-    seg0: u32,
-    segs: u32,
-    _p: [u32; 2],
 }
 
 fn params(s: &ConvSpec, n: usize, i: [usize; 3], o: [usize; 3]) -> Params {

@@ -3,6 +3,7 @@
 
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
+use crate::gpu::kernels::elementwise::Params;
 use crate::gpu::kernels::{self, Kernel};
 use crate::gpu::GpuContext;
 use crate::gpu::{at, groups, Groups};
@@ -46,19 +47,6 @@ impl Activation {
             Activation::Tanh => x.tanh(),
         }
     }
-}
-
-#[repr(C)]
-#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    count: u32,
-    op: u32,
-    alpha: f32,
-    plane: u32,
-    channels: u32,
-    mask_channels: u32,
-    batch: u32,
-    _p: u32,
 }
 
 fn run(

@@ -5,21 +5,10 @@
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
 use crate::gpu::kernels;
+use crate::gpu::kernels::grid_sample::Params;
 use crate::gpu::GpuContext;
 use crate::gpu::{at, groups};
 use anyhow::{bail, Result};
-
-#[repr(C)]
-#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    n: u32,
-    c: u32,
-    h: u32,
-    w: u32,
-    ho: u32,
-    wo: u32,
-    _p: [u32; 2],
-}
 
 fn params(x: &Tensor, grid: &Tensor) -> Result<Params> {
     match (&x.shape[..], &grid.shape[..]) {
@@ -30,7 +19,7 @@ fn params(x: &Tensor, grid: &Tensor) -> Result<Params> {
             w: *w as u32,
             ho: *ho as u32,
             wo: *wo as u32,
-            _p: [0; 2],
+            ..Default::default()
         }),
         _ => bail!(
             "grid sampling takes x (N, C, H, W) and grid (N, Ho, Wo, 2), got {:?} and {:?}",

@@ -5,16 +5,9 @@
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
 use crate::gpu::kernels;
+use crate::gpu::kernels::index::Params;
 use crate::gpu::{at, groups, GpuContext};
 use anyhow::{bail, Result};
-
-#[repr(C)]
-#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    rows: u32,
-    cols: u32,
-    _p: [u32; 2],
-}
 
 fn rows(x: &Tensor) -> Result<Params> {
     let Some((&cols, lead)) = x.shape.split_last() else {
@@ -26,7 +19,7 @@ fn rows(x: &Tensor) -> Result<Params> {
     Ok(Params {
         rows: lead.iter().product::<usize>() as u32,
         cols: cols as u32,
-        _p: [0; 2],
+        ..Default::default()
     })
 }
 

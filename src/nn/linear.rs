@@ -5,20 +5,10 @@ use super::reduce::channel_sum;
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
 use crate::gpu::kernels;
+use crate::gpu::kernels::linear::Params;
 use crate::gpu::GpuContext;
 use crate::gpu::{at, groups};
 use anyhow::{bail, Result};
-
-#[repr(C)]
-#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    n: u32,
-    i: u32,
-    o: u32,
-    has_bias: u32,
-    add: u32,
-    _p: [u32; 3],
-}
 
 fn dims(x: &Tensor, w: &Tensor) -> Result<Params> {
     if x.shape.len() != 2 || w.shape.len() != 2 || x.shape[1] != w.shape[1] {

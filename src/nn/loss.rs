@@ -10,23 +10,11 @@ use super::reduce::sum;
 use super::softmax::{log_softmax, softmax};
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
+use crate::gpu::kernels::loss::Params;
 use crate::gpu::kernels::{self, Kernel};
 use crate::gpu::GpuContext;
 use crate::gpu::{at, groups, Groups};
 use anyhow::{bail, Result};
-
-#[repr(C)]
-#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    count: u32,
-    c: u32,
-    plane: u32,
-    ignore: u32,
-    mask_channels: u32,
-    op: u32,
-    beta: f32,
-    width: u32,
-}
 
 /// A loss value (on the GPU, read it with [`Loss::value`]) and the gradient of the loss with
 /// respect to the prediction.

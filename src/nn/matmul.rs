@@ -4,21 +4,9 @@
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
 use crate::gpu::kernels;
+use crate::gpu::kernels::matmul::Params;
 use crate::gpu::{at, groups, GpuContext};
 use anyhow::{bail, Result};
-
-#[repr(C)]
-#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    batch: u32,
-    m: u32,
-    n: u32,
-    k: u32,
-    ta: u32,
-    tb: u32,
-    groups_n: u32,
-    _p: u32,
-}
 
 /// (batch, m, k, n) of `op(a) op(b)` for (B, r, c) operands, or an error naming the shapes.
 pub fn dims(a: &[usize], b: &[usize], ta: bool, tb: bool) -> Result<(usize, usize, usize, usize)> {

@@ -6,26 +6,11 @@ use super::reduce::sum;
 use super::tape::Grads;
 use super::tensor::Tensor;
 use crate::gpu::kernels;
+use crate::gpu::kernels::optim::Params;
 use crate::gpu::GpuContext;
 use crate::gpu::{at, groups, Groups};
 use anyhow::{bail, Result};
 use std::collections::HashMap;
-
-#[repr(C)]
-#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    count: u32,
-    decoupled: u32,
-    lr: f32,
-    beta1: f32,
-    beta2: f32,
-    eps: f32,
-    weight_decay: f32,
-    bias1: f32,
-    bias2: f32,
-    max_norm: f32,
-    _p: [u32; 2],
-}
 
 /// Adam's settings; `decoupled` makes it AdamW. `max_norm` > 0 clips the global gradient norm.
 #[derive(Debug)]

@@ -9,31 +9,11 @@ use super::reduce::channel_sum;
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
 use crate::gpu::kernels;
+use crate::gpu::kernels::pconv::Params;
 use crate::gpu::GpuContext;
 use crate::gpu::{at, Groups};
 use anyhow::{bail, Result};
 use std::sync::Arc;
-
-#[repr(C)]
-#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    n: u32,
-    c: u32,
-    ih: u32,
-    iw: u32,
-    oh: u32,
-    ow: u32,
-    kh: u32,
-    kw: u32,
-    sh: u32,
-    sw: u32,
-    ph: u32,
-    pw: u32,
-    dh: u32,
-    dw: u32,
-    has_bias: u32,
-    _p: u32,
-}
 
 /// What the backward pass needs from the forward pass.
 pub struct PconvCache {

@@ -5,24 +5,12 @@ use super::elementwise::fill_scaled;
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
 use crate::gpu::kernels;
+use crate::gpu::kernels::reduce::Params;
 use crate::gpu::GpuContext;
 use crate::gpu::{at, groups, Groups};
 use anyhow::{bail, Result};
 
 const CHUNK: usize = 2048;
-
-#[repr(C)]
-#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    n: u32,
-    channels: u32,
-    plane: u32,
-    chunk: u32,
-    chunks: u32,
-    with_b: u32,
-    alpha: f32,
-    add: u32,
-}
 
 /// `out[c] (+)= alpha * sum_{n,q} a[n,c,q] (* b[n,c,q])` for an (N, C, ...) tensor.
 pub fn channel_sum(

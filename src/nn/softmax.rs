@@ -3,18 +3,10 @@
 
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
+use crate::gpu::kernels::softmax::Params;
 use crate::gpu::kernels::{self, Kernel};
 use crate::gpu::{at, groups, GpuContext};
 use anyhow::{bail, Result};
-
-#[repr(C)]
-#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    rows: u32,
-    axis: u32,
-    inner: u32,
-    _p: u32,
-}
 
 fn params(shape: &[usize], axis: usize) -> Result<Params> {
     if axis >= shape.len() {

@@ -40,6 +40,9 @@ fn glyph(c: char) -> [u8; 5] {
         ')' => [4, 2, 2, 2, 4],
         '%' => [5, 1, 2, 4, 5],
         '=' => [0, 7, 0, 7, 0],
+        '+' => [0, 2, 7, 2, 0],
+        ',' => [0, 0, 0, 2, 4],
+        '\'' => [2, 2, 0, 0, 0],
         'A' => [2, 5, 7, 5, 5],
         'B' => [6, 5, 6, 5, 6],
         'C' => [3, 4, 4, 4, 3],
@@ -73,6 +76,51 @@ fn glyph(c: char) -> [u8; 5] {
 /// Width in pixels of `s` in the font at `scale`.
 pub fn text_width(s: &str, scale: usize) -> usize {
     s.chars().count() * 4 * scale
+}
+
+/// Height in pixels of a line of text at `scale`.
+pub fn text_height(scale: usize) -> usize {
+    5 * scale
+}
+
+/// The largest scale up to `max` at which `s` fits in `width` pixels (at least 1).
+pub fn fit_scale(s: &str, width: usize, max: usize) -> usize {
+    (1..=max.max(1))
+        .rev()
+        .find(|&k| text_width(s, k) <= width)
+        .unwrap_or(1)
+}
+
+/// Height of the title bands of [`tile_grid`].
+pub const BAND: usize = 16;
+
+/// Tiles of `tw` x `th` pixels in a grid that explains itself: a band of column titles
+/// (`columns`, what each column shows) on top, and above each row a band with its title.
+pub fn tile_grid(
+    columns: &[&str],
+    rows: &[(String, Vec<Vec<[u8; 3]>>)],
+    tw: usize,
+    th: usize,
+) -> Canvas {
+    let cols = rows
+        .iter()
+        .map(|r| r.1.len())
+        .max()
+        .unwrap_or(0)
+        .max(columns.len())
+        .max(1);
+    let mut c = Canvas::new(tw * cols, BAND + (BAND + th) * rows.len());
+    for (k, t) in columns.iter().enumerate() {
+        c.title(k * tw + 4, 0, tw.saturating_sub(8), BAND, t);
+    }
+    for (r, (title, tiles)) in rows.iter().enumerate() {
+        let y0 = BAND + r * (BAND + th);
+        c.title(4, y0, c.w - 8, BAND, title);
+        for (k, px) in tiles.iter().enumerate() {
+            c.blit(k * tw, y0 + BAND, tw, th, px);
+        }
+    }
+    c
 }
 
 /// An RGB canvas, white to begin with.
@@ -142,6 +190,14 @@ impl Canvas {
                 }
             }
         }
+    }
+
+    /// A title in a band of `band` pixels at `(x, y)`: `s` at the largest scale up to 2 that
+    /// fits in `width`, centred vertically.
+    pub fn title(&mut self, x: usize, y: usize, width: usize, band: usize, s: &str) {
+        let k = fit_scale(s, width, 2);
+        let dy = band.saturating_sub(text_height(k)) / 2;
+        self.text_scaled(x, y + dy, s, k, [0, 0, 0]);
     }
 
     /// Copy an image of `w` x `h` pixels in at `(x, y)`.

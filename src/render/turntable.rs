@@ -53,28 +53,53 @@ pub fn cameras(cloud: &PointCloud, front: Option<Vec3>, w: u32, h: u32) -> Resul
         .collect()
 }
 
-/// One row of tiles per cloud (labeled when `names` are given), all from `cams`.
+/// Height of the strip's title bands: the strip's title, the columns' azimuths, each row's
+/// name.
+const BAND: usize = 16;
+
+/// One row of tiles per cloud, all from `cams`, with titles drawn in: `title` (when given)
+/// above, each column's azimuth, and each row's name (when `names` has one) with its number of
+/// points.
 pub fn strip(
     ctx: &GpuContext,
     clouds: &[&PointCloud],
     names: &[&str],
+    title: Option<&str>,
     cams: &[Camera],
 ) -> Result<Canvas> {
     let (w, h) = (cams[0].width as usize, cams[0].height as usize);
-    let label_h = if names.is_empty() { 0 } else { 12 };
-    let mut c = Canvas::new(w * cams.len(), (h + label_h) * clouds.len());
+    let head = BAND * (1 + title.is_some() as usize);
+    let mut c = Canvas::new(w * cams.len(), head + (h + BAND) * clouds.len());
+    if let Some(t) = title {
+        c.title(4, 0, c.w - 8, BAND, t);
+    }
+    for k in 0..cams.len() {
+        let deg = k * 360 / cams.len();
+        c.title(
+            k * w + 4,
+            head - BAND,
+            w - 8,
+            BAND,
+            &format!("AZIMUTH {deg}"),
+        );
+    }
     for (r, cloud) in clouds.iter().enumerate() {
-        let y0 = r * (h + label_h);
+        let y0 = head + r * (h + BAND);
         let maps = splat_cloud(ctx, cloud, cams, &Footprint::default())?;
         for (k, m) in maps.iter().enumerate() {
             let px: Vec<[u8; 3]> = (0..w * h)
                 .map(|i| if m.depth[i] > 0.0 { m.rgb[i] } else { [255; 3] })
                 .collect();
-            c.blit(k * w, y0 + label_h, w, h, &px);
+            c.blit(k * w, y0 + BAND, w, h, &px);
         }
-        if let Some(n) = names.get(r) {
-            c.text(4, y0 + 3, n);
-        }
+        let name = names.get(r).map_or(String::new(), |n| format!("{n}, "));
+        c.title(
+            4,
+            y0,
+            c.w - 8,
+            BAND,
+            &format!("{name}{} POINTS", cloud.len()),
+        );
     }
     Ok(c)
 }

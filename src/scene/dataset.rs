@@ -299,7 +299,7 @@ pub fn build(
 pub fn montage(ctx: &GpuContext, out: &Path, n: usize, path: &Path) -> Result<()> {
     use crate::render::splat::{splat_cloud, Footprint};
     let (tw, th) = (320usize, 240usize);
-    let mut rows: Vec<Vec<Vec<[u8; 3]>>> = Vec::new();
+    let mut rows: Vec<(String, Vec<Vec<[u8; 3]>>)> = Vec::new();
     for k in 0..n {
         let d = out.join(format!("scene_{k:04}"));
         if !d.join("scene.json").is_file() {
@@ -328,20 +328,32 @@ pub fn montage(ctx: &GpuContext, out: &Path, n: usize, path: &Path) -> Result<()
                 .map(|i| f((i / tw) * 2 * w + (i % tw) * 2))
                 .collect()
         };
-        rows.push(vec![
-            half(640, &|i| rgb.data[i]),
-            half(640, &|i| {
-                let z = depth.data[i];
-                let g = if z > 0.0 {
-                    (255.0 * (1.0 - z / 6.0)).clamp(20.0, 255.0) as u8
-                } else {
-                    0
-                };
-                [g, g, g]
-            }),
-            half(640, &|i| crate::labels::color(label.data[i])),
-            half(640, &|i| gt_view.rgb[i]),
-        ]);
+        let name = d
+            .file_name()
+            .map_or(String::new(), |n| n.to_string_lossy().to_string());
+        rows.push((
+            name,
+            vec![
+                half(640, &|i| rgb.data[i]),
+                half(640, &|i| {
+                    let z = depth.data[i];
+                    let g = if z > 0.0 {
+                        (255.0 * (1.0 - z / 6.0)).clamp(20.0, 255.0) as u8
+                    } else {
+                        0
+                    };
+                    [g, g, g]
+                }),
+                half(640, &|i| crate::labels::color(label.data[i])),
+                half(640, &|i| gt_view.rgb[i]),
+            ],
+        ));
     }
-    png::write_montage(path, &rows, tw, th)
+    let columns = [
+        "INPUT COLOR",
+        "INPUT DEPTH",
+        "INPUT LABELS",
+        "GROUND TRUTH FROM C05",
+    ];
+    crate::plot::tile_grid(&columns, &rows, tw, th).save(path)
 }

@@ -40,6 +40,21 @@ impl StageKind {
         StageKind::Joint,
     ];
 
+    /// What it trains (for `--help`).
+    pub fn what(self) -> &'static str {
+        match self {
+            StageKind::Seg => "the segmentation net",
+            StageKind::Volume => "the volume net (SSCNet)",
+            StageKind::InpaintLabel => "the label inpainting net (seg and volume fixed)",
+            StageKind::InpaintDepth => "the depth inpainting net (the other three fixed)",
+            StageKind::InpaintRgb => "the color inpainting net (the other three fixed)",
+            StageKind::Joint => {
+                "the volume and inpainting nets together, through the projection layer"
+            }
+        }
+    }
+
+    /// The name `cssc train` takes.
     pub fn name(self) -> &'static str {
         match self {
             StageKind::Seg => "seg",

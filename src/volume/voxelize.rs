@@ -6,6 +6,7 @@
 use super::Grid;
 use crate::cloud::PointCloud;
 use crate::gpu::kernels;
+use crate::gpu::kernels::voxelize::Params;
 use crate::gpu::{at, GpuContext, Groups};
 use crate::labels::NUM_CLASSES;
 use anyhow::{bail, Result};
@@ -17,19 +18,6 @@ pub(super) const L: usize = NUM_CLASSES + 1;
 pub struct Voxels {
     pub occupancy: Vec<f32>,
     pub labels: Vec<f32>,
-}
-
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    origin: [f32; 3],
-    inv_voxel: f32,
-    dims: [u32; 3],
-    num_points: u32,
-    slab_x0: u32,
-    slab_nx: u32,
-    factor: u32,
-    _pad: u32,
 }
 
 fn params(grid: &Grid) -> Params {

@@ -24,12 +24,12 @@ use std::cell::RefCell;
 /// reaches the surface inside it).
 const GUIDED_DEPTH_OFFSET: f32 = 0.5;
 /// How far (in voxels of `Vc`) the depth net may move a guided hole's depth from `Dc` plus
-/// [`GUIDED_DEPTH_OFFSET`]. Chosen on the validation rooms (C_0.02 with given labels, limits
-/// 0 / 0.15 / 0.25 / 0.35 / 0.5: 80.04 / 80.14 / 80.19 / 80.17 / 80.04).
+/// [`GUIDED_DEPTH_OFFSET`]: the net refines where in the surface voxel the surface lies, it does
+/// not move the surface. Chosen on the validation rooms (docs/training.md).
 const GUIDED_REFINE: f32 = 0.25;
 /// The label net's empty probability above which a guided hole stays open (validation rooms,
-/// docs/training.md: 0.5, i.e. "empty is the best class", lost C_0.02 to the rule; 0.9 lost
-/// label IoU).
+/// docs/training.md: "empty is the best class" lost completeness to the rule, a higher limit
+/// lost label IoU).
 const FILL_EMPTY_MAX: f32 = 0.7;
 
 /// Label, depth and color inpainting by the three nets.
@@ -134,7 +134,7 @@ impl LearnedInpaint {
 /// where `Vc` shows a surface). In the mean IoU a class that a few filled points bring and the
 /// scene lacks counts as a zero: on validation rooms the net's stray classes (a window, a bed)
 /// cost more than its corrections. Holes `Vc` does not guide stay open, as the rule leaves them:
-/// the net's fills there cost C_0.02 and cd_l1 on the validation rooms (README).
+/// the net's fills there cost C_0.02 and cd_l1 on the validation rooms (docs/training.md).
 fn fill_classes(view: &View, p: &[f32]) -> Vec<u8> {
     let n = view.pixels();
     let mut shown = [false; CHANNELS];
@@ -199,7 +199,7 @@ impl Inpainter for LearnedInpaint {
             .map(|i| {
                 let d = if view.guided(i) {
                     // where `Vc` shows a surface, the rule's depth moved by at most
-                    // GUIDED_REFINE voxels (README: a free residual there cost C_0.02)
+                    // GUIDED_REFINE voxels (docs/training.md: a free residual there cost C_0.02)
                     let base = view.dc[i] + GUIDED_DEPTH_OFFSET * v.voxel;
                     base + (d[i] - base).clamp(-GUIDED_REFINE * v.voxel, GUIDED_REFINE * v.voxel)
                 } else {

@@ -47,7 +47,7 @@ impl LearnedSeg {
 }
 
 /// The least share of the image a class must win to stay in the segmentation (else its
-/// pixels take their best remaining class), chosen on validation rooms (README).
+/// pixels take their best remaining class), chosen on validation rooms (docs/training.md).
 pub const MIN_CLASS_SHARE: f64 = 0.03;
 
 /// Per pixel the best non-empty class of `p` (C planes) among the classes that win at least
