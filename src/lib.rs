@@ -13,6 +13,7 @@
 //! - [`complete`]: the method's scheduler (plan, splat, project, inpaint, back-project, merge), stages, planners, rewards.
 //! - [`batch`]: `cssc batch` manifests, shards and per-scene result folders.
 //! - [`eval`]: the seed's metrics (chamfer, completeness/accuracy, voxel IoU) and nearest neighbours.
+//! - [`html`]: self-contained HTML pages (the point-cloud viewer of the reports, the benchmark index).
 //! - [`plot`]: a raster canvas with a pixel font for the pictures (curves, benchmark plots).
 //! - [`rng`]: the seeded random generator every module draws from.
 //! - [`runloop`]: the loop every training run shares (progress, interrupt, checkpoint cadence).
@@ -72,6 +73,7 @@ pub mod complete;
 pub mod eval;
 pub mod formats;
 pub mod gpu;
+pub mod html;
 pub mod labels;
 pub mod mesh;
 pub mod method;

@@ -9,8 +9,10 @@
 //! an interrupted benchmark resumes). Rows whose parts do not exist in this build (a planner, a
 //! weights file) are listed as missing with the reason. [`tables`] averages the results into
 //! `table1` / `table2` (`.md`, `.csv`), [`pictures`] draws `plot_views.png` and a turntable strip
-//! per scene.
+//! per scene, [`pages`] writes `index.html` (the tables, the plot, per scene its strip and
+//! links) and per scene a viewer page of the input, each row's completion and the ground truth.
 
+pub mod pages;
 pub mod pictures;
 pub mod tables;
 
@@ -324,8 +326,9 @@ pub fn run_row(
 ) -> Result<RowResult> {
     let Loaded { input: inp, gt } = loaded;
     let t = Instant::now();
-    let (cloud, views, stop, chosen): (PointCloud, usize, String, Vec<usize>) = match row.kind {
-        RowKind::Input => (inp.p0.clone(), 0, "the input alone".into(), vec![]),
+    type Done = (PointCloud, usize, String, Vec<usize>, Vec<usize>);
+    let (cloud, views, stop, chosen, added): Done = match row.kind {
+        RowKind::Input => (inp.p0.clone(), 0, "the input alone".into(), vec![], vec![]),
         _ => {
             let stages = s.stages(row, inp)?;
             // the random row draws its views per scene (a generator seeded by the scene's
@@ -351,7 +354,14 @@ pub fn run_row(
                 |_| {},
             )?;
             let chosen = c.steps.iter().map(|r| r.view + 1).collect();
-            (c.cloud, c.steps.len(), c.stop_reason.to_string(), chosen)
+            let added = c.steps.iter().map(|r| r.points_added).collect();
+            (
+                c.cloud,
+                c.steps.len(),
+                c.stop_reason.to_string(),
+                chosen,
+                added,
+            )
         }
     };
     let seconds = t.elapsed().as_secs_f64();
@@ -366,6 +376,7 @@ pub fn run_row(
         "what": row.what,
         "views": views,
         "chosen_views": chosen,
+        "points_added": added,
         "stop_reason": stop,
         "seconds": seconds,
         "metrics": metrics.to_json(),
@@ -473,6 +484,15 @@ pub fn run(
                 )?;
             }
         }
+        let finished: Vec<&str> = sums
+            .iter()
+            .filter(|r| r.results.iter().any(|(n, _)| n == name))
+            .map(|r| r.row.name)
+            .collect();
+        if !finished.is_empty() {
+            let l = Loaded::once(&mut loaded, s, dir)?;
+            pages::scene_page(out, name, l, &finished, main)?;
+        }
     }
     let n = scenes.len();
     atomic::write(
@@ -505,6 +525,7 @@ pub fn run(
     };
     atomic::write(&out.join("table_stages.md"), stages.as_bytes())?;
     pictures::plot_views(&out.join("plot_views.png"), &sums)?;
+    pages::index(out, s, scenes, &sums)?;
     let summary = json!({
         "scenes": scenes.iter().map(|s| &s.0).collect::<Vec<_>>(),
         "config": s.config.size.name(),

@@ -153,8 +153,11 @@ pub struct ViewArgs {
     #[arg(required = true, num_args = 1..)]
     clouds: Vec<PathBuf>,
     /// Output PNG: 8 tiles side by side per cloud, titled.
-    #[arg(short, long)]
-    out: PathBuf,
+    #[arg(short, long, required_unless_present = "html")]
+    out: Option<PathBuf>,
+    /// Also (or instead) a self-contained HTML page with the clouds in a 3-D viewer.
+    #[arg(long)]
+    html: Option<PathBuf>,
     /// A title above the strip.
     #[arg(long)]
     title: Option<String>,
@@ -193,10 +196,6 @@ pub fn view(a: ViewArgs) -> Result<()> {
             .collect(),
         ..Default::default()
     };
-    let cams = turntable::cameras(&all, front, w, h).map_err(|e| {
-        let names: Vec<String> = a.clouds.iter().map(|p| p.display().to_string()).collect();
-        anyhow::anyhow!("{}: {e}", names.join(", "))
-    })?;
     let names: Vec<String> = a
         .clouds
         .iter()
@@ -205,16 +204,42 @@ pub fn view(a: ViewArgs) -> Result<()> {
                 .map_or(String::new(), |n| n.to_string_lossy().to_string())
         })
         .collect();
-    let refs: Vec<&cssc::cloud::PointCloud> = clouds.iter().collect();
-    let name_refs: Vec<&str> = names.iter().map(String::as_str).collect();
-    let strip = turntable::strip(ctx, &refs, &name_refs, a.title.as_deref(), &cams)?;
-    strip.save(&a.out)?;
     let points: usize = clouds.iter().map(|c| c.len()).sum();
-    println!(
-        "{} clouds, {points} points from {} azimuths in {}",
-        clouds.len(),
-        turntable::AZIMUTHS,
-        a.out.display()
-    );
+    if let Some(out) = &a.out {
+        let cams = turntable::cameras(&all, front, w, h).map_err(|e| {
+            let names: Vec<String> = a.clouds.iter().map(|p| p.display().to_string()).collect();
+            anyhow::anyhow!("{}: {e}", names.join(", "))
+        })?;
+        let refs: Vec<&cssc::cloud::PointCloud> = clouds.iter().collect();
+        let name_refs: Vec<&str> = names.iter().map(String::as_str).collect();
+        let strip = turntable::strip(ctx, &refs, &name_refs, a.title.as_deref(), &cams)?;
+        strip.save(out)?;
+        println!(
+            "{} clouds, {points} points from {} azimuths in {}",
+            clouds.len(),
+            turntable::AZIMUTHS,
+            out.display()
+        );
+    }
+    if let Some(path) = &a.html {
+        let mut page = cssc::html::Viewer::new(a.title.clone().unwrap_or_else(|| names.join(", ")));
+        for (cloud, name) in clouds.iter().zip(&names) {
+            page.layers.push(cssc::html::Layer {
+                name: name.clone(),
+                cloud,
+                source: None,
+                visible: true,
+            });
+        }
+        if let Some(c) = &a.camera {
+            page.views.push(cssc::html::View {
+                name: "camera".into(),
+                camera: Camera::load(c)?,
+                input: true,
+            });
+        }
+        page.write(path)?;
+        println!("{points} points in the viewer page {}", path.display());
+    }
     Ok(())
 }

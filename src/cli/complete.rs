@@ -5,7 +5,9 @@ use super::rgbd::{Frame, RgbdArgs};
 use anyhow::{Context, Result};
 use cssc::complete::planner::PlannerKind;
 use cssc::complete::stages::{StageChoice, Stages};
-use cssc::complete::{self, config::Config, report, GroundTruth, Input, SceneCase, StepRecord};
+use cssc::complete::{
+    self, config::Config, report, report_page, GroundTruth, Input, SceneCase, StepRecord,
+};
 use cssc::eval::{self, Backend};
 use cssc::formats::{ply, png};
 use cssc::gpu::GpuContext;
@@ -159,6 +161,40 @@ pub fn run(a: CompleteArgs) -> Result<()> {
         print_step,
     )?;
     report::write(&staging.dir, &c)?;
+    // the page: with ground truth, its cloud and the metrics of the input and the completion
+    let evals = match &gt {
+        Some(g) => {
+            let observed = cssc::cloud::PointCloud {
+                positions: c.cloud.positions[..c.input_points].to_vec(),
+                colors: c.cloud.colors[..c.input_points].to_vec(),
+                labels: c.cloud.labels[..c.input_points].to_vec(),
+                has_labels: true,
+            };
+            let before = eval::evaluate(&observed, &g.cloud, None, Backend::fastest(ctx))?;
+            let after = eval::evaluate(&c.cloud, &g.cloud, None, Backend::fastest(ctx))?;
+            Some((before, after))
+        }
+        None => None,
+    };
+    let truth = match (&gt, &evals) {
+        (Some(g), Some((before, after))) => Some(report_page::Truth {
+            cloud: &g.cloud,
+            input: before,
+            completed: after,
+        }),
+        _ => None,
+    };
+    let name = a
+        .out
+        .file_name()
+        .map_or(String::new(), |n| n.to_string_lossy().to_string());
+    report_page::write(
+        &staging.dir.join("report.html"),
+        &format!("cssc complete: {name}"),
+        &c,
+        &input.camera,
+        truth,
+    )?;
     let out = staging.finish()?;
     eprintln!("stopped: {}", c.stop_reason);
     print_times(&c);
@@ -230,6 +266,17 @@ pub fn demo(a: DemoArgs) -> Result<()> {
     );
     written?;
     let (before, after) = evaluated?;
+    report_page::write(
+        &d.join("report.html"),
+        "cssc demo: scenes/demo_room.json",
+        &c,
+        &camera,
+        Some(report_page::Truth {
+            cloud: &gt.cloud,
+            input: &before,
+            completed: &after,
+        }),
+    )?;
     let table = format!(
         "input (back-projected, {} points):\n{}\ncompleted ({} points, {} views, {}):\n{}",
         before.pred_points,

@@ -15,6 +15,7 @@ pub mod fuse;
 pub mod learned;
 pub mod planner;
 pub mod report;
+pub mod report_page;
 pub mod reward;
 pub mod stages;
 

@@ -248,7 +248,7 @@ fn device_totals(steps: &[crate::complete::StepRecord]) -> Option<crate::complet
 
 /// What each column of the montage shows (its title): the splat of the cloud so far, its
 /// holes, `Vc` projected (depth `Dc`, classes `Sc`), the inpainted color and labels.
-const COLUMNS: [&str; 6] = [
+pub(super) const COLUMNS: [&str; 6] = [
     "SPLAT OF P(I-1)",
     "HOLES",
     "PROJECTED DC",
@@ -257,12 +257,12 @@ const COLUMNS: [&str; 6] = [
     "INPAINTED LABELS",
 ];
 
-/// One row per step, six tiles per row, each tile at half the step resolution, titled: the
-/// columns' maps, each step's view, holes and points ([`plot::tile_grid`]).
-fn write_montage(path: &Path, c: &Completion) -> Result<()> {
+/// Per step its title and its six tiles at half the step resolution (`tw` x `th` each): the
+/// montage's rows.
+pub(super) fn step_rows(c: &Completion) -> (Vec<plot::TileRow>, usize, usize) {
     let (w, h) = (c.config.step.width as usize, c.config.step.height as usize);
     let (tw, th) = (w / 2, h / 2);
-    let rows: Vec<(String, Vec<Vec<[u8; 3]>>)> = c
+    let rows = c
         .steps
         .iter()
         .enumerate()
@@ -279,11 +279,18 @@ fn write_montage(path: &Path, c: &Completion) -> Result<()> {
             (step_title(step), half)
         })
         .collect();
+    (rows, tw, th)
+}
+
+/// One row per step, six tiles per row, each tile at half the step resolution, titled: the
+/// columns' maps, each step's view, holes and points ([`plot::tile_grid`]).
+fn write_montage(path: &Path, c: &Completion) -> Result<()> {
+    let (rows, tw, th) = step_rows(c);
     plot::tile_grid(&COLUMNS, &rows, tw, th).save(path)
 }
 
 /// A step's row title: its view, the hole pixels it had, the points it added, the area after.
-fn step_title(s: &super::StepRecord) -> String {
+pub(super) fn step_title(s: &super::StepRecord) -> String {
     format!(
         "STEP {}: VIEW C{}, {} HOLE PIXELS, +{} POINTS, AREA {:.1}% OF AREA(P0)",
         s.step,

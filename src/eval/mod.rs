@@ -305,6 +305,65 @@ impl Metrics {
     }
 }
 
+/// The seed's two tables of several clouds' metrics (`(name, metrics)`), as page sections:
+/// CD and C/A per radius, then IoU at 2 and 8 cm per class.
+pub fn sections(rows: &[(&str, &Metrics)]) -> Vec<crate::html::Section> {
+    use crate::html::Section;
+    let mut columns = vec![
+        "cloud".to_string(),
+        "points".into(),
+        "CD l2sq (m²)".into(),
+        "CD l1 (m)".into(),
+    ];
+    columns.extend(RADII.iter().map(|r| format!("C/A {r:.2} (%)")));
+    let table1 = rows
+        .iter()
+        .map(|(name, m)| {
+            let mut r = vec![
+                name.to_string(),
+                m.pred_points.to_string(),
+                format!("{:.5}", m.cd_l2sq),
+                format!("{:.4}", m.cd_l1),
+            ];
+            r.extend((0..5).map(|k| format!("{:.1} / {:.1}", m.completeness[k], m.accuracy[k])));
+            r
+        })
+        .collect();
+    let mut iou_cols = vec!["cloud".to_string(), "e (m)".into(), "completion".into()];
+    iou_cols.extend(crate::labels::NAMES[1..].iter().map(|n| n.to_string()));
+    iou_cols.push("mean".into());
+    let cell = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.1}"));
+    let mut iou_rows = Vec::new();
+    for (name, m) in rows {
+        for (e, row) in EDGES
+            .iter()
+            .zip(&m.iou)
+            .filter(|(e, _)| [0.02, 0.08].contains(*e))
+        {
+            let mut r = vec![
+                name.to_string(),
+                format!("{e:.2}"),
+                format!("{:.1}", row.completion),
+            ];
+            r.extend(row.per_class.iter().map(|&v| cell(v)));
+            r.push(cell(row.mean));
+            iou_rows.push(r);
+        }
+    }
+    vec![
+        Section::Table {
+            title: "Chamfer distance, completeness / accuracy against the ground truth".into(),
+            columns,
+            rows: table1,
+        },
+        Section::Table {
+            title: "Voxel IoU (%) per class".into(),
+            columns: iou_cols,
+            rows: iou_rows,
+        },
+    ]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -131,19 +131,33 @@ pub fn read_label(path: &Path) -> Result<LabelImage> {
     })
 }
 
+fn encode(img: DynamicImage) -> Result<Vec<u8>> {
+    let mut buf = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut buf, image::ImageFormat::Png)?;
+    Ok(buf.into_inner())
+}
+
 fn save(path: &Path, img: DynamicImage) -> Result<()> {
+    let bytes = encode(img)?;
     crate::atomic::write_with(path, |w| {
-        let mut buf = std::io::Cursor::new(Vec::new());
-        img.write_to(&mut buf, image::ImageFormat::Png)?;
-        w.write_all(buf.get_ref())?;
+        w.write_all(&bytes)?;
         Ok(())
     })
 }
 
-pub fn write_rgb(path: &Path, img: &RgbImage) -> Result<()> {
+fn rgb_image(img: &RgbImage) -> DynamicImage {
     let raw: Vec<u8> = img.data.iter().flatten().copied().collect();
     let b = ImageBuffer::<Rgb<u8>, _>::from_raw(img.width, img.height, raw).expect("sized");
-    save(path, DynamicImage::ImageRgb8(b))
+    DynamicImage::ImageRgb8(b)
+}
+
+pub fn write_rgb(path: &Path, img: &RgbImage) -> Result<()> {
+    save(path, rgb_image(img))
+}
+
+/// The PNG file of `img`, in memory (for pages that embed their pictures).
+pub fn encode_rgb(img: &RgbImage) -> Result<Vec<u8>> {
+    encode(rgb_image(img))
 }
 
 /// Write depth in millimeters (rounded; values beyond 65.535 m or non-finite become 0 = missing).

@@ -91,6 +91,9 @@ pub fn fit_scale(s: &str, width: usize, max: usize) -> usize {
         .unwrap_or(1)
 }
 
+/// A titled row of tiles of [`tile_grid`] (each tile row-major RGB).
+pub type TileRow = (String, Vec<Vec<[u8; 3]>>);
+
 /// Height of the title bands of [`tile_grid`].
 pub const BAND: usize = 16;
 
@@ -98,7 +101,7 @@ pub const BAND: usize = 16;
 /// (`columns`, what each column shows) on top, and above each row a band with its title.
 pub fn tile_grid(
     columns: &[&str],
-    rows: &[(String, Vec<Vec<[u8; 3]>>)],
+    rows: &[TileRow],
     tw: usize,
     th: usize,
 ) -> Canvas {
@@ -209,14 +212,20 @@ impl Canvas {
         }
     }
 
+    pub fn image(self) -> png::RgbImage {
+        png::RgbImage {
+            width: self.w as u32,
+            height: self.h as u32,
+            data: self.px,
+        }
+    }
+
     pub fn save(self, path: &Path) -> Result<()> {
-        png::write_rgb(
-            path,
-            &png::RgbImage {
-                width: self.w as u32,
-                height: self.h as u32,
-                data: self.px,
-            },
-        )
+        png::write_rgb(path, &self.image())
+    }
+
+    /// The canvas as PNG bytes.
+    pub fn png(self) -> Result<Vec<u8>> {
+        png::encode_rgb(&self.image())
     }
 }

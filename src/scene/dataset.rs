@@ -299,7 +299,7 @@ pub fn build(
 pub fn montage(ctx: &GpuContext, out: &Path, n: usize, path: &Path) -> Result<()> {
     use crate::render::splat::{splat_cloud, Footprint};
     let (tw, th) = (320usize, 240usize);
-    let mut rows: Vec<(String, Vec<Vec<[u8; 3]>>)> = Vec::new();
+    let mut rows: Vec<crate::plot::TileRow> = Vec::new();
     for k in 0..n {
         let d = out.join(format!("scene_{k:04}"));
         if !d.join("scene.json").is_file() {

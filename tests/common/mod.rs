@@ -229,3 +229,73 @@ pub fn names(dir: &Path) -> Vec<String> {
         .map(|e| e.file_name().to_string_lossy().to_string())
         .collect()
 }
+
+/// Debian's headless Chromium, when it is installed (`chromium`, WebGL through SwiftShader);
+/// `None`, saying why, where it is not, unless `CSSC_REQUIRE_CHROMIUM=1` (CI) makes that a
+/// failure.
+pub fn chromium() -> Option<PathBuf> {
+    for c in ["/usr/bin/chromium", "/usr/bin/chromium-browser"] {
+        if Path::new(c).is_file() {
+            return Some(PathBuf::from(c));
+        }
+    }
+    if std::env::var("CSSC_REQUIRE_CHROMIUM").as_deref() == Ok("1") {
+        panic!("CSSC_REQUIRE_CHROMIUM=1 but no chromium is installed");
+    }
+    eprintln!("skipped: no chromium here (apt-get install chromium)");
+    None
+}
+
+/// Run headless Chromium on `url` in a `w` x `h` window with `args`; its stdout.
+pub fn chromium_run(url: &str, (w, h): (u32, u32), args: &[&str]) -> Option<String> {
+    let bin = chromium()?;
+    let profile = tempfile::tempdir().unwrap();
+    let out = Command::new(bin)
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--use-angle=swiftshader",
+            "--enable-unsafe-swiftshader",
+            "--virtual-time-budget=30000",
+        ])
+        .arg(format!("--user-data-dir={}", profile.path().display()))
+        .arg(format!("--window-size={w},{h}"))
+        .args(args)
+        .arg(url)
+        .output()
+        .expect("chromium runs");
+    assert!(
+        out.status.success(),
+        "chromium failed on {url}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    Some(String::from_utf8_lossy(&out.stdout).into_owned())
+}
+
+/// The page's DOM after its scripts ran.
+pub fn chromium_dom(url: &str, window: (u32, u32)) -> Option<String> {
+    chromium_run(url, window, &["--dump-dom"])
+}
+
+/// What a cssc page's `#selftest` found (src/html/viewer.js).
+pub fn selftest(page: &Path, window: (u32, u32)) -> Option<serde_json::Value> {
+    let dom = chromium_dom(&format!("file://{}#selftest", page.display()), window)?;
+    let start = dom
+        .rfind("<pre id=\"selftest\">")
+        .unwrap_or_else(|| panic!("{}: no selftest result in\n{dom}", page.display()));
+    let text = &dom[start + 19..];
+    let text = &text[..text.find("</pre>").unwrap()];
+    let text = text
+        .replace("&lt;", "<")
+        .replace("&gt;", ">")
+        .replace("&quot;", "\"")
+        .replace("&#39;", "'")
+        .replace("&amp;", "&");
+    Some(serde_json::from_str(&text).unwrap_or_else(|e| panic!("{e}: {text}")))
+}
