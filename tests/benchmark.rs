@@ -34,21 +34,7 @@ fn csv(p: &Path) -> Vec<(String, Vec<(String, String)>)> {
 
 #[test]
 fn benchmark_tables_agree_with_eval_and_resume() {
-    let data = fresh("benchmark_rooms");
-    let (ok, _, err) = cssc(&[
-        "dataset",
-        "--scenes",
-        "2",
-        "--seed",
-        "4",
-        "--view-size",
-        "16",
-        "--gt-points",
-        "30000",
-        "-o",
-        s(&data),
-    ]);
-    assert!(ok, "{err}");
+    let data = common::small_rooms("benchmark_rooms");
     let out = fresh("benchmark_out");
     let args = [
         "benchmark",

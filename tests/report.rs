@@ -155,21 +155,7 @@ fn the_benchmark_index_links_resolve_and_its_scene_pages_draw() {
     if chromium().is_none() {
         return;
     }
-    let data = fresh("report_rooms");
-    let (ok, _, err) = cssc(&[
-        "dataset",
-        "--scenes",
-        "2",
-        "--seed",
-        "4",
-        "--view-size",
-        "16",
-        "--gt-points",
-        "30000",
-        "-o",
-        s(&data),
-    ]);
-    assert!(ok, "{err}");
+    let data = common::small_rooms("report_rooms");
     // a scene whose name is markup (the benchmark takes any scene_* folder)
     let evil = "scene_\"><img src=x onerror=alert(1)>";
     std::fs::rename(data.join("scene_0001"), data.join(evil)).unwrap();

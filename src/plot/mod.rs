@@ -99,12 +99,7 @@ pub const BAND: usize = 16;
 
 /// Tiles of `tw` x `th` pixels in a grid that explains itself: a band of column titles
 /// (`columns`, what each column shows) on top, and above each row a band with its title.
-pub fn tile_grid(
-    columns: &[&str],
-    rows: &[TileRow],
-    tw: usize,
-    th: usize,
-) -> Canvas {
+pub fn tile_grid(columns: &[&str], rows: &[TileRow], tw: usize, th: usize) -> Canvas {
     let cols = rows
         .iter()
         .map(|r| r.1.len())

@@ -299,3 +299,24 @@ pub fn selftest(page: &Path, window: (u32, u32)) -> Option<serde_json::Value> {
         .replace("&amp;", "&");
     Some(serde_json::from_str(&text).unwrap_or_else(|e| panic!("{e}: {text}")))
 }
+
+/// A small `cssc dataset` in `fresh(name)`: 2 rooms (seed 4), 16x16 view maps, 30,000
+/// ground-truth samples: what the benchmark's tests run on.
+pub fn small_rooms(name: &str) -> PathBuf {
+    let data = fresh(name);
+    let (ok, _, err) = cssc(&[
+        "dataset",
+        "--scenes",
+        "2",
+        "--seed",
+        "4",
+        "--view-size",
+        "16",
+        "--gt-points",
+        "30000",
+        "-o",
+        s(&data),
+    ]);
+    assert!(ok, "{err}");
+    data
+}
