@@ -4,7 +4,8 @@
 //
 //   label - hole pixels where the projected surface mass of the classes 1..C-1 (class 0 is
 //           empty/unknown) is at least min_mass get the most probable of those classes and are
-//           marked for filling.
+//           marked for filling; their confidence is that class's probability in Sc (0 at the
+//           pixels not marked).
 //   depth - marked pixels: where the total mass m = sum_c Sc >= confident_mass the expected
 //           hit depth given a hit, (Dc - (1 - m) far) / m; elsewhere a multi-scale fill from known depths (the mean of
 //           known pixels on a sparse 5x5 pattern at radius 2, 4, 8, 16: the first radius with
@@ -34,6 +35,7 @@ struct Params {
 @group(0) @binding(8) var<storage, read> in_depth: array<f32>;
 @group(0) @binding(9) var<storage, read> in_attr: array<u32>;
 @group(0) @binding(10) var<storage, read> in_mask: array<u32>;
+@group(0) @binding(11) var<storage, read_write> confidence: array<f32>;
 
 fn known(p: u32) -> bool {
     return splat_depth[params.offset + p] > 0.0;
@@ -49,6 +51,7 @@ fn label(@builtin(global_invocation_id) gid: vec3<u32>) {
     out_depth[p] = splat_depth[params.offset + p];
     out_attr[p] = splat_attr[params.offset + p];
     mask[p] = 0u;
+    confidence[p] = 0.0;
     if (known(p)) {
         return;
     }
@@ -66,6 +69,7 @@ fn label(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (mass >= params.min_mass && best > 0u) {
         mask[p] = 1u;
         out_attr[p] = best << 24u;
+        confidence[p] = best_p;
     }
 }
 

@@ -10,6 +10,12 @@ pub struct PointCloud {
     pub labels: Vec<u8>,
     /// False when the source had no label property (labels are then all 0).
     pub has_labels: bool,
+    /// Per point where the cloud carries it (else empty): 0 observed, k filled at step k of a
+    /// completion (`completed.ply`'s `source`).
+    pub source: Vec<u8>,
+    /// Per point where the cloud carries it (else empty): 1 for observed points, the class
+    /// probability of the pixel a filled point came from (`completed.ply`'s `confidence`).
+    pub confidence: Vec<f32>,
 }
 
 impl PointCloud {
@@ -19,6 +25,8 @@ impl PointCloud {
             colors: Vec::with_capacity(n),
             labels: Vec::with_capacity(n),
             has_labels: true,
+            source: Vec::new(),
+            confidence: Vec::new(),
         }
     }
 
@@ -40,12 +48,47 @@ impl PointCloud {
         Vec3::from(self.positions[i])
     }
 
-    /// Append all points of `other`.
+    /// Append all points of `other` (the per-point sources and confidences only where both
+    /// carry them).
     pub fn extend(&mut self, other: &PointCloud) {
+        let keep = self.has_sources() && other.has_sources();
         self.positions.extend_from_slice(&other.positions);
         self.colors.extend_from_slice(&other.colors);
         self.labels.extend_from_slice(&other.labels);
         self.has_labels &= other.has_labels;
+        if keep {
+            self.source.extend_from_slice(&other.source);
+            self.confidence.extend_from_slice(&other.confidence);
+        } else {
+            self.source.clear();
+            self.confidence.clear();
+        }
+    }
+
+    /// Whether every point has its source and confidence.
+    pub fn has_sources(&self) -> bool {
+        self.source.len() == self.len() && self.confidence.len() == self.len()
+    }
+
+    /// The points `range` (their sources and confidences too, where carried).
+    pub fn slice(&self, range: std::ops::Range<usize>) -> PointCloud {
+        let extras = self.has_sources();
+        PointCloud {
+            positions: self.positions[range.clone()].to_vec(),
+            colors: self.colors[range.clone()].to_vec(),
+            labels: self.labels[range.clone()].to_vec(),
+            has_labels: self.has_labels,
+            source: if extras {
+                self.source[range.clone()].to_vec()
+            } else {
+                vec![]
+            },
+            confidence: if extras {
+                self.confidence[range].to_vec()
+            } else {
+                vec![]
+            },
+        }
     }
 
     /// GPU layout: one `vec4<u32>` per point, xyz as f32 bits and [`pack_attr`] in w.

@@ -5,6 +5,7 @@
 //! - [`gpu`]: headless device, embedded WGSL kernels, buffer helpers.
 //! - [`atomic`]: atomic file writes (below everything that writes files).
 //! - [`formats`]: PNG images, PLY clouds, `.npy` arrays.
+//! - [`frame`]: an RGB-D frame as sensors and datasets give it (camera formats, no pose, depth scales).
 //! - [`mesh`]: triangle meshes and their loaders (OBJ, glTF), below the rasteriser and scenes.
 //! - [`cloud`]: the colored, labeled point cloud every stage exchanges.
 //! - [`camera`]: pinhole cameras (OpenCV axes) and the 20-view action space.
@@ -72,6 +73,7 @@ pub mod cloud;
 pub mod complete;
 pub mod eval;
 pub mod formats;
+pub mod frame;
 pub mod gpu;
 pub mod html;
 pub mod labels;

@@ -165,6 +165,7 @@ fn view_writes_an_eight_tile_strip() {
         colors: vec![[200, 10, 10]; n],
         labels: vec![5; n],
         has_labels: true,
+        ..Default::default()
     };
     cssc::formats::ply::write(&cloud, &pc).unwrap();
     let strip = dir.join("strip.png");

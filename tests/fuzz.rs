@@ -220,6 +220,7 @@ fn small_cloud() -> PointCloud {
         colors: (0..n).map(|i| [i as u8, 2 * i as u8, 3]).collect(),
         labels: (0..n).map(|i| (i % 12) as u8).collect(),
         has_labels: true,
+        ..Default::default()
     }
 }
 

@@ -89,6 +89,7 @@ fn guided_inpainting_matches_its_cpu_reference() {
     let f = rule.label(c, &sv).unwrap();
     let mask: Vec<u32> = c.read(&f.mask, n).unwrap();
     let out: Vec<u32> = c.read(&f.attr, n).unwrap();
+    let conf: Vec<f32> = c.read(&f.confidence, n).unwrap();
     let mut marked = 0;
     for i in 0..n {
         let want = depth[i] <= 0.0 && mass(i, 1) >= rule.min_mass;
@@ -98,8 +99,10 @@ fn guided_inpainting_matches_its_cpu_reference() {
             let s = &sc[i * CHANNELS..(i + 1) * CHANNELS];
             let best = (1..CHANNELS).fold(1, |b, k| if s[k] > s[b] { k } else { b });
             assert_eq!(unpack_attr(out[i]).1 as usize, best, "pixel {i}: class");
+            assert_eq!(conf[i], s[best], "pixel {i}: the class's probability");
         } else {
             assert_eq!(out[i], attr[i], "pixel {i}: kept");
+            assert_eq!(conf[i], 0.0, "pixel {i}: no fill, no confidence");
         }
     }
     assert!(marked > 50, "{marked} guided holes marked");
@@ -114,6 +117,7 @@ fn guided_inpainting_matches_its_cpu_reference() {
                 depth: c.upload(&depth),
                 attr: c.upload(&attr),
                 mask: c.upload(&holes),
+                confidence: c.zeroed(4 * n as u64),
             },
         )
         .unwrap();

@@ -163,6 +163,7 @@ def complete(
     stages=None,
     weights=None,
     progress=None,
+    keep_flying_pixels=False,
 ):
     """The method on one frame, the same run as ``cssc complete``: ``(cloud, report)``.
 
@@ -170,8 +171,14 @@ def complete(
     one of a3c, a3c-no-hole, a3c-no-3d, dqn, u5, u10, u20, greedy or random (None: a3c where its
     weights are in the weights folder, else greedy, as ``cssc complete``), `stages` ``"learned"`` or ``"classical"``
     (None: learned where the weights are present), `weights` a weights folder. Without `label`
-    the segmentation net labels the input. `progress(step)` is called after every step with the
-    step's record (a dict, as in ``report["steps"]``). The report is ``report.json``'s content."""
+    the segmentation net labels the input. A `camera` without a pose (``Camera(w, h, fx, fy,
+    cx, cy)``, ``Camera.from_open3d(intrinsic)``) gets one from the depth: the floor and the
+    walls (``report["input"]`` says which, and the pose used). `progress(step)` is called after
+    every step with the step's record (a dict, as in ``report["steps"]``). The report is
+    ``report.json``'s content; the cloud's ``source`` and ``confidence`` say which points were
+    observed and which filled (and at which step). The depth's missing values (0, NaN, inf) and
+    flying pixels are dropped as ``cssc complete`` drops them (``keep_flying_pixels`` keeps the
+    latter)."""
     rgb, depth, label = _frame(rgb, depth, camera, label, depth_scale)
     if max_views is not None and int(max_views) < 1:
         raise ValueError(f"max_views must be at least 1, got {max_views}")
@@ -195,6 +202,7 @@ def complete(
         stages,
         None if weights is None else str(weights),
         cb,
+        bool(keep_flying_pixels),
     )
     return cloud, _json.loads(report)
 

@@ -40,6 +40,7 @@ def complete(
     stages: Optional[str] = None,
     weights: Optional[str] = None,
     progress: Optional[Callable[[Dict[str, Any]], None]] = None,
+    keep_flying_pixels: bool = False,
 ) -> Tuple[Cloud, Dict[str, Any]]: ...
 def evaluate(pred: Cloud, gt: Cloud, region: Optional[Sequence[float]] = None) -> Dict[str, Any]: ...
 def project(

@@ -80,11 +80,16 @@ fn array<'py, T: numpy::Element>(
 #[derive(Clone)]
 pub struct Camera {
     pub inner: RsCamera,
+    /// Whether `inner`'s pose was given (else `cssc.complete` finds it from the depth).
+    pub posed: bool,
 }
 
 #[pymethods]
 impl Camera {
+    /// A pinhole camera; without `world_from_camera` (camera to world, 4x4) it has no pose,
+    /// and `cssc.complete` finds one from the depth (the floor and the walls).
     #[new]
+    #[pyo3(signature = (width, height, fx, fy, cx, cy, world_from_camera=None))]
     fn new(
         width: u32,
         height: u32,
@@ -92,13 +97,22 @@ impl Camera {
         fy: f32,
         cx: f32,
         cy: f32,
-        world_from_camera: PyReadonlyArrayDyn<'_, f32>,
+        world_from_camera: Option<PyReadonlyArrayDyn<'_, f32>>,
     ) -> PyResult<Self> {
-        let (m, _) = take(&world_from_camera, "world_from_camera")?;
+        let m = world_from_camera
+            .map(|w| take(&w, "world_from_camera"))
+            .transpose()?;
         guarded(|| {
-            let rows: [f32; 16] = m
-                .try_into()
-                .map_err(|_| anyhow::anyhow!("world_from_camera must be 4x4"))?;
+            let pose = match &m {
+                Some((m, _)) => {
+                    let rows: [f32; 16] = m
+                        .as_slice()
+                        .try_into()
+                        .map_err(|_| anyhow::anyhow!("world_from_camera must be 4x4"))?;
+                    glam::Mat4::from_cols_array(&rows).transpose()
+                }
+                None => glam::Mat4::IDENTITY,
+            };
             let inner = RsCamera {
                 width,
                 height,
@@ -106,21 +120,85 @@ impl Camera {
                 fy,
                 cx,
                 cy,
-                world_from_camera: glam::Mat4::from_cols_array(&rows).transpose(),
+                world_from_camera: pose,
             };
             inner.validate("camera")?;
-            Ok(Camera { inner })
+            Ok(Camera {
+                inner,
+                posed: m.is_some(),
+            })
         })
     }
 
-    /// Read a camera JSON file (SPEC.md).
+    /// Read a camera file of any format `cssc complete --camera` reads (SPEC.md's JSON, its
+    /// pose optional; Open3D's intrinsics or parameters JSON; ScanNet's intrinsic text matrix,
+    /// given `size`), or a TUM camera by name (`fr1`, `fr2`, `fr3`).
     #[staticmethod]
-    fn from_json(path: PathBuf) -> PyResult<Self> {
-        guarded(|| {
-            Ok(Camera {
-                inner: RsCamera::load(&path)?,
-            })
-        })
+    #[pyo3(signature = (path, size=None))]
+    fn from_json(path: PathBuf, size: Option<(u32, u32)>) -> PyResult<Self> {
+        guarded(|| from_file(&path.display().to_string(), size))
+    }
+
+    /// A camera from Open3D: a `PinholeCameraIntrinsic` (its width, height and intrinsic
+    /// matrix), or the path of its JSON; `extrinsic` (world to camera, 4x4, as Open3D keeps it)
+    /// gives the pose, else it has none.
+    #[staticmethod]
+    #[pyo3(signature = (intrinsic, extrinsic=None))]
+    fn from_open3d(
+        intrinsic: &Bound<'_, PyAny>,
+        extrinsic: Option<PyReadonlyArrayDyn<'_, f64>>,
+    ) -> PyResult<Self> {
+        let mut cam = if let Ok(path) = intrinsic.extract::<PathBuf>() {
+            guarded(|| from_file(&path.display().to_string(), None))?
+        } else {
+            let width: u32 = intrinsic.getattr("width")?.extract()?;
+            let height: u32 = intrinsic.getattr("height")?.extract()?;
+            let k = intrinsic.getattr("intrinsic_matrix")?;
+            let k: Vec<f64> = k
+                .call_method0("flatten")?
+                .call_method0("tolist")?
+                .extract()?;
+            if k.len() != 9 {
+                return Err(pyo3::exceptions::PyValueError::new_err(
+                    "intrinsic.intrinsic_matrix must be 3x3",
+                ));
+            }
+            let inner = RsCamera {
+                width,
+                height,
+                fx: k[0] as f32,
+                fy: k[4] as f32,
+                cx: k[2] as f32,
+                cy: k[5] as f32,
+                world_from_camera: glam::Mat4::IDENTITY,
+            };
+            guarded(|| inner.validate("Open3D intrinsic"))?;
+            Camera {
+                inner,
+                posed: false,
+            }
+        };
+        if let Some(e) = extrinsic {
+            let (m, shape) = take(&e, "extrinsic")?;
+            if shape != [4, 4] {
+                return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                    "extrinsic must be 4x4, got {shape:?}"
+                )));
+            }
+            let rows: Vec<f32> = m.iter().map(|&x| x as f32).collect();
+            let camera_from_world =
+                glam::Mat4::from_cols_array(&rows.try_into().expect("16 numbers")).transpose();
+            cam.inner.world_from_camera = camera_from_world.inverse();
+            guarded(|| cam.inner.validate("Open3D extrinsic"))?;
+            cam.posed = true;
+        }
+        Ok(cam)
+    }
+
+    /// Whether the camera carries a pose.
+    #[getter]
+    fn has_pose(&self) -> bool {
+        self.posed
     }
 
     /// A camera at `eye` looking at `target` (world Y up, OpenCV axes), `width` x `height`
@@ -145,6 +223,7 @@ impl Camera {
                     glam::Vec3::Y,
                     intr,
                 )?,
+                posed: true,
             })
         })
     }
@@ -210,6 +289,32 @@ impl Camera {
 #[derive(Clone)]
 pub struct Cloud {
     pub inner: PointCloud,
+}
+
+/// A camera from any camera file or TUM name ([`cssc::frame::camera`]); `size` for the formats
+/// that do not give one.
+fn from_file(spec: &str, size: Option<(u32, u32)>) -> anyhow::Result<Camera> {
+    let f = cssc::frame::camera::read(spec)?;
+    let (width, height) = f.pinhole.size.or(size).ok_or_else(|| {
+        anyhow::anyhow!(
+            "{spec}: the camera file ({}) gives no image size: pass size=(width, height)",
+            f.format
+        )
+    })?;
+    let inner = RsCamera {
+        width,
+        height,
+        fx: f.pinhole.fx,
+        fy: f.pinhole.fy,
+        cx: f.pinhole.cx,
+        cy: f.pinhole.cy,
+        world_from_camera: f.pose.unwrap_or(glam::Mat4::IDENTITY),
+    };
+    inner.validate(spec)?;
+    Ok(Camera {
+        inner,
+        posed: f.pose.is_some(),
+    })
 }
 
 /// `x` as a contiguous array of `T` of `shape` (`None`: any size), converted from another dtype
@@ -335,6 +440,26 @@ impl Cloud {
     #[getter]
     fn has_labels(&self) -> bool {
         self.inner.has_labels
+    }
+
+    /// (N,) uint8: 0 for observed points, k for those filled at step k of a completion; None
+    /// where the cloud does not carry it.
+    #[getter]
+    fn source<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyArrayDyn<u8>>>> {
+        if !self.inner.has_sources() {
+            return Ok(None);
+        }
+        array(py, self.inner.source.clone(), &[self.inner.len()]).map(Some)
+    }
+
+    /// (N,) float32: 1 for observed points, the class probability of the pixel a filled point
+    /// came from; None where the cloud does not carry it.
+    #[getter]
+    fn confidence<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyArrayDyn<f32>>>> {
+        if !self.inner.has_sources() {
+            return Ok(None);
+        }
+        array(py, self.inner.confidence.clone(), &[self.inner.len()]).map(Some)
     }
 
     fn __len__(&self) -> usize {
@@ -536,7 +661,7 @@ fn time_splat_in_rust(
 /// The method on one frame: (completed cloud, report JSON). `progress(step_json)` is called
 /// after every step.
 #[pyfunction]
-#[pyo3(signature = (rgb, depth, camera, label=None, config=None, planner=None, max_views=None, seed=0, stages=None, weights=None, progress=None))]
+#[pyo3(signature = (rgb, depth, camera, label=None, config=None, planner=None, max_views=None, seed=0, stages=None, weights=None, progress=None, keep_flying_pixels=false))]
 #[allow(clippy::too_many_arguments)]
 fn complete(
     py: Python<'_>,
@@ -551,9 +676,24 @@ fn complete(
     stages: Option<String>,
     weights: Option<PathBuf>,
     progress: Option<Py<PyAny>>,
+    keep_flying_pixels: bool,
 ) -> PyResult<(Cloud, String)> {
-    let (rgb, depth, label) = frame(&rgb, &depth, label.as_ref())?;
-    let camera = camera.inner;
+    let (rgb, mut depth, label) = frame(&rgb, &depth, label.as_ref())?;
+    // as `cssc complete` reads a frame: 0, NaN and infinities missing, flying pixels dropped
+    let mut missing = 0;
+    for d in &mut depth.data {
+        if !(d.is_finite() && *d > 0.0) {
+            *d = 0.0;
+            missing += 1;
+        }
+    }
+    let flying = if keep_flying_pixels {
+        0
+    } else {
+        cssc::frame::depth::drop_flying(&mut depth)
+    };
+    let posed = camera.posed;
+    let mut camera = camera.inner;
     let spec = guarded(|| {
         Ok(Spec {
             config: config.map(|s| parse_choice("config", &s)).transpose()?,
@@ -569,6 +709,21 @@ fn complete(
         guarded(|| {
             let ctx = ctx()?;
             let cfg = spec.config(ctx);
+            // a camera without a pose: the upright frame of the floor and the walls
+            let estimate = if posed {
+                None
+            } else {
+                let pinhole = cssc::frame::camera::Pinhole {
+                    fx: camera.fx,
+                    fy: camera.fy,
+                    cx: camera.cx,
+                    cy: camera.cy,
+                    size: Some((camera.width, camera.height)),
+                };
+                let e = cssc::frame::pose::estimate(&depth, &pinhole, label.as_ref())?;
+                camera.world_from_camera = e.world_from_camera;
+                Some(e)
+            };
             let input = Input { rgb, depth, camera };
             let c = spec.run(
                 ctx,
@@ -588,8 +743,15 @@ fn complete(
                     }
                 },
             )?;
-            let report = cssc::complete::report::json_of(&c).to_string();
-            Ok((Cloud { inner: c.cloud }, report))
+            let mut report = cssc::complete::report::json_of(&c);
+            report["input"] = serde_json::json!({
+                "pose": if posed { "given" } else { "estimated from the depth" },
+                "world_from_camera": camera.world_from_camera.transpose().to_cols_array(),
+                "estimate": estimate.map(|e| e.to_json()),
+                "depth_missing_pixels": missing,
+                "flying_pixels_dropped": flying,
+            });
+            Ok((Cloud { inner: c.cloud }, report.to_string()))
         })
     });
     if let Some(e) = callback_error {

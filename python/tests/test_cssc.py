@@ -267,3 +267,44 @@ def test_device_work_releases_the_gil(frame):
     inside = [t for t in ticks if t0 + 0.1 * (t1 - t0) < t < t0 + 0.8 * (t1 - t0)]
     assert t1 - t0 > 0.02, "the call is too short to tell"
     assert len(inside) >= 3, f"{len(inside)} steps of the other thread during a {1e3 * (t1 - t0):.0f} ms call"
+
+
+def test_a_camera_without_a_pose_completes_in_the_floors_frame(frame, tmp_path):
+    rgb, depth, label, cam = images(frame)
+    bare = cssc.Camera(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy)
+    assert not bare.has_pose and cam.has_pose
+    cloud, report = cssc.complete(rgb, depth, bare, label, planner="u5", max_views=2)
+    assert report["input"]["pose"] == "estimated from the depth"
+    floor = report["input"]["estimate"]["floor"]
+    # the true pose's up axis (world +Y in camera coordinates) and the floor's normal agree
+    up = np.asarray(cam.world_from_camera, np.float64)[1, :3]
+    assert np.degrees(np.arccos(np.clip(np.dot(up, floor["normal_camera"]), -1, 1))) < 3.0
+    # which points are real: the observed ones first (source 0, confidence 1)
+    assert cloud.source is not None and cloud.confidence is not None
+    observed = cloud.source == 0
+    assert observed.sum() == report["input_points"]
+    assert np.all(cloud.confidence[observed] == 1.0)
+    assert cloud.source.max() <= len(report["steps"])
+
+
+def test_cameras_from_open3d_and_other_formats(tmp_path):
+    (tmp_path / "o3d.json").write_text(
+        '{"width": 64, "height": 48, "intrinsic_matrix": [50, 0, 0, 0, 51, 0, 32, 24, 1]}')
+    c = cssc.Camera.from_open3d(str(tmp_path / "o3d.json"))
+    assert (c.width, c.height, c.fx, c.fy, c.cx, c.cy) == (64, 48, 50.0, 51.0, 32.0, 24.0)
+    assert not c.has_pose
+
+    class Intrinsic:  # the attributes of open3d.camera.PinholeCameraIntrinsic
+        width, height = 64, 48
+        intrinsic_matrix = np.array([[50.0, 0, 32], [0, 51, 24], [0, 0, 1]])
+
+    ext = np.eye(4)
+    ext[:3, 3] = [0.0, -1.5, 0.0]  # world to camera: the camera 1.5 m up
+    c = cssc.Camera.from_open3d(Intrinsic(), ext)
+    assert c.has_pose and abs(np.asarray(c.world_from_camera)[1, 3] - 1.5) < 1e-6
+    (tmp_path / "k.txt").write_text("50 0 32 0\n0 51 24 0\n0 0 1 0\n0 0 0 1\n")
+    c = cssc.Camera.from_json(str(tmp_path / "k.txt"), size=(64, 48))
+    assert (c.fx, c.cx) == (50.0, 32.0)
+    with pytest.raises(cssc.Error, match="no image size"):
+        cssc.Camera.from_json(str(tmp_path / "k.txt"))
+    assert cssc.Camera.from_json("fr1").fx == pytest.approx(517.3)

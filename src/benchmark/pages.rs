@@ -39,12 +39,7 @@ fn added(out: &Path, scene: &str, row: &str, p0: &PointCloud) -> Result<Added> {
     let n = p0.len();
     let prefix = c.len() >= n && c.positions[..n] == p0.positions[..];
     let first = if prefix { n } else { 0 };
-    let cloud = PointCloud {
-        positions: c.positions[first..].to_vec(),
-        colors: c.colors[first..].to_vec(),
-        labels: c.labels[first..].to_vec(),
-        has_labels: c.has_labels,
-    };
+    let cloud = c.slice(first..c.len());
     let counts: Vec<usize> = v["points_added"]
         .as_array()
         .map(|a| {

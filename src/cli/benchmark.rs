@@ -161,12 +161,70 @@ pub struct ViewArgs {
     /// A title above the strip.
     #[arg(long)]
     title: Option<String>,
+    /// What the points' colours show: their colour, their label, or their source (grey where
+    /// observed, a hue per step where filled; a completed.ply carries it).
+    #[arg(long, value_enum, default_value_t = ColorBy::Rgb)]
+    color: ColorBy,
     /// Put azimuth 0 on this camera's side (e.g. the input camera.json).
     #[arg(long)]
     camera: Option<PathBuf>,
     /// Tile width and height in pixels.
     #[arg(long, default_value = "240x180")]
     tile: String,
+}
+
+/// `cssc view --color`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum ColorBy {
+    Rgb,
+    Label,
+    Source,
+}
+
+/// The colours `by` gives the cloud read from `path`.
+fn recolor(cloud: &mut cssc::cloud::PointCloud, by: ColorBy, path: &std::path::Path) -> Result<()> {
+    match by {
+        ColorBy::Rgb => {}
+        ColorBy::Label => {
+            if !cloud.has_labels {
+                bail!("{}: the cloud has no label property", path.display());
+            }
+            cloud.colors = cloud
+                .labels
+                .iter()
+                .map(|&l| cssc::labels::color(l))
+                .collect();
+        }
+        ColorBy::Source => {
+            if !cloud.has_sources() {
+                bail!(
+                    "{}: the cloud has no source property (cssc complete's completed.ply has)",
+                    path.display()
+                );
+            }
+            let steps = cloud.source.iter().copied().max().unwrap_or(0).max(1) as f32;
+            cloud.colors = cloud
+                .source
+                .iter()
+                .map(|&s| {
+                    if s == 0 {
+                        [158, 158, 158]
+                    } else {
+                        hue(0.8 * (s as f32 - 1.0) / (steps - 1.0).max(1.0))
+                    }
+                })
+                .collect();
+        }
+    }
+    Ok(())
+}
+
+/// A saturated colour of hue `h` in [0, 1) (the viewer page's step colours).
+fn hue(h: f32) -> [u8; 3] {
+    [0.0f32, 4.0, 2.0].map(|o| {
+        let v = (((h * 6.0 + o) % 6.0) - 3.0).abs() - 1.0;
+        (255.0 * v.clamp(0.0, 1.0)).round() as u8
+    })
 }
 
 pub fn view(a: ViewArgs) -> Result<()> {
@@ -179,7 +237,11 @@ pub fn view(a: ViewArgs) -> Result<()> {
     let clouds: Vec<_> = a
         .clouds
         .iter()
-        .map(|p| ply::read(p))
+        .map(|p| {
+            let mut c = ply::read(p)?;
+            recolor(&mut c, a.color, p)?;
+            Ok(c)
+        })
         .collect::<Result<_>>()?;
     let front = a
         .camera
@@ -227,7 +289,7 @@ pub fn view(a: ViewArgs) -> Result<()> {
             page.layers.push(cssc::html::Layer {
                 name: name.clone(),
                 cloud,
-                source: None,
+                source: cloud.has_sources().then(|| cloud.source.clone()),
                 visible: true,
             });
         }

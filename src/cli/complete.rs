@@ -143,6 +143,7 @@ pub fn run(a: CompleteArgs) -> Result<()> {
         depth,
         label,
         camera,
+        info,
     } = a.input.load()?;
     let gt = a
         .gt_dir
@@ -160,16 +161,11 @@ pub fn run(a: CompleteArgs) -> Result<()> {
         print_stages,
         print_step,
     )?;
-    report::write(&staging.dir, &c)?;
+    report::write(&staging.dir, &c, Some(info.to_json(&camera)))?;
     // the page: with ground truth, its cloud and the metrics of the input and the completion
     let evals = match &gt {
         Some(g) => {
-            let observed = cssc::cloud::PointCloud {
-                positions: c.cloud.positions[..c.input_points].to_vec(),
-                colors: c.cloud.colors[..c.input_points].to_vec(),
-                labels: c.cloud.labels[..c.input_points].to_vec(),
-                has_labels: true,
-            };
+            let observed = c.cloud.slice(0..c.input_points);
             let before = eval::evaluate(&observed, &g.cloud, None, Backend::fastest(ctx))?;
             let after = eval::evaluate(&c.cloud, &g.cloud, None, Backend::fastest(ctx))?;
             Some((before, after))
@@ -255,7 +251,7 @@ pub fn demo(a: DemoArgs) -> Result<()> {
     )?;
     // The report's files and the two evaluations side by side (host work on both cores).
     let (written, evaluated) = rayon::join(
-        || report::write(d, &c),
+        || report::write(d, &c, None),
         || -> Result<_> {
             let before = eval::evaluate(&p0, &gt.cloud, None, Backend::fastest(ctx))
                 .context("evaluating the input")?;

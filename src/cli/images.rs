@@ -95,12 +95,14 @@ pub struct BackprojectArgs {
 }
 
 pub fn backproject(a: BackprojectArgs) -> Result<()> {
+    // every pixel with a depth becomes a point: no flying-pixel filter here
     let Frame {
         rgb,
         depth,
         label,
         camera: cam,
-    } = a.input.load()?;
+        ..
+    } = a.input.load_keeping(true)?;
     let inp = backproject::RgbdInput {
         depth: &depth,
         rgb: Some(&rgb),

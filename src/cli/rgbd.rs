@@ -1,71 +1,77 @@
 //! The RGB-D input arguments shared by the commands that read one frame (`complete`,
-//! `backproject`): the images and camera, checked against each other.
+//! `backproject`): the images, the camera in any of the formats sensors and datasets use, the
+//! pose given or found ([`cssc::frame`]).
 
-use anyhow::{bail, Result};
-use cssc::camera::Camera;
-use cssc::formats::png::{self, DepthImage, LabelImage, RgbImage};
+use anyhow::Result;
+pub use cssc::frame::Frame;
+use cssc::frame::{self, Source};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct RgbdArgs {
-    /// 8-bit sRGB PNG.
+    /// Colour image (8-bit PNG); at another resolution than the depth it is resampled into the
+    /// depth camera (see --rgb-camera).
     #[arg(long)]
     pub rgb: PathBuf,
-    /// 16-bit depth PNG (millimeters by default, 0 = missing).
+    /// Depth: a 16-bit PNG (--depth-scale units a metre; 0 = missing) or a float32 .npy in
+    /// metres (0, NaN, inf = missing).
     #[arg(long)]
     pub depth: PathBuf,
     /// 8-bit label PNG of class ids 0..=11 (segmentation).
     #[arg(long)]
     pub label: Option<PathBuf>,
-    /// Camera JSON (SPEC.md).
+    /// The depth camera: a camera file (SPEC.md JSON, its world_from_camera optional; Open3D's
+    /// PinholeCameraIntrinsic / PinholeCameraParameters JSON; ScanNet's intrinsic_depth.txt),
+    /// or a TUM RGB-D camera: fr1, fr2, fr3 (depth scale 5000).
+    #[arg(long, required_unless_present = "intrinsics")]
+    pub camera: Option<String>,
+    /// The depth camera's intrinsics instead of a file: fx,fy,cx,cy (pixels).
+    #[arg(long, conflicts_with = "camera")]
+    pub intrinsics: Option<String>,
+    /// The camera's pose: a 4x4 camera-to-world text matrix (ScanNet's pose/*.txt, row-major)
+    /// or JSON; without one (here or in the camera file) the pose is found from the floor and
+    /// the walls in the depth.
     #[arg(long)]
-    pub camera: PathBuf,
-    /// Depth units per meter (1000 = millimeters).
-    #[arg(long, default_value_t = 1000.0)]
-    pub depth_scale: f32,
-}
-
-/// One frame read from [`RgbdArgs`].
-pub struct Frame {
-    pub rgb: RgbImage,
-    pub depth: DepthImage,
-    pub label: Option<LabelImage>,
-    pub camera: Camera,
+    pub pose: Option<PathBuf>,
+    /// Find the pose from the depth even though one is given.
+    #[arg(long)]
+    pub estimate_pose: bool,
+    /// The given pose's world has Z up (ScanNet, many SLAM systems): turn it to Y up.
+    #[arg(long)]
+    pub pose_z_up: bool,
+    /// The colour camera (a camera file or fx,fy,cx,cy at the colour image's resolution), where
+    /// it differs from the depth camera (same centre assumed, as registered RGB-D sensors).
+    #[arg(long)]
+    pub rgb_camera: Option<String>,
+    /// Depth units a metre (default 1000, millimetres; 5000 for the TUM cameras).
+    #[arg(long)]
+    pub depth_scale: Option<f32>,
+    /// Keep the depth's flying pixels (mixed depths across object edges) instead of dropping
+    /// them.
+    #[arg(long)]
+    pub keep_flying_pixels: bool,
 }
 
 impl RgbdArgs {
-    /// Read every file; the images must match the camera's size.
+    /// Read and make the frame.
     pub fn load(&self) -> Result<Frame> {
-        let camera = Camera::load(&self.camera)?;
-        let rgb = png::read_rgb(&self.rgb)?;
-        let depth = png::read_depth(&self.depth, self.depth_scale)?;
-        let label = self.label.as_deref().map(png::read_label).transpose()?;
-        let want = (camera.width, camera.height);
-        for (path, what, size) in [
-            (&self.rgb, "RGB image", (rgb.width, rgb.height)),
-            (&self.depth, "depth image", (depth.width, depth.height)),
-        ]
-        .into_iter()
-        .chain(label.iter().map(|l| {
-            let path = self.label.as_ref().expect("read from it");
-            (path, "label image", (l.width, l.height))
-        })) {
-            if size != want {
-                bail!(
-                    "{}: {what} is {}x{} but the camera is {}x{}",
-                    path.display(),
-                    size.0,
-                    size.1,
-                    want.0,
-                    want.1
-                );
-            }
-        }
-        Ok(Frame {
-            rgb,
-            depth,
-            label,
-            camera,
+        self.load_keeping(self.keep_flying_pixels)
+    }
+
+    /// The frame, its flying pixels kept where `keep` (`cssc backproject` keeps every pixel).
+    pub fn load_keeping(&self, keep: bool) -> Result<Frame> {
+        frame::load(&Source {
+            rgb: Some(&self.rgb),
+            depth: Some(&self.depth),
+            label: self.label.as_deref(),
+            camera: self.camera.as_deref(),
+            intrinsics: self.intrinsics.as_deref(),
+            pose: self.pose.as_deref(),
+            rgb_camera: self.rgb_camera.as_deref(),
+            depth_scale: self.depth_scale,
+            estimate_pose: self.estimate_pose,
+            pose_z_up: self.pose_z_up,
+            keep_flying: keep,
         })
     }
 }

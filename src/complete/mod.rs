@@ -316,6 +316,29 @@ pub fn views(cfg: &Config, p0: &PointCloud, input: &Camera) -> Result<(Vec<Camer
     Ok((step, area))
 }
 
+/// The confidences of the points a step's back-projection emitted: the filled pixels'
+/// ([`Filled::confidence`]) that it selects (finite depth above 0, masked), in its row-major
+/// order.
+fn emitted_confidence(ctx: &GpuContext, f: &Filled, n: usize, added: usize) -> Result<Vec<f32>> {
+    if added == 0 {
+        return Ok(Vec::new());
+    }
+    let depth: Vec<f32> = ctx.read(&f.depth, n)?;
+    let mask: Vec<u32> = ctx.read(&f.mask, n)?;
+    let conf: Vec<f32> = ctx.read(&f.confidence, n)?;
+    let out: Vec<f32> = (0..n)
+        .filter(|&i| depth[i].is_finite() && depth[i] > 0.0 && mask[i] != 0)
+        .map(|i| conf[i].clamp(0.0, 1.0))
+        .collect();
+    if out.len() != added {
+        bail!(
+            "{} filled pixels selected on the host, {added} points back-projected",
+            out.len()
+        );
+    }
+    Ok(out)
+}
+
 /// Host copy of one view's maps.
 fn read_maps(ctx: &GpuContext, m: MapsView, cam: &Camera) -> Result<ViewMaps> {
     let (n, at) = (cam.pixels(), m.offset as usize);
@@ -412,6 +435,8 @@ pub struct Run<'a> {
     images: Vec<StepImages>,
     totals: StageTimes,
     setup_ms: Vec<(String, f64)>,
+    /// Per point added so far, the class probability of the pixel it came from.
+    confidence: Vec<f32>,
 }
 
 /// Run the method on `input` (see the module docs).
@@ -523,6 +548,7 @@ impl<'a> Run<'a> {
             images: Vec::new(),
             totals: StageTimes::default(),
             setup_ms,
+            confidence: Vec::new(),
         })
     }
 
@@ -612,6 +638,8 @@ impl<'a> Run<'a> {
         (times.inpaint, dev.inpaint) = t.end();
         let t = Lap::start();
         let (new_pts, added) = backproject_buffers(ctx, &f.depth, &f.attr, Some(&f.mask), vcam)?;
+        self.confidence
+            .extend(emitted_confidence(ctx, &f, vcam.pixels(), added)?);
         (times.backproject, dev.backproject) = t.end();
         let t = Lap::start();
         let gt = self.opts.ground_truth;
@@ -705,6 +733,24 @@ impl<'a> Run<'a> {
         let packed: Vec<[u32; 4]> = self.cloud.cloud.read(self.ctx)?;
         let mut cloud = PointCloud::from_packed(&packed);
         cloud.has_labels = true;
+        // which points are real: P0's observed (source 0, confidence 1), then each step's
+        let n0 = self.prep.p0.len();
+        cloud.source = vec![0; n0];
+        for s in &self.steps {
+            cloud
+                .source
+                .extend(std::iter::repeat_n(s.step.min(255) as u8, s.points_added));
+        }
+        cloud.confidence = vec![1.0; n0];
+        cloud.confidence.extend_from_slice(&self.confidence);
+        if !cloud.has_sources() {
+            bail!(
+                "{} points but {} sources and {} confidences",
+                cloud.len(),
+                cloud.source.len(),
+                cloud.confidence.len()
+            );
+        }
         let s = self.stages;
         Ok(Completion {
             cloud,

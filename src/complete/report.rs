@@ -172,8 +172,9 @@ fn tiles(c: &Completion, k: usize) -> Vec<Vec<[u8; 3]>> {
     ]
 }
 
-/// Write every result of `c` into `dir` (see the module docs).
-pub fn write(dir: &Path, c: &Completion) -> Result<()> {
+/// Write every result of `c` into `dir` (see the module docs); `input` (how the frame was
+/// read: its camera format, pose, depth) goes into report.json where given.
+pub fn write(dir: &Path, c: &Completion, input: Option<serde_json::Value>) -> Result<()> {
     // Every file on its own (PNG encoding is most of the time): the steps' images, the montage
     // and the cloud side by side.
     let (w, h) = (c.config.step.width, c.config.step.height);
@@ -206,9 +207,13 @@ pub fn write(dir: &Path, c: &Completion) -> Result<()> {
     let cloud = || ply::write(&dir.join("completed.ply"), &c.cloud);
     let (a, (b, d)) = rayon::join(steps, || rayon::join(montage, cloud));
     a.and(b).and(d)?;
+    let mut report = json_of(c);
+    if let Some(i) = input {
+        report["input"] = i;
+    }
     atomic::write(
         &dir.join("report.json"),
-        serde_json::to_string_pretty(&json_of(c))?.as_bytes(),
+        serde_json::to_string_pretty(&report)?.as_bytes(),
     )
 }
 

@@ -4,8 +4,8 @@
 //! was given, its cloud as a third layer and the metric tables.
 //!
 //! The completed cloud is `P0` followed by each step's new points in step order (the merge
-//! appends), so the sources follow from `input_points` and the steps' `points_added`; the input
-//! is that cloud's observed points, shown as its own layer.
+//! appends; its `source` says which is which), so the input is its first `input_points`,
+//! shown as a layer of their own.
 
 use super::{Completion, StepRecord};
 use crate::camera::Camera;
@@ -23,20 +23,6 @@ pub struct Truth<'a> {
     pub completed: &'a Metrics,
 }
 
-/// Per point of the completed cloud: 0 for the input's, k for those step k added; `None` where
-/// the counts do not add up to the cloud (then the page shows no sources).
-pub fn sources(c: &Completion) -> Option<Vec<u8>> {
-    let added: usize = c.steps.iter().map(|s| s.points_added).sum();
-    if c.input_points + added != c.cloud.len() {
-        return None;
-    }
-    let mut s = vec![0u8; c.input_points];
-    for st in &c.steps {
-        s.extend(std::iter::repeat_n(st.step.min(255) as u8, st.points_added));
-    }
-    Some(s)
-}
-
 /// The run's viewer page (`report.html`) at `path`; `title` heads it.
 pub fn write(
     path: &Path,
@@ -45,13 +31,8 @@ pub fn write(
     input_camera: &Camera,
     truth: Option<Truth>,
 ) -> Result<()> {
-    let source = sources(c);
-    let observed = PointCloud {
-        positions: c.cloud.positions[..c.input_points.min(c.cloud.len())].to_vec(),
-        colors: c.cloud.colors[..c.input_points.min(c.cloud.colors.len())].to_vec(),
-        labels: c.cloud.labels[..c.input_points.min(c.cloud.labels.len())].to_vec(),
-        has_labels: c.cloud.has_labels,
-    };
+    let source = c.cloud.has_sources().then(|| c.cloud.source.clone());
+    let observed = c.cloud.slice(0..c.input_points.min(c.cloud.len()));
     let mut page = Viewer::new(title);
     page.layers.push(Layer {
         name: "completed".into(),

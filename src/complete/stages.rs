@@ -185,6 +185,9 @@ pub struct Filled {
     pub depth: GpuBuffer,
     pub attr: GpuBuffer,
     pub mask: GpuBuffer,
+    /// Per pixel, the probability of the class a fill took (f32; what `completed.ply`'s
+    /// `confidence` gives the point the pixel becomes), set by the label pass.
+    pub confidence: GpuBuffer,
 }
 
 impl Filled {
@@ -282,6 +285,7 @@ impl Inpainter for GuidedInpaint {
             depth: ctx.zeroed(n * 4),
             attr: ctx.zeroed(n * 4),
             mask: ctx.zeroed(n * 4),
+            confidence: ctx.zeroed(n * 4),
         };
         self.run(
             ctx,
@@ -294,6 +298,7 @@ impl Inpainter for GuidedInpaint {
                 at(5, &f.depth),
                 at(6, &f.attr),
                 at(7, &f.mask),
+                at(11, &f.confidence),
             ],
         )?;
         Ok(f)
@@ -317,6 +322,7 @@ impl GuidedInpaint {
             depth: Self::copy(ctx, &f.depth, bytes),
             attr: Self::copy(ctx, &f.attr, bytes),
             mask: Self::copy(ctx, &f.mask, bytes),
+            confidence: f.confidence,
         };
         self.run(
             ctx,

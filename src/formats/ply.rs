@@ -294,6 +294,8 @@ fn read_vertices(el: &Element, cur: &mut Body) -> Result<PointCloud> {
     let rgb = [idx("red"), idx("green"), idx("blue")];
     let has_rgb = rgb.iter().all(|i| i.is_some());
     let il = idx("label");
+    // a completion's per-point extras (SPEC.md's completed.ply): both, or neither is kept
+    let extras = idx("source").zip(idx("confidence"));
     let types: Vec<Option<Scalar>> = el
         .props
         .iter()
@@ -354,6 +356,17 @@ fn read_vertices(el: &Element, cur: &mut Body) -> Result<PointCloud> {
             None => 0,
         };
         cloud.push(p, color, label);
+        if let Some((is, ic)) = extras {
+            let (src, conf) = (vals[is], vals[ic]);
+            if !((0.0..=255.0).contains(&src) && src.fract() == 0.0) {
+                bail!("vertex {i} has source {src}, not a step number 0..=255");
+            }
+            if !(conf.is_finite() && (0.0..=1.0).contains(&conf)) {
+                bail!("vertex {i} has confidence {conf}, not a probability");
+            }
+            cloud.source.push(src as u8);
+            cloud.confidence.push(conf as f32);
+        }
     }
     Ok(cloud)
 }
@@ -363,15 +376,23 @@ pub fn write(path: &Path, cloud: &PointCloud) -> Result<()> {
     crate::atomic::write_with(path, |w| write_to(w, cloud))
 }
 
-/// Write `cloud` in SPEC.md's binary layout to any writer.
+/// Write `cloud` in SPEC.md's binary layout to any writer; a cloud that carries per-point
+/// sources and confidences ([`PointCloud::has_sources`]) adds `uchar source` and `float
+/// confidence` after the label.
 pub fn write_to(w: &mut dyn Write, cloud: &PointCloud) -> Result<()> {
+    let extras = cloud.has_sources() && !cloud.is_empty();
     write!(
         w,
         "ply\nformat binary_little_endian 1.0\ncomment written by cssc\nelement vertex {}\n\
          property float x\nproperty float y\nproperty float z\n\
          property uchar red\nproperty uchar green\nproperty uchar blue\n\
-         property uchar label\nend_header\n",
-        cloud.len()
+         property uchar label\n{}end_header\n",
+        cloud.len(),
+        if extras {
+            "property uchar source\nproperty float confidence\n"
+        } else {
+            ""
+        }
     )?;
     let mut buf = Vec::with_capacity(16 * 4096);
     for i in 0..cloud.len() {
@@ -380,6 +401,10 @@ pub fn write_to(w: &mut dyn Write, cloud: &PointCloud) -> Result<()> {
         }
         buf.extend_from_slice(&cloud.colors[i]);
         buf.push(cloud.labels[i]);
+        if extras {
+            buf.push(cloud.source[i]);
+            buf.extend_from_slice(&cloud.confidence[i].to_le_bytes());
+        }
         if buf.len() >= 15 * 4096 {
             w.write_all(&buf)?;
             buf.clear();

@@ -340,6 +340,7 @@ mod tests {
             colors: vec![[1, 2, 3]; 1000],
             labels: vec![3; 1000],
             has_labels: true,
+            ..Default::default()
         };
         let mut v = Viewer::new("t");
         v.cap = 100;

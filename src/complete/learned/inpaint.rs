@@ -177,11 +177,22 @@ impl Inpainter for LearnedInpaint {
         let attr: Vec<u32> = (0..n)
             .map(|i| pack_attr([0; 3], if fill[i] == 1 { lab[i] } else { 0 }))
             .collect();
+        // the label net's probability of the class each fill took
+        let confidence: Vec<f32> = (0..n)
+            .map(|i| {
+                if fill[i] == 1 {
+                    p[lab[i] as usize * n + i]
+                } else {
+                    0.0
+                }
+            })
+            .collect();
         *self.state.borrow_mut() = Some((view, p));
         Ok(Filled {
             depth: ctx.upload(&vec![0f32; n]),
             attr: ctx.upload(&attr),
             mask: ctx.upload(&fill),
+            confidence: ctx.upload(&confidence),
         })
     }
 
@@ -215,8 +226,8 @@ impl Inpainter for LearnedInpaint {
             .collect();
         Ok(Filled {
             depth: ctx.upload(&depth),
-            attr: f.attr,
             mask: ctx.upload(&mask),
+            ..f
         })
     }
 
@@ -233,9 +244,8 @@ impl Inpainter for LearnedInpaint {
             })
             .collect();
         Ok(Filled {
-            depth: f.depth,
             attr: ctx.upload(&out),
-            mask: f.mask,
+            ..f
         })
     }
 }
