@@ -210,6 +210,8 @@ fn update_manifest(
             "seed": o.seed,
             "steps": s.state.step,
             "wall_seconds": s.state.seconds,
+            "batch": o.batch,
+            "samples_per_second": s.samples_per_s.is_finite().then_some(s.samples_per_s),
             "device": format!("{} ({:?})", ctx.info.name, ctx.info.backend),
             "final_train_loss": s.state.train.last().map(|t| t.1),
             "final_validation": s.state.val.last().map(|v| v.1.iter().cloned().collect::<std::collections::BTreeMap<_, _>>()),
@@ -278,12 +280,14 @@ fn run_stage<S: Stage>(ctx: &GpuContext, st: &S, o: &Options, ds: &Dataset) -> R
             .join(", ")
     });
     println!(
-        "{}: step {} of {}, loss {:.4}, validation {val}, {:.0} s; weights in {}",
+        "{}: step {} of {}, loss {:.4}, validation {val}, {:.0} s ({:.2} samples/s, batch {}); weights in {}",
         s.state.stage,
         s.state.step,
         o.steps,
         s.last_loss,
         s.state.seconds,
+        s.samples_per_s,
+        o.batch,
         o.out.display()
     );
     Ok(())
@@ -308,6 +312,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         }
     };
     let (steps, batch, lr) = defaults(kind);
+    let batch = a.batch.unwrap_or(batch);
     let o = Options {
         data: a.data.clone(),
         out: if kind == StageKind::Joint {
@@ -322,13 +327,14 @@ pub fn run(a: TrainArgs) -> Result<()> {
         lr: a.lr.unwrap_or(lr),
         val_every: a.val_every.max(1),
         ckpt_every: a.ckpt_every.max(1),
+        batch,
         progress: show,
         command: command_line(),
     };
     cssc::atomic::ensure_dir(&o.out)?;
     let guide = !matches!(kind, StageKind::Seg | StageKind::Volume);
     prepare(ctx, &ds, &a.out, guide, show)?;
-    let c = Common::new(ds.clone(), a.batch.unwrap_or(batch))?;
+    let c = Common::new(ds.clone(), batch)?;
     let fixed = Weights {
         dir: a.out.clone(),
         size,

@@ -2,7 +2,9 @@
 //! (inference tape) and `forward_backward` (training tape, mean of the output as the loss,
 //! backward), GFLOP/s of the arithmetic kernels, and in the row's work text the parameter count
 //! and the activation memory a training forward keeps; `net_step_tiny`, the three inpainting
-//! nets of one completion step together at the tiny step resolution. Paper-size rows run once
+//! nets of one completion step together at the tiny step resolution; `train_<name>_tiny`, one
+//! optimiser step of each stage net at the batch and crop `cssc train` uses, in samples per
+//! second and as a share of the same run's `fma_peak`. Paper-size rows run once
 //! after the warm-up (they take minutes on a CPU). Whole networks have no CPU reference row
 //! (`rel_err` is null); every op they use is checked against its float64 reference by the tests.
 
@@ -59,20 +61,26 @@ fn random(ctx: &GpuContext, rng: &mut Rng, shape: &[usize]) -> Result<Var> {
     )?)))
 }
 
-fn mask(ctx: &GpuContext, rng: &mut Rng, h: usize, w: usize) -> Result<Var> {
-    let m: Vec<f32> = (0..h * w)
+fn mask(ctx: &GpuContext, rng: &mut Rng, n: usize, h: usize, w: usize) -> Result<Var> {
+    let m: Vec<f32> = (0..n * h * w)
         .map(|_| (rng.uniform() < 0.8) as u8 as f32)
         .collect();
-    Ok(Var::constant(Tensor::from_slice(ctx, &[1, 1, h, w], &m)?))
+    Ok(Var::constant(Tensor::from_slice(ctx, &[n, 1, h, w], &m)?))
 }
 
-fn case(ctx: &GpuContext, name: &str, size: Size) -> Result<Case> {
+/// A batch size and, for the 2-D nets, the crop (width, height) they train on.
+type Shape = (usize, Option<(usize, usize)>);
+
+/// The network `name` at `size` on random inputs: one input at its config's resolution, or
+/// `Some(shape)`: a batch, and for the 2-D nets the crop (the planner: `batch` states).
+fn case(ctx: &GpuContext, name: &str, size: Size, shape: Option<Shape>) -> Result<Case> {
     let mut rng = Rng::new(3);
+    let at = |res: (usize, usize)| shape.map_or((1, res), |s| (s.0, s.1.unwrap_or(res)));
     Ok(match name {
         "seg" => {
             let c = SegConfig::new(size);
-            let (w, h) = c.resolution;
-            let inputs = vec![random(ctx, &mut rng, &[1, c.in_ch, h, w])?];
+            let (n, (w, h)) = at(c.resolution);
+            let inputs = vec![random(ctx, &mut rng, &[n, c.in_ch, h, w])?];
             Case::new(SegNet::new(ctx, c, 1)?, inputs, |m, t, v| {
                 m.forward(t, &v[0])
             })
@@ -81,9 +89,10 @@ fn case(ctx: &GpuContext, name: &str, size: Size) -> Result<Case> {
             let c = VolumeConfig::new(size);
             let [x, y, z] = c.input;
             let [a, b, d] = c.output();
+            let (n, _) = at((x, y));
             let inputs = vec![
-                random(ctx, &mut rng, &[1, 1, x, y, z])?,
-                random(ctx, &mut rng, &[1, EVIDENCE, a, b, d])?,
+                random(ctx, &mut rng, &[n, 1, x, y, z])?,
+                random(ctx, &mut rng, &[n, EVIDENCE, a, b, d])?,
             ];
             Case::new(VolumeNet::new(ctx, c, 1)?, inputs, |m, t, v| {
                 m.forward(t, &v[0], &v[1])
@@ -96,10 +105,10 @@ fn case(ctx: &GpuContext, name: &str, size: Size) -> Result<Case> {
                 (DEPTH_INPUTS, 1)
             };
             let c = InpaintConfig::new(size, cin, cout);
-            let (w, h) = c.resolution;
+            let (n, (w, h)) = at(c.resolution);
             let inputs = vec![
-                random(ctx, &mut rng, &[1, cin, h, w])?,
-                mask(ctx, &mut rng, h, w)?,
+                random(ctx, &mut rng, &[n, cin, h, w])?,
+                mask(ctx, &mut rng, n, h, w)?,
             ];
             Case::new(InpaintNet::new(ctx, c, 1)?, inputs, |m, t, v| {
                 m.forward(t, &v[0], &v[1])
@@ -107,11 +116,11 @@ fn case(ctx: &GpuContext, name: &str, size: Size) -> Result<Case> {
         }
         "inpaint_rgb" => {
             let c = RgbConfig::new(size, RGB_GUIDE);
-            let (w, h) = c.refine.resolution;
+            let (n, (w, h)) = at(c.refine.resolution);
             let inputs = vec![
-                random(ctx, &mut rng, &[1, 3, h, w])?,
-                random(ctx, &mut rng, &[1, RGB_GUIDE, h, w])?,
-                mask(ctx, &mut rng, h, w)?,
+                random(ctx, &mut rng, &[n, 3, h, w])?,
+                random(ctx, &mut rng, &[n, RGB_GUIDE, h, w])?,
+                mask(ctx, &mut rng, n, h, w)?,
             ];
             Case::new(RgbNet::new(ctx, c, 1)?, inputs, |m, t, v| {
                 Ok(m.forward(t, &v[0], &v[1], &v[2])?.rgb)
@@ -120,8 +129,9 @@ fn case(ctx: &GpuContext, name: &str, size: Size) -> Result<Case> {
         _ => {
             let c = PlannerConfig::new(size);
             let a = c.resolution;
-            let used = Tensor::zeros(ctx, &[1, c.views])?;
-            let inputs = vec![random(ctx, &mut rng, &[c.views, c.in_ch, a, a])?];
+            let (n, _) = at((a, a));
+            let used = Tensor::zeros(ctx, &[n, c.views])?;
+            let inputs = vec![random(ctx, &mut rng, &[n * c.views, c.in_ch, a, a])?];
             Case::new(
                 PlannerNet::new(ctx, c, false, 1)?,
                 inputs,
@@ -189,7 +199,7 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
             if !kernel.contains(filter) {
                 continue;
             }
-            let c = case(ctx, name, size)?;
+            let c = case(ctx, name, size, None)?;
             let runs = if size == Size::Paper { 1 } else { runs };
             let act = activations(ctx, &c)?;
             let shapes: Vec<_> = c.inputs.iter().map(|v| v.shape.clone()).collect();
@@ -216,7 +226,7 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
     if "net_step_tiny".contains(filter) {
         let cases: Vec<Case> = ["inpaint_label", "inpaint_depth", "inpaint_rgb"]
             .into_iter()
-            .map(|n| case(ctx, n, Size::Tiny))
+            .map(|n| case(ctx, n, Size::Tiny, None))
             .collect::<Result<_>>()?;
         stats::take();
         let ms = median_ms(runs, || {
@@ -240,8 +250,80 @@ pub fn rows(ctx: &GpuContext, filter: &str, runs: usize, emit: &mut dyn FnMut(Ro
     if "train_step_unet16_120x160".contains(filter) {
         emit(train_step_unet16(ctx, runs)?);
     }
+    train_rows(ctx, filter, runs, emit)
+}
+
+/// `train_<net>_tiny`: one optimiser step of each stage net at the batch and crop `cssc train`
+/// gives it ([`TRAIN_SHAPES`]) on random inputs: forward, the mean of the output as the loss,
+/// backward, Adam, the wait for the device; samples per second and the share of the same
+/// run's `fma_peak` in the work text. `CSSC_BENCH_BATCH` multiplies every batch (to measure
+/// what larger batches give).
+fn train_rows(
+    ctx: &GpuContext,
+    filter: &str,
+    runs: usize,
+    emit: &mut dyn FnMut(Row),
+) -> Result<()> {
+    use crate::nn::optim::Adam;
+    let scale: usize =
+        match std::env::var("CSSC_BENCH_BATCH") {
+            Ok(v) => v.parse().ok().filter(|&k| k > 0).ok_or_else(|| {
+                anyhow::anyhow!("CSSC_BENCH_BATCH={v:?}: a positive whole number")
+            })?,
+            Err(_) => 1,
+        };
+    let mut peak = None;
+    for (name, (batch, crop)) in TRAIN_SHAPES {
+        let kernel = format!("train_{name}_tiny");
+        if !kernel.contains(filter) {
+            continue;
+        }
+        let peak = match peak {
+            Some(p) => p,
+            None => *peak.insert(crate::nn::bench::fma_peak(ctx, runs)?.gflops.unwrap_or(0.0)),
+        };
+        let batch = batch * scale;
+        let c = case(ctx, name, Size::Tiny, Some((batch, crop)))?;
+        c.net.set_training(true);
+        let mut adam = Adam::default();
+        stats::take();
+        let ms = median_ms(runs, || {
+            let t = Tape::new(ctx);
+            let y = (c.run)(&t, &c.inputs)?;
+            let loss = mean(&t, &y)?;
+            let grads = t.backward(&loss)?;
+            adam.step(ctx, &c.net.params(), &grads)?;
+            ctx.wait()
+        })?;
+        let gf = stats::take() / (runs + 1) as f64 / ms / 1e6;
+        let shapes: Vec<_> = c.inputs.iter().map(|v| v.shape.clone()).collect();
+        emit(Row {
+            kernel,
+            pass: "train_step".into(),
+            ms,
+            device_ms: None,
+            gflops: Some(gf),
+            rel_err: None,
+            work: format!(
+                "{:.2} samples/s, {:.1}% of fma_peak ({peak:.1} GFLOP/s this run); batch {batch}, inputs {shapes:?}",
+                batch as f64 * 1e3 / ms,
+                100.0 * gf / peak.max(1e-9),
+            ),
+        });
+    }
     Ok(())
 }
+
+/// What `cssc train` steps each net on at `tiny` (`cli/train.rs` defaults, the crops of
+/// `train::stages::crop_size`; the planner: one A3C segment of `t_max` = 5 states).
+pub const TRAIN_SHAPES: [(&str, Shape); 6] = [
+    ("seg", (4, Some((160, 128)))),
+    ("volume", (1, None)),
+    ("inpaint_label", (4, Some((160, 128)))),
+    ("inpaint_depth", (4, Some((160, 128)))),
+    ("inpaint_rgb", (4, Some((160, 128)))),
+    ("planner", (5, None)),
+];
 
 /// One training step of the crate's U-Net (base 16, depth 3) on a batch of 4 x 16 channels x
 /// 120x160 with an L1 loss and Adam: forward, backward, update, and the wait for the device.

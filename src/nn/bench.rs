@@ -328,7 +328,7 @@ fn elementwise_rows(
 
 /// The device's multiply-add rate with no memory traffic (`shaders/peak.wgsl`), checked
 /// against the closed form of the recurrence a <- a w + v.
-fn fma_peak(ctx: &GpuContext, runs: usize) -> Result<Row> {
+pub fn fma_peak(ctx: &GpuContext, runs: usize) -> Result<Row> {
     use crate::gpu::{at, Groups};
     let (n, iters) = (65536usize, 2048u32);
     let y = Tensor::empty(ctx, &[n])?;

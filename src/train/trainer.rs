@@ -1,5 +1,5 @@
 //! The training loop shared by every stage: batches from the background loader, one tape per
-//! step, Adam per net, a progress bar (loss, steps/s, ETA), validation every N steps, logs
+//! step, Adam per net, a progress bar (loss, steps/s and samples/s, ETA), validation every N steps, logs
 //! (`train.csv`, `val.csv`, `log.json`) and loss curves (`curves.png`) in `OUT/train_<stage>/`,
 //! checkpoints every N steps and on SIGINT / SIGTERM (Ctrl-C, `kill`, a Slurm preemption).
 //!
@@ -36,6 +36,8 @@ pub struct Options {
     pub lr: f32,
     pub val_every: u64,
     pub ckpt_every: u64,
+    /// Samples (crops, views or volumes) in one step's batch, for the samples/s figures.
+    pub batch: usize,
     /// Show a progress bar.
     pub progress: bool,
     /// The command line, for the manifest.
@@ -76,6 +78,9 @@ pub struct Summary {
     pub state: State,
     pub interrupted: bool,
     pub last_loss: f64,
+    /// Samples per second of this run's steps (validation and checkpoints included); NaN when
+    /// it ran none.
+    pub samples_per_s: f64,
 }
 
 fn adam(lr: f32) -> Adam {
@@ -138,6 +143,7 @@ pub fn train<S: Stage>(ctx: &GpuContext, stage: &S, o: &Options) -> Result<Summa
             last_loss: state.train.last().map_or(f64::NAN, |t| t.1),
             state,
             interrupted: false,
+            samples_per_s: f64::NAN,
         });
     }
     for (_, n) in &nets {
@@ -172,7 +178,13 @@ pub fn train<S: Stage>(ctx: &GpuContext, stage: &S, o: &Options) -> Result<Summa
             progress: o.progress,
         },
     )?;
+    let done = run.state.step - run.first_step;
     Ok(Summary {
+        samples_per_s: if done == 0 {
+            f64::NAN
+        } else {
+            (done as usize * o.batch) as f64 / run.started.elapsed().as_secs_f64()
+        },
         state: run.state,
         interrupted,
         last_loss: run.last,
@@ -269,7 +281,10 @@ impl<S: Stage> runloop::Work for StageRun<'_, S> {
             state.val.push((state.step, v));
         }
         let rate = (state.step - self.first_step) as f64 / elapsed.max(1e-9);
-        Ok(format!("loss {e:.4} | {rate:.2} steps/s"))
+        Ok(format!(
+            "loss {e:.4} | {rate:.2} steps/s, {:.2} samples/s",
+            rate * o.batch as f64
+        ))
     }
 
     fn checkpoint(&mut self) -> Result<()> {
