@@ -1,7 +1,11 @@
 // Batched matrix product C[b] = op(A[b]) op(B[b]), op = identity or transpose (host side:
-// src/nn/matmul.rs, f64 reference: src/nn/matmul_cpu.rs). Each invocation computes 4
-// consecutive columns of one row of C; adjacent invocations take adjacent column groups, so
-// the loads of B (untransposed) are lane-contiguous.
+// src/nn/matmul.rs, f64 reference: src/nn/matmul_cpu.rs). Each invocation computes a 4x4 tile
+// of C (4 rows, 4 consecutive columns) with 16 accumulators: per step of the inner dimension it
+// loads 4 values of A and 4 of B for 16 multiply-adds. Adjacent invocations take adjacent column
+// groups of the same rows, so B's loads are lane-contiguous and A's are the same for the lanes
+// of a row group. The transposes are pipeline constants (`TA`, `TB`), so the loads are chosen
+// when the pipeline is built; the host hands a transposed B over as (K, N) (one `transpose`
+// first), since its strided loads would be a gather per lane.
 
 struct Params {
     batch: u32,
@@ -11,8 +15,11 @@ struct Params {
     ta: u32,   // A stored (K, M) per batch item
     tb: u32,   // B stored (N, K) per batch item
     groups_n: u32, // ceil(n / 4)
-    _p: u32,
+    groups_m: u32, // ceil(m / 4)
 }
+
+override TA: u32 = 0u;
+override TB: u32 = 0u;
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> a: array<f32>;
@@ -22,36 +29,57 @@ struct Params {
 @compute @workgroup_size(64)
 fn bmm(@builtin(global_invocation_id) gid: vec3<u32>) {
     let t = gid.x + gid.y * 65535u * 64u;
-    let rows = p.batch * p.m;
-    if t >= rows * p.groups_n {
+    let tiles = p.groups_m * p.groups_n;
+    if t >= p.batch * tiles {
         return;
     }
     let jg = t % p.groups_n;
-    let row = t / p.groups_n;
-    let i = row % p.m;
-    let bi = row / p.m;
+    let ig = (t / p.groups_n) % p.groups_m;
+    let bi = t / tiles;
+    let i0 = ig * 4u;
     let j0 = jg * 4u;
     let a0 = bi * p.m * p.k;
     let b0 = bi * p.k * p.n;
-    var acc = vec4<f32>(0.0);
+    // rows and columns past the edge read the last one (their results are not stored)
+    var ii: array<u32, 4>;
     var jj: array<u32, 4>;
-    var ok = vec4<f32>(0.0);
     for (var q = 0u; q < 4u; q++) {
-        let j = min(j0 + q, p.n - 1u);
-        jj[q] = j;
-        ok[q] = select(0.0, 1.0, j0 + q < p.n);
+        ii[q] = min(i0 + q, p.m - 1u);
+        jj[q] = min(j0 + q, p.n - 1u);
     }
+    var acc0 = vec4<f32>(0.0);
+    var acc1 = vec4<f32>(0.0);
+    var acc2 = vec4<f32>(0.0);
+    var acc3 = vec4<f32>(0.0);
     for (var kk = 0u; kk < p.k; kk++) {
-        let av = select(a[a0 + i * p.k + kk], a[a0 + kk * p.m + i], p.ta != 0u);
+        var av: vec4<f32>;
         var bv: vec4<f32>;
         for (var q = 0u; q < 4u; q++) {
-            bv[q] = select(b[b0 + kk * p.n + jj[q]], b[b0 + jj[q] * p.k + kk], p.tb != 0u);
+            if TA != 0u {
+                av[q] = a[a0 + kk * p.m + ii[q]];
+            } else {
+                av[q] = a[a0 + ii[q] * p.k + kk];
+            }
+            if TB != 0u {
+                bv[q] = b[b0 + jj[q] * p.k + kk];
+            } else {
+                bv[q] = b[b0 + kk * p.n + jj[q]];
+            }
         }
-        acc += av * bv;
+        acc0 += av.x * bv;
+        acc1 += av.y * bv;
+        acc2 += av.z * bv;
+        acc3 += av.w * bv;
     }
-    for (var q = 0u; q < 4u; q++) {
-        if j0 + q < p.n {
-            c[(bi * p.m + i) * p.n + j0 + q] = acc[q];
+    let acc = array<vec4<f32>, 4>(acc0, acc1, acc2, acc3);
+    for (var r = 0u; r < 4u; r++) {
+        if i0 + r < p.m {
+            let row = (bi * p.m + i0 + r) * p.n;
+            for (var q = 0u; q < 4u; q++) {
+                if j0 + q < p.n {
+                    c[row + j0 + q] = acc[r][q];
+                }
+            }
         }
     }
 }

@@ -216,8 +216,13 @@ fn softmax_and_log_softmax_along_an_axis() {
 #[test]
 fn batched_products_with_transposes() {
     let mut rng = Rng::new(3);
-    let (b, m, k, n) = (2, 5, 3, 6);
-    for (ta, tb) in [(false, false), (true, false), (false, true), (true, true)] {
+    // tiles of 4x4 outputs: edges in both dimensions, one dimension under a tile, n = 1
+    let shapes = [(2, 5, 3, 6), (1, 3, 9, 13), (2, 7, 4, 1)];
+    let cases = [(false, false), (true, false), (false, true), (true, true)];
+    for ((b, m, k, n), (ta, tb)) in shapes
+        .into_iter()
+        .flat_map(|s| cases.into_iter().map(move |c| (s, c)))
+    {
         let sa = if ta { vec![b, k, m] } else { vec![b, m, k] };
         let sb = if tb { vec![b, n, k] } else { vec![b, k, n] };
         let inputs = [rand(&mut rng, &sa), rand(&mut rng, &sb)];
@@ -231,7 +236,7 @@ fn batched_products_with_transposes() {
             numeric_grads(&cpu2, x, r)
         };
         check(
-            &format!("bmm ta {ta} tb {tb}"),
+            &format!("bmm {b}x{m}x{k}x{n} ta {ta} tb {tb}"),
             &inputs,
             &|t, v| ops::matmul(t, &v[0], &v[1], ta, tb).unwrap(),
             &cpu,

@@ -21,9 +21,18 @@ pub fn dims(a: &[usize], b: &[usize], ta: bool, tb: bool) -> Result<(usize, usiz
     Ok((ba, m, ka, n))
 }
 
-/// `op(a) op(b)` per batch item: (B, m, n).
+/// `op(a) op(b)` per batch item: (B, m, n). A transposed `b` is first copied into (K, N) order
+/// (see `shaders/matmul.wgsl`): the product then reads it lane-contiguously, and each output is
+/// the same sum in the same order.
 pub fn bmm(ctx: &GpuContext, a: &Tensor, b: &Tensor, ta: bool, tb: bool) -> Result<Tensor> {
     let (batch, m, k, n) = dims(&a.shape, &b.shape, ta, tb)?;
+    let bt;
+    let (b, tb) = if tb && n > 1 {
+        bt = transpose_last(ctx, b)?;
+        (&bt, false)
+    } else {
+        (b, tb)
+    };
     let c = Tensor::empty(ctx, &[batch, m, n])?;
     super::stats::count(2.0 * (batch * m * n * k) as f64);
     let p = Params {
@@ -34,13 +43,14 @@ pub fn bmm(ctx: &GpuContext, a: &Tensor, b: &Tensor, ta: bool, tb: bool) -> Resu
         ta: ta as u32,
         tb: tb as u32,
         groups_n: n.div_ceil(4) as u32,
-        _p: 0,
+        groups_m: m.div_ceil(4) as u32,
     };
-    ctx.dispatch(
+    ctx.dispatch_with(
         kernels::matmul::BMM,
+        &[("TA", ta as u32), ("TB", tb as u32)],
         &p,
         &[at(1, a), at(2, b), at(3, &c)],
-        groups(batch * m * n.div_ceil(4)),
+        groups(batch * m.div_ceil(4) * n.div_ceil(4)),
     )?;
     Ok(c)
 }
