@@ -15,6 +15,9 @@
 //                 and by old points whose density count changed (old footprint out, new in);
 //                 no depth test, no 64-bit atomics.
 //   count_holes - per pixel: pixels no footprint covers, summed per band.
+// resolve and count_holes also count the recoverable holes per band (after the bands' own
+// counts in `holes`): those whose ray meets the region of `params.planes` (the input camera's
+// frustum; src/render/region.rs is the f64 reference), or every hole where no region is given.
 //
 // llvmpipe pays about a microsecond per workgroup, so each invocation handles several points
 // (PPI, lane-contiguous: point = block + r * 64 + lane) and resolve workgroups cover 1024
@@ -43,9 +46,11 @@ struct Params {
     first_chunk: u32,
     first: u32,          // the pass starts at this point of the chunk
     old_points: u32,     // cover_delta: points below this global index were covered before
-    _p0: u32,
+    region: u32,         // resolve, count_holes: 1 = count the recoverable holes by `planes`
     _p1: u32,
     _p2: u32,
+    // the region recoverable holes look into (src/render/region.rs): n . p + w >= 0 inside
+    planes: array<vec4<f32>, 6>,
 }
 
 // One camera band: rows [row0, row0 + rows) of a camera, stored at `offset` in its buffers.
@@ -353,12 +358,17 @@ fn cover_delta(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_
 }
 
 var<workgroup> wg_holes: atomic<u32>;
+var<workgroup> wg_recoverable: atomic<u32>;
 
-// Band b's hole count += the workgroup's `n`s (one atomic per workgroup). Called by every
-// invocation in uniform control flow (it holds a barrier).
-fn add_band_holes(b: u32, lid: u32, n: u32) {
+// Band b's hole count += the workgroup's `n`s and its recoverable count (at num_cameras + b)
+// += their `nr`s (one atomic each per workgroup). Called by every invocation in uniform
+// control flow (it holds a barrier).
+fn add_band_holes(b: u32, lid: u32, n: u32, nr: u32) {
     if (n > 0u) {
         atomicAdd(&wg_holes, n);
+    }
+    if (nr > 0u) {
+        atomicAdd(&wg_recoverable, nr);
     }
     workgroupBarrier();
     if (lid == 0u) {
@@ -366,7 +376,43 @@ fn add_band_holes(b: u32, lid: u32, n: u32) {
         if (t > 0u) {
             atomicAdd(&holes[b], t);
         }
+        let r = atomicLoad(&wg_recoverable);
+        if (r > 0u) {
+            atomicAdd(&holes[params.num_cameras + b], r);
+        }
     }
+}
+
+// Whether the hole at pixel `local` of band c counts as recoverable: its ray (from the camera
+// centre through the pixel centre) meets the region, or there is no region.
+fn recoverable(c: Cam, local: u32) -> bool {
+    if (params.region == 0u) {
+        return true;
+    }
+    let dc = pinhole_pixel_dir(c.cam, local % c.cam.width, c.row0 + local / c.cam.width);
+    // c.cam holds the rows of camera_from_world [R | t]: the world direction is R^T dc and the
+    // camera centre -R^T t
+    let r0 = c.cam.m0.xyz;
+    let r1 = c.cam.m1.xyz;
+    let r2 = c.cam.m2.xyz;
+    let d = dc.x * r0 + dc.y * r1 + dc.z * r2;
+    let o = -(c.cam.m0.w * r0 + c.cam.m1.w * r1 + c.cam.m2.w * r2);
+    var lo = 0.0;
+    var hi = 3.0e38;
+    var empty = false;
+    for (var k = 0u; k < 6u; k++) {
+        let pl = params.planes[k];
+        let a = dot(pl.xyz, o) + pl.w;
+        let b = dot(pl.xyz, d);
+        if (abs(b) < 1e-12) {
+            empty = empty || a < 0.0;
+        } else if (b > 0.0) {
+            lo = max(lo, -a / b);
+        } else {
+            hi = min(hi, -a / b);
+        }
+    }
+    return !empty && lo <= hi;
 }
 
 // The band whose pixels start at or before `px` (bands are sorted by offset).
@@ -390,6 +436,7 @@ fn resolve(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
     let b = band_of(start);
     let c = cams[b];
     var holes_here = 0u;
+    var recoverable_here = 0u;
     for (var r = 0u; r < RESOLVE_PPI; r++) {
         let local = start - c.offset + r * 64u + lid;
         if (local < c.cam.width * c.rows) {
@@ -397,6 +444,9 @@ fn resolve(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
             let k = zread[p];
             if (k.x == 0u && k.y == 0u) {
                 holes_here++;
+                if (params.first_chunk == 1u && recoverable(c, local)) {
+                    recoverable_here++;
+                }
                 if (params.first_chunk == 1u) {
                     out_depth[p] = 0.0;
                     out_attr[p] = 0u;
@@ -413,7 +463,7 @@ fn resolve(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
         }
     }
     if (params.first_chunk == 1u) {
-        add_band_holes(b, lid, holes_here);
+        add_band_holes(b, lid, holes_here, recoverable_here);
     }
 }
 
@@ -425,13 +475,17 @@ fn count_holes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_
     let b = band_of(start);
     let c = cams[b];
     var holes_here = 0u;
+    var recoverable_here = 0u;
     for (var r = 0u; r < RESOLVE_PPI; r++) {
         let local = start - c.offset + r * 64u + lid;
         if (local < c.cam.width * c.rows) {
             if (atomicLoad(&covered[c.offset + local]) == 0u) {
                 holes_here++;
+                if (recoverable(c, local)) {
+                    recoverable_here++;
+                }
             }
         }
     }
-    add_band_holes(b, lid, holes_here);
+    add_band_holes(b, lid, holes_here, recoverable_here);
 }

@@ -5,6 +5,7 @@ mod common;
 use common::*;
 use cssc::camera::{action_intrinsics, SceneFrame};
 use cssc::cloud::PointCloud;
+use cssc::render::region::Region;
 use cssc::render::splat::{self, Footprint, GpuCloud};
 use cssc::render::{coverage, splat_cpu};
 use glam::Vec3;
@@ -249,10 +250,14 @@ fn coverage_of_a_growing_cloud_equals_covering_it_whole() {
     // Density tables of 8192, 16384, 16384 (nothing appended), then 32768 entries three times;
     // 3500 points start as two chunks, the appends go into the second.
     let sizes = [3500, 5000, 5000, 9000, 12000, packed.len()];
+    // recoverable holes: those whose ray meets the first camera's frustum up to 4 m
+    let region = Region::frustum(&cams[0], 0.1, 4.0);
     for fp in footprints() {
         let mut grown = GpuCloud::upload_packed(ctx(), &packed[..sizes[0]], 3008).unwrap();
-        let mut cov = coverage::Coverage::with_limit(ctx(), &cams, &fp, 50_000).unwrap();
-        let mut prev: Option<(usize, Vec<u64>)> = None;
+        let mut cov = coverage::Coverage::with_limit(ctx(), &cams, &fp, 50_000)
+            .unwrap()
+            .in_region(Some(region));
+        let mut prev: Option<(usize, cssc::render::region::Holes)> = None;
         for &n in &sizes {
             if n > grown.len() {
                 let new = ctx().upload(&packed[grown.len()..n]);
@@ -261,11 +266,15 @@ fn coverage_of_a_growing_cloud_equals_covering_it_whole() {
             let counts = cov.update(ctx(), &grown).unwrap();
             assert_eq!(cov.points(), n);
             let whole = GpuCloud::upload(ctx(), &PointCloud::from_packed(&packed[..n])).unwrap();
-            let reference = splat::splat(ctx(), &whole, &cams, &fp)
+            let reference = splat::splat_in(ctx(), &whole, &cams, &fp, Some(&region))
                 .unwrap()
-                .hole_counts(ctx())
+                .holes(ctx())
                 .unwrap();
             assert_eq!(counts, reference, "{fp:?} at {n} points");
+            assert!(
+                counts.recoverable[1] < counts.all[1],
+                "{fp:?} at {n} points: {counts:?}"
+            );
             if let Some((pn, p)) = &prev {
                 // Appended points change the counts; nothing appended changes nothing.
                 assert_eq!(p == &counts, n == *pn, "{fp:?} at {n} points");
@@ -276,5 +285,67 @@ fn coverage_of_a_growing_cloud_equals_covering_it_whole() {
         let small = GpuCloud::upload_packed(ctx(), &packed[..10], 3008).unwrap();
         let err = cov.update(ctx(), &small).unwrap_err().to_string();
         assert!(err.contains("growing cloud"), "{err}");
+    }
+}
+
+#[test]
+fn recoverable_holes_are_those_whose_ray_meets_the_input_frustum() {
+    // a sparse cloud about the origin seen from v0; the action views around it look partly
+    // past v0's frustum (those behind it, towards and beyond the camera)
+    let mut rng = Rng::new(9);
+    let mut cloud = random_cloud(&mut rng, 3000);
+    for p in &mut cloud.positions {
+        p[2] -= 2.5;
+    }
+    let v0 = Vec3::new(0.0, 0.3, 2.5);
+    let input = cssc::camera::Camera::look_at(
+        v0,
+        Vec3::ZERO,
+        Vec3::Y,
+        cssc::camera::Intrinsics::default_input(),
+    )
+    .unwrap();
+    let region = Region::frustum(&input, 0.1, 6.0);
+    // the input camera itself (all its holes recoverable), then the 20 action views
+    let mut cams = vec![input];
+    cams.extend(SceneFrame::new(Vec3::ZERO, v0).action_cameras(action_intrinsics(96)));
+    let g = GpuCloud::upload(ctx(), &cloud).unwrap();
+    for fp in footprints() {
+        let sp = splat::splat_in(ctx(), &g, &cams, &fp, Some(&region)).unwrap();
+        let holes = sp.holes(ctx()).unwrap();
+        let maps = sp.read_maps(ctx()).unwrap();
+        assert_eq!(holes.recoverable[0], holes.all[0], "{fp:?}: v0's own holes");
+        for (k, cam) in cams.iter().enumerate() {
+            assert_eq!(holes.all[k], maps[k].hole_count(), "view {k}");
+            // the f64 reference on the same hole map; rays grazing a plane may differ in f32
+            let cpu = region.holes_in(cam, &maps[k]);
+            let diff = cpu.abs_diff(holes.recoverable[k]);
+            assert!(
+                diff <= 3,
+                "{fp:?} view {k}: GPU {} CPU {cpu}",
+                holes.recoverable[k]
+            );
+            // every action view looks partly past v0's frustum
+            if k > 0 {
+                assert!(
+                    holes.recoverable[k] + 100 < holes.all[k] && holes.recoverable[k] > 0,
+                    "{fp:?} view {k}: {holes:?}"
+                );
+            }
+        }
+        // the counts alone (the coverage) give the same
+        let cov = coverage::Coverage::new(ctx(), &cams, &fp)
+            .unwrap()
+            .in_region(Some(region))
+            .update(ctx(), &g)
+            .unwrap();
+        assert_eq!(cov, holes, "{fp:?}");
+        // without a region every hole counts
+        let plain = splat::splat(ctx(), &g, &cams, &fp)
+            .unwrap()
+            .holes(ctx())
+            .unwrap();
+        assert_eq!(plain.recoverable, plain.all);
+        assert_eq!(plain.all, holes.all);
     }
 }

@@ -6,6 +6,11 @@
 //! the 20 action views -> stop test (`Area(P_i) / Area(P_0) < 7%`, the view budget, or a step
 //! that adds nothing).
 //!
+//! `Area(P)` counts the recoverable holes only: the hole pixels whose ray passes through the
+//! input camera's frustum between [`NEAR`] and the far plane, the region the ground truth covers
+//! ([`Region`]); a hole that looks past it can never be filled, and the rest of a run says how
+//! many of all holes there were beside (`area_all`).
+//!
 //! Within a step every map stays on the GPU; the host reads back only counts (points added,
 //! hole pixels per view), and the step's images when a report wants them. The host waits for
 //! the GPU after each stage so that the reported time per stage is that stage's.
@@ -27,6 +32,7 @@ use crate::formats::png::{DepthImage, LabelImage, RgbImage};
 use crate::gpu::{GpuBuffer, GpuContext};
 use crate::render::backproject::{backproject, backproject_buffers, RgbdInput};
 use crate::render::coverage::Coverage;
+use crate::render::region::{Holes, Region};
 use crate::render::splat::{self, Footprint, GpuCloud};
 use crate::render::ViewMaps;
 use crate::scene::analytic::{self, BoxScene};
@@ -39,6 +45,10 @@ use serde::Serialize;
 use stages::{Filled, GuideView, MapsView, Stages, StepView};
 use std::sync::OnceLock;
 use std::time::Instant;
+
+/// The near plane of the frustum the ground truth is cut to (metres; the far plane is the
+/// config's): with it, where holes can be recovered ([`Region`]).
+pub const NEAR: f32 = 0.1;
 
 /// The RGB-D input with its camera (labels come from the segmentation stage).
 pub struct Input {
@@ -240,6 +250,8 @@ impl StageTimes {
 /// A step's images, read back for the report.
 pub struct StepImages {
     pub splat: ViewMaps,
+    /// Per pixel of the step's view, whether a hole there can be recovered ([`Region::mask`]).
+    pub recoverable: Vec<bool>,
     pub guidance: Preview,
     pub inpainted: ViewMaps,
 }
@@ -249,10 +261,16 @@ pub struct StepRecord {
     pub step: usize,
     /// Action view index (0-based; c1 = 0).
     pub view: usize,
+    /// Hole pixels of the step's view before the step, all and recoverable.
     pub holes_in_view: u64,
+    pub recoverable_in_view: u64,
     pub points_added: usize,
+    /// `Area^h(P_i)`: recoverable holes summed over the 20 action views, and its share of
+    /// `Area^h(P_0)`.
     pub area: u64,
     pub area_ratio: f64,
+    /// All holes summed over the action views, recoverable or not.
+    pub area_all: u64,
     pub rewards: Option<Rewards>,
     pub ms: StageTimes,
     /// Device time per stage (timestamp queries), only under `CSSC_PROFILE`.
@@ -266,7 +284,9 @@ pub struct Completion {
     pub input_points: usize,
     /// Input pixels whose depth lay beyond the far plane (ignored).
     pub ignored_far_pixels: usize,
+    /// `Area^h(P_0)`: the recoverable holes of the input over the action views; all of them.
     pub area0: u64,
+    pub area0_all: u64,
     pub steps: Vec<StepRecord>,
     pub images: Vec<StepImages>,
     pub stop_reason: StopReason,
@@ -363,28 +383,35 @@ impl Resident {
         }
     }
 
-    fn splat(&self, ctx: &GpuContext, cams: &[Camera]) -> Result<splat::SplatResult> {
-        splat::splat(ctx, &self.cloud, cams, &Footprint::default())
+    fn splat(
+        &self,
+        ctx: &GpuContext,
+        cams: &[Camera],
+        region: &Region,
+    ) -> Result<splat::SplatResult> {
+        splat::splat_in(ctx, &self.cloud, cams, &Footprint::default(), Some(region))
     }
 
     /// `Area(P)` at the action views `cams` (the same at every call): the splat with its maps
     /// where `maps` (the agents' input), else the counts alone (the coverage, kept up to date).
+    /// Holes are counted all and recoverable (their ray meets `region`).
     fn area(
         &mut self,
         ctx: &GpuContext,
         cams: &[Camera],
+        region: &Region,
         maps: bool,
-    ) -> Result<(Option<splat::SplatResult>, Vec<u64>)> {
+    ) -> Result<(Option<splat::SplatResult>, Holes)> {
         if maps {
-            let sp = self.splat(ctx, cams)?;
-            let holes = sp.hole_counts(ctx)?;
+            let sp = self.splat(ctx, cams, region)?;
+            let holes = sp.holes(ctx)?;
             Ok((Some(sp), holes))
         } else {
             let coverage = match &mut self.coverage {
                 Some(c) => c,
-                None => self
-                    .coverage
-                    .insert(Coverage::new(ctx, cams, &Footprint::default())?),
+                None => self.coverage.insert(
+                    Coverage::new(ctx, cams, &Footprint::default())?.in_region(Some(*region)),
+                ),
             };
             Ok((None, coverage.update(ctx, &self.cloud)?))
         }
@@ -411,6 +438,8 @@ pub struct Prepared {
     p0: PointCloud,
     step_cams: Vec<Camera>,
     area_cams: Vec<Camera>,
+    /// Where holes can be recovered: the input camera's frustum from [`NEAR`] to the far plane.
+    region: Region,
     vc: GpuVolume,
     ignored_far_pixels: usize,
     setup_ms: Vec<(String, f64)>,
@@ -427,9 +456,14 @@ pub struct Run<'a> {
     /// The splat of `P_i` at the 20 action views (what an agent sees), kept where the run was
     /// begun with `area_maps`; otherwise only its hole counts are made.
     area_splat: Option<splat::SplatResult>,
-    holes: Vec<u64>,
+    /// Hole pixels per action view, all and recoverable.
+    holes: Holes,
+    /// `Area^h(P_0)`, `Area^h(P_i)`: the recoverable holes summed over the action views.
     area0: u64,
     area: u64,
+    /// The same over all holes.
+    area0_all: u64,
+    area_all: u64,
     used: Vec<usize>,
     steps: Vec<StepRecord>,
     images: Vec<StepImages>,
@@ -510,6 +544,7 @@ pub fn prepare(ctx: &GpuContext, input: &Input, stages: &Stages, cfg: &Config) -
         p0,
         step_cams,
         area_cams,
+        region: Region::frustum(cam, NEAR, cfg.far),
         vc,
         ignored_far_pixels: beyond,
         setup_ms,
@@ -529,10 +564,10 @@ impl<'a> Run<'a> {
     ) -> Result<Self> {
         let mut cloud = Resident::new(GpuCloud::upload(ctx, &prep.p0)?);
         let t = Instant::now();
-        let (area_splat, holes) = cloud.area(ctx, &prep.area_cams, area_maps)?;
+        let (area_splat, holes) = cloud.area(ctx, &prep.area_cams, &prep.region, area_maps)?;
         let mut setup_ms = prep.setup_ms.clone();
         setup_ms.push(("area of P0".into(), ms(t)));
-        let area0 = holes.iter().sum();
+        let (area0_all, area0) = holes.area();
         Ok(Run {
             ctx,
             stages,
@@ -543,6 +578,8 @@ impl<'a> Run<'a> {
             holes,
             area0,
             area: area0,
+            area0_all,
+            area_all: area0_all,
             used: Vec::new(),
             steps: Vec::new(),
             images: Vec::new(),
@@ -555,7 +592,7 @@ impl<'a> Run<'a> {
     /// What the planner sees now.
     pub fn state(&self) -> PlanState<'_> {
         PlanState {
-            holes: &self.holes,
+            holes: &self.holes.recoverable,
             used: &self.used,
             step: self.used.len(),
             area: self.area_splat.as_ref().map(|sp| (self.ctx, sp)),
@@ -602,7 +639,9 @@ impl<'a> Run<'a> {
         let mut times = StageTimes::default();
         let mut dev = StageTimes::default();
         let t = Lap::start();
-        let sp = self.cloud.splat(ctx, std::slice::from_ref(vcam))?;
+        let sp = self
+            .cloud
+            .splat(ctx, std::slice::from_ref(vcam), &self.prep.region)?;
         let (depth, attr, offset) = sp
             .buffers(0)
             .ok_or_else(|| anyhow!("step view too large for one z-buffer"))?;
@@ -611,7 +650,8 @@ impl<'a> Run<'a> {
             attr,
             offset,
         };
-        let holes_in_view = sp.hole_counts(ctx)?[0];
+        let in_view = sp.holes(ctx)?;
+        let (holes_in_view, recoverable_in_view) = (in_view.all[0], in_view.recoverable[0]);
         (times.splat, dev.splat) = t.end();
         let t = Lap::start();
         let guide = project::project(ctx, &self.prep.vc, std::slice::from_ref(vcam), cfg.far)?;
@@ -655,8 +695,10 @@ impl<'a> Run<'a> {
         let t = Lap::start();
         let prev_area = self.area;
         let maps = self.area_splat.is_some();
-        (self.area_splat, self.holes) = self.cloud.area(ctx, &self.prep.area_cams, maps)?;
-        self.area = self.holes.iter().sum();
+        (self.area_splat, self.holes) =
+            self.cloud
+                .area(ctx, &self.prep.area_cams, &self.prep.region, maps)?;
+        (self.area_all, self.area) = self.holes.area();
         (times.area, dev.area) = t.end();
         let ratio = self.area as f64 / self.area0 as f64;
         // Host copies of this step's maps, only for the rewards and the report.
@@ -673,6 +715,7 @@ impl<'a> Run<'a> {
             };
             if self.opts.keep_images {
                 self.images.push(StepImages {
+                    recoverable: self.prep.region.mask(vcam),
                     splat: splat_maps,
                     guidance: guide.read_previews(ctx)?.remove(0),
                     inpainted,
@@ -687,9 +730,11 @@ impl<'a> Run<'a> {
             step: self.steps.len() + 1,
             view,
             holes_in_view,
+            recoverable_in_view,
             points_added: added,
             area: self.area,
             area_ratio: ratio,
+            area_all: self.area_all,
             rewards,
             ms: times,
             device_ms: crate::gpu::launch::device_clock_ms().map(|_| dev),
@@ -757,6 +802,7 @@ impl<'a> Run<'a> {
             input_points: self.prep.p0.len(),
             ignored_far_pixels: self.prep.ignored_far_pixels,
             area0: self.area0,
+            area0_all: self.area0_all,
             steps: self.steps,
             images: self.images,
             stop_reason,

@@ -160,10 +160,16 @@ fn tiles(c: &Completion, k: usize) -> Vec<Vec<[u8; 3]>> {
     let far = c.config.far;
     vec![
         im.splat.rgb.clone(),
+        // recoverable holes orange, holes that look past the input's frustum slate blue
         im.splat
             .hole_mask()
             .iter()
-            .map(|&h| [h, h / 2, 0])
+            .zip(&im.recoverable)
+            .map(|(&h, &r)| match (h > 0, r) {
+                (false, _) => [0, 0, 0],
+                (true, true) => [255, 128, 0],
+                (true, false) => [70, 80, 130],
+            })
             .collect(),
         depth_gray(&im.guidance.depth, far),
         seg_colors(&im.guidance),
@@ -227,6 +233,7 @@ pub fn json_of(c: &Completion) -> serde_json::Value {
         "ignored_far_pixels": c.ignored_far_pixels,
         "output_points": c.cloud.len(),
         "area0": c.area0,
+        "area0_all": c.area0_all,
         "chosen_views": c.steps.iter().map(|s| s.view + 1).collect::<Vec<_>>(),
         "steps": c.steps,
         "stop_reason": c.stop_reason.to_string(),
@@ -255,7 +262,7 @@ fn device_totals(steps: &[crate::complete::StepRecord]) -> Option<crate::complet
 /// holes, `Vc` projected (depth `Dc`, classes `Sc`), the inpainted color and labels.
 pub(super) const COLUMNS: [&str; 6] = [
     "SPLAT OF P(I-1)",
-    "HOLES",
+    "HOLES (ORANGE: RECOVERABLE)",
     "PROJECTED DC",
     "PROJECTED SC",
     "INPAINTED COLOR",
@@ -297,10 +304,11 @@ fn write_montage(path: &Path, c: &Completion) -> Result<()> {
 /// A step's row title: its view, the hole pixels it had, the points it added, the area after.
 pub(super) fn step_title(s: &super::StepRecord) -> String {
     format!(
-        "STEP {}: VIEW C{}, {} HOLE PIXELS, +{} POINTS, AREA {:.1}% OF AREA(P0)",
+        "STEP {}: VIEW C{}, {} HOLE PIXELS ({} RECOVERABLE), +{} POINTS, AREA {:.1}% OF AREA(P0)",
         s.step,
         s.view + 1,
         s.holes_in_view,
+        s.recoverable_in_view,
         s.points_added,
         100.0 * s.area_ratio
     )

@@ -103,6 +103,7 @@ fn step_table(c: &Completion) -> Section {
         "step",
         "view",
         "holes before (view)",
+        "recoverable",
         "points added",
         "Area(P_i) / Area(P_0)",
         "ms",
@@ -122,6 +123,7 @@ fn step_table(c: &Completion) -> Section {
                 s.step.to_string(),
                 format!("c{}", s.view + 1),
                 s.holes_in_view.to_string(),
+                s.recoverable_in_view.to_string(),
                 s.points_added.to_string(),
                 format!("{:.1}%", 100.0 * s.area_ratio),
                 format!("{ms:.0}"),
@@ -134,8 +136,8 @@ fn step_table(c: &Completion) -> Section {
         .collect();
     Section::Table {
         title: format!(
-            "Steps (Area(P_0) = {} hole pixels over the 20 action views)",
-            c.area0
+            "Steps (Area(P_0) = {} recoverable hole pixels over the 20 action views, of {} holes)",
+            c.area0, c.area0_all
         ),
         columns,
         rows,

@@ -13,9 +13,10 @@
 //! updated once, and equals the splat's holes (tests compare). Where the cloud's size moves the
 //! density hash to another table size, an update starts over from no points.
 
+use super::region::{Holes, Region};
 use super::splat::{
-    band_block, pixel_limit, plan_groups, point_groups, Band, CamBand, Footprint, GpuCloud, Params,
-    RESOLVE_BLOCK,
+    band_block, pixel_limit, plan_groups, point_groups, read_holes, Band, CamBand, Footprint,
+    GpuCloud, Params, RESOLVE_BLOCK,
 };
 use crate::camera::Camera;
 use crate::gpu::kernels;
@@ -40,6 +41,8 @@ pub struct Coverage {
     hash_size: usize,
     /// Points of the cloud covered so far: the next update covers those after them.
     points: usize,
+    /// Where holes count as recoverable ([`Region`]); everywhere when `None`.
+    region: Option<Region>,
 }
 
 impl Coverage {
@@ -78,7 +81,13 @@ impl Coverage {
             counts: ctx.zeroed(16),
             hash_size: 0,
             points: 0,
+            region: None,
         })
+    }
+
+    /// Count the holes whose ray meets `region` apart ([`Holes::recoverable`]).
+    pub fn in_region(self, region: Option<Region>) -> Self {
+        Coverage { region, ..self }
     }
 
     /// Points covered so far.
@@ -87,9 +96,9 @@ impl Coverage {
     }
 
     /// Cover what was appended to `cloud` since the last update (all of it the first time) and
-    /// return the hole pixels per camera. `cloud` must be the one this coverage has followed,
-    /// grown only by [`GpuCloud::append`].
-    pub fn update(&mut self, ctx: &GpuContext, cloud: &GpuCloud) -> Result<Vec<u64>> {
+    /// return the hole pixels per camera (all, and recoverable). `cloud` must be the one this
+    /// coverage has followed, grown only by [`GpuCloud::append`].
+    pub fn update(&mut self, ctx: &GpuContext, cloud: &GpuCloud) -> Result<Holes> {
         let n = cloud.len();
         if n < self.points {
             bail!(
@@ -119,7 +128,7 @@ impl Coverage {
             self.cover_new(ctx, cloud, &base, adaptive)?;
             self.points = n;
         }
-        self.hole_counts(ctx, &base)
+        self.hole_counts(ctx, &base.in_region(self.region.as_ref()))
     }
 
     /// The density counts of the new points, then the footprints that change.
@@ -195,10 +204,10 @@ impl Coverage {
     }
 
     /// Hole pixels per camera: the pixels no footprint covers.
-    fn hole_counts(&self, ctx: &GpuContext, base: &Params) -> Result<Vec<u64>> {
+    fn hole_counts(&self, ctx: &GpuContext, base: &Params) -> Result<Holes> {
         let mut reads = Vec::new();
         for g in &self.groups {
-            let holes = ctx.zeroed(g.bands.len() as u64 * 4);
+            let holes = ctx.zeroed(2 * g.bands.len() as u64 * 4);
             let p = Params {
                 num_cameras: g.bands.len() as u32,
                 ..*base
@@ -212,14 +221,14 @@ impl Coverage {
             )?;
             reads.push(holes);
         }
-        let mut out = vec![0u64; self.cameras.len()];
-        for (g, holes) in self.groups.iter().zip(&reads) {
-            let h: Vec<u32> = ctx.read(holes, g.bands.len())?;
-            for (b, n) in g.bands.iter().zip(h) {
-                out[b.camera] += n as u64;
-            }
-        }
-        Ok(out)
+        read_holes(
+            ctx,
+            self.groups
+                .iter()
+                .zip(&reads)
+                .map(|(g, h)| (&g.bands[..], h)),
+            self.cameras.len(),
+        )
     }
 }
 
@@ -233,7 +242,7 @@ pub fn hole_counts(
     cameras: &[Camera],
     fp: &Footprint,
 ) -> Result<Vec<u64>> {
-    Coverage::new(ctx, cameras, fp)?.update(ctx, cloud)
+    Ok(Coverage::new(ctx, cameras, fp)?.update(ctx, cloud)?.all)
 }
 
 /// [`hole_counts`] with an explicit pixel limit per count buffer (tests force bands).
@@ -244,5 +253,7 @@ pub fn hole_counts_with_limit(
     fp: &Footprint,
     max_pixels: u32,
 ) -> Result<Vec<u64>> {
-    Coverage::with_limit(ctx, cameras, fp, max_pixels)?.update(ctx, cloud)
+    Ok(Coverage::with_limit(ctx, cameras, fp, max_pixels)?
+        .update(ctx, cloud)?
+        .all)
 }

@@ -7,6 +7,7 @@ pub mod backproject_cpu;
 pub mod coverage;
 pub mod raster;
 pub mod raster_cpu;
+pub mod region;
 pub mod splat;
 pub mod splat_cpu;
 pub mod turntable;

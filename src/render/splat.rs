@@ -14,6 +14,7 @@
 //! in its `h`-sized world cell (a hashed count), so a surface sampled at any density closes up in
 //! any view without pin-holes, while places with no points behind occluders stay holes.
 
+use super::region::{Holes, Region};
 use super::ViewMaps;
 use crate::camera::{Camera, GpuPinhole};
 use crate::cloud::{unpack_attr, PointCloud};
@@ -102,7 +103,11 @@ pub(crate) struct Params {
     pub first: u32,
     /// cover_delta: points below this global index were covered before.
     pub old_points: u32,
-    pub _p: [u32; 3],
+    /// resolve, count_holes: 1 = count recoverable holes by `planes`.
+    pub region: u32,
+    pub _p: [u32; 2],
+    /// The region of [`super::region::Region`].
+    pub planes: [[f32; 4]; 6],
 }
 
 impl Params {
@@ -110,6 +115,15 @@ impl Params {
     /// pixels, 1 adaptive), which the shader reads as FOOTPRINT and SQUARE.
     pub(crate) fn constants(&self) -> [(&'static str, u32); 2] {
         [("FOOTPRINT", self.mode), ("SQUARE", self.size)]
+    }
+
+    /// Count recoverable holes by `region` (every hole where `None`).
+    pub(crate) fn in_region(self, region: Option<&Region>) -> Self {
+        Params {
+            region: region.is_some() as u32,
+            planes: region.map_or([[0.0; 4]; 6], |r| r.planes),
+            ..self
+        }
     }
 
     pub(crate) fn new(fp: &Footprint, n_total: usize) -> Self {
@@ -128,7 +142,9 @@ impl Params {
             first_chunk: 0,
             first: 0,
             old_points: 0,
-            _p: [0; 3],
+            region: 0,
+            _p: [0; 2],
+            planes: [[0.0; 4]; 6],
         };
         match *fp {
             Footprint::Square(s) => p.size = s.max(1),
@@ -282,6 +298,27 @@ impl GpuCloud {
     }
 }
 
+/// Per camera, the hole counts of groups of bands: each group's buffer holds its bands' counts,
+/// then their recoverable counts (`add_band_holes` in the shader).
+pub(super) fn read_holes<'a>(
+    ctx: &GpuContext,
+    groups: impl Iterator<Item = (&'a [Band], &'a GpuBuffer)>,
+    cameras: usize,
+) -> Result<Holes> {
+    let mut out = Holes {
+        all: vec![0; cameras],
+        recoverable: vec![0; cameras],
+    };
+    for (bands, buf) in groups {
+        let h: Vec<u32> = ctx.read(buf, 2 * bands.len())?;
+        for (k, b) in bands.iter().enumerate() {
+            out.all[b.camera] += h[k] as u64;
+            out.recoverable[b.camera] += h[bands.len() + k] as u64;
+        }
+    }
+    Ok(out)
+}
+
 /// Rows [row0, row0 + rows) of a camera, at `offset` in its group's buffers.
 pub(super) struct Band {
     pub camera: usize,
@@ -352,7 +389,18 @@ pub fn splat(
     cameras: &[Camera],
     fp: &Footprint,
 ) -> Result<SplatResult> {
-    splat_with_limit(ctx, cloud, cameras, fp, pixel_limit(ctx, 8))
+    splat_in(ctx, cloud, cameras, fp, None)
+}
+
+/// [`splat`], counting the holes whose ray meets `region` apart ([`SplatResult::holes`]).
+pub fn splat_in(
+    ctx: &GpuContext,
+    cloud: &GpuCloud,
+    cameras: &[Camera],
+    fp: &Footprint,
+    region: Option<&Region>,
+) -> Result<SplatResult> {
+    splat_limited(ctx, cloud, cameras, fp, region, pixel_limit(ctx, 8))
 }
 
 /// Pixels of one group's buffers: a binding of `bytes_per_pixel` each, and a resolve dispatch.
@@ -447,7 +495,22 @@ pub fn splat_with_limit(
     fp: &Footprint,
     max_pixels: u32,
 ) -> Result<SplatResult> {
-    let passes = PointPasses::new(ctx, cloud, cameras, fp)?;
+    splat_limited(ctx, cloud, cameras, fp, None, max_pixels)
+}
+
+fn splat_limited(
+    ctx: &GpuContext,
+    cloud: &GpuCloud,
+    cameras: &[Camera],
+    fp: &Footprint,
+    region: Option<&Region>,
+    max_pixels: u32,
+) -> Result<SplatResult> {
+    let mut passes = PointPasses::new(ctx, cloud, cameras, fp)?;
+    passes.base = passes.base.in_region(region);
+    for p in &mut passes.chunk_params {
+        *p = p.in_region(region);
+    }
     let plans = plan_groups(cameras, max_pixels)?;
     let mut out_groups = Vec::new();
     for bands in plans {
@@ -455,7 +518,8 @@ pub fn splat_with_limit(
         let zbuf = ctx.zeroed(pixels as u64 * 8);
         let depth = ctx.zeroed(pixels as u64 * 4);
         let attr = ctx.zeroed(pixels as u64 * 4);
-        let holes = ctx.zeroed(bands.len() as u64 * 4);
+        // the bands' hole counts, then their recoverable ones
+        let holes = ctx.zeroed(2 * bands.len() as u64 * 4);
         let params = passes.for_group(bands.len());
         for ((buf, n, _), p) in cloud.chunks.iter().zip(&params) {
             ctx.dispatch_with(
@@ -521,14 +585,17 @@ pub fn splat_with_limit(
 impl SplatResult {
     /// Hole pixels per camera.
     pub fn hole_counts(&self, ctx: &GpuContext) -> Result<Vec<u64>> {
-        let mut out = vec![0u64; self.cameras.len()];
-        for g in &self.groups {
-            let h: Vec<u32> = ctx.read(&g.holes, g.bands.len())?;
-            for (b, n) in g.bands.iter().zip(h) {
-                out[b.camera] += n as u64;
-            }
-        }
-        Ok(out)
+        Ok(self.holes(ctx)?.all)
+    }
+
+    /// Hole pixels per camera, all and recoverable (those whose ray meets the region the
+    /// splat was given; all of them without one).
+    pub fn holes(&self, ctx: &GpuContext) -> Result<Holes> {
+        read_holes(
+            ctx,
+            self.groups.iter().map(|g| (&g.bands[..], &g.holes)),
+            self.cameras.len(),
+        )
     }
 
     /// Depth (f32 meters, 0 = hole) and packed color/label buffers of camera `k` with the pixel
