@@ -16,8 +16,8 @@
 //                 no depth test, no 64-bit atomics.
 //   count_holes - per pixel: pixels no footprint covers, summed per band.
 // resolve and count_holes also count the recoverable holes per band (after the bands' own
-// counts in `holes`): those whose ray meets the region of `params.planes` (the input camera's
-// frustum; src/render/region.rs is the f64 reference), or every hole where no region is given.
+// counts in `holes`): those `recoverable_mask` marks (laid out as the group's pixels; made on the
+// host, src/render/region.rs), or every hole where no mask is given.
 //
 // llvmpipe pays about a microsecond per workgroup, so each invocation handles several points
 // (PPI, lane-contiguous: point = block + r * 64 + lane) and resolve workgroups cover 1024
@@ -46,11 +46,9 @@ struct Params {
     first_chunk: u32,
     first: u32,          // the pass starts at this point of the chunk
     old_points: u32,     // cover_delta: points below this global index were covered before
-    region: u32,         // resolve, count_holes: 1 = count the recoverable holes by `planes`
+    region: u32,         // resolve, count_holes: 1 = recoverable holes are those of `recoverable_mask`
     _p1: u32,
     _p2: u32,
-    // the region recoverable holes look into (src/render/region.rs): n . p + w >= 0 inside
-    planes: array<vec4<f32>, 6>,
 }
 
 // One camera band: rows [row0, row0 + rows) of a camera, stored at `offset` in its buffers.
@@ -75,6 +73,7 @@ struct Cam {
 @group(0) @binding(8) var<storage, read_write> holes: array<atomic<u32>>;
 @group(0) @binding(9) var<storage, read_write> covered: array<atomic<u32>>;
 @group(0) @binding(10) var<storage, read> counts_old: array<u32>;
+@group(0) @binding(11) var<storage, read> recoverable_mask: array<u32>;
 
 fn is_finite(v: f32) -> bool {
     return (bitcast<u32>(v) & 0x7f800000u) != 0x7f800000u;
@@ -383,36 +382,10 @@ fn add_band_holes(b: u32, lid: u32, n: u32, nr: u32) {
     }
 }
 
-// Whether the hole at pixel `local` of band c counts as recoverable: its ray (from the camera
-// centre through the pixel centre) meets the region, or there is no region.
+// Whether the hole at pixel `local` of band c counts as recoverable: the mask marks it, or
+// there is no mask.
 fn recoverable(c: Cam, local: u32) -> bool {
-    if (params.region == 0u) {
-        return true;
-    }
-    let dc = pinhole_pixel_dir(c.cam, local % c.cam.width, c.row0 + local / c.cam.width);
-    // c.cam holds the rows of camera_from_world [R | t]: the world direction is R^T dc and the
-    // camera centre -R^T t
-    let r0 = c.cam.m0.xyz;
-    let r1 = c.cam.m1.xyz;
-    let r2 = c.cam.m2.xyz;
-    let d = dc.x * r0 + dc.y * r1 + dc.z * r2;
-    let o = -(c.cam.m0.w * r0 + c.cam.m1.w * r1 + c.cam.m2.w * r2);
-    var lo = 0.0;
-    var hi = 3.0e38;
-    var empty = false;
-    for (var k = 0u; k < 6u; k++) {
-        let pl = params.planes[k];
-        let a = dot(pl.xyz, o) + pl.w;
-        let b = dot(pl.xyz, d);
-        if (abs(b) < 1e-12) {
-            empty = empty || a < 0.0;
-        } else if (b > 0.0) {
-            lo = max(lo, -a / b);
-        } else {
-            hi = min(hi, -a / b);
-        }
-    }
-    return !empty && lo <= hi;
+    return params.region == 0u || recoverable_mask[c.offset + local] != 0u;
 }
 
 // The band whose pixels start at or before `px` (bands are sorted by offset).

@@ -5,7 +5,7 @@ mod common;
 use common::*;
 use cssc::camera::{action_intrinsics, SceneFrame};
 use cssc::cloud::PointCloud;
-use cssc::render::region::Region;
+use cssc::render::region::{holes_in, Region};
 use cssc::render::splat::{self, Footprint, GpuCloud};
 use cssc::render::{coverage, splat_cpu};
 use glam::Vec3;
@@ -250,13 +250,17 @@ fn coverage_of_a_growing_cloud_equals_covering_it_whole() {
     // Density tables of 8192, 16384, 16384 (nothing appended), then 32768 entries three times;
     // 3500 points start as two chunks, the appends go into the second.
     let sizes = [3500, 5000, 5000, 9000, 12000, packed.len()];
-    // recoverable holes: those whose ray meets the first camera's frustum up to 4 m
-    let region = Region::frustum(&cams[0], 0.1, 4.0);
+    // recoverable holes: a fixed pattern of pixels per camera
+    let masks: Vec<Vec<bool>> = cams
+        .iter()
+        .map(|c| (0..c.pixels()).map(|i| (i / 7) % 3 != 0).collect())
+        .collect();
     for fp in footprints() {
         let mut grown = GpuCloud::upload_packed(ctx(), &packed[..sizes[0]], 3008).unwrap();
         let mut cov = coverage::Coverage::with_limit(ctx(), &cams, &fp, 50_000)
             .unwrap()
-            .in_region(Some(region));
+            .in_region(ctx(), Some(&masks))
+            .unwrap();
         let mut prev: Option<(usize, cssc::render::region::Holes)> = None;
         for &n in &sizes {
             if n > grown.len() {
@@ -266,7 +270,7 @@ fn coverage_of_a_growing_cloud_equals_covering_it_whole() {
             let counts = cov.update(ctx(), &grown).unwrap();
             assert_eq!(cov.points(), n);
             let whole = GpuCloud::upload(ctx(), &PointCloud::from_packed(&packed[..n])).unwrap();
-            let reference = splat::splat_in(ctx(), &whole, &cams, &fp, Some(&region))
+            let reference = splat::splat_in(ctx(), &whole, &cams, &fp, Some(&masks))
                 .unwrap()
                 .holes(ctx())
                 .unwrap();
@@ -289,9 +293,10 @@ fn coverage_of_a_growing_cloud_equals_covering_it_whole() {
 }
 
 #[test]
-fn recoverable_holes_are_those_whose_ray_meets_the_input_frustum() {
-    // a sparse cloud about the origin seen from v0; the action views around it look partly
-    // past v0's frustum (those behind it, towards and beyond the camera)
+fn recoverable_holes_are_counted_where_the_mask_says() {
+    // a sparse cloud about the origin seen from v0; each action view's "Vc" a surface 2.5 m
+    // deep at every pixel, so its recoverable pixels are those whose surface point lies in v0's
+    // frustum: part of every view looks past it
     let mut rng = Rng::new(9);
     let mut cloud = random_cloud(&mut rng, 3000);
     for p in &mut cloud.positions {
@@ -306,41 +311,43 @@ fn recoverable_holes_are_those_whose_ray_meets_the_input_frustum() {
     )
     .unwrap();
     let region = Region::frustum(&input, 0.1, 6.0);
-    // the input camera itself (all its holes recoverable), then the 20 action views
-    let mut cams = vec![input];
-    cams.extend(SceneFrame::new(Vec3::ZERO, v0).action_cameras(action_intrinsics(96)));
+    let cams = SceneFrame::new(Vec3::ZERO, v0).action_cameras(action_intrinsics(96));
+    let masks: Vec<Vec<bool>> = cams
+        .iter()
+        .map(|c| {
+            let n = c.pixels();
+            let seg: Vec<f32> = (0..n).flat_map(|_| [0.0, 1.0]).collect();
+            region.surface_mask(c, &vec![2.5; n], &seg, 2, 6.0, 0.5)
+        })
+        .collect();
+    for (k, m) in masks.iter().enumerate() {
+        let inside = m.iter().filter(|&&x| x).count();
+        assert!(
+            inside > 0 && inside < m.len(),
+            "view {k}: {inside} of {}",
+            m.len()
+        );
+    }
     let g = GpuCloud::upload(ctx(), &cloud).unwrap();
     for fp in footprints() {
-        let sp = splat::splat_in(ctx(), &g, &cams, &fp, Some(&region)).unwrap();
+        let sp = splat::splat_in(ctx(), &g, &cams, &fp, Some(&masks)).unwrap();
         let holes = sp.holes(ctx()).unwrap();
         let maps = sp.read_maps(ctx()).unwrap();
-        assert_eq!(holes.recoverable[0], holes.all[0], "{fp:?}: v0's own holes");
-        for (k, cam) in cams.iter().enumerate() {
+        for k in 0..cams.len() {
             assert_eq!(holes.all[k], maps[k].hole_count(), "view {k}");
-            // the f64 reference on the same hole map; rays grazing a plane may differ in f32
-            let cpu = region.holes_in(cam, &maps[k]);
-            let diff = cpu.abs_diff(holes.recoverable[k]);
-            assert!(
-                diff <= 3,
-                "{fp:?} view {k}: GPU {} CPU {cpu}",
-                holes.recoverable[k]
-            );
-            // every action view looks partly past v0's frustum
-            if k > 0 {
-                assert!(
-                    holes.recoverable[k] + 100 < holes.all[k] && holes.recoverable[k] > 0,
-                    "{fp:?} view {k}: {holes:?}"
-                );
-            }
+            let cpu = holes_in(&masks[k], &maps[k]);
+            assert_eq!(holes.recoverable[k], cpu, "{fp:?} view {k}");
+            assert!(cpu > 0 && cpu < holes.all[k], "{fp:?} view {k}: {holes:?}");
         }
-        // the counts alone (the coverage) give the same
-        let cov = coverage::Coverage::new(ctx(), &cams, &fp)
+        // the counts alone (the coverage), in bands of a few rows, give the same
+        let cov = coverage::Coverage::with_limit(ctx(), &cams, &fp, 5000)
             .unwrap()
-            .in_region(Some(region))
+            .in_region(ctx(), Some(&masks))
+            .unwrap()
             .update(ctx(), &g)
             .unwrap();
         assert_eq!(cov, holes, "{fp:?}");
-        // without a region every hole counts
+        // without masks every hole counts
         let plain = splat::splat(ctx(), &g, &cams, &fp)
             .unwrap()
             .holes(ctx())
@@ -348,4 +355,11 @@ fn recoverable_holes_are_those_whose_ray_meets_the_input_frustum() {
         assert_eq!(plain.recoverable, plain.all);
         assert_eq!(plain.all, holes.all);
     }
+    // a mask of the wrong size is refused
+    let short = vec![vec![true; 10]; cams.len()];
+    let err = splat::splat_in(ctx(), &g, &cams, &Footprint::default(), Some(&short))
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("mask of 10 pixels"), "{err}");
 }

@@ -106,12 +106,14 @@ fn print_step(r: &StepRecord) {
     let rw = r
         .rewards
         .map_or(String::new(), |w| format!(", R_total {:.3}", w.total));
+    let rec = r
+        .recoverable_in_view
+        .map_or(String::new(), |n| format!(" ({n} recoverable)"));
     eprintln!(
-        "step {:>2}: view c{:02}, {} hole pixels ({} recoverable), +{} points, Area {:.1}% of Area(P0){rw} ({:.0} ms)",
+        "step {:>2}: view c{:02}, {} hole pixels{rec}, +{} points, Area {:.1}% of Area(P0){rw} ({:.0} ms)",
         r.step,
         r.view + 1,
         r.holes_in_view,
-        r.recoverable_in_view,
         r.points_added,
         100.0 * r.area_ratio,
         r.ms.splat + r.ms.project + r.ms.inpaint + r.ms.backproject + r.ms.merge + r.ms.area

@@ -6,10 +6,10 @@
 //! the 20 action views -> stop test (`Area(P_i) / Area(P_0) < 7%`, the view budget, or a step
 //! that adds nothing).
 //!
-//! `Area(P)` counts the recoverable holes only: the hole pixels whose ray passes through the
-//! input camera's frustum between [`NEAR`] and the far plane, the region the ground truth covers
-//! ([`Region`]); a hole that looks past it can never be filled, and the rest of a run says how
-//! many of all holes there were beside (`area_all`).
+//! `Area(P)` counts the recoverable holes only: the hole pixels where `Vc` shows a surface inside
+//! the input camera's frustum between [`NEAR`] and the far plane, the region the ground truth
+//! covers ([`Region`]); a hole that looks past it, or through it at nothing, can never be
+//! filled. The counts of all holes go beside (`area_all`).
 //!
 //! Within a step every map stays on the GPU; the host reads back only counts (points added,
 //! hole pixels per view), and the step's images when a report wants them. The host waits for
@@ -32,7 +32,7 @@ use crate::formats::png::{DepthImage, LabelImage, RgbImage};
 use crate::gpu::{GpuBuffer, GpuContext};
 use crate::render::backproject::{backproject, backproject_buffers, RgbdInput};
 use crate::render::coverage::Coverage;
-use crate::render::region::{Holes, Region};
+use crate::render::region::{holes_in, Holes, Region};
 use crate::render::splat::{self, Footprint, GpuCloud};
 use crate::render::ViewMaps;
 use crate::scene::analytic::{self, BoxScene};
@@ -49,6 +49,10 @@ use std::time::Instant;
 /// The near plane of the frustum the ground truth is cut to (metres; the far plane is the
 /// config's): with it, where holes can be recovered ([`Region`]).
 pub const NEAR: f32 = 0.1;
+
+/// The least non-empty class mass of `Vc` at a pixel for its hole to count as recoverable:
+/// the classical fill's own threshold ([`stages::GuidedInpaint`]).
+pub const MIN_MASS: f32 = 0.5;
 
 /// The RGB-D input with its camera (labels come from the segmentation stage).
 pub struct Input {
@@ -261,9 +265,10 @@ pub struct StepRecord {
     pub step: usize,
     /// Action view index (0-based; c1 = 0).
     pub view: usize,
-    /// Hole pixels of the step's view before the step, all and recoverable.
+    /// Hole pixels of the step's view before the step, and (where the run keeps its images)
+    /// how many of them are recoverable.
     pub holes_in_view: u64,
-    pub recoverable_in_view: u64,
+    pub recoverable_in_view: Option<u64>,
     pub points_added: usize,
     /// `Area^h(P_i)`: recoverable holes summed over the 20 action views, and its share of
     /// `Area^h(P_0)`.
@@ -336,6 +341,26 @@ pub fn views(cfg: &Config, p0: &PointCloud, input: &Camera) -> Result<(Vec<Camer
     Ok((step, area))
 }
 
+/// Per action view and pixel, whether a hole there can be recovered: `Vc` projected into the
+/// view shows a surface (the classical fill's least mass, [`MIN_MASS`]) inside `region`.
+fn recoverable_masks(
+    ctx: &GpuContext,
+    vc: &GpuVolume,
+    cams: &[Camera],
+    region: &Region,
+    far: f32,
+) -> Result<Vec<Vec<bool>>> {
+    let maps = project::project(ctx, vc, cams, far)?.read(ctx)?;
+    Ok(cams
+        .iter()
+        .zip(&maps)
+        .map(|(c, m)| {
+            let channels = m.seg.len() / m.depth.len().max(1);
+            region.surface_mask(c, &m.depth, &m.seg, channels, far, MIN_MASS)
+        })
+        .collect())
+}
+
 /// The confidences of the points a step's back-projection emitted: the filled pixels'
 /// ([`Filled::confidence`]) that it selects (finite depth above 0, masked), in its row-major
 /// order.
@@ -387,30 +412,31 @@ impl Resident {
         &self,
         ctx: &GpuContext,
         cams: &[Camera],
-        region: &Region,
+        recoverable: Option<&[Vec<bool>]>,
     ) -> Result<splat::SplatResult> {
-        splat::splat_in(ctx, &self.cloud, cams, &Footprint::default(), Some(region))
+        splat::splat_in(ctx, &self.cloud, cams, &Footprint::default(), recoverable)
     }
 
     /// `Area(P)` at the action views `cams` (the same at every call): the splat with its maps
     /// where `maps` (the agents' input), else the counts alone (the coverage, kept up to date).
-    /// Holes are counted all and recoverable (their ray meets `region`).
+    /// Holes are counted all and recoverable (those `recoverable` marks, per camera).
     fn area(
         &mut self,
         ctx: &GpuContext,
         cams: &[Camera],
-        region: &Region,
+        recoverable: &[Vec<bool>],
         maps: bool,
     ) -> Result<(Option<splat::SplatResult>, Holes)> {
         if maps {
-            let sp = self.splat(ctx, cams, region)?;
+            let sp = self.splat(ctx, cams, Some(recoverable))?;
             let holes = sp.holes(ctx)?;
             Ok((Some(sp), holes))
         } else {
             let coverage = match &mut self.coverage {
                 Some(c) => c,
                 None => self.coverage.insert(
-                    Coverage::new(ctx, cams, &Footprint::default())?.in_region(Some(*region)),
+                    Coverage::new(ctx, cams, &Footprint::default())?
+                        .in_region(ctx, Some(recoverable))?,
                 ),
             };
             Ok((None, coverage.update(ctx, &self.cloud)?))
@@ -438,8 +464,11 @@ pub struct Prepared {
     p0: PointCloud,
     step_cams: Vec<Camera>,
     area_cams: Vec<Camera>,
-    /// Where holes can be recovered: the input camera's frustum from [`NEAR`] to the far plane.
+    /// Where the ground truth can be: the input camera's frustum from [`NEAR`] to the far plane.
     region: Region,
+    /// Per action view and pixel, whether a hole there can be recovered: `Vc` shows a surface
+    /// inside `region` ([`Region::surface_mask`]).
+    recoverable: Vec<Vec<bool>>,
     vc: GpuVolume,
     ignored_far_pixels: usize,
     setup_ms: Vec<(String, f64)>,
@@ -540,11 +569,16 @@ pub fn prepare(ctx: &GpuContext, input: &Input, stages: &Stages, cfg: &Config) -
     let vc = stages.volume.complete(ctx, &p0, &depth, cam, &grid)?;
     ctx.wait()?;
     timed("complete volume", t);
+    let t = Instant::now();
+    let region = Region::frustum(cam, NEAR, cfg.far);
+    let recoverable = recoverable_masks(ctx, &vc, &area_cams, &region, cfg.far)?;
+    timed("recoverable holes", t);
     Ok(Prepared {
         p0,
         step_cams,
         area_cams,
-        region: Region::frustum(cam, NEAR, cfg.far),
+        region,
+        recoverable,
         vc,
         ignored_far_pixels: beyond,
         setup_ms,
@@ -564,7 +598,7 @@ impl<'a> Run<'a> {
     ) -> Result<Self> {
         let mut cloud = Resident::new(GpuCloud::upload(ctx, &prep.p0)?);
         let t = Instant::now();
-        let (area_splat, holes) = cloud.area(ctx, &prep.area_cams, &prep.region, area_maps)?;
+        let (area_splat, holes) = cloud.area(ctx, &prep.area_cams, &prep.recoverable, area_maps)?;
         let mut setup_ms = prep.setup_ms.clone();
         setup_ms.push(("area of P0".into(), ms(t)));
         let (area0_all, area0) = holes.area();
@@ -639,9 +673,7 @@ impl<'a> Run<'a> {
         let mut times = StageTimes::default();
         let mut dev = StageTimes::default();
         let t = Lap::start();
-        let sp = self
-            .cloud
-            .splat(ctx, std::slice::from_ref(vcam), &self.prep.region)?;
+        let sp = self.cloud.splat(ctx, std::slice::from_ref(vcam), None)?;
         let (depth, attr, offset) = sp
             .buffers(0)
             .ok_or_else(|| anyhow!("step view too large for one z-buffer"))?;
@@ -650,8 +682,7 @@ impl<'a> Run<'a> {
             attr,
             offset,
         };
-        let in_view = sp.holes(ctx)?;
-        let (holes_in_view, recoverable_in_view) = (in_view.all[0], in_view.recoverable[0]);
+        let holes_in_view = sp.hole_counts(ctx)?[0];
         (times.splat, dev.splat) = t.end();
         let t = Lap::start();
         let guide = project::project(ctx, &self.prep.vc, std::slice::from_ref(vcam), cfg.far)?;
@@ -697,11 +728,12 @@ impl<'a> Run<'a> {
         let maps = self.area_splat.is_some();
         (self.area_splat, self.holes) =
             self.cloud
-                .area(ctx, &self.prep.area_cams, &self.prep.region, maps)?;
+                .area(ctx, &self.prep.area_cams, &self.prep.recoverable, maps)?;
         (self.area_all, self.area) = self.holes.area();
         (times.area, dev.area) = t.end();
         let ratio = self.area as f64 / self.area0 as f64;
         // Host copies of this step's maps, only for the rewards and the report.
+        let mut recoverable_in_view = None;
         let rewards = if self.opts.keep_images || gt.is_some() {
             let splat_maps = read_maps(ctx, sv.splat, vcam)?;
             let inpainted = read_maps(ctx, f.maps(), vcam)?;
@@ -714,8 +746,18 @@ impl<'a> Run<'a> {
                 None => None,
             };
             if self.opts.keep_images {
+                let proj = guide.read(ctx)?.remove(0);
+                let mask = self.prep.region.surface_mask(
+                    vcam,
+                    &proj.depth,
+                    &proj.seg,
+                    proj.seg.len() / proj.depth.len().max(1),
+                    cfg.far,
+                    MIN_MASS,
+                );
+                recoverable_in_view = Some(holes_in(&mask, &splat_maps));
                 self.images.push(StepImages {
-                    recoverable: self.prep.region.mask(vcam),
+                    recoverable: mask,
                     splat: splat_maps,
                     guidance: guide.read_previews(ctx)?.remove(0),
                     inpainted,

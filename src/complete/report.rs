@@ -308,7 +308,7 @@ pub(super) fn step_title(s: &super::StepRecord) -> String {
         s.step,
         s.view + 1,
         s.holes_in_view,
-        s.recoverable_in_view,
+        s.recoverable_in_view.unwrap_or(s.holes_in_view),
         s.points_added,
         100.0 * s.area_ratio
     )

@@ -123,7 +123,8 @@ fn step_table(c: &Completion) -> Section {
                 s.step.to_string(),
                 format!("c{}", s.view + 1),
                 s.holes_in_view.to_string(),
-                s.recoverable_in_view.to_string(),
+                s.recoverable_in_view
+                    .map_or_else(|| "-".to_string(), |n| n.to_string()),
                 s.points_added.to_string(),
                 format!("{:.1}%", 100.0 * s.area_ratio),
                 format!("{ms:.0}"),

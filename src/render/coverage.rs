@@ -13,10 +13,10 @@
 //! updated once, and equals the splat's holes (tests compare). Where the cloud's size moves the
 //! density hash to another table size, an update starts over from no points.
 
-use super::region::{Holes, Region};
+use super::region::Holes;
 use super::splat::{
-    band_block, pixel_limit, plan_groups, point_groups, read_holes, Band, CamBand, Footprint,
-    GpuCloud, Params, RESOLVE_BLOCK,
+    band_block, group_mask, pixel_limit, plan_groups, point_groups, read_holes, Band, CamBand,
+    Footprint, GpuCloud, Params, RESOLVE_BLOCK,
 };
 use crate::camera::Camera;
 use crate::gpu::kernels;
@@ -29,6 +29,8 @@ struct Group {
     block: Vec<CamBand>,
     pixels: u32,
     covered: GpuBuffer,
+    /// Which pixels' holes are recoverable (a dummy without masks).
+    mask: GpuBuffer,
 }
 
 /// The hole counts of one cloud at fixed cameras, updated as the cloud grows (module docs).
@@ -41,8 +43,8 @@ pub struct Coverage {
     hash_size: usize,
     /// Points of the cloud covered so far: the next update covers those after them.
     points: usize,
-    /// Where holes count as recoverable ([`Region`]); everywhere when `None`.
-    region: Option<Region>,
+    /// Whether holes count as recoverable only where the groups' masks say.
+    masked: bool,
 }
 
 impl Coverage {
@@ -71,6 +73,7 @@ impl Coverage {
                     block,
                     pixels,
                     covered: ctx.zeroed(pixels as u64 * 4),
+                    mask: ctx.zeroed(16),
                 }
             })
             .collect();
@@ -81,13 +84,22 @@ impl Coverage {
             counts: ctx.zeroed(16),
             hash_size: 0,
             points: 0,
-            region: None,
+            masked: false,
         })
     }
 
-    /// Count the holes whose ray meets `region` apart ([`Holes::recoverable`]).
-    pub fn in_region(self, region: Option<Region>) -> Self {
-        Coverage { region, ..self }
+    /// Count apart the holes that `recoverable` marks, one mask per camera of its pixels
+    /// (row-major; [`super::region`]), in [`Holes::recoverable`].
+    pub fn in_region(
+        mut self,
+        ctx: &GpuContext,
+        recoverable: Option<&[Vec<bool>]>,
+    ) -> Result<Self> {
+        for g in &mut self.groups {
+            g.mask = group_mask(ctx, &g.bands, g.pixels, &self.cameras, recoverable)?;
+        }
+        self.masked = recoverable.is_some();
+        Ok(self)
     }
 
     /// Points covered so far.
@@ -128,7 +140,7 @@ impl Coverage {
             self.cover_new(ctx, cloud, &base, adaptive)?;
             self.points = n;
         }
-        self.hole_counts(ctx, &base.in_region(self.region.as_ref()))
+        self.hole_counts(ctx, &base.masked(self.masked))
     }
 
     /// The density counts of the new points, then the footprints that change.
@@ -216,7 +228,12 @@ impl Coverage {
                 kernels::splat::COUNT_HOLES,
                 &p.constants(),
                 &p,
-                &[Bind::data(1, &g.block), at(8, &holes), at(9, &g.covered)],
+                &[
+                    Bind::data(1, &g.block),
+                    at(8, &holes),
+                    at(9, &g.covered),
+                    at(11, &g.mask),
+                ],
                 Groups::Spill((g.pixels / RESOLVE_BLOCK) as u64),
             )?;
             reads.push(holes);

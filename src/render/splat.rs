@@ -14,7 +14,7 @@
 //! in its `h`-sized world cell (a hashed count), so a surface sampled at any density closes up in
 //! any view without pin-holes, while places with no points behind occluders stay holes.
 
-use super::region::{Holes, Region};
+use super::region::Holes;
 use super::ViewMaps;
 use crate::camera::{Camera, GpuPinhole};
 use crate::cloud::{unpack_attr, PointCloud};
@@ -103,11 +103,9 @@ pub(crate) struct Params {
     pub first: u32,
     /// cover_delta: points below this global index were covered before.
     pub old_points: u32,
-    /// resolve, count_holes: 1 = count recoverable holes by `planes`.
+    /// resolve, count_holes: 1 = recoverable holes are those of the bound mask.
     pub region: u32,
     pub _p: [u32; 2],
-    /// The region of [`super::region::Region`].
-    pub planes: [[f32; 4]; 6],
 }
 
 impl Params {
@@ -117,11 +115,10 @@ impl Params {
         [("FOOTPRINT", self.mode), ("SQUARE", self.size)]
     }
 
-    /// Count recoverable holes by `region` (every hole where `None`).
-    pub(crate) fn in_region(self, region: Option<&Region>) -> Self {
+    /// Count recoverable holes by a bound mask (`masked`), or every hole.
+    pub(crate) fn masked(self, masked: bool) -> Self {
         Params {
-            region: region.is_some() as u32,
-            planes: region.map_or([[0.0; 4]; 6], |r| r.planes),
+            region: masked as u32,
             ..self
         }
     }
@@ -144,7 +141,6 @@ impl Params {
             old_points: 0,
             region: 0,
             _p: [0; 2],
-            planes: [[0.0; 4]; 6],
         };
         match *fp {
             Footprint::Square(s) => p.size = s.max(1),
@@ -319,6 +315,50 @@ pub(super) fn read_holes<'a>(
     Ok(out)
 }
 
+/// The recoverable-hole mask of a group of `bands` (`pixels` in all) from one mask per camera,
+/// laid out as the group's pixels (`recoverable_mask` in the shader); a dummy buffer where
+/// there are no masks.
+pub(super) fn group_mask(
+    ctx: &GpuContext,
+    bands: &[Band],
+    pixels: u32,
+    cameras: &[Camera],
+    masks: Option<&[Vec<bool>]>,
+) -> Result<GpuBuffer> {
+    let Some(masks) = masks else {
+        return Ok(ctx.zeroed(16));
+    };
+    if masks.len() != cameras.len() {
+        bail!(
+            "{} recoverable-hole masks for {} cameras",
+            masks.len(),
+            cameras.len()
+        );
+    }
+    for (k, (m, c)) in masks.iter().zip(cameras).enumerate() {
+        if m.len() != c.pixels() {
+            bail!(
+                "camera {k}: a recoverable-hole mask of {} pixels for {}x{}",
+                m.len(),
+                c.width,
+                c.height
+            );
+        }
+    }
+    let mut data = vec![0u32; pixels as usize];
+    for b in bands {
+        let w = cameras[b.camera].width as usize;
+        let (from, n) = (b.row0 as usize * w, b.rows as usize * w);
+        for (d, &m) in data[b.offset as usize..][..n]
+            .iter_mut()
+            .zip(&masks[b.camera][from..from + n])
+        {
+            *d = m as u32;
+        }
+    }
+    Ok(ctx.upload(&data))
+}
+
 /// Rows [row0, row0 + rows) of a camera, at `offset` in its group's buffers.
 pub(super) struct Band {
     pub camera: usize,
@@ -392,15 +432,16 @@ pub fn splat(
     splat_in(ctx, cloud, cameras, fp, None)
 }
 
-/// [`splat`], counting the holes whose ray meets `region` apart ([`SplatResult::holes`]).
+/// [`splat`], counting apart the holes that `recoverable` marks, one mask per camera of its
+/// pixels (row-major; [`super::region`]), in [`SplatResult::holes`].
 pub fn splat_in(
     ctx: &GpuContext,
     cloud: &GpuCloud,
     cameras: &[Camera],
     fp: &Footprint,
-    region: Option<&Region>,
+    recoverable: Option<&[Vec<bool>]>,
 ) -> Result<SplatResult> {
-    splat_limited(ctx, cloud, cameras, fp, region, pixel_limit(ctx, 8))
+    splat_limited(ctx, cloud, cameras, fp, recoverable, pixel_limit(ctx, 8))
 }
 
 /// Pixels of one group's buffers: a binding of `bytes_per_pixel` each, and a resolve dispatch.
@@ -503,13 +544,13 @@ fn splat_limited(
     cloud: &GpuCloud,
     cameras: &[Camera],
     fp: &Footprint,
-    region: Option<&Region>,
+    recoverable: Option<&[Vec<bool>]>,
     max_pixels: u32,
 ) -> Result<SplatResult> {
     let mut passes = PointPasses::new(ctx, cloud, cameras, fp)?;
-    passes.base = passes.base.in_region(region);
+    passes.base = passes.base.masked(recoverable.is_some());
     for p in &mut passes.chunk_params {
-        *p = p.in_region(region);
+        *p = p.masked(recoverable.is_some());
     }
     let plans = plan_groups(cameras, max_pixels)?;
     let mut out_groups = Vec::new();
@@ -520,6 +561,7 @@ fn splat_limited(
         let attr = ctx.zeroed(pixels as u64 * 4);
         // the bands' hole counts, then their recoverable ones
         let holes = ctx.zeroed(2 * bands.len() as u64 * 4);
+        let mask = group_mask(ctx, &bands, pixels, cameras, recoverable)?;
         let params = passes.for_group(bands.len());
         for ((buf, n, _), p) in cloud.chunks.iter().zip(&params) {
             ctx.dispatch_with(
@@ -564,6 +606,7 @@ fn splat_limited(
                     at(6, &depth),
                     at(7, &attr),
                     at(8, &holes),
+                    at(11, &mask),
                 ],
                 Groups::Spill((pixels / RESOLVE_BLOCK) as u64),
             )?;
