@@ -359,15 +359,15 @@ fn cover_delta(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_
 var<workgroup> wg_holes: atomic<u32>;
 var<workgroup> wg_recoverable: atomic<u32>;
 
-// Band b's hole count += the workgroup's `n`s and its recoverable count (at num_cameras + b)
-// += their `nr`s (one atomic each per workgroup). Called by every invocation in uniform
+// Band b's hole count += the workgroup's `n.x`s and its recoverable count (at num_cameras + b)
+// += their `n.y`s (one atomic each per workgroup). Called by every invocation in uniform
 // control flow (it holds a barrier).
-fn add_band_holes(b: u32, lid: u32, n: u32, nr: u32) {
-    if (n > 0u) {
-        atomicAdd(&wg_holes, n);
+fn add_band_holes(b: u32, lid: u32, n: vec2<u32>) {
+    if (n.x > 0u) {
+        atomicAdd(&wg_holes, n.x);
     }
-    if (nr > 0u) {
-        atomicAdd(&wg_recoverable, nr);
+    if (n.y > 0u) {
+        atomicAdd(&wg_recoverable, n.y);
     }
     workgroupBarrier();
     if (lid == 0u) {
@@ -382,10 +382,11 @@ fn add_band_holes(b: u32, lid: u32, n: u32, nr: u32) {
     }
 }
 
-// Whether the hole at pixel `local` of band c counts as recoverable: the mask marks it, or
-// there is no mask.
-fn recoverable(c: Cam, local: u32) -> bool {
-    return params.region == 0u || recoverable_mask[c.offset + local] != 0u;
+// A hole at pixel `local` of band c, as (hole, recoverable) counts: recoverable where the mask
+// marks it, or where there is no mask.
+fn hole_at(c: Cam, local: u32) -> vec2<u32> {
+    let r = params.region == 0u || recoverable_mask[c.offset + local] != 0u;
+    return vec2<u32>(1u, select(0u, 1u, r));
 }
 
 // The band whose pixels start at or before `px` (bands are sorted by offset).
@@ -408,19 +409,15 @@ fn resolve(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
     let start = wid.x * 64u * RESOLVE_PPI;
     let b = band_of(start);
     let c = cams[b];
-    var holes_here = 0u;
-    var recoverable_here = 0u;
+    var holes_here = vec2<u32>(0u);
     for (var r = 0u; r < RESOLVE_PPI; r++) {
         let local = start - c.offset + r * 64u + lid;
         if (local < c.cam.width * c.rows) {
             let p = c.offset + local;
             let k = zread[p];
             if (k.x == 0u && k.y == 0u) {
-                holes_here++;
-                if (params.first_chunk == 1u && recoverable(c, local)) {
-                    recoverable_here++;
-                }
                 if (params.first_chunk == 1u) {
+                    holes_here += hole_at(c, local);
                     out_depth[p] = 0.0;
                     out_attr[p] = 0u;
                 }
@@ -436,7 +433,7 @@ fn resolve(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_inde
         }
     }
     if (params.first_chunk == 1u) {
-        add_band_holes(b, lid, holes_here, recoverable_here);
+        add_band_holes(b, lid, holes_here);
     }
 }
 
@@ -447,18 +444,12 @@ fn count_holes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_
     let start = wid.x * 64u * RESOLVE_PPI;
     let b = band_of(start);
     let c = cams[b];
-    var holes_here = 0u;
-    var recoverable_here = 0u;
+    var holes_here = vec2<u32>(0u);
     for (var r = 0u; r < RESOLVE_PPI; r++) {
         let local = start - c.offset + r * 64u + lid;
-        if (local < c.cam.width * c.rows) {
-            if (atomicLoad(&covered[c.offset + local]) == 0u) {
-                holes_here++;
-                if (recoverable(c, local)) {
-                    recoverable_here++;
-                }
-            }
+        if (local < c.cam.width * c.rows && atomicLoad(&covered[c.offset + local]) == 0u) {
+            holes_here += hole_at(c, local);
         }
     }
-    add_band_holes(b, lid, holes_here, recoverable_here);
+    add_band_holes(b, lid, holes_here);
 }

@@ -36,15 +36,7 @@ fn csv(p: &Path) -> Vec<(String, Vec<(String, String)>)> {
 fn benchmark_tables_agree_with_eval_and_resume() {
     let data = common::small_rooms("benchmark_rooms");
     let out = fresh("benchmark_out");
-    let args = [
-        "benchmark",
-        "--data",
-        s(&data),
-        "-o",
-        s(&out),
-        "--rows",
-        "input,classical,u5,a3c-no-hole",
-    ];
+    let args = common::benchmark_args(&data, &out, "input,classical,u5,a3c-no-hole");
     let (ok, stdout, err) = cssc(&args);
     assert!(ok, "{err}");
     assert!(stdout.contains("Table 1 over 2 test scenes"), "{stdout}");
@@ -69,8 +61,17 @@ fn benchmark_tables_agree_with_eval_and_resume() {
         let r = t1.iter().find(|r| r.0 == row).unwrap();
         r.1.iter().find(|c| c.0 == col).unwrap().1.parse().unwrap()
     };
-    assert_eq!(get("u5", "views"), 5.0);
+    // u5 takes at most its 5 views (the 7% stop may end a run sooner): the mean of the scenes'
     assert_eq!(get("input", "views"), 0.0);
+    let views: Vec<f64> = ["scene_0000", "scene_0001"]
+        .iter()
+        .map(|sc| {
+            let r = read_json(&out.join("scenes").join(sc).join("u5").join("result.json"));
+            r["views"].as_f64().unwrap()
+        })
+        .collect();
+    assert!(views.iter().all(|&v| (1.0..=5.0).contains(&v)), "{views:?}");
+    assert!((get("u5", "views") - (views[0] + views[1]) / 2.0).abs() < 1e-9);
     // u5's numbers are the mean of `cssc eval` over its own outputs.
     let scenes = ["scene_0000", "scene_0001"];
     let (mut cd, mut c2, mut a4) = (0.0, 0.0, 0.0);
@@ -129,15 +130,7 @@ fn benchmark_tables_agree_with_eval_and_resume() {
         before
     );
     assert_eq!(csv(&out.join("table1.csv")), t1);
-    let (ok, _, err) = cssc(&[
-        "benchmark",
-        "--data",
-        s(&data),
-        "-o",
-        s(&fresh("bm_bad")),
-        "--rows",
-        "u7",
-    ]);
+    let (ok, _, err) = cssc(&common::benchmark_args(&data, &fresh("bm_bad"), "u7"));
     assert!(
         !ok && err.contains("invalid value 'u7' for '--rows") && err.contains("a3c-no-label"),
         "{err}"

@@ -93,15 +93,7 @@ fn interrupted_dataset_and_benchmark_keep_whole_results_and_resume() {
     assert!(stdout.contains("kept"), "{stdout}");
     // The benchmark: an earlier table stays whole, the rerun with --resume finishes.
     let out = dir.path().join("bench");
-    let bm = [
-        "benchmark",
-        "--data",
-        s(&data),
-        "-o",
-        s(&out),
-        "--rows",
-        "input,classical",
-    ];
+    let bm = common::benchmark_args(&data, &out, "input,classical");
     let (ok, _, err) = cssc(&bm);
     assert!(ok, "{err}");
     let table = std::fs::read(out.join("table1.csv")).unwrap();

@@ -160,15 +160,7 @@ fn the_benchmark_index_links_resolve_and_its_scene_pages_draw() {
     let evil = "scene_\"><img src=x onerror=alert(1)>";
     std::fs::rename(data.join("scene_0001"), data.join(evil)).unwrap();
     let out = fresh("report_bench");
-    let (ok, _, err) = cssc(&[
-        "benchmark",
-        "--data",
-        s(&data),
-        "-o",
-        s(&out),
-        "--rows",
-        "input,classical,u5",
-    ]);
+    let (ok, _, err) = cssc(&common::benchmark_args(&data, &out, "input,classical,u5"));
     assert!(ok, "{err}");
     let t = selftest(&out.join("index.html"), (1200, 900)).unwrap();
     assert_eq!(t["errors"], serde_json::json!([]), "{t}");

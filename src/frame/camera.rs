@@ -22,6 +22,19 @@ pub struct Pinhole {
     pub size: Option<(u32, u32)>,
 }
 
+impl Pinhole {
+    /// Intrinsics of a `width` x `height` image.
+    pub fn sized(fx: f32, fy: f32, cx: f32, cy: f32, width: u32, height: u32) -> Pinhole {
+        Pinhole {
+            fx,
+            fy,
+            cx,
+            cy,
+            size: Some((width, height)),
+        }
+    }
+}
+
 /// A camera as read: its intrinsics, its pose if the file holds one (camera to world), the
 /// format it was read as, and the depth scale the format implies (TUM's 5000 units a metre).
 #[derive(Clone, Debug, PartialEq)]
@@ -325,13 +338,7 @@ mod tests {
 
     #[test]
     fn every_format_reads_the_same_intrinsics() {
-        let want = Pinhole {
-            fx: 500.0,
-            fy: 510.0,
-            cx: 320.5,
-            cy: 240.25,
-            size: Some((640, 480)),
-        };
+        let want = Pinhole::sized(500.0, 510.0, 320.5, 240.25, 640, 480);
         let spec = tmp(
             "spec.json",
             r#"{"width":640,"height":480,"fx":500,"fy":510,"cx":320.5,"cy":240.25}"#,

@@ -216,13 +216,8 @@ mod tests {
     #[test]
     fn colour_at_twice_the_resolution_lands_on_the_same_rays() {
         // the colour camera at twice the depth camera's resolution, on the same rays
-        let pinhole = |f: f32, w: u32, h: u32| Pinhole {
-            fx: f,
-            fy: f,
-            cx: w as f32 / 2.0,
-            cy: h as f32 / 2.0,
-            size: Some((w, h)),
-        };
+        let pinhole =
+            |f: f32, w: u32, h: u32| Pinhole::sized(f, f, w as f32 / 2.0, h as f32 / 2.0, w, h);
         let (depth, colour) = (pinhole(100.0, 16, 12), pinhole(200.0, 32, 24));
         // each 2x2 block of the colour image one colour: the depth pixel sees that colour
         let rgb = RgbImage {

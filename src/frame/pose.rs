@@ -337,13 +337,7 @@ mod tests {
     /// The depth a camera `height` above a floor, pitched down by `pitch` degrees, sees of the
     /// floor and of a wall `wall` m ahead turned by `yaw` degrees.
     pub(super) fn room(pitch: f32, yaw: f32, height: f32, wall: f32) -> (DepthImage, Pinhole) {
-        let cam = Pinhole {
-            fx: 200.0,
-            fy: 200.0,
-            cx: 80.0,
-            cy: 60.0,
-            size: Some((160, 120)),
-        };
+        let cam = Pinhole::sized(200.0, 200.0, 80.0, 60.0, 160, 120);
         let (w, h) = (160u32, 120u32);
         // world: Y up, camera at (0, height, 0) looking along +Z pitched down, yawed by `yaw`
         let rot =

@@ -300,6 +300,11 @@ pub fn selftest(page: &Path, window: (u32, u32)) -> Option<serde_json::Value> {
     Some(serde_json::from_str(&text).unwrap_or_else(|e| panic!("{e}: {text}")))
 }
 
+/// `cssc benchmark --data DATA -o OUT --rows ROWS` as arguments.
+pub fn benchmark_args<'a>(data: &'a Path, out: &'a Path, rows: &'a str) -> [&'a str; 7] {
+    ["benchmark", "--data", s(data), "-o", s(out), "--rows", rows]
+}
+
 /// A small `cssc dataset` in `fresh(name)`: 2 rooms (seed 4), 16x16 view maps, 30,000
 /// ground-truth samples: what the benchmark's tests run on.
 pub fn small_rooms(name: &str) -> PathBuf {
