@@ -46,7 +46,7 @@ struct Params {
     first_chunk: u32,
     first: u32,          // the pass starts at this point of the chunk
     old_points: u32,     // cover_delta: points below this global index were covered before
-    region: u32,         // resolve, count_holes: 1 = recoverable holes are those of `recoverable_mask`
+    masked: u32,         // resolve, count_holes: 1 = recoverable holes are those of `recoverable_mask`
     _p1: u32,
     _p2: u32,
 }
@@ -385,7 +385,7 @@ fn add_band_holes(b: u32, lid: u32, n: vec2<u32>) {
 // A hole at pixel `local` of band c, as (hole, recoverable) counts: recoverable where the mask
 // marks it, or where there is no mask.
 fn hole_at(c: Cam, local: u32) -> vec2<u32> {
-    let r = params.region == 0u || recoverable_mask[c.offset + local] != 0u;
+    let r = params.masked == 0u || recoverable_mask[c.offset + local] != 0u;
     return vec2<u32>(1u, select(0u, 1u, r));
 }
 

@@ -113,6 +113,19 @@ impl Camera {
         }
     }
 
+    /// Whether a point in this camera's frame (`q`, camera coordinates) lies in its frustum:
+    /// depth in `[near, far]` and its projection inside the image. The rule that cuts
+    /// `gt.ply` ([`crate::cloud::PointCloud::frustum_cut`]).
+    pub fn frames(&self, q: Vec3, near: f32, far: f32) -> bool {
+        let (u, v) = (self.fx * q.x / q.z + self.cx, self.fy * q.y / q.z + self.cy);
+        q.z >= near
+            && q.z <= far
+            && u >= 0.0
+            && v >= 0.0
+            && u < self.width as f32
+            && v < self.height as f32
+    }
+
     pub fn pixels(&self) -> usize {
         self.width as usize * self.height as usize
     }

@@ -184,15 +184,7 @@ impl PointCloud {
         let mut out = PointCloud::with_capacity(self.len());
         out.has_labels = self.has_labels;
         for i in 0..self.len() {
-            let q = m.transform_point3(Vec3::from(self.positions[i]));
-            let (u, v) = (cam.fx * q.x / q.z + cam.cx, cam.fy * q.y / q.z + cam.cy);
-            if q.z >= near
-                && q.z <= far
-                && u >= 0.0
-                && v >= 0.0
-                && u < cam.width as f32
-                && v < cam.height as f32
-            {
+            if cam.frames(m.transform_point3(Vec3::from(self.positions[i])), near, far) {
                 out.push(self.positions[i], self.colors[i], self.labels[i]);
             }
         }

@@ -259,7 +259,7 @@ fn coverage_of_a_growing_cloud_equals_covering_it_whole() {
         let mut grown = GpuCloud::upload_packed(ctx(), &packed[..sizes[0]], 3008).unwrap();
         let mut cov = coverage::Coverage::with_limit(ctx(), &cams, &fp, 50_000)
             .unwrap()
-            .in_region(ctx(), Some(&masks))
+            .with_recoverable(ctx(), Some(&masks))
             .unwrap();
         let mut prev: Option<(usize, cssc::render::region::Holes)> = None;
         for &n in &sizes {
@@ -342,7 +342,7 @@ fn recoverable_holes_are_counted_where_the_mask_says() {
         // the counts alone (the coverage), in bands of a few rows, give the same
         let cov = coverage::Coverage::with_limit(ctx(), &cams, &fp, 5000)
             .unwrap()
-            .in_region(ctx(), Some(&masks))
+            .with_recoverable(ctx(), Some(&masks))
             .unwrap()
             .update(ctx(), &g)
             .unwrap();

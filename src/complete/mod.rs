@@ -30,13 +30,14 @@ use crate::eval::knn::Nearest;
 use crate::eval::{knn_cpu, Backend};
 use crate::formats::png::{DepthImage, LabelImage, RgbImage};
 use crate::gpu::{GpuBuffer, GpuContext};
+use crate::labels::PREVIEW_MIN_MASS;
 use crate::render::backproject::{backproject, backproject_buffers, RgbdInput};
 use crate::render::coverage::Coverage;
 use crate::render::region::{holes_in, Holes, Region};
 use crate::render::splat::{self, Footprint, GpuCloud};
 use crate::render::ViewMaps;
 use crate::scene::analytic::{self, BoxScene};
-use crate::volume::project::{self, GpuVolume, Preview};
+use crate::volume::project::{self, GpuVolume, Preview, ProjMaps};
 use anyhow::{anyhow, bail, Result};
 use config::Config;
 use planner::{PlanState, Planner};
@@ -49,10 +50,6 @@ use std::time::Instant;
 /// The near plane of the frustum the ground truth is cut to (metres; the far plane is the
 /// config's): with it, where holes can be recovered ([`Region`]).
 pub const NEAR: f32 = 0.1;
-
-/// The least non-empty class mass of `Vc` at a pixel for its hole to count as recoverable:
-/// the classical fill's own threshold ([`stages::GuidedInpaint`]).
-pub const MIN_MASS: f32 = 0.5;
 
 /// The RGB-D input with its camera (labels come from the segmentation stage).
 pub struct Input {
@@ -254,7 +251,7 @@ impl StageTimes {
 /// A step's images, read back for the report.
 pub struct StepImages {
     pub splat: ViewMaps,
-    /// Per pixel of the step's view, whether a hole there can be recovered ([`Region::mask`]).
+    /// Per pixel of the step's view, whether a hole there can be recovered ([`recoverable_mask`]).
     pub recoverable: Vec<bool>,
     pub guidance: Preview,
     pub inpainted: ViewMaps,
@@ -341,8 +338,7 @@ pub fn views(cfg: &Config, p0: &PointCloud, input: &Camera) -> Result<(Vec<Camer
     Ok((step, area))
 }
 
-/// Per action view and pixel, whether a hole there can be recovered: `Vc` projected into the
-/// view shows a surface (the classical fill's least mass, [`MIN_MASS`]) inside `region`.
+/// Per action view and pixel, whether a hole there can be recovered ([`recoverable_mask`]).
 fn recoverable_masks(
     ctx: &GpuContext,
     vc: &GpuVolume,
@@ -354,11 +350,16 @@ fn recoverable_masks(
     Ok(cams
         .iter()
         .zip(&maps)
-        .map(|(c, m)| {
-            let channels = m.seg.len() / m.depth.len().max(1);
-            region.surface_mask(c, &m.depth, &m.seg, channels, far, MIN_MASS)
-        })
+        .map(|(c, m)| recoverable_mask(region, c, m, far))
         .collect())
+}
+
+/// Per pixel of `cam`, whether a hole there can be recovered: `Vc` projected into the view
+/// (`m`) shows a surface there (the fill rule's least mass, [`PREVIEW_MIN_MASS`]) inside
+/// `region`.
+fn recoverable_mask(region: &Region, cam: &Camera, m: &ProjMaps, far: f32) -> Vec<bool> {
+    let channels = m.seg.len() / m.depth.len().max(1);
+    region.surface_mask(cam, &m.depth, &m.seg, channels, far, PREVIEW_MIN_MASS)
 }
 
 /// The confidences of the points a step's back-projection emitted: the filled pixels'
@@ -436,7 +437,7 @@ impl Resident {
                 Some(c) => c,
                 None => self.coverage.insert(
                     Coverage::new(ctx, cams, &Footprint::default())?
-                        .in_region(ctx, Some(recoverable))?,
+                        .with_recoverable(ctx, Some(recoverable))?,
                 ),
             };
             Ok((None, coverage.update(ctx, &self.cloud)?))
@@ -747,14 +748,7 @@ impl<'a> Run<'a> {
             };
             if self.opts.keep_images {
                 let proj = guide.read(ctx)?.remove(0);
-                let mask = self.prep.region.surface_mask(
-                    vcam,
-                    &proj.depth,
-                    &proj.seg,
-                    proj.seg.len() / proj.depth.len().max(1),
-                    cfg.far,
-                    MIN_MASS,
-                );
+                let mask = recoverable_mask(&self.prep.region, vcam, &proj, cfg.far);
                 recoverable_in_view = Some(holes_in(&mask, &splat_maps));
                 self.images.push(StepImages {
                     recoverable: mask,

@@ -224,7 +224,7 @@ pub struct GuidedInpaint {
 impl Default for GuidedInpaint {
     fn default() -> Self {
         GuidedInpaint {
-            min_mass: super::MIN_MASS,
+            min_mass: crate::labels::PREVIEW_MIN_MASS,
             confident_mass: 0.5,
             depth_offset_voxels: 0.5,
         }

@@ -90,7 +90,7 @@ impl Coverage {
 
     /// Count apart the holes that `recoverable` marks, one mask per camera of its pixels
     /// (row-major; [`super::region`]), in [`Holes::recoverable`].
-    pub fn in_region(
+    pub fn with_recoverable(
         mut self,
         ctx: &GpuContext,
         recoverable: Option<&[Vec<bool>]>,

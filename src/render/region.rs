@@ -5,59 +5,46 @@
 //! frustum, or through it at nothing, shows a part of the room the ground truth does not have
 //! and no fill rule fills; `Area^h`, `R_hole` and the 7% stop count the recoverable holes only.
 //!
-//! How it works: the frustum is six planes in world coordinates, each `n . p + w >= 0` inside.
-//! Per pixel of a view, `Vc` projected there gives the class mass `m` of the non-empty classes
-//! and the composited depth `Dc`; where `m` reaches the fill rule's least mass, the hit depth
-//! given a hit, `(Dc - (1 - m) far) / m` (the classical fill's own depth), places the surface
-//! point on the pixel's ray, and the pixel is recoverable when that point is inside all six
-//! planes. The mask is made once per scene for the 20 action views ([`Region::surface_mask`],
-//! f64) and the splat's `resolve` and `count_holes` count the holes it marks apart
-//! (`recoverable_mask` in `shaders/splat.wgsl`); [`holes_in`] is the CPU count the tests
-//! compare with.
+//! How it works: per pixel of a view, `Vc` projected there gives the class mass `m` of the
+//! non-empty classes and the composited depth `Dc`; where `m` reaches the fill rule's least
+//! mass, the hit depth given a hit, `(Dc - (1 - m) far) / m` (the classical fill's own depth),
+//! places the surface point on the pixel's ray, and the pixel is recoverable when the input
+//! camera frames that point ([`Camera::frames`], the rule of the cut). The mask is made once per
+//! scene for the 20 action views ([`Region::surface_mask`]) and the splat's `resolve` and
+//! `count_holes` count the holes it marks apart (`recoverable_mask` in `shaders/splat.wgsl`);
+//! [`holes_in`] is the CPU count the tests compare with.
 
 use super::ViewMaps;
 use crate::camera::Camera;
-use glam::{DMat4, DVec3, DVec4};
+use glam::{DVec3, Mat4, Vec3};
 
-/// The input camera's frustum between `near` and `far` (metres of camera depth), as six
-/// inward planes in world coordinates (`[nx, ny, nz, w]`, unit normals).
+/// The input camera's frustum between `near` and `far` (metres of camera depth).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Region {
-    pub planes: [[f64; 4]; 6],
+    camera: Camera,
+    camera_from_world: Mat4,
+    near: f32,
+    far: f32,
 }
 
 impl Region {
-    /// The frustum of `cam` between `near` and `far`: depth in `[near, far]` and the
-    /// projection inside the image, `0 <= u <= width`, `0 <= v <= height`.
+    /// The frustum of `cam` between `near` and `far`.
     pub fn frustum(cam: &Camera, near: f32, far: f32) -> Region {
-        let (fx, fy, cx, cy) = (cam.fx as f64, cam.fy as f64, cam.cx as f64, cam.cy as f64);
-        let (w, h) = (cam.width as f64, cam.height as f64);
-        // camera-frame planes: n . q + w >= 0 inside
-        let local = [
-            DVec4::new(0.0, 0.0, 1.0, -(near as f64)),
-            DVec4::new(0.0, 0.0, -1.0, far as f64),
-            DVec4::new(fx, 0.0, cx, 0.0),
-            DVec4::new(-fx, 0.0, w - cx, 0.0),
-            DVec4::new(0.0, fy, cy, 0.0),
-            DVec4::new(0.0, -fy, h - cy, 0.0),
-        ];
-        // q = R p + t: n . (R p + t) + w = (R^T n) . p + (n . t + w)
-        let m: DMat4 = cam.world_from_camera.as_dmat4().inverse();
-        let planes = local.map(|l| {
-            let n = l.truncate();
-            let wn = m.transpose().transform_vector3(n);
-            let off = n.dot(m.w_axis.truncate()) + l.w;
-            let len = wn.length().max(1e-300);
-            [wn.x / len, wn.y / len, wn.z / len, off / len]
-        });
-        Region { planes }
+        Region {
+            camera: *cam,
+            camera_from_world: cam.camera_from_world(),
+            near,
+            far,
+        }
     }
 
-    /// Whether the world point `p` is inside (on a plane counts).
-    pub fn contains(&self, p: DVec3) -> bool {
-        self.planes
-            .iter()
-            .all(|q| q[0] * p.x + q[1] * p.y + q[2] * p.z + q[3] >= 0.0)
+    /// Whether the world point `p` is inside.
+    pub fn contains(&self, p: Vec3) -> bool {
+        self.camera.frames(
+            self.camera_from_world.transform_point3(p),
+            self.near,
+            self.far,
+        )
     }
 
     /// Per pixel of `cam` (row-major), whether `Vc` projected there (composited depth `depth`,
@@ -89,7 +76,7 @@ impl Region {
                     ((p / w) as f64 + 0.5 - cam.cy as f64) / cam.fy as f64 * z,
                     z,
                 );
-                z > 0.0 && self.contains(m.transform_point3(q))
+                z > 0.0 && self.contains(m.transform_point3(q).as_vec3())
             })
             .collect()
     }
@@ -133,14 +120,14 @@ mod tests {
         let input = cam(Vec3::ZERO, Vec3::new(0.0, 0.0, 1.0));
         let r = Region::frustum(&input, 0.1, 6.0);
         for (p, inside) in [
-            (DVec3::new(0.0, 0.0, 3.0), true),
-            (DVec3::new(0.0, 0.0, 0.05), false),
-            (DVec3::new(0.0, 0.0, 6.5), false),
-            (DVec3::new(0.0, 0.0, -1.0), false),
+            (Vec3::new(0.0, 0.0, 3.0), true),
+            (Vec3::new(0.0, 0.0, 0.05), false),
+            (Vec3::new(0.0, 0.0, 6.5), false),
+            (Vec3::new(0.0, 0.0, -1.0), false),
             // 60 degrees across: the edge at z = 3 lies 3 tan(30) = 1.73 to the side
-            (DVec3::new(1.6, 0.0, 3.0), true),
-            (DVec3::new(1.9, 0.0, 3.0), false),
-            (DVec3::new(0.0, -1.9, 3.0), false),
+            (Vec3::new(1.6, 0.0, 3.0), true),
+            (Vec3::new(1.9, 0.0, 3.0), false),
+            (Vec3::new(0.0, -1.9, 3.0), false),
         ] {
             assert_eq!(r.contains(p), inside, "{p}");
         }

@@ -104,7 +104,7 @@ pub(crate) struct Params {
     /// cover_delta: points below this global index were covered before.
     pub old_points: u32,
     /// resolve, count_holes: 1 = recoverable holes are those of the bound mask.
-    pub region: u32,
+    pub masked: u32,
     pub _p: [u32; 2],
 }
 
@@ -118,7 +118,7 @@ impl Params {
     /// Count recoverable holes by a bound mask (`masked`), or every hole.
     pub(crate) fn masked(self, masked: bool) -> Self {
         Params {
-            region: masked as u32,
+            masked: masked as u32,
             ..self
         }
     }
@@ -139,7 +139,7 @@ impl Params {
             first_chunk: 0,
             first: 0,
             old_points: 0,
-            region: 0,
+            masked: 0,
             _p: [0; 2],
         };
         match *fp {
@@ -631,8 +631,8 @@ impl SplatResult {
         Ok(self.holes(ctx)?.all)
     }
 
-    /// Hole pixels per camera, all and recoverable (those whose ray meets the region the
-    /// splat was given; all of them without one).
+    /// Hole pixels per camera, all and recoverable (those the splat's masks mark; all of them
+    /// without masks).
     pub fn holes(&self, ctx: &GpuContext) -> Result<Holes> {
         read_holes(
             ctx,
