@@ -181,12 +181,20 @@ impl PointCloud {
     /// ground truth at 0.1 m and 6 m).
     pub fn frustum_cut(&self, cam: &crate::camera::Camera, near: f32, far: f32) -> PointCloud {
         let m = cam.camera_from_world();
-        let mut out = PointCloud::with_capacity(self.len());
+        let keep: Vec<bool> = self
+            .positions
+            .iter()
+            .map(|p| cam.frames(m.transform_point3(Vec3::from(*p)), near, far))
+            .collect();
+        self.select(&keep)
+    }
+
+    /// The points where `keep` is true (positions, colors, labels; not the per-point sources).
+    pub fn select(&self, keep: &[bool]) -> PointCloud {
+        let mut out = PointCloud::with_capacity(keep.iter().filter(|&&k| k).count());
         out.has_labels = self.has_labels;
-        for i in 0..self.len() {
-            if cam.frames(m.transform_point3(Vec3::from(self.positions[i])), near, far) {
-                out.push(self.positions[i], self.colors[i], self.labels[i]);
-            }
+        for i in (0..self.len()).filter(|&i| keep[i]) {
+            out.push(self.positions[i], self.colors[i], self.labels[i]);
         }
         out
     }

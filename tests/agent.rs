@@ -257,3 +257,50 @@ fn cssc_complete_plans_with_an_agent() {
     let (ok, _, err) = cssc(&args);
     assert!(!ok && err.contains("cssc train agent --algo dqn"), "{err}");
 }
+
+#[test]
+fn a3c_and_dqn_start_from_an_init_policy() {
+    let cfg = PlannerConfig::new(Size::Toy);
+    let trained = a3c::train(
+        |_| Ok(fixture()),
+        &cfg,
+        &a3c_options(&fresh("agent_init_a"), 12),
+        no_save,
+    )
+    .unwrap()
+    .params;
+    // a run of no episodes from `init` ends where it started
+    let mut o = a3c_options(&fresh("agent_init_b"), 0);
+    o.init = Some(trained.clone());
+    let same = a3c::train(|_| Ok(fixture()), &cfg, &o, no_save).unwrap();
+    assert!(same.params == trained, "the init policy was not kept");
+    let fresh_run = a3c::train(
+        |_| Ok(fixture()),
+        &cfg,
+        &a3c_options(&fresh("agent_init_c"), 0),
+        no_save,
+    )
+    .unwrap();
+    assert!(fresh_run.params != trained);
+    // parameters of another net are refused
+    let mut wrong = trained.clone();
+    wrong.shapes[0].push(1);
+    o.init = Some(wrong);
+    let e = a3c::train(|_| Ok(fixture()), &cfg, &o, no_save)
+        .err()
+        .unwrap();
+    assert!(format!("{e:#}").contains("--init"), "{e:#}");
+    // DQN: its online net starts from the init values
+    let q = dqn::train(
+        fixture(),
+        &cfg,
+        &dqn_options(&fresh("agent_init_d"), 4),
+        no_save,
+    )
+    .unwrap()
+    .params;
+    let mut o = dqn_options(&fresh("agent_init_e"), 0);
+    o.init = Some(q.clone());
+    let r = dqn::train(fixture(), &cfg, &o, no_save).unwrap();
+    assert!(r.params == q, "the init Q-net was not kept");
+}

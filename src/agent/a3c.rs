@@ -54,6 +54,8 @@ pub struct Options {
     pub variant: String,
     pub size: String,
     pub progress: bool,
+    /// The policy to start from (a fresh run only; `None`: the workers' seeded draw).
+    pub init: Option<HostParams>,
 }
 
 impl Options {
@@ -73,6 +75,7 @@ impl Options {
             variant: variant.into(),
             size: size.into(),
             progress: false,
+            init: None,
         }
     }
 
@@ -197,7 +200,12 @@ fn lead(
             (g, snaps, c.workers, c.state)
         }
         None => {
-            let g = Global::new(init, o.lr, o.max_norm);
+            let start = match &o.init {
+                Some(p) if p.names == init.names && p.shapes == init.shapes => p.clone(),
+                Some(_) => bail!("the --init policy's parameters do not fit the planner net"),
+                None => init,
+            };
+            let g = Global::new(start, o.lr, o.max_norm);
             let first = Arc::new(g.params.clone());
             let snaps = (0..n).map(|_| first.clone()).collect();
             let state = AgentState {

@@ -56,6 +56,8 @@ pub struct Options {
     pub dir: PathBuf,
     pub size: String,
     pub progress: bool,
+    /// The policy to start from (a fresh run only; `None`: the seeded draw).
+    pub init: Option<HostParams>,
 }
 
 impl Options {
@@ -77,6 +79,7 @@ impl Options {
             dir,
             size: size.into(),
             progress: false,
+            init: None,
         }
     }
 
@@ -128,6 +131,9 @@ pub fn train<E: Environment>(
         load_checkpoint(env.ctx(), o, &online, &target, &mut adam)?
     } else {
         let _ = std::fs::remove_file(o.dir.join("episodes.csv"));
+        if let Some(p) = &o.init {
+            p.write(env.ctx(), &online)?;
+        }
         HostParams::read(env.ctx(), &online)?.write(env.ctx(), &target)?;
         (
             AgentState {

@@ -3,7 +3,7 @@
 //!
 //! How it works: every row of [`ROWS`] is one way of completing a scene (the input alone, the
 //! completed volume alone, classical stages, learned stages under each planner, with and without
-//! the given label image). Each (scene, row) runs in-process through [`crate::complete`] and is
+//! the given label image, and the ceiling rows of [`oracle`], which read the ground truth). Each (scene, row) runs in-process through [`crate::complete`] and is
 //! scored by [`crate::eval`] against the scene's `gt.ply`; its cloud and figures are written to
 //! `OUT/scenes/<scene>/<row>/` (`completed.ply`, then `result.json` last, which marks it done, so
 //! an interrupted benchmark resumes). Rows whose parts do not exist in this build (a planner, a
@@ -12,6 +12,7 @@
 //! per scene, [`pages`] writes `index.html` (the tables, the plot, per scene its strip and
 //! links) and per scene a viewer page of the input, each row's completion and the ground truth.
 
+pub mod oracle;
 pub mod pages;
 pub mod pictures;
 pub mod tables;
@@ -45,6 +46,13 @@ pub enum RowKind {
     Classical,
     /// Learned stages.
     Learned,
+    /// The planner rows' stages guided by the ground-truth volume ([`oracle::TrueVolume`]).
+    OracleVolume,
+    /// The planner rows' volume, with perfect 2-D inpainting ([`oracle::OracleInpaint`]); it
+    /// spends the view budget (no area test).
+    OracleInpaint,
+    /// The ground truth seen from `v0` and the 20 action views ([`oracle::ceiling`]).
+    Ceiling,
 }
 
 /// One row of the tables.
@@ -76,7 +84,7 @@ const fn row(
 }
 
 /// Every row, in table order.
-pub const ROWS: [Row; 15] = [
+pub const ROWS: [Row; 18] = [
     row(
         "input",
         RowKind::Input,
@@ -148,6 +156,27 @@ pub const ROWS: [Row; 15] = [
         "learned stages, A3C agent",
     ),
     row(
+        "oracle-volume",
+        RowKind::OracleVolume,
+        Some(PlannerKind::Greedy),
+        true,
+        "learned 2-D stages guided by the ground-truth volume, greedy views",
+    ),
+    row(
+        "oracle-inpaint",
+        RowKind::OracleInpaint,
+        Some(PlannerKind::Greedy),
+        true,
+        "holes filled from the ground truth splatted at each view (perfect 2-D inpainting), greedy views",
+    ),
+    row(
+        "ceiling",
+        RowKind::Ceiling,
+        None,
+        true,
+        "the ground truth seen from v0 and all 20 action views",
+    ),
+    row(
         "a3c-no-hole",
         RowKind::Learned,
         Some(PlannerKind::A3cNoHole),
@@ -211,16 +240,20 @@ impl Setup<'_> {
     /// Why `row` cannot run with these weights, if it cannot.
     pub fn missing(&self, row: &Row) -> Option<String> {
         let kind = match (row.kind, self.planner_stages) {
-            (RowKind::Learned, StageChoice::Classical) => RowKind::Classical,
+            (RowKind::Learned | RowKind::OracleVolume | RowKind::OracleInpaint, c) => match c {
+                StageChoice::Classical => RowKind::Classical,
+                StageChoice::Learned => RowKind::Learned,
+            },
             (k, _) => k,
         };
         let inpainting = [NetId::InpaintLabel, NetId::InpaintDepth, NetId::InpaintRgb];
         let mut need: Vec<NetId> = match kind {
-            RowKind::Input | RowKind::Classical => vec![],
+            RowKind::Input | RowKind::Classical | RowKind::Ceiling => vec![],
             RowKind::VolumeOnly => vec![NetId::Volume],
             RowKind::Learned => [NetId::Volume].into_iter().chain(inpainting).collect(),
+            RowKind::OracleVolume | RowKind::OracleInpaint => unreachable!("mapped above"),
         };
-        if !row.labels && kind != RowKind::Input {
+        if !row.labels && !matches!(kind, RowKind::Input | RowKind::Ceiling) {
             need.insert(0, NetId::Seg);
         }
         need.extend(row.planner.and_then(PlannerKind::net));
@@ -238,10 +271,21 @@ impl Setup<'_> {
         })
     }
 
-    fn stages(&self, row: &Row, inp: &SceneInput) -> Result<Stages> {
+    fn stages(&self, row: &Row, loaded: &Loaded) -> Result<Stages> {
+        let (inp, gt) = (&loaded.input, &loaded.gt);
         let labels = row.labels.then(|| inp.label.clone());
+        let planner_stages = || {
+            learned::stages(
+                self.ctx,
+                Some(self.planner_stages),
+                &self.weights,
+                labels.clone(),
+            )
+        };
         Ok(match row.kind {
-            RowKind::Input => unreachable!("the input row runs no stages"),
+            RowKind::Input | RowKind::Ceiling => {
+                unreachable!("the {} row runs no stages", row.name)
+            }
             RowKind::VolumeOnly => Stages {
                 segmenter: Box::new(GivenLabels(labels)),
                 volume: Box::new(LearnedVolume::load(self.ctx, &self.weights)?),
@@ -257,9 +301,15 @@ impl Setup<'_> {
                 &self.weights,
                 labels,
             )?,
-            RowKind::Learned => {
-                learned::stages(self.ctx, Some(self.planner_stages), &self.weights, labels)?
-            }
+            RowKind::Learned => planner_stages()?,
+            RowKind::OracleVolume => Stages {
+                volume: Box::new(oracle::TrueVolume { gt: gt.clone() }),
+                ..planner_stages()?
+            },
+            RowKind::OracleInpaint => Stages {
+                inpainter: Box::new(oracle::OracleInpaint::new(self.ctx, gt)?),
+                ..planner_stages()?
+            },
         })
     }
 }
@@ -329,13 +379,39 @@ pub fn run_row(
     type Done = (PointCloud, usize, String, Vec<usize>, Vec<usize>);
     let (cloud, views, stop, chosen, added): Done = match row.kind {
         RowKind::Input => (inp.p0.clone(), 0, "the input alone".into(), vec![], vec![]),
+        RowKind::Ceiling => {
+            let (action, _) = complete::views(&s.config, &inp.p0, &inp.camera)?;
+            let c = oracle::ceiling(s.ctx, gt, &inp.camera, &action, s.config.far)?;
+            let all: Vec<usize> = (1..=action.len()).collect();
+            let n = action.len();
+            (
+                c,
+                n,
+                "the ground truth seen from every view".into(),
+                all,
+                vec![],
+            )
+        }
         _ => {
-            let stages = s.stages(row, inp)?;
+            let stages = s.stages(row, loaded)?;
+            // the oracle's fills do not follow Vc, against which the area test counts holes:
+            // it spends the budget (no area test, no planner stop)
+            let config = Config {
+                stop_ratio: if row.kind == RowKind::OracleInpaint {
+                    0.0
+                } else {
+                    s.config.stop_ratio
+                },
+                ..s.config.clone()
+            };
             // the random row draws its views per scene (a generator seeded by the scene's
             // name and --seed: the same draw every run, a different one in each scene)
             let seed = crate::train::data::fnv(scene.as_bytes()) ^ s.seed;
             let kind = row.planner.expect("every row but the input has a planner");
             let mut plan = crate::method::planner(s.ctx, kind, seed, &s.weights)?;
+            if row.kind == RowKind::OracleInpaint {
+                plan = Box::new(oracle::SpendBudget(plan));
+            }
             let c = complete::complete(
                 s.ctx,
                 &Input {
@@ -346,7 +422,7 @@ pub fn run_row(
                 &stages,
                 plan.as_mut(),
                 &RunOptions {
-                    config: &s.config,
+                    config: &config,
                     max_views: s.config.max_views,
                     ground_truth: None,
                     keep_images: false,
@@ -529,6 +605,7 @@ pub fn run(
     let summary = json!({
         "scenes": scenes.iter().map(|s| &s.0).collect::<Vec<_>>(),
         "config": s.config.size.name(),
+        "max_views": s.config.max_views,
         "weights": s.weights.dir.display().to_string(),
         "rows": sums.iter().map(|r| json!({
             "row": r.row.name, "what": r.row.what, "missing": r.missing,

@@ -146,10 +146,11 @@ pub fn index(
         Section::Text {
             title: "Benchmark".into(),
             text: format!(
-                "{} scenes, config {}, weights {}; means over the scenes (CD in m, C / A and IoU in percent). \
+                "{} scenes, config {}, at most {} views, weights {}; means over the scenes (CD in m, C / A and IoU in percent). \
                  Rows that could not run: {}.",
                 scenes.len(),
                 s.config.size,
+                s.config.max_views,
                 s.weights.dir.display(),
                 {
                     let m: Vec<String> = sums

@@ -1,5 +1,5 @@
 //! `cssc train agent --algo a3c|dqn --data DIR -o WEIGHTS_DIR [--episodes N] [--reward R]
-//! [--resume]`: the view-planning agent on the train split's scenes, its weights file and
+//! [--resume] [--max-views N] [--init FILE]`: the view-planning agent on the train split's scenes, its weights file and
 //! manifest entry.
 
 use super::train::TrainArgs;
@@ -50,6 +50,18 @@ pub fn run(ctx: &GpuContext, a: &TrainArgs, ds: &Dataset, size: Size) -> Result<
     // the weights file is written from the host parameters through a net on this device
     let out_net = PlannerNet::new(ctx, net_cfg.clone(), variant.algo == Algo::Dqn, a.seed)?;
     let path = weights.path(name);
+    let init = match &a.init {
+        Some(f) => {
+            checkpoint::load(ctx, f, &out_net, &size.meta(name), None)?;
+            eprintln!("starting the policy from {}", f.display());
+            Some(HostParams::read(ctx, &out_net)?)
+        }
+        None => None,
+    };
+    let max_views = a.max_views.unwrap_or(cfg.max_views);
+    if max_views == 0 {
+        bail!("--max-views 0: an episode needs at least one view");
+    }
     let mut save = |p: &HostParams, s: &AgentState| -> Result<()> {
         p.write(ctx, &out_net)?;
         let (ep, steps) = (s.episodes.to_string(), s.env_steps.to_string());
@@ -72,7 +84,7 @@ pub fn run(ctx: &GpuContext, a: &TrainArgs, ds: &Dataset, size: Size) -> Result<
             weights.clone(),
             variant,
             if mine.is_empty() { train.clone() } else { mine },
-            cfg.max_views,
+            max_views,
         )
     };
     eprintln!(
@@ -96,6 +108,7 @@ pub fn run(ctx: &GpuContext, a: &TrainArgs, ds: &Dataset, size: Size) -> Result<
             o.workers = a.workers.max(1);
             o.resume = a.resume;
             o.progress = !a.no_progress;
+            o.init = init.clone();
             if let Some(lr) = a.lr {
                 o.lr = lr;
             }
@@ -106,6 +119,7 @@ pub fn run(ctx: &GpuContext, a: &TrainArgs, ds: &Dataset, size: Size) -> Result<
         Algo::Dqn => {
             let mut o = dqn::Options::new(dir.clone(), size.name(), a.episodes, a.seed);
             o.resume = a.resume;
+            o.init = init.clone();
             o.progress = !a.no_progress;
             if let Some(lr) = a.lr {
                 o.lr = lr;
@@ -164,6 +178,8 @@ fn manifest(
             "train": ds.split(Split::Train).len(),
         },
         "environment_stages": choice.name(),
+        "max_views": a.max_views.unwrap_or(Config::of(a.config).max_views),
+        "init": a.init.as_ref().map(|p| p.display().to_string()),
         "seed": a.seed,
         "episodes": s.episodes,
         "env_steps": s.env_steps,

@@ -47,6 +47,9 @@ pub struct BenchmarkArgs {
     /// scene's name and this.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// The view budget of every row (default: the config's; at most the 20 action views).
+    #[arg(long)]
+    max_views: Option<usize>,
     /// Print the rows and exit.
     #[arg(long)]
     list_rows: bool,
@@ -81,7 +84,16 @@ pub fn run(a: BenchmarkArgs) -> Result<()> {
         );
     }
     let ctx = GpuContext::shared()?;
-    let config = Config::given_or_for(a.config, ctx.is_cpu());
+    let mut config = Config::given_or_for(a.config, ctx.is_cpu());
+    if let Some(n) = a.max_views {
+        if n == 0 || n > cssc::camera::NUM_ACTIONS {
+            bail!(
+                "--max-views {n}: the budget is 1 to {} views",
+                cssc::camera::NUM_ACTIONS
+            );
+        }
+        config.max_views = n;
+    }
     let size = config.size;
     let weights = Weights::in_dir_or_shipped(a.weights.as_deref(), size);
     let mut scenes = benchmark::scenes_of(data, test_split, size)?;

@@ -106,6 +106,14 @@ pub struct TrainArgs {
     /// file is in --out, else classical, as `cssc complete` chooses).
     #[arg(long, value_enum)]
     pub(super) stages: Option<StageChoice>,
+    /// agent: the view budget of an episode (default: the config's, as `cssc complete`; at
+    /// most the 20 action views).
+    #[arg(long)]
+    pub(super) max_views: Option<usize>,
+    /// agent: start the policy from this weights file (a shipped agent) instead of a fresh
+    /// draw; the optimiser starts fresh.
+    #[arg(long)]
+    pub(super) init: Option<PathBuf>,
 }
 
 /// Steps, batch and learning rate a stage trains with unless told.
