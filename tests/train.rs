@@ -296,7 +296,69 @@ fn stages_train_resume_exactly_and_complete_without_labels() {
     let (ok, _, err) = complete(&dir.path().join("out2"), &dir.path().join("nothing"));
     assert!(!ok && err.contains("no weights for seg"), "{err}");
 
+    agent_trains_within_its_budget_from_an_init_policy(&data, &w);
     interrupted_training_checkpoints_and_resumes(&data, &dir.path().join("w_int"));
+}
+
+/// `cssc train agent --max-views 2 --init FILE` on the rooms: every episode ends at 2 views or
+/// sooner, and the manifest entry records the budget and the start.
+fn agent_trains_within_its_budget_from_an_init_policy(data: &Path, w: &Path) {
+    let init = Path::new(env!("CARGO_MANIFEST_DIR")).join("weights/tiny/agent_a3c.safetensors");
+    let (ok, _, err) = cssc(&[
+        "train",
+        "agent",
+        "--algo",
+        "a3c",
+        "--data",
+        s(data),
+        "-o",
+        s(w),
+        "--stages",
+        "classical",
+        "--episodes",
+        "2",
+        "--workers",
+        "1",
+        "--max-views",
+        "2",
+        "--init",
+        s(&init),
+        "--no-progress",
+    ]);
+    assert!(ok, "{err}");
+    assert!(err.contains("starting the policy from"), "{err}");
+    let log = std::fs::read_to_string(w.join("train_agent_a3c/episodes.csv")).unwrap();
+    let views: Vec<u64> = log
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(3).unwrap().parse().unwrap())
+        .collect();
+    assert!(
+        !views.is_empty() && views.iter().all(|&v| (1..=2).contains(&v)),
+        "{log}"
+    );
+    let m = read_json(&w.join("manifest.json"));
+    assert_eq!(m["agent_a3c"]["max_views"], 2);
+    assert_eq!(m["agent_a3c"]["init"], init.display().to_string());
+    // a policy file of another net is refused before any episode
+    let (ok, _, err) = cssc(&[
+        "train",
+        "agent",
+        "--algo",
+        "a3c",
+        "--data",
+        s(data),
+        "-o",
+        s(w),
+        "--stages",
+        "classical",
+        "--episodes",
+        "1",
+        "--init",
+        s(&w.join("seg.safetensors")),
+        "--no-progress",
+    ]);
+    assert!(!ok && err.contains("seg.safetensors"), "{err}");
 }
 
 /// SIGINT and SIGTERM during `cssc train`: the run stops after its step with a whole checkpoint
