@@ -1,10 +1,14 @@
-// Non-learned volume completion from the partial cloud (host side: src/complete/stages.rs).
+// Non-learned volume completion from the partial cloud (host side: src/complete/stages.rs,
+// float reference: src/complete/stages_cpu.rs).
 // One invocation per grid column (x, z), walking y from the top down:
 //   observed occupied voxel      -> V = occupied_v, logits one-hot of its label
 //   observed free space (tsdf>0) -> V = free_v, logits one-hot of class 0 (empty)
 //   unobserved (tsdf<0):
 //     lowest layer (the floor)   -> occupied, floor
-//     below an observed wall     -> occupied, wall (walls continue down behind furniture)
+//     below an observed wall     -> occupied, wall (walls continue down behind furniture), once
+//                                   the column has `wall_run` observed wall voxels above (one
+//                                   stray voxel a segmentation net called wall must not drop a
+//                                   wall to the floor: src/complete/stages.rs)
 //     otherwise                  -> V = unknown_v, logits of class 0 (no surface evidence)
 // With `relabel` set, an occupied voxel (observed or prior) whose `classes` entry is not 0 takes
 // that class instead (the learned volume's labels on this grid: src/complete/fuse.rs).
@@ -17,6 +21,7 @@ struct Params {
     unknown_v: f32,
     logit: f32,
     relabel: u32,
+    wall_run: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
@@ -50,7 +55,7 @@ fn complete_columns(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let x = col / d.z;
     let z = col % d.z;
-    var wall_above = false;
+    var walls = 0u;
     for (var yy = 0u; yy < d.y; yy++) {
         let y = d.y - 1u - yy;
         let v = (x * d.y + y) * d.z + z;
@@ -58,13 +63,13 @@ fn complete_columns(@builtin(global_invocation_id) gid: vec3<u32>) {
             let l = u32(labels[v]);
             assign(v, params.occupied_v, l);
             if (l == WALL) {
-                wall_above = true;
+                walls += 1u;
             }
         } else if (tsdf[v] > 0.0) {
             assign(v, params.free_v, 0u);
         } else if (y == 0u) {
             assign(v, params.occupied_v, FLOOR);
-        } else if (wall_above) {
+        } else if (walls >= params.wall_run) {
             assign(v, params.occupied_v, WALL);
         } else {
             assign(v, params.unknown_v, 0u);

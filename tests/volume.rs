@@ -220,3 +220,114 @@ fn fused_volume_keeps_the_observed_geometry_and_takes_the_nets_classes() {
         assert_eq!(same.labels(ctx()).unwrap(), l0, "class {c}");
     }
 }
+
+#[test]
+fn observed_volume_matches_its_cpu_reference_with_stray_wall_labels() {
+    use cssc::complete::config::Config;
+    use cssc::complete::stages::{volume_grid, ObservedVolume, CHANNELS};
+    use cssc::complete::stages_cpu;
+    use cssc::render::backproject::{backproject, RgbdInput};
+    let (cam, m) = cssc::scene::analytic::demo_view(6.0);
+    let (depth, rgb, mut label) = (m.depth_image(), m.rgb_image(), m.label_image());
+    // what a segmentation net does: scattered pixels of the furniture called wall (3)
+    let (w, h) = (label.width as usize, label.height as usize);
+    let mut stray = 0;
+    for y in (h / 2..h).step_by(13) {
+        for x in (0..w).step_by(17) {
+            let l = &mut label.data[y * w + x];
+            if *l > 3 {
+                *l = 3;
+                stray += 1;
+            }
+        }
+    }
+    assert!(stray > 20, "{stray}");
+    let input = RgbdInput {
+        depth: &depth,
+        rgb: Some(&rgb),
+        label: Some(&label),
+        mask: None,
+    };
+    let p0 = backproject(ctx(), &input, &cam).unwrap();
+    let grid = volume_grid(&Config::tiny(), &p0, &cam).unwrap();
+    let vox = voxelize::voxelize(ctx(), &p0, &grid).unwrap();
+    let obs = ObservedVolume::default();
+    let p = obs.params(&grid, false);
+    assert_eq!(p.wall_run, 3, "15 cm of 5 cm voxels");
+    let gpu = obs
+        .complete_voxels(ctx(), &vox, &depth, &cam, &grid, None)
+        .unwrap();
+    let (v, s) = gpu.read(ctx()).unwrap();
+    let t: Vec<f32> = ctx()
+        .read(
+            &tsdf::encode_gpu(ctx(), &depth, &cam, &grid, 1).unwrap(),
+            grid.voxels(),
+        )
+        .unwrap();
+    let (cv, cs) = stages_cpu::complete_columns(&p, &vox.occupancy, &vox.labels, &t, &[0]);
+    assert_eq!(v.len(), cv.len());
+    let worst = v
+        .iter()
+        .zip(&cv)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f32::max);
+    assert!(worst < 1e-3, "V differs by {worst}");
+    // the packed volume reads back softmax(logits), in 16 bits
+    let soft: Vec<f32> = cs
+        .chunks_exact(CHANNELS)
+        .flat_map(|l| {
+            let z: f32 = l.iter().map(|x| x.exp()).sum();
+            l.iter().map(move |x| x.exp() / z)
+        })
+        .collect();
+    let worst = s
+        .iter()
+        .zip(&soft)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f32::max);
+    assert!(worst < 1e-4, "the class probabilities differ by {worst}");
+    // the reference with the old rule (one wall voxel continues a column) puts more wall below
+    let walls = |s: &[f32], v: &[f32]| {
+        (0..v.len())
+            .filter(|&i| v[i] < 0.5 && s[i * CHANNELS + 3] > 0.0)
+            .count()
+    };
+    let mut one = p;
+    one.wall_run = 1;
+    let (ov, os) = stages_cpu::complete_columns(&one, &vox.occupancy, &vox.labels, &t, &[0]);
+    assert!(
+        walls(&os, &ov) > walls(&cs, &cv),
+        "{} {}",
+        walls(&os, &ov),
+        walls(&cs, &cv)
+    );
+}
+
+#[test]
+fn a_wall_continues_down_a_column_only_below_enough_observed_wall() {
+    use cssc::complete::stages::{ObservedVolume, CHANNELS};
+    use cssc::complete::stages_cpu;
+    // one column of 10 voxels: observed wall at the top `n` voxels, unobserved below
+    let grid = Grid {
+        origin: [0.0; 3],
+        voxel_size: 0.05,
+        dims: [1, 10, 1],
+    };
+    let p = ObservedVolume::default().params(&grid, false);
+    for (n, continued) in [(1, false), (2, false), (3, true), (5, true)] {
+        let mut occ = vec![0.0f32; 10];
+        let mut lab = vec![0.0f32; 10];
+        for y in 10 - n..10 {
+            occ[y] = 1.0;
+            lab[y] = 3.0;
+        }
+        let t = vec![-1.0f32; 10];
+        let (v, s) = stages_cpu::complete_columns(&p, &occ, &lab, &t, &[0]);
+        let class = |y: usize| (0..CHANNELS).find(|&k| s[y * CHANNELS + k] > 0.0).unwrap();
+        assert_eq!(class(0), 2, "the lowest layer is floor");
+        for (y, &vy) in v.iter().enumerate().take(10 - n).skip(1) {
+            assert_eq!(vy < 0.5, continued, "n {n} y {y}");
+            assert_eq!(class(y), if continued { 3 } else { 0 }, "n {n} y {y}");
+        }
+    }
+}

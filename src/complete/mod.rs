@@ -23,6 +23,7 @@ pub mod report;
 pub mod report_page;
 pub mod reward;
 pub mod stages;
+pub mod stages_cpu;
 
 use crate::camera::{action_intrinsics, Camera, SceneFrame, NUM_ACTIONS};
 use crate::cloud::PointCloud;

@@ -6,7 +6,11 @@
 //! - [`ObservedVolume`]: `Vc` from the partial cloud itself: observed occupied voxels (their
 //!   label), observed free space, the floor layer and walls continued down behind furniture;
 //!   the rest is unknown and transparent (no surface evidence), so `Dc` shows only surfaces
-//!   with evidence. `shaders/complete_volume.wgsl`.
+//!   with evidence. `shaders/complete_volume.wgsl`, float reference
+//!   [`stages_cpu`](super::stages_cpu). A wall is continued down a column only below
+//!   [`WALL_RUN_M`] of observed wall in it: with the segmentation net's labels, single voxels
+//!   of furniture it called wall dropped false walls to the floor (20 test rooms without
+//!   labels: `cd_l1` 0.0495 with one voxel, 0.0402 with 20 cm; docs/benchmarks.md).
 //! - [`GuidedInpaint`]: labels from `Sc`, depth from `Dc` where confident else a multi-scale
 //!   fill of known depth, color from known pixels of the same label. `shaders/inpaint.wgsl`.
 
@@ -81,7 +85,26 @@ impl Default for ObservedVolume {
     }
 }
 
+/// Observed wall a column needs above an unobserved voxel before the wall is continued down
+/// through it (module docs): 3 voxels at `tiny`, 2 at `paper`.
+pub const WALL_RUN_M: f32 = 0.15;
+
 impl ObservedVolume {
+    /// The column walk's parameters on `grid` (`relabel`: classes are given).
+    pub fn params(&self, grid: &Grid, relabel: bool) -> kernels::complete_volume::Params {
+        kernels::complete_volume::Params {
+            dims: grid.dims,
+            channels: CHANNELS as u32,
+            occupied_v: self.occupied_v,
+            free_v: self.free_v,
+            unknown_v: self.unknown_v,
+            logit: 8.0,
+            relabel: relabel as u32,
+            wall_run: ((WALL_RUN_M / grid.voxel_size - 1e-3).ceil() as u32).max(1),
+            ..Default::default()
+        }
+    }
+
     /// The volume of the module docs from `P0` voxelized on `grid`; with `classes` (one per
     /// voxel, 0 = keep), occupied voxels take those classes instead of their own.
     pub fn complete_voxels(
@@ -106,16 +129,7 @@ impl ObservedVolume {
         let t = tsdf::encode_gpu(ctx, depth, cam, grid, 1)?;
         let v = ctx.zeroed(n as u64 * 4);
         let s = ctx.zeroed((n * CHANNELS) as u64 * 4);
-        let p = kernels::complete_volume::Params {
-            dims: grid.dims,
-            channels: CHANNELS as u32,
-            occupied_v: self.occupied_v,
-            free_v: self.free_v,
-            unknown_v: self.unknown_v,
-            logit: 8.0,
-            relabel: classes.is_some() as u32,
-            ..Default::default()
-        };
+        let p = self.params(grid, classes.is_some());
         ctx.dispatch(
             kernels::complete_volume::COMPLETE_COLUMNS,
             &p,
