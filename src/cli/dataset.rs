@@ -34,6 +34,14 @@ pub struct DatasetArgs {
     /// Share of input depth pixels dropped.
     #[arg(long, default_value_t = 0.0)]
     dropout: f32,
+    /// Input eye height range in m, `LO,HI` (rooms are 2.5-3.0 m high).
+    #[arg(long, value_delimiter = ',', default_values_t = [1.3, 1.7])]
+    eye_height: Vec<f32>,
+    /// Other lighting of the input color, 0 (none: the renderer's albedo) to 1: a point light
+    /// under the ceiling with Lambertian shading and falloff, a colour cast and an exposure per
+    /// scene (to test on rooms rendered differently).
+    #[arg(long, default_value_t = 0.0)]
+    lighting: f32,
     /// Only procedural furniture (no Sweet Home 3D models).
     #[arg(long)]
     procedural_only: bool,
@@ -46,6 +54,17 @@ pub struct DatasetArgs {
 pub fn run(a: DatasetArgs) -> Result<()> {
     if !((0.0..1.0).contains(&a.depth_noise) && (0.0..1.0).contains(&a.dropout)) {
         bail!("--depth-noise must be in [0, 1) m and --dropout in [0, 1)");
+    }
+    let &[lo, hi] = a.eye_height.as_slice() else {
+        bail!("--eye-height takes two heights, LO,HI (m)");
+    };
+    if !(0.3..=2.4).contains(&lo) || !(0.3..=2.4).contains(&hi) || lo > hi {
+        bail!(
+            "--eye-height must be LO,HI with 0.3 <= LO <= HI <= 2.4 m (rooms are 2.5-3.0 m high)"
+        );
+    }
+    if !(0.0..=1.0).contains(&a.lighting) {
+        bail!("--lighting must be in [0, 1]");
     }
     if a.view_size == 0 || a.view_size > 4096 {
         bail!("--view-size must be in 1..=4096");
@@ -61,6 +80,8 @@ pub fn run(a: DatasetArgs) -> Result<()> {
         },
         depth_noise: a.depth_noise,
         dropout: a.dropout,
+        eye_height: [lo, hi],
+        lighting: a.lighting,
         real_furniture: !a.procedural_only,
     };
     let t0 = Instant::now();

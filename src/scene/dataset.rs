@@ -1,8 +1,8 @@
 //! `cssc dataset`: generated rooms with everything the method learns and is judged on. Per
 //! scene folder `scene_NNNN/`: `scene.json` (room size, placed objects with source and license,
 //! input camera), `scene_file.json` (the room as a scene file `cssc render` reads), the input
-//! view (`input_rgb.png`, `input_depth.png` with optional Gaussian
-//! noise and dropout, `input_label.png`, `camera.json`), `gt.ply` (Poisson-disk surface samples
+//! view (`input_rgb.png`, optionally under other lighting, `input_depth.png` with optional
+//! Gaussian noise and dropout, `input_label.png`, `camera.json`), `gt.ply` (Poisson-disk surface samples
 //! cut to the input frustum between 0.1 m and 6 m) and `gt_2cm.ply` (voxel down-sampled), and the
 //! ground-truth maps of the 20 action views (`views/cNN_*.png`, scene frame of the back-projected
 //! input) and of 20 views sampled around `v0` (`around/aNN_*.png` + `aNN_camera.json`).
@@ -10,6 +10,7 @@
 //! (with their labels and ground truth). Deterministic for a seed; a scene is written into a temporary folder and renamed when
 //! complete, so an interrupted run resumes where it stopped.
 
+use super::lighting;
 use super::room;
 use super::sh3f;
 use crate::atomic;
@@ -82,6 +83,10 @@ pub struct Options {
     /// Gaussian depth noise (m, standard deviation) and the share of dropped depth pixels.
     pub depth_noise: f32,
     pub dropout: f32,
+    /// Input eye height range (m; the default 1.3-1.7).
+    pub eye_height: [f32; 2],
+    /// Other lighting of the input color, 0 (none, albedo) to 1 ([`lighting`]).
+    pub lighting: f32,
     /// Use the Debian furniture libraries when installed.
     pub real_furniture: bool,
 }
@@ -117,7 +122,7 @@ fn build_scene(
     let mut rng = Rng::new(seed ^ 0xD1CE);
     let eye = Vec3::new(
         rng.range(0.3, 0.7) * r.size.x,
-        rng.range(1.3, 1.7),
+        rng.range(opts.eye_height[0], opts.eye_height[1]),
         r.size.z - rng.range(0.2, 0.5),
     );
     let target = Vec3::new(
@@ -138,7 +143,16 @@ fn build_scene(
             }
         }
     }
-    png::write_rgb(&dir.join("input_rgb.png"), &input.rgb_image())?;
+    let mut rgb = input.rgb_image();
+    lighting::relight(
+        &mut rgb,
+        &input.depth_image(),
+        &cam,
+        r.size,
+        opts.lighting,
+        seed,
+    );
+    png::write_rgb(&dir.join("input_rgb.png"), &rgb)?;
     png::write_depth(&dir.join("input_depth.png"), &noisy)?;
     png::write_label(&dir.join("input_label.png"), &input.label_image())?;
     png::write_label_preview(&dir.join("input_label_preview.png"), &input.label_image())?;
@@ -191,6 +205,7 @@ fn build_scene(
         "camera": {"eye": eye.to_array(), "target": target.to_array()},
         "depth_noise": opts.depth_noise,
         "dropout": opts.dropout,
+        "lighting": opts.lighting,
         "gt_points": gt.len(),
         "objects": r.objects.iter().map(|o| json!({
             "label": o.label, "class": crate::labels::NAMES[o.label as usize], "source": o.source,
@@ -273,6 +288,8 @@ pub fn build(
         "views": {"width": opts.views.width, "height": opts.views.height, "fx": opts.views.fx},
         "depth_noise": opts.depth_noise,
         "dropout": opts.dropout,
+        "eye_height": opts.eye_height,
+        "lighting": opts.lighting,
         "real_furniture": opts.real_furniture && !library.is_empty(),
         "real_share": if library.is_empty() { 0.0 } else { room::REAL_SHARE },
     });

@@ -3,5 +3,6 @@
 
 pub mod analytic;
 pub mod dataset;
+pub mod lighting;
 pub mod room;
 pub mod sh3f;

@@ -8,6 +8,7 @@ use super::data::{class_weights, fnv, Dataset, Split, Target, VIEWS};
 use super::metrics::Confusion;
 use super::trainer::Stage;
 use super::StageKind;
+use crate::formats::png::{DepthImage, RgbImage};
 use crate::gpu::GpuContext;
 use crate::labels::CHANNELS;
 use crate::nets::inputs::{self, View};
@@ -20,6 +21,7 @@ use crate::nn::ops;
 use crate::nn::tape::{Tape, Var};
 use crate::nn::Tensor;
 use crate::rng::Rng;
+use crate::scene::lighting;
 use anyhow::Result;
 use std::sync::Arc;
 
@@ -157,10 +159,36 @@ impl SegStage {
         })
     }
 
-    /// Input planes and labels of one view (noisy depth drawn from `rng`).
-    fn sample(ds: &Dataset, i: usize, k: usize, rng: &mut Rng) -> Result<(View, Target)> {
+    /// Input planes and labels of one view (noisy depth drawn from `rng`; with `relight`, in
+    /// half the draws its color under other lighting of a strength up to 1, as
+    /// `cssc dataset --lighting` renders it: the renderer's albedo alone left the net unable to
+    /// label lit rooms, docs/training.md).
+    fn sample(
+        ds: &Dataset,
+        i: usize,
+        k: usize,
+        rng: &mut Rng,
+        relight: bool,
+    ) -> Result<(View, Target)> {
         let s = ds.view_sample(i, k, false)?;
         let mut gt = s.gt;
+        if relight && rng.uniform() < 0.5 {
+            let cam = ds.camera(i, k)?;
+            let (w, h) = (cam.width, cam.height);
+            let mut rgb = RgbImage {
+                width: w,
+                height: h,
+                data: std::mem::take(&mut gt.rgb),
+            };
+            let depth = DepthImage {
+                width: w,
+                height: h,
+                data: gt.depth.clone(),
+            };
+            let (strength, seed) = (rng.range(0.2, 1.0), rng.next_u64());
+            lighting::relight(&mut rgb, &depth, &cam, ds.scenes[i].room, strength, seed);
+            gt.rgb = rgb.data;
+        }
         add_depth_noise(&mut gt.depth, ds.scenes[i].noise, rng);
         Ok((s.view, gt))
     }
@@ -186,7 +214,7 @@ impl Stage for SegStage {
             for slot in 0..c.batch {
                 let mut rng = rng_for(seed, step, slot as u64);
                 let (i, k, r, flip) = c.pick(&mut rng);
-                let (_, gt) = Self::sample(&c.ds, i, k, &mut rng)?;
+                let (_, gt) = Self::sample(&c.ds, i, k, &mut rng, true)?;
                 let gt = gt.crop(c.ds.view.0, r, flip);
                 x.data.extend(inputs::seg_input(&gt.rgb, &gt.depth));
                 labels.data.extend(gt.label.iter().map(|&l| l as f32));
@@ -224,7 +252,7 @@ pub fn seg_confusion(
     let (w, h) = ds.view;
     for &(i, k) in views {
         let mut rng = rng_for(0x5E6, i as u64, k as u64);
-        let (_, gt) = SegStage::sample(ds, i, k, &mut rng)?;
+        let (_, gt) = SegStage::sample(ds, i, k, &mut rng, false)?;
         let x = Var::constant(Tensor::from_slice(
             ctx,
             &[1, 4, h, w],
