@@ -304,17 +304,24 @@ fn stages_train_resume_exactly_and_complete_without_labels() {
 /// sooner, and the manifest entry records the budget and the start.
 fn agent_trains_within_its_budget_from_an_init_policy(data: &Path, w: &Path) {
     let init = Path::new(env!("CARGO_MANIFEST_DIR")).join("weights/tiny/agent_a3c.safetensors");
-    let (ok, _, err) = cssc(&[
-        "train",
-        "agent",
-        "--algo",
-        "a3c",
-        "--data",
-        s(data),
-        "-o",
-        s(w),
-        "--stages",
-        "classical",
+    let train = |extra: &[&str]| {
+        let mut args = vec![
+            "train",
+            "agent",
+            "--algo",
+            "a3c",
+            "--data",
+            s(data),
+            "-o",
+            s(w),
+            "--stages",
+            "classical",
+            "--no-progress",
+        ];
+        args.extend_from_slice(extra);
+        cssc(&args)
+    };
+    let (ok, _, err) = train(&[
         "--episodes",
         "2",
         "--workers",
@@ -323,7 +330,6 @@ fn agent_trains_within_its_budget_from_an_init_policy(data: &Path, w: &Path) {
         "2",
         "--init",
         s(&init),
-        "--no-progress",
     ]);
     assert!(ok, "{err}");
     assert!(err.contains("starting the policy from"), "{err}");
@@ -341,23 +347,8 @@ fn agent_trains_within_its_budget_from_an_init_policy(data: &Path, w: &Path) {
     assert_eq!(m["agent_a3c"]["max_views"], 2);
     assert_eq!(m["agent_a3c"]["init"], init.display().to_string());
     // a policy file of another net is refused before any episode
-    let (ok, _, err) = cssc(&[
-        "train",
-        "agent",
-        "--algo",
-        "a3c",
-        "--data",
-        s(data),
-        "-o",
-        s(w),
-        "--stages",
-        "classical",
-        "--episodes",
-        "1",
-        "--init",
-        s(&w.join("seg.safetensors")),
-        "--no-progress",
-    ]);
+    let seg = w.join("seg.safetensors");
+    let (ok, _, err) = train(&["--episodes", "1", "--init", s(&seg)]);
     assert!(!ok && err.contains("seg.safetensors"), "{err}");
 }
 

@@ -10,7 +10,7 @@
 //!   [`stages_cpu`](super::stages_cpu). A wall is continued down a column only below
 //!   [`WALL_RUN_M`] of observed wall in it: with the segmentation net's labels, single voxels
 //!   of furniture it called wall dropped false walls to the floor (20 test rooms without
-//!   labels: `cd_l1` 0.0495 with one voxel, 0.0402 with 20 cm; docs/benchmarks.md).
+//!   labels: `cd_l1` 0.0495 with one voxel, 0.0401 with 15 cm; docs/benchmarks.md).
 //! - [`GuidedInpaint`]: labels from `Sc`, depth from `Dc` where confident else a multi-scale
 //!   fill of known depth, color from known pixels of the same label. `shaders/inpaint.wgsl`.
 

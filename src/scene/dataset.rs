@@ -133,7 +133,8 @@ fn build_scene(
     let cam = Camera::look_at(eye, target, Vec3::Y, Intrinsics::default_input())?;
     let g = GpuMesh::upload(ctx, &r.mesh)?;
     let input = g.render(ctx, &cam, 6.0)?;
-    let mut noisy = input.depth_image();
+    let clean = input.depth_image();
+    let mut noisy = clean.clone();
     for d in &mut noisy.data {
         if *d > 0.0 {
             if rng.uniform() < opts.dropout {
@@ -144,14 +145,7 @@ fn build_scene(
         }
     }
     let mut rgb = input.rgb_image();
-    lighting::relight(
-        &mut rgb,
-        &input.depth_image(),
-        &cam,
-        r.size,
-        opts.lighting,
-        seed,
-    );
+    lighting::relight(&mut rgb, &clean, &cam, r.size, opts.lighting, seed);
     png::write_rgb(&dir.join("input_rgb.png"), &rgb)?;
     png::write_depth(&dir.join("input_depth.png"), &noisy)?;
     png::write_label(&dir.join("input_label.png"), &input.label_image())?;
@@ -164,7 +158,7 @@ fn build_scene(
     let p0 = backproject(
         ctx,
         &RgbdInput {
-            depth: &input.depth_image(),
+            depth: &clean,
             rgb: Some(&input.rgb_image()),
             label: Some(&input.label_image()),
             mask: None,

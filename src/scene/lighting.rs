@@ -81,11 +81,14 @@ pub fn relight(
             Some(ambient + (1.0 - ambient) * diffuse)
         })
         .collect();
-    let lit: Vec<f32> = shade.iter().flatten().copied().collect();
-    if lit.is_empty() {
+    let (sum, lit) = shade
+        .iter()
+        .flatten()
+        .fold((0.0f32, 0usize), |(s, n), &l| (s + l, n + 1));
+    if lit == 0 {
         return;
     }
-    let mean = lit.iter().sum::<f32>() / lit.len() as f32;
+    let mean = sum / lit as f32;
     let scale = exposure / mean.max(1e-3);
     rgb.data.par_iter_mut().zip(&shade).for_each(|(c, sh)| {
         if let Some(l) = sh {

@@ -74,8 +74,9 @@ pub struct Scene {
     pub split: Split,
     /// The input's depth noise (m) and dropout share.
     pub noise: (f32, f32),
-    /// The room's extent (floor plan x in [0, x], z in [0, z], ceiling at y).
-    pub room: glam::Vec3,
+    /// The room's extent (floor plan x in [0, x], z in [0, z], ceiling at y), where
+    /// `scene.json` gives it.
+    pub room: Option<glam::Vec3>,
 }
 
 /// A dataset folder at one size.
@@ -159,12 +160,9 @@ impl Dataset {
             scenes.push(Scene {
                 split: Split::of(&name),
                 noise: (f("depth_noise"), f("dropout")),
-                room: match meta["room_size"].as_array() {
-                    Some(v) if v.len() == 3 => glam::Vec3::from_array(
-                        [0, 1, 2].map(|k| v[k].as_f64().unwrap_or(3.0) as f32),
-                    ),
-                    _ => glam::Vec3::new(4.5, 2.7, 5.0),
-                },
+                room: serde_json::from_value::<[f32; 3]>(meta["room_size"].clone())
+                    .ok()
+                    .map(glam::Vec3::from_array),
                 name,
                 dir,
             });

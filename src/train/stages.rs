@@ -159,8 +159,9 @@ impl SegStage {
         })
     }
 
-    /// Input planes and labels of one view (noisy depth drawn from `rng`; with `relight`, in
-    /// half the draws its color under other lighting of a strength up to 1, as
+    /// Input planes and labels of one view (noisy depth drawn from `rng`; with `relight` and the
+    /// room's extent known, in half the draws its color under other lighting of a strength up
+    /// to 1, as
     /// `cssc dataset --lighting` renders it: the renderer's albedo alone left the net unable to
     /// label lit rooms, docs/training.md).
     fn sample(
@@ -172,7 +173,8 @@ impl SegStage {
     ) -> Result<(View, Target)> {
         let s = ds.view_sample(i, k, false)?;
         let mut gt = s.gt;
-        if relight && rng.uniform() < 0.5 {
+        let room = ds.scenes[i].room.filter(|_| relight);
+        if let Some(room) = room.filter(|_| rng.uniform() < 0.5) {
             let cam = ds.camera(i, k)?;
             let (w, h) = (cam.width, cam.height);
             let mut rgb = RgbImage {
@@ -186,7 +188,7 @@ impl SegStage {
                 data: gt.depth.clone(),
             };
             let (strength, seed) = (rng.range(0.2, 1.0), rng.next_u64());
-            lighting::relight(&mut rgb, &depth, &cam, ds.scenes[i].room, strength, seed);
+            lighting::relight(&mut rgb, &depth, &cam, room, strength, seed);
             gt.rgb = rgb.data;
         }
         add_depth_noise(&mut gt.depth, ds.scenes[i].noise, rng);
