@@ -8,6 +8,12 @@
 //! positions one stride phase at a time so that every lane agrees on which taps contribute.
 //! Backward-weight sums over chunks of output rows into partials (one extra lane sums the bias
 //! gradient), then `reduce_weight` / `reduce_bias` add the chunks onto `dw` / `db`.
+//!
+//! Layers with rows of 3 taps at stride 1 and "same" padding over rows of a multiple of 4
+//! values (most decoder and U-Net layers, [`row3`]) take `forward_row3` instead, for the forward
+//! pass and, with the kernel turned around, for backward_data: each invocation owns 8
+//! consecutive positions of one row and reads the input rows as aligned vec4 windows, a sixth
+//! of the loads (about 2x the GFLOP/s of `forward` on the 3x3 bench rows).
 
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
@@ -259,6 +265,36 @@ fn position_groups(positions: usize) -> Result<(u32, u32)> {
     Ok((half as u32, groups.max(1) as u32))
 }
 
+/// Positions of one row per invocation of `forward_row3` (`RB` in the shader).
+const RB: usize = 8;
+
+/// Whether `forward_row3` serves this layer at input extent `i`: rows of 3 taps along x at
+/// stride 1 with padding = dilation (1 or 2), 1 or 3 taps with the same "same" padding along z
+/// and y, and input rows of a multiple of 4 values (its aligned vec4 loads). The output extent
+/// is then the input's, and so is the backward_data's: the same kernel turned around.
+fn row3(s: &ConvSpec, i: [usize; 3]) -> bool {
+    let same = |a: usize| match s.kernel[a] {
+        1 => s.pad[a] == 0,
+        3 => s.pad[a] == s.dilation[a],
+        _ => false,
+    };
+    s.kernel[2] == 3
+        && matches!(s.dilation[2], 1 | 2)
+        && s.stride == [1, 1, 1]
+        && (0..3).all(same)
+        && i[2].is_multiple_of(4)
+}
+
+/// Workgroups along x and invocations (`half`) of `forward_row3` at output extent `o`.
+fn row_groups(o: [usize; 3]) -> Result<(u32, u32)> {
+    let count = o[0] * o[1] * o[2].div_ceil(RB);
+    let groups = count.div_ceil(CWG);
+    if groups > 65535 {
+        bail!("{count} row blocks per channel exceed one dispatch");
+    }
+    Ok((count as u32, groups.max(1) as u32))
+}
+
 /// An operand packed into uniform segments: segment `blk * parts + part` holds rows
 /// `part * rp ..` of block `blk` (`ocb` channels), one row of `ocb` floats per summed index.
 /// Segments are spread over as many buffers as one binding's size requires (each segment is
@@ -392,7 +428,11 @@ pub fn forward(
         ..Default::default()
     };
     let packed = pack(ctx, bk, w, pk, blocks)?;
-    let (half, gx) = position_groups(o.iter().product())?;
+    let (kernel, (half, gx)) = if row3(s, i) {
+        (kernels::conv::FORWARD_ROW3, row_groups(o)?)
+    } else {
+        (kernels::conv::FORWARD, position_groups(o.iter().product())?)
+    };
     for blk in 0..blocks {
         for part in 0..parts {
             let mut p = params(s, n, i, o);
@@ -403,7 +443,7 @@ pub fn forward(
             p.has_bias = (b.is_some() && part == 0) as u32;
             p.add = (part > 0) as u32;
             ctx.dispatch(
-                bk.kernel(kernels::conv::FORWARD),
+                bk.kernel(kernel),
                 &p,
                 &[
                     at(1, x),
@@ -449,6 +489,33 @@ pub fn backward_data(
         ..Default::default()
     };
     let packed = pack(ctx, bk, w, pk, blocks)?;
+    if row3(s, i) {
+        // the forward pass over dy with the kernel turned around: o summed, c produced
+        let turned = ConvSpec {
+            in_ch: s.out_ch,
+            out_ch: s.in_ch,
+            ..*s
+        };
+        let (half, gx) = row_groups(i)?;
+        for blk in 0..blocks {
+            for part in 0..parts {
+                let mut p = params(&turned, n, o, i);
+                p.half = half;
+                p.flip = 1;
+                p.j0 = (blk * bk.ocb) as u32;
+                p.r_lo = (part * per) as u32;
+                p.r_hi = ((part + 1) * per).min(s.out_ch) as u32;
+                p.add = (accumulate || part > 0) as u32;
+                ctx.dispatch(
+                    bk.kernel(kernels::conv::FORWARD_ROW3),
+                    &p,
+                    &[at(1, dy), packed.segment(blk, part), at(3, w), at(4, dx)],
+                    Groups::Grid([gx, 1, n as u32]),
+                )?;
+            }
+        }
+        return Ok(());
+    }
     for rz in 0..s.stride[0] {
         for ry in 0..s.stride[1] {
             for rx in 0..s.stride[2] {
