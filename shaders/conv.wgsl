@@ -5,9 +5,10 @@
 // invocation owns PB output positions x OCB output channels. The position side is per lane
 // (adjacent invocations read adjacent addresses). The operand shared by all lanes (weights, or
 // dy for backward_weight) is first packed by `pack` into 64 KiB segments of rows of OCB values,
-// and one segment is bound as a uniform buffer: every lane reads the same address, which
-// llvmpipe turns into one broadcast load instead of a per-lane gather (storage loads are
-// gathered; docs/benchmarks.md). No workgroup memory and no barriers.
+// and one segment is bound as a uniform buffer: every lane reads the same address. llvmpipe
+// still gathers it inside the loops (it takes loop-carried indices as divergent), but a uniform
+// gather has no per-lane branches, where a storage load is a loop over the lanes with a bounds
+// check each (docs/benchmarks.md "Row-window convolutions"). No workgroup memory, no barriers.
 //
 //   forward          y[n,o,p]  = b[o] + sum_{c,t} w[o,c,t] x[n,c,p*s + t*d - pad]
 //   backward_data    dx[n,c,q] = sum_{o,t} w[o,c,t] dy[n,o,(q + pad - t*d)/s]  (where divisible);
@@ -508,6 +509,148 @@ fn backward_weight(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workg
             let o = p.j0 + q;
             if o < p.oc {
                 dst[((chunk * subs + wg.y) * p.oc + o) * lanes + jl[k]] = acc[k][q / 4u][q % 4u];
+            }
+        }
+    }
+}
+
+// a + x0 g, x1 g, x2 g on the channel blocks of three taps
+fn mac_taps(
+    acc: array<array<vec4<f32>, OCV>, 3>,
+    x0: f32,
+    x1: f32,
+    x2: f32,
+    g: array<vec4<f32>, OCV>,
+) -> array<array<vec4<f32>, OCV>, 3> {
+    var a = acc;
+    for (var q = 0u; q < OCV; q++) {
+        a[0][q] += x0 * g[q];
+        a[1][q] += x1 * g[q];
+        a[2][q] += x2 * g[q];
+    }
+    return a;
+}
+
+// The window (12 values from ox0 - 4) of one input row as an array.
+fn window(a: vec4<f32>, b: vec4<f32>, c: vec4<f32>) -> array<f32, 12> {
+    return array<f32, 12>(a.x, a.y, a.z, a.w, b.x, b.y, b.z, b.w, c.x, c.y, c.z, c.w);
+}
+
+// The taps of position k of a window for one row of 3 taps of dilation 1 or 2.
+fn row_taps(acc: array<array<vec4<f32>, OCV>, 3>, w: array<f32, 12>, k: u32, d2: bool,
+    g: array<vec4<f32>, OCV>) -> array<array<vec4<f32>, OCV>, 3> {
+    return mac_taps(acc, select(w[3u + k], w[2u + k], d2), w[4u + k], select(w[5u + k], w[6u + k], d2), g);
+}
+
+// Positions 0 .. 3 of a window.
+fn quad(acc: array<array<vec4<f32>, OCV>, 3>, w: array<f32, 12>, d2: bool,
+    g0: array<vec4<f32>, OCV>, g1: array<vec4<f32>, OCV>, g2: array<vec4<f32>, OCV>,
+    g3: array<vec4<f32>, OCV>) -> array<array<vec4<f32>, OCV>, 3> {
+    return row_taps(row_taps(row_taps(row_taps(acc, w, 0u, d2, g0), w, 1u, d2, g1), w, 2u, d2, g2), w, 3u, d2, g3);
+}
+
+// backward_weight for the layers of forward_row3 with 3 rows of taps (src4 = x, blk = dy of one
+// chunk of output rows as in backward_weight): lane j = c * KD + kz owns the 3 x 3 taps (ky, kx)
+// of plane kz of the kernel for input channel c (j = IC * KD is the bias lane, which reads ones).
+// Each output row is walked in blocks of 4 positions with a sliding window of three aligned vec4
+// per input row, so 3 vec4 loads per lane and 4 dy rows serve 4 positions x 9 taps. Workgroup
+// row wg.y takes every p.phase-th row of the chunk; dst = partials (chunks x shares, OC,
+// IC*T + 1) as in backward_weight.
+@compute @workgroup_size(CWG)
+fn backward_weight_row3(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
+    let nl = p.ic * p.kd;
+    let j = gid.x;
+    if j > nl {
+        return;
+    }
+    let bias_lane = j == nl;
+    let jj = min(j, nl - 1u);
+    let c = jj / p.kd;
+    let kz = jj % p.kd;
+    let plane4 = p.id * p.ih * p.iw / 4u;
+    let rowv = p.iw / 4u;
+    let d2 = p.dw == 2u;
+    let one = select(0.0, 1.0, bias_lane);
+    let xs = 1.0 - one;
+    let chunk = p.r_lo;
+    let rows = p.n * p.od * p.oh;
+    let r0 = chunk * p.rows_per_chunk;
+    let r1 = min(rows, r0 + p.rows_per_chunk);
+    // accumulators of the kernel rows ky = 0, 1, 2 (taps kx = 0, 1, 2 each)
+    var a0: array<array<vec4<f32>, OCV>, 3>;
+    var a1: array<array<vec4<f32>, OCV>, 3>;
+    var a2: array<array<vec4<f32>, OCV>, 3>;
+    for (var r = r0 + wg.y; r < r1; r += p.phase) {
+        let oy = r % p.oh;
+        let oz = (r / p.oh) % p.od;
+        let n = r / (p.oh * p.od);
+        let iz = i32(oz + kz * p.dd) - i32(p.pd);
+        let zok = iz >= 0 && iz < i32(p.id);
+        let cbase = (n * p.ic + c) * plane4;
+        var xr: array<u32, 3>;
+        var f: array<f32, 3>;
+        for (var ky = 0u; ky < 3u; ky++) {
+            let iy = i32(oy + ky * p.dh) - i32(p.ph);
+            let ok = zok && iy >= 0 && iy < i32(p.ih);
+            f[ky] = select(0.0, 1.0, ok) * xs;
+            xr[ky] = cbase + select(0u, (u32(iz) * p.ih + u32(iy)) * rowv, ok);
+        }
+        var gi = (r - r0) * p.ow;
+        // windows (prev | cur | next) of the three rows around positions ox0 .. ox0 + 3
+        var p0 = vec4<f32>(one);
+        var p1 = vec4<f32>(one);
+        var p2 = vec4<f32>(one);
+        var c0 = src4[xr[0]] * f[0] + one;
+        var c1 = src4[xr[1]] * f[1] + one;
+        var c2 = src4[xr[2]] * f[2] + one;
+        for (var ox0 = 0u; ox0 < p.ow; ox0 += 4u) {
+            let more = ox0 + 4u < p.iw;
+            let nv = select(ox0 / 4u, ox0 / 4u + 1u, more);
+            let mf = select(0.0, 1.0, more);
+            let n0 = src4[xr[0] + nv] * (f[0] * mf) + one;
+            let n1 = src4[xr[1] + nv] * (f[1] * mf) + one;
+            let n2 = src4[xr[2] + nv] * (f[2] * mf) + one;
+            let g0 = block_load(gi);
+            let g1 = block_load(gi + 1u);
+            let g2 = block_load(gi + 2u);
+            let g3 = block_load(gi + 3u);
+            // one write of each accumulator a trip (llvmpipe blends every write of a
+            // loop-carried variable with the execution mask: four writes a trip cost 1.4x);
+            // written out, since a loop over the positions stays a loop in llvmpipe. 8
+            // positions a trip measured no faster.
+            let b0 = quad(a0, window(p0, c0, n0), d2, g0, g1, g2, g3);
+            let b1 = quad(a1, window(p1, c1, n1), d2, g0, g1, g2, g3);
+            let b2 = quad(a2, window(p2, c2, n2), d2, g0, g1, g2, g3);
+            a0 = b0;
+            a1 = b1;
+            a2 = b2;
+            p0 = c0;
+            p1 = c1;
+            p2 = c2;
+            c0 = n0;
+            c1 = n1;
+            c2 = n2;
+            gi += 4u;
+        }
+    }
+    let lanes = p.ic * p.taps + 1u;
+    let base = (chunk * p.phase + wg.y) * p.oc;
+    let t0 = c * p.taps + kz * 9u;
+    for (var q = 0u; q < OCB; q++) {
+        let o = p.j0 + q;
+        if o >= p.oc {
+            continue;
+        }
+        let at = (base + o) * lanes;
+        let v = q / 4u;
+        let e = q % 4u;
+        if bias_lane {
+            dst[at + p.ic * p.taps] = a1[1][v][e];
+        } else {
+            for (var kx = 0u; kx < 3u; kx++) {
+                dst[at + t0 + kx] = a0[kx][v][e];
+                dst[at + t0 + 3u + kx] = a1[kx][v][e];
+                dst[at + t0 + 6u + kx] = a2[kx][v][e];
             }
         }
     }

@@ -22,8 +22,9 @@ fn cases() -> Vec<(ConvSpec, usize, [usize; 3])> {
         (ConvSpec::conv3d(3, 18, 3, 1, 2, 2), 1, [6, 7, 8]),
         (ConvSpec::conv3d(45, 40, 3, 1, 1, 1), 1, [4, 5, 6]), // parts in both directions
         (ConvSpec::conv3d(80, 6, 3, 1, 1, 1), 1, [3, 4, 5]),  // 8-channel blocks with parts
-        // rows of a multiple of 4 values: the row-window kernel (forward_row3), also as the
-        // backward_data of these layers; partial blocks of 8, dilation 2, parts, 3-D, 1-tap z
+        // rows of a multiple of 4 values: the row-window kernels (forward_row3, also as the
+        // backward_data of these layers, and backward_weight_row3); partial blocks of 8,
+        // rows of one block, dilation 2, channel parts, 3-D
         (ConvSpec::conv2d(3, 5, 3, 1, 1, 1), 2, [1, 9, 12]),
         (ConvSpec::conv2d(4, 3, 3, 1, 1, 1), 1, [1, 5, 4]),
         (ConvSpec::conv2d(6, 9, 3, 1, 2, 2), 2, [1, 7, 20]),
@@ -31,6 +32,8 @@ fn cases() -> Vec<(ConvSpec, usize, [usize; 3])> {
         (ConvSpec::conv2d(20, 130, 3, 1, 1, 1), 1, [1, 3, 8]), // 2 parts backward_data
         (ConvSpec::conv3d(45, 40, 3, 1, 1, 1), 1, [4, 5, 8]),
         (ConvSpec::conv3d(5, 7, 3, 1, 2, 2), 1, [6, 5, 16]),
+        // several chunks of rows in backward_weight, the last one shorter than its shares
+        (ConvSpec::conv2d(3, 20, 3, 1, 1, 1), 2, [1, 9, 128]),
     ]
 }
 

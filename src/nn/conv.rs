@@ -10,10 +10,12 @@
 //! gradient), then `reduce_weight` / `reduce_bias` add the chunks onto `dw` / `db`.
 //!
 //! Layers with rows of 3 taps at stride 1 and "same" padding over rows of a multiple of 4
-//! values (most decoder and U-Net layers, [`row3`]) take `forward_row3` instead, for the forward
-//! pass and, with the kernel turned around, for backward_data: each invocation owns 8
-//! consecutive positions of one row and reads the input rows as aligned vec4 windows, a sixth
-//! of the loads (about 2x the GFLOP/s of `forward` on the 3x3 bench rows).
+//! values (most decoder and U-Net layers, [`row3`]) take the row-window kernels instead:
+//! `forward_row3` for the forward pass and, with the kernel turned around, for backward_data
+//! (each invocation owns 8 consecutive positions of one row and reads the input rows as aligned
+//! vec4 windows, a sixth of the loads), and `backward_weight_row3` where the kernel has 3 rows
+//! (a lane owns one input channel's 3 x 3 taps of one kernel plane and slides vec4 windows along
+//! its three input rows). docs/benchmarks.md "Row-window convolutions" has the figures.
 
 use super::tape::{Tape, Var};
 use super::tensor::Tensor;
@@ -596,9 +598,20 @@ pub fn backward_weight(
         ..Default::default()
     };
     let packed = pack(ctx, bk, dy, pk, blocks)?;
-    // each dispatch covers one chunk; split it across enough workgroups to fill the device
-    let groups_x = lanes.div_ceil(WB).div_ceil(CWG);
-    let mut shares = MIN_GROUPS.div_ceil(groups_x).min(per * o[2]).max(1);
+    // each dispatch covers one chunk; split it across enough workgroups to fill the device (by
+    // positions, or by rows for the row-window kernel, whose lane owns a channel's 3 x 3 taps)
+    let (kernel, groups_x, split) = if row3(s, i) && s.kernel[1] == 3 {
+        let lanes3 = s.in_ch * s.kernel[0] + 1;
+        (
+            kernels::conv::BACKWARD_WEIGHT_ROW3,
+            lanes3.div_ceil(CWG),
+            per,
+        )
+    } else {
+        let g = lanes.div_ceil(WB).div_ceil(CWG);
+        (kernels::conv::BACKWARD_WEIGHT, g, per * o[2])
+    };
+    let mut shares = MIN_GROUPS.div_ceil(groups_x).min(split).max(1);
     while (chunks * shares * s.out_ch * lanes * 4) as u64 > ctx.max_binding() && shares > 1 {
         shares /= 2;
     }
@@ -615,7 +628,7 @@ pub fn backward_weight(
             q.j0 = (blk * bk.ocb) as u32;
             q.r_lo = chunk as u32;
             ctx.dispatch(
-                bk.kernel(kernels::conv::BACKWARD_WEIGHT),
+                bk.kernel(kernel),
                 &q,
                 &[at(1, x), packed.segment(blk, chunk), at(4, &partial)],
                 Groups::Grid([groups_x as u32, shares as u32, 1]),
