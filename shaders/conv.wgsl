@@ -201,14 +201,15 @@ fn forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id)
 
 // forward for rows of 3 taps at stride 1 with "same" padding (p = d, d = 1 or 2 along x; kernel
 // 1 or 3 with the same rule along z and y) and rows of a multiple of 4 values: an invocation owns
-// RB consecutive positions of one output row x OCB channels and reads each input row it needs
+// RB consecutive positions of two output rows x OCB channels and reads each input row it needs
 // once as four aligned vec4 loads (the 16 values from ox0 - 4), which give all three taps of its
-// RB positions. llvmpipe loads what differs across lanes one lane at a time, so the load count
-// is what costs: 4 vec4 loads here for 24 scalar ones in `forward` (RB positions x 3 taps), and
-// a vec4 costs about twice a scalar load (docs/benchmarks.md "Row-window convolutions"). With
+// RB positions in that row. llvmpipe loads what differs across lanes one lane at a time, so the
+// load count is what costs: 4 vec4 loads here for 24 scalar ones in `forward` (RB positions x 3
+// taps), a vec4 costs about twice a scalar load, and the weights (gathered too, see the top)
+// serve both rows (docs/benchmarks.md "Row-window convolutions"). With
 // p.flip the weight rows are those of the reversed tap: a stride-1 backward_data is this
 // forward pass over dy with the kernel turned around (c and o swapped by the host).
-const RB: u32 = 8u; // forward_row3: positions of one row per invocation (mac3 calls)
+const RB: u32 = 8u; // forward_row3: positions of one row per invocation (row8's calls)
 
 @group(0) @binding(1) var<storage, read> src4: array<vec4<f32>>; // forward_row3: x as vec4
 
@@ -229,82 +230,41 @@ fn mac3(
     return a;
 }
 
-@compute @workgroup_size(CWG)
-fn forward_row3(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
-    // p.half = output rows x blocks of RB positions per image
-    if gid.x >= p.half {
-        return;
-    }
-    let plane = p.id * p.ih * p.iw; // = the output plane
-    let nbx = (p.ow + RB - 1u) / RB;
-    let r = gid.x / nbx;
-    let ox0 = (gid.x % nbx) * RB;
-    let oy = r % p.oh;
-    let oz = r / p.oh;
-    let n = wg.z;
-    let d2 = p.dw == 2u;
-    // validity of the window's values along x (value e sits at ix = ox0 - 4 + e)
-    var mx: array<f32, 16>;
-    for (var e = 0u; e < 16u; e++) {
-        let ix = i32(ox0 + e) - 4;
-        mx[e] = select(0.0, 1.0, ix >= 0 && ix < i32(p.iw));
-    }
-    // the window's four vec4 (clamped inside the row where they only hold masked values)
-    let rowv = p.iw / 4u;
-    let v1 = ox0 / 4u;
-    let v0 = select(v1 - 1u, v1, ox0 == 0u);
-    let v2 = select(v1 + 1u, v1, ox0 + 4u >= p.iw);
-    let v3 = select(v1 + 2u, v1, ox0 + 8u >= p.iw);
-    let plane4 = plane / 4u;
-    var acc: array<array<vec4<f32>, OCV>, RB>;
-    for (var kz = 0u; kz < p.kd; kz++) {
-        let iz = i32(oz + kz * p.dd) - i32(p.pd);
-        for (var ky = 0u; ky < p.kh; ky++) {
-            let iy = i32(oy + ky * p.dh) - i32(p.ph);
-            let ok = iz >= 0 && iz < i32(p.id) && iy >= 0 && iy < i32(p.ih);
-            let rf = select(0.0, 1.0, ok);
-            var m: array<f32, 16>;
-            for (var e = 0u; e < 16u; e++) {
-                m[e] = mx[e] * rf;
-            }
-            let row0 = (n * p.ic + p.r_lo) * plane4
-                + select(0u, (u32(iz) * p.ih + u32(iy)) * rowv, ok);
-            let t0 = (kz * p.kh + ky) * 3u;
-            // weight rows of taps t0 .. t0 + 2 (reversed: T - 1 - t)
-            let wt0 = select(t0, p.taps - 1u - t0, p.flip != 0u);
-            let wt1 = select(t0 + 1u, p.taps - 2u - t0, p.flip != 0u);
-            let wt2 = select(t0 + 2u, p.taps - 3u - t0, p.flip != 0u);
-            var row = 0u;
-            var xi = row0;
-            for (var c = p.r_lo; c < p.r_hi; c++) {
-                let a0 = src4[xi + v0];
-                let a1 = src4[xi + v1];
-                let a2 = src4[xi + v2];
-                let a3 = src4[xi + v3];
-                let xw = array<f32, 16>(
-                    a0.x * m[0], a0.y * m[1], a0.z * m[2], a0.w * m[3],
-                    a1.x * m[4], a1.y * m[5], a1.z * m[6], a1.w * m[7],
-                    a2.x * m[8], a2.y * m[9], a2.z * m[10], a2.w * m[11],
-                    a3.x * m[12], a3.y * m[13], a3.z * m[14], a3.w * m[15],
-                );
-                let w0 = block_load(row + wt0);
-                let w1 = block_load(row + wt1);
-                let w2 = block_load(row + wt2);
-                // position k takes the taps at ix = ox0 + k - d, ox0 + k, ox0 + k + d; written
-                // out because llvmpipe keeps a loop over k (and acc[k] in per-lane scratch)
-                acc[0] = mac3(acc[0], select(xw[3], xw[2], d2), xw[4], select(xw[5], xw[6], d2), w0, w1, w2);
-                acc[1] = mac3(acc[1], select(xw[4], xw[3], d2), xw[5], select(xw[6], xw[7], d2), w0, w1, w2);
-                acc[2] = mac3(acc[2], select(xw[5], xw[4], d2), xw[6], select(xw[7], xw[8], d2), w0, w1, w2);
-                acc[3] = mac3(acc[3], select(xw[6], xw[5], d2), xw[7], select(xw[8], xw[9], d2), w0, w1, w2);
-                acc[4] = mac3(acc[4], select(xw[7], xw[6], d2), xw[8], select(xw[9], xw[10], d2), w0, w1, w2);
-                acc[5] = mac3(acc[5], select(xw[8], xw[7], d2), xw[9], select(xw[10], xw[11], d2), w0, w1, w2);
-                acc[6] = mac3(acc[6], select(xw[9], xw[8], d2), xw[10], select(xw[11], xw[12], d2), w0, w1, w2);
-                acc[7] = mac3(acc[7], select(xw[10], xw[9], d2), xw[11], select(xw[12], xw[13], d2), w0, w1, w2);
-                row += p.taps;
-                xi += plane4;
-            }
-        }
-    }
+// The 16 window values of one input row, masked.
+fn window16(a0: vec4<f32>, a1: vec4<f32>, a2: vec4<f32>, a3: vec4<f32>, m: array<f32, 16>) -> array<f32, 16> {
+    return array<f32, 16>(
+        a0.x * m[0], a0.y * m[1], a0.z * m[2], a0.w * m[3],
+        a1.x * m[4], a1.y * m[5], a1.z * m[6], a1.w * m[7],
+        a2.x * m[8], a2.y * m[9], a2.z * m[10], a2.w * m[11],
+        a3.x * m[12], a3.y * m[13], a3.z * m[14], a3.w * m[15],
+    );
+}
+
+// The RB positions of one output row: position k takes the taps at ix = ox0 + k - d, ox0 + k,
+// ox0 + k + d (window values k + 4 - d, k + 4, k + 4 + d); written out because llvmpipe keeps a
+// loop over k (and acc[k] in per-lane scratch).
+fn row8(
+    acc: array<array<vec4<f32>, OCV>, RB>,
+    xw: array<f32, 16>,
+    d2: bool,
+    w0: array<vec4<f32>, OCV>,
+    w1: array<vec4<f32>, OCV>,
+    w2: array<vec4<f32>, OCV>,
+) -> array<array<vec4<f32>, OCV>, RB> {
+    var a = acc;
+    a[0] = mac3(a[0], select(xw[3], xw[2], d2), xw[4], select(xw[5], xw[6], d2), w0, w1, w2);
+    a[1] = mac3(a[1], select(xw[4], xw[3], d2), xw[5], select(xw[6], xw[7], d2), w0, w1, w2);
+    a[2] = mac3(a[2], select(xw[5], xw[4], d2), xw[6], select(xw[7], xw[8], d2), w0, w1, w2);
+    a[3] = mac3(a[3], select(xw[6], xw[5], d2), xw[7], select(xw[8], xw[9], d2), w0, w1, w2);
+    a[4] = mac3(a[4], select(xw[7], xw[6], d2), xw[8], select(xw[9], xw[10], d2), w0, w1, w2);
+    a[5] = mac3(a[5], select(xw[8], xw[7], d2), xw[9], select(xw[10], xw[11], d2), w0, w1, w2);
+    a[6] = mac3(a[6], select(xw[9], xw[8], d2), xw[10], select(xw[11], xw[12], d2), w0, w1, w2);
+    a[7] = mac3(a[7], select(xw[10], xw[9], d2), xw[11], select(xw[12], xw[13], d2), w0, w1, w2);
+    return a;
+}
+
+// Stores the RB positions from ox0 of output row r (bias and add as p says).
+fn store_row8(acc: array<array<vec4<f32>, OCV>, RB>, n: u32, r: u32, ox0: u32) {
     let plane_o = p.od * p.oh * p.ow;
     for (var k = 0u; k < RB; k++) {
         if ox0 + k >= p.ow {
@@ -325,6 +285,89 @@ fn forward_row3(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgrou
                 dst[at] = v;
             }
         }
+    }
+}
+
+@compute @workgroup_size(CWG)
+fn forward_row3(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
+    // p.half = planes x pairs of output rows x blocks of RB positions per image: an invocation
+    // owns RB positions of rows oy and oy + 1, so each weight it loads serves 2 RB positions
+    if gid.x >= p.half {
+        return;
+    }
+    let plane = p.id * p.ih * p.iw; // = the output plane
+    let nbx = (p.ow + RB - 1u) / RB;
+    let nby = (p.oh + 1u) / 2u;
+    let rp = gid.x / nbx;
+    let ox0 = (gid.x % nbx) * RB;
+    let oy = (rp % nby) * 2u;
+    let oz = rp / nby;
+    let second = oy + 1u < p.oh;
+    let n = wg.z;
+    let d2 = p.dw == 2u;
+    // validity of the window's values along x (value e sits at ix = ox0 - 4 + e)
+    var mx: array<f32, 16>;
+    for (var e = 0u; e < 16u; e++) {
+        let ix = i32(ox0 + e) - 4;
+        mx[e] = select(0.0, 1.0, ix >= 0 && ix < i32(p.iw));
+    }
+    // the window's four vec4 (clamped inside the row where they only hold masked values)
+    let rowv = p.iw / 4u;
+    let v1 = ox0 / 4u;
+    let v0 = select(v1 - 1u, v1, ox0 == 0u);
+    let v2 = select(v1 + 1u, v1, ox0 + 4u >= p.iw);
+    let v3 = select(v1 + 2u, v1, ox0 + 8u >= p.iw);
+    let plane4 = plane / 4u;
+    var acc: array<array<vec4<f32>, OCV>, RB>;
+    var acc2: array<array<vec4<f32>, OCV>, RB>;
+    for (var kz = 0u; kz < p.kd; kz++) {
+        let iz = i32(oz + kz * p.dd) - i32(p.pd);
+        let zok = iz >= 0 && iz < i32(p.id);
+        for (var ky = 0u; ky < p.kh; ky++) {
+            // input rows iy (for output row oy) and iy + 1 (for oy + 1)
+            let iy = i32(oy + ky * p.dh) - i32(p.ph);
+            let ok = zok && iy >= 0 && iy < i32(p.ih);
+            let ok2 = zok && second && iy + 1 >= 0 && iy + 1 < i32(p.ih);
+            let rf = select(0.0, 1.0, ok);
+            let rf2 = select(0.0, 1.0, ok2);
+            var m: array<f32, 16>;
+            var m2: array<f32, 16>;
+            for (var e = 0u; e < 16u; e++) {
+                m[e] = mx[e] * rf;
+                m2[e] = mx[e] * rf2;
+            }
+            let cbase = (n * p.ic + p.r_lo) * plane4;
+            let row0 = cbase + select(0u, (u32(iz) * p.ih + u32(iy)) * rowv, ok);
+            let row1 = cbase + select(0u, (u32(iz) * p.ih + u32(iy + 1)) * rowv, ok2);
+            let t0 = (kz * p.kh + ky) * 3u;
+            // weight rows of taps t0 .. t0 + 2 (reversed: T - 1 - t)
+            let wt0 = select(t0, p.taps - 1u - t0, p.flip != 0u);
+            let wt1 = select(t0 + 1u, p.taps - 2u - t0, p.flip != 0u);
+            let wt2 = select(t0 + 2u, p.taps - 3u - t0, p.flip != 0u);
+            var row = 0u;
+            var xi = row0;
+            var xi2 = row1;
+            for (var c = p.r_lo; c < p.r_hi; c++) {
+                let xw = window16(src4[xi + v0], src4[xi + v1], src4[xi + v2], src4[xi + v3], m);
+                let xw2 = window16(src4[xi2 + v0], src4[xi2 + v1], src4[xi2 + v2], src4[xi2 + v3], m2);
+                let w0 = block_load(row + wt0);
+                let w1 = block_load(row + wt1);
+                let w2 = block_load(row + wt2);
+                // one write of each accumulator a trip (llvmpipe blends each such write)
+                let b = row8(acc, xw, d2, w0, w1, w2);
+                let b2 = row8(acc2, xw2, d2, w0, w1, w2);
+                acc = b;
+                acc2 = b2;
+                row += p.taps;
+                xi += plane4;
+                xi2 += plane4;
+            }
+        }
+    }
+    let r = oz * p.oh + oy;
+    store_row8(acc, n, r, ox0);
+    if second {
+        store_row8(acc2, n, r + 1u, ox0);
     }
 }
 

@@ -26,7 +26,8 @@ fn cases() -> Vec<(ConvSpec, usize, [usize; 3])> {
         // backward_data of these layers, and backward_weight_row3); partial blocks of 8,
         // rows of one block, dilation 2, channel parts, 3-D
         (ConvSpec::conv2d(3, 5, 3, 1, 1, 1), 2, [1, 9, 12]),
-        (ConvSpec::conv2d(4, 3, 3, 1, 1, 1), 1, [1, 5, 4]),
+        (ConvSpec::conv2d(4, 3, 3, 1, 1, 1), 1, [1, 5, 4]), // an odd height: one row alone
+        (ConvSpec::conv2d(2, 3, 3, 1, 1, 1), 2, [1, 1, 8]), // a single row
         (ConvSpec::conv2d(6, 9, 3, 1, 2, 2), 2, [1, 7, 20]),
         (ConvSpec::conv2d(130, 20, 3, 1, 1, 1), 1, [1, 3, 8]), // 2 channel parts forward
         (ConvSpec::conv2d(20, 130, 3, 1, 1, 1), 1, [1, 3, 8]), // 2 parts backward_data

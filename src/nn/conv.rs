@@ -12,8 +12,8 @@
 //! Layers with rows of 3 taps at stride 1 and "same" padding over rows of a multiple of 4
 //! values (most decoder and U-Net layers, [`row3`]) take the row-window kernels instead:
 //! `forward_row3` for the forward pass and, with the kernel turned around, for backward_data
-//! (each invocation owns 8 consecutive positions of one row and reads the input rows as aligned
-//! vec4 windows, a sixth of the loads), and `backward_weight_row3` where the kernel has 3 rows
+//! (each invocation owns 8 consecutive positions of two rows and reads the input rows as
+//! aligned vec4 windows, a sixth of the loads), and `backward_weight_row3` where the kernel has 3 rows
 //! (a lane owns one input channel's 3 x 3 taps of one kernel plane and slides vec4 windows along
 //! its three input rows). docs/benchmarks.md "Row-window convolutions" has the figures.
 
@@ -287,9 +287,10 @@ fn row3(s: &ConvSpec, i: [usize; 3]) -> bool {
         && i[2].is_multiple_of(4)
 }
 
-/// Workgroups along x and invocations (`half`) of `forward_row3` at output extent `o`.
+/// Workgroups along x and invocations (`half`) of `forward_row3` at output extent `o` (an
+/// invocation owns `RB` positions of two rows).
 fn row_groups(o: [usize; 3]) -> Result<(u32, u32)> {
-    let count = o[0] * o[1] * o[2].div_ceil(RB);
+    let count = o[0] * o[1].div_ceil(2) * o[2].div_ceil(RB);
     let groups = count.div_ceil(CWG);
     if groups > 65535 {
         bail!("{count} row blocks per channel exceed one dispatch");
