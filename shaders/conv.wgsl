@@ -118,6 +118,26 @@ fn pack(@builtin(global_invocation_id) gid: vec3<u32>) {
     dst[i] = v;
 }
 
+// Output position pos of image n, channels j0 .. j0 + OCB (those below oc): the sums, plus the
+// bias where p.has_bias, plus what dst holds where p.add (forward, forward_row3).
+fn store_position(a: array<vec4<f32>, OCV>, n: u32, pos: u32) {
+    let plane_o = p.od * p.oh * p.ow;
+    for (var j = 0u; j < OCB; j++) {
+        let o = p.j0 + j;
+        if o < p.oc {
+            let at = (n * p.oc + o) * plane_o + pos;
+            var v = a[j / 4u][j % 4u];
+            if p.has_bias != 0u {
+                v += bias[o];
+            }
+            if p.add != 0u {
+                v += dst[at];
+            }
+            dst[at] = v;
+        }
+    }
+}
+
 @compute @workgroup_size(CWG)
 fn forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
     // invocations past `half` own no position: whole SIMD groups of them skip the work
@@ -126,7 +146,6 @@ fn forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id)
     }
     let plane_o = p.od * p.oh * p.ow;
     let plane_i = p.id * p.ih * p.iw;
-    let oc0 = p.j0;
     let n = wg.z;
     var acc: array<array<vec4<f32>, OCV>, PB>;
     var pos: array<u32, PB>;
@@ -179,22 +198,8 @@ fn forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id)
         }
     }
     for (var k = 0u; k < PB; k++) {
-        if pos[k] >= plane_o {
-            continue;
-        }
-        for (var j = 0u; j < OCB; j++) {
-            let o = oc0 + j;
-            if o < p.oc {
-                let at = (n * p.oc + o) * plane_o + pos[k];
-                var v = acc[k][j / 4u][j % 4u];
-                if p.has_bias != 0u {
-                    v += bias[o];
-                }
-                if p.add != 0u {
-                    v += dst[at];
-                }
-                dst[at] = v;
-            }
+        if pos[k] < plane_o {
+            store_position(acc[k], n, pos[k]);
         }
     }
 }
@@ -263,27 +268,11 @@ fn row8(
     return a;
 }
 
-// Stores the RB positions from ox0 of output row r (bias and add as p says).
+// Stores the RB positions from ox0 of output row r.
 fn store_row8(acc: array<array<vec4<f32>, OCV>, RB>, n: u32, r: u32, ox0: u32) {
-    let plane_o = p.od * p.oh * p.ow;
     for (var k = 0u; k < RB; k++) {
-        if ox0 + k >= p.ow {
-            continue;
-        }
-        let pos = r * p.ow + ox0 + k;
-        for (var j = 0u; j < OCB; j++) {
-            let o = p.j0 + j;
-            if o < p.oc {
-                let at = (n * p.oc + o) * plane_o + pos;
-                var v = acc[k][j / 4u][j % 4u];
-                if p.has_bias != 0u {
-                    v += bias[o];
-                }
-                if p.add != 0u {
-                    v += dst[at];
-                }
-                dst[at] = v;
-            }
+        if ox0 + k < p.ow {
+            store_position(acc[k], n, r * p.ow + ox0 + k);
         }
     }
 }

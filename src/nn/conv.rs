@@ -225,6 +225,15 @@ impl ConvSpec {
     }
 }
 
+impl Params {
+    /// Channel block `blk` of `bk` produced, part `part` (`per` of the `summed` channels) summed.
+    fn part(&mut self, bk: Blocking, blk: usize, part: usize, per: usize, summed: usize) {
+        self.j0 = (blk * bk.ocb) as u32;
+        self.r_lo = (part * per) as u32;
+        self.r_hi = ((part + 1) * per).min(summed) as u32;
+    }
+}
+
 fn params(s: &ConvSpec, n: usize, i: [usize; 3], o: [usize; 3]) -> Params {
     let u = |v: usize| v as u32;
     Params {
@@ -440,9 +449,7 @@ pub fn forward(
         for part in 0..parts {
             let mut p = params(s, n, i, o);
             p.half = half;
-            p.j0 = (blk * bk.ocb) as u32;
-            p.r_lo = (part * per) as u32;
-            p.r_hi = ((part + 1) * per).min(s.in_ch) as u32;
+            p.part(bk, blk, part, per, s.in_ch);
             p.has_bias = (b.is_some() && part == 0) as u32;
             p.add = (part > 0) as u32;
             ctx.dispatch(
@@ -505,9 +512,7 @@ pub fn backward_data(
                 let mut p = params(&turned, n, o, i);
                 p.half = half;
                 p.flip = 1;
-                p.j0 = (blk * bk.ocb) as u32;
-                p.r_lo = (part * per) as u32;
-                p.r_hi = ((part + 1) * per).min(s.out_ch) as u32;
+                p.part(bk, blk, part, per, s.out_ch);
                 p.add = (accumulate || part > 0) as u32;
                 ctx.dispatch(
                     bk.kernel(kernels::conv::FORWARD_ROW3),
@@ -535,9 +540,7 @@ pub fn backward_data(
                         let mut p = params(s, n, i, o);
                         p.half = half;
                         p.phase = ((rz << 16) | (ry << 8) | rx) as u32;
-                        p.j0 = (blk * bk.ocb) as u32;
-                        p.r_lo = (part * per) as u32;
-                        p.r_hi = ((part + 1) * per).min(s.out_ch) as u32;
+                        p.part(bk, blk, part, per, s.out_ch);
                         p.add = (accumulate || part > 0) as u32;
                         ctx.dispatch(
                             bk.kernel(kernels::conv::BACKWARD_DATA),
