@@ -57,7 +57,7 @@ struct Params {
     r_hi: u32,
     add: u32,  // add onto dst instead of overwriting
     flip: u32, // forward_row3: weight rows of the reversed tap (backward_data as a forward pass)
-    _f0: u32,
+    out_mask: u32, // backward_data: the sums times omask[n, 0, position] (a partial conv's mask)
     _f1: u32,
     _f2: u32,
 }
@@ -87,6 +87,7 @@ const SEG_ROWS: u32 = 16384u / OCB; // 64 KiB of OCB floats
 @group(0) @binding(2) var<uniform> blk: array<vec4<f32>, 4096>; // packed w, or dy (weight)
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read_write> dst: array<f32>;
+@group(0) @binding(5) var<storage, read> omask: array<f32>; // one channel over dst's positions
 @group(0) @binding(0) var<uniform> pk: Pack; // pack only
 
 fn block_load(row: u32) -> array<vec4<f32>, OCV> {
@@ -118,15 +119,20 @@ fn pack(@builtin(global_invocation_id) gid: vec3<u32>) {
     dst[i] = v;
 }
 
-// Output position pos of image n, channels j0 .. j0 + OCB (those below oc): the sums, plus the
-// bias where p.has_bias, plus what dst holds where p.add (forward, forward_row3).
+// Output position pos of image n, channels j0 .. j0 + OCB (those below oc): the sums (times
+// the mask where p.out_mask), plus the bias where p.has_bias, plus what dst holds where p.add
+// (forward, forward_row3).
 fn store_position(a: array<vec4<f32>, OCV>, n: u32, pos: u32) {
     let plane_o = p.od * p.oh * p.ow;
+    var m = 1.0;
+    if p.out_mask != 0u {
+        m = omask[n * plane_o + pos];
+    }
     for (var j = 0u; j < OCB; j++) {
         let o = p.j0 + j;
         if o < p.oc {
             let at = (n * p.oc + o) * plane_o + pos;
-            var v = a[j / 4u][j % 4u];
+            var v = a[j / 4u][j % 4u] * m;
             if p.has_bias != 0u {
                 v += bias[o];
             }
@@ -444,11 +450,15 @@ fn backward_data(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgro
         if !live[k] {
             continue;
         }
+        var m = 1.0;
+        if p.out_mask != 0u {
+            m = omask[n * plane_i + qpos[k]];
+        }
         for (var j = 0u; j < OCB; j++) {
             let c = c0 + j;
             if c < p.ic {
                 let at = (n * p.ic + c) * plane_i + qpos[k];
-                var v = acc[k][j / 4u][j % 4u];
+                var v = acc[k][j / 4u][j % 4u] * m;
                 if p.add != 0u {
                     v += dst[at];
                 }

@@ -4,7 +4,8 @@
 //   act_forward   y = f(x) for ReLU (0), LeakyReLU(alpha) (1), sigmoid (2), tanh (3)
 //   act_backward  dx = dy * f'(.) from x (ReLU, LeakyReLU) or from y (sigmoid, tanh)
 //   masked        with a mask m[n, c % mc, p] of 1 or C channels (2-D (N, C) tensors have a
-//                 plane of 1): x m (op 0), alpha where m != 0 (op 1), 0 where m != 0 (op 2)
+//                 plane of 1): x m (op 0), alpha where m != 0 (op 1), 0 where m != 0 (op 2);
+//                 masked4 the same over planes of a multiple of 4 values
 //   maximum       y = max(a, b)
 //   axpy          y += alpha * x
 //   scale         y *= alpha
@@ -139,6 +140,32 @@ fn masked(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) 
             v = select(x, 0.0, m != 0.0);
         }
         y[base + q] = v;
+    }
+}
+
+// masked over planes of a multiple of 4 values, as vec4: llvmpipe loads and stores a value
+// that differs across lanes one lane at a time, and a vec4 costs about twice a scalar for four
+// values.
+@group(0) @binding(1) var<storage, read> a4: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> b4: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> y4: array<vec4<f32>>;
+
+@compute @workgroup_size(64)
+fn masked4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw: vec3<u32>) {
+    let c = wg.y;
+    let plane4 = p.plane / 4u;
+    let base = (wg.z * p.channels + c) * plane4;
+    let mbase = (wg.z * p.mask_channels + c % p.mask_channels) * plane4;
+    for (var q = gid.x; q < plane4; q += nw.x * 64u) {
+        let m = b4[mbase + q];
+        let x = a4[base + q];
+        var v = x * m;
+        if p.op == 1u {
+            v = select(x, vec4<f32>(p.alpha), m != vec4<f32>(0.0));
+        } else if p.op == 2u {
+            v = select(x, vec4<f32>(0.0), m != vec4<f32>(0.0));
+        }
+        y4[base + q] = v;
     }
 }
 

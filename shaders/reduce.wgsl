@@ -1,7 +1,8 @@
 // Reductions (host side: src/nn/reduce.rs). Two stages so no invocation loops long:
 //   channel_partial  part[c][k] = sum over every n and the positions q of chunk k of the plane
-//                    of a[n,c,q] * (b[n,c,q] if p.with_b) for an (N, C, P) tensor; chunks of
-//                    `chunk` positions (no per-element index division)
+//                    of a[n,c,q] * (b[n,c,q] if p.with_b = 1, b[n,0,q] if 2: a one-channel
+//                    mask) for an (N, C, P) tensor; chunks of `chunk` positions (no
+//                    per-element index division)
 //   sum_partial      part[k] = sum_{i in chunk k} a[i] * (b[i] if p.with_b)  (a flat sum)
 //   finish           y[r] = p.alpha * sum_k part[r][k] (+ y[r] if p.add)
 
@@ -34,10 +35,11 @@ fn channel_partial(@builtin(global_invocation_id) gid: vec3<u32>) {
     var s = 0.0;
     for (var n = 0u; n < p.n; n++) {
         let base = (n * p.channels + c) * p.plane;
+        let bbase = select(base, n * p.plane, p.with_b == 2u);
         for (var q = lo; q < hi; q++) {
             var v = a[base + q];
             if p.with_b != 0u {
-                v *= b[base + q];
+                v *= b[bbase + q];
             }
             s += v;
         }

@@ -71,6 +71,19 @@ fn conv_matches_reference_forward_and_backward() {
             .collect();
         let e = rel_l2(&dx.read(ctx).unwrap(), &want);
         assert!(e < 1e-5, "{s:?} backward_data rel err {e}");
+        // with a one-channel mask on the gradient (a partial convolution's input gradient)
+        let plane: usize = ie.iter().product();
+        let mv: Vec<f32> = (0..n * plane).map(|i| (i % 3) as f32 * 0.75).collect();
+        let mask = Tensor::from_slice(ctx, &s.shape(n, 1, ie), &mv).unwrap();
+        let dxm = Tensor::full(ctx, &xs, 1.0).unwrap();
+        conv::backward_data_masked(ctx, &s, &dy, &w, &dxm, true, Some(&mask)).unwrap();
+        let want: Vec<f64> = conv_cpu::backward_data(&s, n, ie, &gv, &wv)
+            .iter()
+            .enumerate()
+            .map(|(k, v)| 1.0 + v * mv[(k / (s.in_ch * plane)) * plane + k % plane] as f64)
+            .collect();
+        let e = rel_l2(&dxm.read(ctx).unwrap(), &want);
+        assert!(e < 1e-5, "{s:?} masked backward_data rel err {e}");
 
         let dw = Tensor::zeros(ctx, &s.weight_shape()).unwrap();
         let db = Tensor::full(ctx, &[s.out_ch], 2.0).unwrap();

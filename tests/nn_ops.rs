@@ -430,3 +430,65 @@ fn tape_adds_up_shared_uses_and_inference_records_nothing() {
         .backward(&ops::mean(&Tape::inference(ctx), &y).unwrap())
         .is_err());
 }
+
+/// The mask passes (`x m`, the fill and its gradient) over planes of a multiple of 4 values
+/// (the vec4 kernel) and of other sizes, with masks of one channel and of every channel.
+#[test]
+fn mask_passes_on_any_plane() {
+    let ctx = ctx();
+    let mut rng = Rng::new(5);
+    for (shape, mc) in [
+        ([2, 3, 4, 6], 1),
+        ([2, 3, 4, 6], 3),
+        ([2, 3, 3, 5], 1),
+        ([1, 2, 3, 5], 2),
+    ] {
+        let x = rand(&mut rng, &shape);
+        let (n, c, p) = (shape[0], shape[1], shape[2] * shape[3]);
+        let m: Vec<f32> = (0..n * mc * p)
+            .map(|i| ((i * 7) % 3 != 0) as u8 as f32 * (1.0 + (i % 2) as f32))
+            .collect();
+        let mask = Tensor::from_slice(ctx, &[n, mc, shape[2], shape[3]], &m).unwrap();
+        // the mask per element of x
+        let w: Vec<f64> = (0..n * c * p)
+            .map(|i| {
+                let (b, ch, q) = (i / (c * p), (i / p) % c, i % p);
+                m[(b * mc + ch % mc) * p + q] as f64
+            })
+            .collect();
+        let w1 = w.clone();
+        let cpu = move |v: &[Vec<f64>]| v[0].iter().zip(&w1).map(|(&x, &k)| x * k).collect();
+        let w2 = w.clone();
+        let back = move |_: &[Vec<f64>], r: &[f64]| {
+            vec![r.iter().zip(&w2).map(|(&g, &k)| g * k).collect()]
+        };
+        check(
+            "masked",
+            std::slice::from_ref(&x),
+            &|t, v| ops::masked(t, &v[0], &mask).unwrap(),
+            &cpu,
+            &back,
+        );
+        let w3 = w.clone();
+        let fill = move |v: &[Vec<f64>]| {
+            v[0].iter()
+                .zip(&w3)
+                .map(|(&x, &k)| if k != 0.0 { 2.5 } else { x })
+                .collect()
+        };
+        let keep = move |_: &[Vec<f64>], r: &[f64]| {
+            vec![r
+                .iter()
+                .zip(&w)
+                .map(|(&g, &k)| if k != 0.0 { 0.0 } else { g })
+                .collect()]
+        };
+        check(
+            "masked_fill",
+            std::slice::from_ref(&x),
+            &|t, v| ops::masked_fill(t, &v[0], &mask, 2.5).unwrap(),
+            &fill,
+            &keep,
+        );
+    }
+}

@@ -48,6 +48,32 @@ pub fn device_clock_ms() -> Option<f64> {
     p.values().map(|r| r.2).sum::<Option<f64>>()
 }
 
+/// With `CSSC_PROFILE=layers`, the tag a caller set with [`profile_tag`] (a layer's shape)
+/// is added to its dispatches' kernel names, so the table splits a kernel by layer.
+static TAG: std::sync::Mutex<Option<String>> = std::sync::Mutex::new(None);
+
+/// Tag the dispatches until the guard drops (only under `CSSC_PROFILE=layers`; `tag` is not
+/// called otherwise).
+pub fn profile_tag(tag: impl FnOnce() -> String) -> TagGuard {
+    static LAYERS: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let on = *LAYERS.get_or_init(|| std::env::var("CSSC_PROFILE").is_ok_and(|v| v == "layers"));
+    if on {
+        *TAG.lock().unwrap() = Some(tag());
+    }
+    TagGuard(on)
+}
+
+/// Clears the [`profile_tag`] when dropped.
+pub struct TagGuard(bool);
+
+impl Drop for TagGuard {
+    fn drop(&mut self) {
+        if self.0 {
+            *TAG.lock().unwrap() = None;
+        }
+    }
+}
+
 /// Set while [`device_ms_of`] runs its closure.
 static SCOPED: AtomicBool = AtomicBool::new(false);
 
@@ -429,7 +455,10 @@ impl GpuContext {
                 Some(t) => Some(t.read_ms(self)?),
                 None => None,
             };
-            let key = k.to_string();
+            let key = match &*TAG.lock().unwrap() {
+                Some(t) => format!("{k} {t}"),
+                None => k.to_string(),
+            };
             let mut p = PROFILE.lock().unwrap();
             let e = p.entry(key).or_insert((0, 0.0, None));
             e.0 += 1;

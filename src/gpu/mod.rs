@@ -19,7 +19,7 @@ pub mod launch;
 pub mod pool;
 pub mod timestamps;
 
-pub use launch::{at, groups, plane_groups, Bind, Buffered, Groups, WG};
+pub use launch::{at, groups, plane_groups, profile_tag, Bind, Buffered, Groups, WG};
 pub use pool::{GpuBuffer, Usage};
 
 use anyhow::{anyhow, bail, Result};

@@ -166,6 +166,19 @@ impl ConvSpec {
         s
     }
 
+    /// The layer at batch `n` and input extent `i` in a few words (`CSSC_PROFILE=layers`).
+    fn tag(&self, n: usize, i: [usize; 3]) -> String {
+        let e = &i[3 - self.dims..];
+        format!(
+            "{}->{} k{:?} s{:?} d{:?} {n}x{e:?}",
+            self.in_ch,
+            self.out_ch,
+            &self.kernel[3 - self.dims..],
+            &self.stride[3 - self.dims..],
+            &self.dilation[3 - self.dims..]
+        )
+    }
+
     /// Multiply-adds x 2 of one forward pass (the same count for each backward pass).
     pub fn flops(&self, n: usize, out: [usize; 3]) -> f64 {
         2.0 * (n * self.out_ch * self.in_ch * self.taps()) as f64
@@ -423,6 +436,7 @@ pub fn forward(
     s.check_weight(w)?;
     let o = s.out_dims(i)?;
     let y = Tensor::empty(ctx, &s.shape(n, s.out_ch, o))?;
+    let _tag = crate::gpu::profile_tag(|| s.tag(n, i));
     super::stats::count(s.flops(n, o));
     let t = s.taps();
     let bk = Blocking::for_channels(s.out_ch);
@@ -460,6 +474,7 @@ pub fn forward(
                     packed.segment(blk, part),
                     at(3, b.unwrap_or(w)),
                     at(4, &y),
+                    at(5, x),
                 ],
                 Groups::Grid([gx, 1, n as u32]),
             )?;
@@ -478,8 +493,35 @@ pub fn backward_data(
     dx: &Tensor,
     accumulate: bool,
 ) -> Result<()> {
+    backward_data_masked(ctx, s, dy, w, dx, accumulate, None)
+}
+
+/// [`backward_data`] with the gradient times a one-channel `mask` (N, 1, input extent) before
+/// it is written or added: the input gradient of a convolution of `x * mask` (a partial
+/// convolution's), without a pass of its own.
+pub fn backward_data_masked(
+    ctx: &GpuContext,
+    s: &ConvSpec,
+    dy: &Tensor,
+    w: &Tensor,
+    dx: &Tensor,
+    accumulate: bool,
+    mask: Option<&Tensor>,
+) -> Result<()> {
     let (n, i, o) = s.check_backward(dx, w, dy)?;
+    if let Some(m) = mask {
+        let want = s.shape(n, 1, i);
+        if m.shape != want {
+            bail!(
+                "gradient mask should have shape {want:?}, got {:?}",
+                m.shape
+            );
+        }
+    }
+    let out_mask = mask.is_some() as u32;
+    let omask = mask.unwrap_or(dy);
     super::stats::count(s.flops(n, o));
+    let _tag = crate::gpu::profile_tag(|| s.tag(n, i));
     if s.stride.iter().any(|&v| v > 255) {
         bail!("strides above 255 are not supported");
     }
@@ -514,10 +556,17 @@ pub fn backward_data(
                 p.flip = 1;
                 p.part(bk, blk, part, per, s.out_ch);
                 p.add = (accumulate || part > 0) as u32;
+                p.out_mask = out_mask;
                 ctx.dispatch(
                     bk.kernel(kernels::conv::FORWARD_ROW3),
                     &p,
-                    &[at(1, dy), packed.segment(blk, part), at(3, w), at(4, dx)],
+                    &[
+                        at(1, dy),
+                        packed.segment(blk, part),
+                        at(3, w),
+                        at(4, dx),
+                        at(5, omask),
+                    ],
                     Groups::Grid([gx, 1, n as u32]),
                 )?;
             }
@@ -542,10 +591,16 @@ pub fn backward_data(
                         p.phase = ((rz << 16) | (ry << 8) | rx) as u32;
                         p.part(bk, blk, part, per, s.out_ch);
                         p.add = (accumulate || part > 0) as u32;
+                        p.out_mask = out_mask;
                         ctx.dispatch(
                             bk.kernel(kernels::conv::BACKWARD_DATA),
                             &p,
-                            &[at(1, dy), packed.segment(blk, part), at(4, dx)],
+                            &[
+                                at(1, dy),
+                                packed.segment(blk, part),
+                                at(4, dx),
+                                at(5, omask),
+                            ],
                             Groups::Grid([gx, 1, n as u32]),
                         )?;
                     }
@@ -568,6 +623,7 @@ pub fn backward_weight(
 ) -> Result<()> {
     let (n, i, o) = s.check_backward(x, dw, dy)?;
     super::stats::count(s.flops(n, o));
+    let _tag = crate::gpu::profile_tag(|| s.tag(n, i));
     if let Some(db) = db {
         if db.shape != [s.out_ch] {
             bail!(

@@ -135,11 +135,18 @@ fn run_masked(
         bail!("mask pass over {:?} exceeds one dispatch", x.shape);
     }
     let p = Params { op, ..p };
+    // vec4 passes where the planes allow (a quarter of the loads and stores, each about twice
+    // a scalar one on llvmpipe)
+    let (kernel, per) = if p.plane.is_multiple_of(4) {
+        (kernels::elementwise::MASKED4, p.plane as usize / 4)
+    } else {
+        (kernels::elementwise::MASKED, p.plane as usize)
+    };
     ctx.dispatch(
-        kernels::elementwise::MASKED,
+        kernel,
         &p,
         &[at(1, x), at(2, m), at(3, y)],
-        crate::gpu::plane_groups(p.plane as usize, p.channels, p.batch),
+        crate::gpu::plane_groups(per, p.channels, p.batch),
     )
 }
 

@@ -136,22 +136,15 @@ pub fn backward(
         plane_grid(&p),
     )?;
     if let Some(db) = db {
-        channel_sum(
-            ctx,
-            &mul_mask(ctx, dy, &cache.new_mask)?,
-            None,
-            db,
-            1.0,
-            true,
-        )?;
+        channel_sum(ctx, dy, Some(&cache.new_mask), db, 1.0, true)?;
     }
     conv::backward_weight(ctx, s, &cache.masked, &draw, dw, None, true)?;
     if !want_dx {
         return Ok(None);
     }
-    let dxm = Tensor::empty(ctx, &x.shape)?;
-    conv::backward_data(ctx, s, &draw, w, &dxm, false)?;
-    Ok(Some(mul_mask(ctx, &dxm, m)?))
+    let dx = Tensor::empty(ctx, &x.shape)?;
+    conv::backward_data_masked(ctx, s, &draw, w, &dx, false, Some(m))?;
+    Ok(Some(dx))
 }
 
 /// Partial convolution on the tape: (output, updated mask). The mask is a constant (no

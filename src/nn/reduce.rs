@@ -12,7 +12,8 @@ use anyhow::{bail, Result};
 
 const CHUNK: usize = 2048;
 
-/// `out[c] (+)= alpha * sum_{n,q} a[n,c,q] (* b[n,c,q])` for an (N, C, ...) tensor.
+/// `out[c] (+)= alpha * sum_{n,q} a[n,c,q] (* b[n,c,q])` for an (N, C, ...) tensor; `b` may
+/// also have one channel (a mask, `b[n,0,q]`).
 pub fn channel_sum(
     ctx: &GpuContext,
     a: &Tensor,
@@ -26,7 +27,10 @@ pub fn channel_sum(
     }
     let (n, c) = (a.shape[0], a.shape[1]);
     let plane: usize = a.shape[2..].iter().product();
-    if out.numel() != c || b.is_some_and(|b| b.shape != a.shape) {
+    let one_channel = |b: &Tensor| {
+        b.shape.len() == a.shape.len() && b.shape[..2] == [n, 1] && b.shape[2..] == a.shape[2..]
+    };
+    if out.numel() != c || b.is_some_and(|b| b.shape != a.shape && !one_channel(b)) {
         bail!(
             "channel sum of {:?} into {:?} does not fit",
             a.shape,
@@ -46,7 +50,11 @@ pub fn channel_sum(
         plane: plane as u32,
         chunk: chunk as u32,
         chunks: chunks as u32,
-        with_b: b.is_some() as u32,
+        with_b: match b {
+            None => 0,
+            Some(b) if b.shape == a.shape => 1,
+            Some(_) => 2,
+        },
         alpha,
         add: add as u32,
     };
@@ -88,7 +96,11 @@ pub fn sum(
         channels: 1,
         chunk: CHUNK as u32,
         chunks: chunks as u32,
-        with_b: b.is_some() as u32,
+        with_b: match b {
+            None => 0,
+            Some(b) if b.shape == a.shape => 1,
+            Some(_) => 2,
+        },
         alpha,
         add: add as u32,
         ..Default::default()
