@@ -211,9 +211,10 @@ fn forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id)
 }
 
 // forward for rows of 3 taps at stride 1 with "same" padding (p = d, d = 1 or 2 along x; kernel
-// 1 or 3 with the same rule along z and y) and rows of a multiple of 4 values: an invocation owns
-// RB consecutive positions of two output rows x OCB channels and reads each input row it needs
-// once as four aligned vec4 loads (the 16 values from ox0 - 4), which give all three taps of its
+// 1 or 3 with the same rule along z and y) and planes of a multiple of 4 values: an invocation
+// owns RB consecutive positions of two output rows x OCB channels and reads each input row it
+// needs once as four aligned vec4 loads (the 16 values from ox0 - 4; five and a shift where rows
+// do not start on a vec4, ROW4 = 0), which give all three taps of its
 // RB positions in that row. llvmpipe loads what differs across lanes one lane at a time, so the
 // load count is what costs: 4 vec4 loads here for 24 scalar ones in `forward` (RB positions x 3
 // taps), a vec4 costs about twice a scalar load, and the weights (gathered too, see the top)
@@ -223,6 +224,64 @@ fn forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id)
 const RB: u32 = 8u; // forward_row3: positions of one row per invocation (row8's calls)
 
 @group(0) @binding(1) var<storage, read> src4: array<vec4<f32>>; // forward_row3: x as vec4
+
+// 1 where every input row starts on a vec4 (iw % 4 == 0: the window's four vec4 hold it as
+// it is); 0 for other widths (the plane still a multiple of 4), where the window is read from
+// five vec4 and shifted by the row's start modulo 4 (the row-window kernels only).
+override ROW4: u32 = 1u;
+
+// The vec4 (offsets from the channel plane's start) of the window of the input row that starts
+// at element rs of the plane, around positions ox0 ..: vec4 j holds the values from
+// rs + ox0 - 4 - sh + 4 j, sh = (rs + ox0) % 4 (0 where ROW4). Those wholly outside the row
+// (their values all masked) are replaced by one inside it.
+fn row_window(rs: u32, ox0: u32) -> array<u32, 5> {
+    let a = rs + ox0;
+    let sh = select(a % 4u, 0u, ROW4 == 1u);
+    let q1 = a / 4u;
+    var v: array<u32, 5>;
+    for (var j = 0u; j < 5u; j++) {
+        let lo = i32(ox0 + 4u * j) - 4 - i32(sh);
+        let outside = lo + 3 < 0 || lo >= i32(p.iw);
+        v[j] = select(q1 + j - 1u, q1, outside);
+    }
+    return v;
+}
+
+// window16 of a row that starts off a vec4: value e is raw value e + sh of the five vec4.
+fn window16s(a0: vec4<f32>, a1: vec4<f32>, a2: vec4<f32>, a3: vec4<f32>, a4: vec4<f32>, sh: u32,
+    m: array<f32, 16>) -> array<f32, 16> {
+    let s1 = sh == 1u;
+    let s2 = sh == 2u;
+    let s3 = sh == 3u;
+    return array<f32, 16>(
+        select(select(select(a0.x, a0.y, s1), a0.z, s2), a0.w, s3) * m[0],
+        select(select(select(a0.y, a0.z, s1), a0.w, s2), a1.x, s3) * m[1],
+        select(select(select(a0.z, a0.w, s1), a1.x, s2), a1.y, s3) * m[2],
+        select(select(select(a0.w, a1.x, s1), a1.y, s2), a1.z, s3) * m[3],
+        select(select(select(a1.x, a1.y, s1), a1.z, s2), a1.w, s3) * m[4],
+        select(select(select(a1.y, a1.z, s1), a1.w, s2), a2.x, s3) * m[5],
+        select(select(select(a1.z, a1.w, s1), a2.x, s2), a2.y, s3) * m[6],
+        select(select(select(a1.w, a2.x, s1), a2.y, s2), a2.z, s3) * m[7],
+        select(select(select(a2.x, a2.y, s1), a2.z, s2), a2.w, s3) * m[8],
+        select(select(select(a2.y, a2.z, s1), a2.w, s2), a3.x, s3) * m[9],
+        select(select(select(a2.z, a2.w, s1), a3.x, s2), a3.y, s3) * m[10],
+        select(select(select(a2.w, a3.x, s1), a3.y, s2), a3.z, s3) * m[11],
+        select(select(select(a3.x, a3.y, s1), a3.z, s2), a3.w, s3) * m[12],
+        select(select(select(a3.y, a3.z, s1), a3.w, s2), a4.x, s3) * m[13],
+        select(select(select(a3.z, a3.w, s1), a4.x, s2), a4.y, s3) * m[14],
+        select(select(select(a3.w, a4.x, s1), a4.y, s2), a4.z, s3) * m[15],
+    );
+}
+
+// The window of one input row (the values from ox0 - 4 of the row, masked by m) of the
+// channel whose plane starts at vec4 xi: four aligned vec4 where ROW4, else five and a shift.
+fn row_values(xi: u32, v: array<u32, 5>, sh: u32, m: array<f32, 16>) -> array<f32, 16> {
+    if ROW4 == 1u {
+        return window16(src4[xi + v[0]], src4[xi + v[1]], src4[xi + v[2]], src4[xi + v[3]], m);
+    }
+    return window16s(src4[xi + v[0]], src4[xi + v[1]], src4[xi + v[2]], src4[xi + v[3]],
+        src4[xi + v[4]], sh, m);
+}
 
 // acc + x0 w0 + x1 w1 + x2 w2 over the channel block
 fn mac3(
@@ -306,12 +365,6 @@ fn forward_row3(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgrou
         let ix = i32(ox0 + e) - 4;
         mx[e] = select(0.0, 1.0, ix >= 0 && ix < i32(p.iw));
     }
-    // the window's four vec4 (clamped inside the row where they only hold masked values)
-    let rowv = p.iw / 4u;
-    let v1 = ox0 / 4u;
-    let v0 = select(v1 - 1u, v1, ox0 == 0u);
-    let v2 = select(v1 + 1u, v1, ox0 + 4u >= p.iw);
-    let v3 = select(v1 + 2u, v1, ox0 + 8u >= p.iw);
     let plane4 = plane / 4u;
     var acc: array<array<vec4<f32>, OCV>, RB>;
     var acc2: array<array<vec4<f32>, OCV>, RB>;
@@ -331,20 +384,23 @@ fn forward_row3(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgrou
                 m[e] = mx[e] * rf;
                 m2[e] = mx[e] * rf2;
             }
-            let cbase = (n * p.ic + p.r_lo) * plane4;
-            let row0 = cbase + select(0u, (u32(iz) * p.ih + u32(iy)) * rowv, ok);
-            let row1 = cbase + select(0u, (u32(iz) * p.ih + u32(iy + 1)) * rowv, ok2);
+            // the two rows' windows (an invalid row reads row 0: its values are masked)
+            let rs = select(0u, (u32(iz) * p.ih + u32(iy)) * p.iw, ok);
+            let rs2 = select(0u, (u32(iz) * p.ih + u32(iy + 1)) * p.iw, ok2);
+            let v = row_window(rs, ox0);
+            let vb = row_window(rs2, ox0);
+            let sh = (rs + ox0) % 4u;
+            let sh2 = (rs2 + ox0) % 4u;
             let t0 = (kz * p.kh + ky) * 3u;
             // weight rows of taps t0 .. t0 + 2 (reversed: T - 1 - t)
             let wt0 = select(t0, p.taps - 1u - t0, p.flip != 0u);
             let wt1 = select(t0 + 1u, p.taps - 2u - t0, p.flip != 0u);
             let wt2 = select(t0 + 2u, p.taps - 3u - t0, p.flip != 0u);
             var row = 0u;
-            var xi = row0;
-            var xi2 = row1;
+            var xi = (n * p.ic + p.r_lo) * plane4;
             for (var c = p.r_lo; c < p.r_hi; c++) {
-                let xw = window16(src4[xi + v0], src4[xi + v1], src4[xi + v2], src4[xi + v3], m);
-                let xw2 = window16(src4[xi2 + v0], src4[xi2 + v1], src4[xi2 + v2], src4[xi2 + v3], m2);
+                let xw = row_values(xi, v, sh, m);
+                let xw2 = row_values(xi, vb, sh2, m2);
                 let w0 = block_load(row + wt0);
                 let w1 = block_load(row + wt1);
                 let w2 = block_load(row + wt2);
@@ -355,7 +411,6 @@ fn forward_row3(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgrou
                 acc2 = b2;
                 row += p.taps;
                 xi += plane4;
-                xi2 += plane4;
             }
         }
     }
@@ -591,13 +646,117 @@ fn quad(acc: array<array<vec4<f32>, OCV>, 3>, w: array<f32, 12>, d2: bool,
     return row_taps(row_taps(row_taps(row_taps(acc, w, 0u, d2, g0), w, 1u, d2, g1), w, 2u, d2, g2), w, 3u, d2, g3);
 }
 
+// The 12 window values from ox0 - 4 of a row off the vec4 grid: raw value e + sh of four vec4,
+// times m[e] (the row's and the value's validity), plus `one` (the bias lane's ones).
+fn window_shifted(a: vec4<f32>, b: vec4<f32>, c: vec4<f32>, d: vec4<f32>, sh: u32,
+    m: array<f32, 12>, one: f32) -> array<f32, 12> {
+    let r = array<f32, 16>(a.x, a.y, a.z, a.w, b.x, b.y, b.z, b.w, c.x, c.y, c.z, c.w, d.x, d.y, d.z, d.w);
+    let s1 = sh == 1u;
+    let s2 = sh == 2u;
+    let s3 = sh == 3u;
+    var w: array<f32, 12>;
+    w[0] = select(select(select(r[0], r[1], s1), r[2], s2), r[3], s3) * m[0] + one;
+    w[1] = select(select(select(r[1], r[2], s1), r[3], s2), r[4], s3) * m[1] + one;
+    w[2] = select(select(select(r[2], r[3], s1), r[4], s2), r[5], s3) * m[2] + one;
+    w[3] = select(select(select(r[3], r[4], s1), r[5], s2), r[6], s3) * m[3] + one;
+    w[4] = select(select(select(r[4], r[5], s1), r[6], s2), r[7], s3) * m[4] + one;
+    w[5] = select(select(select(r[5], r[6], s1), r[7], s2), r[8], s3) * m[5] + one;
+    w[6] = select(select(select(r[6], r[7], s1), r[8], s2), r[9], s3) * m[6] + one;
+    w[7] = select(select(select(r[7], r[8], s1), r[9], s2), r[10], s3) * m[7] + one;
+    w[8] = select(select(select(r[8], r[9], s1), r[10], s2), r[11], s3) * m[8] + one;
+    w[9] = select(select(select(r[9], r[10], s1), r[11], s2), r[12], s3) * m[9] + one;
+    w[10] = select(select(select(r[10], r[11], s1), r[12], s2), r[13], s3) * m[10] + one;
+    w[11] = select(select(select(r[11], r[12], s1), r[13], s2), r[14], s3) * m[11] + one;
+    return w;
+}
+
+// dy row `row` of the chunk's segment times `f` (0 for positions past the output row)
+fn dy_row(row: u32, f: f32) -> array<vec4<f32>, OCV> {
+    var g = block_load(min(row, SEG_ROWS - 1u));
+    for (var q = 0u; q < OCV; q++) {
+        g[q] *= f;
+    }
+    return g;
+}
+
+// One output row of backward_weight_row3 over input rows that start off the vec4 grid (ROW4 =
+// 0): the row's input rows start at elements rs of the channel plane at vec4 cbase, with
+// validity f; dy from segment row gi. Each window is four vec4 (the value ox0 - 4 - sh on,
+// sh = the row's start modulo 4) sliding by one vec4 a trip, shifted and masked per value;
+// positions past the output row (its last trip) take zero dy.
+fn shifted_rows(acc0: array<array<vec4<f32>, OCV>, 3>, acc1: array<array<vec4<f32>, OCV>, 3>,
+    acc2: array<array<vec4<f32>, OCV>, 3>, cbase: u32, rs: array<u32, 3>, f: array<f32, 3>,
+    one: f32, d2: bool, gi0: u32) -> array<array<array<vec4<f32>, OCV>, 3>, 3> {
+    var a0 = acc0;
+    var a1 = acc1;
+    var a2 = acc2;
+    let lim = arrayLength(&src4) - 1u;
+    var q: array<u32, 3>;
+    var sh: array<u32, 3>;
+    for (var k = 0u; k < 3u; k++) {
+        q[k] = cbase + rs[k] / 4u;
+        sh[k] = rs[k] % 4u;
+    }
+    // the vec4 before each row's first (wholly outside the row when it is not the row's own)
+    var w0 = src4[max(q[0], 1u) - 1u];
+    var w1 = src4[max(q[1], 1u) - 1u];
+    var w2 = src4[max(q[2], 1u) - 1u];
+    var x0 = src4[q[0]];
+    var x1 = src4[q[1]];
+    var x2 = src4[q[2]];
+    var y0 = src4[min(q[0] + 1u, lim)];
+    var y1 = src4[min(q[1] + 1u, lim)];
+    var y2 = src4[min(q[2] + 1u, lim)];
+    var gi = gi0;
+    for (var ox0 = 0u; ox0 < p.ow; ox0 += 4u) {
+        let t = ox0 / 4u;
+        let z0 = src4[min(q[0] + t + 2u, lim)];
+        let z1 = src4[min(q[1] + t + 2u, lim)];
+        let z2 = src4[min(q[2] + t + 2u, lim)];
+        var me: array<f32, 12>;
+        for (var e = 0u; e < 12u; e++) {
+            let ix = i32(ox0 + e) - 4;
+            me[e] = select(0.0, 1.0, ix >= 0 && ix < i32(p.iw));
+        }
+        var m0: array<f32, 12>;
+        var m1: array<f32, 12>;
+        var m2: array<f32, 12>;
+        for (var e = 0u; e < 12u; e++) {
+            m0[e] = me[e] * f[0];
+            m1[e] = me[e] * f[1];
+            m2[e] = me[e] * f[2];
+        }
+        let g0 = dy_row(gi, 1.0);
+        let g1 = dy_row(gi + 1u, select(0.0, 1.0, ox0 + 1u < p.ow));
+        let g2 = dy_row(gi + 2u, select(0.0, 1.0, ox0 + 2u < p.ow));
+        let g3 = dy_row(gi + 3u, select(0.0, 1.0, ox0 + 3u < p.ow));
+        let b0 = quad(a0, window_shifted(w0, x0, y0, z0, sh[0], m0, one), d2, g0, g1, g2, g3);
+        let b1 = quad(a1, window_shifted(w1, x1, y1, z1, sh[1], m1, one), d2, g0, g1, g2, g3);
+        let b2 = quad(a2, window_shifted(w2, x2, y2, z2, sh[2], m2, one), d2, g0, g1, g2, g3);
+        a0 = b0;
+        a1 = b1;
+        a2 = b2;
+        w0 = x0;
+        w1 = x1;
+        w2 = x2;
+        x0 = y0;
+        x1 = y1;
+        x2 = y2;
+        y0 = z0;
+        y1 = z1;
+        y2 = z2;
+        gi += 4u;
+    }
+    return array<array<array<vec4<f32>, OCV>, 3>, 3>(a0, a1, a2);
+}
+
 // backward_weight for the layers of forward_row3 with 3 rows of taps (src4 = x, blk = dy of one
 // chunk of output rows as in backward_weight): lane j = c * KD + kz owns the 3 x 3 taps (ky, kx)
 // of plane kz of the kernel for input channel c (j = IC * KD is the bias lane, which reads ones).
 // Each output row is walked in blocks of 4 positions with a sliding window of three aligned vec4
-// per input row, so 3 vec4 loads per lane and 4 dy rows serve 4 positions x 9 taps. Workgroup
-// row wg.y takes every p.phase-th row of the chunk; dst = partials (chunks x shares, OC,
-// IC*T + 1) as in backward_weight.
+// per input row, so 3 vec4 loads per lane and 4 dy rows serve 4 positions x 9 taps (rows off
+// the vec4 grid, ROW4 = 0: shifted_rows). Workgroup row wg.y takes every p.phase-th row of the
+// chunk; dst = partials (chunks x shares, OC, IC*T + 1) as in backward_weight.
 @compute @workgroup_size(CWG)
 fn backward_weight_row3(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
     let nl = p.ic * p.kd;
@@ -630,12 +789,21 @@ fn backward_weight_row3(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(
         let zok = iz >= 0 && iz < i32(p.id);
         let cbase = (n * p.ic + c) * plane4;
         var xr: array<u32, 3>;
+        var rs: array<u32, 3>;
         var f: array<f32, 3>;
         for (var ky = 0u; ky < 3u; ky++) {
             let iy = i32(oy + ky * p.dh) - i32(p.ph);
             let ok = zok && iy >= 0 && iy < i32(p.ih);
             f[ky] = select(0.0, 1.0, ok) * xs;
             xr[ky] = cbase + select(0u, (u32(iz) * p.ih + u32(iy)) * rowv, ok);
+            rs[ky] = select(0u, (u32(iz) * p.ih + u32(iy)) * p.iw, ok);
+        }
+        if ROW4 == 0u {
+            let b = shifted_rows(a0, a1, a2, cbase, rs, f, one, d2, (r - r0) * p.ow);
+            a0 = b[0];
+            a1 = b[1];
+            a2 = b[2];
+            continue;
         }
         var gi = (r - r0) * p.ow;
         // windows (prev | cur | next) of the three rows around positions ox0 .. ox0 + 3

@@ -35,6 +35,12 @@ fn cases() -> Vec<(ConvSpec, usize, [usize; 3])> {
         (ConvSpec::conv3d(5, 7, 3, 1, 2, 2), 1, [6, 5, 16]),
         // several chunks of rows in backward_weight, the last one shorter than its shares
         (ConvSpec::conv2d(3, 20, 3, 1, 1, 1), 2, [1, 9, 128]),
+        // rows of other widths over planes of a multiple of 4 values (the row-window forward
+        // reading shifted windows): rows of 6, 10 and 30, dilation 2, 3-D as the volume net's
+        (ConvSpec::conv2d(3, 5, 3, 1, 1, 1), 2, [1, 6, 6]),
+        (ConvSpec::conv2d(4, 18, 3, 1, 2, 2), 1, [1, 6, 10]),
+        (ConvSpec::conv3d(5, 7, 3, 1, 1, 1), 1, [4, 3, 30]),
+        (ConvSpec::conv3d(6, 4, 3, 1, 2, 2), 2, [2, 6, 30]),
     ]
 }
 

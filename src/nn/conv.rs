@@ -9,8 +9,10 @@
 //! Backward-weight sums over chunks of output rows into partials (one extra lane sums the bias
 //! gradient), then `reduce_weight` / `reduce_bias` add the chunks onto `dw` / `db`.
 //!
-//! Layers with rows of 3 taps at stride 1 and "same" padding over rows of a multiple of 4
-//! values (most decoder and U-Net layers, [`row3`]) take the row-window kernels instead:
+//! Layers with rows of 3 taps at stride 1 and "same" padding over planes of a multiple of 4
+//! values (most decoder, U-Net and volume-net layers, [`row3`]) take the row-window kernels
+//! instead (rows that do not start on a vec4, such as the volume net's 30-wide ones, read one
+//! more vec4 a window and shift it by the row's start modulo 4: the `ROW4` constant):
 //! `forward_row3` for the forward pass and, with the kernel turned around, for backward_data
 //! (each invocation owns 8 consecutive positions of two rows and reads the input rows as
 //! aligned vec4 windows, a sixth of the loads), and `backward_weight_row3` where the kernel has 3 rows
@@ -294,8 +296,9 @@ const RB: usize = 8;
 
 /// Whether `forward_row3` serves this layer at input extent `i`: rows of 3 taps along x at
 /// stride 1 with padding = dilation (1 or 2), 1 or 3 taps with the same "same" padding along z
-/// and y, and input rows of a multiple of 4 values (its aligned vec4 loads). The output extent
-/// is then the input's, and so is the backward_data's: the same kernel turned around.
+/// and y, and planes of a multiple of 4 values (its vec4 loads; rows of another width are read
+/// shifted, [`row4`]). The output extent is then the input's, and so is the backward_data's:
+/// the same kernel turned around.
 fn row3(s: &ConvSpec, i: [usize; 3]) -> bool {
     let same = |a: usize| match s.kernel[a] {
         1 => s.pad[a] == 0,
@@ -306,7 +309,14 @@ fn row3(s: &ConvSpec, i: [usize; 3]) -> bool {
         && matches!(s.dilation[2], 1 | 2)
         && s.stride == [1, 1, 1]
         && (0..3).all(same)
-        && i[2].is_multiple_of(4)
+        && (i[0] * i[1] * i[2]).is_multiple_of(4)
+        && i[2] >= 4
+}
+
+/// The row-window kernels' `ROW4` constant at input extent `i`: 1 where every row starts on a
+/// vec4, 0 where the window is read from five vec4 and shifted.
+fn row4(i: [usize; 3]) -> [(&'static str, u32); 1] {
+    [("ROW4", i[2].is_multiple_of(4) as u32)]
 }
 
 /// Workgroups along x and invocations (`half`) of `forward_row3` at output extent `o` (an
@@ -454,10 +464,12 @@ pub fn forward(
         ..Default::default()
     };
     let packed = pack(ctx, bk, w, pk, blocks)?;
-    let (kernel, (half, gx)) = if row3(s, i) {
-        (kernels::conv::FORWARD_ROW3, row_groups(o)?)
+    let rows = row4(i);
+    let (kernel, (half, gx), consts) = if row3(s, i) {
+        (kernels::conv::FORWARD_ROW3, row_groups(o)?, &rows[..])
     } else {
-        (kernels::conv::FORWARD, position_groups(o.iter().product())?)
+        let g = position_groups(o.iter().product())?;
+        (kernels::conv::FORWARD, g, &[][..])
     };
     for blk in 0..blocks {
         for part in 0..parts {
@@ -466,8 +478,9 @@ pub fn forward(
             p.part(bk, blk, part, per, s.in_ch);
             p.has_bias = (b.is_some() && part == 0) as u32;
             p.add = (part > 0) as u32;
-            ctx.dispatch(
+            ctx.dispatch_with(
                 bk.kernel(kernel),
+                consts,
                 &p,
                 &[
                     at(1, x),
@@ -557,8 +570,9 @@ pub fn backward_data_masked(
                 p.part(bk, blk, part, per, s.out_ch);
                 p.add = (accumulate || part > 0) as u32;
                 p.out_mask = out_mask;
-                ctx.dispatch(
+                ctx.dispatch_with(
                     bk.kernel(kernels::conv::FORWARD_ROW3),
+                    &row4(i),
                     &p,
                     &[
                         at(1, dy),
@@ -687,8 +701,9 @@ pub fn backward_weight(
             let mut q = p;
             q.j0 = (blk * bk.ocb) as u32;
             q.r_lo = chunk as u32;
-            ctx.dispatch(
+            ctx.dispatch_with(
                 bk.kernel(kernel),
+                &row4(i),
                 &q,
                 &[at(1, x), packed.segment(blk, chunk), at(4, &partial)],
                 Groups::Grid([groups_x as u32, shares as u32, 1]),
