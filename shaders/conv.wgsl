@@ -646,28 +646,15 @@ fn quad(acc: array<array<vec4<f32>, OCV>, 3>, w: array<f32, 12>, d2: bool,
     return row_taps(row_taps(row_taps(row_taps(acc, w, 0u, d2, g0), w, 1u, d2, g1), w, 2u, d2, g2), w, 3u, d2, g3);
 }
 
-// The 12 window values from ox0 - 4 of a row off the vec4 grid: raw value e + sh of four vec4,
-// times m[e] (the row's and the value's validity), plus `one` (the bias lane's ones).
+// The 12 window values from ox0 - 4 of a row off the vec4 grid: raw value e + sh of four vec4
+// (window16s), times m[e] (the row's and the value's validity), plus `one` (the bias lane's).
 fn window_shifted(a: vec4<f32>, b: vec4<f32>, c: vec4<f32>, d: vec4<f32>, sh: u32,
     m: array<f32, 12>, one: f32) -> array<f32, 12> {
-    let r = array<f32, 16>(a.x, a.y, a.z, a.w, b.x, b.y, b.z, b.w, c.x, c.y, c.z, c.w, d.x, d.y, d.z, d.w);
-    let s1 = sh == 1u;
-    let s2 = sh == 2u;
-    let s3 = sh == 3u;
-    var w: array<f32, 12>;
-    w[0] = select(select(select(r[0], r[1], s1), r[2], s2), r[3], s3) * m[0] + one;
-    w[1] = select(select(select(r[1], r[2], s1), r[3], s2), r[4], s3) * m[1] + one;
-    w[2] = select(select(select(r[2], r[3], s1), r[4], s2), r[5], s3) * m[2] + one;
-    w[3] = select(select(select(r[3], r[4], s1), r[5], s2), r[6], s3) * m[3] + one;
-    w[4] = select(select(select(r[4], r[5], s1), r[6], s2), r[7], s3) * m[4] + one;
-    w[5] = select(select(select(r[5], r[6], s1), r[7], s2), r[8], s3) * m[5] + one;
-    w[6] = select(select(select(r[6], r[7], s1), r[8], s2), r[9], s3) * m[6] + one;
-    w[7] = select(select(select(r[7], r[8], s1), r[9], s2), r[10], s3) * m[7] + one;
-    w[8] = select(select(select(r[8], r[9], s1), r[10], s2), r[11], s3) * m[8] + one;
-    w[9] = select(select(select(r[9], r[10], s1), r[11], s2), r[12], s3) * m[9] + one;
-    w[10] = select(select(select(r[10], r[11], s1), r[12], s2), r[13], s3) * m[10] + one;
-    w[11] = select(select(select(r[11], r[12], s1), r[13], s2), r[14], s3) * m[11] + one;
-    return w;
+    let m16 = array<f32, 16>(m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8], m[9], m[10],
+        m[11], 0.0, 0.0, 0.0, 0.0);
+    let v = window16s(a, b, c, d, d, sh, m16);
+    return array<f32, 12>(v[0] + one, v[1] + one, v[2] + one, v[3] + one, v[4] + one, v[5] + one,
+        v[6] + one, v[7] + one, v[8] + one, v[9] + one, v[10] + one, v[11] + one);
 }
 
 // dy row `row` of the chunk's segment times `f` (0 for positions past the output row)
