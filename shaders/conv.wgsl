@@ -98,25 +98,34 @@ fn block_load(row: u32) -> array<vec4<f32>, OCV> {
     return r;
 }
 
+@group(0) @binding(4) var<storage, read_write> dst4: array<vec4<f32>>; // pack: rows as vec4
+
+// One invocation a row of OCB values (the index arithmetic, with its divisions by parameters,
+// once a row, the row written as OCV vec4).
 @compute @workgroup_size(64)
 fn pack(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x + gid.y * 65535u * 64u;
     // the grid spills whole rows of 65535 workgroups into y: invocations past the buffer
-    if i >= pk.segs * OCB * SEG_ROWS {
+    if i >= pk.segs * SEG_ROWS {
         return;
     }
-    let j = i % OCB;
-    let r = (i / OCB) % SEG_ROWS;
-    let seg = pk.seg0 + i / (OCB * SEG_ROWS);
+    let r = i % SEG_ROWS;
+    let seg = pk.seg0 + i / SEG_ROWS;
     let part = seg % pk.parts;
     let b = seg / pk.parts;
     let l = part * pk.rp + r;
-    let ch = b * OCB + j;
-    var v = 0.0;
-    if r < pk.rp && l < pk.rows && ch < pk.jn {
-        v = src[ch * pk.sj + (l / pk.r0) * pk.s1 + (l % pk.r0) * pk.s0];
+    let live = r < pk.rp && l < pk.rows;
+    let at = select(0u, (l / pk.r0) * pk.s1 + (l % pk.r0) * pk.s0, live);
+    var v: array<vec4<f32>, OCV>;
+    for (var j = 0u; j < OCB; j++) {
+        let ch = b * OCB + j;
+        if live && ch < pk.jn {
+            v[j / 4u][j % 4u] = src[ch * pk.sj + at];
+        }
     }
-    dst[i] = v;
+    for (var q = 0u; q < OCV; q++) {
+        dst4[i * OCV + q] = v[q];
+    }
 }
 
 // Output position pos of image n, channels j0 .. j0 + OCB (those below oc): the sums (times

@@ -396,12 +396,17 @@ pub fn pack_into(
         ..pk
     };
     let pack = spec.map_or(kernels::conv::PACK, |s| kernels::conv::PACK.specialised(s));
+    let ocb = [16, 8, 4]
+        .into_iter()
+        .find(|&c| Blocking::for_channels(c).spec.map(|s| s.name) == spec.map(|s| s.name))
+        .unwrap_or(16);
     ctx.dispatch(
         pack,
         &p,
         // the whole buffer: the kernel itself keeps to its segments
         &[at(1, src), at(4, dst)],
-        groups(bytes as usize / 4),
+        // one invocation a row of the family's channel block
+        groups(bytes as usize / 4 / ocb),
     )
 }
 
