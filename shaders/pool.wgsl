@@ -148,6 +148,32 @@ fn window_gather(i: u32, is_max: bool) {
     let qy = i32((q / p.iw) % p.ih);
     let qz = i32(q / (p.iw * p.ih));
     var s = 0.0;
+    if p.kd == p.sd && p.kh == p.sh && p.kw == p.sw && p.pd + p.ph + p.pw == 0u {
+        // windows that tile the input (a global pool): the one window holding q, if any
+        let oz = u32(qz) / p.sd;
+        let oy = u32(qy) / p.sh;
+        let ox = u32(qx) / p.sw;
+        if oz < p.od && oy < p.oh && ox < p.ow {
+            let j = nc * po + (oz * p.oh + oy) * p.ow + ox;
+            if !is_max || u32(b[j]) == q {
+                s = a[j];
+            }
+        }
+    } else {
+        s = window_sum(q, nc, qz, qy, qx, is_max);
+    }
+    if is_max {
+        y[i] = s;
+    } else {
+        y[i] = s / f32(p.kd * p.kh * p.kw);
+    }
+}
+
+// The sum of a over the windows that hold input position q (at qz, qy, qx) of plane nc (is_max:
+// only those whose arg b is q).
+fn window_sum(q: u32, nc: u32, qz: i32, qy: i32, qx: i32, is_max: bool) -> f32 {
+    let po = p.od * p.oh * p.ow;
+    var s = 0.0;
     for (var kz = 0u; kz < p.kd; kz++) {
         let nz = qz + i32(p.pd) - i32(kz);
         if nz < 0 || nz % i32(p.sd) != 0 || nz / i32(p.sd) >= i32(p.od) {
@@ -175,11 +201,7 @@ fn window_gather(i: u32, is_max: bool) {
             }
         }
     }
-    if is_max {
-        y[i] = s;
-    } else {
-        y[i] = s / f32(p.kd * p.kh * p.kw);
-    }
+    return s;
 }
 
 @compute @workgroup_size(64)

@@ -105,6 +105,16 @@ fn pooling_and_upsampling() {
         (vec![1, 2, 9, 7], Window::square(3, 2, 1)),
         (vec![1, 2, 6, 5, 7], Window::cube(3, 2, 1)),
         (vec![2, 1, 4, 4, 6], Window::cube(2, 2, 0)),
+        // windows tiling the input: extents they do not divide, a global pool (the planner's)
+        (vec![1, 2, 5, 7], Window::square(2, 2, 0)),
+        (
+            vec![2, 3, 5, 7],
+            Window {
+                kernel: [1, 5, 7],
+                stride: [1, 5, 7],
+                pad: [0; 3],
+            },
+        ),
     ] {
         let (n, c) = (shape[0], shape[1]);
         let e: [usize; 3] = if shape.len() == 4 {
