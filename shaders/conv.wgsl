@@ -243,7 +243,12 @@ override ROW4: u32 = 1u;
 // at element rs of the plane, around positions ox0 ..: vec4 j holds the values from
 // rs + ox0 - 4 - sh + 4 j, sh = (rs + ox0) % 4 (0 where ROW4). Those wholly outside the row
 // (their values all masked) are replaced by one inside it.
-fn row_window(rs: u32, ox0: u32) -> array<u32, 5> {
+struct RowWindow {
+    v: array<u32, 5>,
+    sh: u32,
+}
+
+fn row_window(rs: u32, ox0: u32) -> RowWindow {
     let a = rs + ox0;
     let sh = select(a % 4u, 0u, ROW4 == 1u);
     let q1 = a / 4u;
@@ -253,7 +258,7 @@ fn row_window(rs: u32, ox0: u32) -> array<u32, 5> {
         let outside = lo + 3 < 0 || lo >= i32(p.iw);
         v[j] = select(q1 + j - 1u, q1, outside);
     }
-    return v;
+    return RowWindow(v, sh);
 }
 
 // window16 of a row that starts off a vec4: value e is raw value e + sh of the five vec4.
@@ -284,12 +289,13 @@ fn window16s(a0: vec4<f32>, a1: vec4<f32>, a2: vec4<f32>, a3: vec4<f32>, a4: vec
 
 // The window of one input row (the values from ox0 - 4 of the row, masked by m) of the
 // channel whose plane starts at vec4 xi: four aligned vec4 where ROW4, else five and a shift.
-fn row_values(xi: u32, v: array<u32, 5>, sh: u32, m: array<f32, 16>) -> array<f32, 16> {
+fn row_values(xi: u32, w: RowWindow, m: array<f32, 16>) -> array<f32, 16> {
+    let v = w.v;
     if ROW4 == 1u {
         return window16(src4[xi + v[0]], src4[xi + v[1]], src4[xi + v[2]], src4[xi + v[3]], m);
     }
     return window16s(src4[xi + v[0]], src4[xi + v[1]], src4[xi + v[2]], src4[xi + v[3]],
-        src4[xi + v[4]], sh, m);
+        src4[xi + v[4]], w.sh, m);
 }
 
 // acc + x0 w0 + x1 w1 + x2 w2 over the channel block
@@ -396,10 +402,8 @@ fn forward_row3(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgrou
             // the two rows' windows (an invalid row reads row 0: its values are masked)
             let rs = select(0u, (u32(iz) * p.ih + u32(iy)) * p.iw, ok);
             let rs2 = select(0u, (u32(iz) * p.ih + u32(iy + 1)) * p.iw, ok2);
-            let v = row_window(rs, ox0);
-            let vb = row_window(rs2, ox0);
-            let sh = (rs + ox0) % 4u;
-            let sh2 = (rs2 + ox0) % 4u;
+            let win = row_window(rs, ox0);
+            let win2 = row_window(rs2, ox0);
             let t0 = (kz * p.kh + ky) * 3u;
             // weight rows of taps t0 .. t0 + 2 (reversed: T - 1 - t)
             let wt0 = select(t0, p.taps - 1u - t0, p.flip != 0u);
@@ -408,8 +412,8 @@ fn forward_row3(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgrou
             var row = 0u;
             var xi = (n * p.ic + p.r_lo) * plane4;
             for (var c = p.r_lo; c < p.r_hi; c++) {
-                let xw = row_values(xi, v, sh, m);
-                let xw2 = row_values(xi, vb, sh2, m2);
+                let xw = row_values(xi, win, m);
+                let xw2 = row_values(xi, win2, m2);
                 let w0 = block_load(row + wt0);
                 let w1 = block_load(row + wt1);
                 let w2 = block_load(row + wt2);

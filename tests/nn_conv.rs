@@ -172,23 +172,30 @@ fn conv_refuses_mismatched_shapes() {
     assert!(conv::forward(ctx, &big, &x, &w, None).is_err());
 }
 
-/// The packing kernel runs compiled without bounds checks; its grid spills whole rows of
-/// 65535 workgroups into y, so an operand past 65535 x 64 elements has invocations beyond its
-/// end. They must not store: a sentinel right after the packed range stays untouched.
+/// The packing kernel runs compiled without bounds checks; its grid (an invocation a row of the
+/// channel block) spills whole rows of 65535 workgroups into y, so an operand of more than
+/// 65535 x 64 rows has invocations beyond its end. They must not store: a sentinel right after
+/// the packed range stays untouched. Blocks of 4 channels: the only ones whose rows cross a
+/// grid row within a 128 MiB binding.
 #[test]
 fn packing_stays_inside_its_range_past_one_grid_row() {
     let ctx = ctx();
-    let rows = 65535 * 64 / 16 + 1000;
-    let data: Vec<f32> = (0..rows * 16).map(|i| (i % 9973) as f32).collect();
-    let src = Tensor::from_slice(ctx, &[rows, 16], &data).unwrap();
-    let pk = conv::pack_rows(rows);
-    let segs = rows.div_ceil(1024);
+    let ocb = 4;
+    let rows = 65535 * 64 + 1000;
+    let data: Vec<f32> = (0..rows * ocb).map(|i| (i % 9973) as f32).collect();
+    let src = Tensor::from_slice(ctx, &[rows, ocb], &data).unwrap();
+    let pk = conv::pack_rows(rows, ocb);
+    let seg_rows = 16384 / ocb;
+    let segs = rows.div_ceil(seg_rows);
     let range = segs * 16384;
-    assert!(range > 65535 * 64, "the operand must cross one grid row");
+    assert!(
+        segs * seg_rows > 65535 * 64,
+        "the packed rows must cross one grid row"
+    );
     let sentinel = 1 << 20;
     let dst = ctx.scratch(((range + sentinel) * 4) as u64);
     ctx.write(&dst, 0, &vec![-7.0f32; range + sentinel]);
-    conv::pack_into(ctx, None, &src, pk, &dst, 0, segs).unwrap();
+    conv::pack_into(ctx, ocb, &src, pk, &dst, 0, segs).unwrap();
     let got: Vec<f32> = ctx.read(&dst, range + sentinel).unwrap();
     assert_eq!(&got[..data.len()], &data[..], "packed rows");
     assert!(

@@ -361,7 +361,7 @@ fn pack(ctx: &GpuContext, bk: Blocking, src: &Tensor, pk: Pack, blocks: usize) -
     for seg0 in (0..total).step_by(per_buf) {
         let segs = per_buf.min(total - seg0);
         let buf = ctx.buffer(segs as u64 * SEG_BYTES, Usage::StorageUniform);
-        pack_into(ctx, bk.spec, src, pk, &buf, seg0, segs)?;
+        pack_into(ctx, bk.ocb, src, pk, &buf, seg0, segs)?;
         bufs.push(buf);
     }
     Ok(Packed {
@@ -371,12 +371,13 @@ fn pack(ctx: &GpuContext, bk: Blocking, src: &Tensor, pk: Pack, blocks: usize) -
     })
 }
 
-/// Pack segments `seg0 .. seg0 + segs` of `src` into the start of `dst` with the family's
-/// specialisation `spec` (none: the 16-channel family itself); nothing past `segs` segments of `dst` is written (`dst` is bound whole, so this
-/// holds whatever the driver does about out-of-range stores).
+/// Pack segments `seg0 .. seg0 + segs` of `src` into the start of `dst` in blocks of `ocb`
+/// channels (4, 8 or 16: the family's specialisation for it); nothing past `segs` segments of
+/// `dst` is written (`dst` is bound whole, so this holds whatever the driver does about
+/// out-of-range stores).
 pub fn pack_into(
     ctx: &GpuContext,
-    spec: Option<&'static Specialisation>,
+    ocb: usize,
     src: &Tensor,
     pk: Pack,
     dst: &wgpu::Buffer,
@@ -395,33 +396,32 @@ pub fn pack_into(
         segs: segs as u32,
         ..pk
     };
-    let pack = spec.map_or(kernels::conv::PACK, |s| kernels::conv::PACK.specialised(s));
-    let ocb = [16, 8, 4]
-        .into_iter()
-        .find(|&c| Blocking::for_channels(c).spec.map(|s| s.name) == spec.map(|s| s.name))
-        .unwrap_or(16);
+    let bk = Blocking::for_channels(ocb);
+    if bk.ocb != ocb {
+        bail!("channel blocks of {ocb} are not one of the families' (4, 8, 16)");
+    }
     ctx.dispatch(
-        pack,
+        bk.kernel(kernels::conv::PACK),
         &p,
         // the whole buffer: the kernel itself keeps to its segments
         &[at(1, src), at(4, dst)],
-        // one invocation a row of the family's channel block
-        groups(bytes as usize / 4 / ocb),
+        // one invocation a row of the channel block
+        groups(segs * bk.seg_rows()),
     )
 }
 
-/// The packing of a (rows, 16) row-major tensor as one block of 16 channels: a plain copy in
-/// segments of 1024 rows (the layout tests check packing against).
-pub fn pack_rows(rows: usize) -> Pack {
-    let rp = SEG_BYTES as usize / (4 * 16);
+/// The packing of a (rows, ocb) row-major tensor as one block of `ocb` channels: a plain copy
+/// in segments of 64 KiB (the layout tests check packing against).
+pub fn pack_rows(rows: usize, ocb: usize) -> Pack {
+    let rp = SEG_BYTES as usize / (4 * ocb);
     Pack {
         rows: rows as u32,
         rp: rp as u32,
         r0: 1,
-        s1: 16,
+        s1: ocb as u32,
         s0: 0,
         sj: 1,
-        jn: 16,
+        jn: ocb as u32,
         parts: rows.div_ceil(rp) as u32,
         ..Default::default()
     }

@@ -96,11 +96,7 @@ pub fn sum(
         channels: 1,
         chunk: CHUNK as u32,
         chunks: chunks as u32,
-        with_b: match b {
-            None => 0,
-            Some(b) if b.shape == a.shape => 1,
-            Some(_) => 2,
-        },
+        with_b: b.is_some() as u32,
         alpha,
         add: add as u32,
         ..Default::default()
